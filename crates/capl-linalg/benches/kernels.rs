@@ -1,0 +1,100 @@
+//! Kernel benchmarks (divan). Run with `cargo bench -p capl-linalg`.
+//!
+//! Targets (issue "capl-linalg"): constraint GEVP at d = 19 ≤ 30 µs; N = I - A⁺A for a 3x7 A
+//! allocation-free ≤ 0.5 µs; statistics accumulation ≥ 20 M samples/s at d = 3.
+
+use capl_linalg::faer::Mat;
+use capl_linalg::nalgebra::SMatrix;
+use capl_linalg::{ConstraintStatistics, NullSpaceProjector, RankTolerance, constraint_gevp};
+use divan::{Bencher, black_box};
+
+fn main() {
+    divan::main();
+}
+
+/// Deterministic pseudo-random numbers in [-1, 1).
+fn lcg(seed: &mut u64) -> f64 {
+    *seed = seed
+        .wrapping_mul(6364136223846793005)
+        .wrapping_add(1442695040888963407);
+    ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+}
+
+/// A realistic pencil: statistics of `samples` random samples with w_A rows of Φ_A (n = 7) and
+/// w_b entries of Φ_b.
+fn pencil(w_a: usize, w_b: usize) -> (Mat<f64>, Mat<f64>) {
+    let mut seed = 7;
+    let mut stats = ConstraintStatistics::new(w_a, w_b).unwrap();
+    let n = 7;
+    for _ in 0..2000 {
+        let phi_a = Mat::from_fn(w_a, n, |_, _| lcg(&mut seed));
+        let u: Vec<f64> = (0..n).map(|_| lcg(&mut seed)).collect();
+        let phi_b: Vec<f64> = (0..w_b).map(|_| lcg(&mut seed)).collect();
+        stats.push_sample(phi_a.as_ref(), &u, &phi_b).unwrap();
+    }
+    (stats.r_mean().unwrap(), stats.q_a_mean().unwrap())
+}
+
+/// d = w_A + w_b: 19 is the 7-DoF planar task with b (eqs 29-30: 9 + 10), 60 a large
+/// locally weighted constraint.
+#[divan::bench(args = [(9, 10), (30, 30)])]
+fn constraint_gevp_d(bencher: Bencher<'_, '_>, (w_a, w_b): (usize, usize)) {
+    let (r, q_a) = pencil(w_a, w_b);
+    bencher.bench_local(|| {
+        constraint_gevp(
+            black_box(r.as_ref()),
+            black_box(q_a.as_ref()),
+            RankTolerance::Default,
+        )
+        .unwrap()
+    });
+}
+
+/// N = I - A⁺A for a 3x7 A, allocation-free workspace.
+#[divan::bench]
+fn null_space_projector_3x7(bencher: Bencher<'_, '_>) {
+    let mut seed = 3;
+    let a = SMatrix::<f64, 3, 7>::from_fn(|_, _| lcg(&mut seed));
+    let mut p = NullSpaceProjector::<3, 7>::default();
+    bencher.bench_local(|| {
+        p.update(black_box(&a)).unwrap();
+        black_box(p.projector()[(0, 0)])
+    });
+}
+
+const SAMPLES: usize = 100_000;
+
+/// Accumulating 10⁵ samples with d = 3 (Φ_A 3x3, w_b = 0: the §6.1 particle): divide the
+/// median by 10⁵ for the per-sample cost (divan prints the throughput in items/s).
+#[divan::bench(counter = divan::counter::ItemsCount::new(SAMPLES))]
+fn statistics_accumulation_d3(bencher: Bencher<'_, '_>) {
+    let mut seed = 11;
+    let data: Vec<[f64; 3]> = (0..SAMPLES)
+        .map(|_| [lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)])
+        .collect();
+    let phi_a = Mat::<f64>::identity(3, 3);
+    bencher.bench_local(|| {
+        let mut stats = ConstraintStatistics::new(3, 0).unwrap();
+        for u in &data {
+            stats.push_sample(phi_a.as_ref(), u, &[]).unwrap();
+        }
+        black_box(stats.samples())
+    });
+}
+
+/// Accumulating precomputed columns h of H (d = 3) with a fixed Φ_A: the inner loop alone.
+#[divan::bench(counter = divan::counter::ItemsCount::new(SAMPLES))]
+fn statistics_push_h_d3(bencher: Bencher<'_, '_>) {
+    let mut seed = 13;
+    let data: Vec<[f64; 3]> = (0..SAMPLES)
+        .map(|_| [lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)])
+        .collect();
+    let phi_a = Mat::<f64>::identity(3, 3);
+    bencher.bench_local(|| {
+        let mut stats = ConstraintStatistics::new(3, 0).unwrap();
+        for h in &data {
+            stats.push(h, phi_a.as_ref()).unwrap();
+        }
+        black_box(stats.samples())
+    });
+}

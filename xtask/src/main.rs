@@ -1,0 +1,96 @@
+//! Project automation for capl, run as `cargo xtask <task>` (alias in `.cargo/config.toml`).
+//!
+//! Tasks compose the workspace's crates and cargo itself; they never hold library logic.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+
+use clap::{Parser, Subcommand};
+
+/// capl's project automation.
+#[derive(Parser)]
+#[command(name = "cargo xtask", about = "capl project automation", version)]
+struct Cli {
+    #[command(subcommand)]
+    task: Task,
+}
+
+#[derive(Subcommand)]
+enum Task {
+    /// Run the benchmarks (all crates, or one) and write their output, prefixed with a
+    /// description of this machine, to target/bench-report.txt.
+    Bench {
+        /// Only this package (e.g. capl-linalg).
+        #[arg(long, short)]
+        package: Option<String>,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.task {
+        Task::Bench { package } => match bench(package.as_deref()) {
+            Ok(path) => {
+                println!("benchmark report written to {}", path.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("xtask bench: {e}");
+                ExitCode::FAILURE
+            }
+        },
+    }
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// One line describing the machine: CPU model, core count, OS.
+fn machine_description() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    format!(
+        "machine: {cpu}, {cores} cores available, {} {}",
+        std::env::consts::OS,
+        std::env::consts::ARCH
+    )
+}
+
+fn bench(package: Option<&str>) -> Result<PathBuf, String> {
+    let root = workspace_root();
+    let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    cmd.current_dir(&root).arg("bench");
+    match package {
+        Some(p) => cmd.args(["--package", p]),
+        None => cmd.arg("--workspace"),
+    };
+    let out = cmd
+        .output()
+        .map_err(|e| format!("cannot run cargo bench: {e}"))?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    print!("{stdout}");
+    if !out.status.success() {
+        eprint!("{}", String::from_utf8_lossy(&out.stderr));
+        return Err(format!("cargo bench failed with {}", out.status));
+    }
+    let report = format!("{}\n\n{stdout}", machine_description());
+    let dir = root.join("target");
+    std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
+    let path = dir.join("bench-report.txt");
+    let tmp = dir.join("bench-report.txt.tmp");
+    std::fs::write(&tmp, report).map_err(|e| format!("cannot write {}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, &path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    Ok(path)
+}
