@@ -195,9 +195,18 @@ fn symmetric_eigen(m: MatRef<'_, f64>, what: &'static str) -> Result<(Vec<f64>, 
 /// * `q_a`: `w_A x w_A` symmetric positive semi-definite (eq 20); its size fixes `w_A`.
 /// * `tol`: rank tolerance for `Q_a` and for the Schur complement's pseudo-inverse.
 ///
-/// Returns all finite eigenpairs in ascending order; see the crate docs and `docs/ARCHITECTURE.md`: range of `Q_a` (Cholesky, or
-/// eigen-restriction when semi-definite), Schur complement of the zero block, then a symmetric
-/// eigenproblem.
+/// Returns all finite eigenpairs in ascending order. Method (no QZ on the singular pencil):
+///
+/// 1. **Range of `Q_a`.** Factor `Q_a = L Lᵀ` (Cholesky). When `Q_a` is only semi-definite the
+///    factor is rejected and `Q_a = V Λ Vᵀ` is used: eigenvalues at or below the tolerance are
+///    dropped ([`ConstraintEigen::dropped_rank`]) and their directions join the unnormalised
+///    block. This gives `B_c` with `B_cᵀ Q B_c = I` and a basis `B_f` of `null(Q)`.
+/// 2. **Schur complement** of the zero block: for constrained coordinates `z` the optimal free
+///    coordinates are `y = -R_ff⁺ R_fc z`, leaving `C = R_cc - R_fcᵀ R_ff⁺ R_fc`.
+/// 3. **Symmetric eigenproblem** `C = Z Λ Zᵀ`; `θ_k = B_c z_k + B_f y_k`, `Q`-orthonormal.
+///
+/// Inputs are rescaled to unit-size entries first, so no intermediate overflows. `λ_k` is the
+/// mean squared residual of constraint row `k` (its share of `J_1`, eq 13) when `R` is a mean.
 ///
 /// # Errors
 /// [`LinalgError::DimensionMismatch`], [`LinalgError::NonFinite`],
