@@ -1,0 +1,435 @@
+//! Serial chains extracted from URDF: the immutable model (pinocchio's `Model`).
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use nalgebra::{Isometry3, Matrix3, Translation3, Unit, UnitQuaternion, Vector3};
+
+use crate::error::{KinematicsError, Result};
+
+/// Kind of a movable joint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum JointKind {
+    /// Rotation about the axis, bounded by position limits.
+    Revolute,
+    /// Rotation about the axis without position limits.
+    Continuous,
+    /// Translation along the axis.
+    Prismatic,
+}
+
+impl JointKind {
+    /// `true` for revolute and continuous joints.
+    pub fn is_rotational(self) -> bool {
+        !matches!(self, Self::Prismatic)
+    }
+}
+
+/// Position, velocity and effort limits of one joint, in SI units (rad or m, rad/s or m/s, N m
+/// or N).
+///
+/// Continuous joints have infinite position limits. A velocity or effort of 0 in the URDF (the
+/// value urdf-rs reports when the attribute is absent) is read as "not given": infinite.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JointLimits {
+    /// Lower position limit.
+    pub lower: f64,
+    /// Upper position limit.
+    pub upper: f64,
+    /// Maximum absolute velocity.
+    pub velocity: f64,
+    /// Maximum absolute effort.
+    pub effort: f64,
+}
+
+impl JointLimits {
+    /// No limits at all.
+    pub const UNBOUNDED: Self = Self {
+        lower: f64::NEG_INFINITY,
+        upper: f64::INFINITY,
+        velocity: f64::INFINITY,
+        effort: f64::INFINITY,
+    };
+
+    /// `true` when `q` is within `[lower, upper]`.
+    pub fn contains(&self, q: f64) -> bool {
+        q >= self.lower && q <= self.upper
+    }
+}
+
+/// One movable joint of a chain, with the fixed transforms before it folded into its origin.
+#[derive(Debug, Clone)]
+pub struct Joint {
+    name: String,
+    kind: JointKind,
+    origin: Isometry3<f64>,
+    axis: Unit<Vector3<f64>>,
+    limits: JointLimits,
+    // Precomputed for the FK recursion: with K = [axis]ₓ and origin rotation R0,
+    // R0 · Rot(axis, q) = R0 + sin q · R0 K + (1 - cos q) · R0 K².
+    pub(crate) r0: Matrix3<f64>,
+    pub(crate) p0: Vector3<f64>,
+    pub(crate) r0k: Matrix3<f64>,
+    pub(crate) r0k2: Matrix3<f64>,
+    pub(crate) r0_axis: Vector3<f64>,
+}
+
+impl Joint {
+    /// A joint from its parts. `origin` is the pose of the joint frame in the previous link's
+    /// frame at `q = 0`; `axis` is expressed in the joint frame.
+    pub fn new(
+        name: impl Into<String>,
+        kind: JointKind,
+        origin: Isometry3<f64>,
+        axis: Unit<Vector3<f64>>,
+        limits: JointLimits,
+    ) -> Self {
+        let r0 = origin.rotation.to_rotation_matrix().into_inner();
+        let k = axis.cross_matrix();
+        Self {
+            name: name.into(),
+            kind,
+            origin,
+            axis,
+            limits,
+            r0,
+            p0: origin.translation.vector,
+            r0k: r0 * k,
+            r0k2: r0 * k * k,
+            r0_axis: r0 * axis.into_inner(),
+        }
+    }
+
+    /// The URDF joint name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Revolute, continuous or prismatic.
+    pub fn kind(&self) -> JointKind {
+        self.kind
+    }
+
+    /// Pose of the joint frame in the previous moving link's frame at `q = 0` (fixed joints in
+    /// between folded in).
+    pub fn origin(&self) -> &Isometry3<f64> {
+        &self.origin
+    }
+
+    /// Unit joint axis in the joint frame (URDF axes are normalised on load).
+    pub fn axis(&self) -> &Unit<Vector3<f64>> {
+        &self.axis
+    }
+
+    /// Position, velocity and effort limits.
+    pub fn limits(&self) -> &JointLimits {
+        &self.limits
+    }
+}
+
+/// An immutable serial kinematic chain between two links, plus an optional fixed tool
+/// transform after the tip (a sponge, a force/torque sensor frame).
+///
+/// Evaluate it with a [`crate::ChainData`] workspace from [`SerialChain::data`]: the chain is
+/// shared and read-only, the workspace holds every per-call buffer.
+#[derive(Debug, Clone)]
+pub struct SerialChain {
+    robot: String,
+    base: String,
+    tip: String,
+    joints: Vec<Joint>,
+    /// Fixed transform from the last moving link to the tip link.
+    tip_offset: Isometry3<f64>,
+    /// User tool transform after the tip link.
+    tool: Isometry3<f64>,
+    /// `tip_offset * tool`, precomputed.
+    pub(crate) end_r: Matrix3<f64>,
+    pub(crate) end_p: Vector3<f64>,
+}
+
+fn iso(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
+}
+
+fn positive_or_inf(v: f64) -> f64 {
+    if v > 0.0 { v } else { f64::INFINITY }
+}
+
+impl SerialChain {
+    /// A chain from joints already built in code (no URDF), with the fixed transform from the
+    /// last moving link to the tip.
+    ///
+    /// # Errors
+    /// [`KinematicsError::NoMovableJoints`] when `joints` is empty.
+    pub fn from_joints(
+        robot: impl Into<String>,
+        base: impl Into<String>,
+        tip: impl Into<String>,
+        joints: Vec<Joint>,
+        tip_offset: Isometry3<f64>,
+    ) -> Result<Self> {
+        let (base, tip) = (base.into(), tip.into());
+        if joints.is_empty() {
+            return Err(KinematicsError::NoMovableJoints { base, tip });
+        }
+        let mut chain = Self {
+            robot: robot.into(),
+            base,
+            tip,
+            joints,
+            tip_offset,
+            tool: Isometry3::identity(),
+            end_r: Matrix3::identity(),
+            end_p: Vector3::zeros(),
+        };
+        chain.update_end();
+        Ok(chain)
+    }
+
+    /// Loads the chain from `base` to `tip` of a URDF file.
+    ///
+    /// # Errors
+    /// [`KinematicsError::UrdfFile`] when the file cannot be read or parsed, otherwise as
+    /// [`SerialChain::from_robot`].
+    pub fn from_urdf_file(path: impl AsRef<Path>, base: &str, tip: &str) -> Result<Self> {
+        let path = path.as_ref();
+        let robot = urdf_rs::read_file(path).map_err(|e| KinematicsError::UrdfFile {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        Self::from_robot(&robot, base, tip)
+    }
+
+    /// Loads the chain from `base` to `tip` of a URDF document.
+    ///
+    /// # Errors
+    /// [`KinematicsError::UrdfParse`], otherwise as [`SerialChain::from_robot`].
+    pub fn from_urdf_str(urdf: &str, base: &str, tip: &str) -> Result<Self> {
+        let robot = urdf_rs::read_from_string(urdf).map_err(|e| KinematicsError::UrdfParse {
+            message: e.to_string(),
+        })?;
+        Self::from_robot(&robot, base, tip)
+    }
+
+    /// Extracts the serial chain between links `base` and `tip` of a parsed URDF, folding fixed
+    /// joints into the origin of the next movable joint (or into the tip offset).
+    ///
+    /// # Errors
+    /// [`KinematicsError::LinkNotFound`], [`KinematicsError::TipNotBelowBase`],
+    /// [`KinematicsError::UnsupportedJoint`] (floating, planar, spherical),
+    /// [`KinematicsError::MimicJoint`], [`KinematicsError::ZeroAxis`],
+    /// [`KinematicsError::NonFiniteUrdf`] or [`KinematicsError::NoMovableJoints`].
+    pub fn from_robot(robot: &urdf_rs::Robot, base: &str, tip: &str) -> Result<Self> {
+        for link in [base, tip] {
+            if !robot.links.iter().any(|l| l.name == link) {
+                let mut available: Vec<&str> = robot
+                    .links
+                    .iter()
+                    .take(12)
+                    .map(|l| l.name.as_str())
+                    .collect();
+                if robot.links.len() > 12 {
+                    available.push("...");
+                }
+                return Err(KinematicsError::LinkNotFound {
+                    link: link.to_string(),
+                    robot: robot.name.clone(),
+                    available: available.join(", "),
+                });
+            }
+        }
+        let by_child: HashMap<&str, &urdf_rs::Joint> = robot
+            .joints
+            .iter()
+            .map(|j| (j.child.link.as_str(), j))
+            .collect();
+        let mut path = Vec::new();
+        let mut cur = tip;
+        while cur != base {
+            match by_child.get(cur) {
+                Some(j) if path.len() <= robot.joints.len() => {
+                    path.push(*j);
+                    cur = j.parent.link.as_str();
+                }
+                _ => {
+                    return Err(KinematicsError::TipNotBelowBase {
+                        base: base.to_string(),
+                        tip: tip.to_string(),
+                        robot: robot.name.clone(),
+                        root: cur.to_string(),
+                    });
+                }
+            }
+        }
+        path.reverse();
+
+        let mut joints = Vec::new();
+        let mut acc = Isometry3::identity();
+        for j in path {
+            let (xyz, rpy) = (j.origin.xyz.0, j.origin.rpy.0);
+            if xyz.iter().any(|v| !v.is_finite()) {
+                return Err(KinematicsError::NonFiniteUrdf {
+                    joint: j.name.clone(),
+                    field: "origin xyz",
+                });
+            }
+            if rpy.iter().any(|v| !v.is_finite()) {
+                return Err(KinematicsError::NonFiniteUrdf {
+                    joint: j.name.clone(),
+                    field: "origin rpy",
+                });
+            }
+            let origin = iso(xyz, rpy);
+            let kind = match j.joint_type {
+                urdf_rs::JointType::Fixed => {
+                    acc *= origin;
+                    continue;
+                }
+                urdf_rs::JointType::Revolute => JointKind::Revolute,
+                urdf_rs::JointType::Continuous => JointKind::Continuous,
+                urdf_rs::JointType::Prismatic => JointKind::Prismatic,
+                urdf_rs::JointType::Floating => return Err(unsupported(j, "floating")),
+                urdf_rs::JointType::Planar => return Err(unsupported(j, "planar")),
+                urdf_rs::JointType::Spherical => return Err(unsupported(j, "spherical")),
+            };
+            if let Some(m) = &j.mimic {
+                return Err(KinematicsError::MimicJoint {
+                    joint: j.name.clone(),
+                    mimicked: m.joint.clone(),
+                });
+            }
+            let a = j.axis.xyz.0;
+            let v = Vector3::new(a[0], a[1], a[2]);
+            let norm = v.norm();
+            if !(norm.is_finite() && norm > 1e-12) {
+                return Err(KinematicsError::ZeroAxis {
+                    joint: j.name.clone(),
+                    axis: a,
+                });
+            }
+            let l = &j.limit;
+            let limits = match kind {
+                JointKind::Continuous => JointLimits {
+                    velocity: positive_or_inf(l.velocity),
+                    effort: positive_or_inf(l.effort),
+                    ..JointLimits::UNBOUNDED
+                },
+                _ => JointLimits {
+                    lower: l.lower,
+                    upper: l.upper,
+                    velocity: positive_or_inf(l.velocity),
+                    effort: positive_or_inf(l.effort),
+                },
+            };
+            joints.push(Joint::new(
+                j.name.clone(),
+                kind,
+                acc * origin,
+                Unit::new_unchecked(v / norm),
+                limits,
+            ));
+            acc = Isometry3::identity();
+        }
+        if joints.is_empty() {
+            return Err(KinematicsError::NoMovableJoints {
+                base: base.to_string(),
+                tip: tip.to_string(),
+            });
+        }
+        Self::from_joints(robot.name.clone(), base, tip, joints, acc)
+    }
+
+    /// Sets the fixed tool transform after the tip link (pose of the tool frame in the tip
+    /// frame), replacing any previous one. Every pose and Jacobian then refers to the tool frame.
+    ///
+    /// # Errors
+    /// [`KinematicsError::NonFiniteTool`] for a non-finite transform (the chain is unchanged).
+    pub fn set_tool(&mut self, tool: Isometry3<f64>) -> Result<()> {
+        let t = tool.translation.vector;
+        let q = tool.rotation.coords;
+        if t.iter().chain(q.iter()).any(|v| !v.is_finite()) {
+            return Err(KinematicsError::NonFiniteTool);
+        }
+        self.tool = tool;
+        self.update_end();
+        Ok(())
+    }
+
+    /// Builder form of [`set_tool`](Self::set_tool).
+    ///
+    /// # Errors
+    /// As [`set_tool`](Self::set_tool).
+    pub fn with_tool(mut self, tool: Isometry3<f64>) -> Result<Self> {
+        self.set_tool(tool)?;
+        Ok(self)
+    }
+
+    fn update_end(&mut self) {
+        let end = self.tip_offset * self.tool;
+        self.end_r = end.rotation.to_rotation_matrix().into_inner();
+        self.end_p = end.translation.vector;
+    }
+
+    /// The tool transform after the tip (identity unless set).
+    pub fn tool(&self) -> &Isometry3<f64> {
+        &self.tool
+    }
+
+    /// Fixed transform from the last moving link to the tip link (folded fixed joints).
+    pub fn tip_offset(&self) -> &Isometry3<f64> {
+        &self.tip_offset
+    }
+
+    /// Number of movable joints `n`.
+    pub fn dof(&self) -> usize {
+        self.joints.len()
+    }
+
+    /// The movable joints, base to tip.
+    pub fn joints(&self) -> &[Joint] {
+        &self.joints
+    }
+
+    /// Joint names, base to tip (the order of `q`).
+    pub fn joint_names(&self) -> impl ExactSizeIterator<Item = &str> {
+        self.joints.iter().map(|j| j.name.as_str())
+    }
+
+    /// Limits of every joint, base to tip.
+    pub fn limits(&self) -> impl ExactSizeIterator<Item = &JointLimits> {
+        self.joints.iter().map(|j| &j.limits)
+    }
+
+    /// Name of the robot in the URDF.
+    pub fn robot_name(&self) -> &str {
+        &self.robot
+    }
+
+    /// Base link name.
+    pub fn base_link(&self) -> &str {
+        &self.base
+    }
+
+    /// Tip link name.
+    pub fn tip_link(&self) -> &str {
+        &self.tip
+    }
+
+    pub(crate) fn joint_list(&self) -> String {
+        self.joints
+            .iter()
+            .map(|j| j.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+fn unsupported(j: &urdf_rs::Joint, kind: &'static str) -> KinematicsError {
+    KinematicsError::UnsupportedJoint {
+        joint: j.name.clone(),
+        kind,
+    }
+}
