@@ -188,25 +188,32 @@ impl SerialChain {
     fn fk_unchecked(&self, q: &[f64], data: &mut ChainData) {
         let mut r = Matrix3::identity();
         let mut p = Vector3::zeros();
-        for (i, (j, &qi)) in self.joints().iter().zip(q).enumerate() {
+        let outputs = data
+            .origin
+            .iter_mut()
+            .zip(data.axis.iter_mut())
+            .zip(data.link_r.iter_mut().zip(data.link_p.iter_mut()));
+        for ((j, &qi), ((o_out, a_out), (r_out, p_out))) in self.joints().iter().zip(q).zip(outputs)
+        {
             let o = p + r * j.p0;
             let axis = r * j.r0_axis;
-            let m = match j.kind() {
+            match j.kind() {
                 JointKind::Revolute | JointKind::Continuous => {
                     let (s, c) = qi.sin_cos();
-                    j.r0 + j.r0k * s + j.r0k2 * (1.0 - c)
+                    // R0 · Rot(axis, q) = R0 + sin q · R0 K + (1 - cos q) · R0 K²
+                    let m = j.r0 + j.r0k * s + j.r0k2 * (1.0 - c);
+                    r *= m;
+                    p = o;
                 }
-                JointKind::Prismatic => j.r0,
-            };
-            p = match j.kind() {
-                JointKind::Prismatic => o + axis * qi,
-                _ => o,
-            };
-            r *= m;
-            data.origin[i] = o;
-            data.axis[i] = axis;
-            data.link_r[i] = r;
-            data.link_p[i] = p;
+                JointKind::Prismatic => {
+                    r *= j.r0;
+                    p = o + axis * qi;
+                }
+            }
+            *o_out = o;
+            *a_out = axis;
+            *r_out = r;
+            *p_out = p;
         }
         data.tool_p = p + r * self.end_p;
         data.tool_r = r * self.end_r;
