@@ -21,6 +21,15 @@ fn max_abs(m: MatRef<'_, f64>) -> f64 {
     v
 }
 
+/// `false` when a singular value lies within 100x of the 1e-10 rank tolerance, where two
+/// correct rank decisions (SVD and pivoted QR, or before and after a well-conditioned row
+/// mixing) may legitimately differ.
+fn rank_is_clear(a: &Mat<f64>) -> bool {
+    let sv = pinv(a.as_ref(), TOL).unwrap().singular_values;
+    sv.iter()
+        .all(|&x| !(1e-12 * sv[0]..1e-8 * sv[0]).contains(&x))
+}
+
 /// How a random constraint matrix is conditioned.
 #[derive(Debug, Clone, Copy)]
 enum Kind {
@@ -89,7 +98,11 @@ proptest! {
         prop_assert!(max_abs((&nn * &nn - &nn).as_ref()) < 1e-12);
         prop_assert!(max_abs((&nn - nn.transpose()).as_ref()) < 1e-12);
         prop_assert!(max_abs((&a * &nn).as_ref()) / scale < 1e-9);
-        prop_assert!(max_abs((&nn * &a_pinv).as_ref()) / pinv_scale < 1e-9);
+        // N (pivoted QR) and A⁺ (SVD) decide the rank independently: compare them only when
+        // the rank is unambiguous.
+        if rank_is_clear(&a) {
+            prop_assert!(max_abs((&nn * &a_pinv).as_ref()) / pinv_scale < 1e-9);
+        }
     }
 
     /// ts-u ⟂ ns-u and ts-u + ns-u = u for any u (eqs 3-5, 22-23).
@@ -110,9 +123,13 @@ proptest! {
     #[test]
     fn projector_invariant_to_row_mixing((kind, s, n, e) in constraint(), m in vec_strategy(16)) {
         let a = build(kind, s, n, &e);
-        // Well-conditioned invertible mixing: identity plus a small perturbation.
-        let mix = Mat::from_fn(s, s, |i, j| if i == j { 1.0 } else { 0.0 } + 0.2 * m[i * 4 + j]);
+        // Strictly diagonally dominant, hence invertible with condition number below 4: the
+        // off-diagonal entries are at most 0.2 and at most 3 of them share a row.
+        let mix = Mat::from_fn(s, s, |i, j| if i == j { 1.0 } else { 0.1 * m[i * 4 + j] });
         let mixed = &mix * &a;
+        // Mixing can move a singular value by that factor 4; skip the few draws whose numerical
+        // rank is genuinely ambiguous (a singular value within 100x of the 1e-10 tolerance).
+        prop_assume!(rank_is_clear(&a));
         let n1 = null_space_projector(a.as_ref(), TOL).unwrap();
         let n2 = null_space_projector(mixed.as_ref(), TOL).unwrap();
         let tol = match kind { Kind::IllConditioned => 1e-4, _ => 1e-9 };
