@@ -139,6 +139,22 @@ fn pose(r: &Matrix3<f64>, p: &Vector3<f64>) -> Isometry3<f64> {
     )
 }
 
+/// Column of the world-aligned geometric Jacobian `[v; ω]` at `point` for a joint with world
+/// axis `z` through `origin`: `(z × (point - origin), z)` when rotational, `(z, 0)` when prismatic.
+#[inline(always)]
+fn joint_column(
+    kind: JointKind,
+    z: &Vector3<f64>,
+    origin: &Vector3<f64>,
+    point: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>) {
+    if kind.is_rotational() {
+        (z.cross(&(point - origin)), *z)
+    } else {
+        (*z, Vector3::zeros())
+    }
+}
+
 impl SerialChain {
     /// A workspace sized for this chain.
     pub fn data(&self) -> ChainData {
@@ -222,12 +238,7 @@ impl SerialChain {
     fn jacobian_columns(&self, data: &mut ChainData) {
         let pt = data.tool_p;
         for (i, j) in self.joints().iter().enumerate() {
-            let z = data.axis[i];
-            let (v, w) = if j.kind().is_rotational() {
-                (z.cross(&(pt - data.origin[i])), z)
-            } else {
-                (z, Vector3::zeros())
-            };
+            let (v, w) = joint_column(j.kind(), &data.axis[i], &data.origin[i], &pt);
             let mut col = data.jacobian.column_mut(i);
             col.fixed_rows_mut::<3>(0).copy_from(&v);
             col.fixed_rows_mut::<3>(3).copy_from(&w);
@@ -258,28 +269,18 @@ impl SerialChain {
     pub fn tool_features(&self, q: &[f64], data: &mut ChainData) -> Result<()> {
         self.check(q, data)?;
         self.fk_unchecked(q, data);
+        self.jacobian_columns(data);
         let pt = data.tool_p;
         let xt: Vector3<f64> = data.tool_r.column(0).into_owned();
         let yt: Vector3<f64> = data.tool_r.column(1).into_owned();
-        for (i, j) in self.joints().iter().enumerate() {
-            let z = data.axis[i];
-            let (v, w, dx, dy) = if j.kind().is_rotational() {
-                (
-                    z.cross(&(pt - data.origin[i])),
-                    z,
-                    z.cross(&xt),
-                    z.cross(&yt),
-                )
-            } else {
-                (z, Vector3::zeros(), Vector3::zeros(), Vector3::zeros())
-            };
-            let mut col = data.jacobian.column_mut(i);
-            col.fixed_rows_mut::<3>(0).copy_from(&v);
-            col.fixed_rows_mut::<3>(3).copy_from(&w);
+        // J_T = [J_v; ω × x_T; ω × y_T] column by column (ω = 0 for prismatic joints).
+        for i in 0..self.dof() {
+            let v = data.jacobian.fixed_view::<3, 1>(0, i).into_owned();
+            let w = data.jacobian.fixed_view::<3, 1>(3, i).into_owned();
             let mut col = data.tool_jacobian.column_mut(i);
             col.fixed_rows_mut::<3>(0).copy_from(&v);
-            col.fixed_rows_mut::<3>(3).copy_from(&dx);
-            col.fixed_rows_mut::<3>(6).copy_from(&dy);
+            col.fixed_rows_mut::<3>(3).copy_from(&w.cross(&xt));
+            col.fixed_rows_mut::<3>(6).copy_from(&w.cross(&yt));
         }
         data.phi_b.fixed_rows_mut::<3>(0).copy_from(&pt);
         data.phi_b.fixed_rows_mut::<3>(3).copy_from(&xt);
@@ -327,12 +328,7 @@ impl SerialChain {
                 col.fill(0.0);
                 continue;
             }
-            let z = data.axis[i];
-            let (v, w) = if j.kind().is_rotational() {
-                (z.cross(&(point - data.origin[i])), z)
-            } else {
-                (z, Vector3::zeros())
-            };
+            let (v, w) = joint_column(j.kind(), &data.axis[i], &data.origin[i], &point);
             col.fixed_rows_mut::<3>(0).copy_from(&v);
             col.fixed_rows_mut::<3>(3).copy_from(&w);
         }
