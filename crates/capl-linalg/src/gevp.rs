@@ -8,22 +8,7 @@
 //! `Q_a = mean(Φ_A Φ_Aᵀ)` (eq 20). `Q` is singular by construction (the `w_b` block has no
 //! normalisation), so a general QZ solver would return `w_b` infinite eigenvalues and is slow.
 //!
-//! # Method
-//!
-//! 1. **Range of `Q_a`.** Factor `Q_a = L Lᵀ` (Cholesky). When `Q_a` is only semi-definite
-//!    (a regressor direction never excited by the data) the Cholesky factor is rejected and
-//!    `Q_a = V Λ Vᵀ` is used instead: eigenvalues at or below the [`RankTolerance`] threshold
-//!    are dropped (reported as [`ConstraintEigen::dropped_rank`]) and their directions join the
-//!    unnormalised block. This gives a basis `B_c` with `B_cᵀ Q B_c = I` and a basis `B_f` of
-//!    `null(Q)`.
-//! 2. **Eliminate the zero block** through the Schur complement: for fixed constrained
-//!    coordinates `z` the optimal free coordinates are `y = -R_ff⁺ R_fc z`, leaving the reduced
-//!    matrix `C = R_cc - R_fcᵀ R_ff⁺ R_fc` (`R_ff⁺` with the same rank tolerance).
-//! 3. **Symmetric eigenproblem** `C = Z Λ Zᵀ`; `θ_k = B_c z_k + B_f y_k`.
-//!
-//! The eigenvalues are the finite generalised eigenvalues of `λ Q - R`, ascending; the columns
-//! `θ_k` are `Q`-orthonormal (`θ_kᵀ Q θ_l = δ_kl`). Since `R` is a sample mean, `λ_k` is the mean
-//! squared residual `mean((θ_kᵀ h)²)` of constraint row `k` (its contribution to `J_1`, eq 13).
+//! The method (no QZ on the singular pencil) is documented on [`constraint_gevp`].
 
 use faer::linalg::solvers::Solve;
 use faer::linalg::triangular_solve::solve_lower_triangular_in_place;
