@@ -10,6 +10,7 @@
 //! | streaming, mergeable sufficient statistics | eqs 18, 20, 21 | [`ConstraintStatistics`] |
 //! | pseudo-inverse, orthonormal rows, `N = I - A⁺A`, action split | eqs 2-5, 22-23, Note 1 | [`pinv`], [`orthonormal_rows`], [`null_space_projector`], [`split_action`] |
 //! | the same, allocation-free for fixed small sizes | per-sample / per-step | [`NullSpaceProjector`] |
+//! | `A u = b` rewritten with orthonormal rows, in place, any size | Note 1 | [`orthonormalise_constraint`] |
 //! | rank-revealing weighted ridge least squares | eqs 24, 26, 36 | [`least_squares`] |
 //! | eigen-gap reading of the constraint count | §3.2, §4.1 | [`eigen_gap`] |
 //!
@@ -43,6 +44,7 @@ pub mod error;
 mod gap;
 mod gevp;
 mod lstsq;
+mod pfaffian;
 mod projection;
 mod small;
 mod stats;
@@ -52,6 +54,7 @@ pub use error::{LinalgError, Result};
 pub use gap::{EigenGap, Parametrisation, eigen_gap};
 pub use gevp::{ConstraintEigen, constraint_gevp, scaled_svd};
 pub use lstsq::{LeastSquaresOptions, LeastSquaresSolution, least_squares};
+pub use pfaffian::orthonormalise_constraint;
 pub use projection::{Pseudoinverse, null_space_projector, orthonormal_rows, pinv, split_action};
 pub use small::NullSpaceProjector;
 pub use stats::ConstraintStatistics;

@@ -5,7 +5,7 @@ use capl_linalg::faer::{Mat, MatRef};
 use capl_linalg::nalgebra::{SMatrix, SVector};
 use capl_linalg::{
     ConstraintStatistics, NullSpaceProjector, RankTolerance, constraint_gevp, null_space_projector,
-    orthonormal_rows, pinv, scaled_svd, split_action,
+    orthonormal_rows, orthonormalise_constraint, pinv, scaled_svd, split_action,
 };
 use proptest::prelude::*;
 
@@ -174,6 +174,82 @@ proptest! {
         prop_assert!(ts.dot(&ns).abs() < 1e-12);
         prop_assert!((ts + ns - u).amax() < 1e-14);
     }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Note 1 in place: `Â Âᵀ = I`, the same projector as `A`, and the same solution set
+    /// (`A u = b` exactly when `Â u = b̂`, checked on the consistent `b = A v` and on the
+    /// residual of an arbitrary `u`, whose norm Note 1 preserves only up to the mixing).
+    #[test]
+    fn orthonormalised_constraint_is_equivalent((kind, s, n, e) in constraint(), v in vec_strategy(9), w in vec_strategy(9)) {
+        let a = build(kind, s, n, &e);
+        prop_assume!(rank_is_clear(&a));
+        let mut rows: Vec<f64> = (0..s).flat_map(|i| (0..n).map(move |j| (i, j))).map(|(i, j)| a[(i, j)]).collect();
+        // b = A v: consistent by construction.
+        let mut b: Vec<f64> = (0..s).map(|i| (0..n).map(|j| a[(i, j)] * v[j]).sum()).collect();
+        let rank = orthonormalise_constraint(&mut rows, &mut b, n, TOL).unwrap();
+        let expected_rank = pinv(a.as_ref(), TOL).unwrap().rank;
+        prop_assert_eq!(rank, expected_rank);
+        let hat = Mat::from_fn(rank, n, |i, j| rows[i * n + j]);
+        let gram = &hat * hat.transpose();
+        prop_assert!(max_abs((gram - Mat::<f64>::identity(rank, rank)).as_ref()) < 1e-12);
+        prop_assert!(rows[rank * n..].iter().chain(&b[rank..]).all(|&x| x == 0.0));
+        // v satisfies the rewritten constraint too.
+        for i in 0..rank {
+            let r: f64 = (0..n).map(|j| hat[(i, j)] * v[j]).sum::<f64>() - b[i];
+            prop_assert!(r.abs() < 1e-8 * (1.0 + b[i].abs()), "{r}");
+        }
+        let nn = null_space_projector(a.as_ref(), TOL).unwrap();
+        let nn_hat = Mat::<f64>::identity(n, n) - hat.transpose() * &hat;
+        let tol = match kind { Kind::IllConditioned => 1e-4, _ => 1e-9 };
+        prop_assert!(max_abs((&nn - &nn_hat).as_ref()) < tol);
+        // Any u moved along N stays as (in)consistent as before: Â (u + N w) - b̂ = Â u - b̂.
+        let u = &w[..n];
+        let nw: Vec<f64> = (0..n).map(|i| (0..n).map(|j| nn_hat[(i, j)] * v[j]).sum()).collect();
+        for i in 0..rank {
+            let r1: f64 = (0..n).map(|j| hat[(i, j)] * u[j]).sum::<f64>();
+            let r2: f64 = (0..n).map(|j| hat[(i, j)] * (u[j] + nw[j])).sum::<f64>();
+            prop_assert!((r1 - r2).abs() < 1e-9);
+        }
+    }
+}
+
+#[test]
+fn orthonormalise_constraint_rejects_bad_input() {
+    let mut a = vec![1.0, 0.0, f64::NAN, 1.0];
+    let mut b = vec![0.0, 0.0];
+    let err = orthonormalise_constraint(&mut a, &mut b, 2, TOL).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            capl_linalg::LinalgError::NonFinite {
+                what: "A",
+                row: 1,
+                col: 0,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(a.iter().chain(&b).all(|&x| x == 0.0));
+    let mut a = vec![1.0, 0.0, 0.0];
+    let err = orthonormalise_constraint(&mut a, &mut b, 2, TOL).unwrap_err();
+    assert!(
+        matches!(err, capl_linalg::LinalgError::DimensionMismatch { .. }),
+        "{err}"
+    );
+    // Dependent rows: rank 1, b̂ of the kept row only.
+    let mut a = vec![3.0, 4.0, 6.0, 8.0];
+    let mut b = vec![5.0, 10.0];
+    assert_eq!(
+        orthonormalise_constraint(&mut a, &mut b, 2, TOL).unwrap(),
+        1
+    );
+    assert!((a[0] - 0.6).abs() < 1e-15 && (a[1] - 0.8).abs() < 1e-15 && (b[0] - 1.0).abs() < 1e-15);
+    assert_eq!(&a[2..], &[0.0, 0.0]);
+    assert_eq!(b[1], 0.0);
 }
 
 /// A random `d x d` symmetric positive definite matrix `M Mᵀ / k + δ I`.
