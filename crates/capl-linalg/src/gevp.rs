@@ -203,7 +203,44 @@ pub fn constraint_gevp(
     q_a: MatRef<'_, f64>,
     tol: RankTolerance,
 ) -> Result<ConstraintEigen> {
+    gevp_impl(r, q_a, tol, tol, true)
+}
+
+/// [`constraint_gevp`] with a separate tolerance `excitation` for the range of `Q_a` (step 1):
+/// regressor directions whose excitation `vᵀ Q_a v` is at or below
+/// `excitation.threshold(λ_max(Q_a), w_A, w_A)` are dropped as never excited by the data, while
+/// `tol` still governs the Schur complement's pseudo-inverse.
+///
+/// Such directions make an eigenvalue `0/0`: for example the two combinations of the planar
+/// regressors `J_T` (eq 29) that vanish when the tool stays exactly normal to the plane. Keeping
+/// them, at round-off level, lets them compete with the true constraints; a physically motivated
+/// `excitation` (e.g. `Relative(1e-6)`) removes them.
+///
+/// Unlike [`constraint_gevp`], where the null directions of `Q_a` stay free (the exact pencil),
+/// dropped directions here get zero coefficients in every `θ`: when `R` and `Q_a` come from the
+/// same samples, `vᵀ Q_a v = 0` forces `vᵀ Φ_A = 0` on every sample, so the coefficient changes
+/// no residual and zero is the minimum-norm choice; left free, round-off in `R` would set it.
+///
+/// # Errors
+/// As [`constraint_gevp`].
+pub fn constraint_gevp_with_excitation(
+    r: MatRef<'_, f64>,
+    q_a: MatRef<'_, f64>,
+    excitation: RankTolerance,
+    tol: RankTolerance,
+) -> Result<ConstraintEigen> {
+    gevp_impl(r, q_a, excitation, tol, false)
+}
+
+fn gevp_impl(
+    r: MatRef<'_, f64>,
+    q_a: MatRef<'_, f64>,
+    excitation: RankTolerance,
+    tol: RankTolerance,
+    free_null: bool,
+) -> Result<ConstraintEigen> {
     tol.validate()?;
+    excitation.validate()?;
     ensure_symmetric("Q_a", q_a)?;
     ensure_symmetric("R", r)?;
     let w_a = q_a.nrows();
@@ -227,7 +264,10 @@ pub fn constraint_gevp(
     let r_scaled = Mat::from_fn(d, d, |i, j| r[(i, j)] / rho);
     let q_scaled = Mat::from_fn(w_a, w_a, |i, j| q_a[(i, j)] / kappa);
     let r = r_scaled.as_ref();
-    let basis = qa_basis(q_scaled.as_ref(), tol)?;
+    let mut basis = qa_basis(q_scaled.as_ref(), excitation)?;
+    if !free_null {
+        basis.f = Mat::zeros(w_a, 0);
+    }
     let rank = basis.c.ncols();
     let nf = basis.f.ncols() + w_b;
 
@@ -377,6 +417,19 @@ impl ConstraintStatistics {
     /// [`LinalgError::TooFewSamples`] when fewer samples than unknowns `d = w_A + w_b` were
     /// accumulated, otherwise as [`constraint_gevp`].
     pub fn solve(&self, tol: RankTolerance) -> Result<ConstraintEigen> {
+        self.solve_with_excitation(tol, tol)
+    }
+
+    /// [`solve`](Self::solve) with a separate excitation tolerance for `Q_a`, as
+    /// [`constraint_gevp_with_excitation`].
+    ///
+    /// # Errors
+    /// As [`solve`](Self::solve).
+    pub fn solve_with_excitation(
+        &self,
+        excitation: RankTolerance,
+        tol: RankTolerance,
+    ) -> Result<ConstraintEigen> {
         if (self.samples() as usize) < self.dim() {
             return Err(LinalgError::TooFewSamples {
                 what: "constraint GEVP from statistics",
@@ -384,6 +437,11 @@ impl ConstraintStatistics {
                 unknowns: self.dim(),
             });
         }
-        constraint_gevp(self.r_mean()?.as_ref(), self.q_a_mean()?.as_ref(), tol)
+        constraint_gevp_with_excitation(
+            self.r_mean()?.as_ref(),
+            self.q_a_mean()?.as_ref(),
+            excitation,
+            tol,
+        )
     }
 }

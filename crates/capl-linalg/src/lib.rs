@@ -52,7 +52,7 @@ mod stats;
 pub use check::RankTolerance;
 pub use error::{LinalgError, Result};
 pub use gap::{EigenGap, Parametrisation, eigen_gap};
-pub use gevp::{ConstraintEigen, constraint_gevp, scaled_svd};
+pub use gevp::{ConstraintEigen, constraint_gevp, constraint_gevp_with_excitation, scaled_svd};
 pub use lstsq::{LeastSquaresOptions, LeastSquaresSolution, least_squares};
 pub use pfaffian::orthonormalise_constraint;
 pub use projection::{Pseudoinverse, null_space_projector, orthonormal_rows, pinv, split_action};

@@ -90,7 +90,7 @@ fn check(a: &[f64], b: &[f64], n: usize, tol: RankTolerance) -> Result<()> {
             what: "A (row-major, s x n) against b (s)",
             expected_rows: s,
             expected_cols: n,
-            found_rows: if n > 0 { a.len() / n } else { a.len() },
+            found_rows: a.len().checked_div(n).unwrap_or(a.len()),
             found_cols: n,
         });
     }

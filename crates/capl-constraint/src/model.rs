@@ -1,0 +1,623 @@
+//! The learnt constraint `A(x) = w_A Φ_A(x)`, `b(x) = w_b Φ_b(x)` (eqs 15-16, estimated by eqs
+//! 17-21) and everything it gives on data: Note 1's orthonormal rows, `N(x)`, `b̃ = A u`, the
+//! task / null-space split (eqs 22-23) and the cost `J1` (eq 13).
+
+use std::fmt;
+
+use capl_linalg::faer::Mat;
+use capl_linalg::{EigenGap, RankTolerance, eigen_gap, orthonormalise_constraint};
+use rayon::prelude::*;
+
+use crate::error::{ConstraintError, Result};
+use crate::regressor::ConstraintRegressor;
+use crate::samples::Samples;
+use crate::statistics::{Evaluator, SampleStatistics, check_dims};
+
+/// How the constraint is estimated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimationOptions {
+    /// The constraint count `s` (rows of `A`). `None`: chosen from the eigenvalue gap, which
+    /// then must reach [`min_gap_ratio`](Self::min_gap_ratio). With `Some(s)` the gap is still
+    /// analysed, and the diagnosis says whether the data agree (§3.2, §4.1).
+    pub constraints: Option<usize>,
+    /// Ratio `λ_{s+1} / λ_s` that counts as a clear gap (default 10: an order of magnitude).
+    pub min_gap_ratio: f64,
+    /// Excitation tolerance of the normalisation `Q_a = mean Φ_A Φ_Aᵀ` (eq 20): regressor
+    /// directions excited less than this (default `Relative(1e-6)` of the best-excited one, i.e.
+    /// amplitudes below 1e-3 of it) carry no information and are dropped, as reported by
+    /// [`ConstraintDiagnosis::dropped_rank`]. Without this, combinations such as the two of
+    /// `J_T` that vanish while the tool stays exactly normal to a plane (§4.1 data from a
+    /// simulator) give `0/0` eigenvalues that compete with the true constraints.
+    pub excitation: RankTolerance,
+    /// Rank tolerance of the remaining numerical decisions of the GEVP (default
+    /// [`RankTolerance::Default`]).
+    pub tolerance: RankTolerance,
+    /// Rank tolerance when orthonormalising `A(x)` per sample (Note 1; default relative 1e-10).
+    pub projection_tolerance: RankTolerance,
+}
+
+impl Default for EstimationOptions {
+    fn default() -> Self {
+        Self {
+            constraints: None,
+            min_gap_ratio: 10.0,
+            excitation: RankTolerance::Relative(1e-6),
+            tolerance: RankTolerance::Default,
+            projection_tolerance: RankTolerance::Relative(1e-10),
+        }
+    }
+}
+
+impl EstimationOptions {
+    /// Defaults with a given constraint count `s`.
+    pub fn with_constraints(s: usize) -> Self {
+        Self {
+            constraints: Some(s),
+            ..Self::default()
+        }
+    }
+}
+
+/// What the eigenvalues say about the estimate (§3.2 last paragraph, §4.1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConstraintDiagnosis {
+    /// The regressor's name.
+    pub regressor: String,
+    /// The constraint count used.
+    pub s: usize,
+    /// Whether `s` was given (`true`) or chosen from the gap.
+    pub s_given: bool,
+    /// All finite generalised eigenvalues, ascending: each is the mean squared residual
+    /// `(1/T) Σ (θᵀ h)²` of its eigenvector under the normalisation `θᵀ Q θ = 1`.
+    pub eigenvalues: Vec<f64>,
+    /// The eigen-gap analysis against `s`.
+    pub gap: EigenGap,
+    /// Regressor directions never excited by the data (`w_A - rank Q_a`).
+    pub dropped_rank: usize,
+    /// Samples used.
+    pub samples: usize,
+    /// `true` for `b = 0` (scaled SVD), `false` for the GEVP with a task.
+    pub task_free: bool,
+}
+
+impl fmt::Display for ConstraintDiagnosis {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(
+            f,
+            "constraint '{}' from {} samples ({}): s = {} ({})",
+            self.regressor,
+            self.samples,
+            if self.task_free {
+                "b = 0, scaled SVD"
+            } else {
+                "b ≠ 0, constraint GEVP"
+            },
+            self.s,
+            if self.s_given {
+                "given"
+            } else {
+                "from the eigenvalue gap"
+            }
+        )?;
+        let shown: Vec<String> = self
+            .eigenvalues
+            .iter()
+            .take(self.s + 3)
+            .map(|l| format!("{l:.3e}"))
+            .collect();
+        writeln!(
+            f,
+            "smallest eigenvalues: [{}{}]",
+            shown.join(", "),
+            if self.eigenvalues.len() > shown.len() {
+                ", …"
+            } else {
+                ""
+            }
+        )?;
+        write!(f, "{}", self.gap)?;
+        if self.dropped_rank > 0 {
+            write!(
+                f,
+                "\n{} regressor direction(s) never excited by the data: the regressors are \
+                 redundant or the demonstrations lack variety",
+                self.dropped_rank
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// A learnt constraint: `A(x) = w_A Φ_A(x)` (`s x n`) and `b(x) = w_b Φ_b(x)` (`s`).
+///
+/// Rows of `[w_A w_b]` are the `s` generalised eigenvectors of the smallest eigenvalues
+/// (Lemma 2, eqs 18-20), `Q`-orthonormal (`w_A Q_a w_Aᵀ = I`, so the rows of `A(x)` have unit
+/// RMS norm over the training data), each row's sign chosen so that its largest-magnitude
+/// `w_A` entry is positive. Evaluation on new data goes through a [`ConstraintWorkspace`] and
+/// does not allocate per sample.
+#[derive(Debug, Clone)]
+pub struct ConstraintModel<R> {
+    regressor: R,
+    w_a: Mat<f64>,
+    w_b: Mat<f64>,
+    diagnosis: ConstraintDiagnosis,
+    projection_tolerance: RankTolerance,
+}
+
+impl<R: ConstraintRegressor> ConstraintModel<R> {
+    /// Learns one constraint common to all `demos` (their statistics are accumulated in
+    /// parallel and merged).
+    ///
+    /// # Errors
+    /// [`ConstraintError::Demonstration`] wrapping the first failing demonstration's error,
+    /// then as [`from_statistics`](Self::from_statistics).
+    pub fn fit(regressor: R, demos: &[Samples<'_>], opts: EstimationOptions) -> Result<Self> {
+        if demos.is_empty() {
+            return Err(ConstraintError::Empty {
+                what: "demonstrations",
+            });
+        }
+        let parts: Vec<SampleStatistics> = demos
+            .par_iter()
+            .enumerate()
+            .map(|(i, d)| {
+                SampleStatistics::from_samples(&regressor, d).map_err(|e| e.in_demonstration(i))
+            })
+            .collect::<Result<_>>()?;
+        let mut stats = SampleStatistics::new(&regressor)?;
+        for p in &parts {
+            stats.merge(p)?;
+        }
+        Self::from_statistics(regressor, &stats, opts)
+    }
+
+    /// Learns the constraint from accumulated statistics (e.g. merged across threads, files or
+    /// windows).
+    ///
+    /// # Errors
+    /// [`ConstraintError::Empty`], [`ConstraintError::TooFewSamples`] (with the minimum),
+    /// [`ConstraintError::ZeroActions`], [`ConstraintError::ConstantActions`],
+    /// [`ConstraintError::NoClearGap`] when `s` is not given and the eigenvalues show no gap,
+    /// [`ConstraintError::InvalidConstraintCount`], [`ConstraintError::InvalidOption`] or a
+    /// kernel error (e.g. no excited regressor direction at all).
+    pub fn from_statistics(
+        regressor: R,
+        stats: &SampleStatistics,
+        opts: EstimationOptions,
+    ) -> Result<Self> {
+        if !(opts.min_gap_ratio.is_finite() && opts.min_gap_ratio >= 1.0) {
+            return Err(ConstraintError::InvalidOption {
+                name: "min_gap_ratio",
+                value: opts.min_gap_ratio,
+                hint: "the eigen-gap ratio must be finite and at least 1",
+            });
+        }
+        if stats.gevp().w_a() != regressor.w_a() || stats.gevp().w_b() != regressor.w_b() {
+            return Err(ConstraintError::DimensionMismatch {
+                what: "statistics (w_A + w_b) against the regressor",
+                expected: regressor.w_a() + regressor.w_b(),
+                found: stats.gevp().dim(),
+            });
+        }
+        stats.ensure_informative()?;
+        let eig = stats
+            .gevp()
+            .solve_with_excitation(opts.excitation, opts.tolerance)?;
+        let gap = eigen_gap(&eig.eigenvalues, opts.constraints, opts.min_gap_ratio)?;
+        let n = regressor.action_dim();
+        let s = match (opts.constraints, gap.suggested) {
+            (Some(s), _) => s,
+            (None, Some(k)) => k,
+            (None, None) => {
+                return Err(ConstraintError::NoClearGap {
+                    eigenvalues: eig.eigenvalues.clone(),
+                    largest_ratio: gap.largest_ratio,
+                    min_ratio: opts.min_gap_ratio,
+                });
+            }
+        };
+        if s == 0 || s > eig.eigenvalues.len() || s > n {
+            return Err(ConstraintError::InvalidConstraintCount {
+                s,
+                available: eig.eigenvalues.len(),
+                n,
+            });
+        }
+        let mut w_a = eig.w_a_matrix(s);
+        let mut w_b = eig.w_b_matrix(s);
+        for i in 0..s {
+            let (mut arg, mut best) = (0, 0.0f64);
+            for j in 0..w_a.ncols() {
+                if w_a[(i, j)].abs() > best {
+                    (arg, best) = (j, w_a[(i, j)].abs());
+                }
+            }
+            if w_a[(i, arg)] < 0.0 {
+                for j in 0..w_a.ncols() {
+                    w_a[(i, j)] = -w_a[(i, j)];
+                }
+                for j in 0..w_b.ncols() {
+                    w_b[(i, j)] = -w_b[(i, j)];
+                }
+            }
+        }
+        let diagnosis = ConstraintDiagnosis {
+            regressor: regressor.name().to_owned(),
+            s,
+            s_given: opts.constraints.is_some(),
+            eigenvalues: eig.eigenvalues,
+            gap,
+            dropped_rank: eig.dropped_rank,
+            samples: stats.samples(),
+            task_free: regressor.w_b() == 0,
+        };
+        Ok(Self {
+            regressor,
+            w_a,
+            w_b,
+            diagnosis,
+            projection_tolerance: opts.projection_tolerance,
+        })
+    }
+
+    /// Builds a model from known parameters (e.g. loaded from a file, or a ground truth):
+    /// `w_a` is `s x w_A`, `w_b` is `s x w_b`. The diagnosis then has no eigenvalues.
+    ///
+    /// # Errors
+    /// [`ConstraintError::DimensionMismatch`] for parameters that do not fit the regressor,
+    /// [`ConstraintError::InvalidOption`] for non-finite parameters.
+    pub fn from_parameters(
+        regressor: R,
+        w_a: Mat<f64>,
+        w_b: Mat<f64>,
+        projection_tolerance: RankTolerance,
+    ) -> Result<Self> {
+        let s = w_a.nrows();
+        for (what, expected, found) in [
+            (
+                "columns of w_A against the regressor's w_A",
+                regressor.w_a(),
+                w_a.ncols(),
+            ),
+            (
+                "columns of w_b against the regressor's w_b",
+                regressor.w_b(),
+                w_b.ncols(),
+            ),
+            ("rows of w_b against rows of w_A", s, w_b.nrows()),
+        ] {
+            if expected != found {
+                return Err(ConstraintError::DimensionMismatch {
+                    what,
+                    expected,
+                    found,
+                });
+            }
+        }
+        for m in [&w_a, &w_b] {
+            for j in 0..m.ncols() {
+                for i in 0..m.nrows() {
+                    if !m[(i, j)].is_finite() {
+                        return Err(ConstraintError::InvalidOption {
+                            name: "constraint parameter",
+                            value: m[(i, j)],
+                            hint: "parameters must be finite",
+                        });
+                    }
+                }
+            }
+        }
+        let diagnosis = ConstraintDiagnosis {
+            regressor: regressor.name().to_owned(),
+            s,
+            s_given: true,
+            eigenvalues: Vec::new(),
+            gap: eigen_gap(&[], Some(s), 1.0)?,
+            dropped_rank: 0,
+            samples: 0,
+            task_free: regressor.w_b() == 0,
+        };
+        Ok(Self {
+            regressor,
+            w_a,
+            w_b,
+            diagnosis,
+            projection_tolerance,
+        })
+    }
+
+    /// The regressor.
+    pub fn regressor(&self) -> &R {
+        &self.regressor
+    }
+
+    /// The constraint count `s`.
+    pub fn s(&self) -> usize {
+        self.w_a.nrows()
+    }
+
+    /// `w_A` (`s x w_A`, eq 15).
+    pub fn w_a(&self) -> &Mat<f64> {
+        &self.w_a
+    }
+
+    /// `w_b` (`s x w_b`, eq 16; zero columns for `b = 0`).
+    pub fn w_b(&self) -> &Mat<f64> {
+        &self.w_b
+    }
+
+    /// All eigenvalues (ascending); the first `s` were used.
+    pub fn eigenvalues(&self) -> &[f64] {
+        &self.diagnosis.eigenvalues
+    }
+
+    /// The eigenvalue diagnosis (`Display` explains it).
+    pub fn diagnosis(&self) -> &ConstraintDiagnosis {
+        &self.diagnosis
+    }
+
+    /// Scratch for evaluating this model; create one per thread and reuse it.
+    pub fn workspace(&self) -> ConstraintWorkspace<R::Workspace> {
+        let (s, n) = (self.s(), self.regressor.action_dim());
+        ConstraintWorkspace {
+            ev: Evaluator::new(&self.regressor, self.regressor.state_dim().unwrap_or(0)),
+            s,
+            n,
+            a: vec![0.0; s * n],
+            b: vec![0.0; s],
+            a_hat: vec![0.0; s * n],
+            b_hat: vec![0.0; s],
+            rank: 0,
+        }
+    }
+
+    /// Evaluates `A(x)`, `b(x)` and their orthonormalised form (Note 1) at state `x` into `ws`.
+    ///
+    /// # Errors
+    /// [`ConstraintError::DimensionMismatch`] for a state of the wrong length,
+    /// [`ConstraintError::NonFinite`] for a NaN state, the regressor's error, or
+    /// [`ConstraintError::Linalg`] when the regressor produced NaN.
+    pub fn evaluate(&self, ws: &mut ConstraintWorkspace<R::Workspace>, x: &[f64]) -> Result<()> {
+        if let Some(d) = self.regressor.state_dim() {
+            if x.len() != d {
+                return Err(ConstraintError::DimensionMismatch {
+                    what: "state length against the regressor",
+                    expected: d,
+                    found: x.len(),
+                });
+            }
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(ConstraintError::NonFinite {
+                what: "x",
+                row: i,
+                sample: 0,
+                value: x[i],
+            });
+        }
+        let ev = &mut ws.ev;
+        ev.x.clear();
+        ev.x.extend_from_slice(x);
+        self.regressor
+            .evaluate(&mut ev.ws, &ev.x, ev.phi_a.as_mut(), &mut ev.phi_b)?;
+        self.finish(ws)
+    }
+
+    /// `A = w_A Φ_A`, `b = w_b Φ_b`, then Note 1, from the regressors already in `ws.ev`.
+    fn finish(&self, ws: &mut ConstraintWorkspace<R::Workspace>) -> Result<()> {
+        let (s, n) = (ws.s, ws.n);
+        let (wa_cols, wb_cols) = (self.w_a.ncols(), self.w_b.ncols());
+        for i in 0..s {
+            for j in 0..n {
+                let mut acc = 0.0;
+                for k in 0..wa_cols {
+                    acc += self.w_a[(i, k)] * ws.ev.phi_a[(k, j)];
+                }
+                ws.a[i * n + j] = acc;
+            }
+            let mut acc = 0.0;
+            for k in 0..wb_cols {
+                acc += self.w_b[(i, k)] * ws.ev.phi_b[k];
+            }
+            ws.b[i] = acc;
+        }
+        ws.a_hat.copy_from_slice(&ws.a);
+        ws.b_hat.copy_from_slice(&ws.b);
+        ws.rank =
+            orthonormalise_constraint(&mut ws.a_hat, &mut ws.b_hat, n, self.projection_tolerance)?;
+        Ok(())
+    }
+
+    /// `J1` (eq 13) of this constraint on `samples`: the mean of `‖Â(x) u - b̂(x)‖²` with
+    /// Note 1's orthonormal rows, so that Lemma 1's `J = J1 + J2` holds and `J1` is in the
+    /// units of `‖u‖²`.
+    ///
+    /// # Errors
+    /// [`ConstraintError::Empty`] without samples, [`ConstraintError::DimensionMismatch`], or an
+    /// evaluation error.
+    pub fn j1(&self, samples: &Samples<'_>) -> Result<f64> {
+        check_dims(&self.regressor, samples)?;
+        if samples.is_empty() {
+            return Err(ConstraintError::Empty { what: "J1" });
+        }
+        let mut ws = self.workspace();
+        let mut sum = 0.0;
+        for t in 0..samples.len() {
+            ws.ev.load(&self.regressor, samples, t)?;
+            self.finish(&mut ws)?;
+            sum += ws.residual_sq(&ws.ev.u);
+        }
+        Ok(sum / samples.len() as f64)
+    }
+
+    /// Splits every action of `samples` into its task and null-space parts (eqs 22-23):
+    /// returns `(ts_u, ns_u)`, both `n x T`, with `ns_u = N(x) u` and `ts_u = u - ns_u`.
+    ///
+    /// # Errors
+    /// As [`j1`](Self::j1).
+    pub fn split(&self, samples: &Samples<'_>) -> Result<(Mat<f64>, Mat<f64>)> {
+        check_dims(&self.regressor, samples)?;
+        let (n, t) = (samples.action_dim(), samples.len());
+        let mut ts = Mat::zeros(n, t);
+        let mut ns = Mat::zeros(n, t);
+        let mut ws = self.workspace();
+        let (mut ts_buf, mut ns_buf) = (vec![0.0; n], vec![0.0; n]);
+        for k in 0..t {
+            ws.ev.load(&self.regressor, samples, k)?;
+            self.finish(&mut ws)?;
+            let u = std::mem::take(&mut ws.ev.u);
+            ws.split(&u, &mut ts_buf, &mut ns_buf);
+            ws.ev.u = u;
+            for i in 0..n {
+                ts[(i, k)] = ts_buf[i];
+                ns[(i, k)] = ns_buf[i];
+            }
+        }
+        Ok((ts, ns))
+    }
+}
+
+/// Reusable buffers for evaluating a [`ConstraintModel`] at one state (no allocation per call).
+///
+/// After [`ConstraintModel::evaluate`] it holds `A(x)`, `b(x)` and the orthonormalised `Â`, `b̂`
+/// (Note 1), from which it gives `N(x)`, `b̃ = A u`, the action split and the residual.
+pub struct ConstraintWorkspace<W> {
+    ev: Evaluator<W>,
+    s: usize,
+    n: usize,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    a_hat: Vec<f64>,
+    b_hat: Vec<f64>,
+    rank: usize,
+}
+
+impl<W> fmt::Debug for ConstraintWorkspace<W> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("ConstraintWorkspace")
+            .field("s", &self.s)
+            .field("n", &self.n)
+            .field("rank", &self.rank)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<W> ConstraintWorkspace<W> {
+    /// `A(x) = w_A Φ_A(x)`, `s x n` row-major (eq 15).
+    pub fn a(&self) -> &[f64] {
+        &self.a
+    }
+
+    /// `b(x) = w_b Φ_b(x)` (eq 16).
+    pub fn b(&self) -> &[f64] {
+        &self.b
+    }
+
+    /// `Â`: the first [`rank`](Self::rank) rows are orthonormal and span the rows of `A(x)`
+    /// (Note 1); `s x n` row-major, remaining rows zero.
+    pub fn a_orthonormal(&self) -> &[f64] {
+        &self.a_hat
+    }
+
+    /// `b̂ = R⁻ᵀ b`, matching [`a_orthonormal`](Self::a_orthonormal).
+    pub fn b_orthonormal(&self) -> &[f64] {
+        &self.b_hat
+    }
+
+    /// Numerical rank of `A(x)`.
+    pub fn rank(&self) -> usize {
+        self.rank
+    }
+
+    /// Action length `n`.
+    pub fn action_dim(&self) -> usize {
+        self.n
+    }
+
+    /// Writes `N(x) = I - A⁺A = I - ÂᵀÂ` (eq 2) into `out`, `n x n` row-major.
+    ///
+    /// # Panics
+    /// When `out.len() != n²`.
+    pub fn null_space_projector(&self, out: &mut [f64]) {
+        let n = self.n;
+        assert_eq!(out.len(), n * n, "projector buffer must be n x n");
+        for i in 0..n {
+            for j in 0..n {
+                let mut v = if i == j { 1.0 } else { 0.0 };
+                for k in 0..self.rank {
+                    v -= self.a_hat[k * n + i] * self.a_hat[k * n + j];
+                }
+                out[i * n + j] = v;
+            }
+        }
+    }
+
+    /// Writes `b̃ = A(x) u` (§3.2: the task that makes the constraint hold exactly) into `out`.
+    ///
+    /// # Panics
+    /// When `u.len() != n` or `out.len() != s`.
+    pub fn b_tilde(&self, u: &[f64], out: &mut [f64]) {
+        let n = self.n;
+        assert_eq!(u.len(), n, "action length");
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = dot(&self.a[i * n..(i + 1) * n], u);
+        }
+    }
+
+    /// Writes `ns_u = N(x) u` and `ts_u = u - ns_u` (eqs 22-23). Computed as
+    /// `ns_u = u - Âᵀ(Â u)` without forming `N`.
+    ///
+    /// # Panics
+    /// When a buffer is not of length `n`.
+    pub fn split(&mut self, u: &[f64], ts_u: &mut [f64], ns_u: &mut [f64]) {
+        let n = self.n;
+        assert!(
+            u.len() == n && ts_u.len() == n && ns_u.len() == n,
+            "action length"
+        );
+        ts_u.fill(0.0);
+        for k in 0..self.rank {
+            let q = &self.a_hat[k * n..(k + 1) * n];
+            let c = dot(q, u);
+            for (t, qi) in ts_u.iter_mut().zip(q) {
+                *t += c * qi;
+            }
+        }
+        for i in 0..n {
+            ns_u[i] = u[i] - ts_u[i];
+        }
+    }
+
+    /// Writes the task-space action `A⁺ b = Âᵀ b̂` (eq 3 with the learnt `b`) into `out`.
+    ///
+    /// # Panics
+    /// When `out.len() != n`.
+    pub fn task_action(&self, out: &mut [f64]) {
+        let n = self.n;
+        assert_eq!(out.len(), n, "action length");
+        out.fill(0.0);
+        for k in 0..self.rank {
+            for (o, q) in out.iter_mut().zip(&self.a_hat[k * n..(k + 1) * n]) {
+                *o += self.b_hat[k] * q;
+            }
+        }
+    }
+
+    /// `‖Â u - b̂‖²`: this sample's term of `J1` (eq 13) with orthonormal rows.
+    ///
+    /// # Panics
+    /// When `u.len() != n`.
+    pub fn residual_sq(&self, u: &[f64]) -> f64 {
+        let n = self.n;
+        assert_eq!(u.len(), n, "action length");
+        (0..self.rank)
+            .map(|k| dot(&self.a_hat[k * n..(k + 1) * n], u) - self.b_hat[k])
+            .map(|r| r * r)
+            .sum()
+    }
+}
+
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}

@@ -1,0 +1,305 @@
+//! Regressors `Φ_A(x)` and `Φ_b(x)` of the linear-in-parameter constraint model
+//! `A(x) = w_A Φ_A(x)`, `b(x) = w_b Φ_b(x)` (eqs 15-16).
+
+use capl_kinematics::{ChainData, SerialChain};
+use capl_linalg::faer::MatMut;
+
+use crate::error::{ConstraintError, Result};
+
+/// Evaluates `Φ_A(x)` (`w_A x n`) and `Φ_b(x)` (`w_b`) for one state into caller-owned buffers.
+///
+/// Implementations keep whatever scratch they need in [`Workspace`](Self::Workspace), created
+/// once by [`workspace`](Self::workspace), so [`evaluate`](Self::evaluate) never allocates: it
+/// runs for every sample of every demonstration and every window of a similarity analysis.
+///
+/// `w_b = 0` means the task is `b = 0` (the scaled SVD of §3.2 is then used).
+pub trait ConstraintRegressor: Send + Sync {
+    /// Per-thread scratch for [`evaluate`](Self::evaluate).
+    type Workspace: Send;
+
+    /// A short name for messages and reports (e.g. `"planar-surface"`).
+    fn name(&self) -> &str;
+
+    /// Required length of the state `x`, or `None` when any length is accepted.
+    fn state_dim(&self) -> Option<usize>;
+
+    /// Length `n` of the action `u` (columns of `Φ_A`).
+    fn action_dim(&self) -> usize;
+
+    /// Rows of `Φ_A` (`w_A`).
+    fn w_a(&self) -> usize;
+
+    /// Length of `Φ_b` (`w_b`; 0 for `b = 0`).
+    fn w_b(&self) -> usize;
+
+    /// Fresh scratch for [`evaluate`](Self::evaluate).
+    fn workspace(&self) -> Self::Workspace;
+
+    /// Writes `Φ_A(x)` into `phi_a` (`w_A x n`) and `Φ_b(x)` into `phi_b` (`w_b`).
+    ///
+    /// Callers guarantee the buffer sizes and, when [`state_dim`](Self::state_dim) is `Some`,
+    /// the length of `x`.
+    ///
+    /// # Errors
+    /// Whatever the regressor cannot evaluate (e.g. a kinematics error).
+    fn evaluate(
+        &self,
+        ws: &mut Self::Workspace,
+        x: &[f64],
+        phi_a: MatMut<'_, f64>,
+        phi_b: &mut [f64],
+    ) -> Result<()>;
+}
+
+/// A state-independent constraint: `Φ_A = I_n` (§6.1), so `A = w_A` is a constant `s x n`
+/// matrix; optionally a constant task `Φ_b = [1]`, so `b = w_b` is constant too.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Constant {
+    n: usize,
+    task: bool,
+}
+
+impl Constant {
+    /// `Φ_A = I_n`, no task (`b = 0`): the §6.1 particle on planes through the origin.
+    pub fn new(n: usize) -> Self {
+        Self { n, task: false }
+    }
+
+    /// `Φ_A = I_n` and `Φ_b = [1]`: a constant constraint with a constant task `A u = b`.
+    pub fn with_constant_task(n: usize) -> Self {
+        Self { n, task: true }
+    }
+}
+
+impl ConstraintRegressor for Constant {
+    type Workspace = ();
+
+    fn name(&self) -> &str {
+        if self.task {
+            "constant+task"
+        } else {
+            "constant"
+        }
+    }
+
+    fn state_dim(&self) -> Option<usize> {
+        None
+    }
+
+    fn action_dim(&self) -> usize {
+        self.n
+    }
+
+    fn w_a(&self) -> usize {
+        self.n
+    }
+
+    fn w_b(&self) -> usize {
+        usize::from(self.task)
+    }
+
+    fn workspace(&self) {}
+
+    fn evaluate(
+        &self,
+        _ws: &mut (),
+        _x: &[f64],
+        mut phi_a: MatMut<'_, f64>,
+        phi_b: &mut [f64],
+    ) -> Result<()> {
+        phi_a.fill(0.0);
+        for i in 0..self.n {
+            phi_a[(i, i)] = 1.0;
+        }
+        if self.task {
+            phi_b[0] = 1.0;
+        }
+        Ok(())
+    }
+}
+
+/// The planar-surface regressors of §4.1 for a serial arm: `Φ_A = J_T(q)` (eq 29, `9 x n`: the
+/// derivatives of the tool position and of the tool axes `x_T`, `y_T`) and, with the task term,
+/// `Φ_b = [p_T; x_T; y_T; 1]` (eq 30, 10 entries). The state `x` is the joint position `q`.
+///
+/// On a flat surface with normal `n` the true constraint is `A = blockdiag(nᵀ, nᵀ, nᵀ) J_T`
+/// (eq 31) and a linear alignment controller gives `b = w_b Φ_b`: the model is exact, with
+/// `s = 3` constraints.
+#[derive(Debug, Clone)]
+pub struct PlanarSurface {
+    chain: SerialChain,
+    task: bool,
+}
+
+impl PlanarSurface {
+    /// `Φ_A = J_T` and `Φ_b = [p_T; x_T; y_T; 1]` (`b ≠ 0`: the demonstrator's alignment
+    /// controller is learnt too; the constraint GEVP is used).
+    pub fn new(chain: SerialChain) -> Self {
+        Self { chain, task: true }
+    }
+
+    /// `Φ_A = J_T` only (`b = 0`: demonstrations start on the surface, the paper's recommended
+    /// practice in §4.1; the scaled SVD is used).
+    pub fn without_task(chain: SerialChain) -> Self {
+        Self { chain, task: false }
+    }
+
+    /// The kinematic chain (with its tool transform: the tool point is the wiping contact).
+    pub fn chain(&self) -> &SerialChain {
+        &self.chain
+    }
+
+    /// Whether `Φ_b` is included.
+    pub fn has_task(&self) -> bool {
+        self.task
+    }
+}
+
+impl ConstraintRegressor for PlanarSurface {
+    type Workspace = ChainData;
+
+    fn name(&self) -> &str {
+        if self.task {
+            "planar-surface"
+        } else {
+            "planar-surface (b = 0)"
+        }
+    }
+
+    fn state_dim(&self) -> Option<usize> {
+        Some(self.chain.dof())
+    }
+
+    fn action_dim(&self) -> usize {
+        self.chain.dof()
+    }
+
+    fn w_a(&self) -> usize {
+        9
+    }
+
+    fn w_b(&self) -> usize {
+        if self.task { 10 } else { 0 }
+    }
+
+    fn workspace(&self) -> ChainData {
+        self.chain.data()
+    }
+
+    fn evaluate(
+        &self,
+        ws: &mut ChainData,
+        x: &[f64],
+        mut phi_a: MatMut<'_, f64>,
+        phi_b: &mut [f64],
+    ) -> Result<()> {
+        self.chain.tool_features(x, ws)?;
+        let jt = ws.tool_jacobian();
+        for j in 0..jt.ncols() {
+            for i in 0..9 {
+                phi_a[(i, j)] = jt[(i, j)];
+            }
+        }
+        if self.task {
+            phi_b.copy_from_slice(ws.phi_b().as_slice());
+        }
+        Ok(())
+    }
+}
+
+/// Signature of the closure behind [`FnRegressor`]: `(x, Φ_A, Φ_b)`.
+pub type RegressorFn = dyn Fn(&[f64], MatMut<'_, f64>, &mut [f64]) + Send + Sync;
+
+/// User regressors from a closure `f(x, Φ_A, Φ_b)` that fills `Φ_A` (`w_A x n`) and `Φ_b`
+/// (`w_b`). The closure must not allocate if the caller cares about a zero-allocation loop.
+pub struct FnRegressor {
+    name: String,
+    state_dim: Option<usize>,
+    n: usize,
+    w_a: usize,
+    w_b: usize,
+    f: Box<RegressorFn>,
+}
+
+impl std::fmt::Debug for FnRegressor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("FnRegressor")
+            .field("name", &self.name)
+            .field("state_dim", &self.state_dim)
+            .field("n", &self.n)
+            .field("w_a", &self.w_a)
+            .field("w_b", &self.w_b)
+            .finish_non_exhaustive()
+    }
+}
+
+impl FnRegressor {
+    /// A regressor named `name` for actions of length `n`, with `w_a` rows of `Φ_A` and `w_b`
+    /// entries of `Φ_b`, accepting states of length `state_dim` (`None`: any).
+    ///
+    /// # Errors
+    /// [`ConstraintError::InvalidOption`] when `n` or `w_a` is zero.
+    pub fn new(
+        name: impl Into<String>,
+        state_dim: Option<usize>,
+        n: usize,
+        w_a: usize,
+        w_b: usize,
+        f: impl Fn(&[f64], MatMut<'_, f64>, &mut [f64]) + Send + Sync + 'static,
+    ) -> Result<Self> {
+        for (name, v) in [("n", n), ("w_a", w_a)] {
+            if v == 0 {
+                return Err(ConstraintError::InvalidOption {
+                    name,
+                    value: 0.0,
+                    hint: "the action and Φ_A need at least one entry",
+                });
+            }
+        }
+        Ok(Self {
+            name: name.into(),
+            state_dim,
+            n,
+            w_a,
+            w_b,
+            f: Box::new(f),
+        })
+    }
+}
+
+impl ConstraintRegressor for FnRegressor {
+    type Workspace = ();
+
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn state_dim(&self) -> Option<usize> {
+        self.state_dim
+    }
+
+    fn action_dim(&self) -> usize {
+        self.n
+    }
+
+    fn w_a(&self) -> usize {
+        self.w_a
+    }
+
+    fn w_b(&self) -> usize {
+        self.w_b
+    }
+
+    fn workspace(&self) {}
+
+    fn evaluate(
+        &self,
+        _ws: &mut (),
+        x: &[f64],
+        phi_a: MatMut<'_, f64>,
+        phi_b: &mut [f64],
+    ) -> Result<()> {
+        (self.f)(x, phi_a, phi_b);
+        Ok(())
+    }
+}

@@ -1,0 +1,236 @@
+//! Automatic segmentation of a stream into constant-constraint segments, from the window
+//! similarity of §7.2 (the paper separated its demonstrations by hand; this goes beyond it).
+//!
+//! # Algorithm
+//!
+//! With `Ĵ_{k,l}` the normalised window similarity ([`crate::WindowSimilarity`]) and the
+//! threshold `τ` ([`SegmentOptions::threshold`]):
+//!
+//! 1. A window is **static** when its mean squared action is below
+//!    [`SegmentOptions::static_fraction`] times the median over all windows (the robot stood
+//!    still, e.g. while the table was re-oriented).
+//! 2. A moving window is a **transition** when no `s`-row constraint explains it: its fit
+//!    failed or its own residual `Ĵ_{k,k}` exceeds `τ` (it straddles two constraints, or the
+//!    motion there is unconstrained).
+//! 3. Two windows **share a constraint** when `max(Ĵ_{k,l}, Ĵ_{l,k}) ≤ τ`: each one's
+//!    constraint explains the other's data.
+//! 4. Walking the windows in order, a run grows while the next window shares a constraint with
+//!    both the run's first window (its anchor, so slow drift cannot chain unrelated windows)
+//!    and the previous one; static or transition windows end a run. Runs shorter than
+//!    [`SegmentOptions::min_windows`] become transitions.
+//! 5. Each run is a [`Segment`] covering the samples of its windows. Segments whose anchors
+//!    share a constraint get the same [`Segment::group`] (the stream returned to an earlier
+//!    constraint).
+
+use crate::similarity::WindowSimilarity;
+
+/// Thresholds of [`segment`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SegmentOptions {
+    /// `τ`: largest normalised `Ĵ_{1,k,l}` for which two windows share a constraint (default
+    /// 0.05: at most 5 % of the action energy violates the other window's constraint).
+    pub threshold: f64,
+    /// A window is static below this fraction of the median mean squared action (default 0.01,
+    /// i.e. 10 % of the median speed).
+    pub static_fraction: f64,
+    /// Shortest run of windows reported as a segment (default 2).
+    pub min_windows: usize,
+}
+
+impl Default for SegmentOptions {
+    fn default() -> Self {
+        Self {
+            threshold: 0.05,
+            static_fraction: 0.01,
+            min_windows: 2,
+        }
+    }
+}
+
+/// What a window was classified as.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WindowLabel {
+    /// Part of segment `i` (index into [`Segmentation::segments`]).
+    Segment(usize),
+    /// Near-zero motion.
+    Static,
+    /// Moving, but not consistent with one constraint (a boundary, or unconstrained motion).
+    Transition,
+}
+
+/// A run of windows consistent with one constraint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Segment {
+    /// First sample (start of the first window).
+    pub start: usize,
+    /// One past the last sample (end of the last window).
+    pub end: usize,
+    /// First window index.
+    pub first_window: usize,
+    /// Last window index (inclusive).
+    pub last_window: usize,
+    /// Constraint group: segments with the same group share a constraint.
+    pub group: usize,
+}
+
+/// The result of [`segment`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segmentation {
+    /// One label per window.
+    pub labels: Vec<WindowLabel>,
+    /// The segments, in stream order.
+    pub segments: Vec<Segment>,
+}
+
+/// Segments a stream from its window similarity (see the module docs for the algorithm).
+pub fn segment(ws: &WindowSimilarity, opts: SegmentOptions) -> Segmentation {
+    let m = &ws.matrix;
+    let k = ws.starts.len();
+    let rho = |a: usize, b: usize| m.normalised[(a, b)];
+    let mut energies: Vec<f64> = m.mean_action_sq.clone();
+    energies.sort_by(f64::total_cmp);
+    let median = energies.get(k / 2).copied().unwrap_or(0.0);
+    let tau = opts.threshold;
+    let same = |a: usize, b: usize| {
+        let v = rho(a, b).max(rho(b, a));
+        v.is_finite() && v <= tau
+    };
+    let mut labels = vec![WindowLabel::Transition; k];
+    for (w, label) in labels.iter_mut().enumerate() {
+        if m.mean_action_sq[w] < opts.static_fraction * median || m.mean_action_sq[w] == 0.0 {
+            *label = WindowLabel::Static;
+        }
+    }
+    let usable = |w: usize, labels: &[WindowLabel]| {
+        labels[w] != WindowLabel::Static && m.failures[w].is_none() && {
+            let own = rho(w, w);
+            own.is_finite() && own <= tau
+        }
+    };
+    // Runs of windows.
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    let mut current: Option<(usize, usize)> = None;
+    for w in 0..k {
+        if !usable(w, &labels) {
+            if let Some(r) = current.take() {
+                runs.push(r);
+            }
+            continue;
+        }
+        current = match current {
+            Some((a, p)) if same(w, a) && same(w, p) => Some((a, w)),
+            Some(r) => {
+                runs.push(r);
+                Some((w, w))
+            }
+            None => Some((w, w)),
+        };
+    }
+    runs.extend(current);
+    let runs: Vec<(usize, usize)> = runs
+        .into_iter()
+        .filter(|(a, b)| b - a + 1 >= opts.min_windows.max(1))
+        .collect();
+    // Groups by anchor similarity.
+    let mut groups: Vec<usize> = Vec::with_capacity(runs.len());
+    let mut next_group = 0;
+    for (i, &(a, _)) in runs.iter().enumerate() {
+        let g = (0..i).find(|&j| same(runs[j].0, a)).map(|j| groups[j]);
+        groups.push(g.unwrap_or_else(|| {
+            next_group += 1;
+            next_group - 1
+        }));
+    }
+    let segments: Vec<Segment> = runs
+        .iter()
+        .zip(&groups)
+        .map(|(&(a, b), &group)| Segment {
+            start: ws.starts[a],
+            end: ws.starts[b] + ws.size,
+            first_window: a,
+            last_window: b,
+            group,
+        })
+        .collect();
+    for (i, sg) in segments.iter().enumerate() {
+        for l in &mut labels[sg.first_window..=sg.last_window] {
+            *l = WindowLabel::Segment(i);
+        }
+    }
+    Segmentation { labels, segments }
+}
+
+/// Precision and recall of proposed segment boundaries against the true ones.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoundaryScore {
+    /// Matched proposed boundaries / proposed boundaries (1 when nothing was proposed).
+    pub precision: f64,
+    /// Matched true boundaries / true boundaries (1 when there are none).
+    pub recall: f64,
+    /// Boundaries matched one-to-one within the tolerance.
+    pub matched: usize,
+    /// Proposed boundaries (a start and an end per segment).
+    pub proposed: usize,
+    /// True boundaries (a start and an end per true segment).
+    pub actual: usize,
+    /// The tolerance used, in samples.
+    pub tolerance: usize,
+}
+
+/// Scores `segments` against the true constant-constraint segments `truth` (`(start, end)`
+/// sample ranges): every segment contributes its start and its end as boundaries, and a
+/// proposed boundary matches an unmatched true one of the same kind (start or end) at most
+/// `tolerance` samples away (greedy, closest pairs first). A window cannot resolve a boundary
+/// better than its step, so a tolerance of one or two steps is the natural choice.
+pub fn boundary_score(
+    segments: &[Segment],
+    truth: &[(usize, usize)],
+    tolerance: usize,
+) -> BoundaryScore {
+    let mut matched = 0;
+    for pick in [0, 1] {
+        let prop: Vec<usize> = segments
+            .iter()
+            .map(|s| if pick == 0 { s.start } else { s.end })
+            .collect();
+        let act: Vec<usize> = truth
+            .iter()
+            .map(|&(a, b)| if pick == 0 { a } else { b })
+            .collect();
+        let mut pairs: Vec<(usize, usize, usize)> = Vec::new();
+        for (i, &p) in prop.iter().enumerate() {
+            for (j, &a) in act.iter().enumerate() {
+                let d = p.abs_diff(a);
+                if d <= tolerance {
+                    pairs.push((d, i, j));
+                }
+            }
+        }
+        pairs.sort_unstable();
+        let (mut used_p, mut used_a) = (vec![false; prop.len()], vec![false; act.len()]);
+        for (_, i, j) in pairs {
+            if !used_p[i] && !used_a[j] {
+                used_p[i] = true;
+                used_a[j] = true;
+                matched += 1;
+            }
+        }
+    }
+    let proposed = 2 * segments.len();
+    let actual = 2 * truth.len();
+    let ratio = |num: usize, den: usize| {
+        if den == 0 {
+            1.0
+        } else {
+            num as f64 / den as f64
+        }
+    };
+    BoundaryScore {
+        precision: ratio(matched, proposed),
+        recall: ratio(matched, actual),
+        matched,
+        proposed,
+        actual,
+        tolerance,
+    }
+}

@@ -1,0 +1,230 @@
+//! Streaming accumulation of the constraint statistics (eq 21) from samples through a
+//! regressor, per demonstration, per window or per chunk, mergeable in any grouping.
+
+use capl_linalg::faer::Mat;
+use capl_linalg::{ConstraintStatistics, LinalgError};
+use rayon::prelude::*;
+
+use crate::error::{ConstraintError, Result};
+use crate::regressor::ConstraintRegressor;
+use crate::samples::{Samples, col_to};
+
+/// Samples per parallel chunk. Fixed, so results do not depend on the thread count.
+const CHUNK: usize = 2048;
+
+/// The sufficient statistics of a set of samples for constraint learning: the GEVP statistics
+/// `Σ h hᵀ`, `Σ Φ_A Φ_Aᵀ` (eqs 18, 20, 21) plus a summary of the actions (their energy
+/// `Σ ‖u‖²`, and whether they are all zero or all identical, which no constraint can be learnt
+/// from).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleStatistics {
+    h: ConstraintStatistics,
+    action_sq_sum: f64,
+    first_u: Vec<f64>,
+    all_u_equal: bool,
+}
+
+/// Per-thread buffers for evaluating a regressor on samples, created once.
+pub(crate) struct Evaluator<W> {
+    pub(crate) ws: W,
+    pub(crate) x: Vec<f64>,
+    pub(crate) u: Vec<f64>,
+    pub(crate) phi_a: Mat<f64>,
+    pub(crate) phi_b: Vec<f64>,
+}
+
+impl<W> Evaluator<W> {
+    pub(crate) fn new<R: ConstraintRegressor<Workspace = W>>(reg: &R, state_dim: usize) -> Self {
+        Self {
+            ws: reg.workspace(),
+            x: vec![0.0; state_dim],
+            u: vec![0.0; reg.action_dim()],
+            phi_a: Mat::zeros(reg.w_a(), reg.action_dim()),
+            phi_b: vec![0.0; reg.w_b()],
+        }
+    }
+
+    /// Loads sample `t` into `x`, `u` and evaluates `Φ_A`, `Φ_b`.
+    pub(crate) fn load<R: ConstraintRegressor<Workspace = W>>(
+        &mut self,
+        reg: &R,
+        samples: &Samples<'_>,
+        t: usize,
+    ) -> Result<()> {
+        if self.x.len() != samples.state_dim() {
+            // Regressors without a fixed state length: sized on first use, then reused.
+            self.x.resize(samples.state_dim(), 0.0);
+        }
+        col_to(samples.x_at(t), &mut self.x);
+        col_to(samples.u_at(t), &mut self.u);
+        reg.evaluate(&mut self.ws, &self.x, self.phi_a.as_mut(), &mut self.phi_b)
+    }
+}
+
+/// Errors unless the samples fit the regressor's state and action sizes.
+pub(crate) fn check_dims<R: ConstraintRegressor>(reg: &R, samples: &Samples<'_>) -> Result<()> {
+    if samples.action_dim() != reg.action_dim() {
+        return Err(ConstraintError::DimensionMismatch {
+            what: "action length against the regressor",
+            expected: reg.action_dim(),
+            found: samples.action_dim(),
+        });
+    }
+    if let Some(d) = reg.state_dim() {
+        if samples.state_dim() != d {
+            return Err(ConstraintError::DimensionMismatch {
+                what: "state length against the regressor",
+                expected: d,
+                found: samples.state_dim(),
+            });
+        }
+    }
+    Ok(())
+}
+
+impl SampleStatistics {
+    /// Empty statistics for `reg`.
+    ///
+    /// # Errors
+    /// [`ConstraintError::Linalg`] when `reg.w_a()` is zero.
+    pub fn new<R: ConstraintRegressor>(reg: &R) -> Result<Self> {
+        Ok(Self {
+            h: ConstraintStatistics::new(reg.w_a(), reg.w_b())?,
+            action_sq_sum: 0.0,
+            first_u: Vec::new(),
+            all_u_equal: true,
+        })
+    }
+
+    /// Statistics of all `samples` through `reg`, accumulated in parallel over fixed chunks of
+    /// 2048 samples and merged in order (so the result does not depend on the thread count).
+    ///
+    /// # Errors
+    /// [`ConstraintError::DimensionMismatch`] when the samples do not fit the regressor,
+    /// [`ConstraintError::RegressorNonFinite`] (with the sample index) when the regressor
+    /// produces NaN, or the regressor's own error.
+    pub fn from_samples<R: ConstraintRegressor>(reg: &R, samples: &Samples<'_>) -> Result<Self> {
+        check_dims(reg, samples)?;
+        let t = samples.len();
+        if t <= CHUNK {
+            let mut out = Self::new(reg)?;
+            let mut ev = Evaluator::new(reg, samples.state_dim());
+            out.push_range(reg, &mut ev, samples, 0, t)?;
+            return Ok(out);
+        }
+        let chunks: Vec<Self> = (0..t.div_ceil(CHUNK))
+            .into_par_iter()
+            .map_init(
+                || Evaluator::new(reg, samples.state_dim()),
+                |ev, c| {
+                    let mut out = Self::new(reg)?;
+                    out.push_range(reg, ev, samples, c * CHUNK, ((c + 1) * CHUNK).min(t))?;
+                    Ok(out)
+                },
+            )
+            .collect::<Result<_>>()?;
+        let mut it = chunks.into_iter();
+        let mut out = it.next().map_or_else(|| Self::new(reg), Ok)?;
+        for c in it {
+            out.merge(&c)?;
+        }
+        Ok(out)
+    }
+
+    /// Adds samples `start..end` using the caller's evaluator (no allocation per sample).
+    pub(crate) fn push_range<R: ConstraintRegressor>(
+        &mut self,
+        reg: &R,
+        ev: &mut Evaluator<R::Workspace>,
+        samples: &Samples<'_>,
+        start: usize,
+        end: usize,
+    ) -> Result<()> {
+        for t in start..end {
+            ev.load(reg, samples, t)?;
+            self.h
+                .push_sample(ev.phi_a.as_ref(), &ev.u, &ev.phi_b)
+                .map_err(|e| match e {
+                    LinalgError::NonFinite { what, .. } => ConstraintError::RegressorNonFinite {
+                        regressor: reg.name().to_owned(),
+                        what: if what == "Φ_b" { "Φ_b" } else { "Φ_A" },
+                        sample: t,
+                    },
+                    other => other.into(),
+                })?;
+            self.note_action(&ev.u);
+        }
+        Ok(())
+    }
+
+    fn note_action(&mut self, u: &[f64]) {
+        self.action_sq_sum += u.iter().map(|v| v * v).sum::<f64>();
+        if self.first_u.is_empty() {
+            self.first_u.extend_from_slice(u);
+        } else if self.all_u_equal && self.first_u != u {
+            self.all_u_equal = false;
+        }
+    }
+
+    /// Adds the statistics of disjoint data (another demonstration, window or chunk).
+    ///
+    /// # Errors
+    /// [`ConstraintError::Linalg`] when the regressor sizes differ.
+    pub fn merge(&mut self, other: &Self) -> Result<()> {
+        self.h.merge(&other.h)?;
+        self.action_sq_sum += other.action_sq_sum;
+        if self.first_u.is_empty() {
+            self.first_u.clone_from(&other.first_u);
+            self.all_u_equal = other.all_u_equal;
+        } else if !other.first_u.is_empty() {
+            self.all_u_equal =
+                self.all_u_equal && other.all_u_equal && self.first_u == other.first_u;
+        }
+        Ok(())
+    }
+
+    /// The GEVP statistics.
+    pub fn gevp(&self) -> &ConstraintStatistics {
+        &self.h
+    }
+
+    /// Number of samples.
+    pub fn samples(&self) -> usize {
+        self.h.samples() as usize
+    }
+
+    /// Mean squared action `(1/T) Σ ‖u‖²` (0 without samples).
+    pub fn mean_action_sq(&self) -> f64 {
+        if self.samples() == 0 {
+            0.0
+        } else {
+            self.action_sq_sum / self.samples() as f64
+        }
+    }
+
+    /// Errors when nothing can be learnt: no samples, fewer samples than unknowns, all-zero or
+    /// all-identical actions.
+    pub(crate) fn ensure_informative(&self) -> Result<()> {
+        let t = self.samples();
+        if t == 0 {
+            return Err(ConstraintError::Empty {
+                what: "constraint estimation",
+            });
+        }
+        let d = self.h.dim();
+        if t < d {
+            return Err(ConstraintError::TooFewSamples {
+                what: "constraint estimation",
+                samples: t,
+                minimum: d,
+            });
+        }
+        if self.action_sq_sum == 0.0 {
+            return Err(ConstraintError::ZeroActions { samples: t });
+        }
+        if self.all_u_equal {
+            return Err(ConstraintError::ConstantActions { samples: t });
+        }
+        Ok(())
+    }
+}
