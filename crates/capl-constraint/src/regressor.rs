@@ -35,6 +35,12 @@ pub trait ConstraintRegressor: Send + Sync {
     /// Fresh scratch for [`evaluate`](Self::evaluate).
     fn workspace(&self) -> Self::Workspace;
 
+    /// `true` when `Φ_A` and `Φ_b` do not depend on the state (e.g. [`Constant`]): statistics
+    /// are then accumulated with one evaluation per block of samples. Default `false`.
+    fn is_state_independent(&self) -> bool {
+        false
+    }
+
     /// Writes `Φ_A(x)` into `phi_a` (`w_A x n`) and `Φ_b(x)` into `phi_b` (`w_b`).
     ///
     /// Callers guarantee the buffer sizes and, when [`state_dim`](Self::state_dim) is `Some`,
@@ -99,6 +105,10 @@ impl ConstraintRegressor for Constant {
     }
 
     fn workspace(&self) {}
+
+    fn is_state_independent(&self) -> bool {
+        true
+    }
 
     fn evaluate(
         &self,

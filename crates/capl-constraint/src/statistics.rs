@@ -10,7 +10,7 @@ use crate::regressor::ConstraintRegressor;
 use crate::samples::{Samples, col_to};
 
 /// Samples per parallel chunk. Fixed, so results do not depend on the thread count.
-const CHUNK: usize = 2048;
+const CHUNK: usize = 8192;
 
 /// The sufficient statistics of a set of samples for constraint learning: the GEVP statistics
 /// `Σ h hᵀ`, `Σ Φ_A Φ_Aᵀ` (eqs 18, 20, 21) plus a summary of the actions (their energy
@@ -97,7 +97,7 @@ impl SampleStatistics {
     }
 
     /// Statistics of all `samples` through `reg`, accumulated in parallel over fixed chunks of
-    /// 2048 samples and merged in order (so the result does not depend on the thread count).
+    /// 8192 samples and merged in order (so the result does not depend on the thread count).
     ///
     /// # Errors
     /// [`ConstraintError::DimensionMismatch`] when the samples do not fit the regressor,
@@ -140,18 +140,45 @@ impl SampleStatistics {
         start: usize,
         end: usize,
     ) -> Result<()> {
+        let map_err = |e: LinalgError, t: usize| match e {
+            LinalgError::NonFinite { what, .. } => ConstraintError::RegressorNonFinite {
+                regressor: reg.name().to_owned(),
+                what: if what == "Φ_b" { "Φ_b" } else { "Φ_A" },
+                sample: t,
+            },
+            other => other.into(),
+        };
+        if reg.is_state_independent() {
+            if start < end {
+                ev.load(reg, samples, start)?;
+                let before = self.h.samples() as usize;
+                self.h
+                    .push_samples_fixed_phi(
+                        ev.phi_a.as_ref(),
+                        &ev.phi_b,
+                        samples.u().subcols(start, end - start),
+                    )
+                    .map_err(|e| {
+                        let done = self.h.samples() as usize - before;
+                        map_err(e, start + done)
+                    })?;
+                for t in start..end {
+                    match samples.u_at(t).try_as_col_major() {
+                        Some(c) => self.note_action(c.as_slice()),
+                        None => {
+                            col_to(samples.u_at(t), &mut ev.u);
+                            self.note_action(&ev.u);
+                        }
+                    }
+                }
+            }
+            return Ok(());
+        }
         for t in start..end {
             ev.load(reg, samples, t)?;
             self.h
                 .push_sample(ev.phi_a.as_ref(), &ev.u, &ev.phi_b)
-                .map_err(|e| match e {
-                    LinalgError::NonFinite { what, .. } => ConstraintError::RegressorNonFinite {
-                        regressor: reg.name().to_owned(),
-                        what: if what == "Φ_b" { "Φ_b" } else { "Φ_A" },
-                        sample: t,
-                    },
-                    other => other.into(),
-                })?;
+                .map_err(|e| map_err(e, t))?;
             self.note_action(&ev.u);
         }
         Ok(())

@@ -13,13 +13,13 @@
 //!
 //! # Summation accuracy
 //!
-//! Every entry is summed with Neumaier's compensated (Kahan-Babuška) summation, using Knuth's
-//! branch-free TwoSum for the rounding error of each addition: each entry keeps a running sum and
-//! a running compensation, and a merge adds both. The error of an entry after `N` samples is
-//! bounded by `2ε |Σx| + O(N ε²) Σ|x|` (ε = 2^-53) instead of the `O(N ε) Σ|x|` of naive
-//! summation, so 10⁸ samples lose no more accuracy than a handful, and a merged accumulator
-//! agrees with the sequential one to within a few ulps of the sum, independent of how the data
-//! was split.
+//! Samples are summed plainly in blocks of 64, and every block sum is added to the running
+//! total with Neumaier's compensated (Kahan-Babuška) summation, using Knuth's branch-free TwoSum
+//! for the rounding error of each addition. The error of an entry after `N` samples is then
+//! bounded by `(64 + 2) ε Σ|x| + O(N ε²) Σ|x|` (ε = 2^-53), independent of `N` to first order,
+//! instead of the `O(N ε) Σ|x|` of naive summation: 10⁸ samples lose no more accuracy than a
+//! block, and a merged accumulator agrees with the sequential one to that accuracy whatever the
+//! split. Blocking makes a sample cost one multiply-add per entry instead of a TwoSum.
 
 use faer::{Mat, MatRef};
 
@@ -27,13 +27,19 @@ use crate::check::{ensure_finite_slice, ensure_shape};
 use crate::error::{LinalgError, Result};
 
 /// One compensated running sum per entry of a packed symmetric matrix (upper triangle, column
-/// by column: entry `(i, j)`, `i <= j`, lives at `j (j + 1) / 2 + i`).
+/// by column: entry `(i, j)`, `i <= j`, lives at `j (j + 1) / 2 + i`), fed through a plain
+/// `pending` block sum that is added, compensated, every [`BLOCK`] samples.
 #[derive(Debug, Clone, PartialEq)]
 struct CompensatedSym {
     dim: usize,
     sum: Vec<f64>,
     comp: Vec<f64>,
+    pending: Vec<f64>,
 }
+
+/// Samples summed plainly before one compensated addition: the in-block rounding error is that
+/// of a 64-term sum (at most `64 ε Σ|x|`, typically `8 ε Σ|x|`), independent of the total count.
+const BLOCK: u64 = 64;
 
 /// Compensated addition: Knuth's branch-free TwoSum gives the exact rounding error of `s + x`,
 /// which is accumulated in `comp` (Neumaier/Kahan-Babuška summation).
@@ -54,20 +60,63 @@ impl CompensatedSym {
             dim,
             sum: vec![0.0; len],
             comp: vec![0.0; len],
+            pending: vec![0.0; len],
         }
     }
 
-    /// Adds a packed contribution (same layout as the sums).
+    /// `pending += v vᵀ` (packed).
     #[inline]
-    fn add_packed(&mut self, x: &[f64]) {
-        for ((s, c), &x) in self.sum.iter_mut().zip(self.comp.iter_mut()).zip(x) {
-            neumaier(s, c, x);
+    fn add_outer(&mut self, v: &[f64]) {
+        let mut k = 0;
+        for j in 0..v.len() {
+            let vj = v[j];
+            for (p, &vi) in self.pending[k..=k + j].iter_mut().zip(&v[..=j]) {
+                *p += vi * vj;
+            }
+            k += j + 1;
+        }
+    }
+
+    /// `pending += M Mᵀ` for `M` stored row-major with rows of length `n`.
+    #[inline]
+    fn add_gram(&mut self, rows: &[f64], n: usize) {
+        if n == 0 {
+            return;
+        }
+        let mut k = 0;
+        for (j, rj) in rows.chunks_exact(n).enumerate() {
+            for ri in rows.chunks_exact(n).take(j + 1) {
+                self.pending[k] += dot(ri, rj);
+                k += 1;
+            }
+        }
+    }
+
+    /// `pending += c · x` (packed).
+    #[inline]
+    fn add_scaled(&mut self, x: &[f64], c: f64) {
+        for (p, &x) in self.pending.iter_mut().zip(x) {
+            *p += c * x;
+        }
+    }
+
+    /// Adds the pending block to the compensated sums.
+    fn flush(&mut self) {
+        for ((s, c), p) in self
+            .sum
+            .iter_mut()
+            .zip(self.comp.iter_mut())
+            .zip(self.pending.iter_mut())
+        {
+            neumaier(s, c, *p);
+            *p = 0.0;
         }
     }
 
     fn merge(&mut self, other: &Self) {
         for k in 0..self.sum.len() {
             neumaier(&mut self.sum[k], &mut self.comp[k], other.sum[k]);
+            neumaier(&mut self.sum[k], &mut self.comp[k], other.pending[k]);
             self.comp[k] += other.comp[k];
         }
     }
@@ -78,7 +127,7 @@ impl CompensatedSym {
         let mut k = 0;
         for j in 0..self.dim {
             for i in 0..=j {
-                let v = (self.sum[k] + self.comp[k]) * scale;
+                let v = (self.sum[k] + (self.comp[k] + self.pending[k])) * scale;
                 m[(i, j)] = v;
                 m[(j, i)] = v;
                 k += 1;
@@ -103,27 +152,16 @@ pub struct ConstraintStatistics {
     r: CompensatedSym,
     q_a: CompensatedSym,
     samples: u64,
+    /// Samples in the pending (plainly summed) block.
+    pending: u64,
     /// Scratch for `h = [Φ_A u; -Φ_b]`, sized `w_A + w_b` once.
     h: Vec<f64>,
-    /// Scratch for the packed `h hᵀ` of one sample.
-    hh: Vec<f64>,
-    /// Scratch for the packed `Φ_A Φ_Aᵀ` of one sample.
+    /// Scratch for the packed `Φ_A Φ_Aᵀ` of a fixed `Φ_A`.
     gram: Vec<f64>,
     /// Scratch copy of `Φ_A`, row-major; grows to `w_A x n` on the first sample, then reused.
     phi_rows: Vec<f64>,
-}
-
-/// Writes the packed upper triangle of `v vᵀ`.
-#[inline]
-fn packed_outer(v: &[f64], out: &mut [f64]) {
-    let mut k = 0;
-    for j in 0..v.len() {
-        let vj = v[j];
-        for &vi in &v[..=j] {
-            out[k] = vi * vj;
-            k += 1;
-        }
-    }
+    /// Scratch for a strided action column.
+    u_scratch: Vec<f64>,
 }
 
 /// Copies `M` (`rows x n`) into `rows` contiguous rows of `buf` (row-major), so that the hot
@@ -154,22 +192,14 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// Writes the packed upper triangle of `M Mᵀ` for `M` stored row-major with rows of length `n`.
-#[inline]
-fn packed_gram(rows: &[f64], n: usize, out: &mut [f64]) {
-    let mut k = 0;
-    for (j, rj) in rows.chunks_exact(n).enumerate() {
-        for ri in rows.chunks_exact(n).take(j + 1) {
-            out[k] = dot(ri, rj);
-            k += 1;
-        }
-    }
-}
+/// Largest magnitude accepted in `h` and `Φ_A`: products and sums of entries below it cannot
+/// overflow for any realistic size and sample count.
+const MAX_ENTRY: f64 = 1e100;
 
-/// `true` when every entry is finite (one multiply-add per entry, no branch).
+/// `true` when every entry is finite and below [`MAX_ENTRY`] in magnitude.
 #[inline]
-fn all_finite(v: &[f64]) -> bool {
-    v.iter().fold(0.0, |acc, &x| acc + x * 0.0) == 0.0
+fn bounded(v: &[f64]) -> bool {
+    v.iter().all(|x| x.abs() < MAX_ENTRY)
 }
 
 impl ConstraintStatistics {
@@ -192,10 +222,11 @@ impl ConstraintStatistics {
             r: CompensatedSym::new(d),
             q_a: CompensatedSym::new(w_a),
             samples: 0,
+            pending: 0,
             h: vec![0.0; d],
-            hh: vec![0.0; d * (d + 1) / 2],
             gram: vec![0.0; w_a * (w_a + 1) / 2],
             phi_rows: Vec::new(),
+            u_scratch: Vec::new(),
         })
     }
 
@@ -224,12 +255,117 @@ impl ConstraintStatistics {
     ///
     /// # Errors
     /// [`LinalgError::DimensionMismatch`] for wrong sizes, [`LinalgError::NonFinite`] (with the
-    /// sample index as column) for NaN or infinite input. A rejected sample changes nothing.
+    /// sample index as column) for NaN or infinite input, [`LinalgError::Overflow`] for entries
+    /// of `h` or `Φ_A` beyond 1e100 in magnitude. A rejected sample changes nothing.
     pub fn push_sample(&mut self, phi_a: MatRef<'_, f64>, u: &[f64], phi_b: &[f64]) -> Result<()> {
         let n = u.len();
         ensure_shape("Φ_A", phi_a, self.w_a, n)?;
         self.ensure_len("Φ_b", phi_b.len(), self.w_b)?;
         copy_rows(phi_a, &mut self.phi_rows);
+        self.form_h(n, u, phi_b);
+        if !(bounded(&self.h) && bounded(&self.phi_rows)) {
+            let col = self.samples as usize;
+            ensure_finite_slice("u", u, col)?;
+            ensure_finite_slice("Φ_b", phi_b, col)?;
+            ensure_phi_a_finite(phi_a, col)?;
+            return Err(LinalgError::Overflow {
+                what: "sample entries (h or Φ_A beyond 1e100)",
+            });
+        }
+        self.r.add_outer(&self.h);
+        self.q_a.add_gram(&self.phi_rows, n);
+        self.count_one();
+        Ok(())
+    }
+
+    /// Adds the `T` samples whose actions are the columns of `u` (`n x T`) and which share one
+    /// state-independent `Φ_A` (`w_A x n`) and `Φ_b` (e.g. `Φ_A = I`, §6.1): `Φ_A Φ_Aᵀ` is formed
+    /// once, each sample costs one `h = Φ_A u` and one outer product.
+    ///
+    /// # Errors
+    /// As [`push_sample`](Self::push_sample); samples before the rejected one stay added, and
+    /// the error's column is the index of the rejected sample in this accumulator.
+    pub fn push_samples_fixed_phi(
+        &mut self,
+        phi_a: MatRef<'_, f64>,
+        phi_b: &[f64],
+        u: MatRef<'_, f64>,
+    ) -> Result<()> {
+        let n = u.nrows();
+        ensure_shape("Φ_A", phi_a, self.w_a, n)?;
+        self.ensure_len("Φ_b", phi_b.len(), self.w_b)?;
+        copy_rows(phi_a, &mut self.phi_rows);
+        if !(bounded(&self.phi_rows) && bounded(phi_b)) {
+            let col = self.samples as usize;
+            ensure_finite_slice("Φ_b", phi_b, col)?;
+            ensure_phi_a_finite(phi_a, col)?;
+            return Err(LinalgError::Overflow {
+                what: "Φ_A or Φ_b entries beyond 1e100",
+            });
+        }
+        // Packed Gram of the fixed Φ_A, once.
+        let mut k = 0;
+        if n > 0 {
+            for j in 0..self.w_a {
+                for i in 0..=j {
+                    self.gram[k] = dot(
+                        &self.phi_rows[i * n..(i + 1) * n],
+                        &self.phi_rows[j * n..(j + 1) * n],
+                    );
+                    k += 1;
+                }
+            }
+        } else {
+            self.gram.fill(0.0);
+        }
+        let mut col_buf = std::mem::take(&mut self.u_scratch);
+        col_buf.resize(n, 0.0);
+        // Φ_A Φ_Aᵀ is the same for every sample: count the samples of the pending block and add
+        // `count · gram` when the block is flushed.
+        let mut since_flush = 0u64;
+        let mut result = Ok(());
+        for t in 0..u.ncols() {
+            let col = u.col(t);
+            let uc: &[f64] = match col.try_as_col_major() {
+                Some(c) => c.as_slice(),
+                None => {
+                    for (i, b) in col_buf.iter_mut().enumerate() {
+                        *b = col[i];
+                    }
+                    &col_buf
+                }
+            };
+            self.form_h(n, uc, phi_b);
+            if !bounded(&self.h) {
+                let at = self.samples as usize;
+                result =
+                    Err(ensure_finite_slice("u", uc, at)
+                        .err()
+                        .unwrap_or(LinalgError::Overflow {
+                            what: "sample entries (h beyond 1e100)",
+                        }));
+                break;
+            }
+            self.r.add_outer(&self.h);
+            since_flush += 1;
+            self.samples += 1;
+            self.pending += 1;
+            if self.pending == BLOCK {
+                self.q_a.add_scaled(&self.gram, since_flush as f64);
+                since_flush = 0;
+                self.r.flush();
+                self.q_a.flush();
+                self.pending = 0;
+            }
+        }
+        self.q_a.add_scaled(&self.gram, since_flush as f64);
+        self.u_scratch = col_buf;
+        result
+    }
+
+    /// `h = [Φ_A u; -Φ_b]` from the row-major `Φ_A` in `phi_rows`.
+    #[inline]
+    fn form_h(&mut self, n: usize, u: &[f64], phi_b: &[f64]) {
         if n > 0 {
             for (hi, row) in self.h.iter_mut().zip(self.phi_rows.chunks_exact(n)) {
                 *hi = dot(row, u);
@@ -240,27 +376,18 @@ impl ConstraintStatistics {
         for (dst, &p) in self.h[self.w_a..].iter_mut().zip(phi_b) {
             *dst = -p;
         }
-        packed_outer(&self.h, &mut self.hh);
-        if n > 0 {
-            packed_gram(&self.phi_rows, n, &mut self.gram);
-        } else {
-            self.gram.fill(0.0);
-        }
-        // A non-finite input makes some product non-finite (∞·0 = NaN, ∞² = ∞); only then scan
-        // the inputs to name the culprit.
-        if !(all_finite(&self.hh) && all_finite(&self.gram)) {
-            let col = self.samples as usize;
-            ensure_finite_slice("u", u, col)?;
-            ensure_finite_slice("Φ_b", phi_b, col)?;
-            ensure_phi_a_finite(phi_a, col)?;
-            return Err(LinalgError::Overflow {
-                what: "sample outer products (entries beyond 1e154)",
-            });
-        }
-        self.r.add_packed(&self.hh);
-        self.q_a.add_packed(&self.gram);
+    }
+
+    /// Counts one accepted sample, adding the pending block every [`BLOCK`] samples.
+    #[inline]
+    fn count_one(&mut self) {
         self.samples += 1;
-        Ok(())
+        self.pending += 1;
+        if self.pending == BLOCK {
+            self.r.flush();
+            self.q_a.flush();
+            self.pending = 0;
+        }
     }
 
     /// Adds one sample given `h = [Φ_A u; -Φ_b]` (one column of `H`, eq 21) and `Φ_A`
@@ -279,25 +406,19 @@ impl ConstraintStatistics {
                 found_cols: phi_a.ncols(),
             });
         }
-        packed_outer(h, &mut self.hh);
         let n = phi_a.ncols();
         copy_rows(phi_a, &mut self.phi_rows);
-        if n > 0 {
-            packed_gram(&self.phi_rows, n, &mut self.gram);
-        } else {
-            self.gram.fill(0.0);
-        }
-        if !(all_finite(&self.hh) && all_finite(&self.gram)) {
+        if !(bounded(h) && bounded(&self.phi_rows)) {
             let col = self.samples as usize;
             ensure_finite_slice("h", h, col)?;
             ensure_phi_a_finite(phi_a, col)?;
             return Err(LinalgError::Overflow {
-                what: "sample outer products (entries beyond 1e154)",
+                what: "sample entries (h or Φ_A beyond 1e100)",
             });
         }
-        self.r.add_packed(&self.hh);
-        self.q_a.add_packed(&self.gram);
-        self.samples += 1;
+        self.r.add_outer(h);
+        self.q_a.add_gram(&self.phi_rows, n);
+        self.count_one();
         Ok(())
     }
 

@@ -452,7 +452,8 @@ fn recovers_planar_constraint_with_task() {
             .unwrap();
     }
     let est = stats.solve(RankTolerance::Default).unwrap();
-    assert!(est.eigenvalues[0] < 1e-20, "{:?}", est.eigenvalues);
+    // Zero to round-off of the summed statistics (entries of order 1, blocks of 64 samples).
+    assert!(est.eigenvalues[0] < 1e-14, "{:?}", est.eigenvalues);
     assert!(est.eigenvalues[1] > 1e-3);
     let w_a = est.w_a_matrix(1);
     let w_b = est.w_b_matrix(1);
