@@ -61,6 +61,13 @@ impl ReceptiveFields {
             });
         };
         let dim = first.len();
+        if dim == 0 {
+            return Err(ConstraintError::InvalidOption {
+                name: "receptive field dimension",
+                value: 0.0,
+                hint: "centres need at least one coordinate",
+            });
+        }
         if variances.len() != centres.len() {
             return Err(ConstraintError::DimensionMismatch {
                 what: "variance vectors against centres",

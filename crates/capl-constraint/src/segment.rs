@@ -3,33 +3,44 @@
 //!
 //! # Algorithm
 //!
-//! With `Ĵ_{k,l}` the normalised window similarity ([`crate::WindowSimilarity`]) and the
-//! threshold `τ` ([`SegmentOptions::threshold`]):
+//! With `Ĵ_{k,l}` the normalised window similarity ([`crate::WindowSimilarity`]):
 //!
 //! 1. A window is **static** when its mean squared action is below
 //!    [`SegmentOptions::static_fraction`] times the median over all windows (the robot stood
 //!    still, e.g. while the table was re-oriented).
-//! 2. A moving window is a **transition** when no `s`-row constraint explains it: its fit
-//!    failed or its own residual `Ĵ_{k,k}` exceeds `τ` (it straddles two constraints, or the
-//!    motion there is unconstrained).
-//! 3. Two windows **share a constraint** when `max(Ĵ_{k,l}, Ĵ_{l,k}) ≤ τ`: each one's
-//!    constraint explains the other's data.
+//! 2. A moving window is a **transition** when no `s`-row constraint clearly explains it: its
+//!    fit failed, its eigenvalues show no clear gap at `s` (with
+//!    [`SegmentOptions::require_clear_gap`]; a window straddling two constraints, or covering
+//!    unconstrained motion, has no `s` eigenvalues well below the rest), or its own residual
+//!    `Ĵ_{k,k}` exceeds [`SegmentOptions::max_own_residual`].
+//! 3. Two windows **share a constraint** when `max(Ĵ_{k,l}, Ĵ_{l,k}) ≤ τ_{k,l}` with
+//!    `τ_{k,l} = max(threshold, relative · max(Ĵ_{k,k}, Ĵ_{l,l}))`: each one's constraint
+//!    explains the other's data about as well as its own (the own residuals measure the noise).
 //! 4. Walking the windows in order, a run grows while the next window shares a constraint with
 //!    both the run's first window (its anchor, so slow drift cannot chain unrelated windows)
 //!    and the previous one; static or transition windows end a run. Runs shorter than
 //!    [`SegmentOptions::min_windows`] become transitions.
-//! 5. Each run is a [`Segment`] covering the samples of its windows. Segments whose anchors
+//! 5. Each run is a [`Segment`] covering the samples of its windows, less any leading or
+//!    trailing static blocks (standstill satisfies every constraint, so a window half on a
+//!    table and half standing still is consistent with the table). Segments whose anchors
 //!    share a constraint get the same [`Segment::group`] (the stream returned to an earlier
 //!    constraint).
+
+use capl_linalg::Parametrisation;
 
 use crate::similarity::WindowSimilarity;
 
 /// Thresholds of [`segment`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SegmentOptions {
-    /// `τ`: largest normalised `Ĵ_{1,k,l}` for which two windows share a constraint (default
-    /// 0.05: at most 5 % of the action energy violates the other window's constraint).
+    /// Absolute floor of `τ_{k,l}` (default 1e-3: 0.1 % of the action energy).
     pub threshold: f64,
+    /// `τ_{k,l}` is at least this multiple of the two windows' own residuals (default 20).
+    pub relative: f64,
+    /// Largest own residual `Ĵ_{k,k}` of a usable window (default 0.01).
+    pub max_own_residual: f64,
+    /// Windows whose eigenvalues do not show a clear gap at `s` are transitions (default true).
+    pub require_clear_gap: bool,
     /// A window is static below this fraction of the median mean squared action (default 0.01,
     /// i.e. 10 % of the median speed).
     pub static_fraction: f64,
@@ -40,7 +51,10 @@ pub struct SegmentOptions {
 impl Default for SegmentOptions {
     fn default() -> Self {
         Self {
-            threshold: 0.05,
+            threshold: 1e-3,
+            relative: 20.0,
+            max_own_residual: 0.01,
+            require_clear_gap: true,
             static_fraction: 0.01,
             min_windows: 2,
         }
@@ -90,9 +104,9 @@ pub fn segment(ws: &WindowSimilarity, opts: SegmentOptions) -> Segmentation {
     let mut energies: Vec<f64> = m.mean_action_sq.clone();
     energies.sort_by(f64::total_cmp);
     let median = energies.get(k / 2).copied().unwrap_or(0.0);
-    let tau = opts.threshold;
     let same = |a: usize, b: usize| {
         let v = rho(a, b).max(rho(b, a));
+        let tau = opts.threshold.max(opts.relative * rho(a, a).max(rho(b, b)));
         v.is_finite() && v <= tau
     };
     let mut labels = vec![WindowLabel::Transition; k];
@@ -102,10 +116,13 @@ pub fn segment(ws: &WindowSimilarity, opts: SegmentOptions) -> Segmentation {
         }
     }
     let usable = |w: usize, labels: &[WindowLabel]| {
-        labels[w] != WindowLabel::Static && m.failures[w].is_none() && {
-            let own = rho(w, w);
-            own.is_finite() && own <= tau
-        }
+        labels[w] != WindowLabel::Static
+            && m.failures[w].is_none()
+            && (!opts.require_clear_gap || m.readings[w] == Some(Parametrisation::Consistent))
+            && {
+                let own = rho(w, w);
+                own.is_finite() && own <= opts.max_own_residual
+            }
     };
     // Runs of windows.
     let mut runs: Vec<(usize, usize)> = Vec::new();
@@ -141,15 +158,32 @@ pub fn segment(ws: &WindowSimilarity, opts: SegmentOptions) -> Segmentation {
             next_group - 1
         }));
     }
+    let mut blocks: Vec<f64> = ws.block_mean_action_sq.clone();
+    blocks.sort_by(f64::total_cmp);
+    let block_median = blocks.get(blocks.len() / 2).copied().unwrap_or(0.0);
+    let is_static_block = |b: usize| {
+        ws.block_mean_action_sq
+            .get(b)
+            .is_some_and(|&e| e < opts.static_fraction * block_median || e == 0.0)
+    };
     let segments: Vec<Segment> = runs
         .iter()
         .zip(&groups)
-        .map(|(&(a, b), &group)| Segment {
-            start: ws.starts[a],
-            end: ws.starts[b] + ws.size,
-            first_window: a,
-            last_window: b,
-            group,
+        .map(|(&(a, b), &group)| {
+            let (mut start, mut end) = (ws.starts[a], ws.starts[b] + ws.size);
+            while end - start > ws.block && is_static_block(start / ws.block.max(1)) {
+                start += ws.block;
+            }
+            while end - start > ws.block && is_static_block((end - 1) / ws.block.max(1)) {
+                end -= ws.block;
+            }
+            Segment {
+                start,
+                end,
+                first_window: a,
+                last_window: b,
+                group,
+            }
         })
         .collect();
     for (i, sg) in segments.iter().enumerate() {

@@ -78,6 +78,11 @@ pub struct WindowSimilarity {
     pub step: usize,
     /// First sample of each window; window `k` covers `starts[k]..starts[k] + size`.
     pub starts: Vec<usize>,
+    /// Samples per statistics block (`gcd(size, step)`).
+    pub block: usize,
+    /// Mean squared action of each block (block `b` covers `b·block..(b+1)·block`), for
+    /// locating standstill inside windows.
+    pub block_mean_action_sq: Vec<f64>,
     /// The similarity of every pair of windows.
     pub matrix: SimilarityMatrix,
 }
@@ -173,6 +178,11 @@ pub fn window_similarity<R: ConstraintRegressor>(
         size: opts.size,
         step: opts.step,
         starts: (0..n_windows).map(|k| k * opts.step).collect(),
+        block,
+        block_mean_action_sq: blocks
+            .iter()
+            .map(SampleStatistics::mean_action_sq)
+            .collect(),
         matrix: matrix_from_statistics(&windows, s, opts.estimation),
     })
 }
