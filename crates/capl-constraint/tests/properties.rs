@@ -124,7 +124,7 @@ proptest! {
         let model = fit(true, &x, &u);
         let s = Samples::new(x.as_ref(), u.as_ref()).unwrap();
         let j_own = model.j1(&s).unwrap();
-        prop_assert!(j_own >= 0.0 && j_own < 1e-20, "{j_own}");
+        prop_assert!((0.0..1e-20).contains(&j_own), "{j_own}");
         let (x2, u2) = plane_actions(&[0.3, -0.2, 0.9], 0.4, &other, 0.5);
         let s2 = Samples::new(x2.as_ref(), u2.as_ref()).unwrap();
         prop_assert!(model.j1(&s2).unwrap() >= 0.0);
