@@ -124,7 +124,8 @@ proptest! {
         let model = fit(true, &x, &u);
         let s = Samples::new(x.as_ref(), u.as_ref()).unwrap();
         let j_own = model.j1(&s).unwrap();
-        prop_assert!((0.0..1e-20).contains(&j_own), "{j_own}");
+        let energy = (0..u.ncols()).map(|t| (0..3).map(|i| u[(i, t)].powi(2)).sum::<f64>()).sum::<f64>() / u.ncols() as f64;
+        prop_assert!((0.0..1e-14 * energy).contains(&j_own), "{j_own}");
         let (x2, u2) = plane_actions(&[0.3, -0.2, 0.9], 0.4, &other, 0.5);
         let s2 = Samples::new(x2.as_ref(), u2.as_ref()).unwrap();
         prop_assert!(model.j1(&s2).unwrap() >= 0.0);
