@@ -98,3 +98,26 @@ fn statistics_push_h_d3(bencher: Bencher<'_, '_>) {
         black_box(stats.samples())
     });
 }
+
+/// One sample of the 7-DoF planar task with a task term (Φ_A = J_T 9x7, Φ_b 10 entries,
+/// d = 19): the per-sample statistics cost inside `capl-constraint`'s planar estimation.
+#[divan::bench(counter = divan::counter::ItemsCount::new(10_000usize))]
+fn statistics_planar_9x7_task(bencher: Bencher<'_, '_>) {
+    let mut seed = 17;
+    let phis: Vec<Mat<f64>> = (0..16)
+        .map(|_| Mat::from_fn(9, 7, |_, _| lcg(&mut seed)))
+        .collect();
+    let us: Vec<[f64; 7]> = (0..16)
+        .map(|_| std::array::from_fn(|_| lcg(&mut seed)))
+        .collect();
+    let phi_b: Vec<f64> = (0..10).map(|_| lcg(&mut seed)).collect();
+    bencher.bench_local(|| {
+        let mut stats = ConstraintStatistics::new(9, 10).unwrap();
+        for k in 0..10_000 {
+            stats
+                .push_sample(phis[k % 16].as_ref(), &us[k % 16], &phi_b)
+                .unwrap();
+        }
+        black_box(stats.samples())
+    });
+}
