@@ -68,28 +68,23 @@ fn stream() -> &'static (Mat<f64>, Mat<f64>) {
     })
 }
 
-/// One constraint per demonstration (as Table 1), all 12 fitted: kinematics, statistics and
-/// the scaled SVD / GEVP for every demonstration.
+/// One constraint per demonstration (as Table 1), all 12 fitted in parallel with
+/// `ConstraintModel::fit_each`: kinematics, statistics and the scaled SVD (b = 0) or GEVP
+/// (with the task) for every demonstration.
 #[divan::bench(args = [false, true])]
 fn fit_planar_12x2000(bencher: Bencher<'_, '_>, task: bool) {
     let chain = support::iiwa();
     let samples: Vec<Samples<'_>> = demos().iter().map(|d| d.samples()).collect();
+    let reg = if task {
+        PlanarSurface::new(chain)
+    } else {
+        PlanarSurface::without_task(chain)
+    };
     bencher.bench_local(|| {
-        for s in &samples {
-            let reg = if task {
-                PlanarSurface::new(chain.clone())
-            } else {
-                PlanarSurface::without_task(chain.clone())
-            };
-            black_box(
-                ConstraintModel::fit(
-                    reg,
-                    std::slice::from_ref(s),
-                    EstimationOptions::with_constraints(3),
-                )
+        black_box(
+            ConstraintModel::fit_each(&reg, &samples, EstimationOptions::with_constraints(3))
                 .unwrap(),
-            );
-        }
+        )
     });
 }
 

@@ -171,6 +171,30 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
         Self::from_statistics(regressor, &stats, opts)
     }
 
+    /// Learns one constraint per demonstration (e.g. the 12 tables of §7.1, Table 1), in
+    /// parallel, each with a copy of `regressor`.
+    ///
+    /// # Errors
+    /// [`ConstraintError::Demonstration`] wrapping the first failing demonstration's error.
+    pub fn fit_each(
+        regressor: &R,
+        demos: &[Samples<'_>],
+        opts: EstimationOptions,
+    ) -> Result<Vec<Self>>
+    where
+        R: Clone,
+    {
+        demos
+            .par_iter()
+            .enumerate()
+            .map(|(i, d)| {
+                SampleStatistics::from_samples(regressor, d)
+                    .and_then(|st| Self::from_statistics(regressor.clone(), &st, opts))
+                    .map_err(|e| e.in_demonstration(i))
+            })
+            .collect()
+    }
+
     /// Learns the constraint from accumulated statistics (e.g. merged across threads, files or
     /// windows).
     ///

@@ -312,3 +312,39 @@ fn locally_weighted_constants_approximate_a_curved_constraint() {
     assert!(j1_single > 0.05, "{j1_single}");
     assert!(j1_local < 0.05 * j1_single, "{j1_local} vs {j1_single}");
 }
+
+#[test]
+fn fit_each_learns_one_constraint_per_demonstration() {
+    let chain = iiwa();
+    let demos: Vec<PlanarDemo> = [(-0.3, 1), (0.3, 2)]
+        .iter()
+        .map(|&(tilt, seed)| {
+            planar_demo(
+                &chain,
+                start_pose(tilt),
+                500,
+                0.01,
+                1.5,
+                0.0,
+                0.0,
+                0.0,
+                seed,
+            )
+        })
+        .collect();
+    let samples: Vec<Samples<'_>> = demos.iter().map(|d| d.samples()).collect();
+    let models = ConstraintModel::fit_each(
+        &PlanarSurface::without_task(chain),
+        &samples,
+        EstimationOptions::with_constraints(3),
+    )
+    .unwrap();
+    assert_eq!(models.len(), 2);
+    for (m, d) in models.iter().zip(&demos) {
+        assert!(angle_error(m, d) < 1e-6);
+    }
+    // And each explains the other's data badly (the tables differ by ~26°).
+    let cross = models[0].j1(&samples[1]).unwrap();
+    let own = models[1].j1(&samples[1]).unwrap();
+    assert!(cross > 1e6 * own.max(1e-30), "{cross} vs {own}");
+}
