@@ -1,0 +1,199 @@
+//! The one error type of `capl-dataset`.
+
+use std::path::PathBuf;
+
+use thiserror::Error;
+
+/// Everything that can go wrong reading, writing or building demonstrations.
+///
+/// Messages name the file, topic, field or sample involved and say what to do.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum DatasetError {
+    /// The file could not be opened, read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+
+    /// The file is empty.
+    #[error("{}: the file is empty (an interrupted recording?)", path.display())]
+    EmptyFile {
+        /// The file.
+        path: PathBuf,
+    },
+
+    /// The file is not MCAP, or its structure is broken before any message.
+    #[error(
+        "{}: not a readable MCAP file ({message}); ROS 2 bags must be recorded with \
+         `ros2 bag record -s mcap`",
+        path.display()
+    )]
+    NotMcap {
+        /// The file.
+        path: PathBuf,
+        /// What the MCAP reader reported.
+        message: String,
+    },
+
+    /// The requested topic is not in the file, or has another type.
+    #[error(
+        "{}: topic '{topic}' {problem}; topics present: {available}",
+        path.display()
+    )]
+    Topic {
+        /// The file.
+        path: PathBuf,
+        /// The topic asked for.
+        topic: String,
+        /// What is wrong ("is missing", "has type X, expected Y", ...).
+        problem: String,
+        /// Every topic with its type, for the message.
+        available: String,
+    },
+
+    /// A message could not be decoded.
+    #[error(
+        "{}: message {index} on '{topic}' (log time {log_time_ns} ns) cannot be decoded as \
+         {schema}: {message}",
+        path.display()
+    )]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// Topic.
+        topic: String,
+        /// The schema it should have had.
+        schema: String,
+        /// Index of the message on its topic.
+        index: usize,
+        /// Its log time.
+        log_time_ns: u64,
+        /// What the decoder reported.
+        message: String,
+    },
+
+    /// A JointState message is inconsistent.
+    #[error("{}: JointState {index} on '{topic}': {problem}", path.display())]
+    JointState {
+        /// The file.
+        path: PathBuf,
+        /// Topic.
+        topic: String,
+        /// Index of the message on its topic.
+        index: usize,
+        /// What is wrong.
+        problem: String,
+    },
+
+    /// A joint of the chain is missing from the recording.
+    #[error(
+        "{}: joint '{joint}' is not in the JointState messages on '{topic}' (names there: \
+         {available}); check the URDF chain or the topic",
+        path.display()
+    )]
+    MissingJoint {
+        /// The file.
+        path: PathBuf,
+        /// Topic.
+        topic: String,
+        /// The missing joint.
+        joint: String,
+        /// The names found.
+        available: String,
+    },
+
+    /// Timestamps are not strictly increasing.
+    #[error(
+        "{what}: timestamp of sample {index} ({time_ns} ns) is not after the previous one \
+         ({previous_ns} ns); capl rejects duplicate and out-of-order samples rather than \
+         reordering them: check the clock source (header stamp or log time)"
+    )]
+    NonMonotonicTime {
+        /// Where (file and topic, or the demonstration).
+        what: String,
+        /// Sample index.
+        index: usize,
+        /// Its time.
+        time_ns: u64,
+        /// The previous sample's time.
+        previous_ns: u64,
+    },
+
+    /// A value is NaN or infinite.
+    #[error(
+        "{what}: {field}[{component}] of sample {index} (t = {time_s:.6} s) is {value}; repair \
+         or crop the recording"
+    )]
+    NonFinite {
+        /// Where (file and topic, or the demonstration).
+        what: String,
+        /// Field (`"position"`, `"velocity"`, `"wrench"`...).
+        field: &'static str,
+        /// Component.
+        component: usize,
+        /// Sample index.
+        index: usize,
+        /// Time of the sample, from the first sample.
+        time_s: f64,
+        /// The value.
+        value: f64,
+    },
+
+    /// Sizes that must agree do not.
+    #[error("{what}: expected {expected}, found {found}")]
+    DimensionMismatch {
+        /// What was compared.
+        what: String,
+        /// Required size.
+        expected: usize,
+        /// Size given.
+        found: usize,
+    },
+
+    /// Too few samples for the requested operation.
+    #[error("{what}: {samples} samples, at least {minimum} needed")]
+    TooFewSamples {
+        /// What needed them.
+        what: String,
+        /// Samples available.
+        samples: usize,
+        /// Minimum.
+        minimum: usize,
+    },
+
+    /// An option is out of range.
+    #[error("option {name} = {value} is invalid: {hint}")]
+    InvalidOption {
+        /// Option name.
+        name: &'static str,
+        /// Offending value.
+        value: String,
+        /// What is allowed.
+        hint: &'static str,
+    },
+
+    /// A capl dataset file is missing required records or has inconsistent ones.
+    #[error("{}: not a valid capl dataset: {problem}", path.display())]
+    InvalidDataset {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        problem: String,
+    },
+
+    /// Writing MCAP failed.
+    #[error("{}: cannot write MCAP: {message}", path.display())]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// What the writer reported.
+        message: String,
+    },
+}
+
+/// `Result` with [`DatasetError`].
+pub type Result<T, E = DatasetError> = std::result::Result<T, E>;

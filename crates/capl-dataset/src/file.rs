@@ -1,0 +1,450 @@
+//! capl datasets on disk: MCAP with the ROS 2 profile, so `ros2 bag`, Foxglove and the MCAP
+//! tools open them.
+//!
+//! # Layout (format version 1)
+//!
+//! * Demonstration `i` (zero-padded to three digits): `sensor_msgs/msg/JointState` on
+//!   `/capl/demo_{i}/joint_states` (names in chain order, `position = q`, `velocity = u`, empty
+//!   `effort`, header stamp = sample time), and `geometry_msgs/msg/WrenchStamped` on
+//!   `/capl/demo_{i}/wrench` when a wrench was recorded. Both CDR, schemas in `ros2msg` text
+//!   with their dependencies as rosbag2 writes them. Log and publish time equal the stamp.
+//! * Annotations: JSON messages on `/capl/annotations` (schema encoding `jsonschema`), one per
+//!   annotation: `{"demonstration", "index", "label", "start_s", "end_s", "truth"}`.
+//! * Metadata records: `capl.dataset` (format, version, robot, URDF file and SHA-256, units,
+//!   generator, seed, `extra.*`) and `capl.demonstration.{i}` (name, joint names and metadata as
+//!   JSON, velocity source, wrench frame), written before any message so a damaged file keeps
+//!   them.
+//! * zstd-compressed chunks; summary with statistics and indexes.
+//!
+//! Writes are atomic: the file is written under a temporary name in the same directory, synced,
+//! then renamed over the target, so a crash leaves the previous file intact.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use mcap::records::{MessageHeader, Metadata, Record};
+use serde_json::json;
+
+use crate::demo::{
+    Annotation, Dataset, DatasetMetadata, Demonstration, VelocitySource, WrenchSeries,
+};
+use crate::error::{DatasetError, Result};
+use crate::import::{Channels, same_type};
+use crate::ros2::{
+    self, Header, JOINT_STATE, JointState, Time, Vector3, WRENCH_STAMPED, Wrench, WrenchStamped,
+};
+use crate::stream::for_each_record;
+
+/// Format name in the `capl.dataset` metadata record.
+pub const FORMAT: &str = "capl-dataset";
+/// Format version written by this crate.
+pub const FORMAT_VERSION: &str = "1";
+/// Annotation topic.
+pub const ANNOTATION_TOPIC: &str = "/capl/annotations";
+
+const ANNOTATION_SCHEMA: &str = r#"{"type":"object","properties":{"demonstration":{"type":"string"},"index":{"type":"integer"},"label":{"type":"string"},"start_s":{"type":"number"},"end_s":{"type":"number"},"truth":{"type":"object"}}}"#;
+
+fn joint_topic(i: usize) -> String {
+    format!("/capl/demo_{i:03}/joint_states")
+}
+
+fn wrench_topic(i: usize) -> String {
+    format!("/capl/demo_{i:03}/wrench")
+}
+
+/// Writes `dataset` to `path` atomically (see the module docs for the layout).
+///
+/// # Errors
+/// [`DatasetError::Io`] or [`DatasetError::Write`]; the target is untouched on error.
+pub fn write_dataset(path: impl AsRef<Path>, dataset: &Dataset) -> Result<()> {
+    let path = path.as_ref();
+    let tmp = temp_path(path);
+    let result = write_to(&tmp, path, dataset);
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+        return result;
+    }
+    std::fs::rename(&tmp, path).map_err(|source| {
+        let _ = std::fs::remove_file(&tmp);
+        DatasetError::Io {
+            path: path.to_owned(),
+            source,
+        }
+    })
+}
+
+fn temp_path(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map_or_else(|| "dataset".into(), |n| n.to_string_lossy().into_owned());
+    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+}
+
+fn write_to(tmp: &Path, target: &Path, dataset: &Dataset) -> Result<()> {
+    let io = |source| DatasetError::Io {
+        path: target.to_owned(),
+        source,
+    };
+    let wr = |e: mcap::McapError| DatasetError::Write {
+        path: target.to_owned(),
+        message: e.to_string(),
+    };
+    let file = File::create(tmp).map_err(io)?;
+    let mut out = mcap::WriteOptions::new()
+        .profile("ros2")
+        .library(concat!("capl-dataset ", env!("CARGO_PKG_VERSION")))
+        .compression(Some(mcap::Compression::Zstd))
+        .create(BufWriter::new(file))
+        .map_err(wr)?;
+
+    // Metadata first: a damaged file keeps it.
+    out.write_metadata(&Metadata {
+        name: "capl.dataset".into(),
+        metadata: dataset_record(&dataset.metadata),
+    })
+    .map_err(wr)?;
+    for (i, d) in dataset.demonstrations.iter().enumerate() {
+        out.write_metadata(&Metadata {
+            name: format!("capl.demonstration.{i:03}"),
+            metadata: demo_record(d),
+        })
+        .map_err(wr)?;
+    }
+
+    let js = out
+        .add_schema(
+            JOINT_STATE,
+            "ros2msg",
+            ros2::joint_state_schema().as_bytes(),
+        )
+        .map_err(wr)?;
+    let ws = out
+        .add_schema(
+            WRENCH_STAMPED,
+            "ros2msg",
+            ros2::wrench_stamped_schema().as_bytes(),
+        )
+        .map_err(wr)?;
+    let an = out
+        .add_schema(
+            "capl.Annotation",
+            "jsonschema",
+            ANNOTATION_SCHEMA.as_bytes(),
+        )
+        .map_err(wr)?;
+    let ann_channel = out
+        .add_channel(an, ANNOTATION_TOPIC, "json", &BTreeMap::new())
+        .map_err(wr)?;
+    let mut ann_seq = 0u32;
+    for (i, d) in dataset.demonstrations.iter().enumerate() {
+        let mut meta = BTreeMap::new();
+        meta.insert("capl.demonstration".to_owned(), d.name().to_owned());
+        meta.insert("offered_qos_profiles".to_owned(), String::new());
+        let jc = out
+            .add_channel(js, &joint_topic(i), "cdr", &meta)
+            .map_err(wr)?;
+        let wc = match d.wrench() {
+            Some(_) => Some(
+                out.add_channel(ws, &wrench_topic(i), "cdr", &meta)
+                    .map_err(wr)?,
+            ),
+            None => None,
+        };
+        let n = d.dof();
+        let mut msg = JointState {
+            header: Header::default(),
+            name: d.joint_names().to_vec(),
+            position: vec![0.0; n],
+            velocity: vec![0.0; n],
+            effort: Vec::new(),
+        };
+        for (t, &stamp) in d.stamps_ns().iter().enumerate() {
+            msg.header.stamp = Time::from_ns(stamp);
+            msg.position.copy_from_slice(&d.q()[t * n..(t + 1) * n]);
+            msg.velocity.copy_from_slice(&d.u()[t * n..(t + 1) * n]);
+            let payload = ros2::encode(&msg).map_err(|message| DatasetError::Write {
+                path: target.to_owned(),
+                message,
+            })?;
+            let header = MessageHeader {
+                channel_id: jc,
+                sequence: t as u32,
+                log_time: stamp,
+                publish_time: stamp,
+            };
+            out.write_to_known_channel(&header, &payload).map_err(wr)?;
+            if let (Some(wc), Some(w)) = (wc, d.wrench()) {
+                let c = &w.data[6 * t..6 * t + 6];
+                let wmsg = WrenchStamped {
+                    header: Header {
+                        stamp: Time::from_ns(stamp),
+                        frame_id: w.frame.clone(),
+                    },
+                    wrench: Wrench {
+                        force: Vector3 {
+                            x: c[0],
+                            y: c[1],
+                            z: c[2],
+                        },
+                        torque: Vector3 {
+                            x: c[3],
+                            y: c[4],
+                            z: c[5],
+                        },
+                    },
+                };
+                let payload = ros2::encode(&wmsg).map_err(|message| DatasetError::Write {
+                    path: target.to_owned(),
+                    message,
+                })?;
+                out.write_to_known_channel(
+                    &MessageHeader {
+                        channel_id: wc,
+                        ..header
+                    },
+                    &payload,
+                )
+                .map_err(wr)?;
+            }
+        }
+        let t0 = d.stamps_ns().first().copied().unwrap_or(0);
+        for a in d.annotations() {
+            let body = json!({
+                "demonstration": d.name(),
+                "index": i,
+                "label": a.label,
+                "start_s": a.start_s,
+                "end_s": a.end_s,
+                "truth": a.truth,
+            });
+            let stamp = t0.saturating_add((a.start_s.max(0.0) * 1e9) as u64);
+            out.write_to_known_channel(
+                &MessageHeader {
+                    channel_id: ann_channel,
+                    sequence: ann_seq,
+                    log_time: stamp,
+                    publish_time: stamp,
+                },
+                body.to_string().as_bytes(),
+            )
+            .map_err(wr)?;
+            ann_seq += 1;
+        }
+    }
+    out.finish().map_err(wr)?;
+    let mut buf = out.into_inner();
+    buf.flush().map_err(io)?;
+    let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
+    file.sync_all().map_err(io)?;
+    Ok(())
+}
+
+fn dataset_record(m: &DatasetMetadata) -> BTreeMap<String, String> {
+    let mut r = BTreeMap::new();
+    r.insert("format".into(), FORMAT.into());
+    r.insert("format_version".into(), FORMAT_VERSION.into());
+    r.insert("robot".into(), m.robot.clone());
+    r.insert("units".into(), m.units.clone());
+    if let Some(v) = &m.urdf_file {
+        r.insert("urdf_file".into(), v.clone());
+    }
+    if let Some(v) = &m.urdf_sha256 {
+        r.insert("urdf_sha256".into(), v.clone());
+    }
+    if let Some(v) = &m.generator {
+        r.insert("generator".into(), v.clone());
+    }
+    if let Some(v) = m.seed {
+        r.insert("seed".into(), v.to_string());
+    }
+    for (k, v) in &m.extra {
+        r.insert(format!("extra.{k}"), v.clone());
+    }
+    r
+}
+
+fn demo_record(d: &Demonstration) -> BTreeMap<String, String> {
+    let mut r = BTreeMap::new();
+    r.insert("name".into(), d.name().to_owned());
+    r.insert("joint_names".into(), json!(d.joint_names()).to_string());
+    r.insert("velocity_source".into(), d.velocity_source().as_text());
+    r.insert("metadata".into(), json!(d.metadata()).to_string());
+    if let Some(w) = d.wrench() {
+        r.insert("wrench_frame".into(), w.frame.clone());
+    }
+    r
+}
+
+#[derive(Default)]
+struct DemoParts {
+    stamps: Vec<u64>,
+    q: Vec<f64>,
+    u: Vec<f64>,
+    wrench_stamps: Vec<u64>,
+    wrench: Vec<f64>,
+    annotations: Vec<Annotation>,
+}
+
+/// Reads a capl dataset written by [`write_dataset`].
+///
+/// # Errors
+/// [`DatasetError::Io`], [`DatasetError::EmptyFile`], [`DatasetError::NotMcap`],
+/// [`DatasetError::InvalidDataset`] (missing or inconsistent records, a damaged file),
+/// [`DatasetError::Decode`], or a validation error of [`Demonstration::new`].
+pub fn read_dataset(path: impl AsRef<Path>) -> Result<Dataset> {
+    let path = path.as_ref();
+    let invalid = |problem: String| DatasetError::InvalidDataset {
+        path: path.to_owned(),
+        problem,
+    };
+    let mut channels = Channels::default();
+    let mut meta: HashMap<String, BTreeMap<String, String>> = HashMap::new();
+    let mut parts: BTreeMap<usize, DemoParts> = BTreeMap::new();
+    let mut seen = 0usize;
+    let truncation = for_each_record(path, |rec| {
+        if channels.note(&rec) {
+            return Ok(());
+        }
+        match rec {
+            Record::Metadata(m) => {
+                meta.insert(m.name, m.metadata);
+            }
+            Record::Message { header, data } => {
+                let Some(ch) = channels.channels.get(&header.channel_id) else {
+                    return Ok(());
+                };
+                seen += 1;
+                let decode_err = |schema: &str, message: String| DatasetError::Decode {
+                    path: path.to_owned(),
+                    topic: ch.topic.clone(),
+                    schema: schema.to_owned(),
+                    index: header.sequence as usize,
+                    log_time_ns: header.log_time,
+                    message,
+                };
+                if ch.topic == ANNOTATION_TOPIC {
+                    let v: serde_json::Value = serde_json::from_slice(&data)
+                        .map_err(|e| decode_err("capl.Annotation", e.to_string()))?;
+                    let index = v["index"].as_u64().ok_or_else(|| {
+                        decode_err("capl.Annotation", "no demonstration index".into())
+                    })? as usize;
+                    let a: Annotation = serde_json::from_value(v)
+                        .map_err(|e| decode_err("capl.Annotation", e.to_string()))?;
+                    parts.entry(index).or_default().annotations.push(a);
+                } else if let Some(i) = demo_index(&ch.topic, "/joint_states") {
+                    if !same_type(&ch.schema, JOINT_STATE) {
+                        return Err(invalid(format!("{} has type {}", ch.topic, ch.schema)));
+                    }
+                    let m: JointState =
+                        ros2::decode(&data).map_err(|e| decode_err(JOINT_STATE, e))?;
+                    let p = parts.entry(i).or_default();
+                    p.stamps
+                        .push(m.header.stamp.to_ns().unwrap_or(header.log_time));
+                    p.q.extend_from_slice(&m.position);
+                    p.u.extend_from_slice(&m.velocity);
+                } else if let Some(i) = demo_index(&ch.topic, "/wrench") {
+                    let m: WrenchStamped =
+                        ros2::decode(&data).map_err(|e| decode_err(WRENCH_STAMPED, e))?;
+                    let p = parts.entry(i).or_default();
+                    p.wrench_stamps
+                        .push(m.header.stamp.to_ns().unwrap_or(header.log_time));
+                    let w = m.wrench;
+                    p.wrench.extend_from_slice(&[
+                        w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z,
+                    ]);
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    })?;
+    if let Some(t) = truncation {
+        return Err(invalid(format!(
+            "damaged after byte {} of {} ({}); {seen} messages were intact",
+            t.offset, t.file_size, t.error
+        )));
+    }
+    let ds = meta
+        .get("capl.dataset")
+        .ok_or_else(|| invalid("no capl.dataset metadata record".into()))?;
+    if ds.get("format").map(String::as_str) != Some(FORMAT) {
+        return Err(invalid(
+            "the capl.dataset record names another format".into(),
+        ));
+    }
+    let get = |k: &str| ds.get(k).cloned();
+    let metadata = DatasetMetadata {
+        robot: get("robot").unwrap_or_default(),
+        urdf_file: get("urdf_file"),
+        urdf_sha256: get("urdf_sha256"),
+        units: get("units").unwrap_or_default(),
+        generator: get("generator"),
+        seed: match get("seed") {
+            Some(s) => Some(
+                s.parse()
+                    .map_err(|_| invalid(format!("seed '{s}' is not a u64")))?,
+            ),
+            None => None,
+        },
+        extra: ds
+            .iter()
+            .filter_map(|(k, v)| k.strip_prefix("extra.").map(|k| (k.to_owned(), v.clone())))
+            .collect(),
+    };
+    let mut demonstrations = Vec::new();
+    for i in 0.. {
+        let Some(rec) = meta.get(&format!("capl.demonstration.{i:03}")) else {
+            break;
+        };
+        let field = |k: &str| {
+            rec.get(k)
+                .ok_or_else(|| invalid(format!("capl.demonstration.{i:03} has no '{k}'")))
+        };
+        let name = field("name")?.clone();
+        let joint_names: Vec<String> = serde_json::from_str(field("joint_names")?)
+            .map_err(|e| invalid(format!("joint names of '{name}': {e}")))?;
+        let source = VelocitySource::from_text(field("velocity_source")?)
+            .ok_or_else(|| invalid(format!("velocity source of '{name}'")))?;
+        let extra: BTreeMap<String, String> = serde_json::from_str(field("metadata")?)
+            .map_err(|e| invalid(format!("metadata of '{name}': {e}")))?;
+        let p = parts.remove(&i).unwrap_or_default();
+        let mut d = Demonstration::new(name.clone(), joint_names, p.stamps, p.q, p.u, source)?;
+        if let Some(frame) = rec.get("wrench_frame") {
+            if p.wrench_stamps != d.stamps_ns() {
+                return Err(invalid(format!(
+                    "wrench of '{name}' is not sampled at the joint-state times"
+                )));
+            }
+            d = d.with_wrench(WrenchSeries {
+                frame: frame.clone(),
+                data: p.wrench,
+            })?;
+        }
+        for a in p.annotations {
+            d = d.with_annotation(a)?;
+        }
+        for (k, v) in extra {
+            d = d.with_metadata(k, v);
+        }
+        demonstrations.push(d);
+    }
+    if let Some((&i, _)) = parts.iter().next() {
+        return Err(invalid(format!(
+            "messages for demonstration {i} without its capl.demonstration.{i:03} record"
+        )));
+    }
+    Ok(Dataset {
+        metadata,
+        demonstrations,
+    })
+}
+
+fn demo_index(topic: &str, suffix: &str) -> Option<usize> {
+    topic
+        .strip_prefix("/capl/demo_")?
+        .strip_suffix(suffix)?
+        .parse()
+        .ok()
+}

@@ -1,0 +1,444 @@
+//! Reading ROS 2 recordings (`ros2 bag record -s mcap`): `sensor_msgs/msg/JointState` and,
+//! optionally, `geometry_msgs/msg/WrenchStamped`, into a [`Demonstration`].
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use mcap::records::Record;
+
+use crate::demo::{Demonstration, VelocitySource, WrenchSeries, check_finite, check_monotonic};
+use crate::derive::{Differentiator, differentiate};
+use crate::error::{DatasetError, Result};
+use crate::ros2::{self, JOINT_STATE, JointState, WRENCH_STAMPED, WrenchStamped};
+use crate::stream::{Truncation, for_each_record};
+
+/// Which clock stamps a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TimeSource {
+    /// The message's `header.stamp`, falling back to the MCAP log time when the stamp is zero
+    /// (a publisher that never set it). The default.
+    #[default]
+    HeaderStamp,
+    /// The MCAP log time (when the recorder received the message).
+    LogTime,
+}
+
+/// Where the actions `u` come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum VelocityChoice {
+    /// The JointState `velocity` field; every message must carry it.
+    FromMessage,
+    /// Differentiate the positions.
+    Differentiate(Differentiator),
+}
+
+/// Options of [`import_ros2`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Ros2Import {
+    /// JointState topic (default `/joint_states`).
+    pub joint_topic: String,
+    /// WrenchStamped topic, if the force/torque sensor was recorded.
+    pub wrench_topic: Option<String>,
+    /// The chain's joint names in chain order (e.g. from the URDF chain); `None` keeps the
+    /// first message's order. Missing joints are an error, extra joints are ignored.
+    pub joint_names: Option<Vec<String>>,
+    /// Clock (default header stamp with log-time fallback).
+    pub time_source: TimeSource,
+    /// Velocity source (default: from the messages).
+    pub velocity: VelocityChoice,
+    /// Demonstration name (default: the file stem).
+    pub name: Option<String>,
+}
+
+impl Default for Ros2Import {
+    fn default() -> Self {
+        Self {
+            joint_topic: "/joint_states".into(),
+            wrench_topic: None,
+            joint_names: None,
+            time_source: TimeSource::HeaderStamp,
+            velocity: VelocityChoice::FromMessage,
+            name: None,
+        }
+    }
+}
+
+/// What the import saw besides the demonstration.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ImportReport {
+    /// JointState messages read.
+    pub joint_messages: usize,
+    /// WrenchStamped messages read.
+    pub wrench_messages: usize,
+    /// Messages on other topics (skipped).
+    pub other_messages: usize,
+    /// Samples whose zero header stamp was replaced by the log time.
+    pub stamp_fallbacks: usize,
+    /// Joint samples outside the wrench recording's time span, given the nearest wrench.
+    pub wrench_held: usize,
+    /// Set when the file is damaged (e.g. cut off by a crash): everything before `offset` was
+    /// read.
+    pub truncation: Option<Truncation>,
+}
+
+#[derive(Debug)]
+pub(crate) struct ChannelInfo {
+    pub(crate) topic: String,
+    pub(crate) schema: String,
+    pub(crate) encoding: String,
+}
+
+/// Schema names as ROS 2 (`pkg/msg/Type`) and ROS 1 style tools (`pkg/Type`) write them.
+pub(crate) fn same_type(found: &str, wanted: &str) -> bool {
+    found == wanted || found == wanted.replace("/msg/", "/")
+}
+
+/// Tracks schemas and channels while streaming.
+#[derive(Debug, Default)]
+pub(crate) struct Channels {
+    schemas: HashMap<u16, String>,
+    pub(crate) channels: HashMap<u16, ChannelInfo>,
+}
+
+impl Channels {
+    /// Records schema and channel definitions; returns `true` when `rec` was one.
+    pub(crate) fn note(&mut self, rec: &Record<'_>) -> bool {
+        match rec {
+            Record::Schema { header, .. } => {
+                self.schemas.insert(header.id, header.name.clone());
+                true
+            }
+            Record::Channel(c) => {
+                let schema = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                self.channels.insert(
+                    c.id,
+                    ChannelInfo {
+                        topic: c.topic.clone(),
+                        schema,
+                        encoding: c.message_encoding.clone(),
+                    },
+                );
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// "topic (type), ..." for messages.
+    pub(crate) fn listing(&self) -> String {
+        let mut v: Vec<String> = self
+            .channels
+            .values()
+            .map(|c| format!("{} ({})", c.topic, c.schema))
+            .collect();
+        v.sort();
+        v.dedup();
+        if v.is_empty() {
+            "none".into()
+        } else {
+            v.join(", ")
+        }
+    }
+}
+
+/// Reads the recording at `path` into one demonstration (see [`Ros2Import`]).
+///
+/// The file is streamed (one decompressed chunk in memory at a time); zstd, lz4 and
+/// uncompressed chunks and unchunked files are read. A file cut off by a crash yields the intact
+/// messages and [`ImportReport::truncation`]. Wrench samples are interpolated linearly onto
+/// the joint-state times.
+///
+/// # Errors
+/// [`DatasetError::Io`], [`DatasetError::EmptyFile`], [`DatasetError::NotMcap`];
+/// [`DatasetError::Topic`] when a topic is missing or of another type (listing the topics
+/// present); [`DatasetError::Decode`]; [`DatasetError::JointState`] for arrays of unequal
+/// length or missing velocities; [`DatasetError::MissingJoint`];
+/// [`DatasetError::NonMonotonicTime`] for duplicate or out-of-order stamps (rejected with the
+/// index, never reordered); [`DatasetError::NonFinite`] with sample index and time.
+pub fn import_ros2(
+    path: impl AsRef<Path>,
+    opts: &Ros2Import,
+) -> Result<(Demonstration, ImportReport)> {
+    let path = path.as_ref();
+    let mut channels = Channels::default();
+    let mut report = ImportReport::default();
+    let mut joints = JointAccumulator::new(opts.joint_names.clone());
+    let mut wrench_stamps: Vec<u64> = Vec::new();
+    let mut wrench_data: Vec<f64> = Vec::new();
+    let mut wrench_frame = String::new();
+    let topic_err = |channels: &Channels, topic: &str, problem: String| DatasetError::Topic {
+        path: path.to_owned(),
+        topic: topic.to_owned(),
+        problem,
+        available: channels.listing(),
+    };
+    let truncation = for_each_record(path, |rec| {
+        if channels.note(&rec) {
+            return Ok(());
+        }
+        let Record::Message { header, data } = rec else {
+            return Ok(());
+        };
+        let Some(ch) = channels.channels.get(&header.channel_id) else {
+            return Ok(());
+        };
+        let is_joint = ch.topic == opts.joint_topic;
+        let is_wrench = opts.wrench_topic.as_deref() == Some(ch.topic.as_str());
+        if !(is_joint || is_wrench) {
+            report.other_messages += 1;
+            return Ok(());
+        }
+        let wanted = if is_joint {
+            JOINT_STATE
+        } else {
+            WRENCH_STAMPED
+        };
+        if !same_type(&ch.schema, wanted) || ch.encoding != "cdr" {
+            return Err(topic_err(
+                &channels,
+                &ch.topic,
+                format!(
+                    "has type {} ({} encoding), expected {wanted} (cdr)",
+                    ch.schema, ch.encoding
+                ),
+            ));
+        }
+        let decode_err = |index: usize, message: String| DatasetError::Decode {
+            path: path.to_owned(),
+            topic: ch.topic.clone(),
+            schema: wanted.to_owned(),
+            index,
+            log_time_ns: header.log_time,
+            message,
+        };
+        if is_joint {
+            let index = report.joint_messages;
+            let msg: JointState = ros2::decode(&data).map_err(|m| decode_err(index, m))?;
+            let stamp = stamp_of(&msg.header, header.log_time, opts.time_source, &mut report);
+            joints.push(path, &ch.topic, index, stamp, &msg)?;
+            report.joint_messages += 1;
+        } else {
+            let index = report.wrench_messages;
+            let msg: WrenchStamped = ros2::decode(&data).map_err(|m| decode_err(index, m))?;
+            let stamp = stamp_of(&msg.header, header.log_time, opts.time_source, &mut report);
+            if wrench_frame.is_empty() {
+                wrench_frame.clone_from(&msg.header.frame_id);
+            }
+            wrench_stamps.push(stamp);
+            let w = msg.wrench;
+            wrench_data.extend_from_slice(&[
+                w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z,
+            ]);
+            report.wrench_messages += 1;
+        }
+        Ok(())
+    })?;
+    report.truncation = truncation;
+    if !channels
+        .channels
+        .values()
+        .any(|c| c.topic == opts.joint_topic)
+    {
+        return Err(topic_err(&channels, &opts.joint_topic, "is missing".into()));
+    }
+    if let Some(w) = &opts.wrench_topic {
+        if !channels.channels.values().any(|c| &c.topic == w) {
+            return Err(topic_err(&channels, w, "is missing".into()));
+        }
+    }
+    let what = format!("{}: {}", path.display(), opts.joint_topic);
+    if report.joint_messages < 2 {
+        return Err(DatasetError::TooFewSamples {
+            what,
+            samples: report.joint_messages,
+            minimum: 2,
+        });
+    }
+    let JointAccumulator {
+        names,
+        stamps,
+        q,
+        v,
+        ..
+    } = joints;
+    let n = names.len();
+    check_monotonic(&what, &stamps)?;
+    check_finite(&what, "position", &q, n, &stamps)?;
+    let (u, source) = match opts.velocity {
+        VelocityChoice::FromMessage => {
+            let v = v.ok_or_else(|| DatasetError::JointState {
+                path: path.to_owned(),
+                topic: opts.joint_topic.clone(),
+                index: 0,
+                problem: "has no velocities: import with velocity differentiation instead".into(),
+            })?;
+            check_finite(&what, "velocity", &v, n, &stamps)?;
+            (v, VelocitySource::Measured)
+        }
+        VelocityChoice::Differentiate(d) => (
+            differentiate(&stamps, &q, n, d)?,
+            VelocitySource::Differentiated(d.describe()),
+        ),
+    };
+    let name = opts.name.clone().unwrap_or_else(|| {
+        path.file_stem()
+            .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned())
+    });
+    let mut demo = Demonstration::new(name, names, stamps, q, u, source)?
+        .with_metadata("source_file", path.display().to_string())
+        .with_metadata("joint_topic", opts.joint_topic.clone());
+    if let Some(topic) = &opts.wrench_topic {
+        let wwhat = format!("{}: {topic}", path.display());
+        if wrench_stamps.is_empty() {
+            return Err(DatasetError::TooFewSamples {
+                what: wwhat,
+                samples: 0,
+                minimum: 1,
+            });
+        }
+        check_monotonic(&wwhat, &wrench_stamps)?;
+        check_finite(&wwhat, "wrench", &wrench_data, 6, &wrench_stamps)?;
+        let (data, held) = interpolate(&wrench_stamps, &wrench_data, demo.stamps_ns());
+        report.wrench_held = held;
+        demo = demo
+            .with_wrench(WrenchSeries {
+                frame: wrench_frame,
+                data,
+            })?
+            .with_metadata("wrench_topic", topic.clone());
+    }
+    Ok((demo, report))
+}
+
+fn stamp_of(
+    header: &ros2::Header,
+    log_time: u64,
+    source: TimeSource,
+    report: &mut ImportReport,
+) -> u64 {
+    match source {
+        TimeSource::LogTime => log_time,
+        TimeSource::HeaderStamp => match header.stamp.to_ns() {
+            Some(ns) if !header.stamp.is_zero() => ns,
+            _ => {
+                report.stamp_fallbacks += 1;
+                log_time
+            }
+        },
+    }
+}
+
+/// Collects joint samples in chain order.
+struct JointAccumulator {
+    wanted: Option<Vec<String>>,
+    names: Vec<String>,
+    /// For the last seen message name order: chain joint k is message entry `map[k]`.
+    last_names: Vec<String>,
+    map: Vec<usize>,
+    stamps: Vec<u64>,
+    q: Vec<f64>,
+    v: Option<Vec<f64>>,
+}
+
+impl JointAccumulator {
+    fn new(wanted: Option<Vec<String>>) -> Self {
+        Self {
+            wanted,
+            names: Vec::new(),
+            last_names: Vec::new(),
+            map: Vec::new(),
+            stamps: Vec::new(),
+            q: Vec::new(),
+            v: Some(Vec::new()),
+        }
+    }
+
+    fn push(
+        &mut self,
+        path: &Path,
+        topic: &str,
+        index: usize,
+        stamp: u64,
+        msg: &JointState,
+    ) -> Result<()> {
+        let bad = |problem: String| DatasetError::JointState {
+            path: path.to_owned(),
+            topic: topic.to_owned(),
+            index,
+            problem,
+        };
+        let m = msg.name.len();
+        if msg.position.len() != m {
+            return Err(bad(format!(
+                "{} names but {} positions",
+                m,
+                msg.position.len()
+            )));
+        }
+        if !(msg.velocity.is_empty() || msg.velocity.len() == m) {
+            return Err(bad(format!(
+                "{} names but {} velocities",
+                m,
+                msg.velocity.len()
+            )));
+        }
+        if self.last_names != msg.name {
+            if self.names.is_empty() {
+                self.names = self.wanted.clone().unwrap_or_else(|| msg.name.clone());
+                if self.names.is_empty() {
+                    return Err(bad("has no joints".into()));
+                }
+            }
+            self.map.clear();
+            for joint in &self.names {
+                match msg.name.iter().position(|x| x == joint) {
+                    Some(k) => self.map.push(k),
+                    None => {
+                        return Err(DatasetError::MissingJoint {
+                            path: path.to_owned(),
+                            topic: topic.to_owned(),
+                            joint: joint.clone(),
+                            available: msg.name.join(", "),
+                        });
+                    }
+                }
+            }
+            self.last_names.clone_from(&msg.name);
+        }
+        self.stamps.push(stamp);
+        self.q.extend(self.map.iter().map(|&k| msg.position[k]));
+        match (&mut self.v, msg.velocity.is_empty()) {
+            (Some(v), false) => v.extend(self.map.iter().map(|&k| msg.velocity[k])),
+            (v, true) => *v = None,
+            (None, false) => {}
+        }
+        Ok(())
+    }
+}
+
+/// Linear interpolation of `data` (`6 x S` at `src`) onto `dst`; outside `src`'s span the
+/// nearest sample is held. Returns the data and how many samples were held.
+fn interpolate(src: &[u64], data: &[f64], dst: &[u64]) -> (Vec<f64>, usize) {
+    let mut out = Vec::with_capacity(6 * dst.len());
+    let mut held = 0;
+    let mut k = 0;
+    for &t in dst {
+        while k + 1 < src.len() && src[k + 1] <= t {
+            k += 1;
+        }
+        if t <= src[0] || k + 1 >= src.len() {
+            let idx = if t <= src[0] { 0 } else { src.len() - 1 };
+            if t != src[idx] {
+                held += 1;
+            }
+            out.extend_from_slice(&data[6 * idx..6 * idx + 6]);
+        } else {
+            let (t0, t1) = (src[k], src[k + 1]);
+            let a = (t - t0) as f64 / (t1 - t0) as f64;
+            for c in 0..6 {
+                out.push((1.0 - a) * data[6 * k + c] + a * data[6 * (k + 1) + c]);
+            }
+        }
+    }
+    (out, held)
+}

@@ -1,0 +1,596 @@
+//! Reading ROS 2 recordings: bags written here the way rosbag2 writes them (ROS 2 profile,
+//! ros2msg schemas, CDR), in every chunking and compression, damaged, and malformed.
+
+use std::collections::BTreeMap;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use capl_dataset::ros2::{
+    self, Header, JointState, Time, Vector3, Wrench, WrenchStamped, joint_state_schema,
+    wrench_stamped_schema,
+};
+use capl_dataset::{
+    DatasetError, Differentiator, Ros2Import, TimeSource, VelocityChoice, import_ros2, inspect,
+};
+use mcap::records::MessageHeader;
+
+/// A scratch directory unique to this test process.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("capl-dataset-tests-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+#[derive(Clone, Copy)]
+enum Layout {
+    Zstd,
+    Lz4,
+    Uncompressed,
+    Unchunked,
+}
+
+/// Recording content: 7 iiwa joints published in a shuffled order with two extra gripper
+/// joints, at 100 Hz with 2 ms jitter; a wrench topic at 250 Hz; a camera-info-like topic.
+struct Bag {
+    layout: Layout,
+    samples: usize,
+    with_velocity: bool,
+    zero_stamps: bool,
+    wrench: bool,
+}
+
+const CHAIN: [&str; 7] = [
+    "iiwa_joint_1",
+    "iiwa_joint_2",
+    "iiwa_joint_3",
+    "iiwa_joint_4",
+    "iiwa_joint_5",
+    "iiwa_joint_6",
+    "iiwa_joint_7",
+];
+
+fn joint_order() -> Vec<String> {
+    // Shuffled, with extras, as a robot driver may publish them.
+    let mut v: Vec<String> = vec!["gripper_left".into()];
+    for k in [3, 0, 6, 1, 5, 2, 4] {
+        v.push(CHAIN[k].into());
+    }
+    v.push("gripper_right".into());
+    v
+}
+
+fn stamp(k: usize) -> u64 {
+    1_700_000_000_000_000_000 + k as u64 * 10_000_000 + (k as u64 * 7919 % 5) * 400_000
+}
+
+/// q_j(t) = sin(0.5 t + j), exact velocities 0.5 cos(0.5 t + j).
+fn q_of(j: usize, t: f64) -> f64 {
+    (0.5 * t + j as f64).sin()
+}
+
+fn write_bag(path: &Path, bag: &Bag) {
+    let file = std::fs::File::create(path).unwrap();
+    let opts = mcap::WriteOptions::new().profile("ros2");
+    let opts = match bag.layout {
+        Layout::Zstd => opts.compression(Some(mcap::Compression::Zstd)),
+        Layout::Lz4 => opts.compression(Some(mcap::Compression::Lz4)),
+        Layout::Uncompressed => opts.compression(None),
+        Layout::Unchunked => opts.use_chunks(false),
+    };
+    let mut w = opts
+        .chunk_size(Some(4096))
+        .create(BufWriter::new(file))
+        .unwrap();
+    let js = w
+        .add_schema(
+            "sensor_msgs/msg/JointState",
+            "ros2msg",
+            joint_state_schema().as_bytes(),
+        )
+        .unwrap();
+    let ws = w
+        .add_schema(
+            "geometry_msgs/msg/WrenchStamped",
+            "ros2msg",
+            wrench_stamped_schema().as_bytes(),
+        )
+        .unwrap();
+    let mut qos = BTreeMap::new();
+    qos.insert(
+        "offered_qos_profiles".to_string(),
+        "- history: 3\n  depth: 0\n".to_string(),
+    );
+    let jc = w.add_channel(js, "/joint_states", "cdr", &qos).unwrap();
+    let wc = w.add_channel(ws, "/ft_sensor/wrench", "cdr", &qos).unwrap();
+    let other = w
+        .add_schema("std_msgs/msg/String", "ros2msg", b"string data\n")
+        .unwrap();
+    let oc = w.add_channel(other, "/rosout_like", "cdr", &qos).unwrap();
+    let t0 = stamp(0);
+    let names = joint_order();
+    let (mut wseq, mut jseq) = (0u32, 0u32);
+    let mut next_wrench = t0;
+    for k in 0..bag.samples {
+        let ts = stamp(k);
+        // Wrench at 250 Hz up to this joint sample.
+        while bag.wrench && next_wrench <= ts {
+            let tw = (next_wrench - t0) as f64 * 1e-9;
+            let msg = WrenchStamped {
+                header: Header {
+                    stamp: Time::from_ns(next_wrench),
+                    frame_id: "ft_sensor".into(),
+                },
+                wrench: Wrench {
+                    force: Vector3 {
+                        x: tw,
+                        y: -2.0 * tw,
+                        z: 10.0 + tw,
+                    },
+                    torque: Vector3 {
+                        x: 0.1 * tw,
+                        y: 0.0,
+                        z: -0.3,
+                    },
+                },
+            };
+            let h = MessageHeader {
+                channel_id: wc,
+                sequence: wseq,
+                log_time: next_wrench + 50_000,
+                publish_time: next_wrench,
+            };
+            w.write_to_known_channel(&h, &ros2::encode(&msg).unwrap())
+                .unwrap();
+            wseq += 1;
+            next_wrench += 4_000_000;
+        }
+        let t = (ts - t0) as f64 * 1e-9;
+        let value = |name: &str, f: &dyn Fn(usize) -> f64| -> f64 {
+            CHAIN.iter().position(|c| *c == name).map_or(0.25, f)
+        };
+        let msg = JointState {
+            header: Header {
+                stamp: if bag.zero_stamps {
+                    Time::default()
+                } else {
+                    Time::from_ns(ts)
+                },
+                frame_id: String::new(),
+            },
+            name: names.clone(),
+            position: names.iter().map(|n| value(n, &|j| q_of(j, t))).collect(),
+            velocity: if bag.with_velocity {
+                names
+                    .iter()
+                    .map(|n| value(n, &|j| 0.5 * (0.5 * t + j as f64).cos()))
+                    .collect()
+            } else {
+                Vec::new()
+            },
+            effort: Vec::new(),
+        };
+        let h = MessageHeader {
+            channel_id: jc,
+            sequence: jseq,
+            log_time: ts + 100_000,
+            publish_time: ts,
+        };
+        w.write_to_known_channel(&h, &ros2::encode(&msg).unwrap())
+            .unwrap();
+        jseq += 1;
+        if k % 10 == 0 {
+            let h = MessageHeader {
+                channel_id: oc,
+                sequence: k as u32,
+                log_time: ts,
+                publish_time: ts,
+            };
+            w.write_to_known_channel(&h, &[0, 1, 0, 0, 3, 0, 0, 0, b'h', b'i', 0, 0])
+                .unwrap();
+        }
+    }
+    w.finish().unwrap();
+}
+
+fn chain_names() -> Vec<String> {
+    CHAIN.iter().map(|s| s.to_string()).collect()
+}
+
+fn opts() -> Ros2Import {
+    Ros2Import {
+        joint_names: Some(chain_names()),
+        wrench_topic: Some("/ft_sensor/wrench".into()),
+        ..Ros2Import::default()
+    }
+}
+
+fn bag(layout: Layout) -> Bag {
+    Bag {
+        layout,
+        samples: 300,
+        with_velocity: true,
+        zero_stamps: false,
+        wrench: true,
+    }
+}
+
+#[test]
+fn every_layout_reads_the_same() {
+    let mut first = None;
+    for (k, layout) in [
+        Layout::Zstd,
+        Layout::Lz4,
+        Layout::Uncompressed,
+        Layout::Unchunked,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let path = scratch(&format!("layout{k}.mcap"));
+        write_bag(&path, &bag(layout));
+        let (demo, report) = import_ros2(&path, &opts()).unwrap();
+        assert_eq!(report.joint_messages, 300);
+        assert_eq!(report.other_messages, 30);
+        assert!(report.truncation.is_none());
+        assert_eq!(demo.joint_names(), chain_names().as_slice());
+        assert_eq!(demo.len(), 300);
+        // Chain order restored from the shuffled message order, values exact.
+        let times = demo.times_s();
+        for (t, &ts) in times.iter().enumerate() {
+            for j in 0..7 {
+                assert_eq!(demo.q()[t * 7 + j], q_of(j, ts), "sample {t} joint {j}");
+            }
+        }
+        assert_eq!(demo.stamps_ns()[0], stamp(0)); // header stamps, not log times
+        let w = demo.wrench().unwrap();
+        assert_eq!(w.frame, "ft_sensor");
+        // Interpolated wrench: force x is linear in time, so interpolation is exact inside the
+        // wrench recording's span (4 ms grid); the last joint sample lies past its end and
+        // holds the last wrench.
+        assert_eq!(report.wrench_held, 1);
+        for (t, &ts) in times.iter().enumerate().take(299) {
+            assert!(
+                (w.data[6 * t] - ts).abs() < 1e-9,
+                "{} vs {ts}",
+                w.data[6 * t]
+            );
+            assert!((w.data[6 * t + 2] - (10.0 + ts)).abs() < 1e-9);
+        }
+        match &first {
+            None => first = Some(demo),
+            Some(f) => assert_eq!(f.q(), demo.q()),
+        }
+    }
+}
+
+#[test]
+fn zero_header_stamps_fall_back_to_log_time() {
+    let path = scratch("zero.mcap");
+    write_bag(
+        &path,
+        &Bag {
+            zero_stamps: true,
+            wrench: false,
+            ..bag(Layout::Zstd)
+        },
+    );
+    let o = Ros2Import {
+        wrench_topic: None,
+        ..opts()
+    };
+    let (demo, report) = import_ros2(&path, &o).unwrap();
+    assert_eq!(report.stamp_fallbacks, 300);
+    assert_eq!(demo.stamps_ns()[0], stamp(0) + 100_000);
+    // And the explicit log-time clock agrees.
+    let (d2, _) = import_ros2(
+        &path,
+        &Ros2Import {
+            time_source: TimeSource::LogTime,
+            ..o
+        },
+    )
+    .unwrap();
+    assert_eq!(d2.stamps_ns(), demo.stamps_ns());
+}
+
+#[test]
+fn velocities_are_differentiated_when_absent() {
+    let path = scratch("novel.mcap");
+    write_bag(
+        &path,
+        &Bag {
+            with_velocity: false,
+            wrench: false,
+            ..bag(Layout::Lz4)
+        },
+    );
+    let o = Ros2Import {
+        wrench_topic: None,
+        ..opts()
+    };
+    let err = import_ros2(&path, &o).unwrap_err();
+    assert!(err.to_string().contains("differentiation"), "{err}");
+    let o = Ros2Import {
+        velocity: VelocityChoice::Differentiate(Differentiator::Central),
+        ..o
+    };
+    let (demo, _) = import_ros2(&path, &o).unwrap();
+    let times = demo.times_s();
+    let mut worst = 0.0f64;
+    for (t, &ts) in times.iter().enumerate() {
+        for j in 0..7 {
+            worst = worst.max((demo.u()[t * 7 + j] - 0.5 * (0.5 * ts + j as f64).cos()).abs());
+        }
+    }
+    // Second order: |error| ≲ h² |q'''| / 3 with h ≈ 10 ms, |q'''| = 0.125 (ends one-sided).
+    assert!(worst < 2e-5, "{worst}");
+    assert!(matches!(
+        demo.velocity_source(),
+        capl_dataset::VelocitySource::Differentiated(_)
+    ));
+}
+
+#[test]
+fn truncated_recording_yields_the_intact_part() {
+    let path = scratch("full.mcap");
+    write_bag(
+        &path,
+        &Bag {
+            samples: 2000,
+            ..bag(Layout::Zstd)
+        },
+    );
+    let bytes = std::fs::read(&path).unwrap();
+    let cut = scratch("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let (demo, report) = import_ros2(&cut, &opts()).unwrap();
+    let t = report.truncation.expect("truncation reported");
+    assert!(t.offset <= t.file_size && t.file_size == (bytes.len() * 2 / 3) as u64);
+    assert!(demo.len() > 1000 && demo.len() < 2000, "{}", demo.len());
+    println!(
+        "cut at 2/3: {} of 2000 samples, stopped: {}",
+        demo.len(),
+        t.error
+    );
+}
+
+#[test]
+fn bad_files_are_errors() {
+    let empty = scratch("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    assert!(matches!(
+        import_ros2(&empty, &opts()).unwrap_err(),
+        DatasetError::EmptyFile { .. }
+    ));
+    let text = scratch("text.mcap");
+    std::fs::write(&text, b"this is not an mcap file at all, just some text").unwrap();
+    assert!(matches!(
+        import_ros2(&text, &opts()).unwrap_err(),
+        DatasetError::NotMcap { .. }
+    ));
+    let missing = scratch("does-not-exist.mcap");
+    let _ = std::fs::remove_file(&missing);
+    assert!(matches!(
+        import_ros2(&missing, &opts()).unwrap_err(),
+        DatasetError::Io { .. }
+    ));
+
+    let path = scratch("topics.mcap");
+    write_bag(&path, &bag(Layout::Zstd));
+    let err = import_ros2(
+        &path,
+        &Ros2Import {
+            joint_topic: "/iiwa/joint_states".into(),
+            ..opts()
+        },
+    )
+    .unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, DatasetError::Topic { .. }));
+    assert!(
+        msg.contains("/joint_states (sensor_msgs/msg/JointState)") && msg.contains("is missing"),
+        "{msg}"
+    );
+    let err = import_ros2(
+        &path,
+        &Ros2Import {
+            joint_topic: "/ft_sensor/wrench".into(),
+            wrench_topic: None,
+            ..opts()
+        },
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string()
+            .contains("expected sensor_msgs/msg/JointState"),
+        "{err}"
+    );
+    let mut names = chain_names();
+    names.push("iiwa_joint_8".into());
+    let err = import_ros2(
+        &path,
+        &Ros2Import {
+            joint_names: Some(names),
+            ..opts()
+        },
+    )
+    .unwrap_err();
+    assert!(
+        matches!(&err, DatasetError::MissingJoint { joint, .. } if joint == "iiwa_joint_8"),
+        "{err}"
+    );
+}
+
+/// A bag of hand-made JointState messages.
+fn custom_bag(path: &Path, msgs: &[(u64, JointState)]) {
+    let file = std::fs::File::create(path).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(BufWriter::new(file))
+        .unwrap();
+    let js = w
+        .add_schema(
+            "sensor_msgs/msg/JointState",
+            "ros2msg",
+            joint_state_schema().as_bytes(),
+        )
+        .unwrap();
+    let jc = w
+        .add_channel(js, "/joint_states", "cdr", &BTreeMap::new())
+        .unwrap();
+    for (k, (t, m)) in msgs.iter().enumerate() {
+        let h = MessageHeader {
+            channel_id: jc,
+            sequence: k as u32,
+            log_time: *t,
+            publish_time: *t,
+        };
+        w.write_to_known_channel(&h, &ros2::encode(m).unwrap())
+            .unwrap();
+    }
+    w.finish().unwrap();
+}
+
+fn js(t: u64, pos: Vec<f64>, vel: Vec<f64>) -> (u64, JointState) {
+    (
+        t,
+        JointState {
+            header: Header {
+                stamp: Time::from_ns(t),
+                frame_id: String::new(),
+            },
+            name: vec!["a".into(), "b".into()],
+            position: pos,
+            velocity: vel,
+            effort: vec![],
+        },
+    )
+}
+
+#[test]
+fn malformed_messages_are_errors() {
+    let o = Ros2Import::default();
+    let p = scratch("unequal.mcap");
+    custom_bag(
+        &p,
+        &[
+            js(1_000, vec![0.0, 1.0], vec![0.0, 0.0]),
+            js(2_000, vec![0.0], vec![0.0, 0.0]),
+        ],
+    );
+    let err = import_ros2(&p, &o).unwrap_err();
+    assert!(
+        matches!(err, DatasetError::JointState { index: 1, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("2 names but 1 positions"));
+
+    let p = scratch("dup.mcap");
+    custom_bag(
+        &p,
+        &[
+            js(1_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(2_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(2_000, vec![0.0, 1.0], vec![0.0; 2]),
+        ],
+    );
+    let err = import_ros2(&p, &o).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            DatasetError::NonMonotonicTime {
+                index: 2,
+                time_ns: 2_000,
+                previous_ns: 2_000,
+                ..
+            }
+        ),
+        "{err}"
+    );
+
+    let p = scratch("nan.mcap");
+    custom_bag(
+        &p,
+        &[
+            js(1_000_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(11_000_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(21_000_000, vec![0.0, f64::NAN], vec![0.0; 2]),
+        ],
+    );
+    let err = import_ros2(&p, &o).unwrap_err();
+    let DatasetError::NonFinite {
+        field,
+        component,
+        index,
+        time_s,
+        ..
+    } = err
+    else {
+        panic!("{err}")
+    };
+    assert_eq!((field, component, index), ("position", 1, 2));
+    assert!((time_s - 0.02).abs() < 1e-12);
+
+    // A payload that is not CDR JointState.
+    let p = scratch("garbage.mcap");
+    let file = std::fs::File::create(&p).unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(BufWriter::new(file))
+        .unwrap();
+    let s = w
+        .add_schema(
+            "sensor_msgs/msg/JointState",
+            "ros2msg",
+            joint_state_schema().as_bytes(),
+        )
+        .unwrap();
+    let c = w
+        .add_channel(s, "/joint_states", "cdr", &BTreeMap::new())
+        .unwrap();
+    let h = MessageHeader {
+        channel_id: c,
+        sequence: 0,
+        log_time: 5,
+        publish_time: 5,
+    };
+    w.write_to_known_channel(&h, &[0, 1, 0, 0, 255, 255, 255, 127])
+        .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let err = import_ros2(&p, &o).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            DatasetError::Decode {
+                index: 0,
+                log_time_ns: 5,
+                ..
+            }
+        ),
+        "{err}"
+    );
+}
+
+#[test]
+fn inspect_lists_topics() {
+    let path = scratch("inspect.mcap");
+    write_bag(&path, &bag(Layout::Zstd));
+    let info = inspect(&path).unwrap();
+    let names: Vec<&str> = info.topics.iter().map(|t| t.topic.as_str()).collect();
+    assert_eq!(
+        names,
+        ["/ft_sensor/wrench", "/joint_states", "/rosout_like"]
+    );
+    let j = &info.topics[1];
+    assert_eq!(j.messages, 300);
+    assert_eq!(j.schema, "sensor_msgs/msg/JointState");
+    assert_eq!(j.joint_names.as_deref(), Some(joint_order().as_slice()));
+    assert!((j.rate_hz() - 100.0).abs() < 1.0, "{}", j.rate_hz());
+    assert!((info.topics[0].rate_hz() - 250.0).abs() < 3.0);
+    assert!(
+        (info.duration_s() - 2.99).abs() < 0.01,
+        "{}",
+        info.duration_s()
+    );
+}
