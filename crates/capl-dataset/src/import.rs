@@ -9,7 +9,7 @@ use mcap::records::Record;
 use crate::demo::{Demonstration, VelocitySource, WrenchSeries, check_finite, check_monotonic};
 use crate::derive::{Differentiator, differentiate};
 use crate::error::{DatasetError, Result};
-use crate::ros2::{self, JOINT_STATE, JointState, WRENCH_STAMPED, WrenchStamped};
+use crate::ros2::{self, JOINT_STATE, JointStateBuffers, WRENCH_STAMPED, WrenchStamped};
 use crate::stream::{Truncation, for_each_record};
 
 /// Which clock stamps a sample.
@@ -163,6 +163,7 @@ pub fn import_ros2(
     let mut channels = Channels::default();
     let mut report = ImportReport::default();
     let mut joints = JointAccumulator::new(opts.joint_names.clone());
+    let mut buffers = JointStateBuffers::default();
     let mut wrench_stamps: Vec<u64> = Vec::new();
     let mut wrench_data: Vec<f64> = Vec::new();
     let mut wrench_frame = String::new();
@@ -213,14 +214,24 @@ pub fn import_ros2(
         };
         if is_joint {
             let index = report.joint_messages;
-            let msg: JointState = ros2::decode(&data).map_err(|m| decode_err(index, m))?;
-            let stamp = stamp_of(&msg.header, header.log_time, opts.time_source, &mut report);
-            joints.push(path, &ch.topic, index, stamp, &msg)?;
+            buffers.decode(&data).map_err(|m| decode_err(index, m))?;
+            let stamp = stamp_of(
+                buffers.stamp,
+                header.log_time,
+                opts.time_source,
+                &mut report,
+            );
+            joints.push(path, &ch.topic, index, stamp, &buffers)?;
             report.joint_messages += 1;
         } else {
             let index = report.wrench_messages;
             let msg: WrenchStamped = ros2::decode(&data).map_err(|m| decode_err(index, m))?;
-            let stamp = stamp_of(&msg.header, header.log_time, opts.time_source, &mut report);
+            let stamp = stamp_of(
+                msg.header.stamp,
+                header.log_time,
+                opts.time_source,
+                &mut report,
+            );
             if wrench_frame.is_empty() {
                 wrench_frame.clone_from(&msg.header.frame_id);
             }
@@ -311,15 +322,15 @@ pub fn import_ros2(
 }
 
 fn stamp_of(
-    header: &ros2::Header,
+    stamp: ros2::Time,
     log_time: u64,
     source: TimeSource,
     report: &mut ImportReport,
 ) -> u64 {
     match source {
         TimeSource::LogTime => log_time,
-        TimeSource::HeaderStamp => match header.stamp.to_ns() {
-            Some(ns) if !header.stamp.is_zero() => ns,
+        TimeSource::HeaderStamp => match stamp.to_ns() {
+            Some(ns) if !stamp.is_zero() => ns,
             _ => {
                 report.stamp_fallbacks += 1;
                 log_time
@@ -332,8 +343,7 @@ fn stamp_of(
 struct JointAccumulator {
     wanted: Option<Vec<String>>,
     names: Vec<String>,
-    /// For the last seen message name order: chain joint k is message entry `map[k]`.
-    last_names: Vec<String>,
+    /// For the current message name order: chain joint k is message entry `map[k]`.
     map: Vec<usize>,
     stamps: Vec<u64>,
     q: Vec<f64>,
@@ -345,7 +355,6 @@ impl JointAccumulator {
         Self {
             wanted,
             names: Vec::new(),
-            last_names: Vec::new(),
             map: Vec::new(),
             stamps: Vec::new(),
             q: Vec::new(),
@@ -359,7 +368,7 @@ impl JointAccumulator {
         topic: &str,
         index: usize,
         stamp: u64,
-        msg: &JointState,
+        msg: &JointStateBuffers,
     ) -> Result<()> {
         let bad = |problem: String| DatasetError::JointState {
             path: path.to_owned(),
@@ -367,7 +376,7 @@ impl JointAccumulator {
             index,
             problem,
         };
-        let m = msg.name.len();
+        let m = msg.names.len();
         if msg.position.len() != m {
             return Err(bad(format!(
                 "{} names but {} positions",
@@ -382,28 +391,27 @@ impl JointAccumulator {
                 msg.velocity.len()
             )));
         }
-        if self.last_names != msg.name {
+        if self.map.is_empty() || msg.names_changed {
             if self.names.is_empty() {
-                self.names = self.wanted.clone().unwrap_or_else(|| msg.name.clone());
+                self.names = self.wanted.clone().unwrap_or_else(|| msg.names.clone());
                 if self.names.is_empty() {
                     return Err(bad("has no joints".into()));
                 }
             }
             self.map.clear();
             for joint in &self.names {
-                match msg.name.iter().position(|x| x == joint) {
+                match msg.names.iter().position(|x| x == joint) {
                     Some(k) => self.map.push(k),
                     None => {
                         return Err(DatasetError::MissingJoint {
                             path: path.to_owned(),
                             topic: topic.to_owned(),
                             joint: joint.clone(),
-                            available: msg.name.join(", "),
+                            available: msg.names.join(", "),
                         });
                     }
                 }
             }
-            self.last_names.clone_from(&msg.name);
         }
         self.stamps.push(stamp);
         self.q.extend(self.map.iter().map(|&k| msg.position[k]));
