@@ -594,3 +594,34 @@ fn inspect_lists_topics() {
         info.duration_s()
     );
 }
+
+/// A recording written by another implementation: Foxglove's Python `mcap-ros2-support`
+/// writer (`tests/data/make_python_bag.py`, LWR4+ joint names in a shuffled order, 100 Hz, a
+/// wrench topic).
+#[test]
+fn reads_a_bag_written_by_the_python_mcap_ros2_writer() {
+    let path = format!(
+        "{}/tests/data/python_mcap_ros2_joint_states.mcap",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let chain: Vec<String> = (1..=7).map(|j| format!("lwr_joint_{j}")).collect();
+    let o = Ros2Import {
+        joint_topic: "/lwr/joint_states".into(),
+        wrench_topic: Some("/ft/wrench".into()),
+        joint_names: Some(chain.clone()),
+        ..Ros2Import::default()
+    };
+    let (demo, report) = import_ros2(&path, &o).unwrap();
+    assert_eq!((report.joint_messages, report.wrench_messages), (100, 100));
+    assert!(report.truncation.is_none());
+    assert_eq!(demo.joint_names(), chain.as_slice());
+    for (t, ts) in demo.times_s().into_iter().enumerate() {
+        for j in 0..7 {
+            assert!((demo.q()[7 * t + j] - (0.5 * ts + j as f64).sin()).abs() < 1e-12);
+            assert!((demo.u()[7 * t + j] - 0.5 * (0.5 * ts + j as f64).cos()).abs() < 1e-12);
+        }
+    }
+    let w = demo.wrench().unwrap();
+    assert_eq!(w.frame, "ati_gamma");
+    assert!((w.data[6 * 50] - 0.5).abs() < 1e-12 && (w.data[6 * 50 + 2] + 5.0).abs() < 1e-12);
+}
