@@ -142,6 +142,33 @@ impl Demonstration {
         })
     }
 
+    /// [`new`](Self::new) for data whose stamps and values the caller has already validated
+    /// (the import checks them while reporting file and topic): sizes are still checked.
+    pub(crate) fn new_prevalidated(
+        name: String,
+        joint_names: Vec<String>,
+        stamps_ns: Vec<u64>,
+        q: Vec<f64>,
+        u: Vec<f64>,
+        velocity_source: VelocitySource,
+    ) -> Result<Self> {
+        let (n, t) = (joint_names.len(), stamps_ns.len());
+        if name.is_empty() || n == 0 || q.len() != n * t || u.len() != n * t {
+            return Self::new(name, joint_names, stamps_ns, q, u, velocity_source);
+        }
+        Ok(Self {
+            name,
+            joint_names,
+            stamps_ns,
+            q,
+            u,
+            velocity_source,
+            wrench: None,
+            annotations: Vec::new(),
+            metadata: BTreeMap::new(),
+        })
+    }
+
     /// Adds a wrench series (`6 x T`).
     ///
     /// # Errors

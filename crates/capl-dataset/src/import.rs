@@ -164,6 +164,7 @@ pub fn import_ros2(
     let mut report = ImportReport::default();
     let mut joints = JointAccumulator::new(opts.joint_names.clone());
     let mut buffers = JointStateBuffers::default();
+    let mut kinds: Vec<Kind> = Vec::new();
     let mut wrench_stamps: Vec<u64> = Vec::new();
     let mut wrench_data: Vec<f64> = Vec::new();
     let mut wrench_frame = String::new();
@@ -183,27 +184,51 @@ pub fn import_ros2(
         let Some(ch) = channels.channels.get(&header.channel_id) else {
             return Ok(());
         };
-        let is_joint = ch.topic == opts.joint_topic;
-        let is_wrench = opts.wrench_topic.as_deref() == Some(ch.topic.as_str());
-        if !(is_joint || is_wrench) {
-            report.other_messages += 1;
-            return Ok(());
+        // Classify each channel once (topic match and type check), not per message.
+        let id = usize::from(header.channel_id);
+        if kinds.len() <= id {
+            kinds.resize(id + 1, Kind::Unknown);
         }
+        if kinds[id] == Kind::Unknown {
+            let is_joint = ch.topic == opts.joint_topic;
+            let is_wrench = opts.wrench_topic.as_deref() == Some(ch.topic.as_str());
+            kinds[id] = if is_joint {
+                Kind::Joint
+            } else if is_wrench {
+                Kind::Wrench
+            } else {
+                Kind::Other
+            };
+            if is_joint || is_wrench {
+                let wanted = if is_joint {
+                    JOINT_STATE
+                } else {
+                    WRENCH_STAMPED
+                };
+                if !same_type(&ch.schema, wanted) || ch.encoding != "cdr" {
+                    return Err(topic_err(
+                        &channels,
+                        &ch.topic,
+                        format!(
+                            "has type {} ({} encoding), expected {wanted} (cdr)",
+                            ch.schema, ch.encoding
+                        ),
+                    ));
+                }
+            }
+        }
+        let is_joint = match kinds[id] {
+            Kind::Other | Kind::Unknown => {
+                report.other_messages += 1;
+                return Ok(());
+            }
+            k => k == Kind::Joint,
+        };
         let wanted = if is_joint {
             JOINT_STATE
         } else {
             WRENCH_STAMPED
         };
-        if !same_type(&ch.schema, wanted) || ch.encoding != "cdr" {
-            return Err(topic_err(
-                &channels,
-                &ch.topic,
-                format!(
-                    "has type {} ({} encoding), expected {wanted} (cdr)",
-                    ch.schema, ch.encoding
-                ),
-            ));
-        }
         let decode_err = |index: usize, message: String| DatasetError::Decode {
             path: path.to_owned(),
             topic: ch.topic.clone(),
@@ -286,16 +311,18 @@ pub fn import_ros2(
             check_finite(&what, "velocity", &v, n, &stamps)?;
             (v, VelocitySource::Measured)
         }
-        VelocityChoice::Differentiate(d) => (
-            differentiate(&stamps, &q, n, d)?,
-            VelocitySource::Differentiated(d.describe()),
-        ),
+        VelocityChoice::Differentiate(d) => {
+            let v = differentiate(&stamps, &q, n, d)?;
+            check_finite(&what, "velocity", &v, n, &stamps)?;
+            (v, VelocitySource::Differentiated(d.describe()))
+        }
     };
     let name = opts.name.clone().unwrap_or_else(|| {
         path.file_stem()
             .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned())
     });
-    let mut demo = Demonstration::new(name, names, stamps, q, u, source)?
+    // Stamps and values were validated above, with the file and topic in the messages.
+    let mut demo = Demonstration::new_prevalidated(name, names, stamps, q, u, source)?
         .with_metadata("source_file", path.display().to_string())
         .with_metadata("joint_topic", opts.joint_topic.clone());
     if let Some(topic) = &opts.wrench_topic {
@@ -319,6 +346,15 @@ pub fn import_ros2(
             .with_metadata("wrench_topic", topic.clone());
     }
     Ok((demo, report))
+}
+
+/// What a channel carries for the import.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Unknown,
+    Joint,
+    Wrench,
+    Other,
 }
 
 fn stamp_of(
