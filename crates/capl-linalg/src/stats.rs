@@ -324,6 +324,18 @@ impl ConstraintStatistics {
         // `count · gram` when the block is flushed.
         let mut since_flush = 0u64;
         let mut result = Ok(());
+        // Φ_A = I (the §6.1 regressors): h = [u; -Φ_b] without the matrix-vector product.
+        let identity = n == self.w_a
+            && self
+                .phi_rows
+                .iter()
+                .enumerate()
+                .all(|(k, &v)| v == if k / n == k % n { 1.0 } else { 0.0 });
+        if identity {
+            for (dst, &p) in self.h[self.w_a..].iter_mut().zip(phi_b) {
+                *dst = -p;
+            }
+        }
         for t in 0..u.ncols() {
             let col = u.col(t);
             let uc: &[f64] = match col.try_as_col_major() {
@@ -335,7 +347,11 @@ impl ConstraintStatistics {
                     &col_buf
                 }
             };
-            self.form_h(n, uc, phi_b);
+            if identity {
+                self.h[..n].copy_from_slice(uc);
+            } else {
+                self.form_h(n, uc, phi_b);
+            }
             if !bounded(&self.h) {
                 let at = self.samples as usize;
                 result =
