@@ -279,6 +279,9 @@ fn demo_record(d: &Demonstration) -> BTreeMap<String, String> {
 
 #[derive(Default)]
 struct DemoParts {
+    /// Joint names of the first JointState, and whether a later one differed.
+    names: Option<Vec<String>>,
+    names_vary: bool,
     stamps: Vec<u64>,
     q: Vec<f64>,
     u: Vec<f64>,
@@ -340,6 +343,10 @@ pub fn read_dataset(path: impl AsRef<Path>) -> Result<Dataset> {
                     let m: JointState =
                         ros2::decode(&data).map_err(|e| decode_err(JOINT_STATE, e))?;
                     let p = parts.entry(i).or_default();
+                    match &p.names {
+                        None => p.names = Some(m.name),
+                        Some(first) => p.names_vary |= *first != m.name,
+                    }
                     p.stamps
                         .push(m.header.stamp.to_ns().unwrap_or(header.log_time));
                     p.q.extend_from_slice(&m.position);
@@ -410,6 +417,11 @@ pub fn read_dataset(path: impl AsRef<Path>) -> Result<Dataset> {
         let extra: BTreeMap<String, String> = serde_json::from_str(field("metadata")?)
             .map_err(|e| invalid(format!("metadata of '{name}': {e}")))?;
         let p = parts.remove(&i).unwrap_or_default();
+        if p.names_vary || p.names.as_ref().is_some_and(|m| *m != joint_names) {
+            return Err(invalid(format!(
+                "the JointState names of '{name}' do not match its recorded joint names {joint_names:?}"
+            )));
+        }
         let mut d = Demonstration::new(name.clone(), joint_names, p.stamps, p.q, p.u, source)?;
         if let Some(frame) = rec.get("wrench_frame") {
             if p.wrench_stamps != d.stamps_ns() {

@@ -480,3 +480,49 @@ proptest! {
         let _ = ros2::JointStateBuffers::default().decode(&bytes);
     }
 }
+
+/// A dataset whose JointState names disagree with its metadata (e.g. edited by another tool)
+/// is refused rather than read with joints silently swapped.
+#[test]
+fn mismatched_joint_names_are_refused() {
+    let ds = sample_dataset(5);
+    let good = scratch("names-good.mcap");
+    write_dataset(&good, &ds).unwrap();
+    let bytes = std::fs::read(&good).unwrap();
+    // Same file, but the metadata record lists the joints in another order.
+    let mut meta = None;
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    for idx in &summary.metadata_indexes {
+        if idx.name == "capl.demonstration.000" {
+            meta = Some(mcap::read::metadata(&bytes, idx).unwrap());
+        }
+    }
+    let mut meta = meta.unwrap();
+    let mut names: Vec<String> = serde_json::from_str(&meta.metadata["joint_names"]).unwrap();
+    names.swap(0, 1);
+    meta.metadata
+        .insert("joint_names".into(), serde_json::to_string(&names).unwrap());
+    let bad = scratch("names-bad.mcap");
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&bad).unwrap(),
+        ))
+        .unwrap();
+    for idx in &summary.metadata_indexes {
+        let m = if idx.name == meta.name {
+            meta.clone()
+        } else {
+            mcap::read::metadata(&bytes, idx).unwrap()
+        };
+        w.write_metadata(&m).unwrap();
+    }
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        w.write(&m.unwrap()).unwrap();
+    }
+    w.finish().unwrap();
+    drop(w);
+    let err = read_dataset(&bad).unwrap_err();
+    assert!(matches!(err, DatasetError::InvalidDataset { .. }), "{err}");
+    assert!(err.to_string().contains("do not match"), "{err}");
+}
