@@ -1,0 +1,75 @@
+//! The one error type of `capl-policy`.
+
+use capl_constraint::ConstraintError;
+use capl_linalg::LinalgError;
+use thiserror::Error;
+
+/// Everything that can go wrong fitting or evaluating a policy.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum PolicyError {
+    /// Sizes that must agree do not.
+    #[error("{what}: expected {expected}, found {found}")]
+    DimensionMismatch {
+        /// What was compared.
+        what: &'static str,
+        /// Required size.
+        expected: usize,
+        /// Size given.
+        found: usize,
+    },
+
+    /// Too few samples for the parameters.
+    #[error(
+        "{what}: {rows} equations for {params} parameters; add data, use fewer receptive fields \
+         or a ridge"
+    )]
+    TooFewSamples {
+        /// What was fitted.
+        what: String,
+        /// Scalar equations available (samples x action dimension).
+        rows: usize,
+        /// Parameters.
+        params: usize,
+    },
+
+    /// A value is NaN or infinite.
+    #[error("{what}[{index}] is {value}: repair the data")]
+    NonFinite {
+        /// Which quantity.
+        what: &'static str,
+        /// Flat index.
+        index: usize,
+        /// The value.
+        value: f64,
+    },
+
+    /// No data.
+    #[error("{what}: no data given")]
+    Empty {
+        /// What was empty.
+        what: &'static str,
+    },
+
+    /// An option is out of range.
+    #[error("option {name} = {value} is invalid: {hint}")]
+    InvalidOption {
+        /// Option name.
+        name: &'static str,
+        /// Offending value.
+        value: f64,
+        /// What is allowed.
+        hint: &'static str,
+    },
+
+    /// A constraint evaluation failed.
+    #[error(transparent)]
+    Constraint(#[from] ConstraintError),
+
+    /// A numerical kernel failed.
+    #[error(transparent)]
+    Linalg(#[from] LinalgError),
+}
+
+/// `Result` with [`PolicyError`].
+pub type Result<T, E = PolicyError> = std::result::Result<T, E>;

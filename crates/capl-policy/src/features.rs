@@ -1,0 +1,159 @@
+//! Policy regressors `Ψ(x)` of linear-in-parameter policies `π(x) = Ψ(x) w` (eq 26), plain and
+//! locally weighted (eq 25).
+
+use capl_constraint::ReceptiveFields;
+
+use crate::error::{PolicyError, Result};
+
+/// Writes `Ψ(x)` (`n x p`, row-major) for one state: the policy is `π(x) = Ψ(x) w`.
+///
+/// Scratch lives in [`Workspace`](Self::Workspace), created once, so [`psi`](Self::psi) never
+/// allocates: it runs per sample when fitting and per control step when executing.
+pub trait PolicyFeatures: Send + Sync {
+    /// Per-thread scratch.
+    type Workspace: Send;
+    /// Length of the state `x`.
+    fn state_dim(&self) -> usize;
+    /// Length `n` of the action `π(x)`.
+    fn action_dim(&self) -> usize;
+    /// Number of parameters `p` (columns of `Ψ`).
+    fn num_params(&self) -> usize;
+    /// Fresh scratch.
+    fn workspace(&self) -> Self::Workspace;
+    /// Writes `Ψ(x)` into `out` (`n x p`, row-major, fully overwritten). Callers guarantee the
+    /// lengths.
+    fn psi(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]);
+}
+
+/// `π(x) = W φ(x)` with `φ(x) = [x; 1]` (or `x` alone): each action component is its own linear
+/// function of the state, `Ψ(x) = I_n ⊗ φ(x)ᵀ`. Without the bias this is the §6.1 policy
+/// (eq 45); with it, the local model `Ψ = [xᵀ 1]` of eq 26.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LinearFeatures {
+    state_dim: usize,
+    n: usize,
+    bias: bool,
+}
+
+impl LinearFeatures {
+    /// Linear features of a `state_dim` state for an `n`-dimensional action, with a constant
+    /// term when `bias`.
+    pub fn new(state_dim: usize, n: usize, bias: bool) -> Self {
+        Self { state_dim, n, bias }
+    }
+
+    /// Length of `φ(x)`.
+    pub fn phi_len(&self) -> usize {
+        self.state_dim + usize::from(self.bias)
+    }
+}
+
+impl PolicyFeatures for LinearFeatures {
+    type Workspace = ();
+    fn state_dim(&self) -> usize {
+        self.state_dim
+    }
+    fn action_dim(&self) -> usize {
+        self.n
+    }
+    fn num_params(&self) -> usize {
+        self.n * self.phi_len()
+    }
+    fn workspace(&self) {}
+    fn psi(&self, _ws: &mut (), x: &[f64], out: &mut [f64]) {
+        let m = self.phi_len();
+        let p = self.n * m;
+        out.fill(0.0);
+        for i in 0..self.n {
+            let row = &mut out[i * p + i * m..i * p + (i + 1) * m];
+            row[..self.state_dim].copy_from_slice(x);
+            if self.bias {
+                row[self.state_dim] = 1.0;
+            }
+        }
+    }
+}
+
+/// Locally weighted features (eq 25): `Ψ(x) = [ρ̄_1(x) Ψ_0(x), …, ρ̄_M(x) Ψ_0(x)]` with the
+/// normalised receptive-field weights `ρ̄_m`, so `π(x) = Σ_m ρ̄_m(x) Ψ_0(x) w_m`: the blend of
+/// `M` local models, still linear in `w = [w_1; …; w_M]`.
+#[derive(Debug, Clone)]
+pub struct LocallyWeightedFeatures<F> {
+    base: F,
+    fields: ReceptiveFields,
+}
+
+/// Scratch of [`LocallyWeightedFeatures`].
+#[derive(Debug)]
+pub struct LocallyWeightedScratch<W> {
+    base: W,
+    psi0: Vec<f64>,
+    weights: Vec<f64>,
+}
+
+impl<F: PolicyFeatures> LocallyWeightedFeatures<F> {
+    /// `base` blended over `fields`.
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] when the fields' dimension differs from the state's.
+    pub fn new(base: F, fields: ReceptiveFields) -> Result<Self> {
+        if fields.dim() != base.state_dim() {
+            return Err(PolicyError::DimensionMismatch {
+                what: "receptive field dimension against the policy state",
+                expected: base.state_dim(),
+                found: fields.dim(),
+            });
+        }
+        Ok(Self { base, fields })
+    }
+
+    /// The local regressors `Ψ_0`.
+    pub fn base(&self) -> &F {
+        &self.base
+    }
+
+    /// The receptive fields.
+    pub fn fields(&self) -> &ReceptiveFields {
+        &self.fields
+    }
+
+    /// Parameters per local model.
+    pub fn params_per_model(&self) -> usize {
+        self.base.num_params()
+    }
+}
+
+impl<F: PolicyFeatures> PolicyFeatures for LocallyWeightedFeatures<F> {
+    type Workspace = LocallyWeightedScratch<F::Workspace>;
+    fn state_dim(&self) -> usize {
+        self.base.state_dim()
+    }
+    fn action_dim(&self) -> usize {
+        self.base.action_dim()
+    }
+    fn num_params(&self) -> usize {
+        self.fields.len() * self.base.num_params()
+    }
+    fn workspace(&self) -> Self::Workspace {
+        LocallyWeightedScratch {
+            base: self.base.workspace(),
+            psi0: vec![0.0; self.action_dim() * self.base.num_params()],
+            weights: vec![0.0; self.fields.len()],
+        }
+    }
+    fn psi(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]) {
+        let (n, p0) = (self.action_dim(), self.base.num_params());
+        let p = self.num_params();
+        self.base.psi(&mut ws.base, x, &mut ws.psi0);
+        self.fields.normalised_weights(x, &mut ws.weights);
+        for i in 0..n {
+            let src = &ws.psi0[i * p0..(i + 1) * p0];
+            for (m, &rho) in ws.weights.iter().enumerate() {
+                let dst = &mut out[i * p + m * p0..i * p + (m + 1) * p0];
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d = rho * s;
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,31 @@
+//! Null-space policy learning, the second stage of constraint-aware policy learning (Armesto et
+//! al., IJRR 2018, §3.3-3.4), and the DPL baseline (eq 6).
+//!
+//! With each sample's null-space projector `N_i` (from a constraint learnt by
+//! `capl-constraint`, or known), a linear-in-parameter policy `π(x) = Ψ(x) w` is fitted by
+//! minimising `J2 = Σ_i ‖N_i u_i - N_i Ψ(x_i) w‖²` (eq 24): one policy common to demonstrations
+//! under different constraints.
+//!
+//! | concept | paper | item |
+//! |---|---|---|
+//! | regressors `Ψ(x)` | eq 26 | [`PolicyFeatures`], [`LinearFeatures`] |
+//! | locally weighted models | eq 25 | [`LocallyWeightedFeatures`] (global fit [`LinearPolicy::fit`], local fit [`LinearPolicy::fit_local`]) |
+//! | samples with projectors; DPL's `N = I` | eqs 22, 24, 6 | [`ProjectedSamples`] |
+//! | `J`, `J1`, `J2`; NUPE, NPPE, NCPE | eqs 11, 13, 14 | [`costs`], [`nupe`], [`nppe`], [`ncpe`] |
+//!
+//! Not yet here (see the crate's issue): the planar-task regressors of §4.2 (eqs 32-39,
+//! Lemma 3) and model files.
+
+pub mod error;
+mod features;
+mod metrics;
+mod policy;
+mod projected;
+
+pub use error::{PolicyError, Result};
+pub use features::{
+    LinearFeatures, LocallyWeightedFeatures, LocallyWeightedScratch, PolicyFeatures,
+};
+pub use metrics::{Costs, costs, ncpe, nppe, nupe};
+pub use policy::{FitOptions, LinearPolicy, PolicyWorkspace};
+pub use projected::ProjectedSamples;

@@ -1,0 +1,174 @@
+//! Costs of the paper (eqs 11, 13, 14) and the normalised errors the field reports (Towell et
+//! al. 2010, Lin et al. 2015).
+
+use capl_constraint::{ConstraintModel, ConstraintRegressor, Samples};
+
+use crate::error::{PolicyError, Result};
+use crate::features::PolicyFeatures;
+use crate::policy::LinearPolicy;
+use crate::projected::ProjectedSamples;
+
+/// Mean costs over a dataset.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Costs {
+    /// `J` (eq 11): `mean ‖u - A⁺ b - N π‖²`.
+    pub j: f64,
+    /// `J1` (eq 13): `mean ‖Â u - b̂‖²` with Note 1's orthonormal rows.
+    pub j1: f64,
+    /// `J2` (eq 14): `mean ‖N (u - π)‖²`.
+    pub j2: f64,
+}
+
+/// `J`, `J1`, `J2` of a learnt constraint and policy on `samples`. With orthonormal rows
+/// (which the constraint's evaluation uses) Lemma 1 gives `J = J1 + J2` sample by sample.
+///
+/// # Errors
+/// [`PolicyError::Empty`], a dimension mismatch, or an evaluation error.
+pub fn costs<R: ConstraintRegressor, F: PolicyFeatures>(
+    constraint: &ConstraintModel<R>,
+    policy: &LinearPolicy<F>,
+    samples: &Samples<'_>,
+) -> Result<Costs> {
+    let (d, n, t) = (samples.state_dim(), samples.action_dim(), samples.len());
+    if t == 0 {
+        return Err(PolicyError::Empty { what: "costs" });
+    }
+    let mut cws = constraint.workspace();
+    let mut pws = policy.workspace();
+    let (mut x, mut u, mut pi, mut task, mut np) = (
+        vec![0.0; d],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n * n],
+    );
+    let (mut j, mut j1, mut j2) = (0.0, 0.0, 0.0);
+    for k in 0..t {
+        for i in 0..d {
+            x[i] = samples.x()[(i, k)];
+        }
+        for i in 0..n {
+            u[i] = samples.u()[(i, k)];
+        }
+        constraint.evaluate(&mut cws, &x)?;
+        policy.evaluate(&mut pws, &x, &mut pi)?;
+        cws.null_space_projector(&mut np);
+        cws.task_action(&mut task);
+        j1 += cws.residual_sq(&u);
+        for i in 0..n {
+            let (mut npi, mut ndiff) = (0.0, 0.0);
+            for c in 0..n {
+                npi += np[i * n + c] * pi[c];
+                ndiff += np[i * n + c] * (u[c] - pi[c]);
+            }
+            j += (u[i] - task[i] - npi).powi(2);
+            j2 += ndiff * ndiff;
+        }
+    }
+    let tf = t as f64;
+    Ok(Costs {
+        j: j / tf,
+        j1: j1 / tf,
+        j2: j2 / tf,
+    })
+}
+
+/// Sum over components of the variance of `v` (`n x T`, sample-major).
+fn total_variance(v: &[f64], n: usize) -> f64 {
+    let t = v.len() / n.max(1);
+    (0..n)
+        .map(|i| {
+            let mean = (0..t).map(|k| v[k * n + i]).sum::<f64>() / t as f64;
+            (0..t).map(|k| (v[k * n + i] - mean).powi(2)).sum::<f64>() / t as f64
+        })
+        .sum()
+}
+
+fn check_same(what: &'static str, a: &[f64], b: &[f64]) -> Result<()> {
+    if a.len() != b.len() || a.is_empty() {
+        return Err(PolicyError::DimensionMismatch {
+            what,
+            expected: a.len(),
+            found: b.len(),
+        });
+    }
+    Ok(())
+}
+
+/// NUPE, normalised unconstrained policy error: `Σ_i ‖π_i - π̂_i‖² / (T σ²_π)` with `σ²_π` the
+/// total variance of the true policy values `pi_true` (`n x T`, sample-major). 0 is perfect,
+/// 1 is as bad as predicting the mean.
+///
+/// # Errors
+/// [`PolicyError::DimensionMismatch`] for unequal or empty inputs.
+pub fn nupe(pi_true: &[f64], pi_hat: &[f64], n: usize) -> Result<f64> {
+    check_same("NUPE inputs", pi_true, pi_hat)?;
+    let t = pi_true.len() / n.max(1);
+    let err: f64 = pi_true
+        .iter()
+        .zip(pi_hat)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum();
+    Ok(err / (t as f64 * total_variance(pi_true, n)))
+}
+
+/// NPPE, normalised projected policy error: `Σ_i ‖N_i π_i - N_i π̂_i‖² / (T σ²_{Nπ})`, the
+/// error of the policy where the constraints let it act, normalised by the total variance of
+/// the true null-space actions `N_i π_i`.
+///
+/// # Errors
+/// [`PolicyError::DimensionMismatch`] for unequal or empty inputs.
+pub fn nppe(data: &ProjectedSamples, pi_true: &[f64], pi_hat: &[f64]) -> Result<f64> {
+    check_same("NPPE inputs", pi_true, pi_hat)?;
+    let n = data.action_dim();
+    if pi_true.len() != n * data.len() {
+        return Err(PolicyError::DimensionMismatch {
+            what: "NPPE policy values against the samples",
+            expected: n * data.len(),
+            found: pi_true.len(),
+        });
+    }
+    let mut ns_true = vec![0.0; pi_true.len()];
+    let mut err = 0.0;
+    for k in 0..data.len() {
+        let np = data.projector(k);
+        for i in 0..n {
+            let (mut a, mut b) = (0.0, 0.0);
+            for c in 0..n {
+                a += np[i * n + c] * pi_true[k * n + c];
+                b += np[i * n + c] * pi_hat[k * n + c];
+            }
+            ns_true[k * n + i] = a;
+            err += (a - b).powi(2);
+        }
+    }
+    Ok(err / (data.len() as f64 * total_variance(&ns_true, n)))
+}
+
+/// NCPE, normalised constrained policy error: `Σ_i ‖u_i - N_i π̂_i‖² / (T σ²_u)`, how well the
+/// projected policy reproduces the observed actions (for `b = 0` data, where `u = N π`).
+///
+/// # Errors
+/// [`PolicyError::DimensionMismatch`] for unequal or empty inputs.
+pub fn ncpe(data: &ProjectedSamples, pi_hat: &[f64]) -> Result<f64> {
+    let n = data.action_dim();
+    if pi_hat.len() != n * data.len() || pi_hat.is_empty() {
+        return Err(PolicyError::DimensionMismatch {
+            what: "NCPE policy values against the samples",
+            expected: n * data.len(),
+            found: pi_hat.len(),
+        });
+    }
+    let mut u = Vec::with_capacity(n * data.len());
+    let mut err = 0.0;
+    for k in 0..data.len() {
+        let np = data.projector(k);
+        let uk = data.u(k);
+        u.extend_from_slice(uk);
+        for i in 0..n {
+            let b: f64 = (0..n).map(|c| np[i * n + c] * pi_hat[k * n + c]).sum();
+            err += (uk[i] - b).powi(2);
+        }
+    }
+    Ok(err / (data.len() as f64 * total_variance(&u, n)))
+}

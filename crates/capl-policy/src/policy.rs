@@ -1,0 +1,374 @@
+//! Linear-in-parameter policies `π(x) = Ψ(x) w` fitted by minimising `J2` (eq 24):
+//! `Σ_i ‖N_i u_i - N_i Ψ(x_i) w‖²`.
+
+use capl_linalg::faer::Mat;
+use capl_linalg::{LeastSquaresOptions, RankTolerance, least_squares};
+use rayon::prelude::*;
+
+use crate::error::{PolicyError, Result};
+use crate::features::{LocallyWeightedFeatures, PolicyFeatures};
+use crate::projected::ProjectedSamples;
+
+/// Options of the least-squares fits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FitOptions {
+    /// Ridge `λ ≥ 0` added to the normal equations (`λ ‖w‖²` in the cost). Default 0.
+    pub ridge: f64,
+    /// Rank tolerance on the normal-equation matrix (default [`RankTolerance::Default`]):
+    /// directions below it get the minimum-norm (zero) solution and lower the reported rank.
+    pub tolerance: RankTolerance,
+}
+
+impl Default for FitOptions {
+    fn default() -> Self {
+        Self {
+            ridge: 0.0,
+            tolerance: RankTolerance::Default,
+        }
+    }
+}
+
+/// A fitted policy `π(x) = Ψ(x) w`.
+#[derive(Debug, Clone)]
+pub struct LinearPolicy<F> {
+    features: F,
+    w: Vec<f64>,
+    rank: Vec<usize>,
+}
+
+/// Scratch of [`LinearPolicy::evaluate`].
+#[derive(Debug)]
+pub struct PolicyWorkspace<W> {
+    features: W,
+    psi: Vec<f64>,
+}
+
+/// The normal equations `G = Σ ρ (N Ψ)ᵀ (N Ψ)` (upper triangle) and `r = Σ ρ (N Ψ)ᵀ N u`, with
+/// per-sample scratch.
+struct Normal {
+    n: usize,
+    p: usize,
+    npsi: Vec<f64>,
+    nu: Vec<f64>,
+    g: Vec<f64>,
+    r: Vec<f64>,
+}
+
+impl Normal {
+    fn new(n: usize, p: usize) -> Self {
+        Self {
+            n,
+            p,
+            npsi: vec![0.0; n * p],
+            nu: vec![0.0; n],
+            g: vec![0.0; p * p],
+            r: vec![0.0; p],
+        }
+    }
+
+    /// Adds one sample with weight `weight`.
+    fn add(&mut self, psi: &[f64], nproj: &[f64], u: &[f64], weight: f64) {
+        let (n, p) = (self.n, self.p);
+        // N Ψ (n x p) and N u.
+        for i in 0..n {
+            let row = &mut self.npsi[i * p..(i + 1) * p];
+            row.fill(0.0);
+            let mut acc = 0.0;
+            for k in 0..n {
+                let nik = nproj[i * n + k];
+                if nik != 0.0 {
+                    for (d, s) in row.iter_mut().zip(&psi[k * p..(k + 1) * p]) {
+                        *d += nik * s;
+                    }
+                    acc += nik * u[k];
+                }
+            }
+            self.nu[i] = acc;
+        }
+        for i in 0..n {
+            let row = &self.npsi[i * p..(i + 1) * p];
+            let wu = weight * self.nu[i];
+            for a in 0..p {
+                let ra = weight * row[a];
+                if ra == 0.0 {
+                    continue;
+                }
+                self.r[a] += row[a] * wu;
+                let ga = &mut self.g[a * p..(a + 1) * p];
+                for (gb, &rb) in ga[a..].iter_mut().zip(&row[a..]) {
+                    *gb += ra * rb;
+                }
+            }
+        }
+    }
+}
+
+/// Solves `(G + λ I) w = r` (upper triangle of `G` given) for the minimum-norm `w`.
+fn solve(p: usize, g: &[f64], r: &[f64], opts: FitOptions) -> Result<(Vec<f64>, usize)> {
+    let a = Mat::from_fn(p, p, |i, j| {
+        let v = if i <= j { g[i * p + j] } else { g[j * p + i] };
+        if i == j { v + opts.ridge } else { v }
+    });
+    let b = Mat::from_fn(p, 1, |i, _| r[i]);
+    let sol = least_squares(
+        a.as_ref(),
+        b.as_ref(),
+        LeastSquaresOptions {
+            row_weights: None,
+            ridge: 0.0,
+            tolerance: opts.tolerance,
+        },
+    )?;
+    Ok(((0..p).map(|i| sol.x[(i, 0)]).collect(), sol.rank))
+}
+
+fn check(
+    features: &impl PolicyFeatures,
+    data: &[ProjectedSamples],
+    opts: FitOptions,
+) -> Result<()> {
+    if !(opts.ridge.is_finite() && opts.ridge >= 0.0) {
+        return Err(PolicyError::InvalidOption {
+            name: "ridge",
+            value: opts.ridge,
+            hint: "the ridge must be finite and non-negative",
+        });
+    }
+    if data.iter().all(ProjectedSamples::is_empty) {
+        return Err(PolicyError::Empty { what: "policy fit" });
+    }
+    for d in data {
+        if d.action_dim() != features.action_dim() {
+            return Err(PolicyError::DimensionMismatch {
+                what: "action length against the policy",
+                expected: features.action_dim(),
+                found: d.action_dim(),
+            });
+        }
+        if d.state_dim() != features.state_dim() {
+            return Err(PolicyError::DimensionMismatch {
+                what: "state length against the policy",
+                expected: features.state_dim(),
+                found: d.state_dim(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// `Σ` of per-dataset Grams, computed in parallel.
+fn gram<F: PolicyFeatures>(
+    features: &F,
+    data: &[ProjectedSamples],
+    weight: impl Fn(&[f64]) -> f64 + Sync,
+) -> (Vec<f64>, Vec<f64>) {
+    let (n, p) = (features.action_dim(), features.num_params());
+    let parts: Vec<(Vec<f64>, Vec<f64>)> = data
+        .par_iter()
+        .map(|d| {
+            let mut ws = features.workspace();
+            let mut psi = vec![0.0; n * p];
+            let mut normal = Normal::new(n, p);
+            for k in 0..d.len() {
+                let w = weight(d.x(k));
+                if w == 0.0 {
+                    continue;
+                }
+                features.psi(&mut ws, d.x(k), &mut psi);
+                normal.add(&psi, d.projector(k), d.u(k), w);
+            }
+            (normal.g, normal.r)
+        })
+        .collect();
+    let (mut g, mut r) = (vec![0.0; p * p], vec![0.0; p]);
+    for (pg, pr) in parts {
+        g.iter_mut().zip(&pg).for_each(|(a, b)| *a += b);
+        r.iter_mut().zip(&pr).for_each(|(a, b)| *a += b);
+    }
+    (g, r)
+}
+
+impl<F: PolicyFeatures> LinearPolicy<F> {
+    /// Fits `w` minimising `J2 = Σ_i ‖N_i u_i - N_i Ψ(x_i) w‖²` (eq 24) over all datasets
+    /// (each with its own projectors), plus `λ ‖w‖²`, through the normal equations
+    /// `Σ (N Ψ)ᵀ (N Ψ) w = Σ (N Ψ)ᵀ N u` (datasets accumulated in parallel) solved by a
+    /// rank-revealing SVD. With `N_i = I` ([`ProjectedSamples::unconstrained`]) this is DPL
+    /// (eq 6). For locally weighted features this is the *global* fit: all local models
+    /// jointly, the exact `J2` of the blended policy.
+    ///
+    /// # Errors
+    /// [`PolicyError::Empty`], [`PolicyError::DimensionMismatch`],
+    /// [`PolicyError::InvalidOption`], [`PolicyError::TooFewSamples`] (fewer scalar equations
+    /// than parameters without a ridge), or a kernel error.
+    pub fn fit(features: F, data: &[ProjectedSamples], opts: FitOptions) -> Result<Self> {
+        check(&features, data, opts)?;
+        let (n, p) = (features.action_dim(), features.num_params());
+        let rows: usize = data.iter().map(|d| d.len() * n).sum();
+        if rows < p && opts.ridge == 0.0 {
+            return Err(PolicyError::TooFewSamples {
+                what: "policy fit".into(),
+                rows,
+                params: p,
+            });
+        }
+        let (g, r) = gram(&features, data, |_| 1.0);
+        let (w, rank) = solve(p, &g, &r, opts)?;
+        Ok(Self {
+            features,
+            w,
+            rank: vec![rank],
+        })
+    }
+
+    /// A policy with given parameters.
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] or [`PolicyError::NonFinite`].
+    pub fn from_parameters(features: F, w: Vec<f64>) -> Result<Self> {
+        if w.len() != features.num_params() {
+            return Err(PolicyError::DimensionMismatch {
+                what: "policy parameters",
+                expected: features.num_params(),
+                found: w.len(),
+            });
+        }
+        if let Some(i) = w.iter().position(|v| !v.is_finite()) {
+            return Err(PolicyError::NonFinite {
+                what: "policy parameters",
+                index: i,
+                value: w[i],
+            });
+        }
+        Ok(Self {
+            features,
+            w,
+            rank: Vec::new(),
+        })
+    }
+
+    /// The features.
+    pub fn features(&self) -> &F {
+        &self.features
+    }
+
+    /// Parameters `w`.
+    pub fn parameters(&self) -> &[f64] {
+        &self.w
+    }
+
+    /// Rank of the normal equations of each solve (one entry for a global fit, one per local
+    /// model for [`LinearPolicy::fit_local`]); below the parameter count means part of `w`
+    /// was not determined by the data and was set to the minimum-norm value.
+    pub fn ranks(&self) -> &[usize] {
+        &self.rank
+    }
+
+    /// Scratch for [`evaluate`](Self::evaluate).
+    pub fn workspace(&self) -> PolicyWorkspace<F::Workspace> {
+        PolicyWorkspace {
+            features: self.features.workspace(),
+            psi: vec![0.0; self.features.action_dim() * self.features.num_params()],
+        }
+    }
+
+    /// Writes `π(x) = Ψ(x) w` into `out` (length `n`). No allocation.
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] for a state or output of the wrong length,
+    /// [`PolicyError::NonFinite`] for a NaN state (then `out` is zeroed).
+    pub fn evaluate(
+        &self,
+        ws: &mut PolicyWorkspace<F::Workspace>,
+        x: &[f64],
+        out: &mut [f64],
+    ) -> Result<()> {
+        let (n, p) = (self.features.action_dim(), self.features.num_params());
+        for (what, expected, found) in [
+            (
+                "state length against the policy",
+                self.features.state_dim(),
+                x.len(),
+            ),
+            ("policy output length", n, out.len()),
+        ] {
+            if expected != found {
+                return Err(PolicyError::DimensionMismatch {
+                    what,
+                    expected,
+                    found,
+                });
+            }
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            out.fill(0.0);
+            return Err(PolicyError::NonFinite {
+                what: "x",
+                index: i,
+                value: x[i],
+            });
+        }
+        self.features.psi(&mut ws.features, x, &mut ws.psi);
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = ws.psi[i * p..(i + 1) * p]
+                .iter()
+                .zip(&self.w)
+                .map(|(a, b)| a * b)
+                .sum();
+        }
+        Ok(())
+    }
+}
+
+impl<F: PolicyFeatures> LinearPolicy<LocallyWeightedFeatures<F>> {
+    /// The *local* fit of locally weighted models, as the earlier MATLAB implementations do:
+    /// each local model `m` solves its own weighted problem
+    /// `min Σ_i ρ_m(x_i) ‖N_i u_i - N_i Ψ_0(x_i) w_m‖²` with the unnormalised receptive-field
+    /// weight `ρ_m` (samples with `ρ_m < 1e-12` are skipped), the models in parallel; the
+    /// policy then blends them with the normalised weights (eq 25). A model whose field saw too
+    /// little data gets a rank below its parameter count (see [`ranks`](Self::ranks)) and the
+    /// minimum-norm solution in the undetermined directions, never NaN; a ridge regularises it.
+    ///
+    /// # Errors
+    /// As [`fit`](Self::fit), except that the sample count is not checked per model.
+    pub fn fit_local(
+        features: LocallyWeightedFeatures<F>,
+        data: &[ProjectedSamples],
+        opts: FitOptions,
+    ) -> Result<Self>
+    where
+        F: Clone,
+    {
+        check(&features, data, opts)?;
+        let fields = features.fields().clone();
+        let base = features.base().clone();
+        let p0 = base.num_params();
+        let m_count = fields.len();
+        let solved: Vec<(Vec<f64>, usize)> = (0..m_count)
+            .into_par_iter()
+            .map(|m| {
+                let centre = fields.centre(m).to_vec();
+                let var = fields.variance(m).to_vec();
+                let rho = move |x: &[f64]| {
+                    let e: f64 = x
+                        .iter()
+                        .zip(&centre)
+                        .zip(&var)
+                        .map(|((a, c), v)| (a - c) * (a - c) / v)
+                        .sum();
+                    let w = (-0.5 * e).exp();
+                    if w < 1e-12 { 0.0 } else { w }
+                };
+                let (g, r) = gram(&base, data, rho);
+                solve(p0, &g, &r, opts)
+            })
+            .collect::<Result<_>>()?;
+        let mut w = Vec::with_capacity(m_count * p0);
+        let mut rank = Vec::with_capacity(m_count);
+        for (wm, rm) in solved {
+            w.extend(wm);
+            rank.push(rm);
+        }
+        // Parameter layout of the blended features: Ψ = [ρ̄_1 Ψ_0, …]: w = [w_1; …; w_M].
+        Ok(Self { features, w, rank })
+    }
+}
