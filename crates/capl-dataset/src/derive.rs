@@ -130,57 +130,55 @@ fn savitzky_golay(t: &[f64], x: &[f64], n: usize, window: usize, order: usize, v
     let p = order + 1;
     let mut ata = vec![0.0; p * p];
     let mut weights = vec![0.0; window];
+    let mut pw = vec![0.0; p];
+    let mut m = vec![0.0; p * p];
+    let mut z = vec![0.0; p];
     for i in 0..len {
         let start = i.saturating_sub(half).min(len - window);
-        let idx = start..start + window;
         // Scaled abscissae s = (t - t_i) / h for conditioning.
         let h = (t[start + window - 1] - t[start]).max(f64::MIN_POSITIVE);
         // Normal equations AᵀA c = Aᵀ y, A_kl = s_k^l; the slope is c_1 / h. The row of
         // (AᵀA)⁻¹ Aᵀ that gives c_1 is the same for every joint: compute it once per sample.
         ata.fill(0.0);
-        for k in idx.clone() {
-            let s = (t[k] - t[i]) / h;
-            let mut pw = vec_pow(s, p);
+        for k in start..start + window {
+            powers((t[k] - t[i]) / h, &mut pw);
             for a in 0..p {
                 for b in 0..p {
                     ata[a * p + b] += pw[a] * pw[b];
                 }
             }
-            pw.clear();
         }
         // Solve (AᵀA) z = e_1 (symmetric positive definite), then weight_k = Σ_l z_l s_k^l.
-        let z = solve_spd(&ata, p, 1);
-        for (w, k) in weights.iter_mut().zip(idx.clone()) {
-            let s = (t[k] - t[i]) / h;
-            let pw = vec_pow(s, p);
+        solve_unit(&ata, p, 1, &mut m, &mut z);
+        for (w, k) in weights.iter_mut().zip(start..start + window) {
+            powers((t[k] - t[i]) / h, &mut pw);
             *w = (0..p).map(|l| z[l] * pw[l]).sum::<f64>() / h;
         }
         for j in 0..n {
             v[i * n + j] = weights
                 .iter()
-                .zip(idx.clone())
+                .zip(start..start + window)
                 .map(|(w, k)| w * x[k * n + j])
                 .sum();
         }
     }
 }
 
-fn vec_pow(s: f64, p: usize) -> Vec<f64> {
-    let mut out = Vec::with_capacity(p);
+/// `out[l] = s^l`.
+fn powers(s: f64, out: &mut [f64]) {
     let mut acc = 1.0;
-    for _ in 0..p {
-        out.push(acc);
+    for o in out.iter_mut() {
+        *o = acc;
         acc *= s;
     }
-    out
 }
 
 /// Solves `M z = e_k` for a small symmetric positive definite `M` (`p x p`, row-major) by
-/// Gaussian elimination with partial pivoting.
-fn solve_spd(m: &[f64], p: usize, k: usize) -> Vec<f64> {
-    let mut a = m.to_vec();
-    let mut b = vec![0.0; p];
-    b[k] = 1.0;
+/// Gaussian elimination with partial pivoting, using `a` (`p x p`) as scratch.
+fn solve_unit(m: &[f64], p: usize, k: usize, a: &mut [f64], z: &mut [f64]) {
+    a.copy_from_slice(m);
+    z.fill(0.0);
+    z[k] = 1.0;
     for col in 0..p {
         let piv = (col..p)
             .max_by(|&r, &s| a[r * p + col].abs().total_cmp(&a[s * p + col].abs()))
@@ -189,7 +187,7 @@ fn solve_spd(m: &[f64], p: usize, k: usize) -> Vec<f64> {
             for c in 0..p {
                 a.swap(col * p + c, piv * p + c);
             }
-            b.swap(col, piv);
+            z.swap(col, piv);
         }
         let d = a[col * p + col];
         for r in col + 1..p {
@@ -197,13 +195,11 @@ fn solve_spd(m: &[f64], p: usize, k: usize) -> Vec<f64> {
             for c in col..p {
                 a[r * p + c] -= f * a[col * p + c];
             }
-            b[r] -= f * b[col];
+            z[r] -= f * z[col];
         }
     }
-    let mut z = vec![0.0; p];
     for r in (0..p).rev() {
         let s: f64 = (r + 1..p).map(|c| a[r * p + c] * z[c]).sum();
-        z[r] = (b[r] - s) / a[r * p + r];
+        z[r] = (z[r] - s) / a[r * p + r];
     }
-    z
 }

@@ -187,7 +187,11 @@ fn written_file_decodes_field_for_field() {
 
 #[test]
 fn writes_are_atomic() {
-    let path = scratch("atomic.mcap");
+    // Its own directory: other tests of this binary write datasets (and their temporary
+    // files) concurrently into the shared scratch directory.
+    let dir = scratch("atomic");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("atomic.mcap");
     let first = sample_dataset(20);
     write_dataset(&path, &first).unwrap();
     // A write that fails (the target's directory does not exist) leaves nothing behind, and a
