@@ -84,6 +84,20 @@ fn total_variance(v: &[f64], n: usize) -> f64 {
         .sum()
 }
 
+/// `err / (t · variance)`, refusing a zero reference variance (a constant reference has no scale
+/// to normalise by) instead of returning NaN or infinity.
+fn normalised(what: &'static str, err: f64, t: usize, variance: f64) -> Result<f64> {
+    if variance > 0.0 && variance.is_finite() {
+        Ok(err / (t as f64 * variance))
+    } else {
+        Err(PolicyError::InvalidOption {
+            name: what,
+            value: variance,
+            hint: "the reference has no variance to normalise by: report the unnormalised error",
+        })
+    }
+}
+
 fn check_same(what: &'static str, a: &[f64], b: &[f64]) -> Result<()> {
     if a.len() != b.len() || a.is_empty() {
         return Err(PolicyError::DimensionMismatch {
@@ -100,7 +114,8 @@ fn check_same(what: &'static str, a: &[f64], b: &[f64]) -> Result<()> {
 /// 1 is as bad as predicting the mean.
 ///
 /// # Errors
-/// [`PolicyError::DimensionMismatch`] for unequal or empty inputs.
+/// [`PolicyError::DimensionMismatch`] for unequal or empty inputs,
+/// [`PolicyError::InvalidOption`] when the reference has zero variance.
 pub fn nupe(pi_true: &[f64], pi_hat: &[f64], n: usize) -> Result<f64> {
     check_same("NUPE inputs", pi_true, pi_hat)?;
     let t = pi_true.len() / n.max(1);
@@ -109,7 +124,12 @@ pub fn nupe(pi_true: &[f64], pi_hat: &[f64], n: usize) -> Result<f64> {
         .zip(pi_hat)
         .map(|(a, b)| (a - b).powi(2))
         .sum();
-    Ok(err / (t as f64 * total_variance(pi_true, n)))
+    normalised(
+        "NUPE reference variance",
+        err,
+        t,
+        total_variance(pi_true, n),
+    )
 }
 
 /// NPPE, normalised projected policy error: `Σ_i ‖N_i π_i - N_i π̂_i‖² / (T σ²_{Nπ})`, the
@@ -117,7 +137,8 @@ pub fn nupe(pi_true: &[f64], pi_hat: &[f64], n: usize) -> Result<f64> {
 /// the true null-space actions `N_i π_i`.
 ///
 /// # Errors
-/// [`PolicyError::DimensionMismatch`] for unequal or empty inputs.
+/// [`PolicyError::DimensionMismatch`] for unequal or empty inputs,
+/// [`PolicyError::InvalidOption`] when the reference has zero variance.
 pub fn nppe(data: &ProjectedSamples, pi_true: &[f64], pi_hat: &[f64]) -> Result<f64> {
     check_same("NPPE inputs", pi_true, pi_hat)?;
     let n = data.action_dim();
@@ -142,14 +163,20 @@ pub fn nppe(data: &ProjectedSamples, pi_true: &[f64], pi_hat: &[f64]) -> Result<
             err += (a - b).powi(2);
         }
     }
-    Ok(err / (data.len() as f64 * total_variance(&ns_true, n)))
+    normalised(
+        "NPPE reference variance",
+        err,
+        data.len(),
+        total_variance(&ns_true, n),
+    )
 }
 
 /// NCPE, normalised constrained policy error: `Σ_i ‖u_i - N_i π̂_i‖² / (T σ²_u)`, how well the
 /// projected policy reproduces the observed actions (for `b = 0` data, where `u = N π`).
 ///
 /// # Errors
-/// [`PolicyError::DimensionMismatch`] for unequal or empty inputs.
+/// [`PolicyError::DimensionMismatch`] for unequal or empty inputs,
+/// [`PolicyError::InvalidOption`] when the reference has zero variance.
 pub fn ncpe(data: &ProjectedSamples, pi_hat: &[f64]) -> Result<f64> {
     let n = data.action_dim();
     if pi_hat.len() != n * data.len() || pi_hat.is_empty() {
@@ -170,5 +197,10 @@ pub fn ncpe(data: &ProjectedSamples, pi_hat: &[f64]) -> Result<f64> {
             err += (uk[i] - b).powi(2);
         }
     }
-    Ok(err / (data.len() as f64 * total_variance(&u, n)))
+    normalised(
+        "NCPE reference variance",
+        err,
+        data.len(),
+        total_variance(&u, n),
+    )
 }

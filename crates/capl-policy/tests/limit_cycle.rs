@@ -256,6 +256,11 @@ fn bad_input_is_reported() {
         .unwrap_err(),
         PolicyError::DimensionMismatch { .. }
     ));
+    // A constant reference cannot normalise an error: refused, not NaN.
+    assert!(matches!(
+        capl_policy::nupe(&[1.0, 2.0, 1.0, 2.0], &[0.0; 4], 2).unwrap_err(),
+        PolicyError::InvalidOption { .. }
+    ));
     // A field far from all data: the local fit gives it rank 0 and zero parameters, not NaN.
     let fields = ReceptiveFields::new(
         &[vec![0.0, 0.0], vec![100.0, 100.0]],
