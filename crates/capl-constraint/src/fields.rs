@@ -313,6 +313,29 @@ impl ReceptiveFields {
         self.iterations_run
     }
 
+    /// `-½ (x - c_m)ᵀ D_m⁻¹ (x - c_m)`, the exponent of `ρ_m(x)`.
+    #[inline]
+    fn exponent(&self, m: usize, x: &[f64]) -> f64 {
+        let c = &self.centres[m * self.dim..(m + 1) * self.dim];
+        let d = &self.variances[m * self.dim..(m + 1) * self.dim];
+        let mut e = 0.0;
+        for i in 0..self.dim {
+            let r = x[i] - c[i];
+            e -= 0.5 * r * r / d[i];
+        }
+        e
+    }
+
+    /// The unnormalised weight `ρ_m(x) = exp(-½ (x - c_m)ᵀ D_m⁻¹ (x - c_m))` of field `m`
+    /// (eq 25), as the local fits of locally weighted models use it.
+    ///
+    /// # Panics
+    /// When `m >= len()` or `x.len() != dim()`.
+    pub fn weight(&self, m: usize, x: &[f64]) -> f64 {
+        assert_eq!(x.len(), self.dim, "state length against receptive fields");
+        self.exponent(m, x).exp()
+    }
+
     /// Writes the normalised weights `ρ_m(x) / Σ_k ρ_k(x)` of eq 25 into `out` (length `M`).
     ///
     /// Computed from the exponents relative to the largest one, so a state far from every
@@ -330,15 +353,8 @@ impl ReceptiveFields {
         );
         let mut max_e = f64::NEG_INFINITY;
         for (k, o) in out.iter_mut().enumerate() {
-            let c = &self.centres[k * self.dim..(k + 1) * self.dim];
-            let d = &self.variances[k * self.dim..(k + 1) * self.dim];
-            let mut e = 0.0;
-            for i in 0..self.dim {
-                let r = x[i] - c[i];
-                e -= 0.5 * r * r / d[i];
-            }
-            *o = e;
-            max_e = max_e.max(e);
+            *o = self.exponent(k, x);
+            max_e = max_e.max(*o);
         }
         let mut sum = 0.0;
         for o in out.iter_mut() {

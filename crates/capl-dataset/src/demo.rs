@@ -129,21 +129,11 @@ impl Demonstration {
         check_monotonic(&what, &stamps_ns)?;
         check_finite(&what, "position", &q, n, &stamps_ns)?;
         check_finite(&what, "velocity", &u, n, &stamps_ns)?;
-        Ok(Self {
-            name,
-            joint_names,
-            stamps_ns,
-            q,
-            u,
-            velocity_source,
-            wrench: None,
-            annotations: Vec::new(),
-            metadata: BTreeMap::new(),
-        })
+        Self::new_prevalidated(name, joint_names, stamps_ns, q, u, velocity_source)
     }
 
-    /// [`new`](Self::new) for data whose stamps and values the caller has already validated
-    /// (the import checks them while reporting file and topic): sizes are still checked.
+    /// [`new`](Self::new) without the stamp and value checks, for data the caller has already
+    /// validated (the import checks them while naming file and topic). Sizes must be right.
     pub(crate) fn new_prevalidated(
         name: String,
         joint_names: Vec<String>,
@@ -154,7 +144,11 @@ impl Demonstration {
     ) -> Result<Self> {
         let (n, t) = (joint_names.len(), stamps_ns.len());
         if name.is_empty() || n == 0 || q.len() != n * t || u.len() != n * t {
-            return Self::new(name, joint_names, stamps_ns, q, u, velocity_source);
+            return Err(DatasetError::DimensionMismatch {
+                what: format!("demonstration '{name}': joints x samples"),
+                expected: n * t,
+                found: q.len().max(u.len()),
+            });
         }
         Ok(Self {
             name,

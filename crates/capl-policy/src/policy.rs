@@ -346,16 +346,9 @@ impl<F: PolicyFeatures> LinearPolicy<LocallyWeightedFeatures<F>> {
         let solved: Vec<(Vec<f64>, usize)> = (0..m_count)
             .into_par_iter()
             .map(|m| {
-                let centre = fields.centre(m).to_vec();
-                let var = fields.variance(m).to_vec();
+                let fields = &fields;
                 let rho = move |x: &[f64]| {
-                    let e: f64 = x
-                        .iter()
-                        .zip(&centre)
-                        .zip(&var)
-                        .map(|((a, c), v)| (a - c) * (a - c) / v)
-                        .sum();
-                    let w = (-0.5 * e).exp();
+                    let w = fields.weight(m, x);
                     if w < 1e-12 { 0.0 } else { w }
                 };
                 let (g, r) = gram(&base, data, rho);
