@@ -133,6 +133,22 @@ pub enum LinalgError {
         /// Which decomposition.
         what: &'static str,
     },
+
+    /// A secondary task has no independent direction left in the null space of the primary one
+    /// (a singular `T = [A; J_s]`, eq 35) and no damping was asked for.
+    #[error(
+        "{what} is singular: secondary task row {row} has no independent direction in the null \
+         space of the primary task (Cholesky pivot {pivot:e}); drop redundant secondary rows \
+         (e.g. an η joint that the task already fixes) or pass a damping λ > 0"
+    )]
+    Singular {
+        /// Which matrix.
+        what: &'static str,
+        /// The secondary row whose pivot vanished.
+        row: usize,
+        /// The pivot found (at or below the threshold).
+        pivot: f64,
+    },
 }
 
 /// Shorthand for `Result<T, LinalgError>`.

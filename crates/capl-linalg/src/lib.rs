@@ -11,6 +11,7 @@
 //! | pseudo-inverse, orthonormal rows, `N = I - A⁺A`, action split | eqs 2-5, 22-23, Note 1 | [`pinv`], [`orthonormal_rows`], [`null_space_projector`], [`split_action`] |
 //! | the same, allocation-free for fixed small sizes | per-sample / per-step | [`NullSpaceProjector`] |
 //! | `A u = b` rewritten with orthonormal rows, in place, any size | Note 1 | [`orthonormalise_constraint`] |
+//! | `T⁻¹ = [E_b E_s]` of `T = [A; J^z; J^η]`, square, tall or damped, allocation-free | Lemma 3, eqs 35-37, 43 | [`PriorityInverse`] |
 //! | rank-revealing weighted ridge least squares | eqs 24, 26, 36 | [`least_squares`] |
 //! | eigen-gap reading of the constraint count | §3.2, §4.1 | [`eigen_gap`] |
 //!
@@ -45,6 +46,7 @@ mod gap;
 mod gevp;
 mod lstsq;
 mod pfaffian;
+mod priority;
 mod projection;
 mod small;
 mod stats;
@@ -55,6 +57,7 @@ pub use gap::{EigenGap, Parametrisation, eigen_gap};
 pub use gevp::{ConstraintEigen, constraint_gevp, constraint_gevp_with_excitation, scaled_svd};
 pub use lstsq::{LeastSquaresOptions, LeastSquaresSolution, least_squares};
 pub use pfaffian::orthonormalise_constraint;
+pub use priority::PriorityInverse;
 pub use projection::{Pseudoinverse, null_space_projector, orthonormal_rows, pinv, split_action};
 pub use small::NullSpaceProjector;
 pub use stats::ConstraintStatistics;

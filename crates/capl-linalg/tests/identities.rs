@@ -4,8 +4,9 @@
 use capl_linalg::faer::{Mat, MatRef};
 use capl_linalg::nalgebra::{SMatrix, SVector};
 use capl_linalg::{
-    ConstraintStatistics, NullSpaceProjector, RankTolerance, constraint_gevp, null_space_projector,
-    orthonormal_rows, orthonormalise_constraint, pinv, scaled_svd, split_action,
+    ConstraintStatistics, NullSpaceProjector, PriorityInverse, RankTolerance, constraint_gevp,
+    null_space_projector, orthonormal_rows, orthonormalise_constraint, pinv, scaled_svd,
+    split_action,
 };
 use proptest::prelude::*;
 
@@ -466,4 +467,125 @@ fn recovers_planar_constraint_with_task() {
     let wb: Vec<f64> = (0..4).map(|j| sign * w_b[(0, j)] / norm).collect();
     assert!((wb[0] + normal[0]).abs() < 1e-8 && (wb[1] + normal[1]).abs() < 1e-8);
     assert!((wb[2] + normal[2]).abs() < 1e-8 && (wb[3] - 0.5).abs() < 1e-8);
+}
+
+/// `Â` (`r x n`, orthonormal rows) and `J_s` (`m x n`) from uniform entries, or `None` when
+/// the draw is too close to singular for a clear statement.
+fn task_stack(r: usize, m: usize, n: usize, e: &[f64]) -> Option<(Vec<f64>, Vec<f64>)> {
+    let mut a: Vec<f64> = e[..r * n].to_vec();
+    let mut b = vec![0.0; r];
+    let rank = orthonormalise_constraint(&mut a, &mut b, n, TOL).ok()?;
+    if rank < r {
+        return None;
+    }
+    let js = e[r * n..(r + m) * n].to_vec();
+    // Reject draws whose stacked T is nearly singular (smallest singular value < 1e-3).
+    let t = Mat::from_fn(r + m, n, |i, j| {
+        if i < r {
+            a[i * n + j]
+        } else {
+            js[(i - r) * n + j]
+        }
+    });
+    let sv = pinv(t.as_ref(), TOL).ok()?.singular_values;
+    (sv.iter().copied().fold(f64::INFINITY, f64::min) > 1e-3 * sv[0]).then_some((a, js))
+}
+
+proptest! {
+    /// Lemma 3 (eq 35 and Appendix C): for square invertible `T = [Â; J_s]`, `[E_b E_s] = T⁻¹`,
+    /// i.e. `Â E_b = I`, `Â E_s = 0`, `J_s E_b = 0`, `J_s E_s = I`.
+    #[test]
+    fn priority_inverse_is_t_inverse_when_square(
+        r in 1usize..4, n in 3usize..9,
+        e in prop::collection::vec(-1.0f64..1.0, 81),
+    ) {
+        prop_assume!(r < n);
+        let m = n - r;
+        let Some((a, js)) = task_stack(r, m, n, &e) else { return Ok(()) };
+        let mut inv = PriorityInverse::new(r, m, n);
+        inv.compute(&a, r, &js, 0.0).unwrap();
+        let (eb, es) = (inv.e_b(), inv.e_s());
+        for i in 0..r + m {
+            let row = |j: usize| if i < r { a[i * n + j] } else { js[(i - r) * n + j] };
+            for c in 0..r + m {
+                let col = |j: usize| if c < r { eb[j * r + c] } else { es[j * m + c - r] };
+                let v: f64 = (0..n).map(|j| row(j) * col(j)).sum();
+                let want = if i == c { 1.0 } else { 0.0 };
+                prop_assert!((v - want).abs() < 1e-8, "(T E)[{i},{c}] = {v}");
+            }
+        }
+    }
+
+    /// Tall `T` (more secondary rows than free directions): the primary rows still hold
+    /// exactly, `Â E_b = I` and `Â E_s = 0`, so `N E_s = E_s` (Lemma 3's `N π = π`).
+    #[test]
+    fn priority_inverse_keeps_the_primary_task_when_tall(
+        r in 1usize..4, n in 3usize..8, extra in 1usize..3,
+        e in prop::collection::vec(-1.0f64..1.0, 100),
+    ) {
+        prop_assume!(r < n);
+        let m = n - r + extra;
+        let mut a: Vec<f64> = e[..r * n].to_vec();
+        let mut b = vec![0.0; r];
+        let rank = orthonormalise_constraint(&mut a, &mut b, n, TOL).unwrap();
+        prop_assume!(rank == r);
+        let js = e[r * n..(r + m) * n].to_vec();
+        let mut inv = PriorityInverse::new(r, m, n);
+        inv.compute(&a, r, &js, 0.0).unwrap();
+        for k in 0..r {
+            for c in 0..r {
+                let v: f64 = (0..n).map(|j| a[k * n + j] * inv.e_b()[j * r + c]).sum();
+                prop_assert!((v - f64::from(u8::from(k == c))).abs() < 1e-9);
+            }
+            for c in 0..m {
+                let v: f64 = (0..n).map(|j| a[k * n + j] * inv.e_s()[j * m + c]).sum();
+                prop_assert!(v.abs() < 1e-9, "Â E_s = {v}");
+            }
+        }
+        // Least squares on the secondary rows: Mᵀ (M E_s - I) = 0 with M = J_s N.
+        let mut mm = js.clone();
+        for i in 0..m {
+            for k in 0..r {
+                let c: f64 = (0..n).map(|j| js[i * n + j] * a[k * n + j]).sum();
+                for j in 0..n {
+                    mm[i * n + j] -= c * a[k * n + j];
+                }
+            }
+        }
+        let scale: f64 = mm.iter().map(|v| v * v).sum::<f64>().sqrt();
+        for c in 0..m {
+            // residual column c: M E_s[:, c] - e_c
+            let res: Vec<f64> = (0..m)
+                .map(|i| (0..n).map(|j| mm[i * n + j] * inv.e_s()[j * m + c]).sum::<f64>()
+                    - f64::from(u8::from(i == c)))
+                .collect();
+            for j in 0..n {
+                let g: f64 = (0..m).map(|i| mm[i * n + j] * res[i]).sum();
+                prop_assert!(g.abs() < 1e-8 * (1.0 + scale), "normal equations {g}");
+            }
+        }
+    }
+}
+
+#[test]
+fn priority_inverse_reports_a_secondary_row_inside_the_primary_task() {
+    // Â = e_1ᵀ; J_s = [e_2ᵀ; e_1ᵀ]: the second secondary row lies in the primary task.
+    let a = [1.0, 0.0, 0.0];
+    let js = [0.0, 1.0, 0.0, 1.0, 0.0, 0.0];
+    let mut inv = PriorityInverse::new(1, 2, 3);
+    let err = inv.compute(&a, 1, &js, 0.0).unwrap_err();
+    assert!(
+        matches!(err, capl_linalg::LinalgError::Singular { row: 1, .. }),
+        "{err}"
+    );
+    assert!(inv.e_s().iter().all(|&v| v == 0.0));
+    // With damping the same stack is solvable and bounded.
+    let pivot = inv.compute(&a, 1, &js, 0.1).unwrap();
+    assert!(pivot > 0.0 && inv.e_s().iter().all(|v| v.is_finite() && v.abs() <= 10.0));
+    // NaN input is refused.
+    let bad = [f64::NAN, 0.0, 0.0];
+    assert!(matches!(
+        inv.compute(&bad, 1, &js, 0.0),
+        Err(capl_linalg::LinalgError::NonFinite { .. })
+    ));
 }
