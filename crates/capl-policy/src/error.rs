@@ -1,6 +1,7 @@
 //! The one error type of `capl-policy`.
 
 use capl_constraint::ConstraintError;
+use capl_kinematics::KinematicsError;
 use capl_linalg::LinalgError;
 use thiserror::Error;
 
@@ -62,6 +63,32 @@ pub enum PolicyError {
         hint: &'static str,
     },
 
+    /// The tool axis is the plane frame's singular direction (§4.2, eqs 32-33).
+    #[error(
+        "the plane frame is undefined for the tool axis {normal:?}: it is opposite the frame's \
+         reference axis {reference:?}; build the PlaneFrame with a reference along the tool's \
+         nominal pressing direction"
+    )]
+    FrameSingular {
+        /// The normal (tool axis `z_T`).
+        normal: [f64; 3],
+        /// The frame's reference axis.
+        reference: [f64; 3],
+    },
+
+    /// An error at one sample of a dataset.
+    #[error("sample {index}: {source}")]
+    AtSample {
+        /// 0-based sample index within its demonstration.
+        index: usize,
+        /// What went wrong there.
+        source: Box<PolicyError>,
+    },
+
+    /// A kinematic evaluation failed.
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+
     /// A constraint evaluation failed.
     #[error(transparent)]
     Constraint(#[from] ConstraintError),
@@ -69,6 +96,16 @@ pub enum PolicyError {
     /// A numerical kernel failed.
     #[error(transparent)]
     Linalg(#[from] LinalgError),
+}
+
+impl PolicyError {
+    /// This error, located at sample `index`.
+    pub fn at_sample(self, index: usize) -> Self {
+        Self::AtSample {
+            index,
+            source: Box::new(self),
+        }
+    }
 }
 
 /// `Result` with [`PolicyError`].

@@ -13,12 +13,12 @@
 //! | samples with projectors; DPL's `N = I` | eqs 22, 24, 6 | [`ProjectedSamples`] |
 //! | `J`, `J1`, `J2`; NUPE, NPPE, NCPE | eqs 11, 13, 14 | [`costs`], [`nupe`], [`nppe`], [`ncpe`] |
 //!
-//! Not yet here (see the crate's issue): the planar-task regressors of §4.2 (eqs 32-39,
-//! Lemma 3) and model files.
+//! | planar-task policy: plane frame, `J^z`, `κ`, `γ`, `T⁻¹`, Lemma 3, eq 37 | §4.2, eqs 32-39 | [`PlanarTaskPolicy`], [`PlanarTaskFeatures`], [`PlaneFrame`], [`KappaBasis`] |
 
 pub mod error;
 mod features;
 mod metrics;
+mod planar;
 mod policy;
 mod projected;
 
@@ -27,5 +27,9 @@ pub use features::{
     LinearFeatures, LocallyWeightedFeatures, LocallyWeightedScratch, PolicyFeatures,
 };
 pub use metrics::{Costs, costs, ncpe, nppe, nupe};
-pub use policy::{FitOptions, LinearPolicy, PolicyWorkspace};
+pub use planar::{
+    Constrained, KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlanarTaskScratch,
+    PlanarTaskWorkspace, PlaneFrame,
+};
+pub use policy::{FitOptions, LinearPolicy, Policy, PolicyWorkspace};
 pub use projected::ProjectedSamples;

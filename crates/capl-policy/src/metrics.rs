@@ -4,8 +4,7 @@
 use capl_constraint::{ConstraintModel, ConstraintRegressor, Samples};
 
 use crate::error::{PolicyError, Result};
-use crate::features::PolicyFeatures;
-use crate::policy::LinearPolicy;
+use crate::policy::Policy;
 use crate::projected::ProjectedSamples;
 
 /// Mean costs over a dataset.
@@ -24,9 +23,9 @@ pub struct Costs {
 ///
 /// # Errors
 /// [`PolicyError::Empty`], a dimension mismatch, or an evaluation error.
-pub fn costs<R: ConstraintRegressor, F: PolicyFeatures>(
+pub fn costs<R: ConstraintRegressor, P: Policy>(
     constraint: &ConstraintModel<R>,
-    policy: &LinearPolicy<F>,
+    policy: &P,
     samples: &Samples<'_>,
 ) -> Result<Costs> {
     let (d, n, t) = (samples.state_dim(), samples.action_dim(), samples.len());

@@ -43,9 +43,28 @@ pub struct PolicyWorkspace<W> {
     psi: Vec<f64>,
 }
 
+/// A fitted null-space policy `π(x)`, whatever its parametrisation: what the costs, the
+/// metrics and the controllers evaluate.
+pub trait Policy: Send + Sync {
+    /// Per-thread scratch.
+    type Workspace: Send;
+    /// Length of the state `x`.
+    fn state_dim(&self) -> usize;
+    /// Length `n` of the action.
+    fn action_dim(&self) -> usize;
+    /// Fresh scratch.
+    fn workspace(&self) -> Self::Workspace;
+    /// Writes `π(x)` into `out` (length `n`) without allocating.
+    ///
+    /// # Errors
+    /// Dimension mismatches, non-finite states, or an evaluation error of the underlying
+    /// regressors; `out` is then zeroed.
+    fn evaluate(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]) -> Result<()>;
+}
+
 /// The normal equations `G = Σ ρ (N Ψ)ᵀ (N Ψ)` (upper triangle) and `r = Σ ρ (N Ψ)ᵀ N u`, with
 /// per-sample scratch.
-struct Normal {
+pub(crate) struct Normal {
     n: usize,
     p: usize,
     npsi: Vec<f64>,
@@ -55,7 +74,7 @@ struct Normal {
 }
 
 impl Normal {
-    fn new(n: usize, p: usize) -> Self {
+    pub(crate) fn new(n: usize, p: usize) -> Self {
         Self {
             n,
             p,
@@ -85,9 +104,17 @@ impl Normal {
             }
             self.nu[i] = acc;
         }
+        let (npsi, nu) = (std::mem::take(&mut self.npsi), std::mem::take(&mut self.nu));
+        self.add_rows(&npsi, &nu, weight);
+        (self.npsi, self.nu) = (npsi, nu);
+    }
+
+    /// Adds the `n` rows `design` (`n x p`, row-major) with targets `target`, weight `weight`.
+    pub(crate) fn add_rows(&mut self, design: &[f64], target: &[f64], weight: f64) {
+        let (n, p) = (self.n, self.p);
         for i in 0..n {
-            let row = &self.npsi[i * p..(i + 1) * p];
-            let wu = weight * self.nu[i];
+            let row = &design[i * p..(i + 1) * p];
+            let wu = weight * target[i];
             for a in 0..p {
                 let ra = weight * row[a];
                 if ra == 0.0 {
@@ -101,10 +128,15 @@ impl Normal {
             }
         }
     }
+
+    /// The accumulated `(G, r)`.
+    pub(crate) fn into_parts(self) -> (Vec<f64>, Vec<f64>) {
+        (self.g, self.r)
+    }
 }
 
 /// Solves `(G + λ I) w = r` (upper triangle of `G` given) for the minimum-norm `w`.
-fn solve(p: usize, g: &[f64], r: &[f64], opts: FitOptions) -> Result<(Vec<f64>, usize)> {
+pub(crate) fn solve(p: usize, g: &[f64], r: &[f64], opts: FitOptions) -> Result<(Vec<f64>, usize)> {
     let a = Mat::from_fn(p, p, |i, j| {
         let v = if i <= j { g[i * p + j] } else { g[j * p + i] };
         if i == j { v + opts.ridge } else { v }
@@ -177,7 +209,7 @@ fn gram<F: PolicyFeatures>(
                 features.psi(&mut ws, d.x(k), &mut psi);
                 normal.add(&psi, d.projector(k), d.u(k), w);
             }
-            (normal.g, normal.r)
+            normal.into_parts()
         })
         .collect();
     let (mut g, mut r) = (vec![0.0; p * p], vec![0.0; p]);
@@ -316,6 +348,22 @@ impl<F: PolicyFeatures> LinearPolicy<F> {
                 .sum();
         }
         Ok(())
+    }
+}
+
+impl<F: PolicyFeatures> Policy for LinearPolicy<F> {
+    type Workspace = PolicyWorkspace<F::Workspace>;
+    fn state_dim(&self) -> usize {
+        self.features.state_dim()
+    }
+    fn action_dim(&self) -> usize {
+        self.features.action_dim()
+    }
+    fn workspace(&self) -> Self::Workspace {
+        LinearPolicy::workspace(self)
+    }
+    fn evaluate(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]) -> Result<()> {
+        LinearPolicy::evaluate(self, ws, x, out)
     }
 }
 

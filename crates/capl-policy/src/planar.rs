@@ -1,0 +1,836 @@
+//! The planar-task null-space policy of §4.2: tool speed on the surface `κ` and redundant
+//! quantities `γ`, learnt by Lemma 3's least squares (eq 36) and turned into `π` by eq 37.
+//!
+//! | paper | item |
+//! |---|---|
+//! | plane frame `ξ_x(n)`, `ξ_y(n)` (eqs 32-33) | [`PlaneFrame`] |
+//! | `J^z` (eq 33), `κ̃ = J^z u` (eq 34), `J^η`, `γ̃ = J^η u` | [`PlanarTaskFeatures`], [`PlanarTaskScratch`] |
+//! | `κ` regressors for curve tracking (eq 39) | [`KappaBasis::Cubic`] |
+//! | `γ` affine comfortable-pose regressors (§4.2.2) | [`PlanarTaskFeatures::new`] (`eta_joints`) |
+//! | `T = [A; J^z; J^η]`, `[E_b E_κ E_γ] = T⁻¹` (eq 35) | [`capl_linalg::PriorityInverse`] |
+//! | Lemma 3 (eq 36) and `π` (eqs 37-38) | [`PlanarTaskPolicy::fit`], [`PlanarTaskPolicy::evaluate`] |
+
+use capl_constraint::{
+    ConstraintModel, ConstraintRegressor, ConstraintWorkspace, ReceptiveFields, Samples,
+};
+use capl_kinematics::nalgebra::Vector3;
+use capl_kinematics::{ChainData, SerialChain};
+use capl_linalg::PriorityInverse;
+use rayon::prelude::*;
+
+use crate::error::{PolicyError, Result};
+use crate::policy::{FitOptions, Normal, Policy, solve};
+
+/// The reference frame `(ξ_x(n), ξ_y(n))` on a plane with unit normal `n` (eqs 32-33).
+///
+/// No tangent frame is continuous over every direction (the hairy-ball theorem), so capl uses
+/// the one that is continuous everywhere but at one chosen direction: `ξ_x(n), ξ_y(n)` are a
+/// fixed orthonormal pair `(b_x, b_y)` orthogonal to a reference axis `r`, carried by the
+/// smallest rotation that takes `r` onto `n`:
+///
+/// ```text
+/// R(n) = c I + [k]ₓ + k kᵀ / (1 + c),   k = r × n,  c = r · n;   ξ_x = R b_x,  ξ_y = R b_y
+/// ```
+///
+/// It is smooth in `n` except at `n = -r`, where it is undefined (an error). The default
+/// reference is `r = -e_z` (world down, the axis of a tool pressing on a table; `b_x = e_x`,
+/// `b_y = -e_y`, so `(ξ_x, ξ_y, n)` is right-handed): a wiping tool tilted by less than 90°
+/// from vertical is far from the singular direction. For tools that press sideways (a wall),
+/// pick the reference along their nominal axis with [`PlaneFrame::new`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlaneFrame {
+    r: Vector3<f64>,
+    bx: Vector3<f64>,
+    by: Vector3<f64>,
+}
+
+impl Default for PlaneFrame {
+    fn default() -> Self {
+        Self {
+            r: -Vector3::z(),
+            bx: Vector3::x(),
+            by: -Vector3::y(),
+        }
+    }
+}
+
+impl PlaneFrame {
+    /// The frame with reference axis `reference` (normalised; `b_x` is `e_x` made orthogonal
+    /// to it, or `e_y` when the reference is nearly along `e_x`; `b_y = r × b_x`).
+    ///
+    /// # Errors
+    /// [`PolicyError::InvalidOption`] for a zero or non-finite reference.
+    pub fn new(reference: [f64; 3]) -> Result<Self> {
+        let r = Vector3::from(reference);
+        let norm = r.norm();
+        if !(norm.is_finite() && norm > 0.0) {
+            return Err(PolicyError::InvalidOption {
+                name: "plane frame reference axis length",
+                value: norm,
+                hint: "give a finite, non-zero axis",
+            });
+        }
+        let r = r / norm;
+        let seed = if r.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        let bx = (seed - r * r.dot(&seed)).normalize();
+        Ok(Self {
+            r,
+            bx,
+            by: r.cross(&bx),
+        })
+    }
+
+    /// The reference axis `r`.
+    pub fn reference(&self) -> [f64; 3] {
+        self.r.into()
+    }
+
+    /// `(ξ_x(n), ξ_y(n))` for a unit normal `n`.
+    ///
+    /// # Errors
+    /// [`PolicyError::FrameSingular`] when `n` is within 1e-9 of `-r`, or not finite.
+    pub fn axes(&self, n: &Vector3<f64>) -> Result<(Vector3<f64>, Vector3<f64>)> {
+        let c = self.r.dot(n);
+        if c.is_nan() || 1.0 + c <= 1e-9 {
+            return Err(PolicyError::FrameSingular {
+                normal: [n.x, n.y, n.z],
+                reference: self.reference(),
+            });
+        }
+        let k = self.r.cross(n);
+        let rot = |v: &Vector3<f64>| v * c + k.cross(v) + k * (k.dot(v) / (1.0 + c));
+        Ok((rot(&self.bx), rot(&self.by)))
+    }
+}
+
+/// The `κ` regressors (§4.2.1) in the plane coordinates `v = (v_x, v_y)` of the tool.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KappaBasis {
+    /// The monomials of eq 39 for a circle `(v_x - c_x)² + (v_y - c_y)² - ρ² = 0` with unknown
+    /// centre and radius: `1, v_x, v_y, v_x², v_x v_y, v_y², v_x³, v_x² v_y, v_x v_y², v_y³`
+    /// (10 per component of `κ`, 20 in all). The tangential term of eq 39 is linear and the
+    /// radial term cubic in `v`, so a tool tracking a circle at constant speed with
+    /// proportional radial feedback has exact ("ground-truth") coefficients.
+    Cubic,
+}
+
+impl KappaBasis {
+    /// Monomials per component.
+    pub fn len(self) -> usize {
+        match self {
+            Self::Cubic => 10,
+        }
+    }
+
+    /// Whether the basis is empty (never, for the provided bases).
+    pub fn is_empty(self) -> bool {
+        self.len() == 0
+    }
+
+    fn eval(self, v: [f64; 2], out: &mut [f64]) {
+        let [x, y] = v;
+        match self {
+            Self::Cubic => out.copy_from_slice(&[
+                1.0,
+                x,
+                y,
+                x * x,
+                x * y,
+                y * y,
+                x * x * x,
+                x * x * y,
+                x * y * y,
+                y * y * y,
+            ]),
+        }
+    }
+}
+
+/// The secondary tasks and their regressors at one joint state `q` (§4.2):
+///
+/// * `J^z = [ξ_x(z_T)ᵀ; ξ_y(z_T)ᵀ] ∂p_T/∂q` (eq 33, 2 rows), the tool's speed in the plane
+///   frame of its own axis, and the plane coordinates `v = [ξ_xᵀ p_T, ξ_yᵀ p_T]` (relative to
+///   [`origin`](Self::with_origin));
+/// * `J^η` (one row `e_jᵀ` per joint `j` in `eta_joints`), with `η = q_j`: the redundancy
+///   quantities of §6.2's joint-limit-avoidance policy (joints 1, 3, 7);
+/// * `Φ_κ = I_2 ⊗ m(v)ᵀ` with the monomials `m` of the [`KappaBasis`], so `κ = Φ_κ w_κ`;
+/// * `Φ_γ = I_k ⊗ [ηᵀ 1]`, the affine regressors of §4.2.2 (`γ = K_η(η_ref - η)` is
+///   `w_γ`'s ground truth);
+/// * with receptive fields, the locally weighted version (eq 25) of both:
+///   `Φ_s = [ρ̄_1 Φ_s⁰, …, ρ̄_M Φ_s⁰]` over the joint state.
+///
+/// Secondary vector `[κ; γ]` of length `m = 2 + k`; parameters `w = [w_1; …; w_M]`, each
+/// `w_m = [w_κ; w_γ]` (`2·|m| + k(k + 1)` entries).
+#[derive(Debug, Clone)]
+pub struct PlanarTaskFeatures {
+    chain: SerialChain,
+    frame: PlaneFrame,
+    kappa: KappaBasis,
+    eta: Vec<usize>,
+    origin: Vector3<f64>,
+    fields: Option<ReceptiveFields>,
+}
+
+/// Per-state buffers of [`PlanarTaskFeatures::evaluate`]: nothing is allocated per call.
+#[derive(Debug, Clone)]
+pub struct PlanarTaskScratch {
+    chain: ChainData,
+    j_s: Vec<f64>,
+    phi_s: Vec<f64>,
+    phi0: Vec<f64>,
+    mono: Vec<f64>,
+    weights: Vec<f64>,
+    v: [f64; 2],
+}
+
+impl PlanarTaskScratch {
+    /// `J_s = [J^z; J^η]` (`m x n`, row-major).
+    pub fn j_s(&self) -> &[f64] {
+        &self.j_s
+    }
+
+    /// `Φ_s` (`m x p`, row-major): `[κ; γ] = Φ_s w`.
+    pub fn phi_s(&self) -> &[f64] {
+        &self.phi_s
+    }
+
+    /// Plane coordinates `v` of the tool.
+    pub fn plane_coordinates(&self) -> [f64; 2] {
+        self.v
+    }
+
+    /// The kinematic buffers (tool pose, Jacobians) of the last evaluation.
+    pub fn chain_data(&self) -> &ChainData {
+        &self.chain
+    }
+}
+
+impl PlanarTaskFeatures {
+    /// Secondary tasks of `chain` (whose tool point is the contact point) with the plane frame
+    /// `frame`, `κ` basis `kappa` and `η = q_j` for the 0-based joints `eta_joints`.
+    ///
+    /// # Errors
+    /// [`PolicyError::InvalidOption`] for an η joint out of range or repeated.
+    pub fn new(
+        chain: SerialChain,
+        frame: PlaneFrame,
+        kappa: KappaBasis,
+        eta_joints: &[usize],
+    ) -> Result<Self> {
+        for (i, &j) in eta_joints.iter().enumerate() {
+            if j >= chain.dof() || eta_joints[..i].contains(&j) {
+                return Err(PolicyError::InvalidOption {
+                    name: "eta joint index",
+                    value: j as f64,
+                    hint: "η joints are distinct 0-based indices below the chain's dof",
+                });
+            }
+        }
+        Ok(Self {
+            chain,
+            frame,
+            kappa,
+            eta: eta_joints.to_vec(),
+            origin: Vector3::zeros(),
+            fields: None,
+        })
+    }
+
+    /// Plane coordinates measured from `origin` (default the chain's base): keeps the cubic
+    /// monomials well scaled when the workspace is far from the base.
+    pub fn with_origin(mut self, origin: [f64; 3]) -> Self {
+        self.origin = Vector3::from(origin);
+        self
+    }
+
+    /// Locally weighted models over `fields` (eq 25).
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] when the fields are not over the joint state.
+    pub fn with_fields(mut self, fields: ReceptiveFields) -> Result<Self> {
+        if fields.dim() != self.chain.dof() {
+            return Err(PolicyError::DimensionMismatch {
+                what: "receptive field dimension against the joint state",
+                expected: self.chain.dof(),
+                found: fields.dim(),
+            });
+        }
+        self.fields = Some(fields);
+        Ok(self)
+    }
+
+    /// The chain.
+    pub fn chain(&self) -> &SerialChain {
+        &self.chain
+    }
+
+    /// The plane frame.
+    pub fn frame(&self) -> &PlaneFrame {
+        &self.frame
+    }
+
+    /// The `κ` basis.
+    pub fn kappa_basis(&self) -> KappaBasis {
+        self.kappa
+    }
+
+    /// The η joints.
+    pub fn eta_joints(&self) -> &[usize] {
+        &self.eta
+    }
+
+    /// The plane-coordinate origin.
+    pub fn origin(&self) -> [f64; 3] {
+        self.origin.into()
+    }
+
+    /// The receptive fields, when locally weighted.
+    pub fn fields(&self) -> Option<&ReceptiveFields> {
+        self.fields.as_ref()
+    }
+
+    /// Joint count `n`.
+    pub fn dof(&self) -> usize {
+        self.chain.dof()
+    }
+
+    /// Secondary rows `m = 2 + k`.
+    pub fn secondary_dim(&self) -> usize {
+        2 + self.eta.len()
+    }
+
+    /// Parameters of one local model: `2·|basis| + k(k + 1)`.
+    pub fn params_per_model(&self) -> usize {
+        let k = self.eta.len();
+        2 * self.kappa.len() + k * (k + 1)
+    }
+
+    /// Number of local models (1 without fields).
+    pub fn models(&self) -> usize {
+        self.fields.as_ref().map_or(1, ReceptiveFields::len)
+    }
+
+    /// Total parameters `p`.
+    pub fn num_params(&self) -> usize {
+        self.models() * self.params_per_model()
+    }
+
+    /// Fresh scratch.
+    pub fn workspace(&self) -> PlanarTaskScratch {
+        let (n, m, p0) = (self.dof(), self.secondary_dim(), self.params_per_model());
+        PlanarTaskScratch {
+            chain: self.chain.data(),
+            j_s: vec![0.0; m * n],
+            phi_s: vec![0.0; m * self.num_params()],
+            phi0: vec![0.0; m * p0],
+            mono: vec![0.0; self.kappa.len()],
+            weights: vec![0.0; self.models()],
+            v: [0.0; 2],
+        }
+    }
+
+    /// Evaluates `J_s`, `Φ_s` and `v` at the joint state `q` into `ws`.
+    ///
+    /// # Errors
+    /// Kinematic errors (wrong length, NaN), [`PolicyError::FrameSingular`] when the tool axis
+    /// is the plane frame's singular direction.
+    pub fn evaluate(&self, ws: &mut PlanarTaskScratch, q: &[f64]) -> Result<()> {
+        let n = self.dof();
+        self.chain.tool_features(q, &mut ws.chain)?;
+        let z = ws.chain.z_t();
+        let (xi_x, xi_y) = self.frame.axes(&z)?;
+        let p = ws.chain.tool_position() - self.origin;
+        ws.v = [xi_x.dot(&p), xi_y.dot(&p)];
+        let jt = ws.chain.tool_jacobian();
+        ws.j_s.fill(0.0);
+        for c in 0..n {
+            ws.j_s[c] = xi_x.x * jt[(0, c)] + xi_x.y * jt[(1, c)] + xi_x.z * jt[(2, c)];
+            ws.j_s[n + c] = xi_y.x * jt[(0, c)] + xi_y.y * jt[(1, c)] + xi_y.z * jt[(2, c)];
+        }
+        for (i, &j) in self.eta.iter().enumerate() {
+            ws.j_s[(2 + i) * n + j] = 1.0;
+        }
+        // Φ_s⁰ = blockdiag(I_2 ⊗ mᵀ, I_k ⊗ [ηᵀ 1]).
+        let (m, p0, nb, k) = (
+            self.secondary_dim(),
+            self.params_per_model(),
+            self.kappa.len(),
+            self.eta.len(),
+        );
+        self.kappa.eval(ws.v, &mut ws.mono);
+        ws.phi0.fill(0.0);
+        for comp in 0..2 {
+            ws.phi0[comp * p0 + comp * nb..comp * p0 + (comp + 1) * nb].copy_from_slice(&ws.mono);
+        }
+        for i in 0..k {
+            let row = &mut ws.phi0[(2 + i) * p0 + 2 * nb + i * (k + 1)..][..k + 1];
+            for (slot, &j) in row.iter_mut().zip(&self.eta) {
+                *slot = q[j];
+            }
+            row[k] = 1.0;
+        }
+        match &self.fields {
+            None => ws.phi_s.copy_from_slice(&ws.phi0),
+            Some(fields) => {
+                fields.normalised_weights(q, &mut ws.weights);
+                let p = self.num_params();
+                for r in 0..m {
+                    let src = &ws.phi0[r * p0..(r + 1) * p0];
+                    for (mi, &rho) in ws.weights.iter().enumerate() {
+                        let dst = &mut ws.phi_s[r * p + mi * p0..r * p + (mi + 1) * p0];
+                        for (d, s) in dst.iter_mut().zip(src) {
+                            *d = rho * s;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The planar-task policy of §4.2: the secondary tasks of [`PlanarTaskFeatures`] and
+/// parameters `w_π = (w_κ, w_γ)`, common to all demonstrations; the constraint `A(x)`, `b(x)`
+/// is given per evaluation (learnt per demonstration when fitting; a new one, such as the
+/// force-based `A_o` of eq 44, at run time).
+///
+/// Under a constraint, `π(x) = (E_b - A⁺) b(x) + E_κ κ(x) + E_γ γ(x)` (eq 37; eq 38 when
+/// `b = 0`), with `[E_b E_κ E_γ]` the inverse of `T = [A; J^z; J^η]` (eq 35) from
+/// [`PriorityInverse`]: `T⁻¹` when `T` is square, the prioritised least-squares inverse when it
+/// is tall (e.g. three η joints on a 7-DoF arm), so that `A E_κ = A E_γ = 0` and `N π = π`
+/// always hold.
+#[derive(Debug, Clone)]
+pub struct PlanarTaskPolicy {
+    features: PlanarTaskFeatures,
+    w: Vec<f64>,
+    rank: usize,
+}
+
+/// Scratch of a [`PlanarTaskPolicy`] under a constraint: the features, the constraint, `T⁻¹`
+/// and vectors.
+#[derive(Debug)]
+pub struct PlanarTaskWorkspace<W> {
+    features: PlanarTaskScratch,
+    constraint: ConstraintWorkspace<W>,
+    inverse: PriorityInverse,
+    secondary: Vec<f64>,
+    tmp: Vec<f64>,
+}
+
+impl<W> PlanarTaskWorkspace<W> {
+    /// The features' buffers of the last evaluation.
+    pub fn features(&self) -> &PlanarTaskScratch {
+        &self.features
+    }
+
+    /// The constraint's buffers of the last evaluation.
+    pub fn constraint(&self) -> &ConstraintWorkspace<W> {
+        &self.constraint
+    }
+
+    /// `[E_b E_s]` of the last evaluation.
+    pub fn inverse(&self) -> &PriorityInverse {
+        &self.inverse
+    }
+
+    /// `[κ; γ]` of the last [`PlanarTaskPolicy::evaluate`].
+    pub fn secondary(&self) -> &[f64] {
+        &self.secondary
+    }
+}
+
+fn check_constraint<R: ConstraintRegressor>(
+    features: &PlanarTaskFeatures,
+    constraint: &ConstraintModel<R>,
+) -> Result<()> {
+    let n = features.dof();
+    if constraint.regressor().action_dim() != n {
+        return Err(PolicyError::DimensionMismatch {
+            what: "constraint action length against the chain's dof",
+            expected: n,
+            found: constraint.regressor().action_dim(),
+        });
+    }
+    if let Some(d) = constraint.regressor().state_dim()
+        && d != n
+    {
+        return Err(PolicyError::DimensionMismatch {
+            what: "constraint state length against the chain's dof (x = q)",
+            expected: n,
+            found: d,
+        });
+    }
+    Ok(())
+}
+
+impl PlanarTaskPolicy {
+    /// Lemma 3 (eq 36): `w_π = argmin Σ_i ‖E_s(x_i) Φ_s(x_i) w - y_i‖² + λ‖w‖²` with
+    /// `y_i = N_i u_i - (E_b - A⁺) b̃_i` and `b̃_i = A(x_i) u_i`, over all demonstrations (in
+    /// parallel), each under its own constraint (`constraints[d]` for `demos[d]`, or one
+    /// constraint for all), solved by the rank-revealing least squares of the normal
+    /// equations. This equals minimising `J2` (eq 24) over the policies of eq 37
+    /// (Appendix C).
+    ///
+    /// With Note 1's orthonormal `Â`, `(E_b - A⁺) b̃ = -E_s J_s Âᵀ Â u`, which is how it is
+    /// computed (the scaling of `A`'s rows does not matter).
+    ///
+    /// # Errors
+    /// [`PolicyError::Empty`], dimension mismatches (also a constraint count that is neither 1
+    /// nor the demonstration count), [`PolicyError::TooFewSamples`],
+    /// [`PolicyError::InvalidOption`] (ridge), and at a named sample: a singular `T`, NaN
+    /// samples, kinematic or constraint errors.
+    pub fn fit<R: ConstraintRegressor>(
+        features: PlanarTaskFeatures,
+        demos: &[Samples<'_>],
+        constraints: &[&ConstraintModel<R>],
+        opts: FitOptions,
+    ) -> Result<Self> {
+        for c in constraints {
+            check_constraint(&features, c)?;
+        }
+        if !(constraints.len() == 1 || constraints.len() == demos.len()) {
+            return Err(PolicyError::DimensionMismatch {
+                what: "constraints for the demonstrations (one, or one per demonstration)",
+                expected: demos.len(),
+                found: constraints.len(),
+            });
+        }
+        if !(opts.ridge.is_finite() && opts.ridge >= 0.0) {
+            return Err(PolicyError::InvalidOption {
+                name: "ridge",
+                value: opts.ridge,
+                hint: "the ridge must be finite and non-negative",
+            });
+        }
+        let n = features.dof();
+        let p = features.num_params();
+        let total: usize = demos.iter().map(Samples::len).sum();
+        if total == 0 {
+            return Err(PolicyError::Empty {
+                what: "planar-task policy fit",
+            });
+        }
+        for d in demos {
+            if d.action_dim() != n || d.state_dim() != n {
+                return Err(PolicyError::DimensionMismatch {
+                    what: "sample state/action length against the chain's dof",
+                    expected: n,
+                    found: if d.action_dim() != n {
+                        d.action_dim()
+                    } else {
+                        d.state_dim()
+                    },
+                });
+            }
+        }
+        let rows = total * n;
+        if rows < p && opts.ridge == 0.0 {
+            return Err(PolicyError::TooFewSamples {
+                what: "planar-task policy fit".into(),
+                rows,
+                params: p,
+            });
+        }
+        let mut shell = Self {
+            features,
+            w: vec![0.0; p],
+            rank: 0,
+        };
+        let parts: Vec<(Vec<f64>, Vec<f64>)> = demos
+            .par_iter()
+            .enumerate()
+            .map(|(i, d)| shell.accumulate(constraints[i.min(constraints.len() - 1)], d))
+            .collect::<Result<_>>()?;
+        let (mut g, mut r) = (vec![0.0; p * p], vec![0.0; p]);
+        for (pg, pr) in parts {
+            g.iter_mut().zip(&pg).for_each(|(a, b)| *a += b);
+            r.iter_mut().zip(&pr).for_each(|(a, b)| *a += b);
+        }
+        let (w, rank) = solve(p, &g, &r, opts)?;
+        shell.w = w;
+        shell.rank = rank;
+        Ok(shell)
+    }
+
+    /// Normal equations of one demonstration.
+    fn accumulate<R: ConstraintRegressor>(
+        &self,
+        constraint: &ConstraintModel<R>,
+        d: &Samples<'_>,
+    ) -> Result<(Vec<f64>, Vec<f64>)> {
+        let (n, p, m) = (
+            self.features.dof(),
+            self.features.num_params(),
+            self.features.secondary_dim(),
+        );
+        let mut ws = self.workspace(constraint);
+        let mut normal = Normal::new(n, p);
+        let (mut q, mut u, mut y, mut design) =
+            (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n * p]);
+        let mut jsu = vec![0.0; m];
+        for k in 0..d.len() {
+            for i in 0..n {
+                q[i] = d.x()[(i, k)];
+                u[i] = d.u()[(i, k)];
+            }
+            if let Some(i) = u.iter().position(|v| !v.is_finite()) {
+                return Err(PolicyError::NonFinite {
+                    what: "u",
+                    index: i,
+                    value: u[i],
+                }
+                .at_sample(k));
+            }
+            self.prepare(constraint, &mut ws, &q)
+                .map_err(|e| e.at_sample(k))?;
+            // y = N u + E_s J_s Âᵀ Â u = u - ÂᵀÂu + E_s J_s (ÂᵀÂ u).
+            let r = ws.constraint.rank();
+            let a = &ws.constraint.a_orthonormal()[..r * n];
+            ws.tmp.fill(0.0);
+            for row in a.chunks_exact(n) {
+                let c: f64 = row.iter().zip(&u).map(|(x, y)| x * y).sum();
+                for (t, x) in ws.tmp.iter_mut().zip(row) {
+                    *t += c * x;
+                }
+            }
+            for (i, v) in jsu.iter_mut().enumerate() {
+                *v = dot(&ws.features.j_s[i * n..(i + 1) * n], &ws.tmp);
+            }
+            ws.inverse.apply_secondary(&jsu, &mut y);
+            for i in 0..n {
+                y[i] += u[i] - ws.tmp[i];
+            }
+            // design = E_s Φ_s (n x p).
+            let es = ws.inverse.e_s();
+            let phi = &ws.features.phi_s;
+            for i in 0..n {
+                let row = &mut design[i * p..(i + 1) * p];
+                row.fill(0.0);
+                for c in 0..m {
+                    let e = es[i * m + c];
+                    if e != 0.0 {
+                        for (dst, s) in row.iter_mut().zip(&phi[c * p..(c + 1) * p]) {
+                            *dst += e * s;
+                        }
+                    }
+                }
+            }
+            normal.add_rows(&design, &y, 1.0);
+        }
+        Ok(normal.into_parts())
+    }
+
+    /// A policy with given parameters `w_π`.
+    ///
+    /// # Errors
+    /// Dimension mismatches or non-finite parameters.
+    pub fn from_parameters(features: PlanarTaskFeatures, w: Vec<f64>) -> Result<Self> {
+        if w.len() != features.num_params() {
+            return Err(PolicyError::DimensionMismatch {
+                what: "planar-task policy parameters",
+                expected: features.num_params(),
+                found: w.len(),
+            });
+        }
+        if let Some(i) = w.iter().position(|v| !v.is_finite()) {
+            return Err(PolicyError::NonFinite {
+                what: "planar-task policy parameters",
+                index: i,
+                value: w[i],
+            });
+        }
+        Ok(Self {
+            features,
+            w,
+            rank: 0,
+        })
+    }
+
+    /// The secondary tasks and regressors.
+    pub fn features(&self) -> &PlanarTaskFeatures {
+        &self.features
+    }
+
+    /// `w_π = (w_κ, w_γ)` per local model.
+    pub fn parameters(&self) -> &[f64] {
+        &self.w
+    }
+
+    /// Rank of the fit's normal equations (0 for [`from_parameters`](Self::from_parameters)).
+    pub fn rank(&self) -> usize {
+        self.rank
+    }
+
+    /// Scratch for evaluating under `constraint`.
+    pub fn workspace<R: ConstraintRegressor>(
+        &self,
+        constraint: &ConstraintModel<R>,
+    ) -> PlanarTaskWorkspace<R::Workspace> {
+        let (n, m) = (self.features.dof(), self.features.secondary_dim());
+        PlanarTaskWorkspace {
+            features: self.features.workspace(),
+            constraint: constraint.workspace(),
+            inverse: PriorityInverse::new(constraint.s(), m, n),
+            secondary: vec![0.0; m],
+            tmp: vec![0.0; n],
+        }
+    }
+
+    /// Evaluates the constraint, the secondary tasks and `T⁻¹` at `q`.
+    fn prepare<R: ConstraintRegressor>(
+        &self,
+        constraint: &ConstraintModel<R>,
+        ws: &mut PlanarTaskWorkspace<R::Workspace>,
+        q: &[f64],
+    ) -> Result<()> {
+        let n = self.features.dof();
+        if q.len() != n {
+            return Err(PolicyError::DimensionMismatch {
+                what: "joint state length against the chain's dof",
+                expected: n,
+                found: q.len(),
+            });
+        }
+        constraint.evaluate(&mut ws.constraint, q)?;
+        self.features.evaluate(&mut ws.features, q)?;
+        let r = ws.constraint.rank();
+        ws.inverse
+            .compute(ws.constraint.a_orthonormal(), r, &ws.features.j_s, 0.0)?;
+        Ok(())
+    }
+
+    /// Writes `[κ(x); γ(x)] = Φ_s(x) w` (the learnt tool speed on the surface and redundancy
+    /// speeds, Figs 5-6) into `out` (length `m`), for a controller that builds its own
+    /// `T_o` (eqs 42-43). No constraint is involved. No allocation.
+    ///
+    /// # Errors
+    /// Dimension mismatches, kinematic errors.
+    pub fn secondary(&self, ws: &mut PlanarTaskScratch, q: &[f64], out: &mut [f64]) -> Result<()> {
+        let (m, p) = (self.features.secondary_dim(), self.features.num_params());
+        if out.len() != m || q.len() != self.features.dof() {
+            return Err(PolicyError::DimensionMismatch {
+                what: "secondary output (m) or joint state (n) length",
+                expected: if out.len() != m {
+                    m
+                } else {
+                    self.features.dof()
+                },
+                found: if out.len() != m { out.len() } else { q.len() },
+            });
+        }
+        self.features.evaluate(ws, q)?;
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = dot(&ws.phi_s[i * p..(i + 1) * p], &self.w);
+        }
+        Ok(())
+    }
+
+    /// Writes `π(x)` of eq 37 (eq 38 when the constraint has no task) under `constraint`
+    /// into `out` (length `n`); `ws` then also holds `[κ; γ]`, `T⁻¹` and the constraint. No
+    /// allocation.
+    ///
+    /// # Errors
+    /// Dimension mismatches, a singular `T`, kinematic or constraint errors (NaN state); `out`
+    /// is then zeroed.
+    pub fn evaluate<R: ConstraintRegressor>(
+        &self,
+        constraint: &ConstraintModel<R>,
+        ws: &mut PlanarTaskWorkspace<R::Workspace>,
+        q: &[f64],
+        out: &mut [f64],
+    ) -> Result<()> {
+        let res = self.evaluate_inner(constraint, ws, q, out);
+        if res.is_err() {
+            out.fill(0.0);
+        }
+        res
+    }
+
+    fn evaluate_inner<R: ConstraintRegressor>(
+        &self,
+        constraint: &ConstraintModel<R>,
+        ws: &mut PlanarTaskWorkspace<R::Workspace>,
+        q: &[f64],
+        out: &mut [f64],
+    ) -> Result<()> {
+        let n = self.features.dof();
+        if out.len() != n {
+            return Err(PolicyError::DimensionMismatch {
+                what: "policy output length",
+                expected: n,
+                found: out.len(),
+            });
+        }
+        self.prepare(constraint, ws, q)?;
+        let (m, p) = (self.features.secondary_dim(), self.features.num_params());
+        for i in 0..m {
+            ws.secondary[i] = dot(&ws.features.phi_s[i * p..(i + 1) * p], &self.w);
+        }
+        // (E_b - A⁺) b = -E_s J_s Âᵀ b̂: apply E_s to [κ; γ] - J_s Âᵀ b̂.
+        let r = ws.constraint.rank();
+        let a = &ws.constraint.a_orthonormal()[..r * n];
+        let b = &ws.constraint.b_orthonormal()[..r];
+        ws.tmp.fill(0.0);
+        for (row, &bk) in a.chunks_exact(n).zip(b) {
+            for (t, x) in ws.tmp.iter_mut().zip(row) {
+                *t += bk * x;
+            }
+        }
+        for i in 0..m {
+            ws.secondary[i] -= dot(&ws.features.j_s[i * n..(i + 1) * n], &ws.tmp);
+        }
+        ws.inverse.apply_secondary(&ws.secondary, out);
+        for i in 0..m {
+            ws.secondary[i] += dot(&ws.features.j_s[i * n..(i + 1) * n], &ws.tmp);
+        }
+        Ok(())
+    }
+
+    /// This policy under `constraint`, as a [`Policy`] (for [`costs`](crate::costs) and the
+    /// metrics).
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] when the constraint is not over the chain's joints.
+    pub fn under<'a, R: ConstraintRegressor>(
+        &'a self,
+        constraint: &'a ConstraintModel<R>,
+    ) -> Result<Constrained<'a, R>> {
+        check_constraint(&self.features, constraint)?;
+        Ok(Constrained {
+            policy: self,
+            constraint,
+        })
+    }
+}
+
+/// A [`PlanarTaskPolicy`] bound to one constraint ([`PlanarTaskPolicy::under`]).
+#[derive(Debug, Clone, Copy)]
+pub struct Constrained<'a, R> {
+    policy: &'a PlanarTaskPolicy,
+    constraint: &'a ConstraintModel<R>,
+}
+
+impl<R: ConstraintRegressor> Policy for Constrained<'_, R> {
+    type Workspace = PlanarTaskWorkspace<R::Workspace>;
+    fn state_dim(&self) -> usize {
+        self.policy.features.dof()
+    }
+    fn action_dim(&self) -> usize {
+        self.policy.features.dof()
+    }
+    fn workspace(&self) -> Self::Workspace {
+        self.policy.workspace(self.constraint)
+    }
+    fn evaluate(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]) -> Result<()> {
+        self.policy.evaluate(self.constraint, ws, x, out)
+    }
+}
+
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
