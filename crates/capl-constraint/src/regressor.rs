@@ -75,6 +75,11 @@ impl Constant {
     pub fn with_constant_task(n: usize) -> Self {
         Self { n, task: true }
     }
+
+    /// Whether the constant task `Φ_b = [1]` is included.
+    pub fn has_task(&self) -> bool {
+        self.task
+    }
 }
 
 impl ConstraintRegressor for Constant {

@@ -85,6 +85,29 @@ pub enum PolicyError {
         source: Box<PolicyError>,
     },
 
+    /// A model file cannot be read, written or understood.
+    #[error("model file {}: {message}", path.display())]
+    ModelFile {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What went wrong and what to do.
+        message: String,
+    },
+
+    /// A model file belongs to another robot than the chain given.
+    #[error(
+        "the model was learnt on another robot: {field} is {model:?} in the model but {given:?} \
+         in the chain given; load the URDF (base, tip) the model was learnt with, or re-learn"
+    )]
+    RobotMismatch {
+        /// Which field differs.
+        field: &'static str,
+        /// The model's value.
+        model: String,
+        /// The given chain's value.
+        given: String,
+    },
+
     /// A kinematic evaluation failed.
     #[error(transparent)]
     Kinematics(#[from] KinematicsError),

@@ -12,12 +12,13 @@
 //! | locally weighted models | eq 25 | [`LocallyWeightedFeatures`] (global fit [`LinearPolicy::fit`], local fit [`LinearPolicy::fit_local`]) |
 //! | samples with projectors; DPL's `N = I` | eqs 22, 24, 6 | [`ProjectedSamples`] |
 //! | `J`, `J1`, `J2`; NUPE, NPPE, NCPE | eqs 11, 13, 14 | [`costs`], [`nupe`], [`nppe`], [`ncpe`] |
-//!
 //! | planar-task policy: plane frame, `J^z`, `κ`, `γ`, `T⁻¹`, Lemma 3, eq 37 | §4.2, eqs 32-39 | [`PlanarTaskPolicy`], [`PlanarTaskFeatures`], [`PlaneFrame`], [`KappaBasis`] |
+//! | model files: versioned JSON, atomic, robot checks | — | [`LearnedPolicy`] |
 
 pub mod error;
 mod features;
 mod metrics;
+mod model_file;
 mod planar;
 mod policy;
 mod projected;
@@ -27,6 +28,11 @@ pub use features::{
     LinearFeatures, LocallyWeightedFeatures, LocallyWeightedScratch, PolicyFeatures,
 };
 pub use metrics::{Costs, costs, ncpe, nppe, nupe};
+pub use model_file::{
+    AnyRegressor, AnyRegressorWorkspace, ConstraintSpec, DemoCosts, FieldsSpec, LearnedPolicy,
+    LoadedPolicy, MODEL_FORMAT, MODEL_VERSION, PolicySpec, RegressorSpec, RobotInfo,
+    TrainingSummary, constraint_spec,
+};
 pub use planar::{
     Constrained, KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlanarTaskScratch,
     PlanarTaskWorkspace, PlaneFrame,

@@ -419,3 +419,93 @@ fn plane_frame_is_orthonormal_and_continuous() {
         prev = Some((x, y));
     }
 }
+
+#[test]
+fn model_file_round_trip_and_robot_checks() {
+    use capl_policy::{
+        LearnedPolicy, LoadedPolicy, PolicySpec, RegressorSpec, RobotInfo, TrainingSummary,
+        constraint_spec,
+    };
+    let s = setup(&ETA, 120);
+    let demos = samples(&s.data);
+    let model = learnt_constraint(&s, &demos[0]);
+    let policy = PlanarTaskPolicy::fit(
+        s.features.clone(),
+        &demos[..1],
+        &[&model],
+        FitOptions::default(),
+    )
+    .unwrap();
+    let urdf = format!(
+        "{}/../../datasets/robots/kuka_iiwa7_r800.urdf",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let robot = RobotInfo::from_chain(&s.chain, &urdf).unwrap();
+    let file = LearnedPolicy::new(
+        robot.clone(),
+        constraint_spec(&model, RegressorSpec::PlanarSurface { task: false }),
+        PolicySpec::planar_task(&policy),
+        TrainingSummary::default(),
+    );
+    let dir = std::env::temp_dir().join(format!("capl-policy-model-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("policy.json");
+    file.save(&path).unwrap();
+    let loaded = LearnedPolicy::load(&path).unwrap();
+    assert_eq!(loaded, file);
+    loaded
+        .check_robot(&s.chain, Some(&robot.urdf_sha256))
+        .unwrap();
+    let c2 = loaded.constraint_model(&s.chain).unwrap();
+    let LoadedPolicy::PlanarTask(p2) = loaded.policy(&s.chain).unwrap() else {
+        panic!("planar-task policy expected")
+    };
+    // Identical predictions: π under the constraint, and [κ; γ].
+    let (mut w1, mut w2) = (policy.workspace(&model), p2.workspace(&c2));
+    let (mut a, mut b) = ([0.0; 7], [0.0; 7]);
+    for t in [0, 50, 119] {
+        let q = column(&demos[0], t);
+        policy.evaluate(&model, &mut w1, &q, &mut a).unwrap();
+        p2.evaluate(&c2, &mut w2, &q, &mut b).unwrap();
+        assert_eq!(a, b, "sample {t}");
+    }
+    // Another robot, another URDF hash, another version, a corrupt file: refused.
+    let lwr = SerialChain::from_urdf_file(
+        format!(
+            "{}/../../datasets/robots/kuka_lwr4plus.urdf",
+            env!("CARGO_MANIFEST_DIR")
+        ),
+        "lwr_link_0",
+        "wiping_tool_tip",
+    );
+    if let Ok(lwr) = lwr {
+        assert!(matches!(
+            loaded.check_robot(&lwr, None),
+            Err(PolicyError::RobotMismatch { .. })
+        ));
+    }
+    assert!(matches!(
+        loaded.check_robot(&s.chain, Some("00ff")),
+        Err(PolicyError::RobotMismatch {
+            field: "URDF SHA-256",
+            ..
+        })
+    ));
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(&path, text.replace("\"version\": 1", "\"version\": 99")).unwrap();
+    let err = LearnedPolicy::load(&path).unwrap_err();
+    assert!(err.to_string().contains("version"), "{err}");
+    std::fs::write(&path, &text[..text.len() / 2]).unwrap();
+    assert!(matches!(
+        LearnedPolicy::load(&path),
+        Err(PolicyError::ModelFile { .. })
+    ));
+    // No temporary files left behind by the atomic write.
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp-"))
+        .collect();
+    assert!(leftovers.is_empty());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
