@@ -23,6 +23,28 @@ pub trait PolicyFeatures: Send + Sync {
     /// Writes `Ψ(x)` into `out` (`n x p`, row-major, fully overwritten). Callers guarantee the
     /// lengths.
     fn psi(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]);
+
+    /// Writes `π(x) = Ψ(x) w` into `out` (length `n`), using `psi` (`n x p`) as scratch.
+    /// The default forms `Ψ`; structured features override it to skip the zeros of `Ψ` (the
+    /// per-step path of a controller). Callers guarantee the lengths.
+    fn apply(
+        &self,
+        ws: &mut Self::Workspace,
+        x: &[f64],
+        w: &[f64],
+        psi: &mut [f64],
+        out: &mut [f64],
+    ) {
+        let p = self.num_params();
+        self.psi(ws, x, psi);
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = psi[i * p..(i + 1) * p]
+                .iter()
+                .zip(w)
+                .map(|(a, b)| a * b)
+                .sum();
+        }
+    }
 }
 
 /// `π(x) = W φ(x)` with `φ(x) = [x; 1]` (or `x` alone): each action component is its own linear
@@ -60,6 +82,17 @@ impl PolicyFeatures for LinearFeatures {
         self.n * self.phi_len()
     }
     fn workspace(&self) {}
+    fn apply(&self, _ws: &mut (), x: &[f64], w: &[f64], _psi: &mut [f64], out: &mut [f64]) {
+        let m = self.phi_len();
+        for (i, o) in out.iter_mut().enumerate() {
+            let wi = &w[i * m..(i + 1) * m];
+            let mut acc: f64 = wi[..self.state_dim].iter().zip(x).map(|(a, b)| a * b).sum();
+            if self.bias {
+                acc += wi[self.state_dim];
+            }
+            *o = acc;
+        }
+    }
     fn psi(&self, _ws: &mut (), x: &[f64], out: &mut [f64]) {
         let m = self.phi_len();
         let p = self.n * m;
@@ -89,6 +122,7 @@ pub struct LocallyWeightedScratch<W> {
     base: W,
     psi0: Vec<f64>,
     weights: Vec<f64>,
+    local: Vec<f64>,
 }
 
 impl<F: PolicyFeatures> LocallyWeightedFeatures<F> {
@@ -139,6 +173,37 @@ impl<F: PolicyFeatures> PolicyFeatures for LocallyWeightedFeatures<F> {
             base: self.base.workspace(),
             psi0: vec![0.0; self.action_dim() * self.base.num_params()],
             weights: vec![0.0; self.fields.len()],
+            local: vec![0.0; self.action_dim()],
+        }
+    }
+    /// `Σ_m ρ̄_m(x) Ψ_0(x) w_m` through the base's own [`apply`](PolicyFeatures::apply),
+    /// skipping models whose normalised weight is below 1e-15 (their contribution is below
+    /// rounding).
+    fn apply(
+        &self,
+        ws: &mut Self::Workspace,
+        x: &[f64],
+        w: &[f64],
+        _psi: &mut [f64],
+        out: &mut [f64],
+    ) {
+        let p0 = self.base.num_params();
+        self.fields.normalised_weights(x, &mut ws.weights);
+        out.fill(0.0);
+        for (m, &rho) in ws.weights.iter().enumerate() {
+            if rho < 1e-15 {
+                continue;
+            }
+            self.base.apply(
+                &mut ws.base,
+                x,
+                &w[m * p0..(m + 1) * p0],
+                &mut ws.psi0,
+                &mut ws.local,
+            );
+            for (o, l) in out.iter_mut().zip(&ws.local) {
+                *o += rho * l;
+            }
         }
     }
     fn psi(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]) {

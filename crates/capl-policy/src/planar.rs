@@ -339,6 +339,61 @@ impl PlanarTaskFeatures {
     /// Kinematic errors (wrong length, NaN), [`PolicyError::FrameSingular`] when the tool axis
     /// is the plane frame's singular direction.
     pub fn evaluate(&self, ws: &mut PlanarTaskScratch, q: &[f64]) -> Result<()> {
+        self.secondary_tasks(ws, q)?;
+        self.regressors(ws, q);
+        Ok(())
+    }
+
+    /// Evaluates `J_s`, `v` and the `κ` monomials (and the field weights) at `q`, without
+    /// forming `Φ_s`, and writes `[κ; γ] = Φ_s w` into `out` (length `m`) directly from the
+    /// block structure of `Φ_s`: the per-step path of a controller (eqs 42-43).
+    ///
+    /// # Errors
+    /// As [`evaluate`](Self::evaluate).
+    pub fn evaluate_secondary(
+        &self,
+        ws: &mut PlanarTaskScratch,
+        q: &[f64],
+        w: &[f64],
+        out: &mut [f64],
+    ) -> Result<()> {
+        self.secondary_tasks(ws, q)?;
+        let (p0, nb, k) = (self.params_per_model(), self.kappa.len(), self.eta.len());
+        out.fill(0.0);
+        let models = self.models();
+        for mi in 0..models {
+            let rho = if self.fields.is_some() {
+                ws.weights[mi]
+            } else {
+                1.0
+            };
+            if rho < 1e-15 {
+                continue;
+            }
+            let wm = &w[mi * p0..(mi + 1) * p0];
+            for comp in 0..2 {
+                let c: f64 = ws
+                    .mono
+                    .iter()
+                    .zip(&wm[comp * nb..(comp + 1) * nb])
+                    .map(|(a, b)| a * b)
+                    .sum();
+                out[comp] += rho * c;
+            }
+            for i in 0..k {
+                let wg = &wm[2 * nb + i * (k + 1)..2 * nb + (i + 1) * (k + 1)];
+                let mut c = wg[k];
+                for (wj, &j) in wg.iter().zip(&self.eta) {
+                    c += wj * q[j];
+                }
+                out[2 + i] += rho * c;
+            }
+        }
+        Ok(())
+    }
+
+    /// `J_s`, `v`, monomials and field weights.
+    fn secondary_tasks(&self, ws: &mut PlanarTaskScratch, q: &[f64]) -> Result<()> {
         let n = self.dof();
         self.chain.tool_features(q, &mut ws.chain)?;
         let z = ws.chain.z_t();
@@ -354,6 +409,15 @@ impl PlanarTaskFeatures {
         for (i, &j) in self.eta.iter().enumerate() {
             ws.j_s[(2 + i) * n + j] = 1.0;
         }
+        self.kappa.eval(ws.v, &mut ws.mono);
+        if let Some(fields) = &self.fields {
+            fields.normalised_weights(q, &mut ws.weights);
+        }
+        Ok(())
+    }
+
+    /// `Φ_s` from the monomials and weights of [`secondary_tasks`](Self::secondary_tasks).
+    fn regressors(&self, ws: &mut PlanarTaskScratch, q: &[f64]) {
         // Φ_s⁰ = blockdiag(I_2 ⊗ mᵀ, I_k ⊗ [ηᵀ 1]).
         let (m, p0, nb, k) = (
             self.secondary_dim(),
@@ -361,7 +425,6 @@ impl PlanarTaskFeatures {
             self.kappa.len(),
             self.eta.len(),
         );
-        self.kappa.eval(ws.v, &mut ws.mono);
         ws.phi0.fill(0.0);
         for comp in 0..2 {
             ws.phi0[comp * p0 + comp * nb..comp * p0 + (comp + 1) * nb].copy_from_slice(&ws.mono);
@@ -375,8 +438,7 @@ impl PlanarTaskFeatures {
         }
         match &self.fields {
             None => ws.phi_s.copy_from_slice(&ws.phi0),
-            Some(fields) => {
-                fields.normalised_weights(q, &mut ws.weights);
+            Some(_) => {
                 let p = self.num_params();
                 for r in 0..m {
                     let src = &ws.phi0[r * p0..(r + 1) * p0];
@@ -389,7 +451,6 @@ impl PlanarTaskFeatures {
                 }
             }
         }
-        Ok(())
     }
 }
 
@@ -710,7 +771,7 @@ impl PlanarTaskPolicy {
     /// # Errors
     /// Dimension mismatches, kinematic errors.
     pub fn secondary(&self, ws: &mut PlanarTaskScratch, q: &[f64], out: &mut [f64]) -> Result<()> {
-        let (m, p) = (self.features.secondary_dim(), self.features.num_params());
+        let m = self.features.secondary_dim();
         if out.len() != m || q.len() != self.features.dof() {
             return Err(PolicyError::DimensionMismatch {
                 what: "secondary output (m) or joint state (n) length",
@@ -722,11 +783,7 @@ impl PlanarTaskPolicy {
                 found: if out.len() != m { out.len() } else { q.len() },
             });
         }
-        self.features.evaluate(ws, q)?;
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = dot(&ws.phi_s[i * p..(i + 1) * p], &self.w);
-        }
-        Ok(())
+        self.features.evaluate_secondary(ws, q, &self.w, out)
     }
 
     /// Writes `π(x)` of eq 37 (eq 38 when the constraint has no task) under `constraint`

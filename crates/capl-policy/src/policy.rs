@@ -314,7 +314,7 @@ impl<F: PolicyFeatures> LinearPolicy<F> {
         x: &[f64],
         out: &mut [f64],
     ) -> Result<()> {
-        let (n, p) = (self.features.action_dim(), self.features.num_params());
+        let n = self.features.action_dim();
         for (what, expected, found) in [
             (
                 "state length against the policy",
@@ -339,14 +339,8 @@ impl<F: PolicyFeatures> LinearPolicy<F> {
                 value: x[i],
             });
         }
-        self.features.psi(&mut ws.features, x, &mut ws.psi);
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = ws.psi[i * p..(i + 1) * p]
-                .iter()
-                .zip(&self.w)
-                .map(|(a, b)| a * b)
-                .sum();
-        }
+        self.features
+            .apply(&mut ws.features, x, &self.w, &mut ws.psi, out);
         Ok(())
     }
 }

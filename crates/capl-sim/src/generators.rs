@@ -117,14 +117,60 @@ fn constrained_action(a: &DMatrix<f64>, b: &DVector<f64>, pi: &DVector<f64>) -> 
     &a_pinv * b + n * pi
 }
 
+/// Task-priority action: the constraint `A u = b` first, then the tool point's velocity in the
+/// plane (its components along `e1`, `e2` of `v`), then the posture velocity `z` in what is
+/// left: `u = A⁺b + M⁺(v_t - J_t A⁺ b) + N_2 z` with `J_t = [e1ᵀ; e2ᵀ] J_p`, `M = J_t N`, and
+/// `N_2` the projector onto the null space of `[A; J_t]`. Unlike `A⁺b + N J_p⁺ v`, the tool then
+/// moves in the plane exactly as commanded.
+fn prioritised_action(
+    d: &ChainData,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    e: [&Vector3<f64>; 2],
+    v: &Vector3<f64>,
+    z: &DVector<f64>,
+) -> DVector<f64> {
+    let j = d.jacobian();
+    let dof = j.ncols();
+    let jt = DMatrix::from_fn(2, dof, |i, c| {
+        (0..3).map(|k| e[i][k] * j[(k, c)]).sum::<f64>()
+    });
+    let vt = DVector::from_vec(vec![e[0].dot(v), e[1].dot(v)]);
+    let pinv = |m: DMatrix<f64>| {
+        let (r, c) = m.shape();
+        m.pseudo_inverse(1e-10)
+            .unwrap_or_else(|_| DMatrix::zeros(c, r))
+    };
+    let a_pinv = pinv(a.clone());
+    let eye = DMatrix::<f64>::identity(dof, dof);
+    let n1 = &eye - &a_pinv * a;
+    let m = &jt * &n1;
+    let m_pinv = pinv(m.clone());
+    let u1 = &a_pinv * b;
+    let u2 = &m_pinv * (vt - &jt * &u1);
+    let n2 = &n1 * (&eye - &m_pinv * &m);
+    u1 + u2 + n2 * z
+}
+
 /// The tool's positional Jacobian pseudo-inverse applied to a Cartesian velocity.
 fn position_ik(d: &ChainData, v: &Vector3<f64>) -> DVector<f64> {
+    position_ik_with_posture(d, v, &DVector::zeros(d.jacobian().ncols()))
+}
+
+/// `J_p⁺ v + (I - J_p⁺ J_p) z`: the Cartesian velocity `v` of the tool point, with the joint
+/// velocity `z` (a posture term) in the positional Jacobian's null space so it does not move
+/// the tool.
+fn position_ik_with_posture(d: &ChainData, v: &Vector3<f64>, z: &DVector<f64>) -> DVector<f64> {
     let j = d.jacobian();
     let dof = j.ncols();
     let jp = DMatrix::from_fn(3, dof, |i, c| j[(i, c)]);
-    jp.pseudo_inverse(1e-10)
-        .map(|p| p * DVector::from_column_slice(v.as_slice()))
-        .unwrap_or_else(|_| DVector::zeros(dof))
+    match jp.clone().pseudo_inverse(1e-10) {
+        Ok(p) => {
+            let null = DMatrix::identity(dof, dof) - &p * &jp;
+            p * DVector::from_column_slice(v.as_slice()) + null * z
+        }
+        Err(_) => DVector::zeros(dof),
+    }
 }
 
 /// The circle-tracking velocity of the authors' simulated data (see `robot-facts`): with
@@ -322,8 +368,11 @@ impl Iiwa62 {
 /// not public).
 ///
 /// `count` tables (12), each rotated from horizontal by a roll and a pitch drawn uniformly in
-/// ±`max_tilt` (30°); the table passes through a circle centre drawn near
-/// `[0.45, -0.05..0.05, 0.35]` m, offset along its normal so the sponge is pressed
+/// ±`max_tilt` (30°); the table passes through a circle centre drawn in
+/// `[0.45 ± 0.03, -0.05..0.05, centre_height ± 0.03]` m (the authors' centres are near
+/// `[0.45, -0.05..0.05, 0.35]`; in this URDF's base frame a 0.35 m table bends the elbow to
+/// within 5° of its limit, so the default height is 0.45 m), offset along its normal so the
+/// sponge is pressed
 /// `press_depth` (2 mm, about 6 N with the default sponge). Each demonstration starts at
 /// `q0 = [0, 0, 0, π/2, 0, -π/2, 0]`, settles onto the table for `settle` s under the
 /// alignment task alone (discarded, as the paper crops its data), then wipes `samples` samples
@@ -335,8 +384,10 @@ impl Iiwa62 {
 /// * null space: circle tracking of radius drawn in 3-5 cm with tangential gain `w_t`
 ///   (about 1.6 rad/s, one circle per 4 s) and radial gain 10 1/s, both drifting between
 ///   circles (speed ±15 %, radius ±5 mm, the human imperfection), mapped through the positional
-///   Jacobian's pseudo-inverse, plus a pull towards the start posture on the other joints
-///   (0.5 1/s);
+///   Jacobian's pseudo-inverse, plus a pull towards the start posture (0.5 1/s) in that
+///   Jacobian's null space (the elbow, not the tool), whose shoulder and wrist-roll
+///   references drift slowly (`posture_drift`, 0.35 rad on the wrist), as a human's posture
+///   does;
 /// * measurement noise: recorded `q` with σ = `q_noise` (1e-5 rad, encoder level) and `u` with
 ///   σ = `u_noise` (5e-4 rad/s); the wrench from the sponge contact model and a
 ///   force/torque sensor with default noise, in the sensor frame `wiping_tool_ft_sensor`.
@@ -365,11 +416,16 @@ pub struct HumanDemos71 {
     pub k_p: f64,
     /// Sponge compression depth kept by the demonstrator (m).
     pub press_depth: f64,
+    /// Nominal height of the circle centres above the base (m).
+    pub centre_height: f64,
     /// Speed and radius drift between circles (fraction of speed; radius drift is this times
     /// 3.3 cm).
     pub drift: f64,
     /// Amplitude of the demonstrator's alignment error (rad).
     pub alignment_error: f64,
+    /// Amplitude of the drift of the wrist-roll posture reference (rad; the shoulder's is
+    /// 0.2/0.35 of it).
+    pub posture_drift: f64,
     /// Joint position noise σ (rad).
     pub q_noise: f64,
     /// Joint velocity noise σ (rad/s).
@@ -387,8 +443,10 @@ impl Default for HumanDemos71 {
             max_tilt: 30f64.to_radians(),
             k_p: 5.0,
             press_depth: 0.002,
+            centre_height: 0.45,
             drift: 0.15,
             alignment_error: 1f64.to_radians(),
+            posture_drift: 0.35,
             q_noise: 1e-5,
             u_noise: 5e-4,
         }
@@ -465,7 +523,7 @@ impl HumanDemos71 {
         let centre = Vector3::new(
             0.45 + rng.random_range(-0.03..0.03),
             rng.random_range(-0.05..0.05),
-            0.35 + rng.random_range(-0.03..0.03),
+            self.centre_height + rng.random_range(-0.03..0.03),
         );
         let radius0 = rng.random_range(0.03..0.05);
         let w_t0 = std::f64::consts::TAU / 4.0 * rng.random_range(0.9..1.1);
@@ -480,50 +538,68 @@ impl HumanDemos71 {
         let q_rest = q.clone();
         let mut d = chain.data();
         let phase = [rng.random_range(0.0..6.0), rng.random_range(0.0..6.0)];
+        let wrist_phase = [rng.random_range(0.0..6.0), rng.random_range(0.0..6.0)];
+        // The demonstrator's posture drifts: shoulder (joint 1) and wrist roll (joint 7)
+        // references wander slowly (±0.2 / ±0.35 rad, periods of about 40 and 25 s), so the
+        // redundant joints are excited as a human's would be.
+        let posture = |t: f64| {
+            let mut r = q_rest.clone();
+            r[0] += self.posture_drift * 0.2 / 0.35 * (0.157 * t + wrist_phase[0]).sin();
+            r[6] += self.posture_drift * (0.25 * t + wrist_phase[1]).sin();
+            r
+        };
         let align = |t: f64| {
             [
                 self.alignment_error * (0.31 * t + phase[0]).sin(),
                 self.alignment_error * (0.23 * t + phase[1]).sin(),
             ]
         };
-        let step =
-            |q: &mut DVector<f64>, d: &mut ChainData, t: f64, wipe: bool| -> Result<DVector<f64>> {
-                chain.tool_features(q.as_slice(), d)?;
-                let (a, mut e) = table_constraint(d, &n, &target);
-                let [ax, ay] = align(t);
-                e[1] -= ax;
-                e[2] -= ay;
-                let b = -self.k_p * e;
-                let pi = if wipe {
-                    let circle = t * w_t0 / std::f64::consts::TAU;
-                    let drift = self.drift * (std::f64::consts::TAU * circle / 3.0).sin();
-                    let radius =
-                        radius0 + self.drift * 0.033 * (std::f64::consts::TAU * circle / 5.0).cos();
-                    let w_t = w_t0 * (1.0 + drift);
-                    let v = circle_velocity(d.tool_position(), &centre, &n, radius, w_t, 10.0);
-                    let mut pi = position_ik(d, &v);
-                    pi += 0.5 * (&q_rest - &*q);
-                    pi
-                } else {
-                    0.5 * (&q_rest - &*q)
-                };
-                Ok(constrained_action(&a, &b, &pi))
-            };
-        // Settle onto the table at a point of the circle (alignment task with a faster gain,
-        // the tool pulled in the plane towards its start point), not logged.
+        // In-plane axes: the tool's x axis at the start, projected onto the table.
         chain.tool_features(q.as_slice(), &mut d)?;
         let mut e1 = d.x_t() - n * n.dot(&d.x_t());
         if e1.norm() < 1e-6 {
             e1 = n.cross(&Vector3::y());
         }
-        let start_point = centre + e1.normalize() * radius0;
+        let e1 = e1.normalize();
+        let e2 = n.cross(&e1);
+        let start_point = centre + e1 * radius0;
+        let step = |q: &mut DVector<f64>, d: &mut ChainData, t: f64| -> Result<DVector<f64>> {
+            chain.tool_features(q.as_slice(), d)?;
+            let (a, mut e) = table_constraint(d, &n, &target);
+            let [ax, ay] = align(t);
+            e[1] -= ax;
+            e[2] -= ay;
+            let b = -self.k_p * e;
+            let circle = t * w_t0 / std::f64::consts::TAU;
+            let drift = self.drift * (std::f64::consts::TAU * circle / 3.0).sin();
+            let radius =
+                radius0 + self.drift * 0.033 * (std::f64::consts::TAU * circle / 5.0).cos();
+            let w_t = w_t0 * (1.0 + drift);
+            let v = circle_velocity(d.tool_position(), &centre, &n, radius, w_t, 10.0);
+            Ok(prioritised_action(
+                d,
+                &a,
+                &b,
+                [&e1, &e2],
+                &v,
+                &(0.5 * (posture(t) - &*q)),
+            ))
+        };
+        // Settle onto the table at the circle's start point (alignment task with a faster
+        // gain, the tool pulled in the plane towards the point), not logged.
         let settle_steps = (self.settle / 1e-3).round() as usize;
         for _ in 0..settle_steps {
             chain.tool_features(q.as_slice(), &mut d)?;
             let (a, e) = table_constraint(&d, &n, &target);
             let pull = (start_point - d.tool_position()) * 2.0;
-            let pi = position_ik(&d, &pull) + 0.5 * (&q_rest - &q);
-            let u = constrained_action(&a, &(-4.0 * self.k_p * e), &pi);
+            let u = prioritised_action(
+                &d,
+                &a,
+                &(-4.0 * self.k_p * e),
+                [&e1, &e2],
+                &pull,
+                &(0.5 * (&q_rest - &q)),
+            );
             q += 1e-3 * u;
         }
         chain.tool_features(q.as_slice(), &mut d)?;
@@ -551,7 +627,7 @@ impl HumanDemos71 {
         for s in 0..self.samples {
             let t = s as f64 * dt;
             for sub in 0..substeps {
-                let u = step(&mut q, &mut d, t + sub as f64 * h, true)?;
+                let u = step(&mut q, &mut d, t + sub as f64 * h)?;
                 if sub == 0 {
                     for j in 0..7 {
                         let zq: f64 = StandardNormal.sample(rng);

@@ -220,3 +220,45 @@ fn stream_keeps_the_true_boundaries() {
     // The stream's samples of table 2 are the demonstration's.
     assert_eq!(&s.q()[7 * 500..7 * 700], ds.demonstrations[1].q());
 }
+
+#[test]
+fn lwr_demonstrations_wipe_circles_of_their_radius() {
+    let chain = lwr();
+    let ds = HumanDemos71 {
+        count: 3,
+        samples: 1200,
+        ..HumanDemos71::default()
+    }
+    .generate(&chain)
+    .unwrap();
+    let mut d = chain.data();
+    for demo in &ds.demonstrations {
+        let truth = &demo.annotations()[0].truth;
+        let c = Vector3::from_column_slice(&truth["circle_centre"]);
+        let n = Vector3::from_column_slice(&truth["plane_normal"]);
+        let rho = truth["circle_radius"][0];
+        let (mut dist, mut angle, mut prev) = (Vec::new(), 0.0, None::<Vector3<f64>>);
+        for t in 0..demo.len() {
+            chain
+                .tool_features(&demo.q()[7 * t..7 * t + 7], &mut d)
+                .unwrap();
+            let mut r = d.tool_position() - c;
+            r -= n * n.dot(&r);
+            dist.push(r.norm());
+            if let Some(p) = prev {
+                angle += p.cross(&r).dot(&n).atan2(p.dot(&r));
+            }
+            prev = Some(r);
+        }
+        let mean = dist.iter().sum::<f64>() / dist.len() as f64;
+        // Within the ±5 mm radius drift of the nominal radius, and at least two full circles
+        // in 12 s (one per about 4 s).
+        assert!(
+            (mean - rho).abs() < 0.008,
+            "{}: mean radius {mean} vs {rho}",
+            demo.name()
+        );
+        let turns = angle.abs() / std::f64::consts::TAU;
+        assert!(turns > 2.0, "{}: {turns} turns", demo.name());
+    }
+}

@@ -1,0 +1,26 @@
+//! The force-based surface-alignment controller of Armesto et al., IJRR 2018 (§5), and the
+//! closed-loop execution of learnt null-space policies (eqs 42-44).
+//!
+//! | paper | item |
+//! |---|---|
+//! | force task `e_F`, `J_F` (eqs 40-41), PD against sponge vibration | [`PrimaryTask::Force`], [`ControllerConfig`] |
+//! | geometric alignment task on a known plane (eq 27, Fig 10) | [`PrimaryTask::Geometric`] |
+//! | `u = T_o⁻¹ [b_o; κ; γ]` (eqs 42-43); `u = A_o⁺ b_o + N_o π` | [`Controller::step`] |
+//! | approach / wipe / retreat / stop / fault | [`Mode`], [`Command`] |
+//!
+//! ```no_run
+//! # use capl_control::{Controller, ControllerConfig, PrimaryTask};
+//! # fn demo(chain: capl_kinematics::SerialChain, policy: capl_policy::LoadedPolicy,
+//! #         q: &[f64], wrench: capl_kinematics::Wrench) -> capl_control::Result<()> {
+//! let mut ctl = Controller::new(chain, policy, PrimaryTask::Force, ControllerConfig::default())?;
+//! // In the 1 kHz loop: joint positions and the F/T reading in, joint velocities out.
+//! let cmd = ctl.step(q, &wrench, 1e-3)?;
+//! println!("{:?}: {:?}", cmd.mode, cmd.u);
+//! # Ok(()) }
+//! ```
+
+mod controller;
+pub mod error;
+
+pub use controller::{Command, Controller, ControllerConfig, FaultKind, Mode, PrimaryTask};
+pub use error::{ControlError, Result};
