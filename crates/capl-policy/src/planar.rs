@@ -418,13 +418,14 @@ impl PlanarTaskFeatures {
 
     /// `Φ_s` from the monomials and weights of [`secondary_tasks`](Self::secondary_tasks).
     fn regressors(&self, ws: &mut PlanarTaskScratch, q: &[f64]) {
+        self.local_regressors(ws, q);
+        self.blend(ws);
+    }
+
+    /// `Φ_s⁰`, the regressors of one local model.
+    fn local_regressors(&self, ws: &mut PlanarTaskScratch, q: &[f64]) {
         // Φ_s⁰ = blockdiag(I_2 ⊗ mᵀ, I_k ⊗ [ηᵀ 1]).
-        let (m, p0, nb, k) = (
-            self.secondary_dim(),
-            self.params_per_model(),
-            self.kappa.len(),
-            self.eta.len(),
-        );
+        let (p0, nb, k) = (self.params_per_model(), self.kappa.len(), self.eta.len());
         ws.phi0.fill(0.0);
         for comp in 0..2 {
             ws.phi0[comp * p0 + comp * nb..comp * p0 + (comp + 1) * nb].copy_from_slice(&ws.mono);
@@ -436,6 +437,11 @@ impl PlanarTaskFeatures {
             }
             row[k] = 1.0;
         }
+    }
+
+    /// `Φ_s = [ρ̄_1 Φ_s⁰, …]` (or `Φ_s⁰` without fields).
+    fn blend(&self, ws: &mut PlanarTaskScratch) {
+        let (m, p0) = (self.secondary_dim(), self.params_per_model());
         match &self.fields {
             None => ws.phi_s.copy_from_slice(&ws.phi0),
             Some(_) => {
@@ -468,7 +474,7 @@ impl PlanarTaskFeatures {
 pub struct PlanarTaskPolicy {
     features: PlanarTaskFeatures,
     w: Vec<f64>,
-    rank: usize,
+    ranks: Vec<usize>,
 }
 
 /// Scratch of a [`PlanarTaskPolicy`] under a constraint: the features, the constraint, `T⁻¹`
@@ -550,6 +556,17 @@ impl PlanarTaskPolicy {
         constraints: &[&ConstraintModel<R>],
         opts: FitOptions,
     ) -> Result<Self> {
+        let mut shell = Self::checked_shell(features, demos, constraints, opts)?;
+        shell.solve_all(demos, constraints, opts, false)?;
+        Ok(shell)
+    }
+
+    fn checked_shell<R: ConstraintRegressor>(
+        features: PlanarTaskFeatures,
+        demos: &[Samples<'_>],
+        constraints: &[&ConstraintModel<R>],
+        opts: FitOptions,
+    ) -> Result<Self> {
         for c in constraints {
             check_constraint(&features, c)?;
         }
@@ -596,40 +613,100 @@ impl PlanarTaskPolicy {
                 params: p,
             });
         }
-        let mut shell = Self {
+        Ok(Self {
             features,
             w: vec![0.0; p],
-            rank: 0,
-        };
-        let parts: Vec<(Vec<f64>, Vec<f64>)> = demos
-            .par_iter()
-            .enumerate()
-            .map(|(i, d)| shell.accumulate(constraints[i.min(constraints.len() - 1)], d))
-            .collect::<Result<_>>()?;
-        let (mut g, mut r) = (vec![0.0; p * p], vec![0.0; p]);
-        for (pg, pr) in parts {
-            g.iter_mut().zip(&pg).for_each(|(a, b)| *a += b);
-            r.iter_mut().zip(&pr).for_each(|(a, b)| *a += b);
+            ranks: Vec::new(),
+        })
+    }
+
+    /// The *local* fit of locally weighted planar-task models (as the earlier MATLAB
+    /// implementations fit their local models): each model `m` solves Lemma 3's problem
+    /// weighted by its unnormalised receptive-field weight,
+    /// `min Σ_i ρ_m(x_i) ‖E_s Φ_s⁰(x_i) w_m - y_i‖²` (samples with `ρ_m < 1e-12` skipped), the
+    /// models in parallel; the policy blends them with the normalised weights. One pass over
+    /// the data, and `M` small solves instead of one of size `M p₀`: the fit that scales to 25
+    /// models on 12 x 2000 samples. A model whose field saw too little data gets a rank below
+    /// its parameter count (see [`ranks`](Self::ranks)) and the minimum-norm solution, never
+    /// NaN.
+    ///
+    /// # Errors
+    /// As [`fit`](Self::fit), and [`PolicyError::InvalidOption`] for features without
+    /// receptive fields.
+    pub fn fit_local<R: ConstraintRegressor>(
+        features: PlanarTaskFeatures,
+        demos: &[Samples<'_>],
+        constraints: &[&ConstraintModel<R>],
+        opts: FitOptions,
+    ) -> Result<Self> {
+        if features.fields().is_none() {
+            return Err(PolicyError::InvalidOption {
+                name: "receptive fields of a local fit",
+                value: 0.0,
+                hint: "the local fit needs locally weighted features (PlanarTaskFeatures::with_fields)",
+            });
         }
-        let (w, rank) = solve(p, &g, &r, opts)?;
-        shell.w = w;
-        shell.rank = rank;
+        let mut shell = Self::checked_shell(features, demos, constraints, opts)?;
+        shell.solve_all(demos, constraints, opts, true)?;
         Ok(shell)
     }
 
-    /// Normal equations of one demonstration.
+    fn solve_all<R: ConstraintRegressor>(
+        &mut self,
+        demos: &[Samples<'_>],
+        constraints: &[&ConstraintModel<R>],
+        opts: FitOptions,
+        local: bool,
+    ) -> Result<()> {
+        let parts: Vec<Vec<(Vec<f64>, Vec<f64>)>> = demos
+            .par_iter()
+            .enumerate()
+            .map(|(i, d)| self.accumulate(constraints[i.min(constraints.len() - 1)], d, local))
+            .collect::<Result<_>>()?;
+        let models = parts.first().map_or(0, Vec::len);
+        let p = if local {
+            self.features.params_per_model()
+        } else {
+            self.features.num_params()
+        };
+        let solved: Vec<(Vec<f64>, usize)> = (0..models)
+            .into_par_iter()
+            .map(|mi| {
+                let (mut g, mut r) = (vec![0.0; p * p], vec![0.0; p]);
+                for part in &parts {
+                    let (pg, pr) = &part[mi];
+                    g.iter_mut().zip(pg).for_each(|(a, b)| *a += b);
+                    r.iter_mut().zip(pr).for_each(|(a, b)| *a += b);
+                }
+                solve(p, &g, &r, opts)
+            })
+            .collect::<Result<_>>()?;
+        self.w.clear();
+        self.ranks.clear();
+        for (w, rank) in solved {
+            self.w.extend(w);
+            self.ranks.push(rank);
+        }
+        Ok(())
+    }
+
+    /// Normal equations of one demonstration: one set for the global fit (`local = false`),
+    /// or one per receptive field, weighted by its unnormalised weight, for the local fit.
     fn accumulate<R: ConstraintRegressor>(
         &self,
         constraint: &ConstraintModel<R>,
         d: &Samples<'_>,
-    ) -> Result<(Vec<f64>, Vec<f64>)> {
-        let (n, p, m) = (
-            self.features.dof(),
-            self.features.num_params(),
-            self.features.secondary_dim(),
-        );
+        local: bool,
+    ) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
+        let (n, m) = (self.features.dof(), self.features.secondary_dim());
+        let p = if local {
+            self.features.params_per_model()
+        } else {
+            self.features.num_params()
+        };
+        let models = if local { self.features.models() } else { 1 };
         let mut ws = self.workspace(constraint);
-        let mut normal = Normal::new(n, p);
+        let mut normals: Vec<Normal> = (0..models).map(|_| Normal::new(n, p)).collect();
         let (mut q, mut u, mut y, mut design) =
             (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n * p]);
         let mut jsu = vec![0.0; m];
@@ -646,7 +723,7 @@ impl PlanarTaskPolicy {
                 }
                 .at_sample(k));
             }
-            self.prepare(constraint, &mut ws, &q)
+            self.prepare_with(constraint, &mut ws, &q, !local)
                 .map_err(|e| e.at_sample(k))?;
             // y = N u + E_s J_s Âᵀ Â u = u - ÂᵀÂu + E_s J_s (ÂᵀÂ u).
             let r = ws.constraint.rank();
@@ -665,9 +742,13 @@ impl PlanarTaskPolicy {
             for i in 0..n {
                 y[i] += u[i] - ws.tmp[i];
             }
-            // design = E_s Φ_s (n x p).
+            // design = E_s Φ_s (n x p), or E_s Φ_s⁰ for the local fit.
             let es = ws.inverse.e_s();
-            let phi = &ws.features.phi_s;
+            let phi = if local {
+                &ws.features.phi0
+            } else {
+                &ws.features.phi_s
+            };
             for i in 0..n {
                 let row = &mut design[i * p..(i + 1) * p];
                 row.fill(0.0);
@@ -680,9 +761,19 @@ impl PlanarTaskPolicy {
                     }
                 }
             }
-            normal.add_rows(&design, &y, 1.0);
+            if local {
+                let fields = self.features.fields.as_ref().expect("local fit has fields");
+                for (mi, normal) in normals.iter_mut().enumerate() {
+                    let rho = fields.weight(mi, &q);
+                    if rho >= 1e-12 {
+                        normal.add_rows(&design, &y, rho);
+                    }
+                }
+            } else {
+                normals[0].add_rows(&design, &y, 1.0);
+            }
         }
-        Ok(normal.into_parts())
+        Ok(normals.into_iter().map(Normal::into_parts).collect())
     }
 
     /// A policy with given parameters `w_π`.
@@ -707,7 +798,7 @@ impl PlanarTaskPolicy {
         Ok(Self {
             features,
             w,
-            rank: 0,
+            ranks: Vec::new(),
         })
     }
 
@@ -721,9 +812,17 @@ impl PlanarTaskPolicy {
         &self.w
     }
 
-    /// Rank of the fit's normal equations (0 for [`from_parameters`](Self::from_parameters)).
+    /// Rank of the global fit's normal equations, or the sum over the local models' (0 for
+    /// [`from_parameters`](Self::from_parameters)).
     pub fn rank(&self) -> usize {
-        self.rank
+        self.ranks.iter().sum()
+    }
+
+    /// Rank of each solve: one entry for [`fit`](Self::fit), one per local model for
+    /// [`fit_local`](Self::fit_local) (below its parameter count: part of that model was not
+    /// determined by the data and got the minimum-norm value).
+    pub fn ranks(&self) -> &[usize] {
+        &self.ranks
     }
 
     /// Scratch for evaluating under `constraint`.
@@ -748,6 +847,18 @@ impl PlanarTaskPolicy {
         ws: &mut PlanarTaskWorkspace<R::Workspace>,
         q: &[f64],
     ) -> Result<()> {
+        self.prepare_with(constraint, ws, q, true)
+    }
+
+    /// [`prepare`](Self::prepare), forming the blended `Φ_s` only when `blended`
+    /// (otherwise only `Φ_s⁰`, for the local fit).
+    fn prepare_with<R: ConstraintRegressor>(
+        &self,
+        constraint: &ConstraintModel<R>,
+        ws: &mut PlanarTaskWorkspace<R::Workspace>,
+        q: &[f64],
+        blended: bool,
+    ) -> Result<()> {
         let n = self.features.dof();
         if q.len() != n {
             return Err(PolicyError::DimensionMismatch {
@@ -757,7 +868,12 @@ impl PlanarTaskPolicy {
             });
         }
         constraint.evaluate(&mut ws.constraint, q)?;
-        self.features.evaluate(&mut ws.features, q)?;
+        self.features.secondary_tasks(&mut ws.features, q)?;
+        if blended {
+            self.features.regressors(&mut ws.features, q);
+        } else {
+            self.features.local_regressors(&mut ws.features, q);
+        }
         let r = ws.constraint.rank();
         ws.inverse
             .compute(ws.constraint.a_orthonormal(), r, &ws.features.j_s, 0.0)?;

@@ -509,3 +509,35 @@ fn model_file_round_trip_and_robot_checks() {
     assert!(leftovers.is_empty());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn local_fit_of_locally_weighted_models_recovers_pi() {
+    use capl_constraint::{KMeansOptions, ReceptiveFields};
+    // Every local model's class contains the truth, so each local fit recovers it and the
+    // blend is exact too.
+    let s = setup(&[0, 6], 300);
+    let demos = samples(&s.data);
+    let model = learnt_constraint(&s, &demos[0]);
+    let fields = ReceptiveFields::from_kmeans(demos[0].x(), 4, KMeansOptions::default()).unwrap();
+    let features = s.features.clone().with_fields(fields).unwrap();
+    let policy = PlanarTaskPolicy::fit_local(
+        features.clone(),
+        &demos[..1],
+        &[&model],
+        FitOptions::default(),
+    )
+    .unwrap();
+    assert_eq!(policy.ranks().len(), 4);
+    let e = nupe_under(&s, &policy, &model, &demos[0]);
+    assert!(e < 1e-5, "local fit NUPE {e:e}");
+    // The local fit needs fields.
+    assert!(matches!(
+        PlanarTaskPolicy::fit_local(
+            s.features.clone(),
+            &demos[..1],
+            &[&model],
+            FitOptions::default()
+        ),
+        Err(PolicyError::InvalidOption { .. })
+    ));
+}
