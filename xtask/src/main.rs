@@ -7,6 +7,8 @@ use std::process::{Command, ExitCode};
 
 use clap::{Parser, Subcommand};
 
+mod paper;
+
 /// capl's project automation.
 #[derive(Parser)]
 #[command(name = "cargo xtask", about = "capl project automation", version)]
@@ -17,6 +19,20 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Task {
+    /// Run every experiment of the paper end to end (generate, write MCAP, read back, learn,
+    /// save and load the model, execute in closed loop, measure) and write report.md,
+    /// results.json, figures, datasets and models.
+    ReproducePaper {
+        /// Output directory.
+        #[arg(long, default_value = "target/reproduce-paper")]
+        out: PathBuf,
+        /// Seed of every generator.
+        #[arg(long, default_value_t = 2018)]
+        seed: u64,
+        /// Small sizes (seconds instead of the full run; for tests).
+        #[arg(long)]
+        quick: bool,
+    },
     /// Run the benchmarks (all crates, or one) and write their output, prefixed with a
     /// description of this machine, to target/bench-report.txt.
     Bench {
@@ -29,6 +45,28 @@ enum Task {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.task {
+        Task::ReproducePaper { out, seed, quick } => {
+            let out = if out.is_absolute() {
+                out
+            } else {
+                workspace_root().join(out)
+            };
+            match paper::run(&paper::Options {
+                out: out.clone(),
+                seed,
+                quick,
+            }) {
+                Ok(results) => {
+                    println!("{}", paper::summary(&results));
+                    println!("report: {}", out.join("report.md").display());
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("xtask reproduce-paper: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Task::Bench { package } => match bench(package.as_deref()) {
             Ok(path) => {
                 println!("benchmark report written to {}", path.display());

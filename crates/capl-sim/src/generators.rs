@@ -216,7 +216,10 @@ fn chain_names(chain: &SerialChain) -> Vec<String> {
 ///   range"; read as the position range (340° on joint 1: 0.3 rad/s) it gives J2 ≈ 0.4, ten
 ///   times the paper's 2.83e-2; the velocity limit reproduces the paper's magnitude, so that
 ///   is the reading used. The noise enters the null space only: the tool stays on the table,
-///   as a human's jitter would; the task term corrects the drift it causes.
+///   as a human's jitter would; the task term corrects the drift it causes;
+/// * measurement noise of σ = `measurement_noise` (0.01 rad/s) on every recorded velocity
+///   (in all directions, so it is what J1 sees: about 3σ² = 3e-4, the paper's J1 magnitude;
+///   the paper does not describe its measurement noise).
 ///
 /// Ground truth (annotation `"truth"` over the whole run): `plane_normal`, `plane_point`,
 /// `circle_centre`, `circle_radius`, and per sample (sample-major): `pi` (7, the noiseless
@@ -233,6 +236,8 @@ pub struct Iiwa62 {
     pub dt: f64,
     /// Noise standard deviation as a fraction of each joint's velocity limit.
     pub noise_fraction: f64,
+    /// Standard deviation of the velocity measurement noise on every recorded action (rad/s).
+    pub measurement_noise: f64,
     /// Alignment gain `K_p`.
     pub k_p: f64,
     /// Tangential and radial gains `(w_t, w_r)`.
@@ -249,6 +254,7 @@ impl Default for Iiwa62 {
             duration: 1.5,
             dt: 0.01,
             noise_fraction: 0.05,
+            measurement_noise: 0.01,
             k_p: 5.0,
             gains: (4.0, 10.0),
             radius: 0.05,
@@ -321,7 +327,10 @@ impl Iiwa62 {
                 let u = constrained_action(&a, &(-self.k_p * e), &(&pi + &eps));
                 if sub == 0 {
                     qs.extend_from_slice(q.as_slice());
-                    us.extend_from_slice(u.as_slice());
+                    for &uj in u.iter() {
+                        let z: f64 = StandardNormal.sample(&mut rng);
+                        us.push(uj + self.measurement_noise * z);
+                    }
                     pis.extend_from_slice(pi.as_slice());
                     kappas.extend_from_slice(v.as_slice());
                 }

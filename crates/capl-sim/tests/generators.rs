@@ -163,6 +163,7 @@ fn iiwa_demonstration_follows_the_paper_set_up() {
     let chain = iiwa();
     let clean = Iiwa62 {
         noise_fraction: 0.0,
+        measurement_noise: 0.0,
         ..Iiwa62::default()
     }
     .generate(&chain)

@@ -1,0 +1,565 @@
+//! The steps every experiment and the CLI share: load robots and datasets, learn constraints
+//! and policies, save and load model files, execute in closed loop, measure.
+//!
+//! Each step is a plain function over the workspace's types, so an experiment is a readable
+//! sequence of calls (see `xtask/src/paper.rs`):
+//!
+//! ```text
+//! dataset (MCAP) ─ read_dataset ─ DemoMats ─ learn_constraints ─ learn_planar_policy
+//!      ─ cost_table ─ model_file / LearnedPolicy::save ─ load ─ execute (capl-sim) ─ RunLog
+//! ```
+
+use std::path::Path;
+
+use capl_constraint::{
+    ConstraintModel, EstimationOptions, KMeansOptions, PlanarSurface, ReceptiveFields, Samples,
+};
+use capl_control::{Command, Controller, ControllerConfig, Mode, PrimaryTask};
+use capl_dataset::{Dataset, Demonstration, VelocitySource, WrenchSeries};
+use capl_kinematics::SerialChain;
+use capl_kinematics::nalgebra::Vector3;
+use capl_linalg::faer::Mat;
+use capl_policy::{
+    DemoCosts, FitOptions, KappaBasis, LearnedPolicy, LoadedPolicy, PlanarTaskFeatures,
+    PlanarTaskPolicy, PlaneFrame, PolicySpec, RegressorSpec, RobotInfo, TrainingSummary,
+    constraint_spec, costs,
+};
+use capl_sim::{FtSensor, KinematicRobot, SensorParams, Sponge, SpongeParams, Surface, World};
+use rayon::prelude::*;
+
+use crate::error::{PipelineError, Result};
+
+/// The robot models shipped in `datasets/robots/` (compiled in, so no path is needed).
+pub mod robots {
+    use super::{Result, RobotInfo, SerialChain};
+
+    /// `datasets/robots/kuka_iiwa7_r800.urdf`.
+    pub const IIWA7_URDF: &str = include_str!("../../../datasets/robots/kuka_iiwa7_r800.urdf");
+    /// `datasets/robots/kuka_lwr4plus.urdf`.
+    pub const LWR4_URDF: &str = include_str!("../../../datasets/robots/kuka_lwr4plus.urdf");
+
+    /// A shipped robot: its chain from the base to the wiping tool tip, and its description
+    /// for model files.
+    #[derive(Debug, Clone)]
+    pub struct Robot {
+        /// Base link to `wiping_tool_tip`.
+        pub chain: SerialChain,
+        /// Name, URDF file name and hash, links, joints.
+        pub info: RobotInfo,
+    }
+
+    fn load(urdf: &str, file: &str, base: &str) -> Result<Robot> {
+        let chain = SerialChain::from_urdf_str(urdf, base, "wiping_tool_tip")?;
+        let info = RobotInfo::from_chain_bytes(&chain, file, urdf.as_bytes());
+        Ok(Robot { chain, info })
+    }
+
+    /// The KUKA LBR iiwa 7 R800 with the wiping tool (§6.2).
+    ///
+    /// # Errors
+    /// Never for the shipped file; kinematic errors otherwise.
+    pub fn iiwa7() -> Result<Robot> {
+        load(IIWA7_URDF, "kuka_iiwa7_r800.urdf", "iiwa_link_0")
+    }
+
+    /// The KUKA LWR 4+ with the wiping tool and force/torque sensor (§7).
+    ///
+    /// # Errors
+    /// Never for the shipped file; kinematic errors otherwise.
+    pub fn lwr4() -> Result<Robot> {
+        load(LWR4_URDF, "kuka_lwr4plus.urdf", "lwr_link_0")
+    }
+}
+
+/// A demonstration's samples as `n x T` matrices (the learners' input).
+#[derive(Debug, Clone)]
+pub struct DemoMats {
+    /// Name of the demonstration.
+    pub name: String,
+    /// Joint positions, `n x T`.
+    pub q: Mat<f64>,
+    /// Actions (joint velocities), `n x T`.
+    pub u: Mat<f64>,
+}
+
+impl DemoMats {
+    /// The matrices of `demo`.
+    pub fn of(demo: &Demonstration) -> Self {
+        let (n, t) = (demo.dof(), demo.len());
+        Self {
+            name: demo.name().to_owned(),
+            q: Mat::from_fn(n, t, |i, k| demo.q()[n * k + i]),
+            u: Mat::from_fn(n, t, |i, k| demo.u()[n * k + i]),
+        }
+    }
+
+    /// The samples view.
+    ///
+    /// # Errors
+    /// Only for inconsistent matrices (never for [`DemoMats::of`]).
+    pub fn samples(&self) -> Result<Samples<'_>> {
+        Ok(Samples::new(self.q.as_ref(), self.u.as_ref())?)
+    }
+
+    /// Samples `[start, end)` (clamped).
+    pub fn slice(&self, start: usize, end: usize) -> Self {
+        let end = end.min(self.q.ncols());
+        let start = start.min(end);
+        Self {
+            name: self.name.clone(),
+            q: self.q.subcols(start, end - start).to_owned(),
+            u: self.u.subcols(start, end - start).to_owned(),
+        }
+    }
+}
+
+/// [`DemoMats`] of every demonstration of `dataset`, refusing a dataset whose joints are not
+/// the chain's.
+///
+/// # Errors
+/// [`PipelineError::JointMismatch`] naming the demonstration.
+pub fn demo_mats(dataset: &Dataset, chain: &SerialChain) -> Result<Vec<DemoMats>> {
+    let names: Vec<&str> = chain.joint_names().collect();
+    dataset
+        .demonstrations
+        .iter()
+        .map(|d| {
+            let dn: Vec<&str> = d.joint_names().iter().map(String::as_str).collect();
+            if dn != names {
+                return Err(PipelineError::JointMismatch {
+                    demonstration: d.name().to_owned(),
+                    expected: names.join(","),
+                    found: dn.join(","),
+                });
+            }
+            Ok(DemoMats::of(d))
+        })
+        .collect()
+}
+
+/// One planar-surface constraint per demonstration (§4.1, eq 29 regressors, `s` constraints,
+/// `b = 0` by the scaled SVD unless `with_task`), in parallel.
+///
+/// # Errors
+/// The estimation's errors, naming the demonstration.
+pub fn learn_constraints(
+    chain: &SerialChain,
+    demos: &[DemoMats],
+    s: usize,
+    with_task: bool,
+) -> Result<Vec<ConstraintModel<PlanarSurface>>> {
+    demos
+        .par_iter()
+        .map(|d| {
+            let reg = if with_task {
+                PlanarSurface::new(chain.clone())
+            } else {
+                PlanarSurface::without_task(chain.clone())
+            };
+            ConstraintModel::fit(reg, &[d.samples()?], EstimationOptions::with_constraints(s))
+                .map_err(|e| PipelineError::Step {
+                    step: format!("learning the constraint of '{}'", d.name),
+                    source: Box::new(e.into()),
+                })
+        })
+        .collect()
+}
+
+/// How to learn a planar-task policy (§4.2).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanarPolicyConfig {
+    /// η joints (0-based), the redundancy quantities `γ` of §4.2.2.
+    pub eta: Vec<usize>,
+    /// Receptive fields (0: one global model; otherwise k-means over the training states and
+    /// the local fit).
+    pub fields: usize,
+    /// Plane-coordinate origin (default: the mean tool position of the training data).
+    pub origin: Option<[f64; 3]>,
+    /// Ridge of the least-squares fits.
+    pub ridge: f64,
+    /// k-means seed.
+    pub seed: u64,
+}
+
+impl Default for PlanarPolicyConfig {
+    fn default() -> Self {
+        Self {
+            eta: vec![0, 6],
+            fields: 0,
+            origin: None,
+            ridge: 1e-9,
+            seed: 1,
+        }
+    }
+}
+
+/// Learns one planar-task policy common to all demonstrations, each under its own constraint
+/// (Lemma 3, eq 36; with fields, the local fit of the locally weighted models).
+///
+/// # Errors
+/// Fit errors.
+pub fn learn_planar_policy(
+    chain: &SerialChain,
+    demos: &[DemoMats],
+    constraints: &[ConstraintModel<PlanarSurface>],
+    cfg: &PlanarPolicyConfig,
+) -> Result<PlanarTaskPolicy> {
+    let origin = match cfg.origin {
+        Some(o) => o,
+        None => mean_tool_position(chain, demos)?,
+    };
+    let mut features = PlanarTaskFeatures::new(
+        chain.clone(),
+        PlaneFrame::default(),
+        KappaBasis::Cubic,
+        &cfg.eta,
+    )?
+    .with_origin(origin);
+    let samples: Vec<Samples<'_>> = demos.iter().map(DemoMats::samples).collect::<Result<_>>()?;
+    let refs: Vec<&ConstraintModel<PlanarSurface>> = constraints.iter().collect();
+    let opts = FitOptions {
+        ridge: cfg.ridge,
+        ..FitOptions::default()
+    };
+    if cfg.fields == 0 {
+        return Ok(PlanarTaskPolicy::fit(features, &samples, &refs, opts)?);
+    }
+    let all = concat_states(demos);
+    let fields = ReceptiveFields::from_kmeans(
+        all.as_ref(),
+        cfg.fields,
+        KMeansOptions {
+            seed: cfg.seed,
+            ..KMeansOptions::default()
+        },
+    )?;
+    features = features.with_fields(fields)?;
+    Ok(PlanarTaskPolicy::fit_local(
+        features, &samples, &refs, opts,
+    )?)
+}
+
+fn concat_states(demos: &[DemoMats]) -> Mat<f64> {
+    let n = demos.first().map_or(0, |d| d.q.nrows());
+    let t: usize = demos.iter().map(|d| d.q.ncols()).sum();
+    let mut all = Mat::zeros(n, t);
+    let mut c = 0;
+    for d in demos {
+        for k in 0..d.q.ncols() {
+            for i in 0..n {
+                all[(i, c)] = d.q[(i, k)];
+            }
+            c += 1;
+        }
+    }
+    all
+}
+
+/// Mean tool position over all samples.
+///
+/// # Errors
+/// Kinematic errors.
+pub fn mean_tool_position(chain: &SerialChain, demos: &[DemoMats]) -> Result<[f64; 3]> {
+    let mut d = chain.data();
+    let (mut sum, mut count) = (Vector3::zeros(), 0usize);
+    let mut q = vec![0.0; chain.dof()];
+    for demo in demos {
+        for k in 0..demo.q.ncols() {
+            for (i, v) in q.iter_mut().enumerate() {
+                *v = demo.q[(i, k)];
+            }
+            chain.forward_kinematics(&q, &mut d)?;
+            sum += d.tool_position();
+            count += 1;
+        }
+    }
+    Ok((sum / count.max(1) as f64).into())
+}
+
+/// `J`, `J1`, `J2` (eqs 11, 13, 14) of `policy` on each demonstration under its own learnt
+/// constraint (Table 1).
+///
+/// # Errors
+/// Evaluation errors.
+pub fn cost_table(
+    demos: &[DemoMats],
+    constraints: &[ConstraintModel<PlanarSurface>],
+    policy: &PlanarTaskPolicy,
+) -> Result<Vec<DemoCosts>> {
+    demos
+        .par_iter()
+        .zip(constraints)
+        .map(|(d, c)| {
+            let cst = costs(c, &policy.under(c)?, &d.samples()?)?;
+            Ok(DemoCosts {
+                name: d.name.clone(),
+                samples: d.q.ncols(),
+                j: cst.j,
+                j1: cst.j1,
+                j2: cst.j2,
+            })
+        })
+        .collect()
+}
+
+/// The model file of a planar-task policy learnt on `robot`, with the constraint of the first
+/// demonstration as its representative and the per-demonstration costs.
+pub fn planar_model_file(
+    robot: &RobotInfo,
+    constraint: &ConstraintModel<PlanarSurface>,
+    policy: &PlanarTaskPolicy,
+    table: Vec<DemoCosts>,
+    notes: Vec<String>,
+) -> LearnedPolicy {
+    LearnedPolicy::new(
+        robot.clone(),
+        constraint_spec(
+            constraint,
+            RegressorSpec::PlanarSurface {
+                task: constraint.regressor().has_task(),
+            },
+        ),
+        PolicySpec::planar_task(policy),
+        TrainingSummary {
+            demonstrations: table,
+            notes,
+        },
+    )
+}
+
+/// Saves `model` to `path` and loads it back: the round trip every experiment goes through.
+///
+/// # Errors
+/// Model-file errors.
+pub fn save_and_reload(
+    model: &LearnedPolicy,
+    path: &Path,
+    chain: &SerialChain,
+) -> Result<LoadedPolicy> {
+    model.save(path)?;
+    let loaded = LearnedPolicy::load(path)?;
+    loaded.check_robot(chain, Some(&model.robot.urdf_sha256))?;
+    Ok(loaded.policy(chain)?)
+}
+
+/// A closed-loop run in capl-sim.
+#[derive(Debug)]
+pub struct ClosedLoop {
+    /// The surface.
+    pub surface: Box<dyn Surface>,
+    /// Start pose.
+    pub q0: Vec<f64>,
+    /// Duration (s).
+    pub seconds: f64,
+    /// Control period (s).
+    pub dt: f64,
+    /// Primary task.
+    pub task: PrimaryTask,
+    /// Controller parameters.
+    pub controller: ControllerConfig,
+    /// Sponge parameters.
+    pub sponge: SpongeParams,
+    /// Sensor parameters.
+    pub sensor: SensorParams,
+    /// Sensor noise seed.
+    pub seed: u64,
+    /// Log every this many control steps.
+    pub log_every: usize,
+    /// Metrics ignore the first this many seconds after contact (the force loop settling).
+    pub settle: f64,
+}
+
+impl ClosedLoop {
+    /// Defaults: 1 kHz, default controller, sponge and sensor, logging at 100 Hz, metrics
+    /// from 1 s after the first contact.
+    pub fn new(surface: Box<dyn Surface>, q0: &[f64], seconds: f64, task: PrimaryTask) -> Self {
+        Self {
+            surface,
+            q0: q0.to_vec(),
+            seconds,
+            dt: 1e-3,
+            task,
+            controller: ControllerConfig::default(),
+            sponge: SpongeParams::default(),
+            sensor: SensorParams::default(),
+            seed: 1,
+            log_every: 10,
+            settle: 1.0,
+        }
+    }
+}
+
+/// What a closed-loop run measured.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunLog {
+    /// Log times (s).
+    pub t: Vec<f64>,
+    /// Tool positions (world).
+    pub tool: Vec<[f64; 3]>,
+    /// Joint positions at the log times (`n` per entry).
+    pub q: Vec<f64>,
+    /// Commands at the log times (`n` per entry).
+    pub u: Vec<f64>,
+    /// Sensor readings at the log times.
+    pub wrench: Vec<[f64; 6]>,
+    /// True normal force (N) at the log times.
+    pub force: Vec<f64>,
+    /// Angle between the tool axis and the surface normal (deg) at the log times.
+    pub misalignment_deg: Vec<f64>,
+    /// Controller mode at the log times.
+    pub mode: Vec<Mode>,
+    /// Time of the first contact (s), NaN if never.
+    pub approach_s: f64,
+    /// RMS of `f - f_c` over the measured window (N).
+    pub force_rmse: f64,
+    /// RMS misalignment over the measured window (deg).
+    pub misalignment_rms_deg: f64,
+    /// Fraction of the measured window in contact.
+    pub contact_fraction: f64,
+    /// Steps with a robot-side clamp (a limit the controller should have kept).
+    pub robot_clamps: usize,
+}
+
+/// Runs `policy` with `cfg`'s controller on `chain` in capl-sim.
+///
+/// # Errors
+/// Construction errors (bad start pose, bad parameters); a wrong-length command.
+pub fn execute(chain: &SerialChain, policy: LoadedPolicy, cfg: ClosedLoop) -> Result<RunLog> {
+    let n = chain.dof();
+    let robot = KinematicRobot::new(chain.clone(), &cfg.q0)?;
+    let mut world = World::new(
+        robot,
+        cfg.surface,
+        Sponge::new(cfg.sponge)?,
+        FtSensor::new(cfg.sensor, cfg.seed)?,
+    );
+    let mut ctl = Controller::new(chain.clone(), policy, cfg.task, cfg.controller)?;
+    let steps = (cfg.seconds / cfg.dt).round() as usize;
+    let mut log = RunLog {
+        approach_s: f64::NAN,
+        ..RunLog::default()
+    };
+    let (mut sq_f, mut sq_a, mut measured, mut touching) = (0.0, 0.0, 0usize, 0usize);
+    let mut q = vec![0.0; n];
+    let mut u = vec![0.0; n];
+    for k in 0..steps {
+        q.copy_from_slice(world.robot().q());
+        let reading = *world.reading();
+        let cmd: &Command = ctl.step(&q, &reading, cfg.dt)?;
+        u.copy_from_slice(&cmd.u);
+        let mode = cmd.mode;
+        world.step(&u, cfg.dt)?;
+        if !world.robot().last_clamps().is_empty() {
+            log.robot_clamps += 1;
+        }
+        let time = (k + 1) as f64 * cfg.dt;
+        let contact = *world.contact();
+        if contact.in_contact && log.approach_s.is_nan() {
+            log.approach_s = time;
+        }
+        let d = world.robot().data();
+        let sp = world.surface().closest(d.tool_position());
+        let mis = (-sp.normal)
+            .dot(&d.z_t())
+            .clamp(-1.0, 1.0)
+            .acos()
+            .to_degrees();
+        let force = -contact.wrench_tool.force.z;
+        if !log.approach_s.is_nan() && time > log.approach_s + cfg.settle {
+            measured += 1;
+            touching += usize::from(contact.in_contact);
+            sq_f += (force - cfg.controller.f_c).powi(2);
+            sq_a += mis * mis;
+        }
+        if k % cfg.log_every.max(1) == 0 {
+            log.t.push(time);
+            log.tool.push((*d.tool_position()).into());
+            log.q.extend_from_slice(world.robot().q());
+            log.u.extend_from_slice(&u);
+            log.wrench.push(world.reading().to_array());
+            log.force.push(force);
+            log.misalignment_deg.push(mis);
+            log.mode.push(mode);
+        }
+    }
+    let m = measured.max(1) as f64;
+    log.force_rmse = (sq_f / m).sqrt();
+    log.misalignment_rms_deg = (sq_a / m).sqrt();
+    log.contact_fraction = if measured == 0 {
+        0.0
+    } else {
+        touching as f64 / m
+    };
+    Ok(log)
+}
+
+impl RunLog {
+    /// The run as a demonstration (joint states, commands and the sensor wrench), to write as
+    /// MCAP and open in Foxglove.
+    ///
+    /// # Errors
+    /// Dataset errors (never for a run with at least one log entry).
+    pub fn to_demonstration(&self, name: &str, chain: &SerialChain) -> Result<Demonstration> {
+        let stamps: Vec<u64> = self.t.iter().map(|t| (t * 1e9).round() as u64).collect();
+        let demo = Demonstration::new(
+            name,
+            chain.joint_names().map(str::to_owned).collect(),
+            stamps,
+            self.q.clone(),
+            self.u.clone(),
+            VelocitySource::Commanded,
+        )?
+        .with_wrench(WrenchSeries {
+            frame: "wiping_tool_ft_sensor".into(),
+            data: self.wrench.iter().flatten().copied().collect(),
+        })?;
+        Ok(demo)
+    }
+}
+
+/// Integrates `ẋ = N π(x)` under the plane through the origin with unit normal `n` (RK4,
+/// step `h`, `steps` steps) from `x0`: the §6.1 particle executing a learnt policy (Fig 4).
+///
+/// # Errors
+/// The policy's evaluation errors.
+pub fn particle_rollout<P: capl_policy::Policy>(
+    policy: &P,
+    n: [f64; 3],
+    x0: [f64; 3],
+    h: f64,
+    steps: usize,
+) -> Result<Vec<[f64; 3]>> {
+    let mut ws = policy.workspace();
+    let mut out = [0.0; 3];
+    let mut f = |x: [f64; 3]| -> Result<[f64; 3]> {
+        policy.evaluate(&mut ws, &x, &mut out)?;
+        let d = out[0] * n[0] + out[1] * n[1] + out[2] * n[2];
+        Ok([out[0] - d * n[0], out[1] - d * n[1], out[2] - d * n[2]])
+    };
+    let add =
+        |a: [f64; 3], b: [f64; 3], s: f64| [a[0] + s * b[0], a[1] + s * b[1], a[2] + s * b[2]];
+    let mut x = x0;
+    let mut path = Vec::with_capacity(steps + 1);
+    path.push(x);
+    for _ in 0..steps {
+        let k1 = f(x)?;
+        let k2 = f(add(x, k1, h / 2.0))?;
+        let k3 = f(add(x, k2, h / 2.0))?;
+        let k4 = f(add(x, k3, h))?;
+        for i in 0..3 {
+            x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+        path.push(x);
+    }
+    Ok(path)
+}
+
+/// RMS of `‖x‖ - 1` along a path (the §6.1 radius error).
+pub fn radius_rmse(path: &[[f64; 3]]) -> f64 {
+    let sq: f64 = path
+        .iter()
+        .skip(1)
+        .map(|x| ((x[0] * x[0] + x[1] * x[1] + x[2] * x[2]).sqrt() - 1.0).powi(2))
+        .sum();
+    (sq / (path.len().saturating_sub(1)).max(1) as f64).sqrt()
+}

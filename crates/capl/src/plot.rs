@@ -1,0 +1,392 @@
+//! Figures as PNG and SVG with plotters and a bundled font (DejaVu Sans, `assets/`), so no
+//! system fonts are needed.
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
+
+use crate::error::{PipelineError, Result};
+
+static FONT: Once = Once::new();
+
+fn ensure_font() {
+    FONT.call_once(|| {
+        // The bundled font is valid; a failure here would only lose the text of the figures.
+        let _ = register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            include_bytes!("../assets/DejaVuSans.ttf"),
+        );
+    });
+}
+
+/// How a series is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Style {
+    /// A line through the points.
+    Line,
+    /// A dot per point.
+    Dots,
+    /// A dashed-looking thin line (drawn as small dots at every point).
+    Thin,
+}
+
+/// One series of a chart.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// Legend entry.
+    pub name: String,
+    /// Points `(x, y)`.
+    pub points: Vec<(f64, f64)>,
+    /// Style.
+    pub style: Style,
+}
+
+impl Series {
+    /// A line series.
+    pub fn line(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            name: name.into(),
+            points,
+            style: Style::Line,
+        }
+    }
+
+    /// A dot series.
+    pub fn dots(name: impl Into<String>, points: Vec<(f64, f64)>) -> Self {
+        Self {
+            name: name.into(),
+            points,
+            style: Style::Dots,
+        }
+    }
+}
+
+/// A 2-D chart with labelled axes and a legend.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Chart {
+    /// Caption.
+    pub title: String,
+    /// x-axis label.
+    pub x_label: String,
+    /// y-axis label.
+    pub y_label: String,
+    /// The series.
+    pub series: Vec<Series>,
+    /// Equal scales on both axes (for paths in a plane).
+    pub equal_axes: bool,
+}
+
+impl Chart {
+    /// An empty chart.
+    pub fn new(
+        title: impl Into<String>,
+        x_label: impl Into<String>,
+        y_label: impl Into<String>,
+    ) -> Self {
+        Self {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            series: Vec::new(),
+            equal_axes: false,
+        }
+    }
+
+    /// Adds a series.
+    pub fn with(mut self, s: Series) -> Self {
+        self.series.push(s);
+        self
+    }
+
+    /// Equal axis scales.
+    pub fn equal(mut self) -> Self {
+        self.equal_axes = true;
+        self
+    }
+
+    fn ranges(&self) -> ((f64, f64), (f64, f64)) {
+        let (mut x0, mut x1, mut y0, mut y1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for s in &self.series {
+            for &(x, y) in &s.points {
+                if x.is_finite() && y.is_finite() {
+                    x0 = x0.min(x);
+                    x1 = x1.max(x);
+                    y0 = y0.min(y);
+                    y1 = y1.max(y);
+                }
+            }
+        }
+        if !x0.is_finite() {
+            return ((0.0, 1.0), (0.0, 1.0));
+        }
+        let pad = |a: f64, b: f64| {
+            let d = (b - a).abs().max(1e-12 * a.abs().max(1.0)).max(1e-9);
+            (a - 0.05 * d, b + 0.05 * d)
+        };
+        let (mut xr, mut yr) = (pad(x0, x1), pad(y0, y1));
+        if self.equal_axes {
+            let (wx, wy) = (xr.1 - xr.0, yr.1 - yr.0);
+            let w = wx.max(wy);
+            let (cx, cy) = ((xr.0 + xr.1) / 2.0, (yr.0 + yr.1) / 2.0);
+            xr = (cx - w / 2.0, cx + w / 2.0);
+            yr = (cy - w / 2.0, cy + w / 2.0);
+        }
+        (xr, yr)
+    }
+}
+
+const PALETTE: [RGBColor; 8] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+fn draw_chart<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    c: &Chart,
+) -> std::result::Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let ((x0, x1), (y0, y1)) = c.ranges();
+    let mut chart = ChartBuilder::on(root)
+        .caption(&c.title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(42)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .x_desc(c.x_label.as_str())
+        .y_desc(c.y_label.as_str())
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(e)?;
+    for (i, s) in c.series.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        let pts: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .collect();
+        match s.style {
+            Style::Line => {
+                chart
+                    .draw_series(LineSeries::new(pts, color.stroke_width(2)))
+                    .map_err(e)?
+                    .label(s.name.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                    });
+            }
+            Style::Dots | Style::Thin => {
+                let r = if s.style == Style::Dots { 2 } else { 1 };
+                chart
+                    .draw_series(
+                        pts.into_iter()
+                            .map(move |p| Circle::new(p, r, color.filled())),
+                    )
+                    .map_err(e)?
+                    .label(s.name.as_str())
+                    .legend(move |(x, y)| Circle::new((x + 9, y), 3, color.filled()));
+            }
+        }
+    }
+    if c.series.iter().any(|s| !s.name.is_empty()) {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(e)?;
+    }
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+/// Writes `chart` as `<stem>.png` (900 x 600) and `<stem>.svg`.
+///
+/// # Errors
+/// [`PipelineError::Plot`] naming the file.
+pub fn write_chart(stem: &Path, chart: &Chart) -> Result<()> {
+    ensure_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    let fail = |p: &Path, m: String| PipelineError::Plot {
+        path: p.display().to_string(),
+        message: m,
+    };
+    {
+        let root = BitMapBackend::new(&png, (900, 600)).into_drawing_area();
+        draw_chart(&root, chart).map_err(|m| fail(&png, m))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (900, 600)).into_drawing_area();
+        draw_chart(&root, chart).map_err(|m| fail(&svg, m))?;
+    }
+    Ok(())
+}
+
+/// A matrix shown as coloured cells (row 0 at the top), with a colour bar of its range.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Heatmap {
+    /// Caption.
+    pub title: String,
+    /// x-axis label (columns).
+    pub x_label: String,
+    /// y-axis label (rows).
+    pub y_label: String,
+    /// Row-major values.
+    pub values: Vec<Vec<f64>>,
+    /// Colour by `log10(value)` (values ≤ 0 get the lowest colour).
+    pub log10: bool,
+}
+
+fn colour(t: f64) -> RGBColor {
+    // Dark blue -> teal -> yellow (viridis-like), t in [0, 1].
+    let t = t.clamp(0.0, 1.0);
+    let stops = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let x = t * (stops.len() - 1) as f64;
+    let i = (x.floor() as usize).min(stops.len() - 2);
+    let f = x - i as f64;
+    let lerp = |a: f64, b: f64| (a + (b - a) * f).round() as u8;
+    RGBColor(
+        lerp(stops[i].0, stops[i + 1].0),
+        lerp(stops[i].1, stops[i + 1].1),
+        lerp(stops[i].2, stops[i + 1].2),
+    )
+}
+
+fn draw_heatmap<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    h: &Heatmap,
+) -> std::result::Result<(), String> {
+    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let rows = h.values.len();
+    let cols = h.values.first().map_or(0, Vec::len);
+    let tr = |v: f64| {
+        if h.log10 {
+            if v > 0.0 { v.log10() } else { f64::NAN }
+        } else {
+            v
+        }
+    };
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for r in &h.values {
+        for &v in r {
+            let t = tr(v);
+            if t.is_finite() {
+                lo = lo.min(t);
+                hi = hi.max(t);
+            }
+        }
+    }
+    if !lo.is_finite() {
+        (lo, hi) = (0.0, 1.0);
+    }
+    let span = (hi - lo).max(1e-12);
+    let (main, bar) = root.split_horizontally(760);
+    let mut chart = ChartBuilder::on(&main)
+        .caption(&h.title, ("sans-serif", 20))
+        .margin(12)
+        .x_label_area_size(42)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..cols as f64, rows as f64..0.0)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc(h.x_label.as_str())
+        .y_desc(h.y_label.as_str())
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(e)?;
+    chart
+        .draw_series((0..rows).flat_map(|r| {
+            (0..cols).map(move |c| {
+                let t = tr(h.values[r][c]);
+                let col = if t.is_finite() {
+                    colour((t - lo) / span)
+                } else {
+                    colour(0.0)
+                };
+                Rectangle::new(
+                    [(c as f64, r as f64), (c as f64 + 1.0, r as f64 + 1.0)],
+                    col.filled(),
+                )
+            })
+        }))
+        .map_err(e)?;
+    let mut cb = ChartBuilder::on(&bar)
+        .margin_top(40)
+        .margin_bottom(54)
+        .margin_right(10)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(e)?;
+    cb.configure_mesh()
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc(if h.log10 { "log10" } else { "value" })
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(e)?;
+    let steps = 64;
+    cb.draw_series((0..steps).map(|i| {
+        let a = lo + span * i as f64 / steps as f64;
+        let b = lo + span * (i + 1) as f64 / steps as f64;
+        Rectangle::new(
+            [(0.0, a), (1.0, b)],
+            colour(i as f64 / (steps - 1) as f64).filled(),
+        )
+    }))
+    .map_err(e)?;
+    root.present().map_err(e)?;
+    Ok(())
+}
+
+/// Writes `heatmap` as `<stem>.png` (900 x 720) and `<stem>.svg`.
+///
+/// # Errors
+/// [`PipelineError::Plot`] naming the file.
+pub fn write_heatmap(stem: &Path, heatmap: &Heatmap) -> Result<()> {
+    ensure_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    let fail = |p: &Path, m: String| PipelineError::Plot {
+        path: p.display().to_string(),
+        message: m,
+    };
+    {
+        let root = BitMapBackend::new(&png, (900, 720)).into_drawing_area();
+        draw_heatmap(&root, heatmap).map_err(|m| fail(&png, m))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, (900, 720)).into_drawing_area();
+        draw_heatmap(&root, heatmap).map_err(|m| fail(&svg, m))?;
+    }
+    Ok(())
+}
