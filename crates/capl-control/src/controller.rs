@@ -203,6 +203,9 @@ pub struct Controller {
     // Buffers.
     a: Vec<f64>,
     b: Vec<f64>,
+    a_raw: Vec<f64>,
+    b_raw: Vec<f64>,
+    js: Vec<f64>,
     inverse: PriorityInverse,
     approach_inverse: PriorityInverse,
     twist_jac: Vec<f64>,
@@ -313,6 +316,9 @@ impl Controller {
             vmax,
             a: vec![0.0; 3 * n],
             b: vec![0.0; 3],
+            a_raw: vec![0.0; 3 * n],
+            b_raw: vec![0.0; 3],
+            js: vec![0.0; m * n],
             inverse: PriorityInverse::new(3, m, n),
             approach_inverse: PriorityInverse::new(0, 6, n),
             twist_jac: vec![0.0; 6 * n],
@@ -546,7 +552,7 @@ impl Controller {
         true
     }
 
-    /// Builds `A_o`, `b_o` (Note 1 applied) of the primary task.
+    /// Builds `A_o`, `b_o` of the primary task (before Note 1, into `a_raw`, `b_raw`).
     fn primary(&mut self, f_z: f64, m_x: f64, m_y: f64, dt: f64) -> bool {
         let n = self.n;
         let d = kinematics(&self.run, &self.data);
@@ -558,9 +564,9 @@ impl Controller {
                 for c in 0..n {
                     let v = Vector3::new(j[(0, c)], j[(1, c)], j[(2, c)]);
                     let w = Vector3::new(j[(3, c)], j[(4, c)], j[(5, c)]);
-                    self.a[c] = -z.dot(&v);
-                    self.a[n + c] = x.dot(&w);
-                    self.a[2 * n + c] = -y.dot(&w);
+                    self.a_raw[c] = -z.dot(&v);
+                    self.a_raw[n + c] = x.dot(&w);
+                    self.a_raw[2 * n + c] = -y.dot(&w);
                 }
                 let e = [self.cfg.f_c - f_z, -m_x, -m_y];
                 // ė_F by a filtered difference (same cut-off as the wrench).
@@ -574,7 +580,7 @@ impl Controller {
                 let kp = [self.cfg.k_force, self.cfg.k_torque, self.cfg.k_torque];
                 let kd = [self.cfg.kd_force, self.cfg.kd_torque, self.cfg.kd_torque];
                 for i in 0..3 {
-                    self.b[i] = -kp[i] * e[i] - kd[i] * self.de_f[i];
+                    self.b_raw[i] = -kp[i] * e[i] - kd[i] * self.de_f[i];
                 }
                 self.cmd.e_f = e;
             }
@@ -583,7 +589,7 @@ impl Controller {
                 let jt = d.tool_jacobian();
                 for r in 0..3 {
                     for c in 0..n {
-                        self.a[r * n + c] =
+                        self.a_raw[r * n + c] =
                             (0..3).map(|k| nrm[k] * jt[(3 * r + k, c)]).sum::<f64>();
                     }
                 }
@@ -593,22 +599,74 @@ impl Controller {
                     nrm.dot(&y),
                 ];
                 for i in 0..3 {
-                    self.b[i] = -k_p * e[i];
+                    self.b_raw[i] = -k_p * e[i];
                 }
             }
         }
-        orthonormalise_constraint(&mut self.a, &mut self.b, n, RankTolerance::Relative(1e-6))
-            .is_ok()
+        true
     }
 
+    /// Joints the command `u` drives into their position limit this step (bit mask).
+    fn limited(&self, q: &[f64], dt: f64) -> u32 {
+        let mut mask = 0u32;
+        for j in 0..self.n.min(32) {
+            let u = self.cmd.u[j];
+            let near_upper = q[j] >= self.upper[j] - self.cfg.position_margin && u > 0.0;
+            let near_lower = q[j] <= self.lower[j] + self.cfg.position_margin && u < 0.0;
+            let would_pass = q[j] + dt * u > self.upper[j] || q[j] + dt * u < self.lower[j];
+            if near_upper || near_lower || would_pass {
+                mask |= 1 << j;
+            }
+        }
+        mask
+    }
+
+    /// Primary task, then the policy; when the result drives joints into their position
+    /// limits, those joints are frozen and the task and policy re-solved with the others (their
+    /// columns removed from `A_o` and `J_s`), up to twice: the primary task keeps holding while
+    /// an arm works along a limit, instead of being broken by a clipped joint.
     fn wipe(&mut self, q: &[f64], f_z: f64, m_x: f64, m_y: f64, dt: f64) -> bool {
         if !self.primary(f_z, m_x, m_y, dt) {
             return false;
         }
+        let mut mask = 0u32;
+        for _ in 0..3 {
+            if !self.solve_masked(q, mask) {
+                return false;
+            }
+            let more = self.limited(q, dt) & !mask;
+            if more == 0 {
+                break;
+            }
+            mask |= more;
+        }
+        self.cmd.position_held = mask;
+        true
+    }
+
+    /// `u` from the primary task and the policy with the joints in `mask` frozen.
+    fn solve_masked(&mut self, q: &[f64], mask: u32) -> bool {
         let n = self.n;
-        let rank = (0..3)
-            .take_while(|&k| self.a[k * n..(k + 1) * n].iter().any(|&v| v != 0.0))
-            .count();
+        let frozen = |c: usize| c < 32 && mask & (1 << c) != 0;
+        for r in 0..3 {
+            for c in 0..n {
+                self.a[r * n + c] = if frozen(c) {
+                    0.0
+                } else {
+                    self.a_raw[r * n + c]
+                };
+            }
+        }
+        self.b.copy_from_slice(&self.b_raw);
+        let rank = match orthonormalise_constraint(
+            &mut self.a,
+            &mut self.b,
+            n,
+            RankTolerance::Relative(1e-6),
+        ) {
+            Ok(r) => r,
+            Err(_) => return false,
+        };
         let Self {
             run,
             inverse,
@@ -616,22 +674,29 @@ impl Controller {
             a,
             b,
             pi,
+            js,
             cfg,
             ..
         } = self;
         match run {
             PolicyRun::Planar {
-                policy,
-                scratch,
-                secondary,
+                scratch, secondary, ..
             } => {
-                let _ = policy; // [κ; γ] and J_s were evaluated with the kinematics.
+                // [κ; γ] and J_s were evaluated with the kinematics.
+                js.copy_from_slice(scratch.j_s());
+                for row in js.chunks_exact_mut(n) {
+                    for (c, v) in row.iter_mut().enumerate() {
+                        if frozen(c) {
+                            *v = 0.0;
+                        }
+                    }
+                }
                 // Damping schedule on T_o.
                 let mut lambda = 0.0;
-                let pivot = inverse.compute(a, rank, scratch.j_s(), 0.0).unwrap_or(0.0);
+                let pivot = inverse.compute(a, rank, js, 0.0).unwrap_or(0.0);
                 if pivot < cfg.singular_pivot {
                     lambda = cfg.max_damping * (1.0 - pivot / cfg.singular_pivot).max(0.0).sqrt();
-                    if inverse.compute(a, rank, scratch.j_s(), lambda).is_err() {
+                    if inverse.compute(a, rank, js, lambda).is_err() {
                         return false;
                     }
                 }
@@ -656,6 +721,11 @@ impl Controller {
                     return false;
                 }
                 project(a, b, rank, n, pi, &mut cmd.u);
+            }
+        }
+        for c in 0..n {
+            if frozen(c) {
+                cmd.u[c] = 0.0;
             }
         }
         true

@@ -128,19 +128,6 @@ fn run(
             max_ratio = max_ratio.max(cmd.u[j].abs() / vmax[j]);
         }
         let mode = cmd.mode;
-        if std::env::var("TRACE").is_ok() && (k % 250 == 0 || cmd.position_held != 0) {
-            eprintln!(
-                "k {k} mode {:?} held {:b} scale {:.3} damping {:.4} e_f {:?} q {:?}",
-                cmd.mode,
-                cmd.position_held,
-                cmd.velocity_scale,
-                cmd.damping,
-                cmd.e_f,
-                q.iter()
-                    .map(|v| (v * 100.0).round() / 100.0)
-                    .collect::<Vec<_>>()
-            );
-        }
         let u = cmd.u.clone();
         world.step(&u, 1e-3).unwrap();
         if mode == Mode::Wipe && approach_s.is_nan() {
@@ -244,64 +231,4 @@ fn learnt_policy_on_a_sphere_and_an_unseen_tilted_plane() {
             "{name}"
         );
     }
-}
-
-#[test]
-#[ignore]
-fn explore() {
-    let chain = lwr();
-    let mut d = chain.data();
-    chain.tool_features(&LWR_Q0, &mut d).unwrap();
-    eprintln!("tool at q0: {:?} z_T {:?}", d.tool_position(), d.z_t());
-    let count: usize = std::env::var("COUNT").map_or(1, |v| v.parse().unwrap());
-    let (policy, q0) = learnt_policy(&chain, count);
-    let r = run(
-        &chain,
-        &policy,
-        &q0,
-        Box::new(panel_below(&chain, &q0)),
-        12.0,
-    );
-    for p in r.path.iter().step_by(25) {
-        eprintln!("{:.4} {:.4} {:.4}", p.x, p.y, p.z);
-    }
-}
-
-#[test]
-#[ignore]
-fn explore_fit() {
-    let chain = lwr();
-    let count: usize = std::env::var("COUNT").map_or(1, |v| v.parse().unwrap());
-    let (policy, _) = learnt_policy(&chain, count);
-    let ds = HumanDemos71 {
-        count,
-        samples: 1200,
-        ..HumanDemos71::default()
-    }
-    .generate(&chain)
-    .unwrap();
-    let d = &ds.demonstrations[0];
-    let mut fws = policy.features().workspace();
-    let mut sec = [0.0; 4];
-    let (mut err, mut tot) = (0.0, 0.0);
-    for t in (0..d.len()).step_by(100) {
-        let q = &d.q()[7 * t..7 * t + 7];
-        let u = &d.u()[7 * t..7 * t + 7];
-        policy.secondary(&mut fws, q, &mut sec).unwrap();
-        let js = fws.j_s();
-        let truth: Vec<f64> = (0..4)
-            .map(|i| (0..7).map(|j| js[i * 7 + j] * u[j]).sum())
-            .collect();
-        eprintln!(
-            "t {t}: v {:?} κγ {:?} truth {:?}",
-            fws.plane_coordinates(),
-            sec,
-            truth
-        );
-        for i in 0..4 {
-            err += (sec[i] - truth[i]).powi(2);
-            tot += truth[i].powi(2);
-        }
-    }
-    eprintln!("relative error {}", (err / tot).sqrt());
 }

@@ -202,7 +202,7 @@ pub enum PolicySpec {
     PlanarTask {
         /// [`PlaneFrame`] reference axis.
         frame_reference: [f64; 3],
-        /// `κ` basis name (`"cubic"`).
+        /// `κ` basis name (`"cubic"` or `"linear"`).
         kappa: String,
         /// η joints (0-based).
         eta_joints: Vec<usize>,
@@ -223,6 +223,7 @@ impl PolicySpec {
             frame_reference: f.frame().reference(),
             kappa: match f.kappa_basis() {
                 KappaBasis::Cubic => "cubic".into(),
+                KappaBasis::Linear => "linear".into(),
             },
             eta_joints: f.eta_joints().to_vec(),
             origin: f.origin(),
@@ -620,11 +621,12 @@ impl LearnedPolicy {
             } => {
                 let kappa = match kappa.as_str() {
                     "cubic" => KappaBasis::Cubic,
+                    "linear" => KappaBasis::Linear,
                     other => {
                         return Err(PolicyError::ModelFile {
                             path: PathBuf::new(),
                             message: format!(
-                                "unknown κ basis {other:?} (this build knows \"cubic\")"
+                                "unknown κ basis {other:?} (this build knows \"cubic\" and \"linear\")"
                             ),
                         });
                     }

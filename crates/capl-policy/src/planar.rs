@@ -116,6 +116,11 @@ pub enum KappaBasis {
     /// radial term cubic in `v`, so a tool tracking a circle at constant speed with
     /// proportional radial feedback has exact ("ground-truth") coefficients.
     Cubic,
+    /// `1, v_x, v_y` (3 per component): the local linearisation of any planar vector field,
+    /// the natural local model of a locally weighted policy (§3.4 on top of §4.2) — a cubic
+    /// fitted on a short arc of a circle extrapolates wildly a few centimetres away, a linear
+    /// model does not.
+    Linear,
 }
 
 impl KappaBasis {
@@ -123,6 +128,7 @@ impl KappaBasis {
     pub fn len(self) -> usize {
         match self {
             Self::Cubic => 10,
+            Self::Linear => 3,
         }
     }
 
@@ -134,6 +140,7 @@ impl KappaBasis {
     fn eval(self, v: [f64; 2], out: &mut [f64]) {
         let [x, y] = v;
         match self {
+            Self::Linear => out.copy_from_slice(&[1.0, x, y]),
             Self::Cubic => out.copy_from_slice(&[
                 1.0,
                 x,

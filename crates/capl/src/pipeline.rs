@@ -170,6 +170,8 @@ pub fn learn_constraints(
 pub struct PlanarPolicyConfig {
     /// η joints (0-based), the redundancy quantities `γ` of §4.2.2.
     pub eta: Vec<usize>,
+    /// `κ` regressors (eq 39's cubic for one global model; linear for local models).
+    pub kappa: KappaBasis,
     /// Receptive fields (0: one global model; otherwise k-means over the training states and
     /// the local fit).
     pub fields: usize,
@@ -185,6 +187,7 @@ impl Default for PlanarPolicyConfig {
     fn default() -> Self {
         Self {
             eta: vec![0, 6],
+            kappa: KappaBasis::Cubic,
             fields: 0,
             origin: None,
             ridge: 1e-9,
@@ -208,13 +211,9 @@ pub fn learn_planar_policy(
         Some(o) => o,
         None => mean_tool_position(chain, demos)?,
     };
-    let mut features = PlanarTaskFeatures::new(
-        chain.clone(),
-        PlaneFrame::default(),
-        KappaBasis::Cubic,
-        &cfg.eta,
-    )?
-    .with_origin(origin);
+    let mut features =
+        PlanarTaskFeatures::new(chain.clone(), PlaneFrame::default(), cfg.kappa, &cfg.eta)?
+            .with_origin(origin);
     let samples: Vec<Samples<'_>> = demos.iter().map(DemoMats::samples).collect::<Result<_>>()?;
     let refs: Vec<&ConstraintModel<PlanarSurface>> = constraints.iter().collect();
     let opts = FitOptions {
