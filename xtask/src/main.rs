@@ -33,6 +33,8 @@ enum Task {
         #[arg(long)]
         quick: bool,
     },
+    /// Write the small demonstration datasets kept in datasets/demos/ (deterministic).
+    GenDatasets,
     /// Run the benchmarks (all crates, or one) and write their output, prefixed with a
     /// description of this machine, to target/bench-report.txt.
     Bench {
@@ -67,6 +69,18 @@ fn main() -> ExitCode {
                 }
             }
         }
+        Task::GenDatasets => match paper::gen_datasets(&workspace_root().join("datasets/demos")) {
+            Ok(files) => {
+                for f in files {
+                    println!("wrote {}", f.display());
+                }
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("xtask gen-datasets: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Task::Bench { package } => match bench(package.as_deref()) {
             Ok(path) => {
                 println!("benchmark report written to {}", path.display());
@@ -80,7 +94,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn workspace_root() -> PathBuf {
+pub(crate) fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .map(Path::to_path_buf)

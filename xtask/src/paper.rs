@@ -528,7 +528,7 @@ fn human_experiment(
     let generator = HumanDemos71 {
         seed: opts.seed ^ 0x71,
         count: 12,
-        samples: if opts.quick { 500 } else { 2000 },
+        samples: if opts.quick { 800 } else { 2000 },
         ..HumanDemos71::default()
     };
     let mut ds = generator.generate(&chain).map_err(err("§7.1 data"))?;
@@ -866,6 +866,12 @@ fn similarity_experiment(
     )
     .map_err(err("similarity figure"))?;
     let diag_max = (0..k).map(|i| values[i][i]).fold(0.0, f64::max);
+    let mut off: Vec<f64> = (0..k)
+        .flat_map(|i| (0..k).filter(move |&j| j != i).map(move |j| (i, j)))
+        .map(|(i, j)| values[i][j])
+        .collect();
+    off.sort_by(f64::total_cmp);
+    let off_median = off.get(off.len() / 2).copied().unwrap_or(f64::NAN);
     let off_min = (0..k)
         .flat_map(|i| (0..k).filter(move |&j| j != i).map(move |j| (i, j)))
         .map(|(i, j)| values[i][j])
@@ -943,6 +949,7 @@ fn similarity_experiment(
         json!({
             "diagonal_max": diag_max,
             "off_diagonal_min": off_min,
+            "off_diagonal_median": off_median,
             "windows": nw,
             "segments_found": seg.segments.len(),
             "segments_true": truth.len(),
@@ -956,7 +963,8 @@ fn similarity_experiment(
         "## §7.2 Constraint similarity and segmentation (Figs 12, 13)\n\n\
          J1 (eq 46) between the 12 demonstrations, each constraint fitted on one and evaluated on another \
          (normalised by the mean ‖u‖² of the data; `figures/fig_similarity_12x12.png`): largest diagonal \
-         entry {diag_max:.2e}, smallest off-diagonal {off_min:.2e}.\n\n\
+         entry {diag_max:.2e}, median off-diagonal {off_median:.2e}, smallest off-diagonal {off_min:.2e} (two tables \
+         of similar tilt).\n\n\
          The 12 demonstrations joined into one stream with 1 s at rest and 2 s of free motion between tables \
          (`datasets/lwr4_unsegmented_stream.mcap`, Fig 12: `figures/fig12_stream.png`); window similarity with \
          400-sample windows every 50 samples ({nw} windows, Fig 13: `figures/fig13_window_similarity.png`); \
@@ -1082,4 +1090,150 @@ pub(crate) fn summary(r: &Value) -> String {
         g("/timings_ms/total")
     );
     s
+}
+
+/// The small demonstration datasets kept in `datasets/demos/` (for the README and the CLI
+/// tutorial), written deterministically from fixed seeds.
+///
+/// # Errors
+/// Generation or write errors.
+pub(crate) fn gen_datasets(dir: &Path) -> Res<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(err("creating the datasets directory"))?;
+    let mut written = Vec::new();
+    let mut put = |name: &str, ds: &Dataset| -> Res<()> {
+        let path = dir.join(name);
+        write_dataset(&path, ds).map_err(err("writing a dataset"))?;
+        written.push(path);
+        Ok(())
+    };
+    put("particle.mcap", &particle().map_err(err("§6.1 data"))?)?;
+    let iiwa = robots::iiwa7().map_err(err("iiwa7"))?;
+    let mut ds = Iiwa62::default()
+        .generate(&iiwa.chain)
+        .map_err(err("§6.2 data"))?;
+    ds.metadata.urdf_file = Some(iiwa.info.urdf_file.clone());
+    ds.metadata.urdf_sha256 = Some(iiwa.info.urdf_sha256.clone());
+    put("iiwa7_wiping.mcap", &ds)?;
+    let lwr = robots::lwr4().map_err(err("LWR4+"))?;
+    let mut ds = HumanDemos71 {
+        count: 3,
+        samples: 600,
+        ..HumanDemos71::default()
+    }
+    .generate(&lwr.chain)
+    .map_err(err("§7.1 data"))?;
+    ds.metadata.urdf_file = Some(lwr.info.urdf_file.clone());
+    ds.metadata.urdf_sha256 = Some(lwr.info.urdf_sha256.clone());
+    put("lwr4_wiping_3_tables.mcap", &ds)?;
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::workspace_root;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("capl-xtask-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    /// `reproduce-paper --quick` runs every experiment and meets the issue's targets.
+    #[test]
+    fn quick_run_meets_the_targets() {
+        let out = scratch("quick");
+        let r = run(&Options {
+            out: out.clone(),
+            seed: 2018,
+            quick: true,
+        })
+        .unwrap();
+        let g = |p: &str| {
+            r.pointer(p)
+                .and_then(Value::as_f64)
+                .unwrap_or_else(|| panic!("{p} missing"))
+        };
+        // §6.1: normals within 1e-3; DPL clearly worse than CAPL.
+        assert!(g("/particle/normal_max_abs_error") < 1e-3);
+        assert!(g("/particle/capl_radius_rmse") < 1e-3);
+        assert!(g("/particle/dpl_radius_rmse") > 10.0 * g("/particle/capl_radius_rmse"));
+        assert!(g("/particle/dpl_lwm_radius_rmse") > 10.0 * g("/particle/capl_radius_rmse"));
+        // §6.2: within an order of magnitude of the paper.
+        for (p, paper) in [
+            ("/wiping_sim/j1", 0.32e-3),
+            ("/wiping_sim/j2", 2.83e-2),
+            ("/wiping_sim/j", 2.85e-2),
+        ] {
+            let v = g(p);
+            assert!(v < 10.0 * paper && v > paper / 10.0, "{p} = {v} vs {paper}");
+        }
+        // §7.1: J1 ≪ J2 on all 12; the curved panel targets of the control issue.
+        assert_eq!(
+            r.pointer("/human/table")
+                .and_then(Value::as_array)
+                .map(Vec::len),
+            Some(12)
+        );
+        assert_eq!(
+            r.pointer("/human/j1_below_j2_everywhere"),
+            Some(&Value::Bool(true))
+        );
+        assert!(
+            g("/curved/force_rmse_n") < 0.6,
+            "force {}",
+            g("/curved/force_rmse_n")
+        );
+        assert!(g("/curved/misalignment_rms_deg") < 2.0);
+        assert!(g("/curved/contact_fraction") > 0.99);
+        // §7.2: the true boundaries are found.
+        assert!(
+            g("/similarity/boundary_recall") >= 0.5,
+            "recall {}",
+            g("/similarity/boundary_recall")
+        );
+        assert!(g("/similarity/off_diagonal_median") > 100.0 * g("/similarity/diagonal_max"));
+        assert!(g("/similarity/off_diagonal_min") > g("/similarity/diagonal_max"));
+        // Outputs on disk: report, results, figures (PNG and SVG), datasets, the model.
+        for f in [
+            "report.md",
+            "results.json",
+            "figures/fig4_particle.png",
+            "figures/fig4_particle.svg",
+            "figures/fig13_window_similarity.png",
+            "figures/fig11_force.svg",
+            "datasets/lwr4_human_wiping.mcap",
+            "datasets/lwr4_curved_panel_run.mcap",
+            "models/lwr4_wiping_policy.json",
+        ] {
+            assert!(out.join(f).is_file(), "{f} missing");
+        }
+        let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+        assert!(report.contains("| J1 | 0.32e-3 |"));
+        let _ = std::fs::remove_dir_all(&out);
+    }
+
+    /// `cargo xtask gen-datasets` is deterministic: regenerating gives the committed bytes.
+    #[test]
+    fn committed_datasets_regenerate_byte_identical() {
+        let dir = scratch("datasets");
+        let files = gen_datasets(&dir).unwrap();
+        let committed = workspace_root().join("datasets/demos");
+        for f in files {
+            let name = f.file_name().unwrap();
+            let want = std::fs::read(committed.join(name)).unwrap_or_else(|e| {
+                panic!(
+                    "datasets/demos/{}: {e}; run cargo xtask gen-datasets",
+                    name.to_string_lossy()
+                )
+            });
+            let got = std::fs::read(&f).unwrap();
+            assert!(
+                want == got,
+                "datasets/demos/{} differs from a fresh generation",
+                name.to_string_lossy()
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

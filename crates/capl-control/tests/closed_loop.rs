@@ -10,8 +10,8 @@ use capl_policy::{
     FitOptions, KappaBasis, LoadedPolicy, PlanarTaskFeatures, PlanarTaskPolicy, PlaneFrame,
 };
 use capl_sim::{
-    CurvedPanel, FtSensor, HumanDemos71, KinematicRobot, LWR_Q0, Plane, SensorParams, Sphere,
-    Sponge, SpongeParams, Surface, World,
+    CurvedPanel, FtSensor, HumanDemos71, KinematicRobot, Plane, SensorParams, Sphere, Sponge,
+    SpongeParams, Surface, World,
 };
 
 fn lwr() -> SerialChain {
