@@ -368,12 +368,59 @@ fn draw_heatmap<DB: DrawingBackend>(
     Ok(())
 }
 
-/// Writes `heatmap` as `<stem>.png` (900 x 720) and `<stem>.svg`.
+/// Cells per side above which a heatmap is shown block-averaged (in the colour domain: of
+/// `log10` for log maps): a 900-pixel figure cannot show more, and an SVG of a 539 x 539 window
+/// matrix would be 25 MB.
+pub const MAX_HEATMAP_CELLS: usize = 120;
+
+fn downsample(h: &Heatmap) -> Heatmap {
+    let rows = h.values.len();
+    let cols = h.values.first().map_or(0, Vec::len);
+    let f = rows.max(cols).div_ceil(MAX_HEATMAP_CELLS).max(1);
+    if f == 1 {
+        return h.clone();
+    }
+    let tr = |v: f64| if h.log10 { v.log10() } else { v };
+    let back = |v: f64| if h.log10 { 10f64.powf(v) } else { v };
+    let values = (0..rows.div_ceil(f))
+        .map(|bi| {
+            (0..cols.div_ceil(f))
+                .map(|bj| {
+                    let (mut sum, mut n) = (0.0, 0usize);
+                    for r in bi * f..((bi + 1) * f).min(rows) {
+                        for c in bj * f..((bj + 1) * f).min(cols) {
+                            let t = tr(h.values[r][c]);
+                            if t.is_finite() {
+                                sum += t;
+                                n += 1;
+                            }
+                        }
+                    }
+                    if n == 0 {
+                        f64::NAN
+                    } else {
+                        back(sum / n as f64)
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    Heatmap {
+        title: format!("{} ({f}x{f} blocks averaged)", h.title),
+        values,
+        ..h.clone()
+    }
+}
+
+/// Writes `heatmap` as `<stem>.png` (900 x 720) and `<stem>.svg`, block-averaged beyond
+/// [`MAX_HEATMAP_CELLS`] cells per side.
 ///
 /// # Errors
 /// [`PipelineError::Plot`] naming the file.
 pub fn write_heatmap(stem: &Path, heatmap: &Heatmap) -> Result<()> {
     ensure_font();
+    let small = downsample(heatmap);
+    let heatmap = &small;
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
     let fail = |p: &Path, m: String| PipelineError::Plot {
