@@ -24,6 +24,12 @@ pub trait PolicyFeatures: Send + Sync {
     /// lengths.
     fn psi(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]);
 
+    /// Whether `Ψ(x)` is mostly zeros at any one state (locally weighted features): the fits
+    /// then accumulate only nonzero pairs. Default `false`.
+    fn is_sparse(&self) -> bool {
+        false
+    }
+
     /// Writes `π(x) = Ψ(x) w` into `out` (length `n`), using `psi` (`n x p`) as scratch.
     /// The default forms `Ψ`; structured features override it to skip the zeros of `Ψ` (the
     /// per-step path of a controller). Callers guarantee the lengths.
@@ -176,6 +182,9 @@ impl<F: PolicyFeatures> PolicyFeatures for LocallyWeightedFeatures<F> {
             local: vec![0.0; self.action_dim()],
         }
     }
+    fn is_sparse(&self) -> bool {
+        self.fields.len() > 2
+    }
     /// `Σ_m ρ̄_m(x) Ψ_0(x) w_m` through the base's own [`apply`](PolicyFeatures::apply),
     /// skipping models whose normalised weight is below 1e-15 (their contribution is below
     /// rounding).
@@ -211,6 +220,13 @@ impl<F: PolicyFeatures> PolicyFeatures for LocallyWeightedFeatures<F> {
         let p = self.num_params();
         self.base.psi(&mut ws.base, x, &mut ws.psi0);
         self.fields.normalised_weights(x, &mut ws.weights);
+        // Weights below 1e-15 contribute below rounding: exact zeros keep the design sparse
+        // (the fits skip them) and match `apply`.
+        for w in ws.weights.iter_mut() {
+            if *w < 1e-15 {
+                *w = 0.0;
+            }
+        }
         for i in 0..n {
             let src = &ws.psi0[i * p0..(i + 1) * p0];
             for (m, &rho) in ws.weights.iter().enumerate() {

@@ -713,7 +713,10 @@ impl PlanarTaskPolicy {
         };
         let models = if local { self.features.models() } else { 1 };
         let mut ws = self.workspace(constraint);
-        let mut normals: Vec<Normal> = (0..models).map(|_| Normal::new(n, p)).collect();
+        let sparse = !local && self.features.models() > 2;
+        let mut normals: Vec<Normal> = (0..models)
+            .map(|_| Normal::new(n, p).sparse(sparse))
+            .collect();
         let (mut q, mut u, mut y, mut design) =
             (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n * p]);
         let mut jsu = vec![0.0; m];

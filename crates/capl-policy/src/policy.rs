@@ -71,6 +71,8 @@ pub(crate) struct Normal {
     nu: Vec<f64>,
     g: Vec<f64>,
     r: Vec<f64>,
+    nz: Vec<usize>,
+    sparse: bool,
 }
 
 impl Normal {
@@ -82,7 +84,16 @@ impl Normal {
             nu: vec![0.0; n],
             g: vec![0.0; p * p],
             r: vec![0.0; p],
+            nz: Vec::with_capacity(p),
+            sparse: false,
         }
+    }
+
+    /// Normal equations for designs that are mostly zeros (locally weighted features): rows
+    /// touch only their nonzero pairs.
+    pub(crate) fn sparse(mut self, sparse: bool) -> Self {
+        self.sparse = sparse;
+        self
     }
 
     /// Adds one sample with weight `weight`.
@@ -110,21 +121,46 @@ impl Normal {
     }
 
     /// Adds the `n` rows `design` (`n x p`, row-major) with targets `target`, weight `weight`.
+    ///
+    /// Sparse rows (locally weighted designs, where most fields have zero weight at a sample)
+    /// only touch their nonzero pairs.
     pub(crate) fn add_rows(&mut self, design: &[f64], target: &[f64], weight: f64) {
         let (n, p) = (self.n, self.p);
         for i in 0..n {
             let row = &design[i * p..(i + 1) * p];
             let wu = weight * target[i];
-            for a in 0..p {
-                let ra = weight * row[a];
-                if ra == 0.0 {
+            if self.sparse {
+                self.nz.clear();
+                self.nz.extend((0..p).filter(|&a| row[a] != 0.0));
+                if self.nz.len() * 2 >= p {
+                    self.dense_row(row, wu, weight);
                     continue;
                 }
-                self.r[a] += row[a] * wu;
-                let ga = &mut self.g[a * p..(a + 1) * p];
-                for (gb, &rb) in ga[a..].iter_mut().zip(&row[a..]) {
-                    *gb += ra * rb;
+                for (ia, &a) in self.nz.iter().enumerate() {
+                    let ra = weight * row[a];
+                    self.r[a] += row[a] * wu;
+                    let ga = &mut self.g[a * p..(a + 1) * p];
+                    for &b in &self.nz[ia..] {
+                        ga[b] += ra * row[b];
+                    }
                 }
+                continue;
+            }
+            self.dense_row(row, wu, weight);
+        }
+    }
+
+    fn dense_row(&mut self, row: &[f64], wu: f64, weight: f64) {
+        let p = self.p;
+        for a in 0..p {
+            let ra = weight * row[a];
+            if ra == 0.0 {
+                continue;
+            }
+            self.r[a] += row[a] * wu;
+            let ga = &mut self.g[a * p..(a + 1) * p];
+            for (gb, &rb) in ga[a..].iter_mut().zip(&row[a..]) {
+                *gb += ra * rb;
             }
         }
     }
@@ -200,7 +236,7 @@ fn gram<F: PolicyFeatures>(
         .map(|d| {
             let mut ws = features.workspace();
             let mut psi = vec![0.0; n * p];
-            let mut normal = Normal::new(n, p);
+            let mut normal = Normal::new(n, p).sparse(features.is_sparse());
             for k in 0..d.len() {
                 let w = weight(d.x(k));
                 if w == 0.0 {
