@@ -128,7 +128,7 @@ pub struct LocallyWeightedScratch<W> {
     base: W,
     psi0: Vec<f64>,
     weights: Vec<f64>,
-    local: Vec<f64>,
+    blended: Vec<f64>,
 }
 
 impl<F: PolicyFeatures> LocallyWeightedFeatures<F> {
@@ -179,15 +179,15 @@ impl<F: PolicyFeatures> PolicyFeatures for LocallyWeightedFeatures<F> {
             base: self.base.workspace(),
             psi0: vec![0.0; self.action_dim() * self.base.num_params()],
             weights: vec![0.0; self.fields.len()],
-            local: vec![0.0; self.action_dim()],
+            blended: vec![0.0; self.base.num_params()],
         }
     }
     fn is_sparse(&self) -> bool {
         self.fields.len() > 2
     }
-    /// `Σ_m ρ̄_m(x) Ψ_0(x) w_m` through the base's own [`apply`](PolicyFeatures::apply),
-    /// skipping models whose normalised weight is below 1e-15 (their contribution is below
-    /// rounding).
+    /// `Σ_m ρ̄_m(x) Ψ_0(x) w_m = Ψ_0(x) (Σ_m ρ̄_m w_m)`: the parameters are blended first
+    /// (contiguous multiply-adds, skipping models whose normalised weight is below 1e-15),
+    /// then the base's own [`apply`](PolicyFeatures::apply) runs once.
     fn apply(
         &self,
         ws: &mut Self::Workspace,
@@ -198,22 +198,17 @@ impl<F: PolicyFeatures> PolicyFeatures for LocallyWeightedFeatures<F> {
     ) {
         let p0 = self.base.num_params();
         self.fields.normalised_weights(x, &mut ws.weights);
-        out.fill(0.0);
+        ws.blended.fill(0.0);
         for (m, &rho) in ws.weights.iter().enumerate() {
             if rho < 1e-15 {
                 continue;
             }
-            self.base.apply(
-                &mut ws.base,
-                x,
-                &w[m * p0..(m + 1) * p0],
-                &mut ws.psi0,
-                &mut ws.local,
-            );
-            for (o, l) in out.iter_mut().zip(&ws.local) {
-                *o += rho * l;
+            for (b, wm) in ws.blended.iter_mut().zip(&w[m * p0..(m + 1) * p0]) {
+                *b += rho * wm;
             }
         }
+        self.base
+            .apply(&mut ws.base, x, &ws.blended, &mut ws.psi0, out);
     }
     fn psi(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]) {
         let (n, p0) = (self.action_dim(), self.base.num_params());

@@ -191,6 +191,7 @@ pub struct PlanarTaskScratch {
     phi0: Vec<f64>,
     mono: Vec<f64>,
     weights: Vec<f64>,
+    blended: Vec<f64>,
     v: [f64; 2],
 }
 
@@ -336,6 +337,7 @@ impl PlanarTaskFeatures {
             phi0: vec![0.0; m * p0],
             mono: vec![0.0; self.kappa.len()],
             weights: vec![0.0; self.models()],
+            blended: vec![0.0; p0],
             v: [0.0; 2],
         }
     }
@@ -366,35 +368,38 @@ impl PlanarTaskFeatures {
     ) -> Result<()> {
         self.secondary_tasks(ws, q)?;
         let (p0, nb, k) = (self.params_per_model(), self.kappa.len(), self.eta.len());
-        out.fill(0.0);
-        let models = self.models();
-        for mi in 0..models {
-            let rho = if self.fields.is_some() {
-                ws.weights[mi]
-            } else {
-                1.0
-            };
-            if rho < 1e-15 {
-                continue;
-            }
-            let wm = &w[mi * p0..(mi + 1) * p0];
-            for comp in 0..2 {
-                let c: f64 = ws
-                    .mono
-                    .iter()
-                    .zip(&wm[comp * nb..(comp + 1) * nb])
-                    .map(|(a, b)| a * b)
-                    .sum();
-                out[comp] += rho * c;
-            }
-            for i in 0..k {
-                let wg = &wm[2 * nb + i * (k + 1)..2 * nb + (i + 1) * (k + 1)];
-                let mut c = wg[k];
-                for (wj, &j) in wg.iter().zip(&self.eta) {
-                    c += wj * q[j];
+        // Blend the local models' parameters first (Φ_s⁰ is the same for every model), then
+        // evaluate the block structure of Φ_s⁰ once.
+        let wm: &[f64] = if self.fields.is_some() {
+            ws.blended.fill(0.0);
+            for (mi, &rho) in ws.weights.iter().enumerate() {
+                if rho < 1e-15 {
+                    continue;
                 }
-                out[2 + i] += rho * c;
+                for (b, v) in ws.blended.iter_mut().zip(&w[mi * p0..(mi + 1) * p0]) {
+                    *b += rho * v;
+                }
             }
+            &ws.blended
+        } else {
+            &w[..p0]
+        };
+        out.fill(0.0);
+        for comp in 0..2 {
+            out[comp] = ws
+                .mono
+                .iter()
+                .zip(&wm[comp * nb..(comp + 1) * nb])
+                .map(|(a, b)| a * b)
+                .sum();
+        }
+        for i in 0..k {
+            let wg = &wm[2 * nb + i * (k + 1)..2 * nb + (i + 1) * (k + 1)];
+            let mut c = wg[k];
+            for (wj, &j) in wg.iter().zip(&self.eta) {
+                c += wj * q[j];
+            }
+            out[2 + i] = c;
         }
         Ok(())
     }
