@@ -24,6 +24,16 @@ pub trait PolicyFeatures: Send + Sync {
     /// lengths.
     fn psi(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]);
 
+    /// When `Ψ(x) = I_n ⊗ φ(x)ᵀ` (every action component its own linear function of one
+    /// feature vector `φ`), the length of `φ`; the fits then accumulate `NᵀN ⊗ φφᵀ` directly
+    /// instead of forming `N Ψ`. Default `None`.
+    fn kronecker_len(&self) -> Option<usize> {
+        None
+    }
+
+    /// Writes `φ(x)` when [`kronecker_len`](Self::kronecker_len) is `Some`. Default: nothing.
+    fn kronecker_phi(&self, _x: &[f64], _phi: &mut [f64]) {}
+
     /// Whether `Ψ(x)` is mostly zeros at any one state (locally weighted features): the fits
     /// then accumulate only nonzero pairs. Default `false`.
     fn is_sparse(&self) -> bool {
@@ -88,6 +98,15 @@ impl PolicyFeatures for LinearFeatures {
         self.n * self.phi_len()
     }
     fn workspace(&self) {}
+    fn kronecker_len(&self) -> Option<usize> {
+        Some(self.phi_len())
+    }
+    fn kronecker_phi(&self, x: &[f64], phi: &mut [f64]) {
+        phi[..self.state_dim].copy_from_slice(x);
+        if self.bias {
+            phi[self.state_dim] = 1.0;
+        }
+    }
     fn apply(&self, _ws: &mut (), x: &[f64], w: &[f64], _psi: &mut [f64], out: &mut [f64]) {
         let m = self.phi_len();
         for (i, o) in out.iter_mut().enumerate() {

@@ -234,6 +234,9 @@ fn gram<F: PolicyFeatures>(
     let parts: Vec<(Vec<f64>, Vec<f64>)> = data
         .par_iter()
         .map(|d| {
+            if let Some(m) = features.kronecker_len() {
+                return gram_kronecker(features, d, &weight, n, m);
+            }
             let mut ws = features.workspace();
             let mut psi = vec![0.0; n * p];
             let mut normal = Normal::new(n, p).sparse(features.is_sparse());
@@ -252,6 +255,61 @@ fn gram<F: PolicyFeatures>(
     for (pg, pr) in parts {
         g.iter_mut().zip(&pg).for_each(|(a, b)| *a += b);
         r.iter_mut().zip(&pr).for_each(|(a, b)| *a += b);
+    }
+    (g, r)
+}
+
+/// The normal equations for `Ψ = I_n ⊗ φᵀ` (parameters `w = [w_1; …; w_n]`, `w_i` of length
+/// `m`): `G = Σ ρ (NᵀN) ⊗ φφᵀ`, `r = Σ ρ (NᵀN u) ⊗ φ` — the same matrices as forming `N Ψ`,
+/// for `n² m² / 2` instead of `n p² / 2 + n² p` operations per sample.
+fn gram_kronecker<F: PolicyFeatures>(
+    features: &F,
+    d: &ProjectedSamples,
+    weight: &(impl Fn(&[f64]) -> f64 + Sync),
+    n: usize,
+    m: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let p = n * m;
+    let (mut g, mut r) = (vec![0.0; p * p], vec![0.0; p]);
+    let (mut phi, mut ntn, mut ntnu) = (vec![0.0; m], vec![0.0; n * n], vec![0.0; n]);
+    for k in 0..d.len() {
+        let w = weight(d.x(k));
+        if w == 0.0 {
+            continue;
+        }
+        features.kronecker_phi(d.x(k), &mut phi);
+        let np = d.projector(k);
+        let u = d.u(k);
+        for i in 0..n {
+            for j in i..n {
+                let v: f64 = (0..n).map(|l| np[l * n + i] * np[l * n + j]).sum();
+                ntn[i * n + j] = v;
+                ntn[j * n + i] = v;
+            }
+        }
+        for i in 0..n {
+            ntnu[i] = (0..n).map(|j| ntn[i * n + j] * u[j]).sum();
+        }
+        for i in 0..n {
+            let ri = w * ntnu[i];
+            for a in 0..m {
+                r[i * m + a] += ri * phi[a];
+            }
+            for j in i..n {
+                let c = w * ntn[i * n + j];
+                if c == 0.0 {
+                    continue;
+                }
+                for a in 0..m {
+                    let ca = c * phi[a];
+                    let row = &mut g[(i * m + a) * p..(i * m + a + 1) * p];
+                    let b0 = if i == j { a } else { 0 };
+                    for (gb, &pb) in row[j * m + b0..(j + 1) * m].iter_mut().zip(&phi[b0..]) {
+                        *gb += ca * pb;
+                    }
+                }
+            }
+        }
     }
     (g, r)
 }
@@ -441,5 +499,61 @@ impl<F: PolicyFeatures> LinearPolicy<LocallyWeightedFeatures<F>> {
         }
         // Parameter layout of the blended features: Ψ = [ρ̄_1 Ψ_0, …]: w = [w_1; …; w_M].
         Ok(Self { features, w, rank })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::LinearFeatures;
+    use capl_constraint::Samples;
+    use capl_linalg::faer::Mat;
+
+    /// `LinearFeatures` without its Kronecker shortcut: the generic `N Ψ` path.
+    struct Generic(LinearFeatures);
+
+    impl PolicyFeatures for Generic {
+        type Workspace = ();
+        fn state_dim(&self) -> usize {
+            self.0.state_dim()
+        }
+        fn action_dim(&self) -> usize {
+            self.0.action_dim()
+        }
+        fn num_params(&self) -> usize {
+            self.0.num_params()
+        }
+        fn workspace(&self) {}
+        fn psi(&self, ws: &mut (), x: &[f64], out: &mut [f64]) {
+            self.0.psi(ws, x, out);
+        }
+    }
+
+    #[test]
+    fn kronecker_normal_equations_equal_the_generic_ones() {
+        let (n, t) = (3, 40);
+        let x = Mat::from_fn(n, t, |i, k| ((i * 7 + k * 3) as f64 * 0.37).sin());
+        let u = Mat::from_fn(n, t, |i, k| ((i * 5 + k * 11) as f64 * 0.21).cos());
+        let samples = Samples::new(x.as_ref(), u.as_ref()).unwrap();
+        // A non-symmetric "projector" too, so NᵀN (not N) is what the shortcut must use.
+        let nproj: Vec<f64> = (0..t * n * n)
+            .map(|k| ((k * 13) as f64 * 0.11).sin())
+            .collect();
+        let data = [ProjectedSamples::with_projectors(&samples, nproj).unwrap()];
+        let f = LinearFeatures::new(n, n, true);
+        let w = |x: &[f64]| 0.5 + x[0].abs();
+        let (g1, r1) = gram(&f, &data, w);
+        let (g2, r2) = gram(&Generic(f), &data, w);
+        let p = f.num_params();
+        for a in 0..p {
+            assert!((r1[a] - r2[a]).abs() < 1e-12 * (1.0 + r2[a].abs()));
+            for b in a..p {
+                let (x1, x2) = (g1[a * p + b], g2[a * p + b]);
+                assert!(
+                    (x1 - x2).abs() < 1e-12 * (1.0 + x2.abs()),
+                    "G[{a},{b}] {x1} vs {x2}"
+                );
+            }
+        }
     }
 }
