@@ -95,7 +95,10 @@ impl KinematicRobot {
             lower,
             upper,
             vmax,
-            report: ClampReport::default(),
+            report: ClampReport {
+                velocity: Vec::with_capacity(n),
+                position: Vec::with_capacity(n),
+            },
             counts: ClampCounts::default(),
             time: 0.0,
         })
