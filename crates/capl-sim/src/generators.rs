@@ -154,23 +154,12 @@ fn prioritised_action(
 
 /// The tool's positional Jacobian pseudo-inverse applied to a Cartesian velocity.
 fn position_ik(d: &ChainData, v: &Vector3<f64>) -> DVector<f64> {
-    position_ik_with_posture(d, v, &DVector::zeros(d.jacobian().ncols()))
-}
-
-/// `J_p⁺ v + (I - J_p⁺ J_p) z`: the Cartesian velocity `v` of the tool point, with the joint
-/// velocity `z` (a posture term) in the positional Jacobian's null space so it does not move
-/// the tool.
-fn position_ik_with_posture(d: &ChainData, v: &Vector3<f64>, z: &DVector<f64>) -> DVector<f64> {
     let j = d.jacobian();
     let dof = j.ncols();
     let jp = DMatrix::from_fn(3, dof, |i, c| j[(i, c)]);
-    match jp.clone().pseudo_inverse(1e-10) {
-        Ok(p) => {
-            let null = DMatrix::identity(dof, dof) - &p * &jp;
-            p * DVector::from_column_slice(v.as_slice()) + null * z
-        }
-        Err(_) => DVector::zeros(dof),
-    }
+    jp.pseudo_inverse(1e-10)
+        .map(|p| p * DVector::from_column_slice(v.as_slice()))
+        .unwrap_or_else(|_| DVector::zeros(dof))
 }
 
 /// The circle-tracking velocity of the authors' simulated data (see `robot-facts`): with
