@@ -59,9 +59,68 @@ fn wrench_topic(i: usize) -> String {
 /// # Errors
 /// [`DatasetError::Io`] or [`DatasetError::Write`]; the target is untouched on error.
 pub fn write_dataset(path: impl AsRef<Path>, dataset: &Dataset) -> Result<()> {
-    let path = path.as_ref();
+    write_atomically(path.as_ref(), |out, target| {
+        write_dataset_records(out, target, dataset)
+    })
+}
+
+/// Options of [`write_ros2_recording`]: the topics a ROS 2 system would have published on.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RecordingTopics {
+    /// JointState topic (default `/joint_states`).
+    pub joint_topic: String,
+    /// WrenchStamped topic for the demonstration's wrench (default `/ft_sensor/wrench`).
+    pub wrench_topic: String,
+}
+
+impl Default for RecordingTopics {
+    fn default() -> Self {
+        Self {
+            joint_topic: "/joint_states".into(),
+            wrench_topic: "/ft_sensor/wrench".into(),
+        }
+    }
+}
+
+/// Writes one demonstration as a plain ROS 2 recording, laid out as `ros2 bag record -s mcap`
+/// writes one: profile `ros2`, `sensor_msgs/msg/JointState` on `topics.joint_topic` and (when
+/// the demonstration has a wrench) `geometry_msgs/msg/WrenchStamped` on `topics.wrench_topic`,
+/// CDR with the rosbag2 schema text, zstd chunks; no capl metadata or annotations. It is what
+/// [`crate::import_ros2`] reads, and what a robot replaying a demonstration through ROS 2
+/// would publish.
+///
+/// The write is atomic (temporary file, sync, rename).
+///
+/// # Errors
+/// [`DatasetError::Io`] or [`DatasetError::Write`]; the target is untouched on error.
+pub fn write_ros2_recording(
+    path: impl AsRef<Path>,
+    demo: &Demonstration,
+    topics: &RecordingTopics,
+) -> Result<()> {
+    write_atomically(path.as_ref(), |out, target| {
+        let (js, ws) = add_ros2_schemas(out, target)?;
+        let mut meta = BTreeMap::new();
+        meta.insert("offered_qos_profiles".to_owned(), String::new());
+        write_demo_messages(
+            out,
+            target,
+            demo,
+            &meta,
+            (js, &topics.joint_topic),
+            (ws, &topics.wrench_topic),
+        )
+    })
+}
+
+type McapOut = mcap::Writer<BufWriter<File>>;
+
+fn write_atomically(
+    path: &Path,
+    body: impl FnOnce(&mut McapOut, &Path) -> Result<()>,
+) -> Result<()> {
     let tmp = temp_path(path);
-    let result = write_to(&tmp, path, dataset);
+    let result = write_to(&tmp, path, body);
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
         return result;
@@ -82,133 +141,175 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
 }
 
-fn write_to(tmp: &Path, target: &Path, dataset: &Dataset) -> Result<()> {
+fn write_error(target: &Path) -> impl Fn(mcap::McapError) -> DatasetError + '_ {
+    move |e| DatasetError::Write {
+        path: target.to_owned(),
+        message: e.to_string(),
+    }
+}
+
+fn write_to(
+    tmp: &Path,
+    target: &Path,
+    body: impl FnOnce(&mut McapOut, &Path) -> Result<()>,
+) -> Result<()> {
     let io = |source| DatasetError::Io {
         path: target.to_owned(),
         source,
     };
-    let wr = |e: mcap::McapError| DatasetError::Write {
-        path: target.to_owned(),
-        message: e.to_string(),
-    };
+    let wr = write_error(target);
     let file = File::create(tmp).map_err(io)?;
     let mut out = mcap::WriteOptions::new()
         .profile("ros2")
         .library(concat!("capl-dataset ", env!("CARGO_PKG_VERSION")))
         .compression(Some(mcap::Compression::Zstd))
         .create(BufWriter::new(file))
-        .map_err(wr)?;
+        .map_err(&wr)?;
+    body(&mut out, target)?;
+    out.finish().map_err(&wr)?;
+    let mut buf = out.into_inner();
+    buf.flush().map_err(io)?;
+    let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
+    file.sync_all().map_err(io)?;
+    Ok(())
+}
 
-    // Metadata first: a damaged file keeps it.
-    out.write_metadata(&Metadata {
-        name: "capl.dataset".into(),
-        metadata: dataset_record(&dataset.metadata),
-    })
-    .map_err(wr)?;
-    for (i, d) in dataset.demonstrations.iter().enumerate() {
-        out.write_metadata(&Metadata {
-            name: format!("capl.demonstration.{i:03}"),
-            metadata: demo_record(d),
-        })
-        .map_err(wr)?;
-    }
-
+/// The JointState and WrenchStamped schemas (ids).
+fn add_ros2_schemas(out: &mut McapOut, target: &Path) -> Result<(u16, u16)> {
+    let wr = write_error(target);
     let js = out
         .add_schema(
             JOINT_STATE,
             "ros2msg",
             ros2::joint_state_schema().as_bytes(),
         )
-        .map_err(wr)?;
+        .map_err(&wr)?;
     let ws = out
         .add_schema(
             WRENCH_STAMPED,
             "ros2msg",
             ros2::wrench_stamped_schema().as_bytes(),
         )
-        .map_err(wr)?;
+        .map_err(&wr)?;
+    Ok((js, ws))
+}
+
+/// One demonstration's JointState (and WrenchStamped) messages on the given channels.
+fn write_demo_messages(
+    out: &mut McapOut,
+    target: &Path,
+    d: &Demonstration,
+    meta: &BTreeMap<String, String>,
+    (js, joint_topic): (u16, &str),
+    (ws, wrench_topic): (u16, &str),
+) -> Result<()> {
+    let wr = write_error(target);
+    let jc = out.add_channel(js, joint_topic, "cdr", meta).map_err(&wr)?;
+    let wc = match d.wrench() {
+        Some(_) => Some(
+            out.add_channel(ws, wrench_topic, "cdr", meta)
+                .map_err(&wr)?,
+        ),
+        None => None,
+    };
+    let n = d.dof();
+    let mut msg = JointState {
+        header: Header::default(),
+        name: d.joint_names().to_vec(),
+        position: vec![0.0; n],
+        velocity: vec![0.0; n],
+        effort: Vec::new(),
+    };
+    let encode_err = |message| DatasetError::Write {
+        path: target.to_owned(),
+        message,
+    };
+    for (t, &stamp) in d.stamps_ns().iter().enumerate() {
+        msg.header.stamp = Time::from_ns(stamp);
+        msg.position.copy_from_slice(&d.q()[t * n..(t + 1) * n]);
+        msg.velocity.copy_from_slice(&d.u()[t * n..(t + 1) * n]);
+        let payload = ros2::encode(&msg).map_err(encode_err)?;
+        let header = MessageHeader {
+            channel_id: jc,
+            sequence: t as u32,
+            log_time: stamp,
+            publish_time: stamp,
+        };
+        out.write_to_known_channel(&header, &payload).map_err(&wr)?;
+        if let (Some(wc), Some(w)) = (wc, d.wrench()) {
+            let c = &w.data[6 * t..6 * t + 6];
+            let wmsg = WrenchStamped {
+                header: Header {
+                    stamp: Time::from_ns(stamp),
+                    frame_id: w.frame.clone(),
+                },
+                wrench: Wrench {
+                    force: Vector3 {
+                        x: c[0],
+                        y: c[1],
+                        z: c[2],
+                    },
+                    torque: Vector3 {
+                        x: c[3],
+                        y: c[4],
+                        z: c[5],
+                    },
+                },
+            };
+            let payload = ros2::encode(&wmsg).map_err(encode_err)?;
+            out.write_to_known_channel(
+                &MessageHeader {
+                    channel_id: wc,
+                    ..header
+                },
+                &payload,
+            )
+            .map_err(&wr)?;
+        }
+    }
+    Ok(())
+}
+
+fn write_dataset_records(out: &mut McapOut, target: &Path, dataset: &Dataset) -> Result<()> {
+    let wr = write_error(target);
+    // Metadata first: a damaged file keeps it.
+    out.write_metadata(&Metadata {
+        name: "capl.dataset".into(),
+        metadata: dataset_record(&dataset.metadata),
+    })
+    .map_err(&wr)?;
+    for (i, d) in dataset.demonstrations.iter().enumerate() {
+        out.write_metadata(&Metadata {
+            name: format!("capl.demonstration.{i:03}"),
+            metadata: demo_record(d),
+        })
+        .map_err(&wr)?;
+    }
+
+    let (js, ws) = add_ros2_schemas(out, target)?;
     let an = out
         .add_schema(
             "capl.Annotation",
             "jsonschema",
             ANNOTATION_SCHEMA.as_bytes(),
         )
-        .map_err(wr)?;
+        .map_err(&wr)?;
     let ann_channel = out
         .add_channel(an, ANNOTATION_TOPIC, "json", &BTreeMap::new())
-        .map_err(wr)?;
+        .map_err(&wr)?;
     let mut ann_seq = 0u32;
     for (i, d) in dataset.demonstrations.iter().enumerate() {
         let mut meta = BTreeMap::new();
         meta.insert("capl.demonstration".to_owned(), d.name().to_owned());
         meta.insert("offered_qos_profiles".to_owned(), String::new());
-        let jc = out
-            .add_channel(js, &joint_topic(i), "cdr", &meta)
-            .map_err(wr)?;
-        let wc = match d.wrench() {
-            Some(_) => Some(
-                out.add_channel(ws, &wrench_topic(i), "cdr", &meta)
-                    .map_err(wr)?,
-            ),
-            None => None,
-        };
-        let n = d.dof();
-        let mut msg = JointState {
-            header: Header::default(),
-            name: d.joint_names().to_vec(),
-            position: vec![0.0; n],
-            velocity: vec![0.0; n],
-            effort: Vec::new(),
-        };
-        for (t, &stamp) in d.stamps_ns().iter().enumerate() {
-            msg.header.stamp = Time::from_ns(stamp);
-            msg.position.copy_from_slice(&d.q()[t * n..(t + 1) * n]);
-            msg.velocity.copy_from_slice(&d.u()[t * n..(t + 1) * n]);
-            let payload = ros2::encode(&msg).map_err(|message| DatasetError::Write {
-                path: target.to_owned(),
-                message,
-            })?;
-            let header = MessageHeader {
-                channel_id: jc,
-                sequence: t as u32,
-                log_time: stamp,
-                publish_time: stamp,
-            };
-            out.write_to_known_channel(&header, &payload).map_err(wr)?;
-            if let (Some(wc), Some(w)) = (wc, d.wrench()) {
-                let c = &w.data[6 * t..6 * t + 6];
-                let wmsg = WrenchStamped {
-                    header: Header {
-                        stamp: Time::from_ns(stamp),
-                        frame_id: w.frame.clone(),
-                    },
-                    wrench: Wrench {
-                        force: Vector3 {
-                            x: c[0],
-                            y: c[1],
-                            z: c[2],
-                        },
-                        torque: Vector3 {
-                            x: c[3],
-                            y: c[4],
-                            z: c[5],
-                        },
-                    },
-                };
-                let payload = ros2::encode(&wmsg).map_err(|message| DatasetError::Write {
-                    path: target.to_owned(),
-                    message,
-                })?;
-                out.write_to_known_channel(
-                    &MessageHeader {
-                        channel_id: wc,
-                        ..header
-                    },
-                    &payload,
-                )
-                .map_err(wr)?;
-            }
-        }
+        write_demo_messages(
+            out,
+            target,
+            d,
+            &meta,
+            (js, &joint_topic(i)),
+            (ws, &wrench_topic(i)),
+        )?;
         let t0 = d.stamps_ns().first().copied().unwrap_or(0);
         for a in d.annotations() {
             let body = json!({
@@ -229,15 +330,10 @@ fn write_to(tmp: &Path, target: &Path, dataset: &Dataset) -> Result<()> {
                 },
                 body.to_string().as_bytes(),
             )
-            .map_err(wr)?;
+            .map_err(&wr)?;
             ann_seq += 1;
         }
     }
-    out.finish().map_err(wr)?;
-    let mut buf = out.into_inner();
-    buf.flush().map_err(io)?;
-    let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
-    file.sync_all().map_err(io)?;
     Ok(())
 }
 

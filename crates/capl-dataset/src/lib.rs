@@ -8,6 +8,7 @@
 //! | a ROS 2 recording (JointState, optional WrenchStamped) to a demonstration | [`import_ros2`], [`Ros2Import`] |
 //! | velocities from positions (paper Note 3), irregular timestamps | [`differentiate`], [`Differentiator`] |
 //! | capl datasets on disk (atomic writes) | [`write_dataset`], [`read_dataset`] |
+//! | a demonstration as a plain ROS 2 recording (what a robot would publish) | [`write_ros2_recording`], [`RecordingTopics`] |
 //! | what is in a file | [`inspect`] |
 //! | the ROS 2 messages, schemas and CDR | [`ros2`] |
 //!
@@ -49,7 +50,10 @@ pub use demo::{
 };
 pub use derive::{Differentiator, differentiate};
 pub use error::{DatasetError, Result};
-pub use file::{ANNOTATION_TOPIC, FORMAT, FORMAT_VERSION, read_dataset, write_dataset};
+pub use file::{
+    ANNOTATION_TOPIC, FORMAT, FORMAT_VERSION, RecordingTopics, read_dataset, write_dataset,
+    write_ros2_recording,
+};
 pub use import::{ImportReport, Ros2Import, TimeSource, VelocityChoice, import_ros2};
 pub use inspect::{Inspection, TopicInfo, inspect};
 pub use stream::Truncation;

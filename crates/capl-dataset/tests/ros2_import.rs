@@ -625,3 +625,59 @@ fn reads_a_bag_written_by_the_python_mcap_ros2_writer() {
     assert_eq!(w.frame, "ati_gamma");
     assert!((w.data[6 * 50] - 0.5).abs() < 1e-12 && (w.data[6 * 50 + 2] + 5.0).abs() < 1e-12);
 }
+
+/// `write_ros2_recording` writes what `import_ros2` and `inspect` read: a demonstration
+/// exported as a plain ROS 2 bag comes back sample for sample.
+#[test]
+fn exported_recording_imports_back() {
+    use capl_dataset::{
+        Demonstration, RecordingTopics, VelocitySource, WrenchSeries, write_ros2_recording,
+    };
+    let n = CHAIN.len();
+    let t_len = 50;
+    let stamps: Vec<u64> = (0..t_len)
+        .map(|k| 1_000_000_000 + k as u64 * 10_000_000)
+        .collect();
+    let q: Vec<f64> = (0..n * t_len).map(|i| (i as f64 * 0.01).sin()).collect();
+    let u: Vec<f64> = (0..n * t_len).map(|i| (i as f64 * 0.01).cos()).collect();
+    let demo = Demonstration::new(
+        "exported",
+        CHAIN.iter().map(|s| (*s).to_owned()).collect(),
+        stamps,
+        q,
+        u,
+        VelocitySource::Measured,
+    )
+    .unwrap()
+    .with_wrench(WrenchSeries {
+        frame: "ft".into(),
+        data: (0..6 * t_len).map(|i| i as f64 * 0.5).collect(),
+    })
+    .unwrap();
+    let path = scratch("exported.mcap");
+    let topics = RecordingTopics {
+        joint_topic: "/lwr/joint_states".into(),
+        wrench_topic: "/lwr/ft".into(),
+    };
+    write_ros2_recording(&path, &demo, &topics).unwrap();
+    let info = inspect(&path).unwrap();
+    let names: Vec<&str> = info.topics.iter().map(|t| t.topic.as_str()).collect();
+    assert_eq!(names, ["/lwr/ft", "/lwr/joint_states"]);
+    assert!(
+        info.metadata.is_empty(),
+        "a plain recording has no capl metadata"
+    );
+    let opts = Ros2Import {
+        joint_topic: "/lwr/joint_states".into(),
+        wrench_topic: Some("/lwr/ft".into()),
+        joint_names: Some(chain_names()),
+        ..Ros2Import::default()
+    };
+    let (back, report) = import_ros2(&path, &opts).unwrap();
+    assert_eq!(report.joint_messages, t_len);
+    assert_eq!(report.wrench_messages, t_len);
+    assert_eq!(back.q(), demo.q());
+    assert_eq!(back.u(), demo.u());
+    assert_eq!(back.stamps_ns(), demo.stamps_ns());
+    assert_eq!(back.wrench().unwrap().data, demo.wrench().unwrap().data);
+}
