@@ -9,19 +9,19 @@ use std::time::Instant;
 
 use capl::constraint::{
     Constant, ConstraintModel, EstimationOptions, KMeansOptions, PlanarSurface, ReceptiveFields,
-    SegmentOptions, WindowOptions, boundary_score, segment, similarity_matrix, window_similarity,
+    WindowOptions, boundary_score, segment, similarity_matrix, window_similarity,
 };
 use capl::control::PrimaryTask;
 use capl::dataset::{Dataset, read_dataset, write_dataset};
 use capl::kinematics::SerialChain;
 use capl::linalg::faer::Mat;
-use capl::pipeline::{self, ClosedLoop, DemoMats, PlanarPolicyConfig, RunLog, robots};
+use capl::pipeline::{self, ClosedLoop, DemoMats, PlanarPolicyConfig, robots};
 use capl::plot::{Chart, Heatmap, Series, write_chart, write_heatmap};
 use capl::policy::{
     FitOptions, KappaBasis, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, Policy,
     ProjectedSamples,
 };
-use capl::sim::{CurvedPanel, HumanDemos71, Iiwa62, Plane, particle, unsegmented_stream};
+use capl::sim::{HumanDemos71, Iiwa62, Plane, particle, unsegmented_stream};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
 
@@ -671,7 +671,7 @@ fn human_experiment(
             format!("{} policy", demo.name()),
             log.tool.iter().map(|p| (p[0], p[1])).collect(),
         ));
-        let radius = loop_radius(&log);
+        let radius = log.loop_radius();
         fig10_rows.push((demo.name().to_owned(), radius, truth["circle_radius"][0]));
     }
     write_chart(&figs.join("fig10_training_planes"), &fig10).map_err(err("Fig 10"))?;
@@ -697,13 +697,7 @@ fn human_experiment(
     // Figs 8, 11: the force-based task on a curved panel.
     st.begin("§7.1 curved panel closed loop");
     let q0: Vec<f64> = ds.demonstrations[0].q()[..7].to_vec();
-    let mut d = chain.data();
-    chain
-        .tool_features(&q0, &mut d)
-        .map_err(err("curved panel"))?;
-    let top = *d.tool_position() + d.z_t() * 0.01;
-    let panel = CurvedPanel::new(top.into(), (-d.z_t()).into(), [0.0, 1.0, 0.0], 0.35, 0.6)
-        .map_err(err("panel"))?;
+    let panel = pipeline::panel_below(&chain, &q0).map_err(err("curved panel"))?;
     let panel_desc = capl::sim::Surface::describe(&panel);
     let seconds = if opts.quick { 6.0 } else { 15.0 };
     let mut cl = ClosedLoop::new(Box::new(panel), &q0, seconds, PrimaryTask::Force);
@@ -770,7 +764,7 @@ fn human_experiment(
             .collect(),
     ));
     write_chart(&figs.join("fig11_misalignment"), &fig11a).map_err(err("Fig 11 misalignment"))?;
-    let radius = loop_radius(&log);
+    let radius = log.loop_radius();
     results.insert(
         "curved".into(),
         json!({
@@ -802,28 +796,6 @@ fn human_experiment(
         radius
     );
     Ok(Human { dataset: ds, chain })
-}
-
-/// Mean distance of the logged tool path from its centroid (after the approach).
-fn loop_radius(log: &RunLog) -> f64 {
-    let pts: Vec<[f64; 3]> = log
-        .tool
-        .iter()
-        .zip(&log.t)
-        .filter(|(_, t)| **t > log.approach_s + 1.0)
-        .map(|(p, _)| *p)
-        .collect();
-    if pts.is_empty() {
-        return f64::NAN;
-    }
-    let n = pts.len() as f64;
-    let c = pts.iter().fold([0.0; 3], |a, p| {
-        [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n]
-    });
-    pts.iter()
-        .map(|p| ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt())
-        .sum::<f64>()
-        / n
 }
 
 // -------------------------------------------------------------------------------------------
@@ -920,17 +892,8 @@ fn similarity_experiment(
         },
     )
     .map_err(err("Fig 13"))?;
-    // A 400-sample window holds about one circle: too little excitation for the eigen-gap
-    // reading to show exactly s = 3 small eigenvalues (it reads "over-parametrised"), so the
-    // clear-gap requirement is off and the count is given; the thresholds are set from the
-    // measured within-table (≤ 1e-2) and between-table (≥ 3e-2) similarities of Fig 13.
-    let seg_opts = SegmentOptions {
-        threshold: 3e-2,
-        max_own_residual: 3e-4,
-        require_clear_gap: false,
-        min_windows: 4,
-        ..SegmentOptions::default()
-    };
+    // The options are measured on these streams (see `wiping_segment_options`).
+    let seg_opts = pipeline::wiping_segment_options();
     let seg = segment(&ws, seg_opts);
     let truth: Vec<(usize, usize)> = s
         .annotations()

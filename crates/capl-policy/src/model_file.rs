@@ -281,6 +281,10 @@ pub struct TrainingSummary {
     pub demonstrations: Vec<DemoCosts>,
     /// Free-text notes (warnings, the eigenvalue diagnosis).
     pub notes: Vec<String>,
+    /// A joint configuration to start executions from (the first training sample), when
+    /// known. Optional: files without it load.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start_pose: Option<Vec<f64>>,
 }
 
 /// A learnt constraint and policy with the robot and the training summary: the content of a

@@ -29,6 +29,14 @@ use rayon::prelude::*;
 
 use crate::error::{PipelineError, Result};
 
+mod learn;
+mod segment;
+
+pub use learn::{Evaluation, LearnConfig, Learned, TaskKind, evaluate, learn};
+pub use segment::{
+    SEGMENT_LABEL, annotate_segments, segment_mats, segment_stream, wiping_segment_options,
+};
+
 /// The robot models shipped in `datasets/robots/` (compiled in, so no path is needed).
 pub mod robots {
     use super::{Result, RobotInfo, SerialChain};
@@ -322,8 +330,28 @@ pub fn planar_model_file(
         TrainingSummary {
             demonstrations: table,
             notes,
+            ..TrainingSummary::default()
         },
     )
+}
+
+/// A curved panel (radius 0.35 m about an axis along world y, 0.6 m wide) whose crown is 1 cm
+/// below the tool tip at `q0`, facing the tool: an unknown, curved surface the robot reaches
+/// from its start pose by the approach along the tool axis (§7.1, Figs 8 and 11).
+///
+/// # Errors
+/// Kinematic errors for a bad `q0`.
+pub fn panel_below(chain: &SerialChain, q0: &[f64]) -> Result<capl_sim::CurvedPanel> {
+    let mut d = chain.data();
+    chain.tool_features(q0, &mut d)?;
+    let top = *d.tool_position() + d.z_t() * 0.01;
+    Ok(capl_sim::CurvedPanel::new(
+        top.into(),
+        (-d.z_t()).into(),
+        [0.0, 1.0, 0.0],
+        0.35,
+        0.6,
+    )?)
 }
 
 /// Saves `model` to `path` and loads it back: the round trip every experiment goes through.
@@ -493,6 +521,29 @@ pub fn execute(chain: &SerialChain, policy: LoadedPolicy, cfg: ClosedLoop) -> Re
 }
 
 impl RunLog {
+    /// Mean distance of the tool path from its centroid, from 1 s after the first contact
+    /// (the wiped loop's radius; NaN without contact).
+    pub fn loop_radius(&self) -> f64 {
+        let pts: Vec<[f64; 3]> = self
+            .tool
+            .iter()
+            .zip(&self.t)
+            .filter(|(_, t)| **t > self.approach_s + 1.0)
+            .map(|(p, _)| *p)
+            .collect();
+        if pts.is_empty() {
+            return f64::NAN;
+        }
+        let n = pts.len() as f64;
+        let c = pts.iter().fold([0.0; 3], |a, p| {
+            [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n]
+        });
+        pts.iter()
+            .map(|p| ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt())
+            .sum::<f64>()
+            / n
+    }
+
     /// The run as a demonstration (joint states, commands and the sensor wrench), to write as
     /// MCAP and open in Foxglove.
     ///

@@ -243,6 +243,38 @@ pub fn write_chart(stem: &Path, chart: &Chart) -> Result<()> {
     Ok(())
 }
 
+/// Writes `charts` stacked top to bottom in one figure, `<stem>.png` and `<stem>.svg`
+/// (900 x 450 per chart).
+///
+/// # Errors
+/// [`PipelineError::Plot`] naming the file.
+pub fn write_panels(stem: &Path, charts: &[Chart]) -> Result<()> {
+    ensure_font();
+    let png = stem.with_extension("png");
+    let svg = stem.with_extension("svg");
+    let fail = |p: &Path, m: String| PipelineError::Plot {
+        path: p.display().to_string(),
+        message: m,
+    };
+    let k = charts.len().max(1);
+    let size = (900, 450 * k as u32);
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        for (area, chart) in root.split_evenly((k, 1)).iter().zip(charts) {
+            draw_chart(area, chart).map_err(|m| fail(&png, m))?;
+        }
+        root.present().map_err(|e| fail(&png, e.to_string()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        for (area, chart) in root.split_evenly((k, 1)).iter().zip(charts) {
+            draw_chart(area, chart).map_err(|m| fail(&svg, m))?;
+        }
+        root.present().map_err(|e| fail(&svg, e.to_string()))?;
+    }
+    Ok(())
+}
+
 /// A matrix shown as coloured cells (row 0 at the top), with a colour bar of its range.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Heatmap {

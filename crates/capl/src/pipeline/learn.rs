@@ -1,0 +1,486 @@
+//! Demonstrations to a model file in one call, and a model file against held-out data: the
+//! steps behind `capl learn` and `capl evaluate`.
+
+use capl_constraint::{
+    Constant, ConstraintDiagnosis, ConstraintModel, ConstraintRegressor, EstimationOptions,
+    KMeansOptions, PlanarSurface, ReceptiveFields, similarity_matrix,
+};
+use capl_kinematics::SerialChain;
+use capl_policy::{
+    DemoCosts, FitOptions, KappaBasis, LearnedPolicy, LinearFeatures, LinearPolicy, LoadedPolicy,
+    LocallyWeightedFeatures, Policy, PolicySpec, ProjectedSamples, RegressorSpec, RobotInfo,
+    TrainingSummary, constraint_spec, costs, ncpe, nppe, nupe,
+};
+use rayon::prelude::*;
+
+use super::{DemoMats, PlanarPolicyConfig, concat_states, learn_planar_policy};
+use crate::error::{PipelineError, Result};
+
+/// Which constraint regressors and policy model `learn` uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TaskKind {
+    /// A flat surface under the tool (§4): `Φ_A = J_T` (eq 29) per demonstration, and the
+    /// planar-task policy of §4.2 (Lemma 3; `κ` cubic for one model, linear for local models).
+    /// The wiping case of the paper.
+    PlanarSurface,
+    /// A constant constraint in joint space (`Φ_A = I_n`, §6.1) and a joint-space policy
+    /// (linear `[q; 1]` regressors, locally weighted with local models).
+    Constant,
+    /// Planar-surface constraints (eq 29) with a joint-space policy that knows nothing of the
+    /// task structure (eqs 24-26): `u = A⁺ b + N π(q)` at run time.
+    Generic,
+}
+
+impl TaskKind {
+    /// The name used on the command line and in model-file notes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::PlanarSurface => "planar-surface",
+            Self::Constant => "constant",
+            Self::Generic => "generic",
+        }
+    }
+}
+
+/// Options of [`learn`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct LearnConfig {
+    /// Regressors and policy model.
+    pub task: TaskKind,
+    /// Constraint count `s`. `None`: 3 for the surface tasks (a flat table fixes the tool's
+    /// height and two tilts, §4.1), the eigenvalue gap for [`TaskKind::Constant`].
+    pub constraints: Option<usize>,
+    /// Learn a task `b(x) ≠ 0` (the GEVP, eqs 18-20) instead of `b = 0` (the scaled SVD).
+    pub with_task: bool,
+    /// Local models `M` (0: one global model).
+    pub local_models: usize,
+    /// η joints of the planar-task policy (0-based).
+    pub eta: Vec<usize>,
+    /// Ridge of the policy fits.
+    pub ridge: f64,
+    /// k-means seed.
+    pub seed: u64,
+}
+
+impl Default for LearnConfig {
+    fn default() -> Self {
+        Self {
+            task: TaskKind::PlanarSurface,
+            constraints: None,
+            with_task: false,
+            local_models: 0,
+            eta: vec![0, 6],
+            ridge: 1e-9,
+            seed: 1,
+        }
+    }
+}
+
+/// What [`learn`] produced.
+#[derive(Debug, Clone)]
+pub struct Learned {
+    /// The model file content (costs per demonstration in `training`).
+    pub model: LearnedPolicy,
+    /// Each demonstration's eigenvalue diagnosis.
+    pub diagnoses: Vec<(String, ConstraintDiagnosis)>,
+    /// `J1` (eq 46) of each demonstration's constraint on each demonstration's data,
+    /// normalised by the data's mean `‖u‖²` (rows: constraint of, columns: data of).
+    pub similarity: Vec<Vec<f64>>,
+    /// Warnings worth a user's attention (also in the model file's notes).
+    pub warnings: Vec<String>,
+}
+
+/// A demonstration whose constraint, learnt on its own, explains another's data this well
+/// (normalised `J1`) is taken as the same constraint when judging variety.
+const SAME_CONSTRAINT: f64 = 1e-2;
+
+/// Learns one constraint per demonstration and one policy common to all (the paper's two
+/// stages), with the model file of the result.
+///
+/// # Errors
+/// [`PipelineError::Step`] naming the demonstration or stage that failed: too few samples for
+/// the regressors, rank-deficient data, an η joint outside the chain.
+pub fn learn(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    demos: &[DemoMats],
+    cfg: &LearnConfig,
+) -> Result<Learned> {
+    if demos.is_empty() {
+        return Err(PipelineError::Step {
+            step: "learning".into(),
+            source: Box::new(
+                capl_constraint::ConstraintError::Empty {
+                    what: "demonstrations",
+                }
+                .into(),
+            ),
+        });
+    }
+    let n = chain.dof();
+    let s = cfg.constraints.or(match cfg.task {
+        TaskKind::Constant => None,
+        _ => Some(3),
+    });
+    let opts = EstimationOptions {
+        constraints: s,
+        ..EstimationOptions::default()
+    };
+    let mut warnings = Vec::new();
+    let notes = vec![format!(
+        "task {}, {}, {} local model(s)",
+        cfg.task.name(),
+        if cfg.with_task { "b ≠ 0" } else { "b = 0" },
+        cfg.local_models
+    )];
+    let summary = |table, warnings: &[String]| TrainingSummary {
+        demonstrations: table,
+        notes: notes.iter().chain(warnings).cloned().collect(),
+        start_pose: Some((0..n).map(|i| demos[0].q[(i, 0)]).collect()),
+    };
+    let (model, diagnoses, similarity) = match cfg.task {
+        TaskKind::PlanarSurface => {
+            let reg = surface_regressor(chain, cfg.with_task);
+            let constraints = fit_each(&reg, demos, opts)?;
+            let pcfg = PlanarPolicyConfig {
+                eta: cfg.eta.clone(),
+                kappa: if cfg.local_models == 0 {
+                    KappaBasis::Cubic
+                } else {
+                    KappaBasis::Linear
+                },
+                fields: cfg.local_models,
+                origin: None,
+                ridge: cfg.ridge,
+                seed: cfg.seed,
+            };
+            let policy = step("learning the planar-task policy", || {
+                learn_planar_policy(chain, demos, &constraints, &pcfg)
+            })?;
+            let table = super::cost_table(demos, &constraints, &policy)?;
+            let sim = similarity(&reg, demos, &constraints, opts)?;
+            warn_variety(&sim, &mut warnings);
+            let mut model =
+                super::planar_model_file(robot, &constraints[0], &policy, Vec::new(), Vec::new());
+            model.training = summary(table, &warnings);
+            (model, diagnoses_of(demos, &constraints), sim)
+        }
+        TaskKind::Generic => {
+            let reg = surface_regressor(chain, cfg.with_task);
+            let constraints = fit_each(&reg, demos, opts)?;
+            let sim = similarity(&reg, demos, &constraints, opts)?;
+            warn_variety(&sim, &mut warnings);
+            let (spec, table) = joint_space_policy(demos, &constraints, cfg)?;
+            let model = LearnedPolicy::new(
+                robot.clone(),
+                constraint_spec(
+                    &constraints[0],
+                    RegressorSpec::PlanarSurface {
+                        task: cfg.with_task,
+                    },
+                ),
+                spec,
+                summary(table, &warnings),
+            );
+            (model, diagnoses_of(demos, &constraints), sim)
+        }
+        TaskKind::Constant => {
+            let reg = if cfg.with_task {
+                Constant::with_constant_task(n)
+            } else {
+                Constant::new(n)
+            };
+            let constraints = fit_each(&reg, demos, opts)?;
+            let sim = match similarity(&reg, demos, &constraints, opts) {
+                Ok(sim) => sim,
+                // Gap-chosen counts may differ between demonstrations; then there is no
+                // common s to compare at.
+                Err(_) if s.is_none() => Vec::new(),
+                Err(e) => return Err(e),
+            };
+            warn_variety(&sim, &mut warnings);
+            let (spec, table) = joint_space_policy(demos, &constraints, cfg)?;
+            let model = LearnedPolicy::new(
+                robot.clone(),
+                constraint_spec(
+                    &constraints[0],
+                    RegressorSpec::Constant {
+                        n,
+                        task: cfg.with_task,
+                    },
+                ),
+                spec,
+                summary(table, &warnings),
+            );
+            (model, diagnoses_of(demos, &constraints), sim)
+        }
+    };
+    for (name, d) in &diagnoses {
+        if d.dropped_rank > 0 {
+            warnings.push(format!(
+                "'{name}': {} regressor direction(s) never excited; the constraint there is a guess",
+                d.dropped_rank
+            ));
+        }
+    }
+    Ok(Learned {
+        model,
+        diagnoses,
+        similarity,
+        warnings,
+    })
+}
+
+fn step<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    f().map_err(|e| PipelineError::Step {
+        step: what.to_owned(),
+        source: Box::new(e),
+    })
+}
+
+fn surface_regressor(chain: &SerialChain, with_task: bool) -> PlanarSurface {
+    if with_task {
+        PlanarSurface::new(chain.clone())
+    } else {
+        PlanarSurface::without_task(chain.clone())
+    }
+}
+
+/// One constraint per demonstration, in parallel.
+fn fit_each<R: ConstraintRegressor + Clone>(
+    reg: &R,
+    demos: &[DemoMats],
+    opts: EstimationOptions,
+) -> Result<Vec<ConstraintModel<R>>> {
+    demos
+        .par_iter()
+        .map(|d| {
+            step(&format!("learning the constraint of '{}'", d.name), || {
+                Ok(ConstraintModel::fit(reg.clone(), &[d.samples()?], opts)?)
+            })
+        })
+        .collect()
+}
+
+fn diagnoses_of<R: ConstraintRegressor>(
+    demos: &[DemoMats],
+    constraints: &[ConstraintModel<R>],
+) -> Vec<(String, ConstraintDiagnosis)> {
+    demos
+        .iter()
+        .zip(constraints)
+        .map(|(d, c)| (d.name.clone(), c.diagnosis().clone()))
+        .collect()
+}
+
+fn similarity<R: ConstraintRegressor>(
+    reg: &R,
+    demos: &[DemoMats],
+    constraints: &[ConstraintModel<R>],
+    opts: EstimationOptions,
+) -> Result<Vec<Vec<f64>>> {
+    let s = constraints.first().map_or(0, ConstraintModel::s);
+    let samples: Vec<_> = demos.iter().map(DemoMats::samples).collect::<Result<_>>()?;
+    let m = similarity_matrix(
+        reg,
+        &samples,
+        EstimationOptions {
+            constraints: Some(opts.constraints.unwrap_or(s)),
+            ..opts
+        },
+    )?;
+    let k = m.normalised.nrows();
+    Ok((0..k)
+        .map(|i| (0..k).map(|j| m.normalised[(i, j)]).collect())
+        .collect())
+}
+
+/// §7.2: a policy common to demonstrations is only learnt where some demonstration let it act;
+/// demonstrations that all share one constraint leave it unknown in the constrained directions.
+fn warn_variety(sim: &[Vec<f64>], warnings: &mut Vec<String>) {
+    let k = sim.len();
+    if k == 0 {
+        return;
+    }
+    let distinct = (0..k)
+        .filter(|&i| (0..i).all(|j| !(sim[j][i] < SAME_CONSTRAINT && sim[i][j] < SAME_CONSTRAINT)))
+        .count();
+    if distinct < 2 {
+        warnings.push(format!(
+            "too little variety of constraints to generalise (§7.2): all {k} demonstration(s) \
+             share one constraint (normalised J1 between them < {SAME_CONSTRAINT:.0e}), so the \
+             policy is unknown in the directions that constraint blocks; demonstrate under \
+             differently oriented surfaces"
+        ));
+    }
+}
+
+/// The joint-space policy of [`TaskKind::Constant`] and [`TaskKind::Generic`]: linear `[q; 1]`
+/// regressors, blended over k-means receptive fields when `local_models > 0` (local fit).
+fn joint_space_policy<R: ConstraintRegressor>(
+    demos: &[DemoMats],
+    constraints: &[ConstraintModel<R>],
+    cfg: &LearnConfig,
+) -> Result<(PolicySpec, Vec<DemoCosts>)> {
+    let n = demos[0].q.nrows();
+    let samples: Vec<_> = demos.iter().map(DemoMats::samples).collect::<Result<_>>()?;
+    let projected: Vec<ProjectedSamples> = constraints
+        .iter()
+        .zip(&samples)
+        .map(|(c, s)| ProjectedSamples::from_constraint(c, s))
+        .collect::<std::result::Result<_, _>>()?;
+    let opts = FitOptions {
+        ridge: cfg.ridge,
+        ..FitOptions::default()
+    };
+    let base = LinearFeatures::new(n, n, true);
+    let table = |p: &dyn Fn(usize) -> Result<DemoCosts>| -> Result<Vec<DemoCosts>> {
+        (0..demos.len()).map(p).collect()
+    };
+    if cfg.local_models == 0 {
+        let policy = step("fitting the joint-space policy", || {
+            Ok(LinearPolicy::fit(base, &projected, opts)?)
+        })?;
+        let rows = table(&|k| demo_costs(&demos[k], &constraints[k], &policy))?;
+        return Ok((PolicySpec::linear(&policy), rows));
+    }
+    let all = concat_states(demos);
+    let fields = ReceptiveFields::from_kmeans(
+        all.as_ref(),
+        cfg.local_models,
+        KMeansOptions {
+            seed: cfg.seed,
+            ..KMeansOptions::default()
+        },
+    )?;
+    let features = LocallyWeightedFeatures::new(base, fields)?;
+    let policy = step("fitting the locally weighted joint-space policy", || {
+        Ok(LinearPolicy::fit_local(features, &projected, opts)?)
+    })?;
+    let rows = table(&|k| demo_costs(&demos[k], &constraints[k], &policy))?;
+    Ok((PolicySpec::locally_weighted(&policy), rows))
+}
+
+fn demo_costs<R: ConstraintRegressor, P: Policy>(
+    d: &DemoMats,
+    c: &ConstraintModel<R>,
+    policy: &P,
+) -> Result<DemoCosts> {
+    let cst = costs(c, policy, &d.samples()?)?;
+    Ok(DemoCosts {
+        name: d.name.clone(),
+        samples: d.q.ncols(),
+        j: cst.j,
+        j1: cst.j1,
+        j2: cst.j2,
+    })
+}
+
+/// A model file's scores on one held-out demonstration (see [`evaluate`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    /// `J`, `J1`, `J2` under the demonstration's own constraint, learnt with the model's
+    /// regressors and `s`.
+    pub costs: DemoCosts,
+    /// NCPE of the policy projected by that constraint.
+    pub ncpe: f64,
+    /// NUPE against the reference policy, when one was given.
+    pub nupe: Option<f64>,
+    /// NPPE against the reference policy, when one was given.
+    pub nppe: Option<f64>,
+}
+
+/// Scores `model` on held-out demonstrations: each one's constraint is learnt with the model's
+/// regressors and constraint count (the constraint is a property of the new data; the policy
+/// is what generalises), then `J`, `J1`, `J2` (eqs 11-14) and NCPE follow. NUPE and NPPE
+/// need the true policy, which recorded data do not carry: they are given against
+/// `reference` (e.g. the model a simulation was generated with, or a previous model), and
+/// `None` without one.
+///
+/// # Errors
+/// [`PipelineError::Step`] naming the demonstration: a robot mismatch, too few samples, or
+/// a reference of another robot.
+pub fn evaluate(
+    model: &LearnedPolicy,
+    reference: Option<&LearnedPolicy>,
+    chain: &SerialChain,
+    demos: &[DemoMats],
+) -> Result<Vec<Evaluation>> {
+    let constraint = model.constraint_model(chain)?;
+    let s = model.constraint.w_a.len();
+    let policy = model.policy(chain)?;
+    let reference = reference.map(|r| r.policy(chain)).transpose()?;
+    demos
+        .par_iter()
+        .map(|d| {
+            step(&format!("evaluating on '{}'", d.name), || {
+                let samples = d.samples()?;
+                let c = ConstraintModel::fit(
+                    constraint.regressor().clone(),
+                    &[samples],
+                    EstimationOptions::with_constraints(s),
+                )?;
+                score(d, &c, &policy, reference.as_ref())
+            })
+        })
+        .collect()
+}
+
+/// Values of a loaded policy at every sample of `d` (planar-task policies under `c`).
+fn values<R: ConstraintRegressor>(
+    d: &DemoMats,
+    c: &ConstraintModel<R>,
+    p: &LoadedPolicy,
+) -> Result<Vec<f64>> {
+    fn run<P: Policy>(d: &DemoMats, p: &P) -> Result<Vec<f64>> {
+        let (n, t) = (d.q.nrows(), d.q.ncols());
+        let mut ws = p.workspace();
+        let (mut x, mut out) = (vec![0.0; n], vec![0.0; n]);
+        let mut all = Vec::with_capacity(n * t);
+        for k in 0..t {
+            for (i, v) in x.iter_mut().enumerate() {
+                *v = d.q[(i, k)];
+            }
+            p.evaluate(&mut ws, &x, &mut out)?;
+            all.extend_from_slice(&out);
+        }
+        Ok(all)
+    }
+    match p {
+        LoadedPolicy::Linear(p) => run(d, p),
+        LoadedPolicy::LocallyWeighted(p) => run(d, p),
+        LoadedPolicy::PlanarTask(p) => run(d, &p.under(c)?),
+    }
+}
+
+fn score<R: ConstraintRegressor>(
+    d: &DemoMats,
+    c: &ConstraintModel<R>,
+    policy: &LoadedPolicy,
+    reference: Option<&LoadedPolicy>,
+) -> Result<Evaluation> {
+    let costs = match policy {
+        LoadedPolicy::Linear(p) => demo_costs(d, c, p)?,
+        LoadedPolicy::LocallyWeighted(p) => demo_costs(d, c, p)?,
+        LoadedPolicy::PlanarTask(p) => demo_costs(d, c, &p.under(c)?)?,
+    };
+    let projected = ProjectedSamples::from_constraint(c, &d.samples()?)?;
+    let pi_hat = values(d, c, policy)?;
+    let ncpe = ncpe(&projected, &pi_hat)?;
+    let (nupe, nppe) = match reference {
+        Some(r) => {
+            let pi_true = values(d, c, r)?;
+            (
+                Some(nupe(&pi_true, &pi_hat, d.q.nrows())?),
+                Some(nppe(&projected, &pi_true, &pi_hat)?),
+            )
+        }
+        None => (None, None),
+    };
+    Ok(Evaluation {
+        costs,
+        ncpe,
+        nupe,
+        nppe,
+    })
+}
