@@ -3,7 +3,7 @@
 
 use capl_kinematics::nalgebra::Vector3;
 use capl_kinematics::{ChainData, SerialChain, Wrench};
-use capl_linalg::{PriorityInverse, RankTolerance, orthonormalise_constraint};
+use capl_linalg::{DampingSchedule, PriorityInverse, RankTolerance, orthonormalise_constraint};
 use capl_policy::{
     LinearFeatures, LinearPolicy, LoadedPolicy, LocallyWeightedFeatures, PlanarTaskPolicy,
     PlanarTaskScratch, PolicyWorkspace,
@@ -691,15 +691,14 @@ impl Controller {
                         }
                     }
                 }
-                // Damping schedule on T_o.
-                let mut lambda = 0.0;
-                let pivot = inverse.compute(a, rank, js, 0.0).unwrap_or(0.0);
-                if pivot < cfg.singular_pivot {
-                    lambda = cfg.max_damping * (1.0 - pivot / cfg.singular_pivot).max(0.0).sqrt();
-                    if inverse.compute(a, rank, js, lambda).is_err() {
-                        return false;
-                    }
-                }
+                // Damping schedule on T_o (the policy's fit and evaluation use the same).
+                let schedule = DampingSchedule {
+                    singular_pivot: cfg.singular_pivot,
+                    max_damping: cfg.max_damping,
+                };
+                let Ok(lambda) = inverse.compute_scheduled(a, rank, js, schedule) else {
+                    return false;
+                };
                 cmd.damping = lambda;
                 // u = E_b b̂ + E_s [κ; γ] (eq 43).
                 inverse.apply_secondary(secondary, &mut cmd.u);

@@ -57,7 +57,7 @@ pub use gap::{EigenGap, Parametrisation, eigen_gap};
 pub use gevp::{ConstraintEigen, constraint_gevp, constraint_gevp_with_excitation, scaled_svd};
 pub use lstsq::{LeastSquaresOptions, LeastSquaresSolution, least_squares};
 pub use pfaffian::orthonormalise_constraint;
-pub use priority::PriorityInverse;
+pub use priority::{DampingSchedule, PriorityInverse};
 pub use projection::{Pseudoinverse, null_space_projector, orthonormal_rows, pinv, split_action};
 pub use small::NullSpaceProjector;
 pub use stats::ConstraintStatistics;

@@ -45,6 +45,46 @@ pub struct PriorityInverse {
     min_pivot: f64,
 }
 
+/// The damping schedule of [`PriorityInverse::compute_scheduled`]: no damping while `T` is well
+/// conditioned, then `λ = λ_max sqrt(1 - pivot / pivot_0)` as the relative pivot (see
+/// [`PriorityInverse::compute`]) falls below `pivot_0`, reaching `λ_max` at an exactly
+/// singular `T`. Near a singularity of `T = [A; J^z; J^η]` the exact inverse (and so eq 37's
+/// `π`) grows without bound; the schedule bounds it, and it is the same in the policy fit,
+/// the policy's evaluation and the controller.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DampingSchedule {
+    /// `pivot_0`: relative pivot below which damping starts. Default 1e-4.
+    pub singular_pivot: f64,
+    /// `λ_max`: damping at an exactly singular `T`. Default 0.02.
+    pub max_damping: f64,
+}
+
+impl Default for DampingSchedule {
+    fn default() -> Self {
+        Self {
+            singular_pivot: 1e-4,
+            max_damping: 0.02,
+        }
+    }
+}
+
+impl DampingSchedule {
+    /// No damping ever: the exact (or least-squares) inverse, failing at singular `T`.
+    pub const NONE: Self = Self {
+        singular_pivot: 0.0,
+        max_damping: 0.0,
+    };
+
+    /// `λ` for a relative pivot.
+    pub fn damping(&self, pivot: f64) -> f64 {
+        if pivot < self.singular_pivot {
+            self.max_damping * (1.0 - pivot / self.singular_pivot).max(0.0).sqrt()
+        } else {
+            0.0
+        }
+    }
+}
+
 impl PriorityInverse {
     /// Buffers for up to `r_max` primary rows, `m` secondary rows and `n` columns.
     pub fn new(r_max: usize, m: usize, n: usize) -> Self {
@@ -85,6 +125,32 @@ impl PriorityInverse {
             self.min_pivot = 0.0;
         }
         res
+    }
+
+    /// [`compute`](Self::compute) with the damping of `schedule`: undamped first, then, when
+    /// the relative pivot is below the schedule's threshold (or `T` is singular), again with
+    /// the scheduled `λ`. Returns the `λ` used.
+    ///
+    /// # Errors
+    /// As [`compute`](Self::compute); [`LinalgError::Singular`] only for a schedule without
+    /// damping.
+    pub fn compute_scheduled(
+        &mut self,
+        a_hat: &[f64],
+        r: usize,
+        j_s: &[f64],
+        schedule: DampingSchedule,
+    ) -> Result<f64> {
+        let pivot = match self.compute(a_hat, r, j_s, 0.0) {
+            Ok(p) => p,
+            Err(LinalgError::Singular { .. }) if schedule.max_damping > 0.0 => 0.0,
+            Err(e) => return Err(e),
+        };
+        let lambda = schedule.damping(pivot);
+        if lambda > 0.0 {
+            self.compute(a_hat, r, j_s, lambda)?;
+        }
+        Ok(lambda)
     }
 
     fn compute_inner(&mut self, a_hat: &[f64], r: usize, j_s: &[f64], lambda: f64) -> Result<f64> {

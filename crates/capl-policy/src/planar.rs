@@ -15,7 +15,7 @@ use capl_constraint::{
 };
 use capl_kinematics::nalgebra::Vector3;
 use capl_kinematics::{ChainData, SerialChain};
-use capl_linalg::PriorityInverse;
+use capl_linalg::{DampingSchedule, PriorityInverse};
 use rayon::prelude::*;
 
 use crate::error::{PolicyError, Result};
@@ -180,6 +180,7 @@ pub struct PlanarTaskFeatures {
     eta: Vec<usize>,
     origin: Vector3<f64>,
     fields: Option<ReceptiveFields>,
+    damping: DampingSchedule,
 }
 
 /// Per-state buffers of [`PlanarTaskFeatures::evaluate`]: nothing is allocated per call.
@@ -245,6 +246,7 @@ impl PlanarTaskFeatures {
             eta: eta_joints.to_vec(),
             origin: Vector3::zeros(),
             fields: None,
+            damping: DampingSchedule::default(),
         })
     }
 
@@ -253,6 +255,20 @@ impl PlanarTaskFeatures {
     pub fn with_origin(mut self, origin: [f64; 3]) -> Self {
         self.origin = Vector3::from(origin);
         self
+    }
+
+    /// The damping of `T⁻¹` near singularities of `T = [A; J^z; J^η]`, in the fit and in
+    /// evaluation (default [`DampingSchedule::default`], the controller's; model files do not
+    /// store it, so loaded policies use the default). [`DampingSchedule::NONE`] gives the
+    /// paper's exact inverse, which grows without bound near a singular `T`.
+    pub fn with_damping(mut self, damping: DampingSchedule) -> Self {
+        self.damping = damping;
+        self
+    }
+
+    /// The damping schedule of `T⁻¹`.
+    pub fn damping(&self) -> DampingSchedule {
+        self.damping
     }
 
     /// Locally weighted models over `fields` (eq 25).
@@ -890,8 +906,12 @@ impl PlanarTaskPolicy {
             self.features.local_regressors(&mut ws.features, q);
         }
         let r = ws.constraint.rank();
-        ws.inverse
-            .compute(ws.constraint.a_orthonormal(), r, &ws.features.j_s, 0.0)?;
+        ws.inverse.compute_scheduled(
+            ws.constraint.a_orthonormal(),
+            r,
+            &ws.features.j_s,
+            self.features.damping,
+        )?;
         Ok(())
     }
 
