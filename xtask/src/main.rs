@@ -69,7 +69,7 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Task::GenDatasets => match paper::gen_datasets(&workspace_root().join("datasets/demos")) {
+        Task::GenDatasets => match paper::gen_datasets(&workspace_root().join("datasets")) {
             Ok(files) => {
                 for f in files {
                     println!("wrote {}", f.display());

@@ -12,7 +12,7 @@ use capl::constraint::{
     WindowOptions, boundary_score, segment, similarity_matrix, window_similarity,
 };
 use capl::control::PrimaryTask;
-use capl::dataset::{Dataset, read_dataset, write_dataset};
+use capl::dataset::{Dataset, RecordingTopics, read_dataset, write_dataset, write_ros2_recording};
 use capl::kinematics::SerialChain;
 use capl::linalg::faer::Mat;
 use capl::pipeline::{self, ClosedLoop, DemoMats, PlanarPolicyConfig, robots};
@@ -1055,16 +1055,21 @@ pub(crate) fn summary(r: &Value) -> String {
     s
 }
 
-/// The small demonstration datasets kept in `datasets/demos/` (for the README and the CLI
-/// tutorial), written deterministically from fixed seeds.
+/// The small datasets kept in `datasets/` (for the README and the CLI tutorial), written
+/// deterministically from fixed seeds under `root`: capl datasets in `demos/`, and in
+/// `recordings/` a plain ROS 2 recording as `ros2 bag record -s mcap` would write it.
 ///
 /// # Errors
 /// Generation or write errors.
-pub(crate) fn gen_datasets(dir: &Path) -> Res<Vec<PathBuf>> {
-    std::fs::create_dir_all(dir).map_err(err("creating the datasets directory"))?;
+pub(crate) fn gen_datasets(root: &Path) -> Res<Vec<PathBuf>> {
+    let demos = root.join("demos");
+    let recordings = root.join("recordings");
+    for d in [&demos, &recordings] {
+        std::fs::create_dir_all(d).map_err(err("creating the datasets directories"))?;
+    }
     let mut written = Vec::new();
     let mut put = |name: &str, ds: &Dataset| -> Res<()> {
-        let path = dir.join(name);
+        let path = demos.join(name);
         write_dataset(&path, ds).map_err(err("writing a dataset"))?;
         written.push(path);
         Ok(())
@@ -1088,6 +1093,34 @@ pub(crate) fn gen_datasets(dir: &Path) -> Res<Vec<PathBuf>> {
     ds.metadata.urdf_file = Some(lwr.info.urdf_file.clone());
     ds.metadata.urdf_sha256 = Some(lwr.info.urdf_sha256.clone());
     put("lwr4_wiping_3_tables.mcap", &ds)?;
+
+    // A wiping session on three other tables, recorded in one go: what `capl import` and
+    // `capl segment` start from in the tutorial.
+    let session = HumanDemos71 {
+        seed: 0x5e55,
+        count: 3,
+        samples: 1000,
+        ..HumanDemos71::default()
+    }
+    .generate(&lwr.chain)
+    .map_err(err("session data"))?;
+    let stream = unsegmented_stream(&session, 1.0, 2.0, 0x5e55).map_err(err("session stream"))?;
+    // A recorder stamps messages with the wall clock: start at 2026-01-01T00:00:00Z.
+    let d = &stream.demonstrations[0];
+    let epoch = 1_767_225_600_000_000_000u64;
+    let recorded = capl::dataset::Demonstration::new(
+        "lwr4_wiping_session",
+        d.joint_names().to_vec(),
+        d.stamps_ns().iter().map(|t| t + epoch).collect(),
+        d.q().to_vec(),
+        d.u().to_vec(),
+        capl::dataset::VelocitySource::Measured,
+    )
+    .map_err(err("session recording"))?;
+    let path = recordings.join("lwr4_wiping_session.mcap");
+    write_ros2_recording(&path, &recorded, &RecordingTopics::default())
+        .map_err(err("writing the recording"))?;
+    written.push(path);
     Ok(written)
 }
 
@@ -1181,20 +1214,21 @@ mod tests {
     fn committed_datasets_regenerate_byte_identical() {
         let dir = scratch("datasets");
         let files = gen_datasets(&dir).unwrap();
-        let committed = workspace_root().join("datasets/demos");
+        assert_eq!(files.len(), 4);
+        let committed = workspace_root().join("datasets");
         for f in files {
-            let name = f.file_name().unwrap();
+            let name = f.strip_prefix(&dir).unwrap();
             let want = std::fs::read(committed.join(name)).unwrap_or_else(|e| {
                 panic!(
-                    "datasets/demos/{}: {e}; run cargo xtask gen-datasets",
-                    name.to_string_lossy()
+                    "datasets/{}: {e}; run cargo xtask gen-datasets",
+                    name.display()
                 )
             });
             let got = std::fs::read(&f).unwrap();
             assert!(
                 want == got,
-                "datasets/demos/{} differs from a fresh generation",
-                name.to_string_lossy()
+                "datasets/{} differs from a fresh generation",
+                name.display()
             );
         }
         let _ = std::fs::remove_dir_all(&dir);

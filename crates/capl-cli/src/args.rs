@@ -1,0 +1,283 @@
+//! Command-line arguments (clap derive).
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+/// Constraint-aware learning of policies by demonstration (Armesto et al., IJRR 2018).
+#[derive(Debug, Parser)]
+#[command(
+    name = "capl",
+    version,
+    about,
+    long_about = "Constraint-aware learning of policies by demonstration (Armesto et al., IJRR 2018): \
+                  learn the constraint and one null-space policy from demonstrations recorded as \
+                  ROS 2 bags (MCAP), and run it on a simulated robot.",
+    after_help = "Exit codes: 0 success, 2 bad input (file, topic, joint, option), 1 internal failure.\n\
+                  Walk-through: docs/tutorial.md"
+)]
+pub(crate) struct Cli {
+    /// Print one JSON document on stdout instead of text (no progress bars).
+    #[arg(long, global = true)]
+    pub(crate) json: bool,
+    #[command(subcommand)]
+    pub(crate) command: Command,
+}
+
+/// The commands.
+#[derive(Debug, Subcommand)]
+pub(crate) enum Command {
+    /// Topics, types, message counts, duration, rates and joint names of an MCAP file.
+    #[command(after_help = "Examples:\n  \
+        capl inspect datasets/recordings/lwr4_wiping_session.mcap\n  \
+        capl inspect demos.mcap --json")]
+    Inspect(InspectArgs),
+    /// A ROS 2 recording (JointState, optional WrenchStamped) to a capl dataset.
+    #[command(after_help = "Examples:\n  \
+        capl import datasets/recordings/lwr4_wiping_session.mcap --urdf datasets/robots/kuka_lwr4plus.urdf \\\n      \
+        --base lwr_link_0 --tip wiping_tool_tip -o session.mcap\n  \
+        capl import a.mcap b.mcap --urdf robot.urdf --base base_link --tip tool0 \\\n      \
+        --velocity differentiate --smooth 21,3 -o demos.mcap")]
+    Import(ImportArgs),
+    /// Constraint similarity between windows of a stream and proposed segments (§7.2).
+    #[command(after_help = "Examples:\n  \
+        capl segment session.mcap -o segmented.mcap --plot similarity.png\n  \
+        capl segment session.mcap --window 400 --step 50 --json")]
+    Segment(SegmentArgs),
+    /// Learn the constraints and one policy common to all demonstrations; write a model file.
+    #[command(after_help = "Examples:\n  \
+        capl learn datasets/demos/lwr4_wiping_3_tables.mcap -o policy.json\n  \
+        capl learn segmented.mcap --segments --task planar-surface --constraints 3 --local-models 9 -o policy.json\n  \
+        capl learn demos.mcap --urdf robot.urdf --base base_link --tip tool0 --task generic --local-models 16 -o policy.json")]
+    Learn(LearnArgs),
+    /// Costs (J, J1, J2) and NCPE (NUPE/NPPE against a reference) on held-out demonstrations.
+    #[command(after_help = "Examples:\n  \
+        capl evaluate policy.json datasets/demos/lwr4_wiping_3_tables.mcap\n  \
+        capl evaluate policy.json held_out.mcap --reference previous_policy.json --json")]
+    Evaluate(EvaluateArgs),
+    /// Run a model file in closed loop in capl-sim with the force-based controller (§5).
+    #[command(after_help = "Surfaces:\n  \
+        plane:NX,NY,NZ,D    the plane n·x = D, n pointing towards the robot (normalised)\n  \
+        sphere:CX,CY,CZ,R   a sphere of radius R about C\n  \
+        panel               a curved panel (radius 0.35 m) 1 cm below the tool at the start pose\n\n\
+        Examples:\n  \
+        capl simulate policy.json --surface panel --duration 10 -o run.mcap --plot run.png\n  \
+        capl simulate policy.json --surface plane:0,0,1,0.38 --duration 8 --json")]
+    Simulate(SimulateArgs),
+    /// Tool pose and geometric Jacobian of a URDF chain at a joint configuration.
+    #[command(
+        after_help = "The Jacobian is 6 x n, world-aligned, rows [v; ω] at the tool point.\n\n\
+        Examples:\n  \
+        capl kinematics datasets/robots/kuka_lwr4plus.urdf --base lwr_link_0 --tip wiping_tool_tip --q 0,0.5,0,-1.2,0,0.9,0\n  \
+        capl kinematics robot.urdf --base base_link --tip tool0 --q 0,30,0,-60,0,45,0 --degrees --json"
+    )]
+    Kinematics(KinematicsArgs),
+}
+
+/// Which robot: a URDF and two links, or the shipped robot the dataset or model names.
+#[derive(Debug, Clone, Args)]
+pub(crate) struct RobotArgs {
+    /// Robot URDF (default: the shipped robot, datasets/robots/, the data was made with).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) urdf: Option<PathBuf>,
+    /// Chain base link (with --urdf).
+    #[arg(long, value_name = "LINK")]
+    pub(crate) base: Option<String>,
+    /// Chain tip link, the tool point (with --urdf).
+    #[arg(long, value_name = "LINK")]
+    pub(crate) tip: Option<String>,
+}
+
+/// `capl inspect`.
+#[derive(Debug, Args)]
+pub(crate) struct InspectArgs {
+    /// The MCAP file (a ROS 2 recording or a capl dataset).
+    pub(crate) file: PathBuf,
+}
+
+/// Where the actions come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum VelocityArg {
+    /// The JointState velocity field.
+    FromMsg,
+    /// Differentiate the positions (central differences; --smooth for Savitzky-Golay).
+    Differentiate,
+}
+
+/// Which clock stamps a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum TimeArg {
+    /// header.stamp, falling back to the log time when zero.
+    Header,
+    /// The MCAP log time.
+    Log,
+}
+
+/// `capl import`.
+#[derive(Debug, Args)]
+pub(crate) struct ImportArgs {
+    /// ROS 2 recordings (`ros2 bag record -s mcap`), one demonstration each.
+    #[arg(required = true)]
+    pub(crate) bags: Vec<PathBuf>,
+    /// Robot URDF: its chain gives the joint order.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) urdf: PathBuf,
+    /// Chain base link.
+    #[arg(long, value_name = "LINK")]
+    pub(crate) base: String,
+    /// Chain tip link.
+    #[arg(long, value_name = "LINK")]
+    pub(crate) tip: String,
+    /// sensor_msgs/msg/JointState topic.
+    #[arg(long, default_value = "/joint_states", value_name = "TOPIC")]
+    pub(crate) joint_topic: String,
+    /// geometry_msgs/msg/WrenchStamped topic of a force/torque sensor.
+    #[arg(long, value_name = "TOPIC")]
+    pub(crate) wrench_topic: Option<String>,
+    /// Where the actions u come from.
+    #[arg(long, value_enum, default_value = "from-msg")]
+    pub(crate) velocity: VelocityArg,
+    /// Savitzky-Golay smoothing WINDOW,ORDER (odd window) for --velocity differentiate.
+    #[arg(long, value_name = "W,ORDER")]
+    pub(crate) smooth: Option<String>,
+    /// Sample clock.
+    #[arg(long, value_enum, default_value = "header")]
+    pub(crate) time: TimeArg,
+    /// Output capl dataset.
+    #[arg(short, long, value_name = "FILE")]
+    pub(crate) output: PathBuf,
+}
+
+/// `capl segment`.
+#[derive(Debug, Args)]
+pub(crate) struct SegmentArgs {
+    /// A capl dataset (each demonstration is segmented on its own).
+    pub(crate) dataset: PathBuf,
+    #[command(flatten)]
+    pub(crate) robot: RobotArgs,
+    /// Window size in samples.
+    #[arg(long, default_value_t = 400)]
+    pub(crate) window: usize,
+    /// Window step in samples.
+    #[arg(long, default_value_t = 50)]
+    pub(crate) step: usize,
+    /// Constraints per window (planar surface: 3).
+    #[arg(long, default_value_t = 3)]
+    pub(crate) constraints: usize,
+    /// Write the dataset with the segments as annotations.
+    #[arg(short, long, value_name = "FILE")]
+    pub(crate) output: Option<PathBuf>,
+    /// Write the window similarity matrix as a figure (PNG and SVG).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) plot: Option<PathBuf>,
+}
+
+/// The constraint and policy model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum TaskArg {
+    /// Flat surface under the tool (eq 29) and the planar-task policy (§4.2, Lemma 3).
+    PlanarSurface,
+    /// Constant joint-space constraint (Φ_A = I) and a joint-space policy.
+    Constant,
+    /// Planar-surface constraints and a joint-space policy (eqs 24-26).
+    Generic,
+}
+
+/// `capl learn`.
+#[derive(Debug, Args)]
+pub(crate) struct LearnArgs {
+    /// A capl dataset.
+    pub(crate) dataset: PathBuf,
+    #[command(flatten)]
+    pub(crate) robot: RobotArgs,
+    /// Constraint and policy model.
+    #[arg(long, value_enum, default_value = "planar-surface")]
+    pub(crate) task: TaskArg,
+    /// Constraints s (default: 3 for surfaces, the eigenvalue gap for constant).
+    #[arg(long, value_name = "S")]
+    pub(crate) constraints: Option<usize>,
+    /// Locally weighted models M (0: one global model).
+    #[arg(long, default_value_t = 0, value_name = "M")]
+    pub(crate) local_models: usize,
+    /// Learn a task b(x) ≠ 0 (generalised eigenvalue problem) instead of b = 0.
+    #[arg(long)]
+    pub(crate) with_task: bool,
+    /// η joints of the planar-task policy, 1-based.
+    #[arg(long, default_value = "1,7", value_name = "J1,J2")]
+    pub(crate) eta: String,
+    /// Learn from the `segment` annotations (`capl segment -o`), one demonstration each.
+    #[arg(long)]
+    pub(crate) segments: bool,
+    /// k-means seed.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) seed: u64,
+    /// Output model file (JSON).
+    #[arg(short, long, value_name = "FILE")]
+    pub(crate) output: PathBuf,
+}
+
+/// `capl evaluate`.
+#[derive(Debug, Args)]
+pub(crate) struct EvaluateArgs {
+    /// The model file.
+    pub(crate) model: PathBuf,
+    /// Held-out demonstrations (a capl dataset).
+    pub(crate) dataset: PathBuf,
+    #[command(flatten)]
+    pub(crate) robot: RobotArgs,
+    /// A reference model (the true or a previous policy) for NUPE and NPPE.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) reference: Option<PathBuf>,
+    /// Evaluate on the `segment` annotations, one demonstration each.
+    #[arg(long)]
+    pub(crate) segments: bool,
+}
+
+/// `capl simulate`.
+#[derive(Debug, Args)]
+pub(crate) struct SimulateArgs {
+    /// The model file.
+    pub(crate) model: PathBuf,
+    #[command(flatten)]
+    pub(crate) robot: RobotArgs,
+    /// plane:NX,NY,NZ,D | sphere:CX,CY,CZ,R | panel
+    #[arg(long, value_name = "SURFACE")]
+    pub(crate) surface: String,
+    /// Simulated seconds.
+    #[arg(long, default_value_t = 10.0, value_name = "S")]
+    pub(crate) duration: f64,
+    /// Start pose, radians (default: the model's first training sample).
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true)]
+    pub(crate) q0: Option<String>,
+    /// Desired contact force f_c (N).
+    #[arg(long, value_name = "N")]
+    pub(crate) force: Option<f64>,
+    /// Sensor-noise seed.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) seed: u64,
+    /// Write the run (joint states, commands, wrench) as MCAP.
+    #[arg(short, long, value_name = "FILE")]
+    pub(crate) output: Option<PathBuf>,
+    /// Write the tool path, force and misalignment as a figure (PNG and SVG).
+    #[arg(long, value_name = "FILE")]
+    pub(crate) plot: Option<PathBuf>,
+}
+
+/// `capl kinematics`.
+#[derive(Debug, Args)]
+pub(crate) struct KinematicsArgs {
+    /// Robot URDF.
+    pub(crate) urdf: PathBuf,
+    /// Chain base link.
+    #[arg(long, value_name = "LINK")]
+    pub(crate) base: String,
+    /// Chain tip link.
+    #[arg(long, value_name = "LINK")]
+    pub(crate) tip: String,
+    /// Joint positions in chain order (radians, or degrees with --degrees).
+    #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true)]
+    pub(crate) q: String,
+    /// Read --q in degrees.
+    #[arg(long)]
+    pub(crate) degrees: bool,
+}

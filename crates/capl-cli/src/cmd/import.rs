@@ -1,0 +1,154 @@
+//! `capl import BAG.mcap... --urdf R.urdf --base LINK --tip LINK -o demos.mcap`.
+
+use std::fmt::Write;
+
+use capl::dataset::{
+    Dataset, DatasetMetadata, Differentiator, Ros2Import, TimeSource, VelocityChoice, import_ros2,
+    write_dataset,
+};
+use serde_json::{Value, json};
+
+use crate::args::{ImportArgs, TimeArg, VelocityArg};
+use crate::error::{CliError, Result, ctx};
+use crate::output::Output;
+use crate::robot;
+
+fn velocity(a: &ImportArgs) -> Result<VelocityChoice> {
+    let smooth = match &a.smooth {
+        None => None,
+        Some(s) => {
+            let v = robot::numbers("--smooth", s)?;
+            let ok = v.len() == 2 && v.iter().all(|x| x.fract() == 0.0 && *x >= 0.0);
+            if !ok {
+                return Err(CliError::input(format!(
+                    "--smooth {s}: give WINDOW,ORDER as two whole numbers, e.g. --smooth 21,3"
+                )));
+            }
+            Some((v[0] as usize, v[1] as usize))
+        }
+    };
+    Ok(match (a.velocity, smooth) {
+        (VelocityArg::FromMsg, None) => VelocityChoice::FromMessage,
+        (VelocityArg::FromMsg, Some(_)) => {
+            return Err(CliError::input(
+                "--smooth smooths differentiated positions: add --velocity differentiate",
+            ));
+        }
+        (VelocityArg::Differentiate, None) => {
+            VelocityChoice::Differentiate(Differentiator::Central)
+        }
+        (VelocityArg::Differentiate, Some((window, order))) => {
+            VelocityChoice::Differentiate(Differentiator::SavitzkyGolay { window, order })
+        }
+    })
+}
+
+pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
+    let robot = robot::from_urdf(&a.urdf, &a.base, &a.tip)?;
+    let vel = velocity(a)?;
+    let mut metadata = DatasetMetadata::new(robot.chain.robot_name());
+    metadata.urdf_file = Some(robot.info.urdf_file.clone());
+    metadata.urdf_sha256 = Some(robot.info.urdf_sha256.clone());
+    metadata.generator = Some(format!("capl import {}", env!("CARGO_PKG_VERSION")));
+    let mut dataset = Dataset {
+        metadata,
+        demonstrations: Vec::new(),
+    };
+    let mut rows: Vec<Value> = Vec::new();
+    let mut text = String::new();
+    let mut warnings = Vec::new();
+    for bag in &a.bags {
+        out.stage(&format!("importing {}", bag.display()));
+        let opts = Ros2Import {
+            joint_topic: a.joint_topic.clone(),
+            wrench_topic: a.wrench_topic.clone(),
+            joint_names: Some(robot.chain.joint_names().map(str::to_owned).collect()),
+            time_source: match a.time {
+                TimeArg::Header => TimeSource::HeaderStamp,
+                TimeArg::Log => TimeSource::LogTime,
+            },
+            velocity: vel,
+            name: None,
+        };
+        let (demo, report) =
+            import_ros2(bag, &opts).map_err(ctx(format!("importing '{}'", bag.display())))?;
+        let duration = demo.times_s().last().copied().unwrap_or(0.0);
+        let rate = if duration > 0.0 {
+            (demo.len() - 1) as f64 / duration
+        } else {
+            0.0
+        };
+        if let Some(t) = &report.truncation {
+            warnings.push(format!(
+                "'{}' is damaged after byte {} of {} ({}): imported the {} intact samples",
+                bag.display(),
+                t.offset,
+                t.file_size,
+                t.error,
+                demo.len()
+            ));
+        }
+        if report.stamp_fallbacks > 0 {
+            warnings.push(format!(
+                "'{}': {} message(s) had a zero header stamp; used the log time (--time log to use it throughout)",
+                bag.display(),
+                report.stamp_fallbacks
+            ));
+        }
+        if report.wrench_held > 0 {
+            warnings.push(format!(
+                "'{}': {} joint sample(s) lie outside the wrench recording and got the nearest wrench",
+                bag.display(),
+                report.wrench_held
+            ));
+        }
+        let _ = writeln!(
+            text,
+            "{}: '{}', {} samples, {duration:.2} s at {rate:.1} Hz, velocities {}{}",
+            bag.display(),
+            demo.name(),
+            demo.len(),
+            demo.velocity_source().as_text(),
+            if report.wrench_messages > 0 {
+                format!(", {} wrench messages", report.wrench_messages)
+            } else {
+                String::new()
+            }
+        );
+        rows.push(json!({
+            "bag": bag.display().to_string(),
+            "name": demo.name(),
+            "samples": demo.len(),
+            "duration_s": duration,
+            "rate_hz": rate,
+            "velocity": demo.velocity_source().as_text(),
+            "joint_messages": report.joint_messages,
+            "wrench_messages": report.wrench_messages,
+            "other_messages": report.other_messages,
+            "stamp_fallbacks": report.stamp_fallbacks,
+            "truncated": report.truncation.is_some(),
+        }));
+        dataset.demonstrations.push(demo);
+    }
+    out.stage(&format!("writing {}", a.output.display()));
+    write_dataset(&a.output, &dataset).map_err(ctx(format!("writing '{}'", a.output.display())))?;
+    let _ = writeln!(
+        text,
+        "wrote {} ({} demonstration(s), joints {})",
+        a.output.display(),
+        dataset.demonstrations.len(),
+        robot.chain.joint_names().collect::<Vec<_>>().join(", ")
+    );
+    out.text(&text);
+    for w in &warnings {
+        out.warn(w);
+    }
+    out.document(&json!({
+        "output": a.output.display().to_string(),
+        "robot": robot.chain.robot_name(),
+        "joint_names": robot.chain.joint_names().collect::<Vec<_>>(),
+        "demonstrations": rows,
+        "warnings": warnings,
+    }));
+    Ok(())
+}

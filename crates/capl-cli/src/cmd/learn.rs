@@ -1,0 +1,138 @@
+//! `capl learn demos.mcap --task planar-surface|constant|generic [--constraints S]
+//! [--local-models M] -o policy.json`.
+
+use std::fmt::Write;
+
+use capl::pipeline::{self, LearnConfig, TaskKind};
+use serde_json::json;
+
+use crate::args::{LearnArgs, TaskArg};
+use crate::error::{CliError, Result, ctx};
+use crate::output::Output;
+use crate::robot;
+
+/// 1-based joint numbers to 0-based indices of a chain with `n` joints.
+pub(crate) fn eta_joints(s: &str, n: usize) -> Result<Vec<usize>> {
+    let v = robot::numbers("--eta", s)?;
+    v.iter()
+        .map(|&x| {
+            if x.fract() == 0.0 && x >= 1.0 && x <= n as f64 {
+                Ok(x as usize - 1)
+            } else {
+                Err(CliError::input(format!(
+                    "--eta {s}: joint {x} is not one of the chain's joints 1..{n}"
+                )))
+            }
+        })
+        .collect()
+}
+
+pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
+    let ds = robot::read(&a.dataset)?;
+    let robot = robot::for_dataset(&a.robot, &ds, &a.dataset)?;
+    let chain = &robot.chain;
+    let demos = if a.segments {
+        pipeline::segment_mats(&ds, chain)
+    } else {
+        pipeline::demo_mats(&ds, chain)
+    }
+    .map_err(ctx(format!("'{}'", a.dataset.display())))?;
+    if a.segments && demos.len() == ds.demonstrations.len() {
+        out.warn(&format!(
+            "--segments: '{}' has no segment annotations; learning from whole demonstrations (run `capl segment -o` first)",
+            a.dataset.display()
+        ));
+    }
+    let cfg = LearnConfig {
+        task: match a.task {
+            TaskArg::PlanarSurface => TaskKind::PlanarSurface,
+            TaskArg::Constant => TaskKind::Constant,
+            TaskArg::Generic => TaskKind::Generic,
+        },
+        constraints: a.constraints,
+        with_task: a.with_task,
+        local_models: a.local_models,
+        eta: eta_joints(&a.eta, chain.dof())?,
+        seed: a.seed,
+        ..LearnConfig::default()
+    };
+    if a.constraints == Some(0) || a.constraints.is_some_and(|s| s >= chain.dof()) {
+        return Err(CliError::input(format!(
+            "--constraints must be between 1 and {} (fewer than the {} joints)",
+            chain.dof() - 1,
+            chain.dof()
+        )));
+    }
+    out.stage(&format!(
+        "learning {} constraint(s) and the policy from {} demonstration(s)",
+        demos.len(),
+        demos.len()
+    ));
+    let learned = pipeline::learn(&robot.info, chain, &demos, &cfg)
+        .map_err(ctx(format!("learning from '{}'", a.dataset.display())))?;
+    out.stage(&format!("writing {}", a.output.display()));
+    learned
+        .model
+        .save(&a.output)
+        .map_err(ctx(format!("writing '{}'", a.output.display())))?;
+
+    let table = &learned.model.training.demonstrations;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "task {}, {} demonstration(s), robot '{}', policy: {}",
+        cfg.task.name(),
+        demos.len(),
+        robot.info.name,
+        if cfg.local_models == 0 {
+            "one global model".to_owned()
+        } else {
+            format!("{} locally weighted models", cfg.local_models)
+        }
+    );
+    let _ = writeln!(
+        s,
+        "  {:<32} {:>8} {:>11} {:>11} {:>11}",
+        "demonstration", "samples", "J", "J1", "J2"
+    );
+    for r in table {
+        let _ = writeln!(
+            s,
+            "  {:<32} {:>8} {:>11.3e} {:>11.3e} {:>11.3e}",
+            r.name, r.samples, r.j, r.j1, r.j2
+        );
+    }
+    let _ = writeln!(s, "eigenvalue diagnosis:");
+    for (name, d) in &learned.diagnoses {
+        let _ = writeln!(s, "  {name}:");
+        for line in d.to_string().lines() {
+            let _ = writeln!(s, "    {line}");
+        }
+    }
+    let _ = writeln!(s, "wrote {}", a.output.display());
+    out.text(&s);
+    for w in &learned.warnings {
+        out.warn(w);
+    }
+    out.document(&json!({
+        "dataset": a.dataset.display().to_string(),
+        "task": cfg.task.name(),
+        "local_models": cfg.local_models,
+        "with_task": cfg.with_task,
+        "demonstrations": table.iter().zip(&learned.diagnoses).map(|(r, (_, d))| json!({
+            "name": r.name,
+            "samples": r.samples,
+            "j": r.j,
+            "j1": r.j1,
+            "j2": r.j2,
+            "s": d.s,
+            "s_given": d.s_given,
+            "eigenvalues": d.eigenvalues.iter().take(d.s + 3).collect::<Vec<_>>(),
+            "diagnosis": d.to_string(),
+        })).collect::<Vec<_>>(),
+        "similarity": learned.similarity,
+        "warnings": learned.warnings,
+        "model": a.output.display().to_string(),
+    }));
+    Ok(())
+}

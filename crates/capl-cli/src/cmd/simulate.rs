@@ -1,0 +1,245 @@
+//! `capl simulate policy.json --surface plane:NX,NY,NZ,D | sphere:CX,CY,CZ,R | panel
+//! [--duration S] -o run.mcap [--plot run.png]`.
+
+use std::fmt::Write;
+
+use capl::control::{Mode, PrimaryTask};
+use capl::dataset::{Dataset, DatasetMetadata, write_dataset};
+use capl::kinematics::SerialChain;
+use capl::pipeline::{self, ClosedLoop};
+use capl::plot::{Chart, Series, write_panels};
+use capl::sim::{Plane, Sphere, Surface};
+use serde_json::json;
+
+use crate::args::SimulateArgs;
+use crate::error::{CliError, Result, ctx};
+use crate::output::Output;
+use crate::robot;
+
+const SURFACES: &str = "plane:NX,NY,NZ,D, sphere:CX,CY,CZ,R or panel";
+
+/// Parses `--surface`; `q0` places the panel.
+fn surface(spec: &str, chain: &SerialChain, q0: &[f64]) -> Result<Box<dyn Surface>> {
+    let bad = |why: &str| CliError::input(format!("--surface {spec}: {why} (one of {SURFACES})"));
+    let (kind, rest) = spec.split_once(':').unwrap_or((spec, ""));
+    match kind {
+        "panel" if rest.is_empty() => Ok(Box::new(
+            pipeline::panel_below(chain, q0).map_err(ctx("placing the panel"))?,
+        )),
+        "plane" => {
+            let v = robot::numbers("--surface plane", rest)?;
+            let [nx, ny, nz, d] = v[..] else {
+                return Err(bad("a plane takes four numbers"));
+            };
+            let norm = (nx * nx + ny * ny + nz * nz).sqrt();
+            if norm < 1e-12 {
+                return Err(bad("the normal is zero"));
+            }
+            let n = [nx / norm, ny / norm, nz / norm];
+            let point = [n[0] * d / norm, n[1] * d / norm, n[2] * d / norm];
+            Ok(Box::new(
+                Plane::new(point, n).map_err(ctx("the --surface plane"))?,
+            ))
+        }
+        "sphere" => {
+            let v = robot::numbers("--surface sphere", rest)?;
+            let [cx, cy, cz, r] = v[..] else {
+                return Err(bad("a sphere takes four numbers"));
+            };
+            Ok(Box::new(
+                Sphere::new([cx, cy, cz], r).map_err(ctx("the --surface sphere"))?,
+            ))
+        }
+        _ => Err(bad("unknown surface")),
+    }
+}
+
+pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
+    if !(a.duration > 0.0 && a.duration <= 3600.0) {
+        return Err(CliError::input(format!(
+            "--duration {}: give simulated seconds in (0, 3600]",
+            a.duration
+        )));
+    }
+    let (model, robot) = robot::for_model(&a.robot, &a.model)?;
+    let chain = &robot.chain;
+    let q0 = match (&a.q0, &model.training.start_pose) {
+        (Some(s), _) => robot::numbers("--q0", s)?,
+        (None, Some(q)) => q.clone(),
+        (None, None) => {
+            return Err(CliError::input(format!(
+                "model file '{}' has no start pose: give --q0 Q1,...,Q{}",
+                a.model.display(),
+                chain.dof()
+            )));
+        }
+    };
+    if q0.len() != chain.dof() {
+        return Err(CliError::input(format!(
+            "--q0 has {} value(s); the robot has {} joints ({})",
+            q0.len(),
+            chain.dof(),
+            chain.joint_names().collect::<Vec<_>>().join(", ")
+        )));
+    }
+    let surface = surface(&a.surface, chain, &q0)?;
+    let desc = surface.describe();
+    let policy = model
+        .policy(chain)
+        .map_err(ctx(format!("the policy of '{}'", a.model.display())))?;
+    let mut cl = ClosedLoop::new(surface, &q0, a.duration, PrimaryTask::Force);
+    cl.seed = a.seed;
+    if let Some(f) = a.force {
+        if !(f > 0.0 && f < cl.controller.force_limit) {
+            return Err(CliError::input(format!(
+                "--force {f}: the desired force must be in (0, {}) N, below the safety limit",
+                cl.controller.force_limit
+            )));
+        }
+        cl.controller.f_c = f;
+    }
+    let (f_c, force_limit) = (cl.controller.f_c, cl.controller.force_limit);
+    out.stage(&format!("simulating {} s on {desc}", a.duration));
+    let log = pipeline::execute(chain, policy, cl).map_err(ctx("the closed-loop run"))?;
+    let modes = |m: Mode| log.mode.iter().filter(|x| **x == m).count();
+    let last_mode = log.mode.last().copied().unwrap_or(Mode::Approach);
+    let contact = !log.approach_s.is_nan();
+    let radius = log.loop_radius();
+
+    if let Some(path) = &a.output {
+        out.stage(&format!("writing {}", path.display()));
+        let demo = log
+            .to_demonstration(&format!("run on {desc}"), chain)
+            .map_err(ctx("the run's recording"))?;
+        let mut meta = DatasetMetadata::new(chain.robot_name());
+        meta.urdf_file = Some(robot.info.urdf_file.clone());
+        meta.urdf_sha256 = Some(robot.info.urdf_sha256.clone());
+        meta.generator = Some(format!(
+            "capl simulate {}: {} on {desc}",
+            env!("CARGO_PKG_VERSION"),
+            a.model.display()
+        ));
+        meta.seed = Some(a.seed);
+        write_dataset(
+            path,
+            &Dataset {
+                metadata: meta,
+                demonstrations: vec![demo],
+            },
+        )
+        .map_err(ctx(format!("writing '{}'", path.display())))?;
+    }
+    if let Some(path) = &a.plot {
+        out.stage("plotting");
+        let after: Vec<(f64, f64)> = log
+            .tool
+            .iter()
+            .zip(&log.t)
+            .filter(|(_, t)| !contact || **t > log.approach_s)
+            .map(|(p, _)| (p[0], p[1]))
+            .collect();
+        let charts = [
+            Chart::new("tool path (top view)", "x (m)", "y (m)")
+                .equal()
+                .with(Series::line("tool point", after)),
+            Chart::new("normal force", "t (s)", "force (N)")
+                .with(Series::line(
+                    "contact force",
+                    log.t
+                        .iter()
+                        .zip(&log.force)
+                        .map(|(t, f)| (*t, *f))
+                        .collect(),
+                ))
+                .with(Series::line(
+                    "desired f_c",
+                    vec![(0.0, f_c), (a.duration, f_c)],
+                )),
+            Chart::new(
+                "misalignment of the tool axis and the surface normal",
+                "t (s)",
+                "angle (deg)",
+            )
+            .with(Series::line(
+                "misalignment",
+                log.t
+                    .iter()
+                    .zip(&log.misalignment_deg)
+                    .map(|(t, m)| (*t, *m))
+                    .collect(),
+            )),
+        ];
+        write_panels(&path.with_extension(""), &charts).map_err(ctx("plotting the run"))?;
+    }
+
+    let mut s = String::new();
+    let _ = writeln!(s, "{} s on {desc}, f_c = {f_c} N:", a.duration);
+    if contact {
+        let _ = writeln!(s, "  first contact        {:.2} s", log.approach_s);
+        let _ = writeln!(
+            s,
+            "  force RMS error      {:.3} N ({:.1} % of f_c)",
+            log.force_rmse,
+            100.0 * log.force_rmse / f_c
+        );
+        let _ = writeln!(s, "  misalignment RMS     {:.3}°", log.misalignment_rms_deg);
+        let _ = writeln!(
+            s,
+            "  time in contact      {:.2} %",
+            100.0 * log.contact_fraction
+        );
+        let _ = writeln!(s, "  wiped loop radius    {radius:.3} m");
+        let _ = writeln!(s, "  (measured from 1 s after the first contact)");
+    }
+    let _ = writeln!(
+        s,
+        "  final mode           {last_mode:?}; robot-side limit clamps: {}",
+        log.robot_clamps
+    );
+    if let Some(p) = &a.output {
+        let _ = writeln!(s, "wrote {} (open it in Foxglove)", p.display());
+    }
+    if let Some(p) = &a.plot {
+        let stem = p.with_extension("");
+        let _ = writeln!(
+            s,
+            "wrote {} and {}",
+            stem.with_extension("png").display(),
+            stem.with_extension("svg").display()
+        );
+    }
+    out.text(&s);
+    let mut warnings = Vec::new();
+    if !contact {
+        warnings.push(format!(
+            "the tool never touched the surface in {} s: place the surface along the tool axis at the start pose, or give --q0",
+            a.duration
+        ));
+    }
+    if matches!(last_mode, Mode::Fault | Mode::Stopped | Mode::Retreat) {
+        warnings.push(format!(
+            "the controller ended in {last_mode:?} (force above the {force_limit} N limit or invalid input)"
+        ));
+    }
+    for w in &warnings {
+        out.warn(w);
+    }
+    out.document(&json!({
+        "model": a.model.display().to_string(),
+        "surface": desc,
+        "duration_s": a.duration,
+        "f_c": f_c,
+        "start_pose": q0,
+        "approach_s": if contact { json!(log.approach_s) } else { json!(null) },
+        "force_rmse_n": log.force_rmse,
+        "misalignment_rms_deg": log.misalignment_rms_deg,
+        "contact_fraction": log.contact_fraction,
+        "loop_radius_m": radius,
+        "robot_clamps": log.robot_clamps,
+        "final_mode": format!("{last_mode:?}"),
+        "logged_wipe_fraction": modes(Mode::Wipe) as f64 / log.mode.len().max(1) as f64,
+        "output": a.output.as_ref().map(|p| p.display().to_string()),
+        "warnings": warnings,
+    }));
+    Ok(())
+}

@@ -1,0 +1,41 @@
+//! `capl`: constraint-aware policy learning from the command line (Armesto et al., IJRR 2018).
+//!
+//! From a ROS 2 recording (`ros2 bag record -s mcap`) and a URDF to a learnt, simulated,
+//! plotted wiping policy: `inspect`, `import`, `segment`, `learn`, `evaluate`, `simulate`,
+//! `kinematics`. Every command takes `--json` and then prints one JSON document on stdout.
+//! Exit codes: 0 success, 2 bad input (a file, topic, joint or option), 1 internal failure.
+//! See `docs/tutorial.md`.
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+mod args;
+mod cmd;
+mod error;
+mod output;
+mod robot;
+
+use args::{Cli, Command};
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let out = output::Output::new(cli.json);
+    let result = match cli.command {
+        Command::Inspect(a) => cmd::inspect::run(&a, &out),
+        Command::Import(a) => cmd::import::run(&a, &out),
+        Command::Segment(a) => cmd::segment::run(&a, &out),
+        Command::Learn(a) => cmd::learn::run(&a, &out),
+        Command::Evaluate(a) => cmd::evaluate::run(&a, &out),
+        Command::Simulate(a) => cmd::simulate::run(&a, &out),
+        Command::Kinematics(a) => cmd::kinematics::run(&a, &out),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            out.clear_progress();
+            eprintln!("error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
