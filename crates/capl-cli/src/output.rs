@@ -50,7 +50,7 @@ impl Output {
     pub(crate) fn text(&self, s: &str) {
         if !self.json {
             self.clear_progress();
-            print!("{s}");
+            put(s);
         }
     }
 
@@ -67,10 +67,15 @@ impl Output {
         if self.json {
             self.clear_progress();
             // A Value always serialises.
-            println!(
-                "{}",
-                serde_json::to_string_pretty(v).unwrap_or_else(|_| v.to_string())
-            );
+            let text = serde_json::to_string_pretty(v).unwrap_or_else(|_| v.to_string());
+            put(&format!("{text}\n"));
         }
     }
+}
+
+/// Writes to stdout, ignoring a closed pipe (`capl inspect f.mcap | head`).
+fn put(s: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(s.as_bytes()).and_then(|()| out.flush());
 }

@@ -86,7 +86,7 @@ pub(crate) fn resolve(args: &RobotArgs, hint: &Hint<'_>) -> Result<Robot> {
 
 /// Reads a capl dataset, with the error naming the file.
 pub(crate) fn read(path: &Path) -> Result<Dataset> {
-    read_dataset(path).map_err(ctx(format!("reading the dataset '{}'", path.display())))
+    read_dataset(path).map_err(ctx("cannot read the dataset"))
 }
 
 /// The robot of a dataset.
@@ -104,8 +104,7 @@ pub(crate) fn for_dataset(args: &RobotArgs, ds: &Dataset, path: &Path) -> Result
 
 /// Loads a model file and its robot (refusing a URDF other than the model's).
 pub(crate) fn for_model(args: &RobotArgs, path: &Path) -> Result<(LearnedPolicy, Robot)> {
-    let model = LearnedPolicy::load(path)
-        .map_err(ctx(format!("loading the model file '{}'", path.display())))?;
+    let model = LearnedPolicy::load(path).map_err(ctx("cannot load the model file"))?;
     let robot = resolve(
         args,
         &Hint {

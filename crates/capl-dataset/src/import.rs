@@ -269,17 +269,25 @@ pub fn import_ros2(
         }
         Ok(())
     })?;
+    // A damaged file may have lost the topic's definition with its first chunk.
+    let missing = match &truncation {
+        None => "is missing".to_owned(),
+        Some(t) => format!(
+            "is missing from the intact part (the file is damaged after byte {} of {}: {})",
+            t.offset, t.file_size, t.error
+        ),
+    };
     report.truncation = truncation;
     if !channels
         .channels
         .values()
         .any(|c| c.topic == opts.joint_topic)
     {
-        return Err(topic_err(&channels, &opts.joint_topic, "is missing".into()));
+        return Err(topic_err(&channels, &opts.joint_topic, missing));
     }
     if let Some(w) = &opts.wrench_topic {
         if !channels.channels.values().any(|c| &c.topic == w) {
-            return Err(topic_err(&channels, w, "is missing".into()));
+            return Err(topic_err(&channels, w, missing));
         }
     }
     let what = format!("{}: {}", path.display(), opts.joint_topic);

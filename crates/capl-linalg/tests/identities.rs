@@ -598,7 +598,10 @@ fn damping_schedule_bounds_the_inverse_near_and_at_a_singular_stack() {
     let mut inv = PriorityInverse::new(1, 2, 3);
     // Well conditioned: no damping, the exact inverse.
     let js_good = [0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
-    assert_eq!(inv.compute_scheduled(&a, 1, &js_good, schedule).unwrap(), 0.0);
+    assert_eq!(
+        inv.compute_scheduled(&a, 1, &js_good, schedule).unwrap(),
+        0.0
+    );
     let exact = inv.e_s().to_vec();
     inv.compute(&a, 1, &js_good, 0.0).unwrap();
     assert_eq!(exact, inv.e_s());
@@ -616,11 +619,18 @@ fn damping_schedule_bounds_the_inverse_near_and_at_a_singular_stack() {
     let lambda = inv.compute_scheduled(&a, 1, &js_near, schedule).unwrap();
     assert!(lambda > 0.0 && lambda <= schedule.max_damping);
     let damped_max = inv.e_s().iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    assert!(damped_max < 1.0 / lambda, "{damped_max} vs 1/λ = {}", 1.0 / lambda);
+    assert!(
+        damped_max < 1.0 / lambda,
+        "{damped_max} vs 1/λ = {}",
+        1.0 / lambda
+    );
     // The primary task still holds exactly with damping: Â E_s = 0.
     for j in 0..2 {
         assert!(inv.e_s()[j].abs() < 1e-15, "{:?}", inv.e_s());
     }
     // Without damping the singular stack is an error.
-    assert!(inv.compute_scheduled(&a, 1, &js_sing, DampingSchedule::NONE).is_err());
+    assert!(
+        inv.compute_scheduled(&a, 1, &js_sing, DampingSchedule::NONE)
+            .is_err()
+    );
 }

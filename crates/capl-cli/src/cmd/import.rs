@@ -70,8 +70,7 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
             velocity: vel,
             name: None,
         };
-        let (demo, report) =
-            import_ros2(bag, &opts).map_err(ctx(format!("importing '{}'", bag.display())))?;
+        let (demo, report) = import_ros2(bag, &opts).map_err(ctx("cannot import the recording"))?;
         let duration = demo.times_s().last().copied().unwrap_or(0.0);
         let rate = if duration > 0.0 {
             (demo.len() - 1) as f64 / duration
@@ -131,7 +130,7 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
         dataset.demonstrations.push(demo);
     }
     out.stage(&format!("writing {}", a.output.display()));
-    write_dataset(&a.output, &dataset).map_err(ctx(format!("writing '{}'", a.output.display())))?;
+    write_dataset(&a.output, &dataset).map_err(ctx("cannot write the dataset"))?;
     let _ = writeln!(
         text,
         "wrote {} ({} demonstration(s), joints {})",

@@ -12,7 +12,7 @@ use crate::robot;
 
 pub(crate) fn run(a: &InspectArgs, out: &Output) -> Result<()> {
     out.stage("reading");
-    let info = inspect(&a.file).map_err(ctx(format!("inspecting '{}'", a.file.display())))?;
+    let info = inspect(&a.file).map_err(ctx("cannot inspect the file"))?;
     let is_dataset = info.metadata.iter().any(|m| m == "capl.dataset");
     let dataset = if is_dataset {
         Some(robot::read(&a.file)?)

@@ -74,7 +74,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     learned
         .model
         .save(&a.output)
-        .map_err(ctx(format!("writing '{}'", a.output.display())))?;
+        .map_err(ctx("cannot write the model file"))?;
 
     let table = &learned.model.training.demonstrations;
     let mut s = String::new();

@@ -111,7 +111,7 @@ pub(crate) fn run(a: &SegmentArgs, out: &Output) -> Result<()> {
             metadata: ds.metadata.clone(),
             demonstrations: annotated,
         };
-        write_dataset(path, &seg_ds).map_err(ctx(format!("writing '{}'", path.display())))?;
+        write_dataset(path, &seg_ds).map_err(ctx("cannot write the dataset"))?;
         let _ = writeln!(
             text,
             "wrote {} (segments as annotations; `capl learn --segments` learns from them)",

@@ -127,7 +127,7 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
                 demonstrations: vec![demo],
             },
         )
-        .map_err(ctx(format!("writing '{}'", path.display())))?;
+        .map_err(ctx("cannot write the run"))?;
     }
     if let Some(path) = &a.plot {
         out.stage("plotting");

@@ -1,0 +1,535 @@
+//! The `capl` binary end to end on the files in `datasets/`: outputs checked, not only exit
+//! codes, and every bad-input path's message and exit code.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use capl::dataset::read_dataset;
+use capl::kinematics::SerialChain;
+use capl::policy::LearnedPolicy;
+use serde_json::Value;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn data(rel: &str) -> String {
+    root().join("datasets").join(rel).display().to_string()
+}
+
+/// A scratch directory unique to this test.
+fn scratch(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("capl-cli-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn capl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_capl"))
+        .args(args)
+        .output()
+        .expect("the capl binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = capl(args);
+    assert!(
+        out.status.success(),
+        "capl {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn json(args: &[&str]) -> Value {
+    let mut a = args.to_vec();
+    a.push("--json");
+    let text = ok(&a);
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("capl {args:?} --json: {e}\n{text}"))
+}
+
+/// Exit code and stderr of a failing command.
+fn fails(args: &[&str]) -> (i32, String) {
+    let out = capl(args);
+    assert!(!out.status.success(), "capl {args:?} should fail");
+    assert!(
+        out.stdout.is_empty(),
+        "a failing command prints nothing on stdout"
+    );
+    (
+        out.status.code().unwrap(),
+        String::from_utf8(out.stderr).unwrap(),
+    )
+}
+
+const LWR: [&str; 6] = [
+    "--urdf",
+    "",
+    "--base",
+    "lwr_link_0",
+    "--tip",
+    "wiping_tool_tip",
+];
+
+fn lwr_args(urdf: &str) -> Vec<&str> {
+    let mut v = LWR.to_vec();
+    v[1] = urdf;
+    v
+}
+
+#[test]
+fn inspect_lists_topics_counts_and_joints() {
+    let rec = data("recordings/lwr4_wiping_session.mcap");
+    let v = json(&["inspect", &rec]);
+    let topics = v["topics"].as_array().unwrap();
+    assert_eq!(topics.len(), 1);
+    assert_eq!(topics[0]["topic"], "/joint_states");
+    assert_eq!(topics[0]["type"], "sensor_msgs/msg/JointState");
+    assert_eq!(topics[0]["messages"], 3600);
+    assert!((topics[0]["rate_hz"].as_f64().unwrap() - 100.0).abs() < 0.1);
+    assert_eq!(topics[0]["joint_names"].as_array().unwrap().len(), 7);
+    assert!(v["dataset"].is_null());
+    let text = ok(&["inspect", &rec]);
+    assert!(text.contains("lwr_joint_1, lwr_joint_2"), "{text}");
+    // A capl dataset also lists its demonstrations.
+    let v = json(&["inspect", &data("demos/lwr4_wiping_3_tables.mcap")]);
+    let demos = v["dataset"]["demonstrations"].as_array().unwrap();
+    assert_eq!(demos.len(), 3);
+    assert_eq!(demos[0]["samples"], 600);
+    assert_eq!(demos[0]["wrench"], "wiping_tool_ft_sensor");
+}
+
+#[test]
+fn kinematics_matches_the_library() {
+    let urdf = data("robots/kuka_lwr4plus.urdf");
+    let q = [0.1, 0.5, -0.2, -1.2, 0.3, 0.9, -0.4];
+    let qs = q.map(|v| v.to_string()).join(",");
+    let mut args = vec!["kinematics", urdf.as_str(), "--q", qs.as_str()];
+    args.extend(&LWR[2..]);
+    let v = json(&args);
+    let chain = SerialChain::from_urdf_file(&urdf, "lwr_link_0", "wiping_tool_tip").unwrap();
+    let mut d = chain.data();
+    chain.jacobian(&q, &mut d).unwrap();
+    for i in 0..3 {
+        assert_eq!(v["position"][i].as_f64().unwrap(), d.tool_position()[i]);
+        for j in 0..3 {
+            assert_eq!(
+                v["rotation"][i][j].as_f64().unwrap(),
+                d.tool_rotation()[(i, j)]
+            );
+        }
+    }
+    let jac = v["jacobian"].as_array().unwrap();
+    assert_eq!(jac.len(), 6);
+    for (i, row) in jac.iter().enumerate() {
+        let row = row.as_array().unwrap();
+        assert_eq!(row.len(), 7);
+        for (j, x) in row.iter().enumerate() {
+            assert_eq!(x.as_f64().unwrap(), d.jacobian()[(i, j)]);
+        }
+    }
+    // Degrees give the same pose.
+    let deg = q.map(|v: f64| v.to_degrees().to_string()).join(",");
+    let mut args = vec![
+        "kinematics",
+        urdf.as_str(),
+        "--degrees",
+        "--q",
+        deg.as_str(),
+    ];
+    args.extend(&LWR[2..]);
+    let w = json(&args);
+    for i in 0..3 {
+        let (a, b) = (
+            v["position"][i].as_f64().unwrap(),
+            w["position"][i].as_f64().unwrap(),
+        );
+        assert!((a - b).abs() < 1e-12);
+    }
+    // Outside the limits: a warning, not an error.
+    let mut args = vec!["kinematics", urdf.as_str(), "--q", "3,0,0,0,0,0,0"];
+    args.extend(&LWR[2..]);
+    let out = capl(&args);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("outside the joint limits: lwr_joint_1"));
+}
+
+#[test]
+fn import_segment_learn_evaluate_simulate() {
+    let dir = scratch("flow");
+    let p = |name: &str| dir.join(name).display().to_string();
+    let urdf = data("robots/kuka_lwr4plus.urdf");
+    let rec = data("recordings/lwr4_wiping_session.mcap");
+
+    // import: the recording as one demonstration in chain order.
+    let mut args = vec!["import", rec.as_str(), "-o"];
+    let session = p("session.mcap");
+    args.push(&session);
+    args.extend(lwr_args(&urdf));
+    let v = json(&args);
+    assert_eq!(v["demonstrations"][0]["samples"], 3600);
+    assert_eq!(v["demonstrations"][0]["velocity"], "measured");
+    let ds = read_dataset(&session).unwrap();
+    assert_eq!(ds.demonstrations.len(), 1);
+    assert_eq!(ds.demonstrations[0].len(), 3600);
+    assert_eq!(ds.metadata.urdf_file.as_deref(), Some("kuka_lwr4plus.urdf"));
+
+    // Differentiated and smoothed velocities track the recorded ones.
+    let mut args = vec![
+        "import",
+        rec.as_str(),
+        "--velocity",
+        "differentiate",
+        "--smooth",
+        "9,2",
+        "-o",
+    ];
+    let diffd = p("diff.mcap");
+    args.push(&diffd);
+    args.extend(lwr_args(&urdf));
+    ok(&args);
+    let dd = read_dataset(&diffd).unwrap();
+    let (u0, u1) = (ds.demonstrations[0].u(), dd.demonstrations[0].u());
+    let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
+    let diff: Vec<f64> = u0.iter().zip(u1).map(|(a, b)| a - b).collect();
+    assert!(
+        rms(&diff) < 0.5 * rms(u0),
+        "derived velocities: error {} vs signal {}",
+        rms(&diff),
+        rms(u0)
+    );
+
+    // segment: three tables in one stream, segments as annotations, a figure.
+    let seg = p("segmented.mcap");
+    let fig = p("similarity.png");
+    let v = json(&["segment", &session, "-o", &seg, "--plot", &fig]);
+    let d = &v["demonstrations"][0];
+    assert_eq!(d["windows"], (3600 - 400) / 50 + 1);
+    let segs = d["segments"].as_array().unwrap();
+    assert!(segs.len() >= 3, "{segs:?}");
+    // Each of the three tables (10 s each, 3 s between) has a segment inside it.
+    for (t0, t1) in [(0.0, 10.0), (13.0, 23.0), (26.0, 36.0)] {
+        assert!(
+            segs.iter().any(|s| {
+                let (a, b) = (s["start_s"].as_f64().unwrap(), s["end_s"].as_f64().unwrap());
+                a >= t0 - 0.5 && b <= t1 + 0.5 && b - a > 5.0
+            }),
+            "no segment within the table at {t0}-{t1} s: {segs:?}"
+        );
+    }
+    assert_eq!(d["similarity"].as_array().unwrap().len(), 65);
+    assert!(dir.join("similarity.png").is_file() && dir.join("similarity.svg").is_file());
+    let sds = read_dataset(&seg).unwrap();
+    let labels: Vec<&str> = sds.demonstrations[0]
+        .annotations()
+        .iter()
+        .map(|a| a.label.as_str())
+        .collect();
+    assert_eq!(labels.len(), segs.len());
+    assert_eq!(labels[0], "segment 1");
+
+    // learn: from the segments; Lemma 1 per row; a loadable model file.
+    let model = p("policy.json");
+    let v = json(&["learn", &seg, "--segments", "-o", &model]);
+    let rows = v["demonstrations"].as_array().unwrap();
+    assert_eq!(rows.len(), segs.len());
+    for r in rows {
+        let (j, j1, j2) = (
+            r["j"].as_f64().unwrap(),
+            r["j1"].as_f64().unwrap(),
+            r["j2"].as_f64().unwrap(),
+        );
+        assert!((j - j1 - j2).abs() <= 1e-9 * j, "J = J1 + J2: {r}");
+        assert!(
+            j1 < j2,
+            "the constraint explains the data better than the policy: {r}"
+        );
+        assert_eq!(r["s"], 3);
+    }
+    let lp = LearnedPolicy::load(&model).unwrap();
+    assert_eq!(lp.robot.urdf_file, "kuka_lwr4plus.urdf");
+    assert_eq!(lp.training.demonstrations.len(), segs.len());
+    assert_eq!(lp.training.start_pose.as_ref().map(Vec::len), Some(7));
+
+    // evaluate on the training segments gives the training costs back.
+    let e = json(&["evaluate", &model, &seg, "--segments"]);
+    for (a, b) in e["demonstrations"].as_array().unwrap().iter().zip(rows) {
+        for k in ["j", "j1", "j2"] {
+            let (x, y) = (a[k].as_f64().unwrap(), b[k].as_f64().unwrap());
+            assert!((x - y).abs() <= 1e-9 * y.abs(), "{k}: {x} vs {y}");
+        }
+        assert!(a["ncpe"].as_f64().unwrap().is_finite());
+        assert!(a["nupe"].is_null());
+    }
+    // ... and on held-out tables, with a reference for NUPE/NPPE (itself: 0).
+    let e = json(&[
+        "evaluate",
+        &model,
+        &data("demos/lwr4_wiping_3_tables.mcap"),
+        "--reference",
+        &model,
+    ]);
+    for r in e["demonstrations"].as_array().unwrap() {
+        assert_eq!(r["nupe"].as_f64().unwrap(), 0.0);
+        assert_eq!(r["nppe"].as_f64().unwrap(), 0.0);
+    }
+
+    // simulate on the curved panel: the control issue's targets.
+    let run = p("run.mcap");
+    let plot = p("run.png");
+    let v = json(&[
+        "simulate",
+        &model,
+        "--surface",
+        "panel",
+        "--duration",
+        "6",
+        "-o",
+        &run,
+        "--plot",
+        &plot,
+    ]);
+    assert!(v["contact_fraction"].as_f64().unwrap() > 0.99, "{v}");
+    assert!(v["force_rmse_n"].as_f64().unwrap() < 0.6, "{v}");
+    assert!(v["misalignment_rms_deg"].as_f64().unwrap() < 2.0, "{v}");
+    assert_eq!(v["final_mode"], "Wipe");
+    let rds = read_dataset(&run).unwrap();
+    assert_eq!(rds.demonstrations[0].len(), 600);
+    assert!(rds.demonstrations[0].wrench().is_some());
+    assert!(dir.join("run.png").is_file());
+
+    // A plane far from the tool: never touched, reported.
+    let v = json(&[
+        "simulate",
+        &model,
+        "--surface",
+        "plane:0,0,1,-5",
+        "--duration",
+        "1",
+    ]);
+    assert!(v["approach_s"].is_null());
+    assert!(v["warnings"][0].as_str().unwrap().contains("never touched"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_task_learns_a_model_the_simulator_runs() {
+    let dir = scratch("tasks");
+    let demos = data("demos/lwr4_wiping_3_tables.mcap");
+    for (task, extra) in [
+        ("planar-surface", vec!["--local-models", "4"]),
+        ("generic", vec![]),
+        ("constant", vec!["--constraints", "2"]),
+    ] {
+        let model = dir.join(format!("{task}.json")).display().to_string();
+        let mut args = vec![
+            "learn",
+            demos.as_str(),
+            "--task",
+            task,
+            "-o",
+            model.as_str(),
+        ];
+        args.extend(extra);
+        let v = json(&args);
+        assert_eq!(v["task"], task);
+        assert_eq!(v["demonstrations"].as_array().unwrap().len(), 3);
+        let v = json(&["simulate", &model, "--surface", "panel", "--duration", "2"]);
+        assert!(
+            v["force_rmse_n"].as_f64().unwrap().is_finite(),
+            "{task}: {v}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn one_constraint_everywhere_is_warned_about() {
+    // The three §6.2 iiwa demonstrations share one table: no variety (§7.2).
+    let dir = scratch("variety");
+    let model = dir.join("m.json").display().to_string();
+    let v = json(&["learn", &data("demos/iiwa7_wiping.mcap"), "-o", &model]);
+    let w = v["warnings"].as_array().unwrap();
+    assert!(
+        w.iter()
+            .any(|x| x.as_str().unwrap().contains("too little variety")),
+        "{w:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_is_exit_code_2_with_a_message_naming_it() {
+    let dir = scratch("bad");
+    let out = dir.join("x.mcap").display().to_string();
+    let rec = data("recordings/lwr4_wiping_session.mcap");
+    let lwr = data("robots/kuka_lwr4plus.urdf");
+    let iiwa = data("robots/kuka_iiwa7_r800.urdf");
+
+    // Missing topic: names it and lists what is there.
+    let mut a = vec![
+        "import",
+        rec.as_str(),
+        "--joint-topic",
+        "/arm/joints",
+        "-o",
+        out.as_str(),
+    ];
+    a.extend(lwr_args(&lwr));
+    let (code, msg) = fails(&a);
+    assert_eq!(code, 2);
+    assert!(
+        msg.contains("'/arm/joints' is missing") && msg.contains("/joint_states"),
+        "{msg}"
+    );
+
+    // Wrong URDF: the chain's joints are not in the recording.
+    let a = vec![
+        "import",
+        rec.as_str(),
+        "-o",
+        out.as_str(),
+        "--urdf",
+        iiwa.as_str(),
+        "--base",
+        "iiwa_link_0",
+        "--tip",
+        "wiping_tool_tip",
+    ];
+    let (code, msg) = fails(&a);
+    assert_eq!(code, 2);
+    assert!(
+        msg.contains("joint 'iiwa_joint_1' is not in the JointState messages"),
+        "{msg}"
+    );
+
+    // A link that is not in the URDF.
+    let (code, msg) = fails(&[
+        "kinematics",
+        &lwr,
+        "--base",
+        "lwr_link_0",
+        "--tip",
+        "flange",
+        "--q",
+        "0,0,0,0,0,0,0",
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        msg.contains("link 'flange' is not in robot 'kuka_lwr4plus'"),
+        "{msg}"
+    );
+
+    // Wrong joint count.
+    let (code, msg) = fails(&[
+        "kinematics",
+        &lwr,
+        "--base",
+        "lwr_link_0",
+        "--tip",
+        "wiping_tool_tip",
+        "--q",
+        "0,0",
+    ]);
+    assert_eq!(code, 2);
+    assert!(
+        msg.contains("--q has 2 value(s)") && msg.contains("lwr_joint_7"),
+        "{msg}"
+    );
+
+    // A corrupt file.
+    let junk = dir.join("junk.mcap");
+    std::fs::write(&junk, b"this is not an MCAP file").unwrap();
+    let (code, msg) = fails(&["inspect", &junk.display().to_string()]);
+    assert_eq!(code, 2);
+    assert!(msg.contains("not a readable MCAP file"), "{msg}");
+
+    // A recording cut off inside its first chunk.
+    let bytes = std::fs::read(&rec).unwrap();
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 20]).unwrap();
+    let cut = cut.display().to_string();
+    let mut a = vec!["import", cut.as_str(), "-o", out.as_str()];
+    a.extend(lwr_args(&lwr));
+    let (code, msg) = fails(&a);
+    assert_eq!(code, 2);
+    assert!(msg.contains("damaged"), "{msg}");
+
+    // A dataset of another robot than the URDF given.
+    let model = dir.join("m.json").display().to_string();
+    let (code, msg) = fails(&[
+        "learn",
+        &data("demos/lwr4_wiping_3_tables.mcap"),
+        "-o",
+        &model,
+        "--urdf",
+        &iiwa,
+        "--base",
+        "iiwa_link_0",
+        "--tip",
+        "wiping_tool_tip",
+    ]);
+    assert_eq!(code, 2);
+    assert!(msg.contains("demonstration 'table 1' has joints"), "{msg}");
+
+    // A dataset without a URDF and no --urdf.
+    let (code, msg) = fails(&["learn", &data("demos/particle.mcap"), "-o", &model]);
+    assert_eq!(code, 2);
+    assert!(
+        msg.contains("pass --urdf FILE --base LINK --tip LINK"),
+        "{msg}"
+    );
+
+    // Not a model file; a bad surface.
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, "{\"format\": \"something else\"}").unwrap();
+    let (code, msg) = fails(&["simulate", &bad.display().to_string(), "--surface", "panel"]);
+    assert_eq!(code, 2);
+    assert!(msg.contains("not a capl model file"), "{msg}");
+    ok(&[
+        "learn",
+        &data("demos/lwr4_wiping_3_tables.mcap"),
+        "-o",
+        &model,
+    ]);
+    let (code, msg) = fails(&["simulate", &model, "--surface", "torus:1"]);
+    assert_eq!(code, 2);
+    assert!(msg.contains("unknown surface"), "{msg}");
+    // The model on another robot's URDF.
+    let (code, msg) = fails(&[
+        "simulate",
+        &model,
+        "--surface",
+        "panel",
+        "--urdf",
+        &iiwa,
+        "--base",
+        "iiwa_link_0",
+        "--tip",
+        "wiping_tool_tip",
+    ]);
+    assert_eq!(code, 2);
+    assert!(msg.contains("learnt on another robot"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_command_has_help_with_examples() {
+    for c in [
+        "inspect",
+        "import",
+        "segment",
+        "learn",
+        "evaluate",
+        "simulate",
+        "kinematics",
+    ] {
+        let text = ok(&[c, "--help"]);
+        assert!(text.contains("Examples:"), "capl {c} --help:\n{text}");
+        assert!(
+            text.contains(&format!("capl {c} ")),
+            "capl {c} --help:\n{text}"
+        );
+    }
+}
