@@ -306,11 +306,17 @@ fn warn_variety(sim: &[Vec<f64>], warnings: &mut Vec<String>) {
         .filter(|&i| (0..i).all(|j| !(sim[j][i] < SAME_CONSTRAINT && sim[i][j] < SAME_CONSTRAINT)))
         .count();
     if distinct < 2 {
+        let which = if k == 1 {
+            "one demonstration gives one constraint".to_owned()
+        } else {
+            format!(
+                "all {k} demonstrations share one constraint (normalised J1 between them < {SAME_CONSTRAINT:.0e})"
+            )
+        };
         warnings.push(format!(
-            "too little variety of constraints to generalise (§7.2): all {k} demonstration(s) \
-             share one constraint (normalised J1 between them < {SAME_CONSTRAINT:.0e}), so the \
-             policy is unknown in the directions that constraint blocks; demonstrate under \
-             differently oriented surfaces"
+            "too little variety of constraints to generalise (§7.2): {which}, so the policy is \
+             unknown in the directions that constraint blocks; demonstrate under differently \
+             oriented surfaces"
         ));
     }
 }
