@@ -127,7 +127,7 @@ pub fn learn(
         ..EstimationOptions::default()
     };
     let mut warnings = Vec::new();
-    let notes = vec![format!(
+    let notes = [format!(
         "task {}, {}, {} local model(s)",
         cfg.task.name(),
         if cfg.with_task { "b ≠ 0" } else { "b = 0" },
