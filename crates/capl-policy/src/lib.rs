@@ -15,6 +15,7 @@
 //! | planar-task policy: plane frame, `J^z`, `κ`, `γ`, `T⁻¹`, Lemma 3, eq 37 | §4.2, eqs 32-39 | [`PlanarTaskPolicy`], [`PlanarTaskFeatures`], [`PlaneFrame`], [`KappaBasis`] |
 //! | model files: versioned JSON, atomic, robot checks | — | [`LearnedPolicy`] |
 
+mod baselines;
 pub mod error;
 mod features;
 mod metrics;
@@ -23,6 +24,7 @@ mod planar;
 mod policy;
 mod projected;
 
+pub use baselines::{RbfFeatures, Towell2010, fit_howard2009, towell2010};
 pub use error::{PolicyError, Result};
 pub use features::{
     LinearFeatures, LocallyWeightedFeatures, LocallyWeightedScratch, PolicyFeatures,

@@ -1,0 +1,226 @@
+//! Baselines: the earlier policy-learning methods capl is compared against
+//! (`cargo xtask compare`), with the features of that protocol.
+//!
+//! * [`RbfFeatures`]: `Ψ(x) = I_n ⊗ φ(x)ᵀ` with normalised Gaussian features `φ` (the
+//!   comparison's `kron(φᵀ, I₂)` regressors, parameters grouped per action component).
+//! * [`fit_howard2009`]: Howard et al. 2009, "A novel method for learning policies from
+//!   variable constraint data": `min Σ_n ‖u_n - r̂_n r̂_nᵀ π(x_n)‖²` with `r̂ = u/‖u‖`, closed
+//!   form. It needs no constraint estimate: the projection onto the observed action is the
+//!   projection the constraint applied (for `b = 0`).
+//! * [`towell2010`]: Towell et al. 2010, "Learning nullspace policies": the null-space
+//!   component `u_ns(x) = Ψ(x) w` of actions with a task, by minimising
+//!   `Σ_n ((u_nᵀ v_n - ‖v_n‖²) / ‖v_n‖)²`, `v_n = Ψ(x_n) w` (for `u = u_ts + u_ns` with
+//!   `u_ts ⟂ u_ns`, `uᵀ u_ns = ‖u_ns‖²`), from a least-squares start (the fit of `u` itself)
+//!   refined by Levenberg-Marquardt. The policy then follows from the estimated components by
+//!   [`fit_howard2009`].
+
+use capl_constraint::{ReceptiveFields, Samples};
+use capl_linalg::{LmOptions, NonlinearLeastSquares, levenberg_marquardt};
+
+use crate::error::{PolicyError, Result};
+use crate::features::PolicyFeatures;
+use crate::policy::{FitOptions, LinearPolicy};
+use crate::projected::ProjectedSamples;
+
+/// `Ψ(x) = I_n ⊗ φ(x)ᵀ` with `φ` the normalised weights of `fields` (eq 25 without local
+/// models: each action component a weighted sum of the normalised Gaussians).
+#[derive(Debug, Clone)]
+pub struct RbfFeatures {
+    fields: ReceptiveFields,
+    n: usize,
+}
+
+impl RbfFeatures {
+    /// Features over `fields` for an `n`-dimensional action.
+    pub fn new(fields: ReceptiveFields, n: usize) -> Self {
+        Self { fields, n }
+    }
+
+    /// The receptive fields.
+    pub fn fields(&self) -> &ReceptiveFields {
+        &self.fields
+    }
+}
+
+impl PolicyFeatures for RbfFeatures {
+    type Workspace = Vec<f64>;
+    fn state_dim(&self) -> usize {
+        self.fields.dim()
+    }
+    fn action_dim(&self) -> usize {
+        self.n
+    }
+    fn num_params(&self) -> usize {
+        self.n * self.fields.len()
+    }
+    fn workspace(&self) -> Vec<f64> {
+        vec![0.0; self.fields.len()]
+    }
+    fn kronecker_len(&self) -> Option<usize> {
+        Some(self.fields.len())
+    }
+    fn kronecker_phi(&self, x: &[f64], phi: &mut [f64]) {
+        self.fields.normalised_weights(x, phi);
+    }
+    fn psi(&self, ws: &mut Vec<f64>, x: &[f64], out: &mut [f64]) {
+        let m = self.fields.len();
+        let p = self.n * m;
+        self.fields.normalised_weights(x, ws);
+        out.fill(0.0);
+        for i in 0..self.n {
+            out[i * p + i * m..i * p + (i + 1) * m].copy_from_slice(ws);
+        }
+    }
+    fn apply(&self, ws: &mut Vec<f64>, x: &[f64], w: &[f64], _psi: &mut [f64], out: &mut [f64]) {
+        let m = self.fields.len();
+        self.fields.normalised_weights(x, ws);
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = w[i * m..(i + 1) * m]
+                .iter()
+                .zip(ws.iter())
+                .map(|(a, b)| a * b)
+                .sum();
+        }
+    }
+}
+
+/// Actions shorter than this (relative to the largest) carry no direction and are skipped by
+/// [`fit_howard2009`].
+const MIN_ACTION: f64 = 1e-9;
+
+/// Howard et al. 2009 (see the module docs): the projectors `r̂ r̂ᵀ` of the observed actions,
+/// then the least-squares fit of eq 24 with them.
+///
+/// # Errors
+/// [`PolicyError::Empty`], [`PolicyError::DimensionMismatch`] or the fit's errors.
+pub fn fit_howard2009<F: PolicyFeatures>(
+    features: F,
+    data: &[Samples<'_>],
+    opts: FitOptions,
+) -> Result<LinearPolicy<F>> {
+    let projected: Vec<ProjectedSamples> = data
+        .iter()
+        .map(|s| ProjectedSamples::with_projectors(s, action_projectors(s)))
+        .collect::<Result<_>>()?;
+    LinearPolicy::fit(features, &projected, opts)
+}
+
+/// `r̂ r̂ᵀ` per sample (zero for a vanishing action).
+fn action_projectors(s: &Samples<'_>) -> Vec<f64> {
+    let (n, t) = (s.action_dim(), s.len());
+    let u = s.u();
+    let largest = (0..t)
+        .map(|k| (0..n).map(|i| u[(i, k)].powi(2)).sum::<f64>())
+        .fold(0.0, f64::max)
+        .sqrt();
+    let mut p = vec![0.0; n * n * t];
+    for k in 0..t {
+        let norm2: f64 = (0..n).map(|i| u[(i, k)].powi(2)).sum();
+        if norm2.sqrt() <= MIN_ACTION * largest {
+            continue;
+        }
+        for i in 0..n {
+            for j in 0..n {
+                p[k * n * n + i * n + j] = u[(i, k)] * u[(j, k)] / norm2;
+            }
+        }
+    }
+    p
+}
+
+/// What [`towell2010`] estimated.
+#[derive(Debug, Clone)]
+pub struct Towell2010<F> {
+    /// `u_ns(x) = Ψ(x) w`.
+    pub model: LinearPolicy<F>,
+    /// Residual evaluations of Levenberg-Marquardt.
+    pub evaluations: usize,
+    /// Whether Levenberg-Marquardt met a convergence test.
+    pub converged: bool,
+}
+
+struct TowellProblem<'a, F: PolicyFeatures> {
+    features: &'a F,
+    x: Vec<Vec<f64>>,
+    u: Vec<Vec<f64>>,
+}
+
+impl<F: PolicyFeatures> NonlinearLeastSquares for TowellProblem<'_, F> {
+    fn residual_count(&self) -> usize {
+        self.x.len()
+    }
+
+    fn evaluate(&self, w: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) {
+        let (n, p) = (self.features.action_dim(), self.features.num_params());
+        let mut ws = self.features.workspace();
+        let mut psi = vec![0.0; n * p];
+        let mut v = vec![0.0; n];
+        let mut jac = jac;
+        for (k, (x, u)) in self.x.iter().zip(&self.u).enumerate() {
+            self.features.psi(&mut ws, x, &mut psi);
+            for i in 0..n {
+                v[i] = psi[i * p..(i + 1) * p]
+                    .iter()
+                    .zip(w)
+                    .map(|(a, b)| a * b)
+                    .sum();
+            }
+            let c: f64 = v.iter().map(|a| a * a).sum();
+            let a: f64 = u.iter().zip(&v).map(|(a, b)| a * b).sum();
+            // A vanishing component gives a residual of 0 by continuity ((a - c)/√c → 0).
+            let sc = c.sqrt().max(1e-12);
+            r[k] = (a - c) / sc;
+            if let Some(jac) = jac.as_deref_mut() {
+                // ∂r/∂v = (u - 2v)/√c - (a - c) v / c^{3/2}.
+                let row = &mut jac[k * p..(k + 1) * p];
+                row.fill(0.0);
+                for i in 0..n {
+                    let g = (u[i] - 2.0 * v[i]) / sc - (a - c) * v[i] / (sc * sc * sc);
+                    for (o, q) in row.iter_mut().zip(&psi[i * p..(i + 1) * p]) {
+                        *o += g * q;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Towell et al. 2010 (see the module docs). `features` model the null-space component.
+///
+/// # Errors
+/// [`PolicyError::Empty`], the start fit's errors, or a kernel error.
+pub fn towell2010<F: PolicyFeatures + Clone>(
+    features: F,
+    data: &[Samples<'_>],
+    opts: FitOptions,
+    lm: LmOptions,
+) -> Result<Towell2010<F>> {
+    if data.iter().all(Samples::is_empty) {
+        return Err(PolicyError::Empty {
+            what: "Towell 2010 samples",
+        });
+    }
+    let raw: Vec<ProjectedSamples> = data.iter().map(ProjectedSamples::unconstrained).collect();
+    let start = LinearPolicy::fit(features.clone(), &raw, opts)?;
+    let mut problem = TowellProblem {
+        features: &features,
+        x: Vec::new(),
+        u: Vec::new(),
+    };
+    for s in data {
+        for k in 0..s.len() {
+            problem
+                .x
+                .push((0..s.state_dim()).map(|i| s.x()[(i, k)]).collect());
+            problem
+                .u
+                .push((0..s.action_dim()).map(|i| s.u()[(i, k)]).collect());
+        }
+    }
+    let rep = levenberg_marquardt(&problem, start.parameters(), lm)?;
+    Ok(Towell2010 {
+        model: LinearPolicy::from_parameters(features.clone(), rep.params)?,
+        evaluations: rep.evaluations,
+        converged: rep.converged,
+    })
+}
