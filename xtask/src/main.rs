@@ -7,6 +7,7 @@ use std::process::{Command, ExitCode};
 
 use clap::{Parser, Subcommand};
 
+mod compare;
 mod paper;
 
 /// capl's project automation.
@@ -32,6 +33,23 @@ enum Task {
         /// Small sizes (seconds instead of the full run; for tests).
         #[arg(long)]
         quick: bool,
+    },
+    /// capl's closed form against Lin 2015, Howard 2009, Towell 2010 and DPL on the 2-D
+    /// comparison protocol, swept over SNR and training size: compare.json, compare.md, figures.
+    Compare {
+        /// Output directory.
+        #[arg(long, default_value = "target/compare")]
+        out: PathBuf,
+        /// Base seed.
+        #[arg(long, default_value_t = 2015)]
+        seed: u64,
+        /// One small dataset per point, two SNRs, two sizes (for tests; not the protocol).
+        #[arg(long)]
+        quick: bool,
+        /// Datasets per point (the protocol: 40; the full run then takes about an hour on
+        /// two cores, mostly Towell 2010 and Lin 2015's Levenberg-Marquardt fits).
+        #[arg(long)]
+        datasets: Option<u64>,
     },
     /// Write the small demonstration datasets kept in datasets/demos/ (deterministic).
     GenDatasets,
@@ -65,6 +83,37 @@ fn main() -> ExitCode {
                 }
                 Err(e) => {
                     eprintln!("xtask reproduce-paper: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Task::Compare {
+            out,
+            seed,
+            quick,
+            datasets,
+        } => {
+            let out = if out.is_absolute() {
+                out
+            } else {
+                workspace_root().join(out)
+            };
+            match compare::run(&compare::Options {
+                out: out.clone(),
+                seed,
+                quick,
+                datasets,
+            }) {
+                Ok(doc) => {
+                    println!(
+                        "comparison done in {:.1} s: {}",
+                        doc["total_s"].as_f64().unwrap_or(f64::NAN),
+                        out.join("compare.md").display()
+                    );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("xtask compare: {e}");
                     ExitCode::FAILURE
                 }
             }

@@ -29,8 +29,11 @@ use rayon::prelude::*;
 
 use crate::error::{PipelineError, Result};
 
+mod compare;
 mod learn;
 mod segment;
+
+pub use compare::{CompareConfig, METHODS, MethodScore, compare_methods};
 
 pub use learn::{Evaluation, LearnConfig, Learned, TaskKind, evaluate, learn};
 pub use segment::{
