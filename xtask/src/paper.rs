@@ -16,7 +16,7 @@ use capl::dataset::{Dataset, RecordingTopics, read_dataset, write_dataset, write
 use capl::kinematics::SerialChain;
 use capl::linalg::faer::Mat;
 use capl::pipeline::{self, ClosedLoop, DemoMats, PlanarPolicyConfig, robots};
-use capl::plot::{Chart, Heatmap, Series, write_chart, write_heatmap};
+use capl::plot::{Chart, Heatmap, Series, run_charts, write_chart, write_heatmap};
 use capl::policy::{
     FitOptions, KappaBasis, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, Policy,
     ProjectedSamples,
@@ -716,53 +716,12 @@ fn human_experiment(
     ));
     write_dataset(data_dir.join("lwr4_curved_panel_run.mcap"), &run_ds).map_err(err("run MCAP"))?;
     let f_c = capl::control::ControllerConfig::default().f_c;
-    let fig8 = Chart::new(
-        "Figs 8/11: wiped path on the curved panel (top view)",
-        "x (m)",
-        "y (m)",
-    )
-    .equal()
-    .with(Series::line(
-        "tool path",
-        log.tool
-            .iter()
-            .zip(&log.t)
-            .filter(|(_, t)| **t > log.approach_s)
-            .map(|(p, _)| (p[0], p[1]))
-            .collect(),
-    ));
+    let [mut fig8, mut fig11f, mut fig11a] = run_charts(&log, f_c, seconds, "on the curved panel");
+    fig8.title = format!("Figs 8/11: {}", fig8.title);
+    fig11f.title = format!("Fig 11: {}", fig11f.title);
+    fig11a.title = format!("Fig 11: {}", fig11a.title);
     write_chart(&figs.join("fig11_curved_path"), &fig8).map_err(err("Fig 11 path"))?;
-    let fig11f = Chart::new(
-        "Fig 11: normal force on the curved panel",
-        "t (s)",
-        "force (N)",
-    )
-    .with(Series::line(
-        "contact force",
-        log.t
-            .iter()
-            .zip(&log.force)
-            .map(|(t, f)| (*t, *f))
-            .collect(),
-    ))
-    .with(Series::line(
-        "desired f_c",
-        vec![(0.0, f_c), (seconds, f_c)],
-    ));
     write_chart(&figs.join("fig11_force"), &fig11f).map_err(err("Fig 11 force"))?;
-    let fig11a = Chart::new(
-        "Fig 11: misalignment between tool axis and surface normal",
-        "t (s)",
-        "angle (deg)",
-    )
-    .with(Series::line(
-        "misalignment",
-        log.t
-            .iter()
-            .zip(&log.misalignment_deg)
-            .map(|(t, a)| (*t, *a))
-            .collect(),
-    ));
     write_chart(&figs.join("fig11_misalignment"), &fig11a).map_err(err("Fig 11 misalignment"))?;
     let radius = log.loop_radius();
     results.insert(

@@ -22,7 +22,7 @@ use capl_linalg::faer::Mat;
 use capl_policy::{
     DemoCosts, FitOptions, KappaBasis, LearnedPolicy, LoadedPolicy, PlanarTaskFeatures,
     PlanarTaskPolicy, PlaneFrame, PolicySpec, RegressorSpec, RobotInfo, TrainingSummary,
-    constraint_spec, costs,
+    constraint_spec,
 };
 use capl_sim::{FtSensor, KinematicRobot, SensorParams, Sponge, SpongeParams, Surface, World};
 use rayon::prelude::*;
@@ -234,18 +234,21 @@ pub fn learn_planar_policy(
     if cfg.fields == 0 {
         return Ok(PlanarTaskPolicy::fit(features, &samples, &refs, opts)?);
     }
-    let all = concat_states(demos);
-    let fields = ReceptiveFields::from_kmeans(
-        all.as_ref(),
-        cfg.fields,
-        KMeansOptions {
-            seed: cfg.seed,
-            ..KMeansOptions::default()
-        },
-    )?;
-    features = features.with_fields(fields)?;
+    features = features.with_fields(kmeans_fields(demos, cfg.fields, cfg.seed)?)?;
     Ok(PlanarTaskPolicy::fit_local(
         features, &samples, &refs, opts,
+    )?)
+}
+
+/// `m` receptive fields placed by seeded k-means over every training state.
+fn kmeans_fields(demos: &[DemoMats], m: usize, seed: u64) -> Result<ReceptiveFields> {
+    Ok(ReceptiveFields::from_kmeans(
+        concat_states(demos).as_ref(),
+        m,
+        KMeansOptions {
+            seed,
+            ..KMeansOptions::default()
+        },
     )?)
 }
 
@@ -299,16 +302,7 @@ pub fn cost_table(
     demos
         .par_iter()
         .zip(constraints)
-        .map(|(d, c)| {
-            let cst = costs(c, &policy.under(c)?, &d.samples()?)?;
-            Ok(DemoCosts {
-                name: d.name.clone(),
-                samples: d.q.ncols(),
-                j: cst.j,
-                j1: cst.j1,
-                j2: cst.j2,
-            })
-        })
+        .map(|(d, c)| learn::demo_costs(d, c, &policy.under(c)?))
         .collect()
 }
 

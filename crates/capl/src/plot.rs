@@ -225,22 +225,57 @@ fn draw_chart<DB: DrawingBackend>(
 /// # Errors
 /// [`PipelineError::Plot`] naming the file.
 pub fn write_chart(stem: &Path, chart: &Chart) -> Result<()> {
-    ensure_font();
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    let fail = |p: &Path, m: String| PipelineError::Plot {
-        path: p.display().to_string(),
-        message: m,
-    };
-    {
-        let root = BitMapBackend::new(&png, (900, 600)).into_drawing_area();
-        draw_chart(&root, chart).map_err(|m| fail(&png, m))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, (900, 600)).into_drawing_area();
-        draw_chart(&root, chart).map_err(|m| fail(&svg, m))?;
-    }
-    Ok(())
+    write_stacked(stem, std::slice::from_ref(chart), 600)
+}
+
+/// The three charts of a closed-loop run (`context` ends each title, e.g. "on the curved
+/// panel"): the tool path after the first contact (top view), the normal force against the
+/// desired `f_c` over `seconds`, and the angle between the tool axis and the surface normal.
+pub fn run_charts(
+    log: &crate::pipeline::RunLog,
+    f_c: f64,
+    seconds: f64,
+    context: &str,
+) -> [Chart; 3] {
+    let contact = !log.approach_s.is_nan();
+    let path = log
+        .tool
+        .iter()
+        .zip(&log.t)
+        .filter(|(_, t)| !contact || **t > log.approach_s)
+        .map(|(p, _)| (p[0], p[1]))
+        .collect();
+    [
+        Chart::new(format!("tool path {context} (top view)"), "x (m)", "y (m)")
+            .equal()
+            .with(Series::line("tool path", path)),
+        Chart::new(format!("normal force {context}"), "t (s)", "force (N)")
+            .with(Series::line(
+                "contact force",
+                log.t
+                    .iter()
+                    .zip(&log.force)
+                    .map(|(t, f)| (*t, *f))
+                    .collect(),
+            ))
+            .with(Series::line(
+                "desired f_c",
+                vec![(0.0, f_c), (seconds, f_c)],
+            )),
+        Chart::new(
+            format!("misalignment of the tool axis and the surface normal {context}"),
+            "t (s)",
+            "angle (deg)",
+        )
+        .with(Series::line(
+            "misalignment",
+            log.t
+                .iter()
+                .zip(&log.misalignment_deg)
+                .map(|(t, a)| (*t, *a))
+                .collect(),
+        )),
+    ]
 }
 
 /// Writes `charts` stacked top to bottom in one figure, `<stem>.png` and `<stem>.svg`
@@ -249,6 +284,11 @@ pub fn write_chart(stem: &Path, chart: &Chart) -> Result<()> {
 /// # Errors
 /// [`PipelineError::Plot`] naming the file.
 pub fn write_panels(stem: &Path, charts: &[Chart]) -> Result<()> {
+    write_stacked(stem, charts, 450)
+}
+
+/// `charts` stacked, `height` pixels each, 900 wide, as PNG and SVG.
+fn write_stacked(stem: &Path, charts: &[Chart], height: u32) -> Result<()> {
     ensure_font();
     let png = stem.with_extension("png");
     let svg = stem.with_extension("svg");
@@ -257,7 +297,7 @@ pub fn write_panels(stem: &Path, charts: &[Chart]) -> Result<()> {
         message: m,
     };
     let k = charts.len().max(1);
-    let size = (900, 450 * k as u32);
+    let size = (900, height * k as u32);
     {
         let root = BitMapBackend::new(&png, size).into_drawing_area();
         for (area, chart) in root.split_evenly((k, 1)).iter().zip(charts) {

@@ -7,7 +7,7 @@ use capl::control::{Mode, PrimaryTask};
 use capl::dataset::{Dataset, DatasetMetadata, write_dataset};
 use capl::kinematics::SerialChain;
 use capl::pipeline::{self, ClosedLoop};
-use capl::plot::{Chart, Series, write_panels};
+use capl::plot::{run_charts, write_panels};
 use capl::sim::{Plane, Sphere, Surface};
 use serde_json::json;
 
@@ -131,44 +131,7 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
     }
     if let Some(path) = &a.plot {
         out.stage("plotting");
-        let after: Vec<(f64, f64)> = log
-            .tool
-            .iter()
-            .zip(&log.t)
-            .filter(|(_, t)| !contact || **t > log.approach_s)
-            .map(|(p, _)| (p[0], p[1]))
-            .collect();
-        let charts = [
-            Chart::new("tool path (top view)", "x (m)", "y (m)")
-                .equal()
-                .with(Series::line("tool point", after)),
-            Chart::new("normal force", "t (s)", "force (N)")
-                .with(Series::line(
-                    "contact force",
-                    log.t
-                        .iter()
-                        .zip(&log.force)
-                        .map(|(t, f)| (*t, *f))
-                        .collect(),
-                ))
-                .with(Series::line(
-                    "desired f_c",
-                    vec![(0.0, f_c), (a.duration, f_c)],
-                )),
-            Chart::new(
-                "misalignment of the tool axis and the surface normal",
-                "t (s)",
-                "angle (deg)",
-            )
-            .with(Series::line(
-                "misalignment",
-                log.t
-                    .iter()
-                    .zip(&log.misalignment_deg)
-                    .map(|(t, m)| (*t, *m))
-                    .collect(),
-            )),
-        ];
+        let charts = run_charts(&log, f_c, a.duration, &format!("on {desc}"));
         write_panels(&path.with_extension(""), &charts).map_err(ctx("plotting the run"))?;
     }
 

@@ -3,7 +3,7 @@
 
 use capl_constraint::{
     Constant, ConstraintDiagnosis, ConstraintModel, ConstraintRegressor, EstimationOptions,
-    KMeansOptions, PlanarSurface, ReceptiveFields, similarity_matrix,
+    PlanarSurface, similarity_matrix,
 };
 use capl_kinematics::SerialChain;
 use capl_policy::{
@@ -13,7 +13,7 @@ use capl_policy::{
 };
 use rayon::prelude::*;
 
-use super::{DemoMats, PlanarPolicyConfig, concat_states, learn_planar_policy};
+use super::{DemoMats, PlanarPolicyConfig, kmeans_fields, learn_planar_policy};
 use crate::error::{PipelineError, Result};
 
 /// Which constraint regressors and policy model `learn` uses.
@@ -165,62 +165,40 @@ pub fn learn(
             model.training = summary(table, &warnings);
             (model, diagnoses_of(demos, &constraints), sim)
         }
-        TaskKind::Generic => {
-            let reg = surface_regressor(chain, cfg.with_task);
-            let constraints = fit_each(&reg, demos, opts)?;
-            let sim = similarity(&reg, demos, &constraints, opts)?;
-            warn_variety(&sim, &mut warnings);
-            let (spec, table) = joint_space_policy(demos, &constraints, cfg)?;
-            let model = LearnedPolicy::new(
-                robot.clone(),
-                constraint_spec(
-                    &constraints[0],
-                    RegressorSpec::PlanarSurface {
-                        task: cfg.with_task,
-                    },
-                ),
-                spec,
-                summary(table, &warnings),
-            );
-            (model, diagnoses_of(demos, &constraints), sim)
-        }
+        TaskKind::Generic => joint_space(
+            surface_regressor(chain, cfg.with_task),
+            RegressorSpec::PlanarSurface {
+                task: cfg.with_task,
+            },
+            robot,
+            demos,
+            cfg,
+            opts,
+            &mut warnings,
+            &summary,
+        )?,
         TaskKind::Constant => {
             let reg = if cfg.with_task {
                 Constant::with_constant_task(n)
             } else {
                 Constant::new(n)
             };
-            let constraints = fit_each(&reg, demos, opts)?;
-            let sim = match similarity(&reg, demos, &constraints, opts) {
-                Ok(sim) => sim,
-                // Gap-chosen counts may differ between demonstrations; then there is no
-                // common s to compare at.
-                Err(_) if s.is_none() => Vec::new(),
-                Err(e) => return Err(e),
+            let spec = RegressorSpec::Constant {
+                n,
+                task: cfg.with_task,
             };
-            warn_variety(&sim, &mut warnings);
-            let (spec, table) = joint_space_policy(demos, &constraints, cfg)?;
-            let model = LearnedPolicy::new(
-                robot.clone(),
-                constraint_spec(
-                    &constraints[0],
-                    RegressorSpec::Constant {
-                        n,
-                        task: cfg.with_task,
-                    },
-                ),
-                spec,
-                summary(table, &warnings),
-            );
-            (model, diagnoses_of(demos, &constraints), sim)
+            joint_space(reg, spec, robot, demos, cfg, opts, &mut warnings, &summary)?
         }
     };
+    let mut model = model;
     for (name, d) in &diagnoses {
         if d.dropped_rank > 0 {
-            warnings.push(format!(
+            let w = format!(
                 "'{name}': {} regressor direction(s) never excited; the constraint there is a guess",
                 d.dropped_rank
-            ));
+            );
+            model.training.notes.push(w.clone());
+            warnings.push(w);
         }
     }
     Ok(Learned {
@@ -321,6 +299,45 @@ fn warn_variety(sim: &[Vec<f64>], warnings: &mut Vec<String>) {
     }
 }
 
+/// A learnt model with each demonstration's diagnosis and the demonstration similarity.
+type Stage = (
+    LearnedPolicy,
+    Vec<(String, ConstraintDiagnosis)>,
+    Vec<Vec<f64>>,
+);
+
+/// Constraints with `reg` per demonstration, their similarity (and the §7.2 variety warning),
+/// the joint-space policy, and the model file.
+#[allow(clippy::too_many_arguments)] // the learn call's pieces, passed through once
+fn joint_space<R: ConstraintRegressor + Clone>(
+    reg: R,
+    spec: RegressorSpec,
+    robot: &RobotInfo,
+    demos: &[DemoMats],
+    cfg: &LearnConfig,
+    opts: EstimationOptions,
+    warnings: &mut Vec<String>,
+    summary: &dyn Fn(Vec<DemoCosts>, &[String]) -> TrainingSummary,
+) -> Result<Stage> {
+    let constraints = fit_each(&reg, demos, opts)?;
+    let sim = match similarity(&reg, demos, &constraints, opts) {
+        Ok(sim) => sim,
+        // Gap-chosen counts may differ between demonstrations; then there is no common s to
+        // compare at.
+        Err(_) if opts.constraints.is_none() => Vec::new(),
+        Err(e) => return Err(e),
+    };
+    warn_variety(&sim, warnings);
+    let (policy, table) = joint_space_policy(demos, &constraints, cfg)?;
+    let model = LearnedPolicy::new(
+        robot.clone(),
+        constraint_spec(&constraints[0], spec),
+        policy,
+        summary(table, warnings),
+    );
+    Ok((model, diagnoses_of(demos, &constraints), sim))
+}
+
 /// The joint-space policy of [`TaskKind::Constant`] and [`TaskKind::Generic`]: linear `[q; 1]`
 /// regressors, blended over k-means receptive fields when `local_models > 0` (local fit).
 fn joint_space_policy<R: ConstraintRegressor>(
@@ -350,15 +367,7 @@ fn joint_space_policy<R: ConstraintRegressor>(
         let rows = table(&|k| demo_costs(&demos[k], &constraints[k], &policy))?;
         return Ok((PolicySpec::linear(&policy), rows));
     }
-    let all = concat_states(demos);
-    let fields = ReceptiveFields::from_kmeans(
-        all.as_ref(),
-        cfg.local_models,
-        KMeansOptions {
-            seed: cfg.seed,
-            ..KMeansOptions::default()
-        },
-    )?;
+    let fields = kmeans_fields(demos, cfg.local_models, cfg.seed)?;
     let features = LocallyWeightedFeatures::new(base, fields)?;
     let policy = step("fitting the locally weighted joint-space policy", || {
         Ok(LinearPolicy::fit_local(features, &projected, opts)?)
@@ -367,7 +376,7 @@ fn joint_space_policy<R: ConstraintRegressor>(
     Ok((PolicySpec::locally_weighted(&policy), rows))
 }
 
-fn demo_costs<R: ConstraintRegressor, P: Policy>(
+pub(super) fn demo_costs<R: ConstraintRegressor, P: Policy>(
     d: &DemoMats,
     c: &ConstraintModel<R>,
     policy: &P,
