@@ -205,24 +205,29 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
             );
         }
         // Where is capl not the most accurate? Reported, not tuned away.
-        let mut worse = Vec::new();
+        // Within 1 % counts as a tie (Lin 2015 constant minimises the same Σ (aᵀu)² as the
+        // closed form when b = 0, so the two agree to the search's tolerance).
+        let (mut worse, mut ties) = (Vec::new(), 0usize);
         for (snr, s, _) in &per_snr {
             let capl = s["capl"]["ncpe"]["median"].as_f64().unwrap_or(f64::NAN);
             for m in METHODS.iter().skip(1) {
                 let other = s[m]["ncpe"]["median"].as_f64().unwrap_or(f64::NAN);
-                if other < capl {
+                if other < capl * 0.99 {
                     worse.push(format!("{m} at {snr:.0} dB ({other:.2e} < {capl:.2e})"));
+                } else if other < capl * 1.01 {
+                    ties += 1;
                 }
             }
         }
         let _ = writeln!(
             report,
-            "capl's median NCPE is the lowest at every SNR: **{}**{}\n",
+            "capl's median NCPE is the lowest (or within 1 %) at every SNR: **{}**{}; {ties} \
+             method-SNR pairs within 1 % of capl\n",
             if worse.is_empty() { "yes" } else { "no" },
             if worse.is_empty() {
                 String::new()
             } else {
-                format!(" — lower elsewhere: {}", worse.join(", "))
+                format!(" — lower by more than 1 %: {}", worse.join(", "))
             }
         );
         // Figures: log10 of the median errors against SNR.
@@ -324,8 +329,8 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
     let _ = writeln!(
         report,
         "\nCells: median ms for constraints (or null-space components) + policy, no task, one core \
-         per dataset (sequential), {} — see `figures/compare_time.png`. Benchmarks of the closed \
-         form on one 4000-sample dataset: `cargo bench -p capl-constraint --bench baselines`.\n",
+         per dataset (sequential), {} — see `figures/compare_time.png`. Benchmarks of every method on one \
+         dataset: `cargo bench -p capl --bench compare`.\n",
         machine()
     );
     results.insert("size_sweep".into(), Value::Array(size_rows));
