@@ -135,6 +135,21 @@ fn complement(v: &[f64], out: &mut [f64]) {
     }
 }
 
+/// The basis of the directions left after the row `Z v`: `Z · complement(v)` (`Z` is `n x d`,
+/// column-major with stride `n`; the result `n x (d-1)` in a buffer of `n x n`).
+fn next_basis(z: &[f64], v: &[f64], n: usize) -> Vec<f64> {
+    let d = v.len();
+    let mut comp = vec![0.0; d * (d - 1)];
+    complement(v, &mut comp);
+    let mut znew = vec![0.0; n * n];
+    for c in 0..d - 1 {
+        for i in 0..n {
+            znew[c * n + i] = (0..d).map(|q| z[q * n + i] * comp[c * d + q]).sum();
+        }
+    }
+    znew
+}
+
 /// The search for one constant row: residuals `r_t = v(θ)ᵀ y_t` with `y_t = Zᵀ u_t`.
 struct ConstantRow<'a> {
     y: &'a [f64],
@@ -242,16 +257,7 @@ pub fn lin2015_constant(samples: &Samples<'_>, opts: Lin2015Options) -> Result<L
         let row: Vec<f64> = (0..n)
             .map(|i| (0..d).map(|c| z[c * n + i] * v[c]).sum())
             .collect();
-        // New basis: Z · complement(v).
-        let mut comp = vec![0.0; d * (d - 1)];
-        complement(&v, &mut comp);
-        let mut znew = vec![0.0; n * n];
-        for c in 0..d - 1 {
-            for i in 0..n {
-                znew[c * n + i] = (0..d).map(|k| z[k * n + i] * comp[c * d + k]).sum();
-            }
-        }
-        z = znew;
+        z = next_basis(&z, &v, n);
         rows.push(row);
         errors.push(err);
     }
@@ -306,15 +312,7 @@ impl Lin2015StateDependent {
             for i in 0..n {
                 out[k * n + i] = (0..d).map(|c| z[c * n + i] * v[c]).sum();
             }
-            let mut comp = vec![0.0; d * (d - 1)];
-            complement(&v, &mut comp);
-            let mut znew = vec![0.0; n * n];
-            for c in 0..d - 1 {
-                for i in 0..n {
-                    znew[c * n + i] = (0..d).map(|q| z[q * n + i] * comp[c * d + q]).sum();
-                }
-            }
-            z = znew;
+            z = next_basis(&z, &v, n);
         }
     }
 
@@ -456,7 +454,6 @@ pub fn lin2015_state_dependent(
         model.converged &= converged;
         // Update every sample's basis with its new row.
         let mut v = vec![0.0; d];
-        let mut comp = vec![0.0; d * (d - 1)];
         let mut theta = vec![0.0; d - 1];
         for (t, zt) in z.iter_mut().enumerate() {
             let ph = &phi[t * m..(t + 1) * m];
@@ -464,14 +461,7 @@ pub fn lin2015_state_dependent(
                 *th = dot(&w[j * m..(j + 1) * m], ph);
             }
             hypersphere(&theta, &mut v, None);
-            complement(&v, &mut comp);
-            let mut znew = vec![0.0; n * n];
-            for c in 0..d - 1 {
-                for i in 0..n {
-                    znew[c * n + i] = (0..d).map(|q| zt[q * n + i] * comp[c * d + q]).sum();
-                }
-            }
-            *zt = znew;
+            *zt = next_basis(zt, &v, n);
         }
         model.weights.push(w);
         model.errors.push(err);
