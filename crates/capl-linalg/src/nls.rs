@@ -18,7 +18,7 @@ pub trait NonlinearLeastSquares {
     fn evaluate(&self, params: &[f64], residuals: &mut [f64], jacobian: Option<&mut [f64]>);
 }
 
-/// Options of [`levenberg_marquardt`].
+/// Options of [`levenberg_marquardt()`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LmOptions {
     /// Relative tolerance on the cost and the step (MINPACK's `ftol`, `xtol`). Default 1e-10.
@@ -36,7 +36,7 @@ impl Default for LmOptions {
     }
 }
 
-/// What [`levenberg_marquardt`] found.
+/// What [`levenberg_marquardt()`] found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LmReport {
     /// The parameters at the end.
