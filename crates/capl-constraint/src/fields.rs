@@ -45,6 +45,107 @@ pub struct ReceptiveFields {
     variances: Vec<f64>,
     /// Lloyd iterations run by [`from_kmeans`](Self::from_kmeans) (0 when built directly).
     iterations_run: usize,
+    /// The tensor-product structure of the fields, when they have one (derived from the
+    /// centres and variances).
+    grid: Option<Grid>,
+}
+
+/// Most distinct per-coordinate factors of the separable evaluation (a stack buffer).
+const MAX_FACTORS: usize = 64;
+
+/// Fields on a tensor-product grid (the comparison protocol's 4 x 4 fields, any regular
+/// grid): every field's `(c_m, D_m)` coordinate `i` is one of few distinct pairs `(c, d)`, so
+/// `exp(-½ Σ_i (x_i - c_i)² / d_i) = Π_i exp(-½ (x_i - c_i)² / d_i)` needs one `exp` per
+/// distinct pair instead of one per field (8 instead of 16 for 4 x 4).
+#[derive(Debug, Clone, PartialEq)]
+struct Grid {
+    /// Distinct `(c, -1 / (2 d))` pairs, coordinate by coordinate.
+    factors: Vec<(f64, f64)>,
+    /// `dim + 1` offsets of each coordinate's pairs in `factors`.
+    offsets: Vec<usize>,
+    /// `M x dim`, row-major: each field's pair per coordinate (an index into `factors`).
+    index: Vec<u16>,
+}
+
+impl Grid {
+    /// The structure of `centres` and `variances` (`M x dim`, row-major), when it saves
+    /// `exp` evaluations and fits the stack buffer.
+    fn detect(dim: usize, centres: &[f64], variances: &[f64]) -> Option<Self> {
+        let m = centres.len() / dim.max(1);
+        let mut factors: Vec<(f64, f64)> = Vec::new();
+        let mut offsets = vec![0];
+        let mut index = vec![0u16; m * dim];
+        for i in 0..dim {
+            let start = factors.len();
+            for k in 0..m {
+                let pair = (centres[k * dim + i], variances[k * dim + i]);
+                let found = factors[start..]
+                    .iter()
+                    .position(|&(c, d)| c == pair.0 && d == pair.1);
+                let j = match found {
+                    Some(j) => start + j,
+                    None => {
+                        if factors.len() >= MAX_FACTORS.min(m) {
+                            return None;
+                        }
+                        factors.push(pair);
+                        factors.len() - 1
+                    }
+                };
+                index[k * dim + i] = j as u16;
+            }
+            offsets.push(factors.len());
+        }
+        if factors.len() >= m {
+            return None;
+        }
+        for f in &mut factors {
+            f.1 = -0.5 / f.1;
+        }
+        Some(Self {
+            factors,
+            offsets,
+            index,
+        })
+    }
+
+    /// The normalised weights through the per-coordinate factors; `false` (and `out`
+    /// unspecified) when every product underflows, which the direct evaluation then handles.
+    fn normalised_weights(&self, dim: usize, x: &[f64], out: &mut [f64]) -> bool {
+        let mut e = [0.0f64; MAX_FACTORS];
+        for i in 0..dim {
+            let (lo, hi) = (self.offsets[i], self.offsets[i + 1]);
+            let mut max_e = f64::NEG_INFINITY;
+            for (v, &(c, g)) in e[lo..hi].iter_mut().zip(&self.factors[lo..hi]) {
+                let r = x[i] - c;
+                *v = g * r * r;
+                max_e = max_e.max(*v);
+            }
+            // Relative to the largest exponent per coordinate: on a full grid the product
+            // of the largest factors is the largest weight, exactly as the direct form.
+            for v in &mut e[lo..hi] {
+                *v = (*v - max_e).exp();
+            }
+        }
+        let mut sum = 0.0;
+        let mut best = 0.0f64;
+        for (o, idx) in out.iter_mut().zip(self.index.chunks_exact(dim)) {
+            let mut v = 1.0;
+            for &j in idx {
+                v *= e[usize::from(j)];
+            }
+            *o = v;
+            sum += v;
+            best = best.max(v);
+        }
+        if best < 1e-200 {
+            return false;
+        }
+        for o in out.iter_mut() {
+            *o /= sum;
+        }
+        true
+    }
 }
 
 impl ReceptiveFields {
@@ -102,10 +203,12 @@ impl ReceptiveFields {
                 hint: "variances must be finite and positive",
             });
         }
+        let (centres, variances) = (centres.concat(), variances.concat());
         Ok(Self {
+            grid: Grid::detect(dim, &centres, &variances),
             dim,
-            centres: centres.concat(),
-            variances: variances.concat(),
+            centres,
+            variances,
             iterations_run: 0,
         })
     }
@@ -270,6 +373,7 @@ impl ReceptiveFields {
             }
         }
         Ok(Self {
+            grid: Grid::detect(dim, &centres, &variances),
             dim,
             centres,
             variances,
@@ -340,7 +444,10 @@ impl ReceptiveFields {
     ///
     /// Computed from the exponents relative to the largest one, so a state far from every
     /// centre still gets weights summing to one (the nearest field, in the Mahalanobis sense,
-    /// dominates) instead of `0/0`. Does not allocate.
+    /// dominates) instead of `0/0`. Fields on a tensor-product grid (a regular grid of centres
+    /// with shared per-coordinate variances) are evaluated as products of per-coordinate
+    /// factors, one `exp` per distinct coordinate pair rather than per field; the result is
+    /// the same to rounding. Does not allocate.
     ///
     /// # Panics
     /// When `x.len() != dim()` or `out.len() != len()`.
@@ -351,6 +458,11 @@ impl ReceptiveFields {
             self.len(),
             "weight buffer against receptive fields"
         );
+        if let Some(grid) = &self.grid {
+            if grid.normalised_weights(self.dim, x, out) {
+                return;
+            }
+        }
         let mut max_e = f64::NEG_INFINITY;
         for (k, o) in out.iter_mut().enumerate() {
             *o = self.exponent(k, x);
@@ -382,4 +494,76 @@ fn nearest(p: &[f64], centres: &[f64], dim: usize) -> usize {
         }
     }
     best.0
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    /// The direct form: exponents relative to the largest, normalised.
+    fn reference(f: &ReceptiveFields, x: &[f64]) -> Vec<f64> {
+        let e: Vec<f64> = (0..f.len()).map(|m| f.exponent(m, x)).collect();
+        let top = e.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let w: Vec<f64> = e.iter().map(|v| (v - top).exp()).collect();
+        let sum: f64 = w.iter().sum();
+        w.iter().map(|v| v / sum).collect()
+    }
+
+    /// A `sizes[0] x sizes[1] x …` grid; `drop` removes every `drop`-th field (a partial grid).
+    fn grid(sizes: &[usize], spacing: f64, var: &[f64], drop: usize) -> ReceptiveFields {
+        let total: usize = sizes.iter().product();
+        let (mut c, mut v) = (Vec::new(), Vec::new());
+        for k in 0..total {
+            if drop > 1 && k % drop == 0 && k > 0 {
+                continue;
+            }
+            let mut rest = k;
+            let mut ck = Vec::new();
+            let mut vk = Vec::new();
+            for (i, &n) in sizes.iter().enumerate() {
+                let j = rest % n;
+                rest /= n;
+                ck.push((j as f64 - (n as f64 - 1.0) / 2.0) * spacing);
+                vk.push(var[(i + j) % var.len()]);
+            }
+            c.push(ck);
+            v.push(vk);
+        }
+        ReceptiveFields::new(&c, &v).unwrap()
+    }
+
+    proptest! {
+        #[test]
+        fn grid_weights_equal_the_direct_form(
+            sizes in prop::collection::vec(2usize..5, 1..4),
+            spacing in 0.1f64..2.0,
+            var in prop::collection::vec(0.01f64..2.0, 1..3),
+            drop in 0usize..4,
+            x in prop::collection::vec(-3.0f64..3.0, 3),
+            far in prop::sample::select(vec![1.0, 50.0, 1e4]),
+        ) {
+            let f = grid(&sizes, spacing, &var, drop);
+            if sizes.iter().sum::<usize>() < sizes.iter().product() && drop == 0 {
+                prop_assert!(f.grid.is_some(), "a full grid is recognised");
+            }
+            let x: Vec<f64> = x[..sizes.len()].iter().map(|v| v * far).collect();
+            let mut out = vec![0.0; f.len()];
+            f.normalised_weights(&x, &mut out);
+            let want = reference(&f, &x);
+            let sum: f64 = out.iter().sum();
+            prop_assert!((sum - 1.0).abs() < 1e-12);
+            for (a, b) in out.iter().zip(&want) {
+                prop_assert!((a - b).abs() < 1e-12 * b.max(1e-3), "{a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn scattered_fields_have_no_grid() {
+        let c: Vec<Vec<f64>> = (0..6).map(|k| vec![k as f64, (k * k) as f64]).collect();
+        let v = vec![vec![1.0, 1.0]; 6];
+        assert!(ReceptiveFields::new(&c, &v).unwrap().grid.is_none());
+    }
 }

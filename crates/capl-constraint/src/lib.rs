@@ -45,6 +45,7 @@
 //! ```
 
 mod baselines;
+mod constant;
 pub mod error;
 mod fields;
 mod local;

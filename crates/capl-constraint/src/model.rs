@@ -8,6 +8,7 @@ use capl_linalg::faer::Mat;
 use capl_linalg::{EigenGap, RankTolerance, eigen_gap, orthonormalise_constraint};
 use rayon::prelude::*;
 
+use crate::constant;
 use crate::error::{ConstraintError, Result};
 use crate::regressor::ConstraintRegressor;
 use crate::samples::Samples;
@@ -152,6 +153,10 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
     /// [`ConstraintError::Demonstration`] wrapping the first failing demonstration's error,
     /// then as [`from_statistics`](Self::from_statistics).
     pub fn fit(regressor: R, demos: &[Samples<'_>], opts: EstimationOptions) -> Result<Self> {
+        let regressor = match constant::fit(regressor, demos, opts) {
+            Ok(fitted) => return fitted,
+            Err(regressor) => regressor,
+        };
         if demos.is_empty() {
             return Err(ConstraintError::Empty {
                 what: "demonstrations",
@@ -184,6 +189,9 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
     where
         R: Clone,
     {
+        if let Some(fitted) = constant::fit_each(regressor, demos, opts) {
+            return fitted;
+        }
         demos
             .par_iter()
             .enumerate()
@@ -209,13 +217,7 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
         stats: &SampleStatistics,
         opts: EstimationOptions,
     ) -> Result<Self> {
-        if !(opts.min_gap_ratio.is_finite() && opts.min_gap_ratio >= 1.0) {
-            return Err(ConstraintError::InvalidOption {
-                name: "min_gap_ratio",
-                value: opts.min_gap_ratio,
-                hint: "the eigen-gap ratio must be finite and at least 1",
-            });
-        }
+        Self::check_gap_ratio(&opts)?;
         if stats.gevp().w_a() != regressor.w_a() || stats.gevp().w_b() != regressor.w_b() {
             return Err(ConstraintError::DimensionMismatch {
                 what: "statistics (w_A + w_b) against the regressor",
@@ -227,28 +229,62 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
         let eig = stats
             .gevp()
             .solve_with_excitation(opts.excitation, opts.tolerance)?;
-        let gap = eigen_gap(&eig.eigenvalues, opts.constraints, opts.min_gap_ratio)?;
+        Self::from_eigen(
+            regressor,
+            eig.eigenvalues.clone(),
+            eig.dropped_rank,
+            stats.samples(),
+            opts,
+            |s| (eig.w_a_matrix(s), eig.w_b_matrix(s)),
+        )
+    }
+
+    /// Errors unless `opts.min_gap_ratio` is a usable eigen-gap ratio.
+    pub(crate) fn check_gap_ratio(opts: &EstimationOptions) -> Result<()> {
+        if opts.min_gap_ratio.is_finite() && opts.min_gap_ratio >= 1.0 {
+            Ok(())
+        } else {
+            Err(ConstraintError::InvalidOption {
+                name: "min_gap_ratio",
+                value: opts.min_gap_ratio,
+                hint: "the eigen-gap ratio must be finite and at least 1",
+            })
+        }
+    }
+
+    /// The common end of every estimate: the constraint count from the eigenvalues (given or
+    /// from the gap), the `s` eigenvectors of the smallest eigenvalues from `take(s)` (as
+    /// `(w_A, w_b)`, `s x w_A` and `s x w_b`), each row's sign fixed so that its largest `w_A`
+    /// entry is positive, and the diagnosis.
+    pub(crate) fn from_eigen(
+        regressor: R,
+        eigenvalues: Vec<f64>,
+        dropped_rank: usize,
+        samples: usize,
+        opts: EstimationOptions,
+        take: impl FnOnce(usize) -> (Mat<f64>, Mat<f64>),
+    ) -> Result<Self> {
+        let gap = eigen_gap(&eigenvalues, opts.constraints, opts.min_gap_ratio)?;
         let n = regressor.action_dim();
         let s = match (opts.constraints, gap.suggested) {
             (Some(s), _) => s,
             (None, Some(k)) => k,
             (None, None) => {
                 return Err(ConstraintError::NoClearGap {
-                    eigenvalues: eig.eigenvalues.clone(),
+                    eigenvalues,
                     largest_ratio: gap.largest_ratio,
                     min_ratio: opts.min_gap_ratio,
                 });
             }
         };
-        if s == 0 || s > eig.eigenvalues.len() || s > n {
+        if s == 0 || s > eigenvalues.len() || s > n {
             return Err(ConstraintError::InvalidConstraintCount {
                 s,
-                available: eig.eigenvalues.len(),
+                available: eigenvalues.len(),
                 n,
             });
         }
-        let mut w_a = eig.w_a_matrix(s);
-        let mut w_b = eig.w_b_matrix(s);
+        let (mut w_a, mut w_b) = take(s);
         for i in 0..s {
             let (mut arg, mut best) = (0, 0.0f64);
             for j in 0..w_a.ncols() {
@@ -269,10 +305,10 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             regressor: regressor.name().to_owned(),
             s,
             s_given: opts.constraints.is_some(),
-            eigenvalues: eig.eigenvalues,
+            eigenvalues,
             gap,
-            dropped_rank: eig.dropped_rank,
-            samples: stats.samples(),
+            dropped_rank,
+            samples,
             task_free: regressor.w_b() == 0,
         };
         Ok(Self {

@@ -41,6 +41,15 @@ pub trait ConstraintRegressor: Send + Sync {
         false
     }
 
+    /// `Some` when this regressor is a [`Constant`] (`Φ_A = I_n`, `Φ_b` empty or `[1]` at every
+    /// state). [`ConstraintModel::fit`](crate::ConstraintModel::fit) and
+    /// [`fit_each`](crate::ConstraintModel::fit_each) then learn from the action moments with
+    /// fixed-size solvers when `n ≤ 3` (the same estimate as the general GEVP, without its
+    /// allocations). Default `None`.
+    fn as_constant(&self) -> Option<&Constant> {
+        None
+    }
+
     /// Writes `Φ_A(x)` into `phi_a` (`w_A x n`) and `Φ_b(x)` into `phi_b` (`w_b`).
     ///
     /// Callers guarantee the buffer sizes and, when [`state_dim`](Self::state_dim) is `Some`,
@@ -113,6 +122,10 @@ impl ConstraintRegressor for Constant {
 
     fn is_state_independent(&self) -> bool {
         true
+    }
+
+    fn as_constant(&self) -> Option<&Constant> {
+        Some(self)
     }
 
     fn evaluate(
