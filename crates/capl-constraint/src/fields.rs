@@ -141,8 +141,9 @@ impl Grid {
         if best < 1e-200 {
             return false;
         }
+        let inv = 1.0 / sum;
         for o in out.iter_mut() {
-            *o /= sum;
+            *o *= inv;
         }
         true
     }
@@ -436,6 +437,7 @@ impl ReceptiveFields {
     /// # Panics
     /// When `m >= len()` or `x.len() != dim()`.
     pub fn weight(&self, m: usize, x: &[f64]) -> f64 {
+        capl_linalg::clear_upper_simd_state();
         assert_eq!(x.len(), self.dim, "state length against receptive fields");
         self.exponent(m, x).exp()
     }
@@ -452,6 +454,7 @@ impl ReceptiveFields {
     /// # Panics
     /// When `x.len() != dim()` or `out.len() != len()`.
     pub fn normalised_weights(&self, x: &[f64], out: &mut [f64]) {
+        capl_linalg::clear_upper_simd_state();
         assert_eq!(x.len(), self.dim, "state length against receptive fields");
         assert_eq!(
             out.len(),

@@ -121,3 +121,25 @@ fn statistics_planar_9x7_task(bencher: Bencher<'_, '_>) {
         black_box(stats.samples())
     });
 }
+
+/// 1000 `exp` calls after a faer product (16 x 512 x 50, the policy Gram's block) that leaves
+/// the upper SIMD state dirty, without and with [`clear_upper_simd_state`] in between: the
+/// penalty that `capl_linalg::clear_upper_simd_state` exists for.
+#[divan::bench(args = [false, true])]
+fn exp_after_faer_product(bencher: Bencher<'_, '_>, clear: bool) {
+    use capl_linalg::clear_upper_simd_state;
+    use capl_linalg::faer::linalg::matmul::matmul;
+    use capl_linalg::faer::{Accum, Par};
+    let mut seed = 3;
+    let a = Mat::from_fn(16, 512, |_, _| lcg(&mut seed));
+    let b = Mat::from_fn(512, 50, |_, _| lcg(&mut seed));
+    let mut c = Mat::<f64>::zeros(16, 50);
+    let x: Vec<f64> = (0..1000).map(|_| lcg(&mut seed)).collect();
+    bencher.bench_local(|| {
+        matmul(c.as_mut(), Accum::Replace, a.as_ref(), b.as_ref(), 1.0, Par::Seq);
+        if clear {
+            clear_upper_simd_state();
+        }
+        black_box(x.iter().map(|v| v.exp()).sum::<f64>())
+    });
+}

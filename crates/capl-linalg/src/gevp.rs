@@ -239,6 +239,7 @@ fn gevp_impl(
     tol: RankTolerance,
     free_null: bool,
 ) -> Result<ConstraintEigen> {
+    let _simd = crate::simd::ClearOnDrop;
     tol.validate()?;
     excitation.validate()?;
     ensure_symmetric("Q_a", q_a)?;
@@ -328,6 +329,7 @@ pub fn scaled_svd(
     q_a: MatRef<'_, f64>,
     tol: RankTolerance,
 ) -> Result<ConstraintEigen> {
+    let _simd = crate::simd::ClearOnDrop;
     tol.validate()?;
     ensure_symmetric("Q_a", q_a)?;
     let w_a = q_a.nrows();

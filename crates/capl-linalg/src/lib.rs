@@ -14,6 +14,7 @@
 //! | `T⁻¹ = [E_b E_s]` of `T = [A; J^z; J^η]`, square, tall or damped, allocation-free | Lemma 3, eqs 35-37, 43 | [`PriorityInverse`] |
 //! | rank-revealing weighted ridge least squares | eqs 24, 26, 36 | [`least_squares`] |
 //! | eigen-gap reading of the constraint count | §3.2, §4.1 | [`eigen_gap`] |
+//! | clearing the SIMD state faer's kernels leave (libm calls 30x slower otherwise) | — | [`clear_upper_simd_state`] |
 //!
 //! Dense work uses [`faer`] (re-exported so downstream crates share its version); the small
 //! fixed-size projector uses [`nalgebra`] (re-exported too).
@@ -49,6 +50,7 @@ mod nls;
 mod pfaffian;
 mod priority;
 mod projection;
+mod simd;
 mod small;
 mod stats;
 
@@ -61,5 +63,6 @@ pub use nls::{LmOptions, LmReport, NonlinearLeastSquares, levenberg_marquardt};
 pub use pfaffian::orthonormalise_constraint;
 pub use priority::{DampingSchedule, PriorityInverse};
 pub use projection::{Pseudoinverse, null_space_projector, orthonormal_rows, pinv, split_action};
+pub use simd::clear_upper_simd_state;
 pub use small::NullSpaceProjector;
 pub use stats::ConstraintStatistics;

@@ -46,6 +46,7 @@ pub fn least_squares(
     b: MatRef<'_, f64>,
     options: LeastSquaresOptions<'_>,
 ) -> Result<LeastSquaresSolution> {
+    let _simd = crate::simd::ClearOnDrop;
     options.tolerance.validate()?;
     let (m, n) = (a.nrows(), a.ncols());
     ensure_shape("B", b, m, b.ncols())?;

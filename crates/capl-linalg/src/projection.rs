@@ -28,6 +28,7 @@ pub struct Pseudoinverse {
 /// [`LinalgError::NonFinite`], [`LinalgError::InvalidOption`] or
 /// [`LinalgError::NoConvergence`].
 pub fn pinv(a: MatRef<'_, f64>, tol: RankTolerance) -> Result<Pseudoinverse> {
+    let _simd = crate::simd::ClearOnDrop;
     tol.validate()?;
     ensure_finite("A", a)?;
     let (m, n) = (a.nrows(), a.ncols());
@@ -71,6 +72,7 @@ pub fn pinv(a: MatRef<'_, f64>, tol: RankTolerance) -> Result<Pseudoinverse> {
 /// # Errors
 /// [`LinalgError::NonFinite`] or [`LinalgError::InvalidOption`].
 pub fn orthonormal_rows(a: MatRef<'_, f64>, tol: RankTolerance) -> Result<Mat<f64>> {
+    let _simd = crate::simd::ClearOnDrop;
     tol.validate()?;
     ensure_finite("A", a)?;
     let (m, n) = (a.nrows(), a.ncols());
@@ -101,6 +103,7 @@ pub fn orthonormal_rows(a: MatRef<'_, f64>, tol: RankTolerance) -> Result<Mat<f6
 /// # Errors
 /// As [`orthonormal_rows`].
 pub fn null_space_projector(a: MatRef<'_, f64>, tol: RankTolerance) -> Result<Mat<f64>> {
+    let _simd = crate::simd::ClearOnDrop;
     let q = orthonormal_rows(a, tol)?;
     let n = a.ncols();
     Ok(Mat::<f64>::identity(n, n) - q.transpose() * &q)

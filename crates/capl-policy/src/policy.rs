@@ -1,7 +1,9 @@
 //! Linear-in-parameter policies `π(x) = Ψ(x) w` fitted by minimising `J2` (eq 24):
 //! `Σ_i ‖N_i u_i - N_i Ψ(x_i) w‖²`.
 
-use capl_linalg::faer::Mat;
+use capl_linalg::faer::linalg::matmul::matmul;
+use capl_linalg::faer::linalg::solvers::Solve;
+use capl_linalg::faer::{Accum, Mat, Par, Side};
 use capl_linalg::{LeastSquaresOptions, RankTolerance, least_squares};
 use rayon::prelude::*;
 
@@ -172,12 +174,21 @@ impl Normal {
 }
 
 /// Solves `(G + λ I) w = r` (upper triangle of `G` given) for the minimum-norm `w`.
+///
+/// A clearly well-conditioned system (see [`cholesky_if_well_conditioned`]) is solved by
+/// Cholesky, the rest by the rank-revealing SVD of [`least_squares`], which the tolerance
+/// then decides: both give the same `w` where both apply, and the SVD costs ~30 times more.
 pub(crate) fn solve(p: usize, g: &[f64], r: &[f64], opts: FitOptions) -> Result<(Vec<f64>, usize)> {
     let a = Mat::from_fn(p, p, |i, j| {
         let v = if i <= j { g[i * p + j] } else { g[j * p + i] };
         if i == j { v + opts.ridge } else { v }
     });
     let b = Mat::from_fn(p, 1, |i, _| r[i]);
+    let cholesky = cholesky_if_well_conditioned(&a, &b, opts.tolerance);
+    capl_linalg::clear_upper_simd_state();
+    if let Some(w) = cholesky {
+        return Ok((w, p));
+    }
     let sol = least_squares(
         a.as_ref(),
         b.as_ref(),
@@ -188,6 +199,54 @@ pub(crate) fn solve(p: usize, g: &[f64], r: &[f64], opts: FitOptions) -> Result<
         },
     )?;
     Ok(((0..p).map(|i| sol.x[(i, 0)]).collect(), sol.rank))
+}
+
+/// Inverse-iteration steps of the smallest-eigenvalue estimate in
+/// [`cholesky_if_well_conditioned`].
+const INVERSE_ITERATIONS: usize = 12;
+
+/// Margin between the smallest eigenvalue and the rank threshold below which Cholesky is not
+/// trusted.
+const CHOLESKY_MARGIN: f64 = 10.0;
+
+/// `a⁻¹ b` by Cholesky when `a` (symmetric) is positive definite with its smallest eigenvalue
+/// at least [`CHOLESKY_MARGIN`] times above the rank threshold `tol` sets for its largest —
+/// then no direction is rank-deficient and the SVD's minimum-norm solution is this one. The
+/// smallest eigenvalue is estimated by [`INVERSE_ITERATIONS`] steps of inverse iteration on
+/// the factor: an over-estimate only while the start vector's component along the smallest
+/// eigenvector is below `margin^-steps` = 1e-12 relative, since that component grows by at
+/// least the margin per step when the eigenvalue is below the threshold. The largest is
+/// bounded by the largest absolute row sum. `None` sends the system to the SVD. (The
+/// comparison protocol's 16 wide receptive fields give a condition number of about 2e12,
+/// 70 times above the default threshold: Cholesky, 30 times faster than the SVD.)
+fn cholesky_if_well_conditioned(
+    a: &Mat<f64>,
+    b: &Mat<f64>,
+    tol: RankTolerance,
+) -> Option<Vec<f64>> {
+    let p = a.nrows();
+    let llt = a.llt(Side::Lower).ok()?;
+    let lambda_max = (0..p)
+        .map(|i| (0..p).map(|j| a[(i, j)].abs()).sum::<f64>())
+        .fold(0.0f64, f64::max);
+    let mut v = Mat::from_fn(p, 1, |i, _| 1.0 + 0.5 * ((i as f64) * 0.7).sin());
+    let mut growth = 0.0;
+    for _ in 0..INVERSE_ITERATIONS {
+        let norm = v.norm_l2();
+        v = llt.solve(&v);
+        let next = v.norm_l2();
+        if !(next.is_finite() && norm > 0.0) {
+            return None;
+        }
+        growth = next / norm;
+    }
+    let lambda_min = 1.0 / growth;
+    if lambda_min.is_nan() || lambda_min <= CHOLESKY_MARGIN * tol.threshold(lambda_max, p, p) {
+        return None;
+    }
+    let x = llt.solve(b);
+    let w: Vec<f64> = (0..p).map(|i| x[(i, 0)]).collect();
+    w.iter().all(|v| v.is_finite()).then_some(w)
 }
 
 fn check(
@@ -224,19 +283,20 @@ fn check(
     Ok(())
 }
 
-/// `Σ` of per-dataset Grams, computed in parallel.
+/// `Σ` of per-dataset Grams, computed in parallel (features with a Kronecker structure go
+/// through [`gram_kronecker`]).
 fn gram<F: PolicyFeatures>(
     features: &F,
     data: &[ProjectedSamples],
     weight: impl Fn(&[f64]) -> f64 + Sync,
 ) -> (Vec<f64>, Vec<f64>) {
     let (n, p) = (features.action_dim(), features.num_params());
+    if let Some(m) = features.kronecker_len() {
+        return gram_kronecker(features, data, &weight, n, m);
+    }
     let parts: Vec<(Vec<f64>, Vec<f64>)> = data
         .par_iter()
         .map(|d| {
-            if let Some(m) = features.kronecker_len() {
-                return gram_kronecker(features, d, &weight, n, m);
-            }
             let mut ws = features.workspace();
             let mut psi = vec![0.0; n * p];
             let mut normal = Normal::new(n, p).sparse(features.is_sparse());
@@ -259,56 +319,147 @@ fn gram<F: PolicyFeatures>(
     (g, r)
 }
 
+/// Column `k` of a column-major matrix as a slice.
+fn column(m: &mut Mat<f64>, k: usize) -> &mut [f64] {
+    m.col_mut(k)
+        .try_as_col_major_mut()
+        .expect("columns of an owned matrix are contiguous")
+        .as_slice_mut()
+}
+
+/// Samples per block of [`gram_kronecker`]: a fixed size, so the sums do not depend on the
+/// thread count.
+const GRAM_BLOCK: usize = 512;
+
 /// The normal equations for `Ψ = I_n ⊗ φᵀ` (parameters `w = [w_1; …; w_n]`, `w_i` of length
-/// `m`): `G = Σ ρ (NᵀN) ⊗ φφᵀ`, `r = Σ ρ (NᵀN u) ⊗ φ` — the same matrices as forming `N Ψ`,
-/// for `n² m² / 2` instead of `n p² / 2 + n² p` operations per sample.
+/// `m`): `G = Σ ρ (NᵀN) ⊗ φφᵀ`, `r = Σ ρ (NᵀN u) ⊗ φ` — the same matrices as forming `N Ψ`.
+///
+/// Each of the `n(n+1)/2` distinct blocks of `G` is a weighted Gram `Φ diag(ρ (NᵀN)_ij) Φᵀ` of
+/// the feature matrix `Φ` (`m x T`), and `r`'s blocks are `Φ (ρ NᵀN u)_i`: per block of
+/// [`GRAM_BLOCK`] samples one matrix product `Φ [C_11 Φᵀ … C_nn Φᵀ, ρ NᵀN u]` (faer's SIMD
+/// kernel), blocks in parallel, merged in order.
 fn gram_kronecker<F: PolicyFeatures>(
     features: &F,
-    d: &ProjectedSamples,
+    data: &[ProjectedSamples],
     weight: &(impl Fn(&[f64]) -> f64 + Sync),
     n: usize,
     m: usize,
 ) -> (Vec<f64>, Vec<f64>) {
     let p = n * m;
-    let (mut g, mut r) = (vec![0.0; p * p], vec![0.0; p]);
-    let (mut phi, mut ntn, mut ntnu) = (vec![0.0; m], vec![0.0; n * n], vec![0.0; n]);
-    for k in 0..d.len() {
-        let w = weight(d.x(k));
-        if w == 0.0 {
-            continue;
-        }
-        features.kronecker_phi(d.x(k), &mut phi);
-        let np = d.projector(k);
-        let u = d.u(k);
-        for i in 0..n {
-            for j in i..n {
-                let v: f64 = (0..n).map(|l| np[l * n + i] * np[l * n + j]).sum();
-                ntn[i * n + j] = v;
-                ntn[j * n + i] = v;
+    let pairs = n * (n + 1) / 2;
+    let cols = pairs * m + n;
+    // Blocks of consecutive samples, possibly spanning datasets: (dataset, start, end).
+    let mut blocks: Vec<Vec<(usize, usize, usize)>> = Vec::new();
+    let mut current = Vec::new();
+    let mut filled = 0;
+    for (di, d) in data.iter().enumerate() {
+        let mut start = 0;
+        while start < d.len() {
+            let end = d.len().min(start + GRAM_BLOCK - filled);
+            current.push((di, start, end));
+            filled += end - start;
+            start = end;
+            if filled == GRAM_BLOCK {
+                blocks.push(std::mem::take(&mut current));
+                filled = 0;
             }
         }
-        for i in 0..n {
-            ntnu[i] = (0..n).map(|j| ntn[i * n + j] * u[j]).sum();
-        }
-        for i in 0..n {
-            let ri = w * ntnu[i];
-            for a in 0..m {
-                r[i * m + a] += ri * phi[a];
-            }
-            for j in i..n {
-                let c = w * ntn[i * n + j];
-                if c == 0.0 {
-                    continue;
-                }
-                for a in 0..m {
-                    let ca = c * phi[a];
-                    let row = &mut g[(i * m + a) * p..(i * m + a + 1) * p];
-                    let b0 = if i == j { a } else { 0 };
-                    for (gb, &pb) in row[j * m + b0..(j + 1) * m].iter_mut().zip(&phi[b0..]) {
-                        *gb += ca * pb;
+    }
+    if !current.is_empty() {
+        blocks.push(current);
+    }
+    let partial: Vec<Mat<f64>> = blocks
+        .par_iter()
+        .map_init(
+            // Per thread: Φ (m x block) and the right factor, transposed (cols x block):
+            // column k holds sample k's pair coefficients times φ, then ρ NᵀN u. Every column
+            // used is overwritten first, so the buffers are zeroed only once per thread.
+            || {
+                (
+                    Mat::<f64>::zeros(m, GRAM_BLOCK),
+                    Mat::<f64>::zeros(cols, GRAM_BLOCK),
+                    vec![0.0; n * n],
+                )
+            },
+            |(phi_m, right, ntn), segments| {
+                let mut k = 0;
+                for &(di, a, b) in segments {
+                    let d = &data[di];
+                    for t in a..b {
+                        let w = weight(d.x(t));
+                        if w == 0.0 {
+                            continue;
+                        }
+                        let phi = column(phi_m, k);
+                        features.kronecker_phi(d.x(t), phi);
+                        let np = d.projector(t);
+                        let u = d.u(t);
+                        for i in 0..n {
+                            for j in i..n {
+                                let v: f64 = (0..n).map(|l| np[l * n + i] * np[l * n + j]).sum();
+                                ntn[i * n + j] = v;
+                                ntn[j * n + i] = v;
+                            }
+                        }
+                        let phi = &phi_m
+                            .col(k)
+                            .try_as_col_major()
+                            .expect("contiguous")
+                            .as_slice()[..m];
+                        let col = column(right, k);
+                        let (blocks_out, task_out) = col.split_at_mut(pairs * m);
+                        let mut chunks = blocks_out.chunks_exact_mut(m);
+                        for i in 0..n {
+                            for j in i..n {
+                                let c = w * ntn[i * n + j];
+                                if let Some(dst) = chunks.next() {
+                                    for (o, &v) in dst.iter_mut().zip(phi) {
+                                        *o = c * v;
+                                    }
+                                }
+                            }
+                        }
+                        for (i, o) in task_out.iter_mut().enumerate() {
+                            *o = w * (0..n).map(|j| ntn[i * n + j] * u[j]).sum::<f64>();
+                        }
+                        k += 1;
                     }
                 }
+                let mut g = Mat::<f64>::zeros(m, cols);
+                matmul(
+                    g.as_mut(),
+                    Accum::Replace,
+                    phi_m.get(.., ..k),
+                    right.get(.., ..k).transpose(),
+                    1.0,
+                    Par::Seq,
+                );
+                capl_linalg::clear_upper_simd_state();
+                g
+            },
+        )
+        .collect();
+    let mut sum = Mat::<f64>::zeros(m, cols);
+    for g in &partial {
+        sum += g;
+    }
+    // Unpack into the upper triangle of G (p x p, row-major) and r.
+    let (mut g, mut r) = (vec![0.0; p * p], vec![0.0; p]);
+    let mut pair = 0;
+    for i in 0..n {
+        for j in i..n {
+            for a in 0..m {
+                let b0 = if i == j { a } else { 0 };
+                for b in b0..m {
+                    g[(i * m + a) * p + j * m + b] = sum[(a, pair * m + b)];
+                }
             }
+            pair += 1;
+        }
+    }
+    for i in 0..n {
+        for a in 0..m {
+            r[i * m + a] = sum[(a, pairs * m + i)];
         }
     }
     (g, r)
@@ -531,28 +682,43 @@ mod tests {
 
     #[test]
     fn kronecker_normal_equations_equal_the_generic_ones() {
-        let (n, t) = (3, 40);
-        let x = Mat::from_fn(n, t, |i, k| ((i * 7 + k * 3) as f64 * 0.37).sin());
-        let u = Mat::from_fn(n, t, |i, k| ((i * 5 + k * 11) as f64 * 0.21).cos());
-        let samples = Samples::new(x.as_ref(), u.as_ref()).unwrap();
-        // A non-symmetric "projector" too, so NᵀN (not N) is what the shortcut must use.
-        let nproj: Vec<f64> = (0..t * n * n)
-            .map(|k| ((k * 13) as f64 * 0.11).sin())
-            .collect();
-        let data = [ProjectedSamples::with_projectors(&samples, nproj).unwrap()];
-        let f = LinearFeatures::new(n, n, true);
-        let w = |x: &[f64]| 0.5 + x[0].abs();
-        let (g1, r1) = gram(&f, &data, w);
-        let (g2, r2) = gram(&Generic(f), &data, w);
-        let p = f.num_params();
-        for a in 0..p {
-            assert!((r1[a] - r2[a]).abs() < 1e-12 * (1.0 + r2[a].abs()));
-            for b in a..p {
-                let (x1, x2) = (g1[a * p + b], g2[a * p + b]);
-                assert!(
-                    (x1 - x2).abs() < 1e-12 * (1.0 + x2.abs()),
-                    "G[{a},{b}] {x1} vs {x2}"
-                );
+        // One small dataset, then several whose samples span the Gram blocks.
+        for (sets, t) in [(1, 40), (3, 700)] {
+            let n = 3;
+            let xs: Vec<Mat<f64>> = (0..sets)
+                .map(|s| Mat::from_fn(n, t, |i, k| ((i * 7 + k * 3 + s) as f64 * 0.37).sin()))
+                .collect();
+            let us: Vec<Mat<f64>> = (0..sets)
+                .map(|s| Mat::from_fn(n, t, |i, k| ((i * 5 + k * 11 + s) as f64 * 0.21).cos()))
+                .collect();
+            let data: Vec<ProjectedSamples> = xs
+                .iter()
+                .zip(&us)
+                .map(|(x, u)| {
+                    let samples = Samples::new(x.as_ref(), u.as_ref()).unwrap();
+                    // A non-symmetric "projector" too, so NᵀN (not N) is what the shortcut
+                    // must use.
+                    let nproj: Vec<f64> = (0..t * n * n)
+                        .map(|k| ((k * 13) as f64 * 0.11).sin())
+                        .collect();
+                    ProjectedSamples::with_projectors(&samples, nproj).unwrap()
+                })
+                .collect();
+            let f = LinearFeatures::new(n, n, true);
+            // Zero weights for some samples: they are skipped.
+            let w = |x: &[f64]| if x[1] > 0.9 { 0.0 } else { 0.5 + x[0].abs() };
+            let (g1, r1) = gram(&f, &data, w);
+            let (g2, r2) = gram(&Generic(f), &data, w);
+            let p = f.num_params();
+            for a in 0..p {
+                assert!((r1[a] - r2[a]).abs() < 1e-11 * (1.0 + r2[a].abs()));
+                for b in a..p {
+                    let (x1, x2) = (g1[a * p + b], g2[a * p + b]);
+                    assert!(
+                        (x1 - x2).abs() < 1e-11 * (1.0 + x2.abs()),
+                        "G[{a},{b}] {x1} vs {x2}"
+                    );
+                }
             }
         }
     }
