@@ -48,6 +48,8 @@ pub struct ReceptiveFields {
     /// The tensor-product structure of the fields, when they have one (derived from the
     /// centres and variances).
     grid: Option<Grid>,
+    /// `-1 / (2 D_m)` entry by entry (derived from `variances`): exponents without divisions.
+    gains: Vec<f64>,
 }
 
 /// Most distinct per-coordinate factors of the separable evaluation (a stack buffer).
@@ -207,6 +209,7 @@ impl ReceptiveFields {
         let (centres, variances) = (centres.concat(), variances.concat());
         Ok(Self {
             grid: Grid::detect(dim, &centres, &variances),
+            gains: variances.iter().map(|d| -0.5 / d).collect(),
             dim,
             centres,
             variances,
@@ -375,6 +378,7 @@ impl ReceptiveFields {
         }
         Ok(Self {
             grid: Grid::detect(dim, &centres, &variances),
+            gains: variances.iter().map(|d| -0.5 / d).collect(),
             dim,
             centres,
             variances,
@@ -422,11 +426,11 @@ impl ReceptiveFields {
     #[inline]
     fn exponent(&self, m: usize, x: &[f64]) -> f64 {
         let c = &self.centres[m * self.dim..(m + 1) * self.dim];
-        let d = &self.variances[m * self.dim..(m + 1) * self.dim];
+        let g = &self.gains[m * self.dim..(m + 1) * self.dim];
         let mut e = 0.0;
-        for i in 0..self.dim {
-            let r = x[i] - c[i];
-            e -= 0.5 * r * r / d[i];
+        for ((xi, ci), gi) in x.iter().zip(c).zip(g) {
+            let r = xi - ci;
+            e += gi * r * r;
         }
         e
     }
@@ -476,8 +480,9 @@ impl ReceptiveFields {
             *o = (*o - max_e).exp();
             sum += *o;
         }
+        let inv = 1.0 / sum;
         for o in out.iter_mut() {
-            *o /= sum;
+            *o *= inv;
         }
     }
 }
@@ -557,8 +562,10 @@ mod tests {
             let want = reference(&f, &x);
             let sum: f64 = out.iter().sum();
             prop_assert!((sum - 1.0).abs() < 1e-12);
+            // Rounding of an exponent E is relative to |E|, and exp passes it on.
+            let scale = 1.0 + (0..f.len()).map(|m| f.exponent(m, &x).abs()).fold(0.0, f64::max);
             for (a, b) in out.iter().zip(&want) {
-                prop_assert!((a - b).abs() < 1e-12 * b.max(1e-3), "{a} vs {b}");
+                prop_assert!((a - b).abs() < 1e-14 * scale * b.max(1e-3), "{a} vs {b}");
             }
         }
     }

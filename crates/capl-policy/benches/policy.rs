@@ -2,12 +2,14 @@
 //!
 //! Targets (issue "capl-policy"): fit 25 locally weighted models on 12 x 2000 samples of a
 //! 7-DoF arm ≤ 50 ms on 2 cores; the 2-D reference protocol (4000 samples, 16 fields, global
-//! fit) ≤ 0.5 ms; evaluate a 25-model policy ≤ 1 µs without allocation.
+//! fit) ≤ 0.5 ms — timed with the protocol's RBF regressors and, larger, with 16 locally
+//! weighted linear models; evaluate a 25-model policy ≤ 1 µs without allocation.
 
 use capl_constraint::{KMeansOptions, ReceptiveFields, Samples};
 use capl_linalg::faer::Mat;
 use capl_policy::{
     FitOptions, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, ProjectedSamples,
+    RbfFeatures,
 };
 use divan::{Bencher, black_box};
 
@@ -82,12 +84,28 @@ fn fit_local_25_models_7dof_12x2000(bencher: Bencher<'_, '_>) {
     });
 }
 
-/// The 2-D reference protocol: 4000 samples, 16 fields, global fit.
+/// The 2-D reference protocol's size with locally weighted linear models: 4000 samples, 16
+/// k-means fields, `[xᵀ 1]` per action component (96 parameters), global fit.
 #[divan::bench(sample_count = 20)]
 fn fit_global_2d_reference_16_fields(bencher: Bencher<'_, '_>) {
     let (data, all) = data(4, 1000, 2, 1);
     let fields = ReceptiveFields::from_kmeans(all.as_ref(), 16, KMeansOptions::default()).unwrap();
     let features = LocallyWeightedFeatures::new(LinearFeatures::new(2, 2, true), fields).unwrap();
+    bencher.bench_local(|| {
+        LinearPolicy::fit(features.clone(), black_box(&data), FitOptions::default()).unwrap()
+    });
+}
+
+/// The 2-D reference protocol with the comparison's own regressors (`cargo xtask compare`):
+/// `kron(φᵀ, I₂)`, `φ` the normalised weights of 16 fields on the grid `{±0.25, ±0.75}²` with
+/// unit variance (32 parameters), 4000 samples, global fit.
+#[divan::bench(sample_count = 50)]
+fn fit_global_2d_protocol_rbf_16_fields(bencher: Bencher<'_, '_>) {
+    let (data, _) = data(4, 1000, 2, 1);
+    let grid = [-0.75, -0.25, 0.25, 0.75];
+    let centres: Vec<Vec<f64>> = (0..16).map(|k| vec![grid[k % 4], grid[k / 4]]).collect();
+    let fields = ReceptiveFields::new(&centres, &vec![vec![1.0, 1.0]; 16]).unwrap();
+    let features = RbfFeatures::new(fields, 2);
     bencher.bench_local(|| {
         LinearPolicy::fit(features.clone(), black_box(&data), FitOptions::default()).unwrap()
     });
