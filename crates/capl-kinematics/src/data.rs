@@ -196,14 +196,14 @@ impl SerialChain {
     /// [`KinematicsError::DofMismatch`] or [`KinematicsError::NonFiniteJoint`]; `data` is then
     /// left unchanged.
     pub fn forward_kinematics(&self, q: &[f64], data: &mut ChainData) -> Result<()> {
-        // libm's sin_cos is ~30x slower while faer's kernels' upper SIMD state is dirty.
-        capl_linalg::clear_upper_simd_state();
         self.check(q, data)?;
         self.fk_unchecked(q, data);
         Ok(())
     }
 
     fn fk_unchecked(&self, q: &[f64], data: &mut ChainData) {
+        // libm's sin_cos is ~30x slower while faer's kernels' upper SIMD state is dirty.
+        capl_linalg::clear_upper_simd_state();
         let mut r = Matrix3::identity();
         let mut p = Vector3::zeros();
         let outputs = data
