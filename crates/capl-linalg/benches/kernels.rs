@@ -136,7 +136,14 @@ fn exp_after_faer_product(bencher: Bencher<'_, '_>, clear: bool) {
     let mut c = Mat::<f64>::zeros(16, 50);
     let x: Vec<f64> = (0..1000).map(|_| lcg(&mut seed)).collect();
     bencher.bench_local(|| {
-        matmul(c.as_mut(), Accum::Replace, a.as_ref(), b.as_ref(), 1.0, Par::Seq);
+        matmul(
+            c.as_mut(),
+            Accum::Replace,
+            a.as_ref(),
+            b.as_ref(),
+            1.0,
+            Par::Seq,
+        );
         if clear {
             clear_upper_simd_state();
         }
