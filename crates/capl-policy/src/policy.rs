@@ -680,6 +680,64 @@ mod tests {
         }
     }
 
+    /// `G = DᵀD` (upper triangle, row-major) and `r = Dᵀy` of a `rows x p` design.
+    fn normal_equations(d: &Mat<f64>, y: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let p = d.ncols();
+        let mut g = vec![0.0; p * p];
+        let mut r = vec![0.0; p];
+        for i in 0..d.nrows() {
+            for a in 0..p {
+                r[a] += d[(i, a)] * y[i];
+                for b in a..p {
+                    g[a * p + b] += d[(i, a)] * d[(i, b)];
+                }
+            }
+        }
+        (g, r)
+    }
+
+    fn svd_solution(p: usize, g: &[f64], r: &[f64]) -> (Vec<f64>, usize) {
+        let a = Mat::from_fn(
+            p,
+            p,
+            |i, j| if i <= j { g[i * p + j] } else { g[j * p + i] },
+        );
+        let b = Mat::from_fn(p, 1, |i, _| r[i]);
+        let sol = least_squares(a.as_ref(), b.as_ref(), LeastSquaresOptions::default()).unwrap();
+        ((0..p).map(|i| sol.x[(i, 0)]).collect(), sol.rank)
+    }
+
+    #[test]
+    fn cholesky_and_svd_solves_agree_and_rank_deficiency_goes_to_the_svd() {
+        let (rows, p) = (60, 8);
+        let y: Vec<f64> = (0..rows).map(|i| ((i * 7) as f64 * 0.3).sin()).collect();
+        // Well conditioned: Cholesky, the same solution as the SVD, full rank.
+        // Pseudo-random entries in [-1, 1).
+        let entry =
+            |i: usize, j: usize| ((((i * p + j) as f64 * 12.9898).sin() * 43758.5453).fract());
+        let d = Mat::from_fn(rows, p, entry);
+        let (g, r) = normal_equations(&d, &y);
+        let (w, rank) = solve(p, &g, &r, FitOptions::default()).unwrap();
+        let (w_svd, rank_svd) = svd_solution(p, &g, &r);
+        assert_eq!((rank, rank_svd), (p, p));
+        for (a, b) in w.iter().zip(&w_svd) {
+            assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+        // Column 7 repeats column 2: rank p - 1, the minimum-norm solution, never Cholesky's.
+        let d = Mat::from_fn(rows, p, |i, j| entry(i, if j == 7 { 2 } else { j }));
+        let (g, r) = normal_equations(&d, &y);
+        let (w, rank) = solve(p, &g, &r, FitOptions::default()).unwrap();
+        let (w_svd, _) = svd_solution(p, &g, &r);
+        assert_eq!(rank, p - 1);
+        assert!(
+            (w[2] - w[7]).abs() < 1e-9,
+            "minimum norm splits the duplicate evenly"
+        );
+        for (a, b) in w.iter().zip(&w_svd) {
+            assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "{a} vs {b}");
+        }
+    }
+
     #[test]
     fn kronecker_normal_equations_equal_the_generic_ones() {
         // One small dataset, then several whose samples span the Gram blocks.
