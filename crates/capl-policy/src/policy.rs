@@ -714,7 +714,7 @@ mod tests {
         // Well conditioned: Cholesky, the same solution as the SVD, full rank.
         // Pseudo-random entries in [-1, 1).
         let entry =
-            |i: usize, j: usize| ((((i * p + j) as f64 * 12.9898).sin() * 43758.5453).fract());
+            |i: usize, j: usize| (((i * p + j) as f64 * 12.9898).sin() * 43758.5453).fract();
         let d = Mat::from_fn(rows, p, entry);
         let (g, r) = normal_equations(&d, &y);
         let (w, rank) = solve(p, &g, &r, FitOptions::default()).unwrap();
