@@ -272,12 +272,23 @@ pub(crate) fn fit<R: ConstraintRegressor>(
     if !applies(c, &opts) {
         return Err(regressor);
     }
-    let task = c.has_task();
-    Ok(match c.action_dim() {
+    let (n, task) = (c.action_dim(), c.has_task());
+    Ok(fit_sized(regressor, demos, opts, n, task))
+}
+
+/// [`fit_n`] at the run-time size `n` (1 to [`MAX_N`]).
+fn fit_sized<R: ConstraintRegressor>(
+    regressor: R,
+    demos: &[Samples<'_>],
+    opts: EstimationOptions,
+    n: usize,
+    task: bool,
+) -> Result<ConstraintModel<R>> {
+    match n {
         1 => fit_n::<1, R>(regressor, demos, opts, task),
         2 => fit_n::<2, R>(regressor, demos, opts, task),
         _ => fit_n::<3, R>(regressor, demos, opts, task),
-    })
+    }
 }
 
 /// [`ConstraintModel::fit_each`] for a [`Constant`] regressor with `n ≤ 3`; `None` when the
@@ -291,13 +302,9 @@ pub(crate) fn fit_each<R: ConstraintRegressor + Clone>(
     if !applies(c, &opts) {
         return None;
     }
-    let task = c.has_task();
+    let (n, task) = (c.action_dim(), c.has_task());
     let one = |(i, d): (usize, &Samples<'_>)| -> Result<ConstraintModel<R>> {
-        let r = match c.action_dim() {
-            1 => fit_n::<1, R>(regressor.clone(), std::slice::from_ref(d), opts, task),
-            2 => fit_n::<2, R>(regressor.clone(), std::slice::from_ref(d), opts, task),
-            _ => fit_n::<3, R>(regressor.clone(), std::slice::from_ref(d), opts, task),
-        };
+        let r = fit_sized(regressor.clone(), std::slice::from_ref(d), opts, n, task);
         r.map_err(|e| match e {
             // `fit_n` already names demonstration 0 of the one-element slice.
             ConstraintError::Demonstration { source, .. } => (*source).in_demonstration(i),
