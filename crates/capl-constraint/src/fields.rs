@@ -55,6 +55,10 @@ pub struct ReceptiveFields {
 /// Most distinct per-coordinate factors of the separable evaluation (a stack buffer).
 const MAX_FACTORS: usize = 64;
 
+/// Most centres per coordinate evaluated by the Gaussian recurrence (its rounding grows with
+/// the number of steps).
+const MAX_RECURRENCE: usize = 16;
+
 /// Fields on a tensor-product grid (the comparison protocol's 4 x 4 fields, any regular
 /// grid): every field's `(c_m, D_m)` coordinate `i` is one of few distinct pairs `(c, d)`, so
 /// `exp(-½ Σ_i (x_i - c_i)² / d_i) = Π_i exp(-½ (x_i - c_i)² / d_i)` needs one `exp` per
@@ -67,6 +71,15 @@ struct Grid {
     offsets: Vec<usize>,
     /// `M x dim`, row-major: each field's pair per coordinate (an index into `factors`).
     index: Vec<u16>,
+    /// Per coordinate, `(Δ, q = exp(2 g Δ²))` when its pairs (sorted by centre) are evenly
+    /// spaced by exactly `Δ` with one gain `g` and at most [`MAX_RECURRENCE`] of them: the
+    /// factors then follow from two `exp` by the Gaussian recurrence (see
+    /// [`Grid::uniform_factors`]).
+    uniform: Vec<Option<(f64, f64)>>,
+    /// Whether the fields are the *full* product of the per-coordinate pairs (each
+    /// combination exactly once): then `Σ_m ρ_m = Π_i Σ_j ρ_ij`, and normalising each
+    /// coordinate's factors by their sum normalises every product at once.
+    full: bool,
 }
 
 impl Grid {
@@ -104,11 +117,90 @@ impl Grid {
         for f in &mut factors {
             f.1 = -0.5 / f.1;
         }
+        // Each coordinate's pairs in ascending centre order, then its uniformity.
+        let mut uniform = Vec::with_capacity(dim);
+        for i in 0..dim {
+            let (lo, hi) = (offsets[i], offsets[i + 1]);
+            let mut order: Vec<usize> = (lo..hi).collect();
+            order.sort_by(|&a, &b| factors[a].0.total_cmp(&factors[b].0));
+            let mut rank = vec![0u16; hi - lo];
+            for (r, &j) in order.iter().enumerate() {
+                rank[j - lo] = (lo + r) as u16;
+            }
+            let sorted: Vec<(f64, f64)> = order.iter().map(|&j| factors[j]).collect();
+            factors[lo..hi].copy_from_slice(&sorted);
+            for k in 0..m {
+                let v = &mut index[k * dim + i];
+                *v = rank[usize::from(*v) - lo];
+            }
+            uniform.push(Self::spacing(&sorted));
+        }
+        let combinations: usize = offsets.windows(2).map(|o| o[1] - o[0]).product();
+        let mut tuples: Vec<&[u16]> = index.chunks_exact(dim.max(1)).collect();
+        tuples.sort_unstable();
+        tuples.dedup();
+        let full = combinations == m && tuples.len() == m;
         Some(Self {
             factors,
             offsets,
             index,
+            uniform,
+            full,
         })
+    }
+
+    /// `(Δ, exp(2 g Δ²))` when `pairs` (`(c, g)`, ascending `c`) are evenly spaced by exactly
+    /// `Δ` (bit for bit) with one gain `g`; `None` for a single pair or more than
+    /// [`MAX_RECURRENCE`].
+    fn spacing(pairs: &[(f64, f64)]) -> Option<(f64, f64)> {
+        if pairs.len() < 2 || pairs.len() > MAX_RECURRENCE {
+            return None;
+        }
+        let (delta, g) = (pairs[1].0 - pairs[0].0, pairs[0].1);
+        let even = pairs
+            .windows(2)
+            .all(|w| w[1].0 - w[0].0 == delta && w[1].1 == g);
+        (even && delta > 0.0).then(|| (delta, (2.0 * g * delta * delta).exp()))
+    }
+
+    /// Factors `exp(g (x - c_j)² - max_j g (x - c_j)²)` of one evenly spaced coordinate
+    /// (`pairs` ascending, spacing `Δ`, `q = exp(2 g Δ²)`) by the Gaussian recurrence: the
+    /// nearest centre `j*` has the largest exponent (factor 1); consecutive ratios are
+    /// `e_{j+1} / e_j = exp(g Δ (2 c_j + Δ - 2x))`, each `q` times the previous one, and
+    /// likewise downwards. Two `exp` instead of one per centre; every factor and ratio is at
+    /// most 1 (no overflow), and the rounding grows with the distance from `j*`, a few ulps
+    /// for [`MAX_RECURRENCE`] centres.
+    #[inline]
+    fn uniform_factors(pairs: &[(f64, f64)], (delta, q): (f64, f64), x: f64, e: &mut [f64]) {
+        let (c0, g) = pairs[0];
+        let last = pairs.len() - 1;
+        // Nearest centre (ties either way: both have the largest exponent). `as` saturates
+        // and truncates, which is `round` for `t + ½ ≥ 0`, without a libm call.
+        let t = (x - c0) / delta + 0.5;
+        let star = if t.is_nan() || t <= 0.0 {
+            0
+        } else {
+            (t as usize).min(last)
+        };
+        let cs = pairs[star].0;
+        e[star] = 1.0;
+        let mut ratio = (g * delta * (2.0 * (cs - x) + delta)).exp();
+        let mut v = 1.0;
+        for f in &mut e[star + 1..=last] {
+            v *= ratio;
+            ratio *= q;
+            *f = v;
+        }
+        let mut ratio = (g * delta * (2.0 * (x - cs) + delta)).exp();
+        let mut v = 1.0;
+        for f in e[..star].iter_mut().rev() {
+            v *= ratio;
+            ratio *= q;
+            *f = v;
+        }
+        if x.is_nan() {
+            e[star] = f64::NAN;
+        }
     }
 
     /// The normalised weights through the per-coordinate factors; `false` (and `out`
@@ -117,30 +209,72 @@ impl Grid {
         let mut e = [0.0f64; MAX_FACTORS];
         for i in 0..dim {
             let (lo, hi) = (self.offsets[i], self.offsets[i + 1]);
+            if let Some(u) = self.uniform[i] {
+                Self::uniform_factors(&self.factors[lo..hi], u, x[i], &mut e[lo..hi]);
+                if self.full {
+                    let inv = 1.0 / e[lo..hi].iter().sum::<f64>();
+                    for v in &mut e[lo..hi] {
+                        *v *= inv;
+                    }
+                }
+                continue;
+            }
             let mut max_e = f64::NEG_INFINITY;
             for (v, &(c, g)) in e[lo..hi].iter_mut().zip(&self.factors[lo..hi]) {
                 let r = x[i] - c;
                 *v = g * r * r;
-                max_e = max_e.max(*v);
+                // (not `f64::max`: its NaN handling costs a dependency chain; the
+                // exponents are finite for finite states, which callers check.)
+                if *v > max_e {
+                    max_e = *v;
+                }
             }
             // Relative to the largest exponent per coordinate: on a full grid the product
             // of the largest factors is the largest weight, exactly as the direct form.
+            let mut sum = 0.0;
             for v in &mut e[lo..hi] {
                 *v = (*v - max_e).exp();
+                sum += *v;
             }
+            if self.full {
+                // Each coordinate's largest factor is 1, so `sum ≥ 1`: no underflow.
+                let inv = 1.0 / sum;
+                for v in &mut e[lo..hi] {
+                    *v *= inv;
+                }
+            }
+        }
+        if self.full {
+            // (the common dimensions unrolled: the products are most of the work)
+            match dim {
+                2 => {
+                    for (o, idx) in out.iter_mut().zip(self.index.chunks_exact(2)) {
+                        *o = e[usize::from(idx[0])] * e[usize::from(idx[1])];
+                    }
+                }
+                3 => {
+                    for (o, idx) in out.iter_mut().zip(self.index.chunks_exact(3)) {
+                        *o = e[usize::from(idx[0])]
+                            * e[usize::from(idx[1])]
+                            * e[usize::from(idx[2])];
+                    }
+                }
+                _ => {
+                    for (o, idx) in out.iter_mut().zip(self.index.chunks_exact(dim)) {
+                        *o = idx.iter().map(|&j| e[usize::from(j)]).product();
+                    }
+                }
+            }
+            return true;
         }
         let mut sum = 0.0;
-        let mut best = 0.0f64;
         for (o, idx) in out.iter_mut().zip(self.index.chunks_exact(dim)) {
-            let mut v = 1.0;
-            for &j in idx {
-                v *= e[usize::from(j)];
-            }
+            let v: f64 = idx.iter().map(|&j| e[usize::from(j)]).product();
             *o = v;
             sum += v;
-            best = best.max(v);
         }
-        if best < 1e-200 {
+        // `sum ≤ M · max_m ρ_m`: the largest weight is at least 1e-200 (far from subnormal).
+        if sum < 1e-200 * out.len() as f64 {
             return false;
         }
         let inv = 1.0 / sum;
@@ -556,6 +690,11 @@ mod tests {
             if sizes.iter().sum::<usize>() < sizes.iter().product() && drop == 0 {
                 prop_assert!(f.grid.is_some(), "a full grid is recognised");
             }
+            if let Some(g) = &f.grid {
+                let total: usize = sizes.iter().product();
+                let removed = drop > 1 && (1..total).any(|k| k % drop == 0);
+                prop_assert_eq!(g.full, !removed, "full product detected exactly");
+            }
             let x: Vec<f64> = x[..sizes.len()].iter().map(|v| v * far).collect();
             let mut out = vec![0.0; f.len()];
             f.normalised_weights(&x, &mut out);
@@ -568,6 +707,43 @@ mod tests {
                 prop_assert!((a - b).abs() < 1e-14 * scale * b.max(1e-3), "{a} vs {b}");
             }
         }
+    }
+
+    proptest! {
+        /// Evenly spaced grids (dyadic spacing: exact differences) take the recurrence path.
+        #[test]
+        fn uniform_grid_weights_equal_the_direct_form(
+            sizes in prop::collection::vec(2usize..9, 1..4),
+            spacing in prop::sample::select(vec![0.125, 0.25, 0.5, 1.0, 2.0]),
+            var in 0.01f64..4.0,
+            drop in 0usize..4,
+            x in prop::collection::vec(-3.0f64..3.0, 3),
+            far in prop::sample::select(vec![1.0, 50.0, 1e4]),
+        ) {
+            let f = grid(&sizes, spacing, &[var], drop);
+            let x: Vec<f64> = x[..sizes.len()].iter().map(|v| v * far).collect();
+            if let (Some(g), 0..=1) = (&f.grid, drop) {
+                prop_assert!(g.uniform.iter().all(Option::is_some), "uniform spacing detected");
+            }
+            let mut out = vec![0.0; f.len()];
+            f.normalised_weights(&x, &mut out);
+            let want = reference(&f, &x);
+            let sum: f64 = out.iter().sum();
+            prop_assert!((sum - 1.0).abs() < 1e-12);
+            let scale = 1.0 + (0..f.len()).map(|m| f.exponent(m, &x).abs()).fold(0.0, f64::max);
+            for (a, b) in out.iter().zip(&want) {
+                prop_assert!((a - b).abs() < 1e-14 * scale * b.max(1e-3), "{a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn nan_state_gives_nan_weights_on_a_uniform_grid() {
+        let f = grid(&[4, 4], 0.5, &[0.1], 0);
+        assert!(f.grid.as_ref().unwrap().uniform.iter().all(Option::is_some));
+        let mut out = vec![0.0; f.len()];
+        f.normalised_weights(&[f64::NAN, 0.1], &mut out);
+        assert!(out.iter().all(|v| v.is_nan()));
     }
 
     #[test]
