@@ -14,7 +14,7 @@
 //! (property-tested against it), with fixed-size storage and no allocation beyond the result.
 
 use capl_linalg::faer::Mat;
-use capl_linalg::nalgebra::{Matrix2, Matrix3, SMatrix, SVector, SymmetricEigen};
+use capl_linalg::nalgebra::{Matrix3, SMatrix, SVector, SymmetricEigen};
 use capl_linalg::{LinalgError, RankTolerance};
 use rayon::prelude::*;
 
@@ -175,34 +175,56 @@ impl<const N: usize> Moments<N> {
 fn symmetric_eigen<const N: usize>(
     c: &SMatrix<f64, N, N>,
 ) -> Result<(SVector<f64, N>, SMatrix<f64, N, N>)> {
-    let out =
-        match N {
-            1 => Some((
-                SVector::from_fn(|_, _| c[(0, 0)]),
-                SMatrix::from_fn(|_, _| 1.0),
-            )),
-            2 => SymmetricEigen::try_new(Matrix2::from_fn(|i, j| c[(i, j)]), f64::EPSILON, 10_000)
-                .map(|e| {
-                    (
-                        SVector::from_fn(|i, _| e.eigenvalues[i]),
-                        SMatrix::from_fn(|i, j| e.eigenvectors[(i, j)]),
-                    )
-                }),
-            3 => SymmetricEigen::try_new(Matrix3::from_fn(|i, j| c[(i, j)]), f64::EPSILON, 10_000)
-                .map(|e| {
-                    (
-                        SVector::from_fn(|i, _| e.eigenvalues[i]),
-                        SMatrix::from_fn(|i, j| e.eigenvectors[(i, j)]),
-                    )
-                }),
-            _ => None,
-        };
+    let out = match N {
+        1 => Some((
+            SVector::from_fn(|_, _| c[(0, 0)]),
+            SMatrix::from_fn(|_, _| 1.0),
+        )),
+        2 => {
+            let (values, vectors) = jacobi_2x2(c[(0, 0)], c[(0, 1)], c[(1, 1)]);
+            Some((
+                SVector::from_fn(|i, _| values[i]),
+                SMatrix::from_fn(|i, j| vectors[i][j]),
+            ))
+        }
+        3 => SymmetricEigen::try_new(Matrix3::from_fn(|i, j| c[(i, j)]), f64::EPSILON, 10_000).map(
+            |e| {
+                (
+                    SVector::from_fn(|i, _| e.eigenvalues[i]),
+                    SMatrix::from_fn(|i, j| e.eigenvectors[(i, j)]),
+                )
+            },
+        ),
+        _ => None,
+    };
     out.ok_or_else(|| {
         LinalgError::NoConvergence {
             what: "eigendecomposition of the action moments",
         }
         .into()
     })
+}
+
+/// Eigen-decomposition of the symmetric `[[a, b], [b, d]]` by one Jacobi rotation (Golub and
+/// Van Loan, *Matrix Computations*, §8.5.2): `θ = (d - a) / 2b`, `t = sign θ / (|θ| + √(θ² + 1))`
+/// (the smaller rotation, accurate for any `θ`), `c = 1 / √(t² + 1)`, `s = t c`; eigenvalues
+/// `a - t b`, `d + t b` with eigenvectors (columns) `[c, -s]`, `[s, c]`. Orthonormal to
+/// rounding and with residuals of a few ulps of `‖C‖`, as the iterative solver, without
+/// its tridiagonalisation. Returns `(eigenvalues, rows of the eigenvector matrix)`.
+fn jacobi_2x2(a: f64, b: f64, d: f64) -> ([f64; 2], [[f64; 2]; 2]) {
+    if b == 0.0 {
+        return ([a, d], [[1.0, 0.0], [0.0, 1.0]]);
+    }
+    let theta = (d - a) / (2.0 * b);
+    // For |θ| > 1e150, θ² would overflow: t = 1 / 2θ to rounding.
+    let t = if theta.abs() > 1e150 {
+        0.5 / theta
+    } else {
+        theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt())
+    };
+    let c = 1.0 / (t * t + 1.0).sqrt();
+    let s = t * c;
+    ([a - t * b, d + t * b], [[c, s], [-s, c]])
 }
 
 /// Whether the general solver would keep every direction of `Q_a = I` and accept the
@@ -325,6 +347,37 @@ mod tests {
 
     use super::*;
     use crate::statistics::SampleStatistics;
+
+    proptest! {
+        #[test]
+        fn jacobi_2x2_is_an_accurate_eigendecomposition(
+            a in -1.0f64..1.0,
+            b in prop::sample::select(vec![0.0, 1e-300, 1e-160, 1e-12, 0.3, -0.7, 1.0]),
+            d in -1.0f64..1.0,
+            equal in any::<bool>(),
+        ) {
+            let d = if equal { a } else { d };
+            let (l, v) = jacobi_2x2(a, b, d);
+            let norm = a.abs().max(b.abs()).max(d.abs());
+            let c = [[a, b], [b, d]];
+            for k in 0..2 {
+                let col = [v[0][k], v[1][k]];
+                prop_assert!((col[0].hypot(col[1]) - 1.0).abs() < 4.0 * f64::EPSILON);
+                for i in 0..2 {
+                    let r = c[i][0] * col[0] + c[i][1] * col[1] - l[k] * col[i];
+                    prop_assert!(r.abs() <= 8.0 * f64::EPSILON * norm, "residual {r}");
+                }
+            }
+            prop_assert!((v[0][0] * v[0][1] + v[1][0] * v[1][1]).abs() < 4.0 * f64::EPSILON);
+            let e = SymmetricEigen::new(capl_linalg::nalgebra::Matrix2::new(a, b, b, d));
+            let (mut want, mut got) = ([e.eigenvalues[0], e.eigenvalues[1]], l);
+            want.sort_by(f64::total_cmp);
+            got.sort_by(f64::total_cmp);
+            for k in 0..2 {
+                prop_assert!((want[k] - got[k]).abs() <= 8.0 * f64::EPSILON * norm);
+            }
+        }
+    }
 
     fn general(
         reg: &Constant,
