@@ -368,8 +368,12 @@ fn gram_kronecker<F: PolicyFeatures>(
     if !current.is_empty() {
         blocks.push(current);
     }
+    // One contiguous run of blocks per thread: `map_init`'s buffers are then zeroed once per
+    // thread, not once per work-stealing split.
+    let per_thread = blocks.len().div_ceil(rayon::current_num_threads().max(1));
     let partial: Vec<Mat<f64>> = blocks
         .par_iter()
+        .with_min_len(per_thread.max(1))
         .map_init(
             // Per thread: Φ (m x block) and the right factor, transposed (cols x block):
             // column k holds sample k's pair coefficients times φ, then ρ NᵀN u. Every column

@@ -115,16 +115,19 @@ impl ProjectedSamples {
     }
 
     /// State of sample `k`.
+    #[inline]
     pub fn x(&self, k: usize) -> &[f64] {
         &self.x[k * self.state_dim..(k + 1) * self.state_dim]
     }
 
     /// Action of sample `k`.
+    #[inline]
     pub fn u(&self, k: usize) -> &[f64] {
         &self.u[k * self.n..(k + 1) * self.n]
     }
 
     /// Projector of sample `k` (`n x n`, row-major).
+    #[inline]
     pub fn projector(&self, k: usize) -> &[f64] {
         let nn = self.n * self.n;
         &self.nproj[k * nn..(k + 1) * nn]
