@@ -52,8 +52,18 @@ pub struct ReceptiveFields {
     gains: Vec<f64>,
 }
 
-/// Most distinct per-coordinate factors of the separable evaluation (a stack buffer).
+/// Most distinct per-coordinate factors of the separable evaluation (a stack buffer; a power
+/// of two).
 const MAX_FACTORS: usize = 64;
+
+/// States per group of [`Grid::normalised_weights_batch`].
+const BATCH: usize = 8;
+
+/// Most coordinates of the batched evaluation.
+const BATCH_DIM: usize = 4;
+
+/// Most per-coordinate factors of the batched evaluation (a power of two).
+const BATCH_FACTORS: usize = 32;
 
 /// Most centres per coordinate evaluated by the Gaussian recurrence (its rounding grows with
 /// the number of steps).
@@ -71,11 +81,15 @@ struct Grid {
     offsets: Vec<usize>,
     /// `M x dim`, row-major: each field's pair per coordinate (an index into `factors`).
     index: Vec<u16>,
-    /// Per coordinate, `(Δ, q = exp(2 g Δ²))` when its pairs (sorted by centre) are evenly
+    /// Per coordinate, `(Δ, 1 / Δ, q = exp(2 g Δ²))` when its pairs (sorted by centre) are evenly
     /// spaced by exactly `Δ` with one gain `g` and at most [`MAX_RECURRENCE`] of them: the
-    /// factors then follow from two `exp` by the Gaussian recurrence (see
+    /// factors then follow from one `exp` by the Gaussian recurrence (see
     /// [`Grid::uniform_factors`]).
-    uniform: Vec<Option<(f64, f64)>>,
+    uniform: Vec<Option<(f64, f64, f64)>>,
+    /// For a full 2-D grid stored as an outer product — field `k = a · K_inner + b` pairs
+    /// factor `a` of coordinate `outer` with factor `b` of the other — `Some(outer)`: the
+    /// weights are then rows `e_outer[a] · e_inner`, without per-field index loads.
+    outer: Option<usize>,
     /// Whether the fields are the *full* product of the per-coordinate pairs (each
     /// combination exactly once): then `Σ_m ρ_m = Π_i Σ_j ρ_ij`, and normalising each
     /// coordinate's factors by their sum normalises every product at once.
@@ -140,7 +154,20 @@ impl Grid {
         tuples.sort_unstable();
         tuples.dedup();
         let full = combinations == m && tuples.len() == m;
+        let outer = if full && dim == 2 {
+            (0..2).find(|&o| {
+                let i = 1 - o;
+                let inner = offsets[i + 1] - offsets[i];
+                (0..m).all(|k| {
+                    usize::from(index[k * 2 + o]) == offsets[o] + k / inner
+                        && usize::from(index[k * 2 + i]) == offsets[i] + k % inner
+                })
+            })
+        } else {
+            None
+        };
         Some(Self {
+            outer,
             factors,
             offsets,
             index,
@@ -149,10 +176,10 @@ impl Grid {
         })
     }
 
-    /// `(Δ, exp(2 g Δ²))` when `pairs` (`(c, g)`, ascending `c`) are evenly spaced by exactly
+    /// `(Δ, 1 / Δ, exp(2 g Δ²))` when `pairs` (`(c, g)`, ascending `c`) are evenly spaced by exactly
     /// `Δ` (bit for bit) with one gain `g`; `None` for a single pair or more than
     /// [`MAX_RECURRENCE`].
-    fn spacing(pairs: &[(f64, f64)]) -> Option<(f64, f64)> {
+    fn spacing(pairs: &[(f64, f64)]) -> Option<(f64, f64, f64)> {
         if pairs.len() < 2 || pairs.len() > MAX_RECURRENCE {
             return None;
         }
@@ -160,38 +187,85 @@ impl Grid {
         let even = pairs
             .windows(2)
             .all(|w| w[1].0 - w[0].0 == delta && w[1].1 == g);
-        (even && delta > 0.0).then(|| (delta, (2.0 * g * delta * delta).exp()))
+        let q = (2.0 * g * delta * delta).exp();
+        // `q` bounds the ratios from below in the interior (see `uniform_factors`); fields
+        // so narrow that it underflows go the direct way.
+        (even && delta > 0.0 && q >= 1e-200).then_some((delta, 1.0 / delta, q))
     }
 
     /// Factors `exp(g (x - c_j)² - max_j g (x - c_j)²)` of one evenly spaced coordinate
     /// (`pairs` ascending, spacing `Δ`, `q = exp(2 g Δ²)`) by the Gaussian recurrence: the
     /// nearest centre `j*` has the largest exponent (factor 1); consecutive ratios are
     /// `e_{j+1} / e_j = exp(g Δ (2 c_j + Δ - 2x))`, each `q` times the previous one, and
-    /// likewise downwards. Two `exp` instead of one per centre; every factor and ratio is at
+    /// likewise downwards. One `exp` instead of one per centre; every factor and ratio is at
     /// most 1 (no overflow), and the rounding grows with the distance from `j*`, a few ulps
     /// for [`MAX_RECURRENCE`] centres.
     #[inline]
-    fn uniform_factors(pairs: &[(f64, f64)], (delta, q): (f64, f64), x: f64, e: &mut [f64]) {
+    fn uniform_factors(pairs: &[(f64, f64)], u: (f64, f64, f64), x: f64, e: &mut [f64]) {
+        let (star, arg) = Self::uniform_setup(pairs, u, x);
+        Self::uniform_fill(pairs, u, x, star, arg.exp(), e);
+    }
+
+    /// First half of [`uniform_factors`](Self::uniform_factors): the nearest centre `j*` and
+    /// the one exponent to evaluate (the upward first ratio's, or the downward one's at the
+    /// top end of the grid).
+    #[inline]
+    fn uniform_setup(
+        pairs: &[(f64, f64)],
+        (delta, inv_delta, _): (f64, f64, f64),
+        x: f64,
+    ) -> (usize, f64) {
         let (c0, g) = pairs[0];
         let last = pairs.len() - 1;
         // Nearest centre (ties either way: both have the largest exponent). `as` saturates
         // and truncates, which is `round` for `t + ½ ≥ 0`, without a libm call.
-        let t = (x - c0) / delta + 0.5;
+        let t = (x - c0) * inv_delta + 0.5;
         let star = if t.is_nan() || t <= 0.0 {
             0
         } else {
             (t as usize).min(last)
         };
         let cs = pairs[star].0;
+        // The first ratios up and down multiply to `q` (their exponents sum to 2 g Δ²): one
+        // `exp` gives both. In the interior `|x - c_j*| ≤ Δ/2`, so the upward ratio lies in
+        // `[q, 1]` and the division neither overflows nor loses accuracy; at an end of the
+        // grid only one direction is needed.
+        let arg = if star == last {
+            g * delta * (2.0 * (x - cs) + delta)
+        } else {
+            g * delta * (2.0 * (cs - x) + delta)
+        };
+        (star, arg)
+    }
+
+    /// Second half of [`uniform_factors`](Self::uniform_factors): the factors from `j*` and
+    /// `ex = exp(arg)`.
+    #[inline]
+    fn uniform_fill(
+        pairs: &[(f64, f64)],
+        (_, _, q): (f64, f64, f64),
+        x: f64,
+        star: usize,
+        ex: f64,
+        e: &mut [f64],
+    ) {
+        let last = pairs.len() - 1;
+        let (up, down) = if star == last {
+            (0.0, ex)
+        } else if star == 0 {
+            (ex, 0.0)
+        } else {
+            (ex, q / ex)
+        };
         e[star] = 1.0;
-        let mut ratio = (g * delta * (2.0 * (cs - x) + delta)).exp();
+        let mut ratio = up;
         let mut v = 1.0;
         for f in &mut e[star + 1..=last] {
             v *= ratio;
             ratio *= q;
             *f = v;
         }
-        let mut ratio = (g * delta * (2.0 * (x - cs) + delta)).exp();
+        let mut ratio = down;
         let mut v = 1.0;
         for f in e[..star].iter_mut().rev() {
             v *= ratio;
@@ -203,20 +277,108 @@ impl Grid {
         }
     }
 
+    /// Whether [`normalised_weights_batch`](Self::normalised_weights_batch) applies: a full
+    /// grid, every coordinate evenly spaced, few enough factors for its stack buffers.
+    fn batchable(&self) -> bool {
+        self.full
+            && self.uniform.len() <= BATCH_DIM
+            && self.uniform.iter().all(Option::is_some)
+            && self.factors.len() <= BATCH_FACTORS
+    }
+
+    /// [`normalised_weights`](Self::normalised_weights) of up to [`BATCH`] states at once
+    /// (`out`: `M` weights per state, consecutive), stage by stage over the states: the `exp`
+    /// calls and divisions of different states are independent, so they overlap instead of
+    /// waiting on each other. Same operations per state, so the same values bit for bit.
+    /// Only when [`batchable`](Self::batchable).
+    fn normalised_weights_batch(&self, dim: usize, xs: &[&[f64]], out: &mut [f64]) {
+        let lanes = xs.len();
+        let m = out.len() / lanes.max(1);
+        let mut star = [[0usize; BATCH_DIM]; BATCH];
+        let mut ex = [[0.0f64; BATCH_DIM]; BATCH];
+        for (l, x) in xs.iter().enumerate() {
+            for i in 0..dim {
+                let (lo, hi) = (self.offsets[i], self.offsets[i + 1]);
+                if let Some(u) = self.uniform[i] {
+                    (star[l][i], ex[l][i]) = Self::uniform_setup(&self.factors[lo..hi], u, x[i]);
+                }
+            }
+        }
+        for row in ex.iter_mut().take(lanes) {
+            for v in row.iter_mut().take(dim) {
+                *v = v.exp();
+            }
+        }
+        let mut e = [[0.0f64; BATCH_FACTORS]; BATCH];
+        let mut inv = [1.0f64; BATCH];
+        for (l, x) in xs.iter().enumerate() {
+            for i in 0..dim {
+                let (lo, hi) = (self.offsets[i], self.offsets[i + 1]);
+                if let Some(u) = self.uniform[i] {
+                    let f = &mut e[l][lo..hi];
+                    Self::uniform_fill(&self.factors[lo..hi], u, x[i], star[l][i], ex[l][i], f);
+                    inv[l] *= f.iter().sum::<f64>();
+                }
+            }
+        }
+        for v in inv.iter_mut().take(lanes) {
+            *v = 1.0 / *v;
+        }
+        let first = self.offsets[0]..self.offsets[1];
+        for (el, &il) in e.iter_mut().zip(&inv).take(lanes) {
+            for v in &mut el[first.clone()] {
+                *v *= il;
+            }
+        }
+        // (`& MASK`: factor indices are below `BATCH_FACTORS` by `batchable`, and the mask
+        // lets the compiler drop the bounds checks of this innermost loop.)
+        const MASK: usize = BATCH_FACTORS - 1;
+        let index = &self.index[..m * dim];
+        if let Some(outer) = self.outer {
+            let inner = 1 - outer;
+            let (lo_o, hi_o) = (self.offsets[outer], self.offsets[outer + 1]);
+            let (lo_i, hi_i) = (self.offsets[inner], self.offsets[inner + 1]);
+            for (el, o) in e.iter().zip(out.chunks_exact_mut(m)) {
+                let (eo, ei) = (&el[lo_o..hi_o], &el[lo_i..hi_i]);
+                for (row, &a) in o.chunks_exact_mut(ei.len()).zip(eo) {
+                    for (w, &b) in row.iter_mut().zip(ei) {
+                        // (the same product as the index path: multiplication commutes)
+                        *w = a * b;
+                    }
+                }
+            }
+            return;
+        }
+        for (el, o) in e.iter().zip(out.chunks_exact_mut(m)) {
+            match dim {
+                2 => {
+                    for (k, w) in o.iter_mut().enumerate() {
+                        let (a, b) = (index[2 * k], index[2 * k + 1]);
+                        *w = el[usize::from(a) & MASK] * el[usize::from(b) & MASK];
+                    }
+                }
+                _ => {
+                    for (w, idx) in o.iter_mut().zip(index.chunks_exact(dim)) {
+                        *w = idx.iter().map(|&j| el[usize::from(j) & MASK]).product();
+                    }
+                }
+            }
+        }
+    }
+
     /// The normalised weights through the per-coordinate factors; `false` (and `out`
     /// unspecified) when every product underflows, which the direct evaluation then handles.
     fn normalised_weights(&self, dim: usize, x: &[f64], out: &mut [f64]) -> bool {
         let mut e = [0.0f64; MAX_FACTORS];
+        // On a full grid `Σ_m ρ_m = Π_i Σ_j e_ij`: one division, folded into the first
+        // coordinate's factors. Each coordinate's largest factor is 1, so every sum is at
+        // least 1 (no underflow) and at most its factor count (no overflow).
+        let mut norm = 1.0;
         for i in 0..dim {
             let (lo, hi) = (self.offsets[i], self.offsets[i + 1]);
             if let Some(u) = self.uniform[i] {
                 Self::uniform_factors(&self.factors[lo..hi], u, x[i], &mut e[lo..hi]);
-                if self.full {
-                    let inv = 1.0 / e[lo..hi].iter().sum::<f64>();
-                    for v in &mut e[lo..hi] {
-                        *v *= inv;
-                    }
-                }
+                norm *= e[lo..hi].iter().sum::<f64>();
                 continue;
             }
             let mut max_e = f64::NEG_INFINITY;
@@ -236,32 +398,35 @@ impl Grid {
                 *v = (*v - max_e).exp();
                 sum += *v;
             }
-            if self.full {
-                // Each coordinate's largest factor is 1, so `sum ≥ 1`: no underflow.
-                let inv = 1.0 / sum;
-                for v in &mut e[lo..hi] {
-                    *v *= inv;
-                }
-            }
+            norm *= sum;
         }
         if self.full {
-            // (the common dimensions unrolled: the products are most of the work)
+            let inv = 1.0 / norm;
+            for v in &mut e[self.offsets[0]..self.offsets[1]] {
+                *v *= inv;
+            }
+            // (the common dimensions unrolled: the products are most of the work; `& MASK`
+            // keeps the indices, all below `MAX_FACTORS` by `detect`, free of bounds checks.)
+            const MASK: usize = MAX_FACTORS - 1;
+            let index = &self.index[..out.len() * dim];
             match dim {
                 2 => {
-                    for (o, idx) in out.iter_mut().zip(self.index.chunks_exact(2)) {
-                        *o = e[usize::from(idx[0])] * e[usize::from(idx[1])];
+                    for (k, o) in out.iter_mut().enumerate() {
+                        let (a, b) = (index[2 * k], index[2 * k + 1]);
+                        *o = e[usize::from(a) & MASK] * e[usize::from(b) & MASK];
                     }
                 }
                 3 => {
-                    for (o, idx) in out.iter_mut().zip(self.index.chunks_exact(3)) {
-                        *o = e[usize::from(idx[0])]
-                            * e[usize::from(idx[1])]
-                            * e[usize::from(idx[2])];
+                    for (k, o) in out.iter_mut().enumerate() {
+                        let (a, b, c) = (index[3 * k], index[3 * k + 1], index[3 * k + 2]);
+                        *o = e[usize::from(a) & MASK]
+                            * e[usize::from(b) & MASK]
+                            * e[usize::from(c) & MASK];
                     }
                 }
                 _ => {
-                    for (o, idx) in out.iter_mut().zip(self.index.chunks_exact(dim)) {
-                        *o = idx.iter().map(|&j| e[usize::from(j)]).product();
+                    for (o, idx) in out.iter_mut().zip(index.chunks_exact(dim)) {
+                        *o = idx.iter().map(|&j| e[usize::from(j) & MASK]).product();
                     }
                 }
             }
@@ -580,6 +745,40 @@ impl ReceptiveFields {
         self.exponent(m, x).exp()
     }
 
+    /// [`normalised_weights`](Self::normalised_weights) of several states: `out` holds `M`
+    /// weights per state, state after state (`out.len() = M · xs.len()`). The same values;
+    /// on an evenly spaced full grid (the comparison protocol's fields) the states are
+    /// evaluated in groups whose `exp` calls overlap, about twice as fast per state. Does not
+    /// allocate.
+    ///
+    /// # Panics
+    /// When a state's length is not `dim()` or `out.len() != len() · xs.len()`.
+    pub fn normalised_weights_many(&self, xs: &[&[f64]], out: &mut [f64]) {
+        capl_linalg::clear_upper_simd_state();
+        let m = self.len();
+        assert_eq!(
+            out.len(),
+            m * xs.len(),
+            "weight buffer against receptive fields and states"
+        );
+        assert!(
+            xs.iter().all(|x| x.len() == self.dim),
+            "state length against receptive fields"
+        );
+        match &self.grid {
+            Some(grid) if grid.batchable() => {
+                for (group, o) in xs.chunks(BATCH).zip(out.chunks_mut(BATCH * m)) {
+                    grid.normalised_weights_batch(self.dim, group, o);
+                }
+            }
+            _ => {
+                for (x, o) in xs.iter().zip(out.chunks_exact_mut(m)) {
+                    self.normalised_weights(x, o);
+                }
+            }
+        }
+    }
+
     /// Writes the normalised weights `ρ_m(x) / Σ_k ρ_k(x)` of eq 25 into `out` (length `M`).
     ///
     /// Computed from the exponents relative to the largest one, so a state far from every
@@ -735,6 +934,44 @@ mod tests {
                 prop_assert!((a - b).abs() < 1e-14 * scale * b.max(1e-3), "{a} vs {b}");
             }
         }
+    }
+
+    proptest! {
+        /// The batched evaluation equals the one-state form bit for bit, on batchable grids
+        /// and others, for any number of states (groups and a remainder).
+        #[test]
+        fn many_states_equal_one_at_a_time(
+            sizes in prop::collection::vec(2usize..6, 1..4),
+            spacing in prop::sample::select(vec![0.25, 0.5, 0.3]),
+            var in prop::collection::vec(0.01f64..2.0, 1..3),
+            states in prop::collection::vec(prop::collection::vec(-4.0f64..4.0, 3), 0..20),
+        ) {
+            let f = grid(&sizes, spacing, &var, 0);
+            let xs: Vec<&[f64]> = states.iter().map(|x| &x[..sizes.len()]).collect();
+            let mut many = vec![0.0; f.len() * xs.len()];
+            f.normalised_weights_many(&xs, &mut many);
+            let mut one = vec![0.0; f.len()];
+            for (x, got) in xs.iter().zip(many.chunks_exact(f.len().max(1))) {
+                f.normalised_weights(x, &mut one);
+                prop_assert_eq!(got, one.as_slice());
+            }
+        }
+    }
+
+    #[test]
+    fn batched_path_is_taken_for_the_protocol_grid() {
+        let f = grid(&[4, 4], 0.5, &[0.1], 0);
+        assert!(f.grid.as_ref().unwrap().batchable());
+        assert_eq!(
+            f.grid.as_ref().unwrap().outer,
+            Some(1),
+            "coordinate 0 varies fastest"
+        );
+        let (x0, x1) = ([f64::NAN, 0.1], [0.2, 0.3]);
+        let mut out = vec![0.0; 2 * f.len()];
+        f.normalised_weights_many(&[&x0, &x1], &mut out);
+        assert!(out[..16].iter().all(|v| v.is_nan()));
+        assert!((out[16..].iter().sum::<f64>() - 1.0).abs() < 1e-14);
     }
 
     #[test]
