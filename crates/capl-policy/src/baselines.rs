@@ -62,6 +62,9 @@ impl PolicyFeatures for RbfFeatures {
     fn kronecker_phi(&self, x: &[f64], phi: &mut [f64]) {
         self.fields.normalised_weights(x, phi);
     }
+    fn kronecker_phi_many(&self, xs: &[&[f64]], phi: &mut [f64]) {
+        self.fields.normalised_weights_many(xs, phi);
+    }
     fn psi(&self, ws: &mut Vec<f64>, x: &[f64], out: &mut [f64]) {
         let m = self.fields.len();
         let p = self.n * m;

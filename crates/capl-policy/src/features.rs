@@ -34,6 +34,17 @@ pub trait PolicyFeatures: Send + Sync {
     /// Writes `φ(x)` when [`kronecker_len`](Self::kronecker_len) is `Some`. Default: nothing.
     fn kronecker_phi(&self, _x: &[f64], _phi: &mut [f64]) {}
 
+    /// [`kronecker_phi`](Self::kronecker_phi) of several states, `φ` after `φ` in `phi`
+    /// (`kronecker_len · xs.len()`). The default calls it state by state; features with a
+    /// faster batched form override it.
+    fn kronecker_phi_many(&self, xs: &[&[f64]], phi: &mut [f64]) {
+        if let Some(m) = self.kronecker_len() {
+            for (x, p) in xs.iter().zip(phi.chunks_exact_mut(m.max(1))) {
+                self.kronecker_phi(x, p);
+            }
+        }
+    }
+
     /// Whether `Ψ(x)` is mostly zeros at any one state (locally weighted features): the fits
     /// then accumulate only nonzero pairs. Default `false`.
     fn is_sparse(&self) -> bool {

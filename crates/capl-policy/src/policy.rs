@@ -3,7 +3,7 @@
 
 use capl_linalg::faer::linalg::matmul::matmul;
 use capl_linalg::faer::linalg::solvers::Solve;
-use capl_linalg::faer::{Accum, Mat, Par, Side};
+use capl_linalg::faer::{Accum, Mat, MatRef, Par, Side};
 use capl_linalg::{LeastSquaresOptions, RankTolerance, least_squares};
 use rayon::prelude::*;
 
@@ -319,14 +319,6 @@ fn gram<F: PolicyFeatures>(
     (g, r)
 }
 
-/// Column `k` of a column-major matrix as a slice.
-fn column(m: &mut Mat<f64>, k: usize) -> &mut [f64] {
-    m.col_mut(k)
-        .try_as_col_major_mut()
-        .expect("columns of an owned matrix are contiguous")
-        .as_slice_mut()
-}
-
 /// Samples per block of [`gram_kronecker`]: a fixed size, so the sums do not depend on the
 /// thread count.
 const GRAM_BLOCK: usize = 512;
@@ -368,73 +360,78 @@ fn gram_kronecker<F: PolicyFeatures>(
     if !current.is_empty() {
         blocks.push(current);
     }
-    // One contiguous run of blocks per thread: `map_init`'s buffers are then zeroed once per
-    // thread, not once per work-stealing split.
+    // One contiguous run of blocks per thread: `map_init`'s buffers are then allocated once
+    // per thread, not once per work-stealing split.
     let per_thread = blocks.len().div_ceil(rayon::current_num_threads().max(1));
     let partial: Vec<Mat<f64>> = blocks
         .par_iter()
         .with_min_len(per_thread.max(1))
         .map_init(
-            // Per thread: Φ (m x block) and the right factor, transposed (cols x block):
-            // column k holds sample k's pair coefficients times φ, then ρ NᵀN u. Every column
-            // used is overwritten first, so the buffers are zeroed only once per thread.
+            // Per thread: the states and weights of one block's kept samples, Φ (m x block,
+            // column-major) and the right factor (cols x block, column-major): column k holds
+            // sample k's pair coefficients times φ, then ρ NᵀN u. Every column used is
+            // overwritten first, so the buffers are zeroed only once per thread.
             || {
                 (
-                    Mat::<f64>::zeros(m, GRAM_BLOCK),
-                    Mat::<f64>::zeros(cols, GRAM_BLOCK),
+                    Vec::<(usize, usize, f64)>::with_capacity(GRAM_BLOCK),
+                    Vec::<&[f64]>::with_capacity(GRAM_BLOCK),
+                    vec![0.0; m * GRAM_BLOCK],
+                    vec![0.0; cols * GRAM_BLOCK],
                     vec![0.0; n * n],
                 )
             },
-            |(phi_m, right, ntn), segments| {
-                let mut k = 0;
+            |(kept, xs, phi_buf, right_buf, ntn), segments| {
+                kept.clear();
+                xs.clear();
                 for &(di, a, b) in segments {
                     let d = &data[di];
                     for t in a..b {
                         let w = weight(d.x(t));
-                        if w == 0.0 {
-                            continue;
+                        if w != 0.0 {
+                            kept.push((di, t, w));
+                            xs.push(d.x(t));
                         }
-                        let phi = column(phi_m, k);
-                        features.kronecker_phi(d.x(t), phi);
-                        let np = d.projector(t);
-                        let u = d.u(t);
-                        for i in 0..n {
-                            for j in i..n {
-                                let v: f64 = (0..n).map(|l| np[l * n + i] * np[l * n + j]).sum();
-                                ntn[i * n + j] = v;
-                                ntn[j * n + i] = v;
-                            }
+                    }
+                }
+                let k = kept.len();
+                let phi_all = &mut phi_buf[..m * k];
+                features.kronecker_phi_many(xs, phi_all);
+                for ((&(di, t, w), phi), col) in kept
+                    .iter()
+                    .zip(phi_all.chunks_exact(m))
+                    .zip(right_buf.chunks_exact_mut(cols))
+                {
+                    let d = &data[di];
+                    let (np, u) = (d.projector(t), d.u(t));
+                    for i in 0..n {
+                        for j in i..n {
+                            let v: f64 = (0..n).map(|l| np[l * n + i] * np[l * n + j]).sum();
+                            ntn[i * n + j] = w * v;
+                            ntn[j * n + i] = w * v;
                         }
-                        let phi = &phi_m
-                            .col(k)
-                            .try_as_col_major()
-                            .expect("contiguous")
-                            .as_slice()[..m];
-                        let col = column(right, k);
-                        let (blocks_out, task_out) = col.split_at_mut(pairs * m);
-                        let mut chunks = blocks_out.chunks_exact_mut(m);
-                        for i in 0..n {
-                            for j in i..n {
-                                let c = w * ntn[i * n + j];
-                                if let Some(dst) = chunks.next() {
-                                    for (o, &v) in dst.iter_mut().zip(phi) {
-                                        *o = c * v;
-                                    }
+                    }
+                    let (blocks_out, task_out) = col.split_at_mut(pairs * m);
+                    let mut chunks = blocks_out.chunks_exact_mut(m);
+                    for i in 0..n {
+                        for j in i..n {
+                            let c = ntn[i * n + j];
+                            if let Some(dst) = chunks.next() {
+                                for (o, &v) in dst.iter_mut().zip(phi) {
+                                    *o = c * v;
                                 }
                             }
                         }
-                        for (i, o) in task_out.iter_mut().enumerate() {
-                            *o = w * (0..n).map(|j| ntn[i * n + j] * u[j]).sum::<f64>();
-                        }
-                        k += 1;
+                    }
+                    for (i, o) in task_out.iter_mut().enumerate() {
+                        *o = (0..n).map(|j| ntn[i * n + j] * u[j]).sum::<f64>();
                     }
                 }
                 let mut g = Mat::<f64>::zeros(m, cols);
                 matmul(
                     g.as_mut(),
                     Accum::Replace,
-                    phi_m.get(.., ..k),
-                    right.get(.., ..k).transpose(),
+                    MatRef::from_column_major_slice(&phi_buf[..m * k], m, k),
+                    MatRef::from_column_major_slice(&right_buf[..cols * k], cols, k).transpose(),
                     1.0,
                     Par::Seq,
                 );
