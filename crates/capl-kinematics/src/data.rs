@@ -32,6 +32,8 @@ pub struct ChainData {
     /// World joint axes and joint origins.
     axis: Vec<Vector3<f64>>,
     origin: Vec<Vector3<f64>>,
+    /// `(sin q_i, cos q_i)` of each joint (revolute ones; scratch of the FK pass).
+    sin_cos: Vec<(f64, f64)>,
     tool_r: Matrix3<f64>,
     tool_p: Vector3<f64>,
     jacobian: Matrix6xN,
@@ -47,6 +49,7 @@ impl ChainData {
             link_p: vec![Vector3::zeros(); dof],
             axis: vec![Vector3::zeros(); dof],
             origin: vec![Vector3::zeros(); dof],
+            sin_cos: vec![(0.0, 1.0); dof],
             tool_r: Matrix3::identity(),
             tool_p: Vector3::zeros(),
             jacobian: Matrix6xN::zeros(dof),
@@ -204,20 +207,26 @@ impl SerialChain {
     fn fk_unchecked(&self, q: &[f64], data: &mut ChainData) {
         // libm's sin_cos is ~30x slower while faer's kernels' upper SIMD state is dirty.
         capl_linalg::clear_upper_simd_state();
+        // All sines and cosines first: independent libm calls overlap, where inside the
+        // frame loop each would wait on the previous joint's matrix product.
+        for (sc, &qi) in data.sin_cos.iter_mut().zip(q) {
+            *sc = qi.sin_cos();
+        }
         let mut r = Matrix3::identity();
         let mut p = Vector3::zeros();
+        let sin_cos = &data.sin_cos;
         let outputs = data
             .origin
             .iter_mut()
             .zip(data.axis.iter_mut())
             .zip(data.link_r.iter_mut().zip(data.link_p.iter_mut()));
-        for ((j, &qi), ((o_out, a_out), (r_out, p_out))) in self.joints().iter().zip(q).zip(outputs)
+        for (((j, &qi), &(s, c)), ((o_out, a_out), (r_out, p_out))) in
+            self.joints().iter().zip(q).zip(sin_cos).zip(outputs)
         {
             let o = p + r * j.p0;
             let axis = r * j.r0_axis;
             match j.kind() {
                 JointKind::Revolute | JointKind::Continuous => {
-                    let (s, c) = qi.sin_cos();
                     // R0 · Rot(axis, q) = R0 + sin q · R0 K + (1 - cos q) · R0 K²
                     let m = j.r0 + j.r0k * s + j.r0k2 * (1.0 - c);
                     r *= m;
