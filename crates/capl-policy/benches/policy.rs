@@ -98,7 +98,12 @@ fn fit_global_2d_reference_16_fields(bencher: Bencher<'_, '_>) {
 
 /// The 2-D reference protocol with the comparison's own regressors (`cargo xtask compare`):
 /// `kron(φᵀ, I₂)`, `φ` the normalised weights of 16 fields on the grid `{±0.25, ±0.75}²` with
-/// unit variance (32 parameters), 4000 samples, global fit.
+/// unit variance (32 parameters), 4000 samples, global fit. The states here stay within
+/// `[-0.5, 0.5]²` under only four constraints, where the 16 wide fields are nearly collinear:
+/// the normal equations fail the Cholesky conditioning test and take the SVD (its
+/// `bidiag_in_place` and `qr_algorithm` show in a profile), so this is the slow path. The
+/// protocol's own data takes Cholesky: `cargo bench -p capl --bench compare -- capl_policy`
+/// times that case, the target.
 #[divan::bench(sample_count = 50)]
 fn fit_global_2d_protocol_rbf_16_fields(bencher: Bencher<'_, '_>) {
     let (data, _) = data(4, 1000, 2, 1);
