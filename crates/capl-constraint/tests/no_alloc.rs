@@ -17,10 +17,27 @@ struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Allocations made by this thread: what a single-threaded hot path is charged with
+    /// (the global count also sees the test harness and idle worker threads).
+    static HERE: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+fn count_one() {
+    ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+    // (`try_with`: a thread being torn down has no counter left; nothing to charge)
+    let _ = HERE.try_with(|c| c.set(c.get() + 1));
+}
+
+/// Allocations made by the calling thread so far.
+fn here() -> usize {
+    HERE.with(std::cell::Cell::get)
+}
+
 // SAFETY: forwards to the system allocator, only counting calls.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count_one();
         // SAFETY: same contract as the caller's.
         unsafe { System.alloc(layout) }
     }
@@ -29,7 +46,7 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
+        count_one();
         // SAFETY: same contract as the caller's.
         unsafe { System.realloc(ptr, layout, new_size) }
     }
@@ -38,14 +55,26 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Allocations of `f` on every thread (the statistics run in parallel).
 fn allocations<T>(f: impl FnOnce() -> T) -> (usize, T) {
     let before = ALLOCATIONS.load(Ordering::SeqCst);
     let out = f();
     (ALLOCATIONS.load(Ordering::SeqCst) - before, out)
 }
 
+/// Allocations of `f` on the calling thread (for single-threaded paths).
+fn allocations_here<T>(f: impl FnOnce() -> T) -> (usize, T) {
+    let before = here();
+    let out = f();
+    (here() - before, out)
+}
+
 #[test]
 fn per_sample_paths_do_not_allocate() {
+    // The counter itself works: an allocation on this thread is seen.
+    let before = here();
+    drop(std::hint::black_box(vec![0u8; 16]));
+    assert!(here() > before, "the allocation counter counts");
     let chain = support::iiwa();
     let demo = support::planar_demo(
         &chain,
@@ -106,7 +135,7 @@ fn per_sample_paths_do_not_allocate() {
     );
     let mut q = [0.1, 0.6, -0.2, -1.3, 0.3, 1.1, 0.2];
     let u = [0.1, -0.2, 0.05, 0.3, -0.1, 0.2, 0.4];
-    let (count, acc) = allocations(|| {
+    let (count, acc) = allocations_here(|| {
         let mut acc = 0.0;
         for k in 0..1000 {
             q[k % 7] += 1e-3;
