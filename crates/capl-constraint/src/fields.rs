@@ -852,6 +852,24 @@ mod tests {
         w.iter().map(|v| v / sum).collect()
     }
 
+    /// `normalised_weights(x)` sums to one and matches [`reference`] to the rounding of the
+    /// exponents (relative to `|E|`, which `exp` passes on).
+    fn matches_the_direct_form(f: &ReceptiveFields, x: &[f64]) -> Result<(), TestCaseError> {
+        let mut out = vec![0.0; f.len()];
+        f.normalised_weights(x, &mut out);
+        let want = reference(f, x);
+        let sum: f64 = out.iter().sum();
+        prop_assert!((sum - 1.0).abs() < 1e-12);
+        let scale = 1.0
+            + (0..f.len())
+                .map(|m| f.exponent(m, x).abs())
+                .fold(0.0, f64::max);
+        for (a, b) in out.iter().zip(&want) {
+            prop_assert!((a - b).abs() < 1e-14 * scale * b.max(1e-3), "{a} vs {b}");
+        }
+        Ok(())
+    }
+
     /// A `sizes[0] x sizes[1] x …` grid; `drop` removes every `drop`-th field (a partial grid).
     fn grid(sizes: &[usize], spacing: f64, var: &[f64], drop: usize) -> ReceptiveFields {
         let total: usize = sizes.iter().product();
@@ -895,16 +913,7 @@ mod tests {
                 prop_assert_eq!(g.full, !removed, "full product detected exactly");
             }
             let x: Vec<f64> = x[..sizes.len()].iter().map(|v| v * far).collect();
-            let mut out = vec![0.0; f.len()];
-            f.normalised_weights(&x, &mut out);
-            let want = reference(&f, &x);
-            let sum: f64 = out.iter().sum();
-            prop_assert!((sum - 1.0).abs() < 1e-12);
-            // Rounding of an exponent E is relative to |E|, and exp passes it on.
-            let scale = 1.0 + (0..f.len()).map(|m| f.exponent(m, &x).abs()).fold(0.0, f64::max);
-            for (a, b) in out.iter().zip(&want) {
-                prop_assert!((a - b).abs() < 1e-14 * scale * b.max(1e-3), "{a} vs {b}");
-            }
+            matches_the_direct_form(&f, &x)?;
         }
     }
 
@@ -924,15 +933,7 @@ mod tests {
             if let (Some(g), 0..=1) = (&f.grid, drop) {
                 prop_assert!(g.uniform.iter().all(Option::is_some), "uniform spacing detected");
             }
-            let mut out = vec![0.0; f.len()];
-            f.normalised_weights(&x, &mut out);
-            let want = reference(&f, &x);
-            let sum: f64 = out.iter().sum();
-            prop_assert!((sum - 1.0).abs() < 1e-12);
-            let scale = 1.0 + (0..f.len()).map(|m| f.exponent(m, &x).abs()).fold(0.0, f64::max);
-            for (a, b) in out.iter().zip(&want) {
-                prop_assert!((a - b).abs() < 1e-14 * scale * b.max(1e-3), "{a} vs {b}");
-            }
+            matches_the_direct_form(&f, &x)?;
         }
     }
 
