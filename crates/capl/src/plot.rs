@@ -287,32 +287,51 @@ pub fn write_panels(stem: &Path, charts: &[Chart]) -> Result<()> {
     write_stacked(stem, charts, 450)
 }
 
+/// Writes the figure `path` atomically: `draw` renders into a temporary file beside it
+/// (same extension, which selects the image format), renamed over `path` only when complete,
+/// so a crash or a drawing error leaves any previous figure intact.
+fn atomic_figure(
+    path: &Path,
+    draw: impl FnOnce(&Path) -> std::result::Result<(), String>,
+) -> Result<()> {
+    let fail = |m: String| PipelineError::Plot {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let name = path
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+    let ext = path
+        .extension()
+        .map_or_else(String::new, |e| e.to_string_lossy().into_owned());
+    let tmp = path.with_file_name(format!(".{name}.partial.{ext}"));
+    let written = draw(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
+    if let Err(m) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(fail(m));
+    }
+    Ok(())
+}
+
 /// `charts` stacked, `height` pixels each, 900 wide, as PNG and SVG.
 fn write_stacked(stem: &Path, charts: &[Chart], height: u32) -> Result<()> {
     ensure_font();
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    let fail = |p: &Path, m: String| PipelineError::Plot {
-        path: p.display().to_string(),
-        message: m,
-    };
     let k = charts.len().max(1);
     let size = (900, height * k as u32);
-    {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
+    atomic_figure(&stem.with_extension("png"), |tmp| {
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
         for (area, chart) in root.split_evenly((k, 1)).iter().zip(charts) {
-            draw_chart(area, chart).map_err(|m| fail(&png, m))?;
+            draw_chart(area, chart)?;
         }
-        root.present().map_err(|e| fail(&png, e.to_string()))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        root.present().map_err(|e| e.to_string())
+    })?;
+    atomic_figure(&stem.with_extension("svg"), |tmp| {
+        let root = SVGBackend::new(tmp, size).into_drawing_area();
         for (area, chart) in root.split_evenly((k, 1)).iter().zip(charts) {
-            draw_chart(area, chart).map_err(|m| fail(&svg, m))?;
+            draw_chart(area, chart)?;
         }
-        root.present().map_err(|e| fail(&svg, e.to_string()))?;
-    }
-    Ok(())
+        root.present().map_err(|e| e.to_string())
+    })
 }
 
 /// A matrix shown as coloured cells (row 0 at the top), with a colour bar of its range.
@@ -493,19 +512,78 @@ pub fn write_heatmap(stem: &Path, heatmap: &Heatmap) -> Result<()> {
     ensure_font();
     let small = downsample(heatmap);
     let heatmap = &small;
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    let fail = |p: &Path, m: String| PipelineError::Plot {
-        path: p.display().to_string(),
-        message: m,
-    };
-    {
-        let root = BitMapBackend::new(&png, (900, 720)).into_drawing_area();
-        draw_heatmap(&root, heatmap).map_err(|m| fail(&png, m))?;
+    atomic_figure(&stem.with_extension("png"), |tmp| {
+        draw_heatmap(
+            &BitMapBackend::new(tmp, (900, 720)).into_drawing_area(),
+            heatmap,
+        )
+    })?;
+    atomic_figure(&stem.with_extension("svg"), |tmp| {
+        draw_heatmap(
+            &SVGBackend::new(tmp, (900, 720)).into_drawing_area(),
+            heatmap,
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("capl-plot-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
     }
-    {
-        let root = SVGBackend::new(&svg, (900, 720)).into_drawing_area();
-        draw_heatmap(&root, heatmap).map_err(|m| fail(&svg, m))?;
+
+    fn leftovers(d: &Path) -> Vec<String> {
+        std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains("partial"))
+            .collect()
     }
-    Ok(())
+
+    #[test]
+    fn figures_are_written_whole_and_leave_no_temporary_files() {
+        let d = dir("ok");
+        let chart = Chart::new("t", "x", "y").with(Series::line("s", vec![(0.0, 0.0), (1.0, 2.0)]));
+        write_chart(&d.join("chart"), &chart).unwrap();
+        let heat = Heatmap {
+            title: "h".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            values: vec![vec![1.0, 2.0], vec![3.0, 4.0]],
+            log10: false,
+        };
+        write_heatmap(&d.join("heat"), &heat).unwrap();
+        for f in ["chart.png", "chart.svg", "heat.png", "heat.svg"] {
+            let len = std::fs::metadata(d.join(f)).unwrap().len();
+            assert!(len > 100, "{f}: {len} bytes");
+        }
+        assert!(leftovers(&d).is_empty(), "{:?}", leftovers(&d));
+        // Rewriting replaces the previous figure.
+        write_chart(&d.join("chart"), &chart).unwrap();
+        assert!(leftovers(&d).is_empty());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn an_unwritable_figure_is_an_error_naming_it_and_keeps_the_old_file() {
+        let d = dir("err");
+        // A directory where the PNG should go: the rename over it fails after drawing.
+        std::fs::create_dir_all(d.join("busy.png").join("x")).unwrap();
+        let chart = Chart::new("t", "x", "y").with(Series::line("s", vec![(0.0, 0.0), (1.0, 1.0)]));
+        let err = write_chart(&d.join("busy"), &chart)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("busy.png"), "{err}");
+        assert!(
+            d.join("busy.png").join("x").is_dir(),
+            "the previous entry is intact"
+        );
+        assert!(leftovers(&d).is_empty(), "{:?}", leftovers(&d));
+        let _ = std::fs::remove_dir_all(&d);
+    }
 }
