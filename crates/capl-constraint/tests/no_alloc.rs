@@ -1,80 +1,33 @@
 //! Proves the per-sample paths allocate nothing: accumulating statistics (any number of samples
 //! costs the same allocations as one chunk's set-up) and evaluating a learnt model (A, b, Note
 //! 1, N, the split and the residual) at new states.
-#![allow(unsafe_code)] // a counting global allocator needs `unsafe impl GlobalAlloc`
+#[path = "../../capl-linalg/tests/counting/mod.rs"]
+mod counting;
 
 mod support;
-
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use capl_constraint::{
     Constant, ConstraintModel, EstimationOptions, KMeansOptions, LocallyWeighted, PlanarSurface,
     ReceptiveFields, SampleStatistics,
 };
 
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-thread_local! {
-    /// Allocations made by this thread: what a single-threaded hot path is charged with
-    /// (the global count also sees the test harness and idle worker threads).
-    static HERE: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
-}
-
-fn count_one() {
-    ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
-    // (`try_with`: a thread being torn down has no counter left; nothing to charge)
-    let _ = HERE.try_with(|c| c.set(c.get() + 1));
-}
-
-/// Allocations made by the calling thread so far.
-fn here() -> usize {
-    HERE.with(std::cell::Cell::get)
-}
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
 /// Allocations of `f` on every thread (the statistics run in parallel).
 fn allocations<T>(f: impl FnOnce() -> T) -> (usize, T) {
-    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    let before = counting::everywhere();
     let out = f();
-    (ALLOCATIONS.load(Ordering::SeqCst) - before, out)
+    (counting::everywhere() - before, out)
 }
 
 /// Allocations of `f` on the calling thread (for single-threaded paths).
 fn allocations_here<T>(f: impl FnOnce() -> T) -> (usize, T) {
-    let before = here();
+    let before = counting::here();
     let out = f();
-    (here() - before, out)
+    (counting::here() - before, out)
 }
 
 #[test]
 fn per_sample_paths_do_not_allocate() {
-    // The counter itself works: an allocation on this thread is seen.
-    let before = here();
-    drop(std::hint::black_box(vec![0u8; 16]));
-    assert!(here() > before, "the allocation counter counts");
+    counting::assert_counting();
     let chain = support::iiwa();
     let demo = support::planar_demo(
         &chain,

@@ -1,8 +1,7 @@
 //! Proves `Controller::step` allocates nothing, for a 25-model locally weighted planar-task
 //! policy and a locally weighted linear policy, in every mode.
-#![allow(unsafe_code)] // a counting global allocator needs `unsafe impl GlobalAlloc`
-
-use std::alloc::{GlobalAlloc, Layout, System};
+#[path = "../../capl-linalg/tests/counting/mod.rs"]
+mod counting;
 
 use capl_constraint::ReceptiveFields;
 use capl_control::{Controller, ControllerConfig, Mode, PrimaryTask};
@@ -12,45 +11,6 @@ use capl_policy::{
     KappaBasis, LinearFeatures, LinearPolicy, LoadedPolicy, LocallyWeightedFeatures,
     PlanarTaskFeatures, PlanarTaskPolicy, PlaneFrame,
 };
-
-struct Counting;
-
-thread_local! {
-    /// Allocations made by this thread: what a single-threaded hot path is charged with
-    /// (a global count would also see the test harness and idle worker threads).
-    static HERE: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
-}
-
-fn count_one() {
-    // (`try_with`: a thread being torn down has no counter left; nothing to charge)
-    let _ = HERE.try_with(|c| c.set(c.get() + 1));
-}
-
-/// Allocations made by the calling thread so far.
-fn here() -> usize {
-    HERE.with(std::cell::Cell::get)
-}
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
 
 fn lwr() -> SerialChain {
     let path = format!(
@@ -104,10 +64,7 @@ fn reading(f: f64) -> Wrench {
 
 #[test]
 fn controller_step_does_not_allocate() {
-    // The counter itself works: an allocation on this thread is seen.
-    let before = here();
-    drop(std::hint::black_box(vec![0u8; 16]));
-    assert!(here() > before, "the allocation counter counts");
+    counting::assert_counting();
     let chain = lwr();
     let q = [0.0, 0.3, 0.0, 1.6, 0.0, -1.0, 0.0];
     for policy in policies(&chain) {
@@ -121,12 +78,12 @@ fn controller_step_does_not_allocate() {
         // Warm up one step per mode, then count.
         ctl.step(&q, &reading(0.0), 1e-3).unwrap();
         let mut count = |f: f64, steps: usize, want: Mode| {
-            let before = here();
+            let before = counting::here();
             let mut mode = Mode::Fault;
             for _ in 0..steps {
                 mode = ctl.step(&q, &reading(f), 1e-3).unwrap().mode;
             }
-            let n = here() - before;
+            let n = counting::here() - before;
             assert_eq!(mode, want);
             n
         };
@@ -134,7 +91,7 @@ fn controller_step_does_not_allocate() {
         assert_eq!(count(6.0, 200, Mode::Wipe), 0, "wipe");
         assert_eq!(count(40.0, 100, Mode::Retreat), 0, "retreat");
         assert_eq!(count(0.0, 400, Mode::Stopped), 0, "stopped");
-        let before = here();
+        let before = counting::here();
         let mut bad = q;
         bad[0] = f64::NAN;
         ctl.reset();
@@ -142,6 +99,6 @@ fn controller_step_does_not_allocate() {
             ctl.step(&bad, &reading(6.0), 1e-3).unwrap().mode,
             Mode::Fault
         );
-        assert_eq!(here() - before, 0, "fault");
+        assert_eq!(counting::here() - before, 0, "fault");
     }
 }

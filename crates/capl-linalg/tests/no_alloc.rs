@@ -1,58 +1,14 @@
 //! Proves that the per-sample paths allocate nothing after set-up: the fixed-size projector
 //! update and split, and pushing samples into the statistics.
-#![allow(unsafe_code)] // a counting global allocator needs `unsafe impl GlobalAlloc`
-
-use std::alloc::{GlobalAlloc, Layout, System};
+mod counting;
 
 use capl_linalg::faer::Mat;
 use capl_linalg::nalgebra::{SMatrix, SVector};
 use capl_linalg::{ConstraintStatistics, NullSpaceProjector};
 
-struct Counting;
-
-thread_local! {
-    /// Allocations made by this thread: what a single-threaded hot path is charged with
-    /// (a global count would also see the test harness and idle worker threads).
-    static HERE: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
-}
-
-fn count_one() {
-    // (`try_with`: a thread being torn down has no counter left; nothing to charge)
-    let _ = HERE.try_with(|c| c.set(c.get() + 1));
-}
-
-/// Allocations made by the calling thread so far.
-fn here() -> usize {
-    HERE.with(std::cell::Cell::get)
-}
-
-// SAFETY: forwards to the system allocator, only counting calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        count_one();
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
 #[test]
 fn per_sample_paths_do_not_allocate() {
-    // The counter itself works: an allocation on this thread is seen.
-    let before = here();
-    drop(std::hint::black_box(vec![0u8; 16]));
-    assert!(here() > before, "the allocation counter counts");
+    counting::assert_counting();
     let mut projector = NullSpaceProjector::<3, 7>::default();
     let mut stats = ConstraintStatistics::new(9, 10).unwrap();
     let mut phi_a = Mat::<f64>::zeros(9, 7);
@@ -61,7 +17,7 @@ fn per_sample_paths_do_not_allocate() {
     // First sample sizes the scratch.
     stats.push_sample(phi_a.as_ref(), &u, &phi_b).unwrap();
     let (mut ts, mut ns) = (SVector::<f64, 7>::zeros(), SVector::<f64, 7>::zeros());
-    let before = here();
+    let before = counting::here();
     let mut acc = 0.0;
     for k in 0..1000 {
         let t = k as f64 * 0.01;
@@ -81,7 +37,7 @@ fn per_sample_paths_do_not_allocate() {
         stats.push_sample(phi_a.as_ref(), &u, &phi_b).unwrap();
         acc += ts[0] + ns[0];
     }
-    let after = here();
+    let after = counting::here();
     assert!(acc.is_finite());
     assert_eq!(
         after - before,
