@@ -330,37 +330,50 @@ impl Grid {
                 *v *= il;
             }
         }
-        // (`& MASK`: factor indices are below `BATCH_FACTORS` by `batchable`, and the mask
-        // lets the compiler drop the bounds checks of this innermost loop.)
-        const MASK: usize = BATCH_FACTORS - 1;
-        let index = &self.index[..m * dim];
+        for (el, o) in e.iter().zip(out.chunks_exact_mut(m)) {
+            self.products(dim, el, o);
+        }
+    }
+
+    /// The weights of a full grid from its (normalised) per-coordinate factors `e`: each
+    /// field's product of its coordinates' factors, as outer-product rows on 2-D grids stored
+    /// that way, else through the field index (the common dimensions unrolled). `N` is a power
+    /// of two above every factor index (`detect`, `batchable`), so `& (N - 1)` drops the
+    /// bounds checks of the innermost loops without changing an index. Every path multiplies
+    /// the same factors in the same order (multiplication commutes), so the same bits.
+    #[inline]
+    fn products<const N: usize>(&self, dim: usize, e: &[f64; N], out: &mut [f64]) {
+        let mask = N - 1;
         if let Some(outer) = self.outer {
             let inner = 1 - outer;
-            let (lo_o, hi_o) = (self.offsets[outer], self.offsets[outer + 1]);
-            let (lo_i, hi_i) = (self.offsets[inner], self.offsets[inner + 1]);
-            for (el, o) in e.iter().zip(out.chunks_exact_mut(m)) {
-                let (eo, ei) = (&el[lo_o..hi_o], &el[lo_i..hi_i]);
-                for (row, &a) in o.chunks_exact_mut(ei.len()).zip(eo) {
-                    for (w, &b) in row.iter_mut().zip(ei) {
-                        // (the same product as the index path: multiplication commutes)
-                        *w = a * b;
-                    }
+            let eo = &e[self.offsets[outer]..self.offsets[outer + 1]];
+            let ei = &e[self.offsets[inner]..self.offsets[inner + 1]];
+            for (row, &a) in out.chunks_exact_mut(ei.len()).zip(eo) {
+                for (w, &b) in row.iter_mut().zip(ei) {
+                    *w = a * b;
                 }
             }
             return;
         }
-        for (el, o) in e.iter().zip(out.chunks_exact_mut(m)) {
-            match dim {
-                2 => {
-                    for (k, w) in o.iter_mut().enumerate() {
-                        let (a, b) = (index[2 * k], index[2 * k + 1]);
-                        *w = el[usize::from(a) & MASK] * el[usize::from(b) & MASK];
-                    }
+        let index = &self.index[..out.len() * dim];
+        match dim {
+            2 => {
+                for (k, o) in out.iter_mut().enumerate() {
+                    let (a, b) = (index[2 * k], index[2 * k + 1]);
+                    *o = e[usize::from(a) & mask] * e[usize::from(b) & mask];
                 }
-                _ => {
-                    for (w, idx) in o.iter_mut().zip(index.chunks_exact(dim)) {
-                        *w = idx.iter().map(|&j| el[usize::from(j) & MASK]).product();
-                    }
+            }
+            3 => {
+                for (k, o) in out.iter_mut().enumerate() {
+                    let (a, b, c) = (index[3 * k], index[3 * k + 1], index[3 * k + 2]);
+                    *o = e[usize::from(a) & mask]
+                        * e[usize::from(b) & mask]
+                        * e[usize::from(c) & mask];
+                }
+            }
+            _ => {
+                for (o, idx) in out.iter_mut().zip(index.chunks_exact(dim)) {
+                    *o = idx.iter().map(|&j| e[usize::from(j) & mask]).product();
                 }
             }
         }
@@ -405,31 +418,7 @@ impl Grid {
             for v in &mut e[self.offsets[0]..self.offsets[1]] {
                 *v *= inv;
             }
-            // (the common dimensions unrolled: the products are most of the work; `& MASK`
-            // keeps the indices, all below `MAX_FACTORS` by `detect`, free of bounds checks.)
-            const MASK: usize = MAX_FACTORS - 1;
-            let index = &self.index[..out.len() * dim];
-            match dim {
-                2 => {
-                    for (k, o) in out.iter_mut().enumerate() {
-                        let (a, b) = (index[2 * k], index[2 * k + 1]);
-                        *o = e[usize::from(a) & MASK] * e[usize::from(b) & MASK];
-                    }
-                }
-                3 => {
-                    for (k, o) in out.iter_mut().enumerate() {
-                        let (a, b, c) = (index[3 * k], index[3 * k + 1], index[3 * k + 2]);
-                        *o = e[usize::from(a) & MASK]
-                            * e[usize::from(b) & MASK]
-                            * e[usize::from(c) & MASK];
-                    }
-                }
-                _ => {
-                    for (o, idx) in out.iter_mut().zip(index.chunks_exact(dim)) {
-                        *o = idx.iter().map(|&j| e[usize::from(j) & MASK]).product();
-                    }
-                }
-            }
+            self.products(dim, &e, out);
             return true;
         }
         let mut sum = 0.0;
