@@ -142,44 +142,44 @@ pub struct Towell2010<F> {
     pub converged: bool,
 }
 
-struct TowellProblem<'a, F: PolicyFeatures> {
-    features: &'a F,
-    x: Vec<Vec<f64>>,
-    u: Vec<Vec<f64>>,
+/// The Towell 2010 residuals. `Ψ(x_n)` does not depend on `w`, so it is evaluated once
+/// (`psi`: `N` blocks of `n x p`, row-major) instead of at every Levenberg-Marquardt
+/// evaluation.
+struct TowellProblem {
+    n: usize,
+    p: usize,
+    psi: Vec<f64>,
+    u: Vec<f64>,
 }
 
-impl<F: PolicyFeatures> NonlinearLeastSquares for TowellProblem<'_, F> {
+impl NonlinearLeastSquares for TowellProblem {
     fn residual_count(&self) -> usize {
-        self.x.len()
+        self.u.len() / self.n
     }
 
     fn evaluate(&self, w: &[f64], r: &mut [f64], jac: Option<&mut [f64]>) {
-        let (n, p) = (self.features.action_dim(), self.features.num_params());
-        let mut ws = self.features.workspace();
-        let mut psi = vec![0.0; n * p];
-        let mut v = vec![0.0; n];
+        let (n, p) = (self.n, self.p);
         let mut jac = jac;
-        for (k, (x, u)) in self.x.iter().zip(&self.u).enumerate() {
-            self.features.psi(&mut ws, x, &mut psi);
-            for i in 0..n {
-                v[i] = psi[i * p..(i + 1) * p]
-                    .iter()
-                    .zip(w)
-                    .map(|(a, b)| a * b)
-                    .sum();
+        let samples = self.psi.chunks_exact(n * p).zip(self.u.chunks_exact(n));
+        for (k, (psi, u)) in samples.enumerate() {
+            // v = Ψ w, c = ‖v‖², a = uᵀ v.
+            let (mut c, mut a) = (0.0, 0.0);
+            for (row, ui) in psi.chunks_exact(p).zip(u) {
+                let vi: f64 = row.iter().zip(w).map(|(a, b)| a * b).sum();
+                c += vi * vi;
+                a += ui * vi;
             }
-            let c: f64 = v.iter().map(|a| a * a).sum();
-            let a: f64 = u.iter().zip(&v).map(|(a, b)| a * b).sum();
             // A vanishing component gives a residual of 0 by continuity ((a - c)/√c → 0).
             let sc = c.sqrt().max(1e-12);
             r[k] = (a - c) / sc;
             if let Some(jac) = jac.as_deref_mut() {
-                // ∂r/∂v = (u - 2v)/√c - (a - c) v / c^{3/2}.
-                let row = &mut jac[k * p..(k + 1) * p];
-                row.fill(0.0);
-                for i in 0..n {
-                    let g = (u[i] - 2.0 * v[i]) / sc - (a - c) * v[i] / (sc * sc * sc);
-                    for (o, q) in row.iter_mut().zip(&psi[i * p..(i + 1) * p]) {
+                // ∂r/∂v = (u - 2v)/√c - (a - c) v / c^{3/2}, and ∂v/∂w = Ψ.
+                let out = &mut jac[k * p..(k + 1) * p];
+                out.fill(0.0);
+                for (row, ui) in psi.chunks_exact(p).zip(u) {
+                    let vi: f64 = row.iter().zip(w).map(|(a, b)| a * b).sum();
+                    let g = (ui - 2.0 * vi) / sc - (a - c) * vi / (sc * sc * sc);
+                    for (o, q) in out.iter_mut().zip(row) {
                         *o += g * q;
                     }
                 }
@@ -205,19 +205,25 @@ pub fn towell2010<F: PolicyFeatures + Clone>(
     }
     let raw: Vec<ProjectedSamples> = data.iter().map(ProjectedSamples::unconstrained).collect();
     let start = LinearPolicy::fit(features.clone(), &raw, opts)?;
+    let (n, p) = (features.action_dim(), features.num_params());
+    let total: usize = data.iter().map(Samples::len).sum();
     let mut problem = TowellProblem {
-        features: &features,
-        x: Vec::new(),
-        u: Vec::new(),
+        n,
+        p,
+        psi: vec![0.0; total * n * p],
+        u: Vec::with_capacity(total * n),
     };
+    let mut ws = features.workspace();
+    let mut x = Vec::new();
+    let mut blocks = problem.psi.chunks_exact_mut(n * p);
     for s in data {
         for k in 0..s.len() {
-            problem
-                .x
-                .push((0..s.state_dim()).map(|i| s.x()[(i, k)]).collect());
-            problem
-                .u
-                .push((0..s.action_dim()).map(|i| s.u()[(i, k)]).collect());
+            x.clear();
+            x.extend((0..s.state_dim()).map(|i| s.x()[(i, k)]));
+            problem.u.extend((0..s.action_dim()).map(|i| s.u()[(i, k)]));
+            if let Some(block) = blocks.next() {
+                features.psi(&mut ws, &x, block);
+            }
         }
     }
     let rep = levenberg_marquardt(&problem, start.parameters(), lm)?;
