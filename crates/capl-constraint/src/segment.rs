@@ -25,10 +25,33 @@
 //!    table and half standing still is consistent with the table). Segments whose anchors
 //!    share a constraint get the same [`Segment::group`] (the stream returned to an earlier
 //!    constraint).
+//!
+//! Windows only see a few seconds of motion: on a demonstration that wipes one circle per
+//! window, windows far apart on the same table can disagree (each under-excited), and step 4
+//! then splits one table into several segments. [`merge_segments`] revisits the proposal with
+//! constraints fitted on **whole segments** (much better excited):
+//!
+//! 6. Adjacent segments `i`, `i + 1` are joined when each one's constraint explains the other's
+//!    data (`max(Ĵ_{i,i+1}, Ĵ_{i+1,i}) ≤ τ`, `τ` as in step 3 with the segments' own residuals)
+//!    and, when samples lie between them, both constraints explain those samples too (their
+//!    `J_1` relative to the two segments' mean squared action: a standstill passes, free motion
+//!    between two tables does not). The most similar pair is joined first, and its neighbours
+//!    are compared again with the joined segment, until no pair qualifies.
+//! 7. Segments of fewer than [`SegmentOptions::min_windows`] windows *after* joining are
+//!    transitions (so call [`segment`] with `min_windows: 1` first, as
+//!    `capl::pipeline::segment_stream` does: a table's fragments then count together).
+//! 8. Each end is trimmed up to the innermost statistics block, within one window of the end,
+//!    that is static or that the segment's constraint does not explain (a window is accepted
+//!    whole, so the last one may reach through a standstill into the next free motion).
+//! 9. Groups are recomputed from the segment constraints (step 3's rule between segments).
 
 use capl_linalg::Parametrisation;
 
-use crate::similarity::WindowSimilarity;
+use crate::error::{ConstraintError, Result};
+use crate::model::EstimationOptions;
+use crate::regressor::ConstraintRegressor;
+use crate::samples::Samples;
+use crate::similarity::{WindowSimilarity, similarity_matrix};
 
 /// Thresholds of [`segment`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -158,14 +181,7 @@ pub fn segment(ws: &WindowSimilarity, opts: SegmentOptions) -> Segmentation {
             next_group - 1
         }));
     }
-    let mut blocks: Vec<f64> = ws.block_mean_action_sq.clone();
-    blocks.sort_by(f64::total_cmp);
-    let block_median = blocks.get(blocks.len() / 2).copied().unwrap_or(0.0);
-    let is_static_block = |b: usize| {
-        ws.block_mean_action_sq
-            .get(b)
-            .is_some_and(|&e| e < opts.static_fraction * block_median || e == 0.0)
-    };
+    let is_static_block = static_blocks(ws, opts);
     let segments: Vec<Segment> = runs
         .iter()
         .zip(&groups)
@@ -192,6 +208,199 @@ pub fn segment(ws: &WindowSimilarity, opts: SegmentOptions) -> Segmentation {
         }
     }
     Segmentation { labels, segments }
+}
+
+/// Whether statistics block `b` of `ws` is static (step 1's rule on blocks).
+fn static_blocks(ws: &WindowSimilarity, opts: SegmentOptions) -> impl Fn(usize) -> bool + '_ {
+    let mut blocks: Vec<f64> = ws.block_mean_action_sq.clone();
+    blocks.sort_by(f64::total_cmp);
+    let block_median = blocks.get(blocks.len() / 2).copied().unwrap_or(0.0);
+    move |b: usize| {
+        ws.block_mean_action_sq
+            .get(b)
+            .is_some_and(|&e| e < opts.static_fraction * block_median || e == 0.0)
+    }
+}
+
+/// Joins adjacent segments of `seg` that one constraint explains, judged on whole segments
+/// (steps 6-9 of the module docs), and regroups them. `stream` and `ws` are those `seg` was
+/// computed from; `estimation` gives the constraint count `s` (as for the windows). Uses
+/// `opts.threshold`, `opts.relative`, `opts.min_windows` and `opts.static_fraction`.
+///
+/// # Errors
+/// [`ConstraintError::DimensionMismatch`] when a segment reaches past the end of `stream` or
+/// `seg` has not one label per window of `ws` (a segmentation of another stream),
+/// [`ConstraintError::InvalidOption`] without a constraint count, or the regressor's error on
+/// the samples.
+pub fn merge_segments<R: ConstraintRegressor>(
+    reg: &R,
+    stream: &Samples<'_>,
+    ws: &WindowSimilarity,
+    seg: &Segmentation,
+    opts: SegmentOptions,
+    estimation: EstimationOptions,
+) -> Result<Segmentation> {
+    if seg.labels.len() != ws.starts.len() {
+        return Err(ConstraintError::DimensionMismatch {
+            what: "segmentation labels against the windows (a segmentation of another stream?)",
+            expected: ws.starts.len(),
+            found: seg.labels.len(),
+        });
+    }
+    if let Some(bad) = seg.segments.iter().find(|g| {
+        g.end > stream.len()
+            || g.start >= g.end
+            || g.first_window > g.last_window
+            || g.last_window >= ws.starts.len()
+    }) {
+        return Err(ConstraintError::DimensionMismatch {
+            what: "segment end against the stream length (a segmentation of another stream?)",
+            expected: stream.len(),
+            found: bad.end,
+        });
+    }
+    let mut segs: Vec<Segment> = seg.segments.clone();
+    let pair = |a: &Segment, b: &Segment| pair_cost(reg, stream, a, b, opts, estimation);
+    let mut costs: Vec<Option<f64>> = segs
+        .windows(2)
+        .map(|w| pair(&w[0], &w[1]))
+        .collect::<Result<_>>()?;
+    while let Some(i) = costs
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.map(|c| (i, c)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i)
+    {
+        let right = segs.remove(i + 1);
+        segs[i].end = segs[i].end.max(right.end);
+        segs[i].last_window = right.last_window;
+        costs.remove(i);
+        if i > 0 {
+            costs[i - 1] = pair(&segs[i - 1], &segs[i])?;
+        }
+        if i + 1 < segs.len() {
+            costs[i] = pair(&segs[i], &segs[i + 1])?;
+        }
+    }
+    // Short segments are transitions (after joining: fragments of one table count together).
+    segs.retain(|g| g.last_window - g.first_window + 1 >= opts.min_windows.max(1));
+    let is_static = static_blocks(ws, opts);
+    for g in &mut segs {
+        trim_edges(reg, stream, ws, g, opts, estimation, &is_static)?;
+    }
+    // Groups from the segments' own constraints.
+    if !segs.is_empty() {
+        let parts: Vec<Samples<'_>> = segs.iter().map(|g| stream.slice(g.start, g.end)).collect();
+        let m = similarity_matrix(reg, &parts, estimation)?;
+        let nrm = |a: usize, b: usize| m.normalised[(a, b)];
+        let same = |a: usize, b: usize| {
+            let v = nrm(a, b).max(nrm(b, a));
+            let tau = opts.threshold.max(opts.relative * nrm(a, a).max(nrm(b, b)));
+            v.is_finite() && v <= tau
+        };
+        let mut next_group = 0;
+        for i in 0..segs.len() {
+            segs[i].group = match (0..i).find(|&j| same(j, i)) {
+                Some(j) => segs[j].group,
+                None => {
+                    next_group += 1;
+                    next_group - 1
+                }
+            };
+        }
+    }
+    let mut labels: Vec<WindowLabel> = seg
+        .labels
+        .iter()
+        .map(|l| match l {
+            // Windows of a joined segment are relabelled below.
+            WindowLabel::Segment(_) => WindowLabel::Transition,
+            other => *other,
+        })
+        .collect();
+    for (i, g) in segs.iter().enumerate() {
+        for l in &mut labels[g.first_window..=g.last_window] {
+            // Static windows inside a joined segment (a pause on the table) stay static.
+            if *l != WindowLabel::Static {
+                *l = WindowLabel::Segment(i);
+            }
+        }
+    }
+    Ok(Segmentation {
+        labels,
+        segments: segs,
+    })
+}
+
+/// Step 8: trims either end of `g` up to the innermost statistics block, within one window of
+/// the end (and less than half the segment), that is static or that the segment's own
+/// constraint does not explain (the block's `Ĵ` under it above `τ`): a window is accepted as a
+/// whole, so the last one may reach through a standstill into the free motion after a table.
+fn trim_edges<R: ConstraintRegressor>(
+    reg: &R,
+    stream: &Samples<'_>,
+    ws: &WindowSimilarity,
+    g: &mut Segment,
+    opts: SegmentOptions,
+    estimation: EstimationOptions,
+    is_static: &impl Fn(usize) -> bool,
+) -> Result<()> {
+    let b = ws.block.max(1);
+    let edge = (ws.size / b).min((g.end - g.start) / b / 2);
+    if edge == 0 {
+        return Ok(());
+    }
+    let head = |k: usize| g.start + k * b;
+    let tail = |k: usize| g.end - (k + 1) * b;
+    let mut parts = vec![stream.slice(g.start, g.end)];
+    parts.extend((0..edge).map(|k| stream.slice(head(k), head(k) + b)));
+    parts.extend((0..edge).map(|k| stream.slice(tail(k), tail(k) + b)));
+    let m = similarity_matrix(reg, &parts, estimation)?;
+    let tau = opts.threshold.max(opts.relative * m.normalised[(0, 0)]);
+    let drop = |part: usize, first: usize| {
+        let v = m.normalised[(0, part)];
+        is_static(first / b) || v.is_nan() || v > tau
+    };
+    // Up to the innermost dropped block: free motion starting from rest can be slow enough to
+    // pass, with the standstill between it and the table.
+    let front = (0..edge)
+        .rev()
+        .find(|&k| drop(1 + k, head(k)))
+        .map_or(0, |k| k + 1);
+    let back = (0..edge)
+        .rev()
+        .find(|&k| drop(1 + edge + k, tail(k)))
+        .map_or(0, |k| k + 1);
+    g.start += front * b;
+    g.end -= back * b;
+    Ok(())
+}
+
+/// How well segments `a` and `b` (in stream order) share one constraint: `Some(cost / τ)` when
+/// they qualify for joining (step 6), `None` otherwise.
+fn pair_cost<R: ConstraintRegressor>(
+    reg: &R,
+    stream: &Samples<'_>,
+    a: &Segment,
+    b: &Segment,
+    opts: SegmentOptions,
+    estimation: EstimationOptions,
+) -> Result<Option<f64>> {
+    let mut parts = vec![stream.slice(a.start, a.end), stream.slice(b.start, b.end)];
+    let gap = a.end < b.start;
+    if gap {
+        parts.push(stream.slice(a.end, b.start));
+    }
+    let m = similarity_matrix(reg, &parts, estimation)?;
+    let nrm = |i: usize, j: usize| m.normalised[(i, j)];
+    let tau = opts.threshold.max(opts.relative * nrm(0, 0).max(nrm(1, 1)));
+    let mut cost = nrm(0, 1).max(nrm(1, 0));
+    if gap {
+        let energy = 0.5 * (m.mean_action_sq[0] + m.mean_action_sq[1]);
+        cost = cost.max(m.j1[(0, 2)] / energy).max(m.j1[(1, 2)] / energy);
+    }
+    Ok((cost.is_finite() && tau > 0.0 && cost <= tau).then_some(cost / tau))
 }
 
 /// Precision and recall of proposed segment boundaries against the true ones.

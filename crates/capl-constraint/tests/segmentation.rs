@@ -4,8 +4,9 @@
 mod support;
 
 use capl_constraint::{
-    EstimationOptions, PlanarSurface, Samples, SegmentOptions, WindowLabel, WindowOptions,
-    boundary_score, segment, similarity_matrix, window_similarity,
+    ConstraintError, EstimationOptions, PlanarSurface, Samples, Segment, SegmentOptions,
+    Segmentation, WindowLabel, WindowOptions, boundary_score, merge_segments, segment,
+    similarity_matrix, window_similarity,
 };
 use capl_linalg::faer::Mat;
 use support::*;
@@ -160,4 +161,117 @@ fn segmentation_finds_the_demonstrations() {
             );
         }
     }
+}
+
+/// A segment of `seg` cut in two at window `at` (both halves keep their windows' samples).
+fn split(
+    seg: &Segmentation,
+    ws: &capl_constraint::WindowSimilarity,
+    i: usize,
+    at: usize,
+) -> Segmentation {
+    let g = seg.segments[i];
+    assert!(g.first_window < at && at <= g.last_window);
+    let left = Segment {
+        end: ws.starts[at - 1] + ws.size,
+        last_window: at - 1,
+        ..g
+    };
+    let right = Segment {
+        start: ws.starts[at],
+        first_window: at,
+        group: g.group + 100,
+        ..g
+    };
+    let mut segments = seg.segments.clone();
+    segments.splice(i..=i, [left, right]);
+    Segmentation {
+        labels: seg.labels.clone(),
+        segments,
+    }
+}
+
+#[test]
+fn merging_rejoins_a_split_table_and_nothing_else() {
+    let (q, u, truth, _) = stream();
+    let stream = Samples::new(q.as_ref(), u.as_ref()).unwrap();
+    let reg = PlanarSurface::without_task(iiwa());
+    let wopts = WindowOptions::paper(3);
+    let ws = window_similarity(&reg, &stream, wopts).unwrap();
+    let seg = segment(&ws, SegmentOptions::default());
+    assert_eq!(seg.segments.len(), truth.len());
+    let merge = |s: &Segmentation| {
+        merge_segments(
+            &reg,
+            &stream,
+            &ws,
+            s,
+            SegmentOptions::default(),
+            wopts.estimation,
+        )
+        .unwrap()
+    };
+    // The correct proposal is left alone (adjacent tables differ, free motion lies between).
+    assert_eq!(merge(&seg), seg);
+    // A table cut in two (as under-excited windows do) is one segment again; the halves overlap
+    // (each keeps its windows' samples) or, cut twice, leave a gap on the table.
+    let g = seg.segments[1];
+    let mid = (g.first_window + g.last_window) / 2;
+    assert_eq!(merge(&split(&seg, &ws, 1, mid)), seg);
+    let (a, b) = (g.first_window + 3, g.first_window + 13);
+    assert!(b <= g.last_window, "{g:?}");
+    let twice = split(&split(&seg, &ws, 1, a), &ws, 2, b);
+    let mut gap = twice.clone();
+    gap.segments.remove(2);
+    assert!(gap.segments[1].end < gap.segments[2].start);
+    assert_eq!(merge(&twice), seg);
+    assert_eq!(merge(&gap), seg);
+    // The first and the last table are the same plane, but free motion, standstill and two
+    // other tables lie between them: not joined, but grouped.
+    let ends = Segmentation {
+        labels: seg.labels.clone(),
+        segments: vec![seg.segments[0], seg.segments[3]],
+    };
+    let merged = merge(&ends);
+    assert_eq!(merged.segments.len(), 2);
+    assert_eq!(merged.segments[0].group, merged.segments[1].group);
+}
+
+#[test]
+fn merging_refuses_a_segmentation_of_another_stream() {
+    let (q, u, _, _) = stream();
+    let stream = Samples::new(q.as_ref(), u.as_ref()).unwrap();
+    let reg = PlanarSurface::without_task(iiwa());
+    let wopts = WindowOptions::paper(3);
+    let ws = window_similarity(&reg, &stream, wopts).unwrap();
+    let seg = segment(&ws, SegmentOptions::default());
+    let short = stream.slice(0, 2000);
+    let e = merge_segments(
+        &reg,
+        &short,
+        &ws,
+        &seg,
+        SegmentOptions::default(),
+        wopts.estimation,
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, ConstraintError::DimensionMismatch { expected: 2000, .. }),
+        "{e}"
+    );
+    let mut fewer = seg.clone();
+    fewer.labels.pop();
+    let e = merge_segments(
+        &reg,
+        &stream,
+        &ws,
+        &fewer,
+        SegmentOptions::default(),
+        wopts.estimation,
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, ConstraintError::DimensionMismatch { .. }),
+        "{e}"
+    );
 }

@@ -4,7 +4,7 @@
 
 use capl_constraint::{
     EstimationOptions, PlanarSurface, SegmentOptions, Segmentation, WindowOptions,
-    WindowSimilarity, segment, window_similarity,
+    WindowSimilarity, merge_segments, segment, window_similarity,
 };
 use capl_dataset::{Annotation, Dataset, Demonstration};
 use capl_kinematics::SerialChain;
@@ -19,19 +19,25 @@ pub const SEGMENT_LABEL: &str = "segment";
 /// reproduce-paper`, §7.2): a 400-sample window holds about one wiping circle, too little
 /// excitation for the eigen-gap reading to show exactly `s` small eigenvalues, so the clear-gap
 /// requirement is off; the thresholds sit between the measured within-table (≤ 1e-2) and
-/// between-table (≥ 3e-2) window similarities.
+/// between-table (≥ 3e-2) window similarities. A segment must span at least 10 windows
+/// (850 samples, 8.5 s at 100 Hz): the transfer motions between tables (3 s with the
+/// standstill) gave runs of 4 to 9 windows, each 20 s table 33 after joining. Chosen on the
+/// seed-2018 stream; boundary precision / recall within 100 samples, measured with
+/// `cargo xtask reproduce-paper --seed N`: 1.00 / 1.00 (2018), and on other seeds 1.00 / 0.92
+/// (2015), 1.00 / 1.00 (1), 0.96 / 0.96 (3), 0.88 / 0.96 (7), 0.92 / 1.00 (42).
 pub fn wiping_segment_options() -> SegmentOptions {
     SegmentOptions {
         threshold: 3e-2,
         max_own_residual: 3e-4,
         require_clear_gap: false,
-        min_windows: 4,
+        min_windows: 10,
         ..SegmentOptions::default()
     }
 }
 
 /// Window similarity (eq 46 between windows of `size` samples every `step`, `s` planar-surface
-/// constraints, `b = 0`) and the proposed segments of one stream.
+/// constraints, `b = 0`) and the proposed segments of one stream: `segment` on the windows,
+/// then `merge_segments` on whole segments (capl-constraint's `segment` module docs).
 ///
 /// # Errors
 /// [`PipelineError::Step`]: a stream shorter than one window, a zero size or step.
@@ -44,20 +50,36 @@ pub fn segment_stream(
     opts: SegmentOptions,
 ) -> Result<(WindowSimilarity, Segmentation)> {
     let reg = PlanarSurface::without_task(chain.clone());
+    let samples = stream.samples()?;
+    let estimation = EstimationOptions::with_constraints(s);
+    let step_err = |what: &str| {
+        let step = format!("{what} of '{}'", stream.name);
+        move |e: capl_constraint::ConstraintError| PipelineError::Step {
+            step,
+            source: Box::new(e.into()),
+        }
+    };
     let ws = window_similarity(
         &reg,
-        &stream.samples()?,
+        &samples,
         WindowOptions {
             size,
             step,
-            estimation: EstimationOptions::with_constraints(s),
+            estimation,
         },
     )
-    .map_err(|e| PipelineError::Step {
-        step: format!("window similarity of '{}'", stream.name),
-        source: Box::new(e.into()),
-    })?;
-    let seg = segment(&ws, opts);
+    .map_err(step_err("window similarity"))?;
+    // Runs of any length first: fragments of one constraint are joined before the shortest
+    // length applies.
+    let seg = segment(
+        &ws,
+        SegmentOptions {
+            min_windows: 1,
+            ..opts
+        },
+    );
+    let seg = merge_segments(&reg, &samples, &ws, &seg, opts, estimation)
+        .map_err(step_err("joining segments"))?;
     Ok((ws, seg))
 }
 
