@@ -254,7 +254,9 @@ pub fn merge_segments<R: ConstraintRegressor>(
             || g.last_window >= ws.starts.len()
     }) {
         return Err(ConstraintError::DimensionMismatch {
-            what: "segment end against the stream length (a segmentation of another stream?)",
+            what: "segment end against the stream length (each segment needs start < end ≤ \
+                   stream length and first_window ≤ last_window < windows: a segmentation of \
+                   another stream?)",
             expected: stream.len(),
             found: bad.end,
         });

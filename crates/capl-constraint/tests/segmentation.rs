@@ -192,7 +192,7 @@ fn split(
 }
 
 #[test]
-fn merging_rejoins_a_split_table_and_nothing_else() {
+fn merging_rejoins_a_split_table_and_nothing_else_and_checks_its_input() {
     let (q, u, truth, _) = stream();
     let stream = Samples::new(q.as_ref(), u.as_ref()).unwrap();
     let reg = PlanarSurface::without_task(iiwa());
@@ -235,16 +235,7 @@ fn merging_rejoins_a_split_table_and_nothing_else() {
     let merged = merge(&ends);
     assert_eq!(merged.segments.len(), 2);
     assert_eq!(merged.segments[0].group, merged.segments[1].group);
-}
-
-#[test]
-fn merging_refuses_a_segmentation_of_another_stream() {
-    let (q, u, _, _) = stream();
-    let stream = Samples::new(q.as_ref(), u.as_ref()).unwrap();
-    let reg = PlanarSurface::without_task(iiwa());
-    let wopts = WindowOptions::paper(3);
-    let ws = window_similarity(&reg, &stream, wopts).unwrap();
-    let seg = segment(&ws, SegmentOptions::default());
+    // A segmentation of another stream is refused.
     let short = stream.slice(0, 2000);
     let e = merge_segments(
         &reg,
