@@ -17,7 +17,7 @@
 //! | the estimate, `N(x)`, split, `J1` | eqs 13, 22-23, Note 1 | [`ConstraintModel`], [`ConstraintWorkspace`] |
 //! | constraint count and diagnosis | §3.2, §4.1 | [`ConstraintDiagnosis`] |
 //! | similarity `J_{1,k,l}` | eq 46 | [`similarity_matrix`], [`window_similarity`] |
-//! | automatic segmentation (beyond the paper) | §7.2 | [`segment`], [`merge_segments`], [`boundary_score`] |
+//! | automatic segmentation (beyond the paper) | §7.2 | [`segment`], [`merge_segments`], [`segment_and_merge`], [`boundary_score`] |
 //!
 //! The crate works on plain samples ([`Samples`]: borrowed `faer` matrices, one column per
 //! sample); it knows nothing of file formats.
@@ -68,7 +68,7 @@ pub use regressor::{Constant, ConstraintRegressor, FnRegressor, PlanarSurface, R
 pub use samples::Samples;
 pub use segment::{
     BoundaryScore, Segment, SegmentOptions, Segmentation, WindowLabel, boundary_score,
-    merge_segments, segment,
+    merge_segments, segment, segment_and_merge,
 };
 pub use similarity::{
     SimilarityMatrix, WindowOptions, WindowSimilarity, similarity_matrix, window_similarity,

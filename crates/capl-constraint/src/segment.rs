@@ -38,8 +38,8 @@
 //!    between two tables does not). The most similar pair is joined first, and its neighbours
 //!    are compared again with the joined segment, until no pair qualifies.
 //! 7. Segments of fewer than [`SegmentOptions::min_windows`] windows *after* joining are
-//!    transitions (so call [`segment`] with `min_windows: 1` first, as
-//!    `capl::pipeline::segment_stream` does: a table's fragments then count together).
+//!    transitions ([`segment_and_merge`] runs [`segment`] with `min_windows: 1` first, so a
+//!    table's fragments count together).
 //! 8. Each end is trimmed up to the innermost statistics block, within one window of the end,
 //!    that is static or that the segment's constraint does not explain (a window is accepted
 //!    whole, so the last one may reach through a standstill into the next free motion).
@@ -377,6 +377,29 @@ fn trim_edges<R: ConstraintRegressor>(
     g.start += front * b;
     g.end -= back * b;
     Ok(())
+}
+
+/// Steps 1-9: [`segment`] keeping runs of any length, then [`merge_segments`] (which applies
+/// `opts.min_windows` to the joined segments). `stream` and `estimation` are those `ws` was
+/// computed from.
+///
+/// # Errors
+/// As [`merge_segments`].
+pub fn segment_and_merge<R: ConstraintRegressor>(
+    reg: &R,
+    stream: &Samples<'_>,
+    ws: &WindowSimilarity,
+    opts: SegmentOptions,
+    estimation: EstimationOptions,
+) -> Result<Segmentation> {
+    let runs = segment(
+        ws,
+        SegmentOptions {
+            min_windows: 1,
+            ..opts
+        },
+    );
+    merge_segments(reg, stream, ws, &runs, opts, estimation)
 }
 
 /// How well segments `a` and `b` (in stream order) share one constraint: `Some(cost / τ)` when

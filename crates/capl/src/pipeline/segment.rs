@@ -4,7 +4,7 @@
 
 use capl_constraint::{
     EstimationOptions, PlanarSurface, SegmentOptions, Segmentation, WindowOptions,
-    WindowSimilarity, merge_segments, segment, window_similarity,
+    WindowSimilarity, segment_and_merge, window_similarity,
 };
 use capl_dataset::{Annotation, Dataset, Demonstration};
 use capl_kinematics::SerialChain;
@@ -36,8 +36,8 @@ pub fn wiping_segment_options() -> SegmentOptions {
 }
 
 /// Window similarity (eq 46 between windows of `size` samples every `step`, `s` planar-surface
-/// constraints, `b = 0`) and the proposed segments of one stream: `segment` on the windows,
-/// then `merge_segments` on whole segments (capl-constraint's `segment` module docs).
+/// constraints, `b = 0`) and the proposed segments of one stream (capl-constraint's
+/// `segment_and_merge`: `segment` on the windows, then `merge_segments` on whole segments).
 ///
 /// # Errors
 /// [`PipelineError::Step`]: a stream shorter than one window, a zero size or step.
@@ -69,17 +69,8 @@ pub fn segment_stream(
         },
     )
     .map_err(step_err("window similarity"))?;
-    // Runs of any length first: fragments of one constraint are joined before the shortest
-    // length applies.
-    let seg = segment(
-        &ws,
-        SegmentOptions {
-            min_windows: 1,
-            ..opts
-        },
-    );
-    let seg = merge_segments(&reg, &samples, &ws, &seg, opts, estimation)
-        .map_err(step_err("joining segments"))?;
+    let seg =
+        segment_and_merge(&reg, &samples, &ws, opts, estimation).map_err(step_err("segments"))?;
     Ok((ws, seg))
 }
 
