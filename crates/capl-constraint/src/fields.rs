@@ -335,6 +335,58 @@ impl Grid {
         }
     }
 
+    /// [`normalised_weights_batch`](Self::normalised_weights_batch) on a 2-D grid stored as
+    /// an outer product (`outer` is `Some`), for all of `xs`: the same operations in the same
+    /// order (so the same bits) without the general path's per-coordinate bookkeeping. Each
+    /// group of [`BATCH`] states computes its four setups and exponentials first (independent,
+    /// so they overlap), then each state's factors, their normalisation and the weight rows
+    /// `e_outer[a] · e_inner` straight into `out`.
+    fn normalised_weights_2d(&self, xs: &[&[f64]], out: &mut [f64]) {
+        let (Some(outer), Some(u0), Some(u1)) = (self.outer, self.uniform[0], self.uniform[1])
+        else {
+            return;
+        };
+        let p0 = &self.factors[self.offsets[0]..self.offsets[1]];
+        let p1 = &self.factors[self.offsets[1]..self.offsets[2]];
+        let (k0, k1) = (p0.len(), p1.len());
+        let m = k0 * k1;
+        let (mut e0, mut e1) = ([0.0f64; MAX_RECURRENCE], [0.0f64; MAX_RECURRENCE]);
+        for (group, o) in xs.chunks(BATCH).zip(out.chunks_mut(BATCH * m)) {
+            let mut setup = [(0usize, 0.0f64, 0usize, 0.0f64); BATCH];
+            for (st, x) in setup.iter_mut().zip(group) {
+                let (s0, a0) = Self::uniform_setup(p0, u0, x[0]);
+                let (s1, a1) = Self::uniform_setup(p1, u1, x[1]);
+                *st = (s0, a0, s1, a1);
+            }
+            for st in setup.iter_mut().take(group.len()) {
+                st.1 = st.1.exp();
+                st.3 = st.3.exp();
+            }
+            for ((&(s0, x0, s1, x1), x), w) in setup.iter().zip(group).zip(o.chunks_exact_mut(m)) {
+                let (f0, f1) = (&mut e0[..k0], &mut e1[..k1]);
+                Self::uniform_fill(p0, u0, x[0], s0, x0, f0);
+                Self::uniform_fill(p1, u1, x[1], s1, x1, f1);
+                let mut norm = 1.0;
+                norm *= f0.iter().sum::<f64>();
+                norm *= f1.iter().sum::<f64>();
+                let inv = 1.0 / norm;
+                for v in f0.iter_mut() {
+                    *v *= inv;
+                }
+                let (eo, ei) = if outer == 0 {
+                    (&*f0, &*f1)
+                } else {
+                    (&*f1, &*f0)
+                };
+                for (row, &a) in w.chunks_exact_mut(ei.len()).zip(eo) {
+                    for (v, &b) in row.iter_mut().zip(ei) {
+                        *v = a * b;
+                    }
+                }
+            }
+        }
+    }
+
     /// The weights of a full grid from its (normalised) per-coordinate factors `e`: each
     /// field's product of its coordinates' factors, as outer-product rows on 2-D grids stored
     /// that way, else through the field index (the common dimensions unrolled). `N` is a power
@@ -737,8 +789,8 @@ impl ReceptiveFields {
     /// [`normalised_weights`](Self::normalised_weights) of several states: `out` holds `M`
     /// weights per state, state after state (`out.len() = M · xs.len()`). The same values;
     /// on an evenly spaced full grid (the comparison protocol's fields) the states are
-    /// evaluated in groups whose `exp` calls overlap, about twice as fast per state. Does not
-    /// allocate.
+    /// evaluated in groups whose `exp` calls overlap, about twice as fast per state (2-D grids
+    /// by a straight-line path of their own). Does not allocate.
     ///
     /// # Panics
     /// When a state's length is not `dim()` or `out.len() != len() · xs.len()`.
@@ -755,6 +807,9 @@ impl ReceptiveFields {
             "state length against receptive fields"
         );
         match &self.grid {
+            Some(grid) if grid.batchable() && self.dim == 2 && grid.outer.is_some() => {
+                grid.normalised_weights_2d(xs, out);
+            }
             Some(grid) if grid.batchable() => {
                 for (group, o) in xs.chunks(BATCH).zip(out.chunks_mut(BATCH * m)) {
                     grid.normalised_weights_batch(self.dim, group, o);

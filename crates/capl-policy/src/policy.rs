@@ -319,6 +319,91 @@ fn gram<F: PolicyFeatures>(
     (g, r)
 }
 
+/// Column `col` of [`gram_kronecker`]'s right factor for one sample: the `n(n+1)/2` pair
+/// coefficients `ρ (NᵀN)_ij` (`i ≤ j`) each times `φ` (length `m`), then `ρ NᵀN u`. `np` is
+/// `N` (`n x n`, row-major), `ntn` scratch of `n²`.
+#[inline(always)]
+fn right_column(
+    n: usize,
+    np: &[f64],
+    u: &[f64],
+    w: f64,
+    phi: &[f64],
+    ntn: &mut [f64],
+    col: &mut [f64],
+) {
+    let m = phi.len();
+    for i in 0..n {
+        for j in i..n {
+            let v: f64 = (0..n).map(|l| np[l * n + i] * np[l * n + j]).sum();
+            ntn[i * n + j] = w * v;
+            ntn[j * n + i] = w * v;
+        }
+    }
+    let (blocks_out, task_out) = col.split_at_mut(n * (n + 1) / 2 * m);
+    let mut chunks = blocks_out.chunks_exact_mut(m);
+    for i in 0..n {
+        for j in i..n {
+            let c = ntn[i * n + j];
+            if let Some(dst) = chunks.next() {
+                for (o, &v) in dst.iter_mut().zip(phi) {
+                    *o = c * v;
+                }
+            }
+        }
+    }
+    for (i, o) in task_out.iter_mut().enumerate() {
+        *o = (0..n).map(|j| ntn[i * n + j] * u[j]).sum::<f64>();
+    }
+}
+
+/// [`right_column`] for every kept sample `(dataset, index, ρ)` (`m` features each, in
+/// `phi_all`) at the compile-time action dimension `N` (the loops unrolled, no bounds checks
+/// on `N` and `u`): the same operations in the same order, so the same bits.
+fn right_columns<const N: usize>(
+    data: &[ProjectedSamples],
+    kept: &[(usize, usize, f64)],
+    m: usize,
+    phi_all: &[f64],
+    right: &mut [f64],
+) {
+    if m == 0 {
+        return;
+    }
+    let cols = N * (N + 1) / 2 * m + N;
+    let mut ntn = [[0.0f64; N]; N];
+    for ((&(di, t, w), phi), col) in kept
+        .iter()
+        .zip(phi_all.chunks_exact(m))
+        .zip(right.chunks_exact_mut(cols))
+    {
+        let d = &data[di];
+        let (np, u) = (&d.projector(t)[..N * N], &d.u(t)[..N]);
+        for i in 0..N {
+            for j in i..N {
+                let v: f64 = (0..N).map(|l| np[l * N + i] * np[l * N + j]).sum();
+                ntn[i][j] = w * v;
+                ntn[j][i] = w * v;
+            }
+        }
+        let (blocks_out, task_out) = col.split_at_mut(N * (N + 1) / 2 * m);
+        let mut chunks = blocks_out.chunks_exact_mut(m);
+        for i in 0..N {
+            for j in i..N {
+                let c = ntn[i][j];
+                if let Some(dst) = chunks.next() {
+                    for (o, &v) in dst.iter_mut().zip(phi) {
+                        *o = c * v;
+                    }
+                }
+            }
+        }
+        for (o, row) in task_out.iter_mut().zip(&ntn) {
+            *o = (0..N).map(|j| row[j] * u[j]).sum::<f64>();
+        }
+    }
+}
+
 /// Samples per block of [`gram_kronecker`]: a fixed size, so the sums do not depend on the
 /// thread count.
 const GRAM_BLOCK: usize = 512;
@@ -396,34 +481,20 @@ fn gram_kronecker<F: PolicyFeatures>(
                 let k = kept.len();
                 let phi_all = &mut phi_buf[..m * k];
                 features.kronecker_phi_many(xs, phi_all);
-                for ((&(di, t, w), phi), col) in kept
-                    .iter()
-                    .zip(phi_all.chunks_exact(m))
-                    .zip(right_buf.chunks_exact_mut(cols))
-                {
-                    let d = &data[di];
-                    let (np, u) = (d.projector(t), d.u(t));
-                    for i in 0..n {
-                        for j in i..n {
-                            let v: f64 = (0..n).map(|l| np[l * n + i] * np[l * n + j]).sum();
-                            ntn[i * n + j] = w * v;
-                            ntn[j * n + i] = w * v;
+                let right = &mut right_buf[..cols * k];
+                match n {
+                    1 => right_columns::<1>(data, kept, m, phi_all, right),
+                    2 => right_columns::<2>(data, kept, m, phi_all, right),
+                    3 => right_columns::<3>(data, kept, m, phi_all, right),
+                    _ => {
+                        for ((&(di, t, w), phi), col) in kept
+                            .iter()
+                            .zip(phi_all.chunks_exact(m))
+                            .zip(right.chunks_exact_mut(cols))
+                        {
+                            let d = &data[di];
+                            right_column(n, d.projector(t), d.u(t), w, phi, ntn, col);
                         }
-                    }
-                    let (blocks_out, task_out) = col.split_at_mut(pairs * m);
-                    let mut chunks = blocks_out.chunks_exact_mut(m);
-                    for i in 0..n {
-                        for j in i..n {
-                            let c = ntn[i * n + j];
-                            if let Some(dst) = chunks.next() {
-                                for (o, &v) in dst.iter_mut().zip(phi) {
-                                    *o = c * v;
-                                }
-                            }
-                        }
-                    }
-                    for (i, o) in task_out.iter_mut().enumerate() {
-                        *o = (0..n).map(|j| ntn[i * n + j] * u[j]).sum::<f64>();
                     }
                 }
                 let mut g = Mat::<f64>::zeros(m, cols);
@@ -741,9 +812,15 @@ mod tests {
 
     #[test]
     fn kronecker_normal_equations_equal_the_generic_ones() {
-        // One small dataset, then several whose samples span the Gram blocks.
-        for (sets, t) in [(1, 40), (3, 700)] {
-            let n = 3;
+        // One small dataset, then several whose samples span the Gram blocks; every action
+        // dimension with its own code path (1-3 unrolled, then the general one).
+        for (sets, t, n) in [
+            (1, 40, 3),
+            (3, 700, 1),
+            (3, 700, 2),
+            (3, 700, 3),
+            (2, 600, 4),
+        ] {
             let xs: Vec<Mat<f64>> = (0..sets)
                 .map(|s| Mat::from_fn(n, t, |i, k| ((i * 7 + k * 3 + s) as f64 * 0.37).sin()))
                 .collect();
@@ -765,7 +842,13 @@ mod tests {
                 .collect();
             let f = LinearFeatures::new(n, n, true);
             // Zero weights for some samples: they are skipped.
-            let w = |x: &[f64]| if x[1] > 0.9 { 0.0 } else { 0.5 + x[0].abs() };
+            let w = |x: &[f64]| {
+                if x[x.len() - 1] > 0.9 {
+                    0.0
+                } else {
+                    0.5 + x[0].abs()
+                }
+            };
             let (g1, r1) = gram(&f, &data, w);
             let (g2, r2) = gram(&Generic(f), &data, w);
             let p = f.num_params();
