@@ -60,14 +60,18 @@ impl<const N: usize> Moments<N> {
 
     fn push(&mut self, s: &Samples<'_>) {
         let um = s.u();
-        let at = |t: usize| {
-            let col = um.col(t);
-            match col.try_as_col_major() {
-                Some(c) => SVector::<f64, N>::from_column_slice(c.as_slice()),
-                None => SVector::<f64, N>::from_fn(|i, _| col[i]),
-            }
-        };
-        let len = s.len();
+        // The layout is checked once: contiguous columns (the usual case) load as slices.
+        match um.try_as_col_major() {
+            Some(c) => self.push_with(s.len(), |t| {
+                SVector::<f64, N>::from_column_slice(c.col(t).as_slice())
+            }),
+            None => self.push_with(s.len(), |t| SVector::<f64, N>::from_fn(|i, _| um[(i, t)])),
+        }
+    }
+
+    /// [`push`](Self::push) of `len` actions, action `t` from `at(t)`.
+    #[inline(always)]
+    fn push_with(&mut self, len: usize, at: impl Fn(usize) -> SVector<f64, N>) {
         if len == 0 {
             return;
         }

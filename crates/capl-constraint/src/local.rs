@@ -1,6 +1,8 @@
 //! Locally weighted constraint regressors for state-dependent, non-planar constraints (§3.4, last
 //! paragraph): `A(x) = Σ_m ρ̄_m(x) w_{A,m} Φ_A(x)` and `b(x) = Σ_m ρ̄_m(x) w_{b,m} Φ_b(x)`.
 
+use std::borrow::Cow;
+
 use capl_linalg::faer::{Mat, MatMut};
 
 use crate::error::{ConstraintError, Result};
@@ -65,8 +67,8 @@ impl<R: ConstraintRegressor> LocallyWeighted<R> {
 impl<R: ConstraintRegressor> ConstraintRegressor for LocallyWeighted<R> {
     type Workspace = LocallyWeightedWorkspace<R::Workspace>;
 
-    fn name(&self) -> &str {
-        &self.name
+    fn name(&self) -> Cow<'static, str> {
+        Cow::Owned(self.name.clone())
     }
 
     fn state_dim(&self) -> Option<usize> {

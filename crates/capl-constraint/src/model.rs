@@ -2,6 +2,7 @@
 //! 17-21) and everything it gives on data: Note 1's orthonormal rows, `N(x)`, `b̃ = A u`, the
 //! task / null-space split (eqs 22-23) and the cost `J1` (eq 13).
 
+use std::borrow::Cow;
 use std::fmt;
 
 use capl_linalg::faer::Mat;
@@ -62,8 +63,8 @@ impl EstimationOptions {
 /// What the eigenvalues say about the estimate (§3.2 last paragraph, §4.1).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConstraintDiagnosis {
-    /// The regressor's name.
-    pub regressor: String,
+    /// The regressor's name ([`ConstraintRegressor::name`]).
+    pub regressor: Cow<'static, str>,
     /// The constraint count used.
     pub s: usize,
     /// Whether `s` was given (`true`) or chosen from the gap.
@@ -302,7 +303,7 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             }
         }
         let diagnosis = ConstraintDiagnosis {
-            regressor: regressor.name().to_owned(),
+            regressor: regressor.name(),
             s,
             s_given: opts.constraints.is_some(),
             eigenvalues,
@@ -368,7 +369,7 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             }
         }
         let diagnosis = ConstraintDiagnosis {
-            regressor: regressor.name().to_owned(),
+            regressor: regressor.name(),
             s,
             s_given: true,
             eigenvalues: Vec::new(),

@@ -1,6 +1,8 @@
 //! Regressors `Φ_A(x)` and `Φ_b(x)` of the linear-in-parameter constraint model
 //! `A(x) = w_A Φ_A(x)`, `b(x) = w_b Φ_b(x)` (eqs 15-16).
 
+use std::borrow::Cow;
+
 use capl_kinematics::{ChainData, SerialChain};
 use capl_linalg::faer::MatMut;
 
@@ -17,8 +19,10 @@ pub trait ConstraintRegressor: Send + Sync {
     /// Per-thread scratch for [`evaluate`](Self::evaluate).
     type Workspace: Send;
 
-    /// A short name for messages and reports (e.g. `"planar-surface"`).
-    fn name(&self) -> &str;
+    /// A short name for messages and reports (e.g. `"planar-surface"`), which every fit's
+    /// [`ConstraintDiagnosis`](crate::ConstraintDiagnosis) keeps: a fixed name is
+    /// [`Cow::Borrowed`], so that costs no allocation per estimate.
+    fn name(&self) -> Cow<'static, str>;
 
     /// Required length of the state `x`, or `None` when any length is accepted.
     fn state_dim(&self) -> Option<usize>;
@@ -94,12 +98,12 @@ impl Constant {
 impl ConstraintRegressor for Constant {
     type Workspace = ();
 
-    fn name(&self) -> &str {
-        if self.task {
+    fn name(&self) -> Cow<'static, str> {
+        Cow::Borrowed(if self.task {
             "constant+task"
         } else {
             "constant"
-        }
+        })
     }
 
     fn state_dim(&self) -> Option<usize> {
@@ -186,12 +190,12 @@ impl PlanarSurface {
 impl ConstraintRegressor for PlanarSurface {
     type Workspace = ChainData;
 
-    fn name(&self) -> &str {
-        if self.task {
+    fn name(&self) -> Cow<'static, str> {
+        Cow::Borrowed(if self.task {
             "planar-surface"
         } else {
             "planar-surface (b = 0)"
-        }
+        })
     }
 
     fn state_dim(&self) -> Option<usize> {
@@ -241,7 +245,7 @@ pub type RegressorFn = dyn Fn(&[f64], MatMut<'_, f64>, &mut [f64]) + Send + Sync
 /// User regressors from a closure `f(x, Φ_A, Φ_b)` that fills `Φ_A` (`w_A x n`) and `Φ_b`
 /// (`w_b`). The closure must not allocate if the caller cares about a zero-allocation loop.
 pub struct FnRegressor {
-    name: String,
+    name: Cow<'static, str>,
     state_dim: Option<usize>,
     n: usize,
     w_a: usize,
@@ -262,13 +266,13 @@ impl std::fmt::Debug for FnRegressor {
 }
 
 impl FnRegressor {
-    /// A regressor named `name` for actions of length `n`, with `w_a` rows of `Φ_A` and `w_b`
+    /// A regressor named `name` (a `&'static str` or a `String`) for actions of length `n`, with `w_a` rows of `Φ_A` and `w_b`
     /// entries of `Φ_b`, accepting states of length `state_dim` (`None`: any).
     ///
     /// # Errors
     /// [`ConstraintError::InvalidOption`] when `n` or `w_a` is zero.
     pub fn new(
-        name: impl Into<String>,
+        name: impl Into<Cow<'static, str>>,
         state_dim: Option<usize>,
         n: usize,
         w_a: usize,
@@ -298,8 +302,8 @@ impl FnRegressor {
 impl ConstraintRegressor for FnRegressor {
     type Workspace = ();
 
-    fn name(&self) -> &str {
-        &self.name
+    fn name(&self) -> Cow<'static, str> {
+        self.name.clone()
     }
 
     fn state_dim(&self) -> Option<usize> {

@@ -142,7 +142,7 @@ impl SampleStatistics {
     ) -> Result<()> {
         let map_err = |e: LinalgError, t: usize| match e {
             LinalgError::NonFinite { what, .. } => ConstraintError::RegressorNonFinite {
-                regressor: reg.name().to_owned(),
+                regressor: reg.name().into_owned(),
                 what: if what == "Φ_b" { "Φ_b" } else { "Φ_A" },
                 sample: t,
             },

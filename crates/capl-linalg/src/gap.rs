@@ -22,12 +22,10 @@ pub enum Parametrisation {
     NoClearGap,
 }
 
-/// Eigen-gap analysis of ascending eigenvalues (see [`eigen_gap`]).
-#[derive(Debug, Clone, PartialEq)]
+/// Eigen-gap analysis of ascending eigenvalues (see [`eigen_gap`]); the ratios themselves
+/// come from [`gap_ratios`]. Plain data (`Copy`): computing it does not allocate.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EigenGap {
-    /// `ratios[k] = λ_{k+1} / max(λ_k, floor)`, `k = 0..len-1`; `floor = len · ε · max|λ|`
-    /// keeps exact zeros finite.
-    pub ratios: Vec<f64>,
     /// Suggested constraint count: the position of the largest ratio (`k + 1`), when that ratio
     /// is at least the required gap.
     pub suggested: Option<usize>,
@@ -35,7 +33,7 @@ pub struct EigenGap {
     pub largest_ratio: f64,
     /// The expected count, if given.
     pub expected: Option<usize>,
-    /// Ratio at the expected count (`ratios[s - 1]`), if `s` is given and in range.
+    /// Ratio at the expected count (`gap_ratios(λ)[s - 1]`), if `s` is given and in range.
     pub ratio_at_expected: Option<f64>,
     /// The reading.
     pub reading: Parametrisation,
@@ -75,26 +73,14 @@ pub fn eigen_gap(eigenvalues: &[f64], expected: Option<usize>, min_ratio: f64) -
             hint: "pass the eigenvalues in ascending order, as the solvers return them",
         });
     }
-    let len = eigenvalues.len();
-    let scale = eigenvalues.iter().fold(0.0f64, |m, l| m.max(l.abs()));
-    let floor = (len.max(1) as f64 * f64::EPSILON * scale).max(f64::MIN_POSITIVE);
-    let ratios: Vec<f64> = eigenvalues
-        .windows(2)
-        .map(|w| w[1].max(floor) / w[0].max(floor))
-        .collect();
-    let (arg, largest_ratio) =
-        ratios
-            .iter()
-            .copied()
-            .enumerate()
-            .fold(
-                (0, 0.0f64),
-                |(bi, bv), (i, v)| if v > bv { (i, v) } else { (bi, bv) },
-            );
+    let (arg, largest_ratio) = ratios(eigenvalues).enumerate().fold(
+        (0, 0.0f64),
+        |(bi, bv), (i, v)| if v > bv { (i, v) } else { (bi, bv) },
+    );
     let suggested = (largest_ratio >= min_ratio).then_some(arg + 1);
     let ratio_at_expected = expected
         .and_then(|s| s.checked_sub(1))
-        .and_then(|k| ratios.get(k).copied());
+        .and_then(|k| ratios(eigenvalues).nth(k));
     let reading = match (expected, suggested) {
         (None, _) => Parametrisation::NotChecked,
         (Some(_), None) => Parametrisation::NoClearGap,
@@ -103,13 +89,29 @@ pub fn eigen_gap(eigenvalues: &[f64], expected: Option<usize>, min_ratio: f64) -
         (Some(_), Some(_)) => Parametrisation::OverParametrised,
     };
     Ok(EigenGap {
-        ratios,
         suggested,
         largest_ratio,
         expected,
         ratio_at_expected,
         reading,
     })
+}
+
+/// The consecutive eigenvalue ratios [`eigen_gap`] reads: `ratios[k] = max(λ_{k+1}, floor) /
+/// max(λ_k, floor)`, `k = 0..len-1`, where `floor = len · ε · max|λ|` keeps exact zeros
+/// finite. `eigenvalues` ascending, as the solvers return them (not checked here).
+pub fn gap_ratios(eigenvalues: &[f64]) -> Vec<f64> {
+    ratios(eigenvalues).collect()
+}
+
+/// [`gap_ratios`] without collecting.
+fn ratios(eigenvalues: &[f64]) -> impl Iterator<Item = f64> + '_ {
+    let len = eigenvalues.len();
+    let scale = eigenvalues.iter().fold(0.0f64, |m, l| m.max(l.abs()));
+    let floor = (len.max(1) as f64 * f64::EPSILON * scale).max(f64::MIN_POSITIVE);
+    eigenvalues
+        .windows(2)
+        .map(move |w| w[1].max(floor) / w[0].max(floor))
 }
 
 impl fmt::Display for EigenGap {

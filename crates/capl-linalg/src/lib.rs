@@ -13,7 +13,7 @@
 //! | `A u = b` rewritten with orthonormal rows, in place, any size | Note 1 | [`orthonormalise_constraint`] |
 //! | `T⁻¹ = [E_b E_s]` of `T = [A; J^z; J^η]`, square, tall or damped, allocation-free | Lemma 3, eqs 35-37, 43 | [`PriorityInverse`] |
 //! | rank-revealing weighted ridge least squares | eqs 24, 26, 36 | [`least_squares`] |
-//! | eigen-gap reading of the constraint count | §3.2, §4.1 | [`eigen_gap`] |
+//! | eigen-gap reading of the constraint count | §3.2, §4.1 | [`eigen_gap`], [`gap_ratios`] |
 //! | clearing the SIMD state faer's kernels leave (libm calls 30x slower otherwise) | — | [`clear_upper_simd_state`] |
 //!
 //! Dense work uses [`faer`] (re-exported so downstream crates share its version); the small
@@ -56,7 +56,7 @@ mod stats;
 
 pub use check::RankTolerance;
 pub use error::{LinalgError, Result};
-pub use gap::{EigenGap, Parametrisation, eigen_gap};
+pub use gap::{EigenGap, Parametrisation, eigen_gap, gap_ratios};
 pub use gevp::{ConstraintEigen, constraint_gevp, constraint_gevp_with_excitation, scaled_svd};
 pub use lstsq::{LeastSquaresOptions, LeastSquaresSolution, least_squares};
 pub use nls::{LmOptions, LmReport, NonlinearLeastSquares, levenberg_marquardt};

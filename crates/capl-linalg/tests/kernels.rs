@@ -4,8 +4,8 @@ use capl_linalg::faer::{Mat, MatRef};
 use capl_linalg::nalgebra::SMatrix;
 use capl_linalg::{
     ConstraintStatistics, LeastSquaresOptions, LinalgError, NullSpaceProjector, Parametrisation,
-    RankTolerance, constraint_gevp, eigen_gap, least_squares, null_space_projector, pinv,
-    scaled_svd,
+    RankTolerance, constraint_gevp, eigen_gap, gap_ratios, least_squares, null_space_projector,
+    pinv, scaled_svd,
 };
 use proptest::prelude::*;
 
@@ -144,7 +144,16 @@ fn eigen_gap_readings() {
     // Exact zeros stay finite.
     let g = eigen_gap(&[0.0, 0.0, 1.0], None, 10.0).unwrap();
     assert_eq!(g.suggested, Some(2));
-    assert!(g.ratios.iter().all(|r| r.is_finite()));
+    let ratios = gap_ratios(&[0.0, 0.0, 1.0]);
+    assert_eq!(ratios.len(), 2);
+    assert!(ratios.iter().all(|r| r.is_finite()));
+    assert_eq!(g.largest_ratio, ratios[1]);
+    assert_eq!(
+        eigen_gap(&[0.0, 0.0, 1.0], Some(1), 10.0)
+            .unwrap()
+            .ratio_at_expected,
+        Some(ratios[0])
+    );
     assert!(eigen_gap(&[1.0, 0.5], None, 10.0).is_err());
     assert!(eigen_gap(&[f64::NAN], None, 10.0).is_err());
 }

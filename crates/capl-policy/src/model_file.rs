@@ -17,6 +17,7 @@
 //! name, degrees of freedom, joint names and URDF SHA-256 against the chain the user loads, and
 //! refuses a mismatch with an error that says which field differs.
 
+use std::borrow::Cow;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -326,7 +327,7 @@ pub enum AnyRegressorWorkspace {
 
 impl ConstraintRegressor for AnyRegressor {
     type Workspace = AnyRegressorWorkspace;
-    fn name(&self) -> &str {
+    fn name(&self) -> Cow<'static, str> {
         match self {
             Self::Constant(r) => r.name(),
             Self::PlanarSurface(r) => r.name(),
