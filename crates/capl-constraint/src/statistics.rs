@@ -2,7 +2,7 @@
 //! regressor, per demonstration, per window or per chunk, mergeable in any grouping.
 
 use capl_linalg::faer::Mat;
-use capl_linalg::{ConstraintStatistics, LinalgError};
+use capl_linalg::{BlockWorkspace, ConstraintStatistics, LinalgError};
 use rayon::prelude::*;
 
 use crate::error::{ConstraintError, Result};
@@ -19,9 +19,45 @@ const CHUNK: usize = 8192;
 #[derive(Debug, Clone, PartialEq)]
 pub struct SampleStatistics {
     h: ConstraintStatistics,
-    action_sq_sum: f64,
-    first_u: Vec<f64>,
-    all_u_equal: bool,
+    actions: ActionSummary,
+}
+
+/// What no constraint can be learnt from: the action energy `Σ ‖u‖²`, and whether every action
+/// equals the first.
+#[derive(Debug, Clone, PartialEq)]
+struct ActionSummary {
+    sq_sum: f64,
+    first: Vec<f64>,
+    all_equal: bool,
+}
+
+impl ActionSummary {
+    fn new() -> Self {
+        Self {
+            sq_sum: 0.0,
+            first: Vec::new(),
+            all_equal: true,
+        }
+    }
+
+    fn note(&mut self, u: &[f64]) {
+        self.sq_sum += u.iter().map(|v| v * v).sum::<f64>();
+        if self.first.is_empty() {
+            self.first.extend_from_slice(u);
+        } else if self.all_equal && self.first != u {
+            self.all_equal = false;
+        }
+    }
+
+    fn merge(&mut self, other: &Self) {
+        self.sq_sum += other.sq_sum;
+        if self.first.is_empty() {
+            self.first.clone_from(&other.first);
+            self.all_equal = other.all_equal;
+        } else if !other.first.is_empty() {
+            self.all_equal = self.all_equal && other.all_equal && self.first == other.first;
+        }
+    }
 }
 
 /// Per-thread buffers for evaluating a regressor on samples, created once.
@@ -31,6 +67,8 @@ pub(crate) struct Evaluator<W> {
     pub(crate) u: Vec<f64>,
     pub(crate) phi_a: Mat<f64>,
     pub(crate) phi_b: Vec<f64>,
+    /// Block buffers of the statistics, sized on first use (evaluation alone never needs them).
+    block: BlockWorkspace,
 }
 
 impl<W> Evaluator<W> {
@@ -41,6 +79,7 @@ impl<W> Evaluator<W> {
             u: vec![0.0; reg.action_dim()],
             phi_a: Mat::zeros(reg.w_a(), reg.action_dim()),
             phi_b: vec![0.0; reg.w_b()],
+            block: BlockWorkspace::default(),
         }
     }
 
@@ -90,9 +129,7 @@ impl SampleStatistics {
     pub fn new<R: ConstraintRegressor>(reg: &R) -> Result<Self> {
         Ok(Self {
             h: ConstraintStatistics::new(reg.w_a(), reg.w_b())?,
-            action_sq_sum: 0.0,
-            first_u: Vec::new(),
-            all_u_equal: true,
+            actions: ActionSummary::new(),
         })
     }
 
@@ -164,33 +201,35 @@ impl SampleStatistics {
                     })?;
                 for t in start..end {
                     match samples.u_at(t).try_as_col_major() {
-                        Some(c) => self.note_action(c.as_slice()),
+                        Some(c) => self.actions.note(c.as_slice()),
                         None => {
                             col_to(samples.u_at(t), &mut ev.u);
-                            self.note_action(&ev.u);
+                            self.actions.note(&ev.u);
                         }
                     }
                 }
             }
             return Ok(());
         }
-        for t in start..end {
-            ev.load(reg, samples, t)?;
-            self.h
-                .push_sample(ev.phi_a.as_ref(), &ev.u, &ev.phi_b)
-                .map_err(|e| map_err(e, t))?;
-            self.note_action(&ev.u);
+        // Block sums through matrix products (`BlockWorkspace`); the buffers are taken out of
+        // the evaluator for the loop (sized once per evaluator) and put back.
+        let (w_a, w_b, n) = (reg.w_a(), reg.w_b(), reg.action_dim());
+        let mut block = std::mem::take(&mut ev.block);
+        if !block.fits(w_a, w_b, n) {
+            block = BlockWorkspace::new(w_a, w_b, n);
         }
-        Ok(())
-    }
-
-    fn note_action(&mut self, u: &[f64]) {
-        self.action_sq_sum += u.iter().map(|v| v * v).sum::<f64>();
-        if self.first_u.is_empty() {
-            self.first_u.extend_from_slice(u);
-        } else if self.all_u_equal && self.first_u != u {
-            self.all_u_equal = false;
-        }
+        let result = (|| {
+            let mut push = self.h.block_push(&mut block)?;
+            for t in start..end {
+                ev.load(reg, samples, t)?;
+                push.push_sample(ev.phi_a.as_ref(), &ev.u, &ev.phi_b)
+                    .map_err(|e| map_err(e, t))?;
+                self.actions.note(&ev.u);
+            }
+            Ok(())
+        })();
+        ev.block = block;
+        result
     }
 
     /// Adds the statistics of disjoint data (another demonstration, window or chunk).
@@ -199,14 +238,7 @@ impl SampleStatistics {
     /// [`ConstraintError::Linalg`] when the regressor sizes differ.
     pub fn merge(&mut self, other: &Self) -> Result<()> {
         self.h.merge(&other.h)?;
-        self.action_sq_sum += other.action_sq_sum;
-        if self.first_u.is_empty() {
-            self.first_u.clone_from(&other.first_u);
-            self.all_u_equal = other.all_u_equal;
-        } else if !other.first_u.is_empty() {
-            self.all_u_equal =
-                self.all_u_equal && other.all_u_equal && self.first_u == other.first_u;
-        }
+        self.actions.merge(&other.actions);
         Ok(())
     }
 
@@ -225,7 +257,7 @@ impl SampleStatistics {
         if self.samples() == 0 {
             0.0
         } else {
-            self.action_sq_sum / self.samples() as f64
+            self.actions.sq_sum / self.samples() as f64
         }
     }
 
@@ -246,10 +278,10 @@ impl SampleStatistics {
                 minimum: d,
             });
         }
-        if self.action_sq_sum == 0.0 {
+        if self.actions.sq_sum == 0.0 {
             return Err(ConstraintError::ZeroActions { samples: t });
         }
-        if self.all_u_equal {
+        if self.actions.all_equal {
             return Err(ConstraintError::ConstantActions { samples: t });
         }
         Ok(())

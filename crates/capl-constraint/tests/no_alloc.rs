@@ -46,6 +46,8 @@ fn per_sample_paths_do_not_allocate() {
         PlanarSurface::without_task(chain.clone()),
         PlanarSurface::new(chain.clone()),
     ] {
+        // Warm-up: the matrix-product kernel sizes its per-thread packing buffer once.
+        SampleStatistics::from_samples(&reg, &all.slice(0, 100)).unwrap();
         let (short, _) =
             allocations(|| SampleStatistics::from_samples(&reg, &all.slice(0, 100)).unwrap());
         let (long, _) = allocations(|| SampleStatistics::from_samples(&reg, &all).unwrap());

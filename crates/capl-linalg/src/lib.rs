@@ -7,7 +7,7 @@
 //! |---|---|---|
 //! | constraint GEVP with singular `Q = blockdiag(Q_a, 0)` | Lemma 2, eqs 18-20 | [`constraint_gevp`] |
 //! | scaled SVD for `b = 0` | end of §3.2 | [`scaled_svd`] |
-//! | streaming, mergeable sufficient statistics | eqs 18, 20, 21 | [`ConstraintStatistics`] |
+//! | streaming, mergeable sufficient statistics (per sample, or in blocks through matrix products) | eqs 18, 20, 21 | [`ConstraintStatistics`], [`BlockWorkspace`] |
 //! | pseudo-inverse, orthonormal rows, `N = I - A⁺A`, action split | eqs 2-5, 22-23, Note 1 | [`pinv`], [`orthonormal_rows`], [`null_space_projector`], [`split_action`] |
 //! | the same, allocation-free for fixed small sizes | per-sample / per-step | [`NullSpaceProjector`] |
 //! | `A u = b` rewritten with orthonormal rows, in place, any size | Note 1 | [`orthonormalise_constraint`] |
@@ -65,4 +65,4 @@ pub use priority::{DampingSchedule, PriorityInverse};
 pub use projection::{Pseudoinverse, null_space_projector, orthonormal_rows, pinv, split_action};
 pub use simd::clear_upper_simd_state;
 pub use small::NullSpaceProjector;
-pub use stats::ConstraintStatistics;
+pub use stats::{BlockPush, BlockWorkspace, ConstraintStatistics};

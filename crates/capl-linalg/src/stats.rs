@@ -20,8 +20,14 @@
 //! instead of the `O(N ε) Σ|x|` of naive summation: 10⁸ samples lose no more accuracy than a
 //! block, and a merged accumulator agrees with the sequential one to that accuracy whatever the
 //! split. Blocking makes a sample cost one multiply-add per entry instead of a TwoSum.
+//!
+//! [`ConstraintStatistics::block_push`] forms the same block sums as matrix products
+//! (`H Hᵀ` and `[Φ_A(1) … Φ_A(64)] [Φ_A(1) … Φ_A(64)]ᵀ`, faer's SIMD kernels) through a
+//! reusable [`BlockWorkspace`]: the per-sample loop of demonstrations with state-dependent
+//! regressors (e.g. 19 x 19 and 9 x 9 sums of a 7-DoF planar surface).
 
-use faer::{Mat, MatRef};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, Mat, MatRef, Par};
 
 use crate::check::{ensure_finite_slice, ensure_shape};
 use crate::error::{LinalgError, Result};
@@ -113,6 +119,18 @@ impl CompensatedSym {
         }
     }
 
+    /// `pending += upper triangle of the symmetric `m`` (packed).
+    #[inline]
+    fn add_upper(&mut self, m: &Mat<f64>) {
+        let mut k = 0;
+        for j in 0..self.dim {
+            for (i, p) in self.pending[k..=k + j].iter_mut().enumerate() {
+                *p += m[(i, j)];
+            }
+            k += j + 1;
+        }
+    }
+
     fn merge(&mut self, other: &Self) {
         for k in 0..self.sum.len() {
             neumaier(&mut self.sum[k], &mut self.comp[k], other.sum[k]);
@@ -199,10 +217,211 @@ const MAX_ENTRY: f64 = 1e100;
 /// `true` when every entry is finite and below [`MAX_ENTRY`] in magnitude.
 #[inline]
 fn bounded(v: &[f64]) -> bool {
-    v.iter().all(|x| x.abs() < MAX_ENTRY)
+    // Without early exit (`&`, not `&&`): a branch-free loop that vectorises; NaN fails `<`.
+    v.iter().fold(true, |ok, x| ok & (x.abs() < MAX_ENTRY))
+}
+
+/// Reusable buffers for adding samples to a [`ConstraintStatistics`] a block at a time
+/// ([`ConstraintStatistics::block_push`]): up to 64 samples' `h` (the columns of
+/// `H`, eq 21) and `Φ_A` side by side, whose sums `H Hᵀ` and `Σ Φ_A Φ_Aᵀ` are then two matrix
+/// products (faer's SIMD kernels) instead of one packed outer product and `w_A (w_A + 1) / 2`
+/// dot products per sample — the same block sums as [`push_sample`](ConstraintStatistics::push_sample),
+/// up to rounding.
+///
+/// Sized once for `w_A`, `w_b` and the action length `n` (e.g. one per thread, as pinocchio
+/// separates `Model` from `Data`); pushing through it does not allocate (faer's matrix-product
+/// kernel sizes a per-thread packing buffer once, on its first call in a thread).
+#[derive(Debug, Clone)]
+pub struct BlockWorkspace {
+    w_a: usize,
+    w_b: usize,
+    n: usize,
+    /// Samples buffered.
+    len: usize,
+    /// `h` of each buffered sample: `d x BLOCK`, column-major.
+    h: Vec<f64>,
+    /// `Φ_A` of each buffered sample, side by side: `w_A x (n · BLOCK)`, column-major.
+    phi: Vec<f64>,
+    /// `H Hᵀ` of a block (`d x d`).
+    r: Mat<f64>,
+    /// `Σ Φ_A Φ_Aᵀ` of a block (`w_A x w_A`).
+    q: Mat<f64>,
+}
+
+/// Empty buffers, for no statistics (`w_A = 0`); e.g. as the placeholder of `std::mem::take`.
+impl Default for BlockWorkspace {
+    fn default() -> Self {
+        Self::new(0, 0, 0)
+    }
+}
+
+impl BlockWorkspace {
+    /// Whether these buffers were made for `w_a`, `w_b` and `n`.
+    pub fn fits(&self, w_a: usize, w_b: usize, n: usize) -> bool {
+        (self.w_a, self.w_b, self.n) == (w_a, w_b, n)
+    }
+
+    /// Buffers for `w_a` rows of `Φ_A`, `w_b` entries of `Φ_b` and actions of length `n`.
+    pub fn new(w_a: usize, w_b: usize, n: usize) -> Self {
+        let d = w_a + w_b;
+        let block = BLOCK as usize;
+        Self {
+            w_a,
+            w_b,
+            n,
+            len: 0,
+            h: vec![0.0; d * block],
+            phi: vec![0.0; w_a * n * block],
+            r: Mat::zeros(d, d),
+            q: Mat::zeros(w_a, w_a),
+        }
+    }
+}
+
+/// Samples being added to a [`ConstraintStatistics`] through a [`BlockWorkspace`]
+/// ([`ConstraintStatistics::block_push`]). Every full block is added as it fills; the last,
+/// partial one when this guard is [`finish`](Self::finish)ed or dropped, so no sample is lost
+/// (including on an early return after an error).
+#[derive(Debug)]
+pub struct BlockPush<'a> {
+    stats: &'a mut ConstraintStatistics,
+    ws: &'a mut BlockWorkspace,
+}
+
+impl BlockPush<'_> {
+    /// Adds one sample, as [`ConstraintStatistics::push_sample`]: `Φ_A(t)` (`w_A x n`), `u(t)`
+    /// (`n`) and `Φ_b(t)` (`w_b`).
+    ///
+    /// # Errors
+    /// As [`ConstraintStatistics::push_sample`] (the column of a non-finite entry is the
+    /// sample's index in the accumulator). A rejected sample changes nothing.
+    pub fn push_sample(&mut self, phi_a: MatRef<'_, f64>, u: &[f64], phi_b: &[f64]) -> Result<()> {
+        let ws = &mut *self.ws;
+        let (w_a, n) = (ws.w_a, ws.n);
+        let d = w_a + ws.w_b;
+        ensure_shape("Φ_A", phi_a, w_a, n)?;
+        self.stats.ensure_len("u", u.len(), n)?;
+        self.stats.ensure_len("Φ_b", phi_b.len(), ws.w_b)?;
+        let t = ws.len;
+        let h = &mut ws.h[t * d..(t + 1) * d];
+        let phi = &mut ws.phi[t * w_a * n..(t + 1) * w_a * n];
+        // h = Φ_A u column by column (an axpy per column of Φ_A), Φ_A copied alongside.
+        let (ha, hb) = h.split_at_mut(w_a);
+        ha.fill(0.0);
+        for ((j, &uj), dst) in u.iter().enumerate().zip(phi.chunks_exact_mut(w_a.max(1))) {
+            let col = phi_a.col(j);
+            // One pass reading the source (reading `dst` right after a `memcpy` into it
+            // stalls on store forwarding).
+            match col.try_as_col_major() {
+                Some(c) => {
+                    for ((v, hi), &a) in dst.iter_mut().zip(ha.iter_mut()).zip(c.as_slice()) {
+                        *v = a;
+                        *hi += a * uj;
+                    }
+                }
+                None => {
+                    for (i, (v, hi)) in dst.iter_mut().zip(ha.iter_mut()).enumerate() {
+                        let a = col[i];
+                        *v = a;
+                        *hi += a * uj;
+                    }
+                }
+            }
+        }
+        for (dst, &p) in hb.iter_mut().zip(phi_b) {
+            *dst = -p;
+        }
+        if !(bounded(h) && bounded(phi)) {
+            let col = (self.stats.samples + t as u64) as usize;
+            ensure_finite_slice("u", u, col)?;
+            ensure_finite_slice("Φ_b", phi_b, col)?;
+            ensure_phi_a_finite(phi_a, col)?;
+            return Err(LinalgError::Overflow {
+                what: "sample entries (h or Φ_A beyond 1e100)",
+            });
+        }
+        ws.len += 1;
+        if ws.len as u64 == BLOCK {
+            self.stats.add_block(ws);
+        }
+        Ok(())
+    }
+
+    /// Adds the buffered samples now (what dropping the guard does).
+    pub fn finish(self) {}
+}
+
+impl Drop for BlockPush<'_> {
+    fn drop(&mut self) {
+        self.stats.add_block(self.ws);
+    }
 }
 
 impl ConstraintStatistics {
+    /// Starts adding samples a block at a time through `ws` (see [`BlockWorkspace`]); they are
+    /// in the statistics once the returned guard is finished or dropped.
+    ///
+    /// # Errors
+    /// [`LinalgError::DimensionMismatch`] when `ws` was made for other `w_A` or `w_b`.
+    pub fn block_push<'a>(&'a mut self, ws: &'a mut BlockWorkspace) -> Result<BlockPush<'a>> {
+        if ws.w_a != self.w_a || ws.w_b != self.w_b {
+            return Err(LinalgError::DimensionMismatch {
+                what: "BlockWorkspace (w_A x w_b) against the statistics",
+                expected_rows: self.w_a,
+                expected_cols: self.w_b,
+                found_rows: ws.w_a,
+                found_cols: ws.w_b,
+            });
+        }
+        // Samples buffered by an earlier guard were added when it was dropped.
+        ws.len = 0;
+        Ok(BlockPush { stats: self, ws })
+    }
+
+    /// Adds the samples buffered in `ws` (their block sums by two matrix products, then one
+    /// compensated addition, as every [`BLOCK`] samples of [`push_sample`](Self::push_sample))
+    /// and empties it.
+    fn add_block(&mut self, ws: &mut BlockWorkspace) {
+        let len = ws.len;
+        if len == 0 {
+            return;
+        }
+        ws.len = 0;
+        // A partial block of single samples first: each plain sum stays within `BLOCK`.
+        if self.pending > 0 {
+            self.r.flush();
+            self.q_a.flush();
+            self.pending = 0;
+        }
+        let (d, w_a, n) = (self.dim(), self.w_a, ws.n);
+        let h = MatRef::from_column_major_slice(&ws.h[..d * len], d, len);
+        matmul(
+            ws.r.as_mut(),
+            Accum::Replace,
+            h,
+            h.transpose(),
+            1.0,
+            Par::Seq,
+        );
+        self.r.add_upper(&ws.r);
+        if n > 0 {
+            let phi = MatRef::from_column_major_slice(&ws.phi[..w_a * n * len], w_a, n * len);
+            matmul(
+                ws.q.as_mut(),
+                Accum::Replace,
+                phi,
+                phi.transpose(),
+                1.0,
+                Par::Seq,
+            );
+            self.q_a.add_upper(&ws.q);
+        }
+        crate::clear_upper_simd_state();
+        self.r.flush();
+        self.q_a.flush();
+        self.samples += len as u64;
+    }
+
     /// An empty accumulator for `w_a` rows of `Φ_A` and `w_b` entries of `Φ_b`.
     ///
     /// # Errors

@@ -4,9 +4,9 @@
 use capl_linalg::faer::{Mat, MatRef};
 use capl_linalg::nalgebra::{SMatrix, SVector};
 use capl_linalg::{
-    ConstraintStatistics, NullSpaceProjector, PriorityInverse, RankTolerance, constraint_gevp,
-    null_space_projector, orthonormal_rows, orthonormalise_constraint, pinv, scaled_svd,
-    split_action,
+    BlockWorkspace, ConstraintStatistics, NullSpaceProjector, PriorityInverse, RankTolerance,
+    constraint_gevp, null_space_projector, orthonormal_rows, orthonormalise_constraint, pinv,
+    scaled_svd, split_action,
 };
 use proptest::prelude::*;
 
@@ -377,6 +377,52 @@ proptest! {
         prop_assert!(d <= bound, "{} > {}", d, bound);
         let dq = max_abs((left.q_a_mean().unwrap() - all.q_a_mean().unwrap()).as_ref());
         prop_assert!(dq <= bound);
+    }
+
+    /// Samples added a block at a time (matrix products) give the statistics of one at a time
+    /// (packed outer products), to the rounding of a block sum, across block boundaries and
+    /// after single samples.
+    #[test]
+    fn block_push_equals_push_sample(
+        (w_a, w_b, n) in (1usize..5, 0usize..4, 1usize..5),
+        data in prop::collection::vec(-3.0f64..3.0, 30 * 150),
+        first in 0usize..10,
+        total in 0usize..150,
+    ) {
+        let first = first.min(total);
+        let per = w_a * n + n + w_b;
+        let sample = |k: usize| {
+            let e = &data[k * per..(k + 1) * per];
+            let phi_a = Mat::from_fn(w_a, n, |i, j| e[i * n + j]);
+            (phi_a, e[w_a * n..w_a * n + n].to_vec(), e[w_a * n + n..].to_vec())
+        };
+        let mut one = ConstraintStatistics::new(w_a, w_b).unwrap();
+        let mut blocks = ConstraintStatistics::new(w_a, w_b).unwrap();
+        let mut ws = BlockWorkspace::new(w_a, w_b, n);
+        for k in 0..total {
+            let (phi_a, u, phi_b) = sample(k);
+            one.push_sample(phi_a.as_ref(), &u, &phi_b).unwrap();
+            if k < first {
+                blocks.push_sample(phi_a.as_ref(), &u, &phi_b).unwrap();
+            }
+        }
+        {
+            let mut push = blocks.block_push(&mut ws).unwrap();
+            for k in first..total {
+                let (phi_a, u, phi_b) = sample(k);
+                push.push_sample(phi_a.as_ref(), &u, &phi_b).unwrap();
+            }
+        }
+        prop_assert_eq!(blocks.samples(), one.samples());
+        // Each block sum is within 64 ε Σ|h_i h_j| ≤ 64 ε max_i Σ h_i² of the exact sum.
+        let bound = 256.0 * f64::EPSILON * max_abs(one.r_sum().as_ref()) + 1e-300;
+        let d = max_abs((blocks.r_sum() - one.r_sum()).as_ref());
+        prop_assert!(d <= bound, "R: {} > {}", d, bound);
+        if total > 0 {
+            let (qo, qb) = (one.q_a_mean().unwrap(), blocks.q_a_mean().unwrap());
+            let bound = 256.0 * f64::EPSILON * max_abs(qo.as_ref()) + 1e-300;
+            prop_assert!(max_abs((qb - qo).as_ref()) <= bound);
+        }
     }
 
     /// The scaled SVD on H equals the GEVP on accumulated statistics (b = 0).

@@ -3,9 +3,9 @@
 use capl_linalg::faer::{Mat, MatRef};
 use capl_linalg::nalgebra::SMatrix;
 use capl_linalg::{
-    ConstraintStatistics, LeastSquaresOptions, LinalgError, NullSpaceProjector, Parametrisation,
-    RankTolerance, constraint_gevp, eigen_gap, gap_ratios, least_squares, null_space_projector,
-    pinv, scaled_svd,
+    BlockWorkspace, ConstraintStatistics, LeastSquaresOptions, LinalgError, NullSpaceProjector,
+    Parametrisation, RankTolerance, constraint_gevp, eigen_gap, gap_ratios, least_squares,
+    null_space_projector, pinv, scaled_svd,
 };
 use proptest::prelude::*;
 
@@ -264,6 +264,59 @@ fn statistics_bad_input_errors() {
     let other = ConstraintStatistics::new(2, 2).unwrap();
     assert!(s.merge(&other).is_err());
     assert!(ConstraintStatistics::new(2, 0).unwrap().r_mean().is_err());
+}
+
+#[test]
+fn block_push_bad_input_errors() {
+    let mut s = ConstraintStatistics::new(2, 1).unwrap();
+    let phi_a = Mat::<f64>::identity(2, 2);
+    s.push_sample(phi_a.as_ref(), &[1.0, 2.0], &[1.0]).unwrap();
+    let mut wrong = BlockWorkspace::new(2, 0, 2);
+    assert!(matches!(
+        s.block_push(&mut wrong),
+        Err(LinalgError::DimensionMismatch { .. })
+    ));
+    let mut ws = BlockWorkspace::new(2, 1, 2);
+    {
+        let mut push = s.block_push(&mut ws).unwrap();
+        push.push_sample(phi_a.as_ref(), &[3.0, 4.0], &[1.0])
+            .unwrap();
+        // The sample's index in the accumulator: one before the block, one in it.
+        let e = push
+            .push_sample(phi_a.as_ref(), &[f64::NAN, 4.0], &[1.0])
+            .unwrap_err();
+        assert!(matches!(
+            e,
+            LinalgError::NonFinite {
+                what: "u",
+                row: 0,
+                col: 2,
+                ..
+            }
+        ));
+        let big = Mat::from_fn(2, 2, |i, j| if i == j { 1e200 } else { 0.0 });
+        assert!(matches!(
+            push.push_sample(big.as_ref(), &[1.0, 1.0], &[1.0]),
+            Err(LinalgError::Overflow { .. })
+        ));
+        assert!(matches!(
+            push.push_sample(phi_a.as_ref(), &[1.0, 2.0, 3.0], &[1.0]),
+            Err(LinalgError::DimensionMismatch { .. })
+        ));
+        assert!(matches!(
+            push.push_sample(phi_a.as_ref(), &[1.0, 2.0], &[]),
+            Err(LinalgError::DimensionMismatch { what: "Φ_b", .. })
+        ));
+        // Dropped here: the accepted sample is added, the rejected ones change nothing.
+    }
+    assert_eq!(s.samples(), 2);
+    let mut want = ConstraintStatistics::new(2, 1).unwrap();
+    want.push_sample(phi_a.as_ref(), &[1.0, 2.0], &[1.0])
+        .unwrap();
+    want.push_sample(phi_a.as_ref(), &[3.0, 4.0], &[1.0])
+        .unwrap();
+    assert_eq!(s.r_sum(), want.r_sum());
+    assert_eq!(s.q_a_mean().unwrap(), want.q_a_mean().unwrap());
 }
 
 #[test]
