@@ -3,7 +3,7 @@
 
 use capl_linalg::faer::linalg::matmul::matmul;
 use capl_linalg::faer::linalg::solvers::Solve;
-use capl_linalg::faer::{Accum, Mat, MatRef, Par, Side};
+use capl_linalg::faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 use capl_linalg::{LeastSquaresOptions, RankTolerance, least_squares};
 use rayon::prelude::*;
 
@@ -404,6 +404,108 @@ fn right_columns<const N: usize>(
     }
 }
 
+/// Mean samples per run of one projector above which [`gram_kronecker`] takes [`gram_runs`]
+/// (its one `m x m` product per run then costs less than `n(n+1)/2 · m` columns per sample).
+const RUN_MIN: usize = 16;
+
+/// [`gram_kronecker`]'s block sums when its `k` kept samples come in `runs` (ranges of `kept`)
+/// under one projector `N` each: a run's Gram blocks are `(NᵀN)_ij · Φ_run diag(ρ) Φ_runᵀ`,
+/// one `m x m` product per run (`s`) instead of a right factor of `n(n+1)/2 · m` columns per
+/// sample, and the task columns are `Φ [ρ NᵀN u]ᵀ`. Fills `g` (`m x cols`, zero on entry) with
+/// the same sums as the general path, to rounding. `scaled` (`m x k`) and `task` (`n x k`) are
+/// scratch, `ntn` `n x n`.
+#[allow(clippy::too_many_arguments)]
+fn gram_runs(
+    data: &[ProjectedSamples],
+    kept: &[(usize, usize, f64)],
+    runs: &[(usize, usize)],
+    n: usize,
+    phi_all: &[f64],
+    scaled: &mut [f64],
+    task: &mut [f64],
+    ntn: &mut [f64],
+    s: &mut Mat<f64>,
+    mut g: MatMut<'_, f64>,
+) {
+    let (m, k) = (g.nrows(), kept.len());
+    let pairs = n * (n + 1) / 2;
+    let phi = MatRef::from_column_major_slice(phi_all, m, k);
+    // `ρ φ`; the global fit's weights are all 1 (no copy then).
+    let scaled = if kept.iter().all(|&(_, _, w)| w == 1.0) {
+        phi
+    } else {
+        for ((&(_, _, w), phi), sc) in kept
+            .iter()
+            .zip(phi_all.chunks_exact(m))
+            .zip(scaled.chunks_exact_mut(m))
+        {
+            for (o, &v) in sc.iter_mut().zip(phi) {
+                *o = w * v;
+            }
+        }
+        MatRef::from_column_major_slice(&scaled[..m * k], m, k)
+    };
+    for &(a, b) in runs {
+        let (di, t0, _) = kept[a];
+        let np = data[di].projector(t0);
+        for i in 0..n {
+            for j in i..n {
+                let v: f64 = (0..n).map(|l| np[l * n + i] * np[l * n + j]).sum();
+                ntn[i * n + j] = v;
+                ntn[j * n + i] = v;
+            }
+        }
+        matmul(
+            s.as_mut(),
+            Accum::Replace,
+            phi.subcols(a, b - a),
+            scaled.subcols(a, b - a).transpose(),
+            1.0,
+            Par::Seq,
+        );
+        let mut pair = 0;
+        for i in 0..n {
+            for j in i..n {
+                let c = ntn[i * n + j];
+                for col in 0..m {
+                    let src = s.col(col);
+                    let mut dst = g.as_mut().col_mut(pair * m + col);
+                    match (src.try_as_col_major(), dst.as_mut().try_as_col_major_mut()) {
+                        (Some(src), Some(dst)) => {
+                            for (o, &v) in dst.as_slice_mut().iter_mut().zip(src.as_slice()) {
+                                *o += c * v;
+                            }
+                        }
+                        _ => {
+                            for row in 0..m {
+                                dst[row] += c * src[row];
+                            }
+                        }
+                    }
+                }
+                pair += 1;
+            }
+        }
+        for (&(di, t, w), out) in kept[a..b]
+            .iter()
+            .zip(task[a * n..b * n].chunks_exact_mut(n))
+        {
+            let u = data[di].u(t);
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = w * (0..n).map(|j| ntn[i * n + j] * u[j]).sum::<f64>();
+            }
+        }
+    }
+    matmul(
+        g.subcols_mut(pairs * m, n),
+        Accum::Replace,
+        phi,
+        MatRef::from_column_major_slice(&task[..n * k], n, k).transpose(),
+        1.0,
+        Par::Seq,
+    );
+}
+
 /// Samples per block of [`gram_kronecker`]: a fixed size, so the sums do not depend on the
 /// thread count.
 const GRAM_BLOCK: usize = 512;
@@ -414,7 +516,9 @@ const GRAM_BLOCK: usize = 512;
 /// Each of the `n(n+1)/2` distinct blocks of `G` is a weighted Gram `Φ diag(ρ (NᵀN)_ij) Φᵀ` of
 /// the feature matrix `Φ` (`m x T`), and `r`'s blocks are `Φ (ρ NᵀN u)_i`: per block of
 /// [`GRAM_BLOCK`] samples one matrix product `Φ [C_11 Φᵀ … C_nn Φᵀ, ρ NᵀN u]` (faer's SIMD
-/// kernel), blocks in parallel, merged in order.
+/// kernel), blocks in parallel, merged in order. When a block's samples come in long runs under
+/// one projector (a constant constraint per trajectory), [`gram_runs`] takes one `m x m`
+/// product per run instead.
 fn gram_kronecker<F: PolicyFeatures>(
     features: &F,
     data: &[ProjectedSamples],
@@ -463,9 +567,11 @@ fn gram_kronecker<F: PolicyFeatures>(
                     vec![0.0; m * GRAM_BLOCK],
                     vec![0.0; cols * GRAM_BLOCK],
                     vec![0.0; n * n],
+                    Vec::<(usize, usize)>::with_capacity(GRAM_BLOCK),
+                    Mat::<f64>::zeros(m, m),
                 )
             },
-            |(kept, xs, phi_buf, right_buf, ntn), segments| {
+            |(kept, xs, phi_buf, right_buf, ntn, runs, s_buf), segments| {
                 kept.clear();
                 xs.clear();
                 for &(di, a, b) in segments {
@@ -481,6 +587,38 @@ fn gram_kronecker<F: PolicyFeatures>(
                 let k = kept.len();
                 let phi_all = &mut phi_buf[..m * k];
                 features.kronecker_phi_many(xs, phi_all);
+                // Runs of consecutive samples of one dataset under one projector (bit for
+                // bit): a constant constraint per trajectory, as the comparison protocol's.
+                runs.clear();
+                let mut start = 0;
+                for t in 1..=k {
+                    let split = t == k || {
+                        let ((da, ta, _), (db, tb, _)) = (kept[t - 1], kept[t]);
+                        da != db || data[da].projector(ta) != data[db].projector(tb)
+                    };
+                    if split {
+                        runs.push((start, t));
+                        start = t;
+                    }
+                }
+                let mut g = Mat::<f64>::zeros(m, cols);
+                if k > 0 && k >= RUN_MIN * runs.len() {
+                    let (scaled, task) = right_buf[..(m + n) * k].split_at_mut(m * k);
+                    gram_runs(
+                        data,
+                        kept,
+                        runs,
+                        n,
+                        phi_all,
+                        scaled,
+                        task,
+                        ntn,
+                        s_buf,
+                        g.as_mut(),
+                    );
+                    capl_linalg::clear_upper_simd_state();
+                    return g;
+                }
                 let right = &mut right_buf[..cols * k];
                 match n {
                     1 => right_columns::<1>(data, kept, m, phi_all, right),
@@ -497,7 +635,6 @@ fn gram_kronecker<F: PolicyFeatures>(
                         }
                     }
                 }
-                let mut g = Mat::<f64>::zeros(m, cols);
                 matmul(
                     g.as_mut(),
                     Accum::Replace,
@@ -814,12 +951,17 @@ mod tests {
     fn kronecker_normal_equations_equal_the_generic_ones() {
         // One small dataset, then several whose samples span the Gram blocks; every action
         // dimension with its own code path (1-3 unrolled, then the general one).
-        for (sets, t, n) in [
-            (1, 40, 3),
-            (3, 700, 1),
-            (3, 700, 2),
-            (3, 700, 3),
-            (2, 600, 4),
+        // `run` > 1: the projector is constant over runs of that many samples (the run path).
+        for (sets, t, n, run) in [
+            (1, 40, 3, 1),
+            (3, 700, 1, 1),
+            (3, 700, 2, 1),
+            (3, 700, 3, 1),
+            (2, 600, 4, 1),
+            (3, 700, 2, 100),
+            (2, 600, 3, 700),
+            (3, 300, 1, 50),
+            (2, 600, 4, 37),
         ] {
             let xs: Vec<Mat<f64>> = (0..sets)
                 .map(|s| Mat::from_fn(n, t, |i, k| ((i * 7 + k * 3 + s) as f64 * 0.37).sin()))
@@ -835,7 +977,10 @@ mod tests {
                     // A non-symmetric "projector" too, so NᵀN (not N) is what the shortcut
                     // must use.
                     let nproj: Vec<f64> = (0..t * n * n)
-                        .map(|k| ((k * 13) as f64 * 0.11).sin())
+                        .map(|k| {
+                            let (sample, entry) = (k / (n * n), k % (n * n));
+                            ((((sample / run) * n * n + entry) * 13) as f64 * 0.11).sin()
+                        })
                         .collect();
                     ProjectedSamples::with_projectors(&samples, nproj).unwrap()
                 })
@@ -849,17 +994,22 @@ mod tests {
                     0.5 + x[0].abs()
                 }
             };
+            let p = f.num_params();
+            // Weighted (a local fit) and unit weights (the global fit).
             let (g1, r1) = gram(&f, &data, w);
             let (g2, r2) = gram(&Generic(f), &data, w);
-            let p = f.num_params();
-            for a in 0..p {
-                assert!((r1[a] - r2[a]).abs() < 1e-11 * (1.0 + r2[a].abs()));
-                for b in a..p {
-                    let (x1, x2) = (g1[a * p + b], g2[a * p + b]);
-                    assert!(
-                        (x1 - x2).abs() < 1e-11 * (1.0 + x2.abs()),
-                        "G[{a},{b}] {x1} vs {x2}"
-                    );
+            let (g3, r3) = gram(&f, &data, |_| 1.0);
+            let (g4, r4) = gram(&Generic(f), &data, |_| 1.0);
+            for ((g1, r1), (g2, r2)) in [((g1, r1), (g2, r2)), ((g3, r3), (g4, r4))] {
+                for a in 0..p {
+                    assert!((r1[a] - r2[a]).abs() < 1e-11 * (1.0 + r2[a].abs()));
+                    for b in a..p {
+                        let (x1, x2) = (g1[a * p + b], g2[a * p + b]);
+                        assert!(
+                            (x1 - x2).abs() < 1e-11 * (1.0 + x2.abs()),
+                            "G[{a},{b}] {x1} vs {x2}"
+                        );
+                    }
                 }
             }
         }
