@@ -34,6 +34,8 @@ pub struct ChainData {
     origin: Vec<Vector3<f64>>,
     /// `(sin q_i, cos q_i)` of each joint (revolute ones; scratch of the FK pass).
     sin_cos: Vec<(f64, f64)>,
+    /// Each joint's motion `R0 · Rot(axis, q)` (`R0` for prismatic joints; FK scratch).
+    motion: Vec<Matrix3<f64>>,
     tool_r: Matrix3<f64>,
     tool_p: Vector3<f64>,
     jacobian: Matrix6xN,
@@ -50,6 +52,7 @@ impl ChainData {
             axis: vec![Vector3::zeros(); dof],
             origin: vec![Vector3::zeros(); dof],
             sin_cos: vec![(0.0, 1.0); dof],
+            motion: vec![Matrix3::identity(); dof],
             tool_r: Matrix3::identity(),
             tool_p: Vector3::zeros(),
             jacobian: Matrix6xN::zeros(dof),
@@ -212,31 +215,35 @@ impl SerialChain {
         for (sc, &qi) in data.sin_cos.iter_mut().zip(q) {
             *sc = qi.sin_cos();
         }
+        // Every joint's motion next, independent of the others (they overlap), so that the
+        // frame recursion below has only its own chain of products left.
+        for ((m, j), &(s, c)) in data.motion.iter_mut().zip(self.joints()).zip(&data.sin_cos) {
+            *m = match j.kind() {
+                // R0 · Rot(axis, q) = R0 + sin q · R0 K + (1 - cos q) · R0 K²
+                JointKind::Revolute | JointKind::Continuous => {
+                    j.r0 + j.r0k * s + j.r0k2 * (1.0 - c)
+                }
+                JointKind::Prismatic => j.r0,
+            };
+        }
         let mut r = Matrix3::identity();
         let mut p = Vector3::zeros();
-        let sin_cos = &data.sin_cos;
+        let motion = &data.motion;
         let outputs = data
             .origin
             .iter_mut()
             .zip(data.axis.iter_mut())
             .zip(data.link_r.iter_mut().zip(data.link_p.iter_mut()));
-        for (((j, &qi), &(s, c)), ((o_out, a_out), (r_out, p_out))) in
-            self.joints().iter().zip(q).zip(sin_cos).zip(outputs)
+        for (((j, &qi), m), ((o_out, a_out), (r_out, p_out))) in
+            self.joints().iter().zip(q).zip(motion).zip(outputs)
         {
             let o = p + r * j.p0;
             let axis = r * j.r0_axis;
-            match j.kind() {
-                JointKind::Revolute | JointKind::Continuous => {
-                    // R0 · Rot(axis, q) = R0 + sin q · R0 K + (1 - cos q) · R0 K²
-                    let m = j.r0 + j.r0k * s + j.r0k2 * (1.0 - c);
-                    r *= m;
-                    p = o;
-                }
-                JointKind::Prismatic => {
-                    r *= j.r0;
-                    p = o + axis * qi;
-                }
-            }
+            r *= m;
+            p = match j.kind() {
+                JointKind::Prismatic => o + axis * qi,
+                JointKind::Revolute | JointKind::Continuous => o,
+            };
             *o_out = o;
             *a_out = axis;
             *r_out = r;
