@@ -227,9 +227,20 @@ impl ConstraintRegressor for PlanarSurface {
     ) -> Result<()> {
         self.chain.tool_features(x, ws)?;
         let jt = ws.tool_jacobian();
-        for j in 0..jt.ncols() {
-            for i in 0..9 {
-                phi_a[(i, j)] = jt[(i, j)];
+        for (j, src) in jt.as_slice().chunks_exact(9).enumerate() {
+            let mut dst = phi_a.as_mut().col_mut(j);
+            // A fixed-size copy of contiguous columns (inlined moves, not a `memcpy` call whose
+            // wide stores the statistics' loads right after could not forward from).
+            let fixed = dst
+                .as_mut()
+                .try_as_col_major_mut()
+                .and_then(|d| <&mut [f64; 9]>::try_from(d.as_slice_mut()).ok());
+            if let (Some(d), Ok(src)) = (fixed, <&[f64; 9]>::try_from(src)) {
+                *d = *src;
+                continue;
+            }
+            for (i, &v) in src.iter().enumerate() {
+                dst[i] = v;
             }
         }
         if self.task {
