@@ -65,13 +65,40 @@ pub struct Joint {
     origin: Isometry3<f64>,
     axis: Unit<Vector3<f64>>,
     limits: JointLimits,
-    // Precomputed for the FK recursion: with K = [axis]ₓ and origin rotation R0,
-    // R0 · Rot(axis, q) = R0 + sin q · R0 K + (1 - cos q) · R0 K².
-    pub(crate) r0: Matrix3<f64>,
+    /// The joint's axis frame `C` (`C e_z = axis`; the identity for the usual `z` axis, an
+    /// exact signed permutation for any coordinate axis): `Rot(axis, q) = C Rz(q) Cᵀ`.
+    pub(crate) axis_frame: Matrix3<f64>,
+}
+
+/// Rotation `C` with third column `axis`: the identity for `+z`, columns taken exactly from the
+/// coordinate axes for `±x`, `±y`, `-z`, a right-handed orthonormal completion otherwise.
+fn axis_frame(axis: &Vector3<f64>) -> Matrix3<f64> {
+    if *axis == Vector3::z() {
+        return Matrix3::identity();
+    }
+    let helper = if axis.z.abs() < 0.9 {
+        Vector3::z()
+    } else {
+        Vector3::x()
+    };
+    let x = helper.cross(axis).normalize();
+    let y = axis.cross(&x);
+    Matrix3::from_columns(&[x, y, *axis])
+}
+
+/// One joint of the forward-kinematics recursion, precomputed by [`SerialChain`] in
+/// *axis-frame* coordinates (the link frame `R_i` rotated by the joint's axis frame `C_i`, so
+/// that every joint turns about its own `z`): with `R'_i = R_i C_i`,
+/// `R'_i = R'_{i-1} D_i Rz(q_i)`, `D_i = C_{i-1}ᵀ R0_i C_i`, and the joint's origin is
+/// `p_{i-1} + R'_{i-1} (C_{i-1}ᵀ p0_i)`. `Rz(q)` mixes two columns (12 products instead of a
+/// 3 x 3 matrix product) and the world joint axis is the third column of `R'_i`.
+#[derive(Debug, Clone)]
+pub(crate) struct FkStep {
+    pub(crate) d: Matrix3<f64>,
     pub(crate) p0: Vector3<f64>,
-    pub(crate) r0k: Matrix3<f64>,
-    pub(crate) r0k2: Matrix3<f64>,
-    pub(crate) r0_axis: Vector3<f64>,
+    /// `C_iᵀ` when `C_i` is not the identity (the link frame is `R'_i C_iᵀ`).
+    pub(crate) c_t: Option<Matrix3<f64>>,
+    pub(crate) rotational: bool,
 }
 
 impl Joint {
@@ -84,19 +111,13 @@ impl Joint {
         axis: Unit<Vector3<f64>>,
         limits: JointLimits,
     ) -> Self {
-        let r0 = origin.rotation.to_rotation_matrix().into_inner();
-        let k = axis.cross_matrix();
         Self {
             name: name.into(),
             kind,
             origin,
             axis,
             limits,
-            r0,
-            p0: origin.translation.vector,
-            r0k: r0 * k,
-            r0k2: r0 * k * k,
-            r0_axis: r0 * axis.into_inner(),
+            axis_frame: axis_frame(&axis),
         }
     }
 
@@ -142,7 +163,9 @@ pub struct SerialChain {
     tip_offset: Isometry3<f64>,
     /// User tool transform after the tip link.
     tool: Isometry3<f64>,
-    /// `tip_offset * tool`, precomputed.
+    /// The forward-kinematics recursion, one step per joint (see [`FkStep`]).
+    pub(crate) fk: Vec<FkStep>,
+    /// `tip_offset * tool` in the last joint's axis frame (`C_nᵀ R_end`, `C_nᵀ p_end`).
     pub(crate) end_r: Matrix3<f64>,
     pub(crate) end_p: Vector3<f64>,
 }
@@ -182,9 +205,22 @@ impl SerialChain {
             joints,
             tip_offset,
             tool: Isometry3::identity(),
+            fk: Vec::new(),
             end_r: Matrix3::identity(),
             end_p: Vector3::zeros(),
         };
+        let mut prev_t = Matrix3::identity();
+        for j in &chain.joints {
+            let r0 = j.origin.rotation.to_rotation_matrix().into_inner();
+            let c = j.axis_frame;
+            chain.fk.push(FkStep {
+                d: prev_t * r0 * c,
+                p0: prev_t * j.origin.translation.vector,
+                c_t: (c != Matrix3::identity()).then(|| c.transpose()),
+                rotational: j.kind.is_rotational(),
+            });
+            prev_t = c.transpose();
+        }
         chain.update_end();
         Ok(chain)
     }
@@ -369,8 +405,12 @@ impl SerialChain {
 
     fn update_end(&mut self) {
         let end = self.tip_offset * self.tool;
-        self.end_r = end.rotation.to_rotation_matrix().into_inner();
-        self.end_p = end.translation.vector;
+        let c_t = self
+            .joints
+            .last()
+            .map_or_else(Matrix3::identity, |j| j.axis_frame.transpose());
+        self.end_r = c_t * end.rotation.to_rotation_matrix().into_inner();
+        self.end_p = c_t * end.translation.vector;
     }
 
     /// The tool transform after the tip (identity unless set).

@@ -34,8 +34,6 @@ pub struct ChainData {
     origin: Vec<Vector3<f64>>,
     /// `(sin q_i, cos q_i)` of each joint (revolute ones; scratch of the FK pass).
     sin_cos: Vec<(f64, f64)>,
-    /// Each joint's motion `R0 · Rot(axis, q)` (`R0` for prismatic joints; FK scratch).
-    motion: Vec<Matrix3<f64>>,
     tool_r: Matrix3<f64>,
     tool_p: Vector3<f64>,
     jacobian: Matrix6xN,
@@ -52,7 +50,6 @@ impl ChainData {
             axis: vec![Vector3::zeros(); dof],
             origin: vec![Vector3::zeros(); dof],
             sin_cos: vec![(0.0, 1.0); dof],
-            motion: vec![Matrix3::identity(); dof],
             tool_r: Matrix3::identity(),
             tool_p: Vector3::zeros(),
             jacobian: Matrix6xN::zeros(dof),
@@ -145,6 +142,35 @@ fn pose(r: &Matrix3<f64>, p: &Vector3<f64>) -> Isometry3<f64> {
     )
 }
 
+/// A 3-vector in four lanes (the last one zero) for the forward-kinematics recursion.
+type Lane4 = [f64; 4];
+
+#[inline(always)]
+fn lin1(a: &Lane4, ka: f64) -> Lane4 {
+    std::array::from_fn(|l| a[l] * ka)
+}
+
+#[inline(always)]
+fn lin2(a: &Lane4, ka: f64, b: &Lane4, kb: f64) -> Lane4 {
+    std::array::from_fn(|l| a[l] * ka + b[l] * kb)
+}
+
+#[inline(always)]
+fn add(a: &Lane4, b: &Lane4) -> Lane4 {
+    std::array::from_fn(|l| a[l] + b[l])
+}
+
+/// `R v` for the columns `R` of a rotation in lanes.
+#[inline(always)]
+fn mat_vec(r: &[Lane4; 3], v: &Vector3<f64>) -> Lane4 {
+    std::array::from_fn(|l| r[0][l] * v.x + r[1][l] * v.y + r[2][l] * v.z)
+}
+
+#[inline(always)]
+fn vec3(a: &Lane4) -> Vector3<f64> {
+    Vector3::new(a[0], a[1], a[2])
+}
+
 /// Column of the world-aligned geometric Jacobian `[v; ω]` at `point` for a joint with world
 /// axis `z` through `origin`: `(z × (point - origin), z)` when rotational, `(z, 0)` when prismatic.
 #[inline(always)]
@@ -210,46 +236,50 @@ impl SerialChain {
     fn fk_unchecked(&self, q: &[f64], data: &mut ChainData) {
         // libm's sin_cos is ~30x slower while faer's kernels' upper SIMD state is dirty.
         capl_linalg::clear_upper_simd_state();
-        // All sines and cosines first: independent libm calls overlap, where inside the
-        // frame loop each would wait on the previous joint's matrix product.
-        for (sc, &qi) in data.sin_cos.iter_mut().zip(q) {
-            *sc = qi.sin_cos();
-        }
-        // Every joint's motion next, independent of the others (they overlap), so that the
-        // frame recursion below has only its own chain of products left.
-        for ((m, j), &(s, c)) in data.motion.iter_mut().zip(self.joints()).zip(&data.sin_cos) {
-            *m = match j.kind() {
-                // R0 · Rot(axis, q) = R0 + sin q · R0 K + (1 - cos q) · R0 K²
-                JointKind::Revolute | JointKind::Continuous => {
-                    j.r0 + j.r0k * s + j.r0k2 * (1.0 - c)
-                }
-                JointKind::Prismatic => j.r0,
-            };
-        }
-        let mut r = Matrix3::identity();
-        let mut p = Vector3::zeros();
-        let motion = &data.motion;
+        // All sines and cosines first, eight joints per pass (`trig`): independent of the frame
+        // recursion, where each would wait on the previous joint's matrix product.
+        crate::trig::sin_cos_all(q, &mut data.sin_cos);
+        // The recursion in axis-frame coordinates (`FkStep`): `R' ← R' D_i Rz(q_i)`, the
+        // joint origin `p + R' p0_i`, the world axis the third column of `R'`. Columns are
+        // kept as 4-lane arrays (the fourth lane zero): every step is then whole-register
+        // multiplies and adds by broadcast scalars, without the shuffles of 3-vectors.
+        let mut r: [Lane4; 3] = [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+        ];
+        let mut p: Lane4 = [0.0; 4];
         let outputs = data
             .origin
             .iter_mut()
             .zip(data.axis.iter_mut())
             .zip(data.link_r.iter_mut().zip(data.link_p.iter_mut()));
-        for (((j, &qi), m), ((o_out, a_out), (r_out, p_out))) in
-            self.joints().iter().zip(q).zip(motion).zip(outputs)
+        for (((step, &qi), &(s, c)), ((o_out, a_out), (r_out, p_out))) in
+            self.fk.iter().zip(q).zip(&data.sin_cos).zip(outputs)
         {
-            let o = p + r * j.p0;
-            let axis = r * j.r0_axis;
-            r *= m;
-            p = match j.kind() {
-                JointKind::Prismatic => o + axis * qi,
-                JointKind::Revolute | JointKind::Continuous => o,
+            let o = add(&p, &mat_vec(&r, &step.p0));
+            let d = &step.d;
+            let m0 = mat_vec(&r, &d.column(0).into_owned());
+            let m1 = mat_vec(&r, &d.column(1).into_owned());
+            let m2 = mat_vec(&r, &d.column(2).into_owned());
+            if step.rotational {
+                r = [lin2(&m0, c, &m1, s), lin2(&m1, c, &m0, -s), m2];
+                p = o;
+            } else {
+                r = [m0, m1, m2];
+                p = add(&o, &lin1(&m2, qi));
+            }
+            *o_out = vec3(&o);
+            *a_out = vec3(&m2);
+            let link = Matrix3::from_columns(&[vec3(&r[0]), vec3(&r[1]), vec3(&r[2])]);
+            *r_out = match &step.c_t {
+                None => link,
+                Some(c_t) => link * c_t,
             };
-            *o_out = o;
-            *a_out = axis;
-            *r_out = r;
-            *p_out = p;
+            *p_out = vec3(&p);
         }
-        data.tool_p = p + r * self.end_p;
+        let r = Matrix3::from_columns(&[vec3(&r[0]), vec3(&r[1]), vec3(&r[2])]);
+        data.tool_p = vec3(&p) + r * self.end_p;
         data.tool_r = r * self.end_r;
     }
 

@@ -29,6 +29,7 @@
 mod chain;
 mod data;
 pub mod error;
+mod trig;
 mod wrench;
 
 pub use chain::{Joint, JointKind, JointLimits, SerialChain};

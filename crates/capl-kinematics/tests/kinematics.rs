@@ -211,9 +211,17 @@ fn random_joint() -> impl Strategy<Value = RandomJoint> {
         0u8..4,
         prop::array::uniform3(-0.5f64..0.5),
         prop::array::uniform3(-PI..PI),
-        prop::array::uniform3(-1.0f64..1.0).prop_filter("non-zero axis", |a| {
-            (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt() > 0.1
-        }),
+        prop_oneof![
+            // Coordinate axes (exact axis frames: signed permutations), scaled.
+            (0usize..3, prop::sample::select(vec![-2.0, -1.0, 1.0, 0.5])).prop_map(|(k, v)| {
+                let mut a = [0.0; 3];
+                a[k] = v;
+                a
+            }),
+            prop::array::uniform3(-1.0f64..1.0).prop_filter("non-zero axis", |a| {
+                (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt() > 0.1
+            }),
+        ],
     )
 }
 
@@ -242,8 +250,10 @@ fn urdf_for(joints: &[RandomJoint]) -> String {
 }
 
 /// Naive reference: product of 4x4 homogeneous matrices, joint by joint, URDF semantics.
-fn naive_fk(joints: &[RandomJoint], q: &[f64]) -> Matrix4<f64> {
+/// Returns the tip pose and the pose of every movable joint's child link.
+fn naive_fk(joints: &[RandomJoint], q: &[f64]) -> (Matrix4<f64>, Vec<Matrix4<f64>>) {
     let mut t = Matrix4::identity();
+    let mut links = Vec::new();
     let mut k = 0;
     for (kind, xyz, rpy, axis) in joints {
         let origin = Isometry3::from_parts(
@@ -257,12 +267,13 @@ fn naive_fk(joints: &[RandomJoint], q: &[f64]) -> Matrix4<f64> {
             2 => Translation3::from(a.into_inner() * q[k]).to_homogeneous(),
             _ => Matrix4::identity(),
         };
+        t *= motion;
         if *kind != 3 {
             k += 1;
+            links.push(t);
         }
-        t *= motion;
     }
-    t
+    (t, links)
 }
 
 proptest! {
@@ -290,9 +301,14 @@ proptest! {
         let q = &qs[..n];
         let mut d = chain.data();
         chain.forward_kinematics(q, &mut d).unwrap();
-        let reference = naive_fk(&joints, q) * tool.to_homogeneous();
+        let (tip_pose, links) = naive_fk(&joints, q);
+        let reference = tip_pose * tool.to_homogeneous();
         let got = d.tool_pose().to_homogeneous();
         prop_assert!((got - reference).amax() < 1e-9, "{}", (got - reference).amax());
+        for (i, link) in links.iter().enumerate() {
+            let got = d.link_pose(i).unwrap().to_homogeneous();
+            prop_assert!((got - link).amax() < 1e-9, "link {}: {}", i, (got - link).amax());
+        }
         check_against_fd(&chain, q)?;
     }
 }
