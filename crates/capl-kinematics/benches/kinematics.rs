@@ -51,3 +51,27 @@ fn iiwa7_tool_features(bencher: Bencher<'_, '_>) {
         black_box(data.tool_jacobian()[(0, 0)] + data.phi_b()[0])
     });
 }
+
+/// FK + J + J_T + Φ_b along a 1024-sample joint trajectory (a different `q` every call, as in
+/// the constraint statistics' per-sample loop); divan reports the time per sample.
+#[divan::bench(counter = divan::counter::ItemsCount::new(TRAJECTORY))]
+fn iiwa7_tool_features_trajectory(bencher: Bencher<'_, '_>) {
+    let chain = iiwa();
+    let mut data = chain.data();
+    let qs: Vec<[f64; 7]> = (0..TRAJECTORY)
+        .map(|k| {
+            let t = k as f64 * 0.01;
+            std::array::from_fn(|i| Q[i] + 0.3 * (t * (1.0 + 0.2 * i as f64)).sin())
+        })
+        .collect();
+    bencher.bench_local(|| {
+        let mut acc = 0.0;
+        for q in &qs {
+            chain.tool_features(black_box(q), &mut data).unwrap();
+            acc += data.tool_jacobian()[(0, 0)] + data.phi_b()[0];
+        }
+        black_box(acc)
+    });
+}
+
+const TRAJECTORY: usize = 1024;

@@ -317,14 +317,16 @@ impl SerialChain {
     pub fn tool_features(&self, q: &[f64], data: &mut ChainData) -> Result<()> {
         self.check(q, data)?;
         self.fk_unchecked(q, data);
-        self.jacobian_columns(data);
         let pt = data.tool_p;
         let xt: Vector3<f64> = data.tool_r.column(0).into_owned();
         let yt: Vector3<f64> = data.tool_r.column(1).into_owned();
-        // J_T = [J_v; ω × x_T; ω × y_T] column by column (ω = 0 for prismatic joints).
-        for i in 0..self.dof() {
-            let v = data.jacobian.fixed_view::<3, 1>(0, i).into_owned();
-            let w = data.jacobian.fixed_view::<3, 1>(3, i).into_owned();
+        // J = [v; ω] and J_T = [v; ω × x_T; ω × y_T] column by column in one loop, from
+        // registers (ω = 0 for prismatic joints): no store of J read straight back.
+        for (i, j) in self.joints().iter().enumerate() {
+            let (v, w) = joint_column(j.kind(), &data.axis[i], &data.origin[i], &pt);
+            let mut col = data.jacobian.column_mut(i);
+            col.fixed_rows_mut::<3>(0).copy_from(&v);
+            col.fixed_rows_mut::<3>(3).copy_from(&w);
             let mut col = data.tool_jacobian.column_mut(i);
             col.fixed_rows_mut::<3>(0).copy_from(&v);
             col.fixed_rows_mut::<3>(3).copy_from(&w.cross(&xt));
