@@ -106,6 +106,18 @@ impl<'a> Samples<'a> {
     }
 }
 
+/// The entries of `col`: the column itself when contiguous, else copied into `buf`.
+#[inline]
+pub(crate) fn col_slice<'a>(col: ColRef<'a, f64>, buf: &'a mut [f64]) -> &'a [f64] {
+    match col.try_as_col_major() {
+        Some(c) => c.as_slice(),
+        None => {
+            col_to(col, buf);
+            buf
+        }
+    }
+}
+
 /// Copies a column into a contiguous buffer (the column of a column-major matrix is already
 /// contiguous; this handles strided views too).
 #[inline]

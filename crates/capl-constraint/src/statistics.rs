@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use crate::error::{ConstraintError, Result};
 use crate::regressor::ConstraintRegressor;
-use crate::samples::{Samples, col_to};
+use crate::samples::{Samples, col_slice, col_to};
 
 /// Samples per parallel chunk. Fixed, so results do not depend on the thread count.
 const CHUNK: usize = 8192;
@@ -220,11 +220,25 @@ impl SampleStatistics {
         }
         let result = (|| {
             let mut push = self.h.block_push(&mut block)?;
+            if ev.x.len() != samples.state_dim() {
+                ev.x.resize(samples.state_dim(), 0.0);
+            }
+            let Evaluator {
+                ws,
+                x: x_buf,
+                u: u_buf,
+                phi_a,
+                phi_b,
+                ..
+            } = &mut *ev;
             for t in start..end {
-                ev.load(reg, samples, t)?;
-                push.push_sample(ev.phi_a.as_ref(), &ev.u, &ev.phi_b)
+                // x and u read in place when the samples' columns are contiguous (no copy).
+                let x = col_slice(samples.x_at(t), x_buf);
+                reg.evaluate(ws, x, phi_a.as_mut(), phi_b)?;
+                let u = col_slice(samples.u_at(t), u_buf);
+                push.push_sample(phi_a.as_ref(), u, phi_b)
                     .map_err(|e| map_err(e, t))?;
-                self.actions.note(&ev.u);
+                self.actions.note(u);
             }
             Ok(())
         })();

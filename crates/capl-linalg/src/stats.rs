@@ -307,6 +307,16 @@ impl BlockPush<'_> {
         let phi = &mut ws.phi[t * w_a * n..(t + 1) * w_a * n];
         // h = Φ_A u column by column (an axpy per column of Φ_A), Φ_A copied alongside.
         let (ha, hb) = h.split_at_mut(w_a);
+        // The planar-surface regressors' w_A = 9 (eq 29): `h` accumulates in registers.
+        if w_a == 9 {
+            if let Some(ok) = fixed_rows_axpy::<9>(phi_a, u, phi, ha) {
+                for (dst, &p) in hb.iter_mut().zip(phi_b) {
+                    *dst = -p;
+                }
+                let ok = ok && bounded(hb);
+                return self.keep_sample(ok, phi_a, u, phi_b);
+            }
+        }
         ha.fill(0.0);
         for ((j, &uj), dst) in u.iter().enumerate().zip(phi.chunks_exact_mut(w_a.max(1))) {
             let col = phi_a.col(j);
@@ -331,7 +341,22 @@ impl BlockPush<'_> {
         for (dst, &p) in hb.iter_mut().zip(phi_b) {
             *dst = -p;
         }
-        if !(bounded(h) && bounded(phi)) {
+        let ok = bounded(h) && bounded(phi);
+        self.keep_sample(ok, phi_a, u, phi_b)
+    }
+
+    /// Keeps the sample just written at slot `len` when its entries are all `ok` (finite and
+    /// below 1e100), else names the first bad one.
+    fn keep_sample(
+        &mut self,
+        ok: bool,
+        phi_a: MatRef<'_, f64>,
+        u: &[f64],
+        phi_b: &[f64],
+    ) -> Result<()> {
+        let ws = &mut *self.ws;
+        let t = ws.len;
+        if !ok {
             let col = (self.stats.samples + t as u64) as usize;
             ensure_finite_slice("u", u, col)?;
             ensure_finite_slice("Φ_b", phi_b, col)?;
@@ -349,6 +374,43 @@ impl BlockPush<'_> {
 
     /// Adds the buffered samples now (what dropping the guard does).
     pub fn finish(self) {}
+}
+
+/// `h_a = Φ_A u` and the copy of `Φ_A` into `phi` for `W` rows, with the `W` sums in registers
+/// (the general loop adds into `h_a` in memory, one dependent load and store per column).
+/// The same sums in the same order as the general loop. `None` unless `Φ_A`'s columns are
+/// contiguous (then `phi` and `h_a` may be partly written), else whether every entry of `Φ_A`
+/// and `h_a` is [`bounded`].
+#[inline(always)]
+fn fixed_rows_axpy<const W: usize>(
+    phi_a: MatRef<'_, f64>,
+    u: &[f64],
+    phi: &mut [f64],
+    h_a: &mut [f64],
+) -> Option<bool> {
+    if phi_a.nrows() != W || phi_a.row_stride() != 1 || h_a.len() != W {
+        return None;
+    }
+    let mut acc = [0.0; W];
+    let mut ok = true;
+    for ((j, &uj), dst) in u.iter().enumerate().zip(phi.chunks_exact_mut(W)) {
+        let (Some(src), Ok(dst)) = (
+            phi_a.col(j).try_as_col_major().map(|c| c.as_slice()),
+            <&mut [f64; W]>::try_from(dst),
+        ) else {
+            return None;
+        };
+        let Ok(src) = <&[f64; W]>::try_from(src) else {
+            return None;
+        };
+        for i in 0..W {
+            dst[i] = src[i];
+            acc[i] += src[i] * uj;
+            ok &= src[i].abs() < MAX_ENTRY;
+        }
+    }
+    h_a.copy_from_slice(&acc);
+    Some(ok && bounded(&acc))
 }
 
 impl Drop for BlockPush<'_> {

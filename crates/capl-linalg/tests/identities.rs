@@ -384,8 +384,8 @@ proptest! {
     /// after single samples.
     #[test]
     fn block_push_equals_push_sample(
-        (w_a, w_b, n) in (1usize..5, 0usize..4, 1usize..5),
-        data in prop::collection::vec(-3.0f64..3.0, 30 * 150),
+        (w_a, w_b, n) in (prop_oneof![1usize..5, Just(9)], 0usize..4, 1usize..5),
+        data in prop::collection::vec(-3.0f64..3.0, 45 * 150),
         first in 0usize..10,
         total in 0usize..150,
     ) {
@@ -414,6 +414,27 @@ proptest! {
             }
         }
         prop_assert_eq!(blocks.samples(), one.samples());
+        // Φ_A given as a strided view (rows not contiguous) takes the general loop, not the
+        // register path of w_A = 9: the same sums in the same order, bit for bit.
+        let mut strided = ConstraintStatistics::new(w_a, w_b).unwrap();
+        let mut ws2 = BlockWorkspace::new(w_a, w_b, n);
+        {
+            let mut push = strided.block_push(&mut ws2).unwrap();
+            for k in 0..total {
+                let (phi_a, u, phi_b) = sample(k);
+                let t = phi_a.transpose().to_owned();
+                push.push_sample(t.transpose(), &u, &phi_b).unwrap();
+            }
+        }
+        let mut contiguous = ConstraintStatistics::new(w_a, w_b).unwrap();
+        {
+            let mut push = contiguous.block_push(&mut ws).unwrap();
+            for k in 0..total {
+                let (phi_a, u, phi_b) = sample(k);
+                push.push_sample(phi_a.as_ref(), &u, &phi_b).unwrap();
+            }
+        }
+        prop_assert!(strided.r_sum() == contiguous.r_sum());
         // Each block sum is within 64 ε Σ|h_i h_j| ≤ 64 ε max_i Σ h_i² of the exact sum.
         let bound = 256.0 * f64::EPSILON * max_abs(one.r_sum().as_ref()) + 1e-300;
         let d = max_abs((blocks.r_sum() - one.r_sum()).as_ref());

@@ -266,6 +266,51 @@ fn statistics_bad_input_errors() {
     assert!(ConstraintStatistics::new(2, 0).unwrap().r_mean().is_err());
 }
 
+/// The w_A = 9 register path (the planar-surface regressors) names bad entries as the general
+/// loop does.
+#[test]
+fn block_push_bad_input_errors_nine_rows() {
+    let mut s = ConstraintStatistics::new(9, 1).unwrap();
+    let mut ws = BlockWorkspace::new(9, 1, 2);
+    let mut push = s.block_push(&mut ws).unwrap();
+    let mut phi_a = Mat::from_fn(9, 2, |i, j| (i + j) as f64 * 0.1);
+    push.push_sample(phi_a.as_ref(), &[1.0, 2.0], &[0.5])
+        .unwrap();
+    phi_a[(7, 1)] = f64::NAN;
+    let e = push
+        .push_sample(phi_a.as_ref(), &[1.0, 2.0], &[0.5])
+        .unwrap_err();
+    assert!(matches!(
+        e,
+        LinalgError::NonFinite {
+            what: "Φ_A",
+            row: 7,
+            col: 1,
+            ..
+        }
+    ));
+    phi_a[(7, 1)] = 1e200;
+    assert!(matches!(
+        push.push_sample(phi_a.as_ref(), &[1.0, 2.0], &[0.5]),
+        Err(LinalgError::Overflow { .. })
+    ));
+    phi_a[(7, 1)] = 0.0;
+    assert!(matches!(
+        push.push_sample(phi_a.as_ref(), &[1.0, f64::INFINITY], &[0.5]),
+        Err(LinalgError::NonFinite {
+            what: "u",
+            row: 1,
+            ..
+        })
+    ));
+    assert!(matches!(
+        push.push_sample(phi_a.as_ref(), &[1.0, 2.0], &[f64::NAN]),
+        Err(LinalgError::NonFinite { what: "Φ_b", .. })
+    ));
+    push.finish();
+    assert_eq!(s.samples(), 1);
+}
+
 #[test]
 fn block_push_bad_input_errors() {
     let mut s = ConstraintStatistics::new(2, 1).unwrap();
