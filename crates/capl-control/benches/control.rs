@@ -63,7 +63,7 @@ fn reading() -> Wrench {
 }
 
 /// One wipe step: force task, 25-model locally weighted planar-task policy, T_o⁻¹ (eq 43).
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn step_planar_task_25_models(bencher: Bencher<'_, '_>) {
     let chain = lwr();
     let f = PlanarTaskFeatures::new(chain, PlaneFrame::default(), KappaBasis::Cubic, &[0, 6])
@@ -81,7 +81,7 @@ fn step_planar_task_25_models(bencher: Bencher<'_, '_>) {
 }
 
 /// One wipe step: force task, 25 locally weighted linear models, u = A_o⁺ b_o + N_o π.
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn step_locally_weighted_25_models(bencher: Bencher<'_, '_>) {
     let lw = LocallyWeightedFeatures::new(LinearFeatures::new(7, 7, true), fields()).unwrap();
     let w: Vec<f64> = (0..25 * 56)
@@ -95,7 +95,7 @@ fn step_locally_weighted_25_models(bencher: Bencher<'_, '_>) {
 }
 
 /// Parts of a step: the 25 normalised receptive-field weights alone.
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn part_field_weights_25(bencher: Bencher<'_, '_>) {
     let f = fields();
     let mut out = vec![0.0; 25];
@@ -106,7 +106,7 @@ fn part_field_weights_25(bencher: Bencher<'_, '_>) {
 }
 
 /// Parts of a step: FK, geometric Jacobian, J_T and Φ_b of the LWR4+.
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn part_tool_features(bencher: Bencher<'_, '_>) {
     let chain = lwr();
     let mut d = chain.data();

@@ -1,6 +1,9 @@
 //! Kinematics benchmarks (divan). Run with `cargo bench -p capl-kinematics`.
 //!
 //! Target (issue "capl-kinematics"): FK + J_T + Φ_b for the iiwa7 in one call ≤ 200 ns median.
+//!
+//! The single-call benches fix 1000 calls per timed sample: on a 2-core AMD EPYC VM divan's own
+//! calibration settled on one call per sample there, and the timer's overhead read 197 ns as 300.
 
 use capl_kinematics::SerialChain;
 use divan::{Bencher, black_box};
@@ -20,7 +23,7 @@ fn iiwa() -> SerialChain {
 const Q: [f64; 7] = [0.1, -0.4, 0.3, 1.2, -0.2, 0.8, 0.05];
 
 /// Forward kinematics alone (all link frames and the tool pose).
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn iiwa7_forward_kinematics(bencher: Bencher<'_, '_>) {
     let chain = iiwa();
     let mut data = chain.data();
@@ -31,7 +34,7 @@ fn iiwa7_forward_kinematics(bencher: Bencher<'_, '_>) {
 }
 
 /// FK + the 6x7 world-aligned geometric Jacobian.
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn iiwa7_fk_geometric_jacobian(bencher: Bencher<'_, '_>) {
     let chain = iiwa();
     let mut data = chain.data();
@@ -42,7 +45,7 @@ fn iiwa7_fk_geometric_jacobian(bencher: Bencher<'_, '_>) {
 }
 
 /// FK + geometric Jacobian + J_T (eq 29) + Φ_b (eq 30) in one call.
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn iiwa7_tool_features(bencher: Bencher<'_, '_>) {
     let chain = iiwa();
     let mut data = chain.data();

@@ -51,7 +51,7 @@ fn constraint_gevp_d(bencher: Bencher<'_, '_>, (w_a, w_b): (usize, usize)) {
 }
 
 /// N = I - A⁺A for a 3x7 A, allocation-free workspace.
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn null_space_projector_3x7(bencher: Bencher<'_, '_>) {
     let mut seed = 3;
     let a = SMatrix::<f64, 3, 7>::from_fn(|_, _| lcg(&mut seed));

@@ -117,7 +117,7 @@ fn fit_global_2d_protocol_rbf_16_fields(bencher: Bencher<'_, '_>) {
 }
 
 /// Evaluate a 25-model policy on the 7-DoF arm (allocation-free path).
-#[divan::bench]
+#[divan::bench(sample_size = 1000)]
 fn evaluate_25_models_7dof(bencher: Bencher<'_, '_>) {
     let (data, all) = data(2, 500, 7, 3);
     let fields = ReceptiveFields::from_kmeans(all.as_ref(), 25, KMeansOptions::default()).unwrap();
