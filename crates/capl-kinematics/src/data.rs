@@ -32,8 +32,9 @@ pub struct ChainData {
     /// World joint axes and joint origins.
     axis: Vec<Vector3<f64>>,
     origin: Vec<Vector3<f64>>,
-    /// `(sin q_i, cos q_i)` of each joint (revolute ones; scratch of the FK pass).
-    sin_cos: Vec<(f64, f64)>,
+    /// `sin q_i`, `cos q_i` of each joint, padded to whole trig passes (FK scratch).
+    sin: Vec<f64>,
+    cos: Vec<f64>,
     tool_r: Matrix3<f64>,
     tool_p: Vector3<f64>,
     jacobian: Matrix6xN,
@@ -49,7 +50,8 @@ impl ChainData {
             link_p: vec![Vector3::zeros(); dof],
             axis: vec![Vector3::zeros(); dof],
             origin: vec![Vector3::zeros(); dof],
-            sin_cos: vec![(0.0, 1.0); dof],
+            sin: vec![0.0; crate::trig::padded_len(dof)],
+            cos: vec![1.0; crate::trig::padded_len(dof)],
             tool_r: Matrix3::identity(),
             tool_p: Vector3::zeros(),
             jacobian: Matrix6xN::zeros(dof),
@@ -238,7 +240,7 @@ impl SerialChain {
         capl_linalg::clear_upper_simd_state();
         // All sines and cosines first, eight joints per pass (`trig`): independent of the frame
         // recursion, where each would wait on the previous joint's matrix product.
-        crate::trig::sin_cos_all(q, &mut data.sin_cos);
+        crate::trig::sin_cos_padded(q, &mut data.sin, &mut data.cos);
         // The recursion in axis-frame coordinates (`FkStep`): `R' ← R' D_i Rz(q_i)`, the
         // joint origin `p + R' p0_i`, the world axis the third column of `R'`. Columns are
         // kept as 4-lane arrays (the fourth lane zero): every step is then whole-register
@@ -254,8 +256,12 @@ impl SerialChain {
             .iter_mut()
             .zip(data.axis.iter_mut())
             .zip(data.link_r.iter_mut().zip(data.link_p.iter_mut()));
-        for (((step, &qi), &(s, c)), ((o_out, a_out), (r_out, p_out))) in
-            self.fk.iter().zip(q).zip(&data.sin_cos).zip(outputs)
+        for (((step, &qi), (&s, &c)), ((o_out, a_out), (r_out, p_out))) in self
+            .fk
+            .iter()
+            .zip(q)
+            .zip(data.sin.iter().zip(&data.cos))
+            .zip(outputs)
         {
             let o = add(&p, &mat_vec(&r, &step.p0));
             let d = &step.d;

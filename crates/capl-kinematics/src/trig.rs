@@ -5,9 +5,14 @@
 //! three-part Cody-Waite reduction by π/2, the same as the `wide` crate's `f64x4::sin_cos`),
 //! written over `[f64; LANES]` arrays with the quadrant taken from the mantissa of a
 //! magic-number rounding and the sign and swap done on the bits: no float-to-int conversion and
-//! no lane comparison, which the `wide` crate emulates lane by lane without SSE4 (measured: no
-//! faster than glibc's scalar `sin_cos` for the 7 joints of an arm, where this is about four
-//! times faster). A fixed sequence of IEEE operations: the same bits on every platform.
+//! no lane comparison, which the `wide` crate emulates lane by lane without SSE4. On x86-64
+//! CPUs with AVX2 the kernel runs from a second, AVX2 build of the same code (four lanes per
+//! instruction), chosen at run time. Measured in the iiwa7's forward kinematics on a 2-core AMD
+//! EPYC VM: with `wide`'s `f64x4` as fast as with glibc's scalar `sin_cos` (175 ns), 161 ns with
+//! this kernel's SSE2 build, 137 ns with its AVX2 build writing straight into the FK's
+//! buffers (104 ns with no trigonometry at all). A fixed sequence of IEEE
+//! operations without fused multiply-adds: the same bits on every platform and either build
+//! (a test compares them).
 //!
 //! Angles beyond [`REDUCTION_LIMIT`] (and NaN or infinity) are handed to the C library.
 
@@ -47,7 +52,7 @@ const MAGIC: f64 = 6_755_399_441_055_744.0;
 const SIGN: u64 = 1 << 63;
 
 /// `sin x[k]` into `s[k]` and `cos x[k]` into `c[k]` for every lane.
-#[inline]
+#[inline(always)]
 pub(crate) fn sin_cos_lanes(x: &[f64; LANES], s: &mut [f64; LANES], c: &mut [f64; LANES]) {
     for k in 0..LANES {
         let xa = x[k].abs();
@@ -96,23 +101,68 @@ fn libm_fix_up(x: &[f64; LANES], s: &mut [f64; LANES], c: &mut [f64; LANES]) {
     }
 }
 
-/// `(sin q_i, cos q_i)` of every angle, [`LANES`] at a time.
+/// [`sin_cos_lanes`], compiled for AVX2 when the CPU has it (four lanes per instruction
+/// instead of two; no FMA, so the same bits).
 #[inline]
-pub(crate) fn sin_cos_all(q: &[f64], out: &mut [(f64, f64)]) {
-    let (mut s, mut c) = ([0.0; LANES], [0.0; LANES]);
-    for (qc, oc) in q.chunks(LANES).zip(out.chunks_mut(LANES)) {
+fn sin_cos_lanes_dispatch(x: &[f64; LANES], s: &mut [f64; LANES], c: &mut [f64; LANES]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        #[allow(unsafe_code)]
+        unsafe {
+            sin_cos_lanes_avx2(x, s, c)
+        };
+        return;
+    }
+    sin_cos_lanes(x, s, c);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx,avx2")]
+fn sin_cos_lanes_avx2(x: &[f64; LANES], s: &mut [f64; LANES], c: &mut [f64; LANES]) {
+    sin_cos_lanes(x, s, c);
+}
+
+/// Lanes needed for `n` angles: `n` rounded up to whole passes.
+pub(crate) fn padded_len(n: usize) -> usize {
+    n.div_ceil(LANES) * LANES
+}
+
+/// `sin q_i` into `sin[i]` and `cos q_i` into `cos[i]`, [`LANES`] at a time, straight into the
+/// caller's buffers of [`padded_len`] entries (lanes past `q.len()` get `sin 0`, `cos 0`).
+#[inline]
+pub(crate) fn sin_cos_padded(q: &[f64], sin: &mut [f64], cos: &mut [f64]) {
+    debug_assert!(sin.len() == padded_len(q.len()) && cos.len() == sin.len());
+    for ((qc, sc), cc) in q
+        .chunks(LANES)
+        .zip(sin.chunks_exact_mut(LANES))
+        .zip(cos.chunks_exact_mut(LANES))
+    {
         let mut x = [0.0; LANES];
         x[..qc.len()].copy_from_slice(qc);
-        sin_cos_lanes(&x, &mut s, &mut c);
-        for (k, o) in oc.iter_mut().enumerate() {
-            *o = (s[k], c[k]);
+        if let (Ok(s), Ok(c)) = (
+            <&mut [f64; LANES]>::try_from(sc),
+            <&mut [f64; LANES]>::try_from(cc),
+        ) {
+            sin_cos_lanes_dispatch(&x, s, c);
         }
+    }
+}
+
+/// `(sin q_i, cos q_i)` of every angle, [`LANES`] at a time.
+#[cfg(test)]
+pub(crate) fn sin_cos_all(q: &[f64], out: &mut [(f64, f64)]) {
+    let mut sin = vec![0.0; padded_len(q.len())];
+    let mut cos = sin.clone();
+    sin_cos_padded(q, &mut sin, &mut cos);
+    for (o, (&s, &c)) in out.iter_mut().zip(sin.iter().zip(&cos)) {
+        *o = (s, c);
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{REDUCTION_LIMIT, sin_cos_all};
+    use super::{LANES, REDUCTION_LIMIT, sin_cos_all, sin_cos_lanes};
 
     fn check(q: &[f64], ulps: f64) {
         let mut out = vec![(0.0, 0.0); q.len()];
@@ -161,6 +211,31 @@ mod tests {
             ],
             1.0,
         );
+    }
+
+    /// The AVX2 build of the kernel (used when the CPU has it) gives the same bits as the
+    /// SSE2 one: no fused multiply-adds, the same IEEE operations.
+    #[test]
+    fn avx2_and_sse2_paths_agree_bit_for_bit() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            for k in 0..2_000 {
+                let x: [f64; LANES] =
+                    std::array::from_fn(|l| ((k * LANES + l) as f64 * 0.754_877_666).sin() * 7.0);
+                let (mut s1, mut c1, mut s2, mut c2) =
+                    ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
+                sin_cos_lanes(&x, &mut s1, &mut c1);
+                // SAFETY: the CPU supports AVX2 (checked above).
+                #[allow(unsafe_code)]
+                unsafe {
+                    super::sin_cos_lanes_avx2(&x, &mut s2, &mut c2)
+                };
+                for l in 0..LANES {
+                    assert_eq!(s1[l].to_bits(), s2[l].to_bits(), "sin({})", x[l]);
+                    assert_eq!(c1[l].to_bits(), c2[l].to_bits(), "cos({})", x[l]);
+                }
+            }
+        }
     }
 
     /// Signed zeros, tiny angles and a chunk shorter than the lanes (n = 7) are exact.
