@@ -392,7 +392,9 @@ fn fixed_rows_axpy<const W: usize>(
         return None;
     }
     let mut acc = [0.0; W];
-    let mut ok = true;
+    // Largest |entry| per row. NaN and infinity need no check of their own: they reach `acc`
+    // (`NaN · 0` and `∞ · 0` are NaN).
+    let mut amax = [0.0f64; W];
     for ((j, &uj), dst) in u.iter().enumerate().zip(phi.chunks_exact_mut(W)) {
         let (Some(src), Ok(dst)) = (
             phi_a.col(j).try_as_col_major().map(|c| c.as_slice()),
@@ -406,11 +408,11 @@ fn fixed_rows_axpy<const W: usize>(
         for i in 0..W {
             dst[i] = src[i];
             acc[i] += src[i] * uj;
-            ok &= src[i].abs() < MAX_ENTRY;
+            amax[i] = amax[i].max(src[i].abs());
         }
     }
     h_a.copy_from_slice(&acc);
-    Some(ok && bounded(&acc))
+    Some(bounded(&acc) && bounded(&amax))
 }
 
 impl Drop for BlockPush<'_> {
