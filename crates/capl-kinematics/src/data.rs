@@ -236,7 +236,8 @@ impl SerialChain {
     }
 
     fn fk_unchecked(&self, q: &[f64], data: &mut ChainData) {
-        // libm's sin_cos is ~30x slower while faer's kernels' upper SIMD state is dirty.
+        // SSE code (this function's, and libm's in the trig fix-up) is up to ~30x slower on
+        // Intel CPUs while faer's kernels' upper SIMD state is dirty.
         capl_linalg::clear_upper_simd_state();
         // All sines and cosines first, eight joints per pass (`trig`): independent of the frame
         // recursion, where each would wait on the previous joint's matrix product.

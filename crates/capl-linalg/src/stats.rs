@@ -378,9 +378,9 @@ impl BlockPush<'_> {
 
 /// `h_a = Φ_A u` and the copy of `Φ_A` into `phi` for `W` rows, with the `W` sums in registers
 /// (the general loop adds into `h_a` in memory, one dependent load and store per column).
-/// The same sums in the same order as the general loop. `None` unless `Φ_A`'s columns are
-/// contiguous (then `phi` and `h_a` may be partly written), else whether every entry of `Φ_A`
-/// and `h_a` is [`bounded`].
+/// The same sums in the same order as the general loop. `None` when `Φ_A` is not `W` rows of
+/// contiguous columns (`phi` may then be partly written; the general loop rewrites it);
+/// otherwise whether every entry of `Φ_A` and `h_a` is [`bounded`].
 #[inline(always)]
 fn fixed_rows_axpy<const W: usize>(
     phi_a: MatRef<'_, f64>,
