@@ -168,6 +168,12 @@ fn mat_vec(r: &[Lane4; 3], v: &Vector3<f64>) -> Lane4 {
     std::array::from_fn(|l| r[0][l] * v.x + r[1][l] * v.y + r[2][l] * v.z)
 }
 
+/// The rotation whose columns are `r` in lanes.
+#[inline(always)]
+fn matrix3(r: &[Lane4; 3]) -> Matrix3<f64> {
+    Matrix3::from_columns(&[vec3(&r[0]), vec3(&r[1]), vec3(&r[2])])
+}
+
 #[inline(always)]
 fn vec3(a: &Lane4) -> Vector3<f64> {
     Vector3::new(a[0], a[1], a[2])
@@ -278,14 +284,14 @@ impl SerialChain {
             }
             *o_out = vec3(&o);
             *a_out = vec3(&m2);
-            let link = Matrix3::from_columns(&[vec3(&r[0]), vec3(&r[1]), vec3(&r[2])]);
+            let link = matrix3(&r);
             *r_out = match &step.c_t {
                 None => link,
                 Some(c_t) => link * c_t,
             };
             *p_out = vec3(&p);
         }
-        let r = Matrix3::from_columns(&[vec3(&r[0]), vec3(&r[1]), vec3(&r[2])]);
+        let r = matrix3(&r);
         data.tool_p = vec3(&p) + r * self.end_p;
         data.tool_r = r * self.end_r;
     }
