@@ -9,6 +9,7 @@ use clap::{Parser, Subcommand};
 
 mod compare;
 mod paper;
+mod wiping;
 
 /// capl's project automation.
 #[derive(Parser)]

@@ -16,12 +16,13 @@ use capl::dataset::{Dataset, RecordingTopics, read_dataset, write_dataset, write
 use capl::kinematics::SerialChain;
 use capl::linalg::faer::Mat;
 use capl::pipeline::{self, ClosedLoop, DemoMats, PlanarPolicyConfig, robots};
-use capl::plot::{Chart, Heatmap, Series, run_charts, write_chart, write_heatmap};
+
+use crate::wiping;
+use capl::plot::{Chart, Heatmap, Series, run_charts, write_chart, write_grid, write_heatmap};
 use capl::policy::{
-    FitOptions, KappaBasis, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, Policy,
-    ProjectedSamples,
+    FitOptions, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, Policy, ProjectedSamples,
 };
-use capl::sim::{HumanDemos71, Iiwa62, Plane, particle, unsegmented_stream};
+use capl::sim::{HumanDemos71, Iiwa62, RadiusDrift, particle, unsegmented_stream};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
 
@@ -36,9 +37,9 @@ pub(crate) struct Options {
     pub(crate) quick: bool,
 }
 
-type Res<T> = Result<T, String>;
+pub(crate) type Res<T> = Result<T, String>;
 
-fn err<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> String + '_ {
+pub(crate) fn err<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> String + '_ {
     move |e| format!("{what}: {e}")
 }
 
@@ -536,27 +537,15 @@ fn human_experiment(
     ds.metadata.urdf_sha256 = Some(robot.info.urdf_sha256.clone());
     let ds = through_mcap(&ds, data_dir, "lwr4_human_wiping")?;
     st.begin("§7.1 learning");
-    let mats = pipeline::demo_mats(&ds, &chain).map_err(err("§7.1"))?;
-    let constraints = pipeline::learn_constraints(&chain, &mats, 3, false).map_err(err("§7.1"))?;
-    let fields = if opts.quick { 9 } else { 25 };
-    let cfg = PlanarPolicyConfig {
-        eta: vec![0, 6],
-        kappa: KappaBasis::Linear,
-        fields,
-        seed: opts.seed,
-        ..PlanarPolicyConfig::default()
-    };
-    let policy = pipeline::learn_planar_policy(&chain, &mats, &constraints, &cfg)
-        .map_err(err("§7.1 policy"))?;
+    let cfg = wiping::policy_config(opts.seed);
+    let (mats, constraints, policy) = wiping::learn(&chain, &ds, &cfg)?;
     let table = pipeline::cost_table(&mats, &constraints, &policy).map_err(err("§7.1 costs"))?;
     let model = pipeline::planar_model_file(
         &robot.info,
         &constraints[0],
         &policy,
         table.clone(),
-        vec![format!(
-            "{fields} locally weighted planar-task models (local fit), η = joints 1 and 7"
-        )],
+        vec!["one planar-task model, cubic κ (eq 39), no η rows".to_owned()],
     );
     let loaded =
         pipeline::save_and_reload(&model, &model_dir.join("lwr4_wiping_policy.json"), &chain)
@@ -567,7 +556,7 @@ fn human_experiment(
         json!({
             "table": table.iter().map(|r| json!({"demo": r.name, "j": r.j, "j1": r.j1, "j2": r.j2, "samples": r.samples})).collect::<Vec<_>>(),
             "j1_below_j2_everywhere": j1_below_j2,
-            "local_models": fields,
+            "kappa": "cubic (eq 39)",
             "model_file": "models/lwr4_wiping_policy.json",
         }),
     );
@@ -576,8 +565,11 @@ fn human_experiment(
         "## §7.1 Emulated human demonstrations, KUKA LWR4+ (Table 1, Figs 8, 10, 11)\n\n\
          12 tables (roll, pitch within ±30°), {} samples at 100 Hz each, several circles with speed and radius \
          drift, 1° alignment errors, posture drift and measurement noise (`datasets/lwr4_human_wiping.mcap`). \
-         One constraint per table (eq 29, b = 0, s = 3); one policy for all: {fields} locally weighted \
-         planar-task models (local fit; linear κ and affine γ regressors per model, the local linearisation of eq 39). The model was saved to `models/lwr4_wiping_policy.json` and loaded \
+         Each table's circle centre lies within 1 cm of one spot and its radius in 3-5 cm, \
+         with a radius wander the demonstrator corrects. One constraint per table (eq 29, b = 0, s = 3); one policy for all: \
+         one planar-task model with eq 39's cubic κ regressors and no η rows (a circle that attracts is a cubic field in \
+         the plane; local linear models over the joint state cannot form one, and affine γ in two joints explains almost \
+         none of the demonstrator's redundant motion, which through Lemma 3's joint-space weighting then biases κ). The model was saved to `models/lwr4_wiping_policy.json` and loaded \
          back for every closed-loop run below.\n\n\
          | demonstration | J | J1 | J2 | paper (its four shown) |\n|---|---|---|---|---|",
         generator.samples
@@ -606,93 +598,131 @@ fn human_experiment(
         if j1_below_j2 { "yes" } else { "no" }
     );
 
-    // Fig 10: the geometric task on four training tables.
+    // Fig 10: the geometric task on every training table.
     st.begin("§7.1 Fig 10 closed loop");
-    let seconds = if opts.quick { 4.0 } else { 12.0 };
-    let mut fig10 = Chart::new(
-        "Fig 10: demonstrations (dots) and closed-loop policy on the same tables",
-        "x (m)",
-        "y (m)",
+    let seconds = if opts.quick { 6.0 } else { 12.0 };
+    let runs = wiping::run_tables(
+        &chain,
+        &ds,
+        &loaded,
+        generator.press_depth,
+        seconds,
+        opts.seed,
+    )?;
+    write_grid(
+        &figs.join("fig10_training_planes"),
+        &wiping::charts(&runs),
+        4,
     )
-    .equal();
-    let mut fig10_rows = Vec::new();
-    for &k in &[0usize, 1, 3, 6] {
-        if k >= ds.demonstrations.len() {
-            continue;
-        }
-        let demo = &ds.demonstrations[k];
-        let truth = &demo.annotations()[0].truth;
-        let n_out = [
-            truth["plane_normal"][0],
-            truth["plane_normal"][1],
-            truth["plane_normal"][2],
-        ];
-        let c = [
-            truth["plane_point"][0],
-            truth["plane_point"][1],
-            truth["plane_point"][2],
-        ];
-        let depth = generator.press_depth;
-        let point = [
-            c[0] - n_out[0] * depth,
-            c[1] - n_out[1] * depth,
-            c[2] - n_out[2] * depth,
-        ];
-        let plane = Plane::new(c, n_out).map_err(err("Fig 10 plane"))?;
-        let q0: Vec<f64> = demo.q()[..7].to_vec();
-        let mut cl = ClosedLoop::new(
-            Box::new(plane),
-            &q0,
-            seconds,
-            PrimaryTask::Geometric {
-                normal: n_out,
-                point,
-                k_p: 5.0,
-            },
-        );
-        cl.seed = opts.seed + k as u64;
-        cl.settle = 0.0;
-        let log = pipeline::execute(&chain, loaded.clone(), cl).map_err(err("Fig 10 run"))?;
-        let mut d = chain.data();
-        let demo_pts: Vec<(f64, f64)> = (0..demo.len())
-            .step_by(10)
-            .filter_map(|t| {
-                chain
-                    .forward_kinematics(&demo.q()[7 * t..7 * t + 7], &mut d)
-                    .ok()
-                    .map(|()| (d.tool_position().x, d.tool_position().y))
-            })
-            .collect();
-        fig10 = fig10.with(Series::dots(
-            format!("{} demonstration", demo.name()),
-            demo_pts,
-        ));
-        fig10 = fig10.with(Series::line(
-            format!("{} policy", demo.name()),
-            log.tool.iter().map(|p| (p[0], p[1])).collect(),
-        ));
-        let radius = log.loop_radius();
-        fig10_rows.push((demo.name().to_owned(), radius, truth["circle_radius"][0]));
-    }
-    write_chart(&figs.join("fig10_training_planes"), &fig10).map_err(err("Fig 10"))?;
+    .map_err(err("Fig 10"))?;
+    let (pass, max_r, max_c) = wiping::summary(&runs);
     let _ = writeln!(
         report,
-        "Fig 10 (`figures/fig10_training_planes.png`): the policy with the geometric task (eq 27) on the tables of demonstrations 1, 2, 4, 7, from each demonstration's first pose, {seconds} s:\n\n| table | wiped loop radius (m) | demonstrated radius (m) |\n|---|---|---|"
+        "Fig 10 (`figures/fig10_training_planes.png`, one panel per table in its plane): the policy with the geometric \
+         task (eq 27) on every training table from its demonstration's first pose (on the demonstrated path), {seconds} s; \
+         the loop is the least-squares circle of the path from {settle} s after contact, the demonstrated one that of the \
+         whole demonstration. Target: radius within {rt:.0} % and centre within {ct:.1} cm of the demonstrated ones.\n\n\
+         | table | demonstrated radius (m) | wiped loop radius (m) | radius error | centre error (m) | roundness (σ_r / r) | target met |\n\
+         |---|---|---|---|---|---|---|",
+        settle = wiping::SETTLE_S,
+        rt = 100.0 * wiping::RADIUS_TOLERANCE,
+        ct = 100.0 * wiping::CENTRE_TOLERANCE,
     );
-    for (name, r, rd) in &fig10_rows {
-        let _ = writeln!(report, "| {name} | {r:.3} | {rd:.3} |");
+    for r in &runs {
+        let _ = writeln!(
+            report,
+            "| {} | {:.4} | {:.4} | {:+.1} % | {:.4} | {:.3} | {} |",
+            r.name,
+            r.demo.radius,
+            r.run.map_or(f64::NAN, |f| f.radius),
+            100.0 * r.radius_error,
+            r.centre_error,
+            r.run.map_or(f64::NAN, |f| f.roundness),
+            if r.pass() { "yes" } else { "no" }
+        );
     }
+    let _ = writeln!(
+        report,
+        "\n**{pass} of {} tables** meet the target (largest radius error {:.1} %, largest centre error {:.4} m).\n",
+        runs.len(),
+        100.0 * max_r,
+        max_c
+    );
     results.insert(
         "training_planes".into(),
-        json!(
-            fig10_rows
-                .iter()
-                .map(
-                    |(n, r, rd)| json!({"demo": n, "loop_radius_m": r, "demonstrated_radius_m": rd})
-                )
-                .collect::<Vec<_>>()
-        ),
+        json!({
+            "tables": runs.iter().map(wiping::TableRun::to_json).collect::<Vec<_>>(),
+            "pass": pass,
+            "max_radius_error": max_r,
+            "max_centre_error_m": max_c,
+        }),
     );
+
+    // Generalisation to tables the policy was not trained on.
+    st.begin("§7.1 leave-tables-out");
+    let held_out = wiping::leave_tables_out(&chain, &mats, &constraints, &cfg, 4)?;
+    let worst = held_out.iter().fold(0.0f64, |a, (_, v)| a.max(*v));
+    let mean = held_out.iter().map(|(_, v)| v).sum::<f64>() / held_out.len().max(1) as f64;
+    let _ = writeln!(
+        report,
+        "Leave tables out: four rotations, each learning the policy on 9 tables and scoring NCPE (1 = no better \
+         than the mean action) on the other 3 under their own learnt constraints: mean **{mean:.3}**, worst {worst:.3} \
+         (target ≤ 0.5).\n\n| held-out table | NCPE |\n|---|---|"
+    );
+    for (name, v) in &held_out {
+        let _ = writeln!(report, "| {name} | {v:.3} |");
+    }
+    results.insert(
+        "leave_tables_out".into(),
+        json!({
+            "ncpe": held_out.iter().map(|(n, v)| json!({"demo": n, "ncpe": v})).collect::<Vec<_>>(),
+            "mean": mean,
+            "worst": worst,
+        }),
+    );
+
+    // Stress cases: demonstrations no single state-dependent policy reproduces.
+    st.begin("§7.1 stress cases");
+    let wide = HumanDemos71 {
+        centre_spread: [0.03, 0.05, 0.03],
+        ..generator
+    };
+    let periodic = HumanDemos71 {
+        radius_drift: RadiusDrift::Periodic,
+        ..generator
+    };
+    let _ = writeln!(
+        report,
+        "\nStress cases, learnt and run the same way (tables meeting the target):\n\n\
+         | demonstrations | tables met | largest radius error | largest centre error (m) |\n|---|---|---|---|"
+    );
+    let mut stress = serde_json::Map::new();
+    for (key, label, g) in [
+        (
+            "wide_centres",
+            "centres spread ±3 / ±5 / ±3 cm (circles of different tables cross with different centres)",
+            wide,
+        ),
+        (
+            "uncorrected_radius",
+            "radius drifting as a cosine over five circles, never corrected (no data on how the circle attracts)",
+            periodic,
+        ),
+    ] {
+        let runs = wiping::stress_case(&chain, &g, &cfg, seconds, opts.seed)?;
+        let (p, r, c) = wiping::summary(&runs);
+        let _ = writeln!(
+            report,
+            "| {label} | {p} / {} | {:.0} % | {c:.3} |",
+            runs.len(),
+            100.0 * r
+        );
+        stress.insert(
+            key.into(),
+            json!({"pass": p, "tables": runs.len(), "max_radius_error": r, "max_centre_error_m": c}),
+        );
+    }
+    results.insert("stress_cases".into(), Value::Object(stress));
 
     // Figs 8, 11: the force-based task on a curved panel.
     st.begin("§7.1 curved panel closed loop");
@@ -723,7 +753,9 @@ fn human_experiment(
     write_chart(&figs.join("fig11_curved_path"), &fig8).map_err(err("Fig 11 path"))?;
     write_chart(&figs.join("fig11_force"), &fig11f).map_err(err("Fig 11 force"))?;
     write_chart(&figs.join("fig11_misalignment"), &fig11a).map_err(err("Fig 11 misalignment"))?;
-    let radius = log.loop_radius();
+    let panel_loop = pipeline::fit_loop(&log.path_after(wiping::SETTLE_S), None);
+    let (radius, variation) =
+        panel_loop.map_or((f64::NAN, f64::NAN), |f| (f.radius, f.radius_variation));
     results.insert(
         "curved".into(),
         json!({
@@ -732,6 +764,7 @@ fn human_experiment(
             "contact_fraction": log.contact_fraction,
             "approach_s": log.approach_s,
             "loop_radius_m": radius,
+            "loop_radius_variation": variation,
             "robot_clamps": log.robot_clamps,
             "surface": panel_desc,
         }),
@@ -741,18 +774,21 @@ fn human_experiment(
         "\nCurved panel with the force-based task (eqs 40-44), {panel_desc}, {seconds} s from the first \
          demonstration's first pose; the run is in `datasets/lwr4_curved_panel_run.mcap` (joint states, \
          commands, sensor wrench). Measured from 1 s after the first contact:\n\n\
-         | quantity | target (control issue) | capl |\n|---|---|---|\n\
+         | quantity | target | capl |\n|---|---|---|\n\
          | normal-force RMS error | < 10 % of f_c = {:.1} N | {:.3} N |\n\
          | misalignment RMS | < 2° | {:.3}° |\n\
          | time in contact | > 99 % | {:.2} % |\n\
-         | wiped loop radius | (demonstrations: 3-5 cm) | {:.3} m |\n\n\
+         | wiped loop radius (least-squares circle from {settle} s after contact) | 3-5 cm | {:.3} m |\n\
+         | loop radius variation around the loop ((max - min) / r) | < 25 % | {:.1} % |\n\n\
          Figures: `figures/fig11_curved_path.png`, `fig11_force.png`, `fig11_misalignment.png`. The paper \
          shows the same qualitatively (a video of the real panel); it reports no force numbers.\n",
         0.1 * f_c,
         log.force_rmse,
         log.misalignment_rms_deg,
         100.0 * log.contact_fraction,
-        radius
+        radius,
+        100.0 * variation,
+        settle = wiping::SETTLE_S,
     );
     Ok(Human { dataset: ds, chain })
 }
@@ -1094,10 +1130,16 @@ mod tests {
     /// `reproduce-paper --quick` runs every experiment and meets the issue's targets.
     #[test]
     fn quick_run_meets_the_targets() {
-        let out = scratch("quick");
+        for seed in [2018, 5] {
+            quick_run(seed);
+        }
+    }
+
+    fn quick_run(seed: u64) {
+        let out = scratch(&format!("quick-{seed}"));
         let r = run(&Options {
             out: out.clone(),
-            seed: 2018,
+            seed,
             quick: true,
         })
         .unwrap();
@@ -1138,6 +1180,25 @@ mod tests {
         );
         assert!(g("/curved/misalignment_rms_deg") < 2.0);
         assert!(g("/curved/contact_fraction") > 0.99);
+        // §7.1 outcome: the policy redraws most tables' circles (radius within 20 %, centre
+        // within 1.5 cm), wipes 3-6 cm loops of steady radius on the panel, and predicts
+        // held-out tables far better than the mean action.
+        assert!(
+            g("/training_planes/pass") >= 6.0,
+            "tables meeting the loop target: {}",
+            g("/training_planes/pass")
+        );
+        let panel_r = g("/curved/loop_radius_m");
+        assert!(
+            (0.025..=0.06).contains(&panel_r),
+            "panel loop radius {panel_r}"
+        );
+        assert!(g("/curved/loop_radius_variation") < 0.25);
+        assert!(
+            g("/leave_tables_out/worst") <= 0.5,
+            "held-out NCPE {}",
+            g("/leave_tables_out/worst")
+        );
         // §7.2: the true boundaries are found.
         assert!(
             g("/similarity/boundary_recall") >= 0.5,

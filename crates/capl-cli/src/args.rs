@@ -202,9 +202,10 @@ pub(crate) struct LearnArgs {
     /// Learn a task b(x) ≠ 0 (generalised eigenvalue problem) instead of b = 0.
     #[arg(long)]
     pub(crate) with_task: bool,
-    /// η joints of the planar-task policy, 1-based.
-    #[arg(long, default_value = "1,7", value_name = "J1,J2")]
-    pub(crate) eta: String,
+    /// η joints of the planar-task policy, 1-based (default: none; the tool's motion on the
+    /// surface is the policy and the remaining redundancy stays at rest).
+    #[arg(long, value_name = "J1,J2")]
+    pub(crate) eta: Option<String>,
     /// Learn from the `segment` annotations (`capl segment -o`), one demonstration each.
     #[arg(long)]
     pub(crate) segments: bool,

@@ -366,10 +366,14 @@ impl Iiwa62 {
 /// not public).
 ///
 /// `count` tables (12), each rotated from horizontal by a roll and a pitch drawn uniformly in
-/// ±`max_tilt` (30°); the table passes through a circle centre drawn in
-/// `[0.45 ± 0.03, -0.05..0.05, centre_height ± 0.03]` m (the authors' centres are near
-/// `[0.45, -0.05..0.05, 0.35]`; in this URDF's base frame a 0.35 m table bends the elbow to
-/// within 5° of its limit, so the default height is 0.45 m), offset along its normal so the
+/// ±`max_tilt` (30°); the table passes through a circle centre drawn uniformly within
+/// `centre_spread` (±1 cm in x, y and z) of `[0.45, 0, centre_height]` m: a person wiping
+/// one spot on each table (in this URDF's base frame a 0.35 m table bends the elbow to
+/// within 5° of its limit, so the default height is 0.45 m). The authors' simulated centres
+/// spread over `[0.45 ± 0.15, -0.05..0.05, 0.35 ± 0.15]`; with centres that far apart the
+/// circles of different tables cross each other in tool position with different centres,
+/// and no single state-dependent policy reproduces them all (`centre_spread` of
+/// `[0.03, 0.05, 0.03]` is the stress case `cargo xtask reproduce-paper` reports), offset along its normal so the
 /// sponge is pressed
 /// `press_depth` (2 mm, about 6 N with the default sponge). Each demonstration starts at
 /// `q0 = [0, 0, 0, π/2, 0, -π/2, 0]`, settles onto the table for `settle` s under the
@@ -379,9 +383,11 @@ impl Iiwa62 {
 /// * task: `b = -K_p [nᵀ(p - c) + δ; nᵀx_T - α_x(t); nᵀy_T - α_y(t)]`, `K_p` = 5 (the
 ///   authors' alignment controller), where `α_x`, `α_y` are the demonstrator's slowly
 ///   varying alignment errors (amplitude `alignment_error`, 1°);
-/// * null space: circle tracking of radius drawn in 3-5 cm with tangential gain `w_t`
-///   (about 1.6 rad/s, one circle per 4 s) and radial gain 10 1/s, both drifting between
-///   circles (speed ±15 %, radius ±5 mm, the human imperfection), mapped through the positional
+/// * null space: circle tracking of radius drawn in `radius_range` (3-5 cm) with tangential
+///   gain `w_t` (about 1.6 rad/s, one circle per 4 s) and radial gain 10 1/s; the speed drifts
+///   ±15 % over three circles, and the radius wanders ±5 mm (`drift` x 3.3 cm) as set by
+///   `radius_drift`: by default a wander the person corrects (mean-reverting, 0.5 s), so the
+///   data show both the circle and how it attracts; mapped through the positional
 ///   Jacobian's pseudo-inverse, plus a pull towards the start posture (0.5 1/s) in that
 ///   Jacobian's null space (the elbow, not the tool), whose shoulder and wrist-roll
 ///   references drift slowly (`posture_drift`, 0.35 rad on the wrist), as a human's posture
@@ -416,6 +422,13 @@ pub struct HumanDemos71 {
     pub press_depth: f64,
     /// Nominal height of the circle centres above the base (m).
     pub centre_height: f64,
+    /// Half-widths (m) of the uniform spread of the circle centres around
+    /// `[0.45, 0, centre_height]` in x, y and z.
+    pub centre_spread: [f64; 3],
+    /// Range (m) of the circle radius drawn per table.
+    pub radius_range: [f64; 2],
+    /// How the radius wanders around the table's radius between circles.
+    pub radius_drift: RadiusDrift,
     /// Speed and radius drift between circles (fraction of speed; radius drift is this times
     /// 3.3 cm).
     pub drift: f64,
@@ -442,6 +455,9 @@ impl Default for HumanDemos71 {
             k_p: 5.0,
             press_depth: 0.002,
             centre_height: 0.45,
+            centre_spread: [0.01, 0.01, 0.01],
+            radius_range: [0.03, 0.05],
+            radius_drift: RadiusDrift::Corrected { time_constant: 0.5 },
             drift: 0.15,
             alignment_error: 1f64.to_radians(),
             posture_drift: 0.35,
@@ -449,6 +465,22 @@ impl Default for HumanDemos71 {
             u_noise: 5e-4,
         }
     }
+}
+
+/// How the demonstrator's circle radius wanders in [`HumanDemos71`] (amplitude: `drift`
+/// times 3.3 cm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RadiusDrift {
+    /// A person's wander: the radius deviation is a mean-reverting (Ornstein-Uhlenbeck)
+    /// process with this time constant (s), so a circle drawn too wide or too tight is brought
+    /// back to the table's radius, as a person wiping one spot does.
+    Corrected {
+        /// Time constant of the return to the table's radius (s).
+        time_constant: f64,
+    },
+    /// A deterministic cosine of the radius over five circles, never corrected towards a
+    /// fixed radius (a stress case: such data carry no information on how the path attracts).
+    Periodic,
 }
 
 /// The LWR4+ start pose of §7.1.
@@ -518,12 +550,14 @@ impl HumanDemos71 {
         let rot = Rotation3::from_euler_angles(roll, pitch, 0.0);
         // Outward normal (towards the tool, which comes from above).
         let n_out = rot * Vector3::z();
+        let [sx, sy, sz] = self.centre_spread;
         let centre = Vector3::new(
-            0.45 + rng.random_range(-0.03..0.03),
-            rng.random_range(-0.05..0.05),
-            self.centre_height + rng.random_range(-0.03..0.03),
+            0.45 + sx * rng.random_range(-1.0..1.0),
+            sy * rng.random_range(-1.0..1.0),
+            self.centre_height + sz * rng.random_range(-1.0..1.0),
         );
-        let radius0 = rng.random_range(0.03..0.05);
+        let radius0 = self.radius_range[0]
+            + (self.radius_range[1] - self.radius_range[0]) * rng.random_range(0.0..1.0);
         let w_t0 = std::f64::consts::TAU / 4.0 * rng.random_range(0.9..1.1);
         // The tool axis points into the table: the constraint's n is -n_out (A's sign is
         // irrelevant); the tool point is kept press_depth below the surface.
@@ -561,28 +595,28 @@ impl HumanDemos71 {
         let e1 = e1.normalize();
         let e2 = n.cross(&e1);
         let start_point = centre + e1 * radius0;
-        let step = |q: &mut DVector<f64>, d: &mut ChainData, t: f64| -> Result<DVector<f64>> {
-            chain.tool_features(q.as_slice(), d)?;
-            let (a, mut e) = table_constraint(d, &n, &target);
-            let [ax, ay] = align(t);
-            e[1] -= ax;
-            e[2] -= ay;
-            let b = -self.k_p * e;
-            let circle = t * w_t0 / std::f64::consts::TAU;
-            let drift = self.drift * (std::f64::consts::TAU * circle / 3.0).sin();
-            let radius =
-                radius0 + self.drift * 0.033 * (std::f64::consts::TAU * circle / 5.0).cos();
-            let w_t = w_t0 * (1.0 + drift);
-            let v = circle_velocity(d.tool_position(), &centre, &n, radius, w_t, 10.0);
-            Ok(prioritised_action(
-                d,
-                &a,
-                &b,
-                [&e1, &e2],
-                &v,
-                &(0.5 * (posture(t) - &*q)),
-            ))
-        };
+        let step =
+            |q: &mut DVector<f64>, d: &mut ChainData, t: f64, delta: f64| -> Result<DVector<f64>> {
+                chain.tool_features(q.as_slice(), d)?;
+                let (a, mut e) = table_constraint(d, &n, &target);
+                let [ax, ay] = align(t);
+                e[1] -= ax;
+                e[2] -= ay;
+                let b = -self.k_p * e;
+                let circle = t * w_t0 / std::f64::consts::TAU;
+                let drift = self.drift * (std::f64::consts::TAU * circle / 3.0).sin();
+                let radius = radius0 + delta;
+                let w_t = w_t0 * (1.0 + drift);
+                let v = circle_velocity(d.tool_position(), &centre, &n, radius, w_t, 10.0);
+                Ok(prioritised_action(
+                    d,
+                    &a,
+                    &b,
+                    [&e1, &e2],
+                    &v,
+                    &(0.5 * (posture(t) - &*q)),
+                ))
+            };
         // Settle onto the table at the circle's start point (alignment task with a faster
         // gain, the tool pulled in the plane towards the point), not logged.
         let settle_steps = (self.settle / 1e-3).round() as usize;
@@ -610,6 +644,7 @@ impl HumanDemos71 {
         }
         let mut qs = Vec::with_capacity(7 * self.samples);
         let mut us = Vec::with_capacity(7 * self.samples);
+        let mut wander = 0.0;
         let mut wrench = Vec::with_capacity(6 * self.samples);
         let plane = Plane::new(centre.into(), n_out.into())?;
         let sponge = Sponge::new(SpongeParams::default())?;
@@ -625,7 +660,22 @@ impl HumanDemos71 {
         for s in 0..self.samples {
             let t = s as f64 * dt;
             for sub in 0..substeps {
-                let u = step(&mut q, &mut d, t + sub as f64 * h)?;
+                let ts = t + sub as f64 * h;
+                let delta = match self.radius_drift {
+                    RadiusDrift::Periodic => {
+                        let circle = ts * w_t0 / std::f64::consts::TAU;
+                        self.drift * 0.033 * (std::f64::consts::TAU * circle / 5.0).cos()
+                    }
+                    RadiusDrift::Corrected { time_constant } => {
+                        let z: f64 = StandardNormal.sample(rng);
+                        let sigma = self.drift * 0.033;
+                        let dl = wander;
+                        wander +=
+                            -dl * h / time_constant + sigma * (2.0 * h / time_constant).sqrt() * z;
+                        dl
+                    }
+                };
+                let u = step(&mut q, &mut d, ts, delta)?;
                 if sub == 0 {
                     for j in 0..7 {
                         let zq: f64 = StandardNormal.sample(rng);

@@ -35,7 +35,7 @@ mod segment;
 
 pub use compare::{CompareConfig, METHODS, MethodScore, compare_methods};
 
-pub use learn::{Evaluation, LearnConfig, Learned, TaskKind, evaluate, learn};
+pub use learn::{Evaluation, LearnConfig, Learned, TaskKind, evaluate, learn, ncpe_under};
 pub use segment::{
     SEGMENT_LABEL, annotate_segments, segment_mats, segment_stream, wiping_segment_options,
 };
@@ -541,6 +541,17 @@ impl RunLog {
             / n
     }
 
+    /// The logged tool positions from `after` s after the first contact on (empty without
+    /// contact).
+    pub fn path_after(&self, after: f64) -> Vec<[f64; 3]> {
+        self.tool
+            .iter()
+            .zip(&self.t)
+            .filter(|(_, t)| **t >= self.approach_s + after)
+            .map(|(p, _)| *p)
+            .collect()
+    }
+
     /// The run as a demonstration (joint states, commands and the sensor wrench), to write as
     /// MCAP and open in Foxglove.
     ///
@@ -562,6 +573,105 @@ impl RunLog {
         })?;
         Ok(demo)
     }
+}
+
+/// A wiped loop: the least-squares circle through a tool path in a plane (Kåsa's algebraic
+/// fit), the measure of whether a run redraws the demonstrated circle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopFit {
+    /// Circle centre (world, in the plane through the path's centroid).
+    pub centre: [f64; 3],
+    /// Unit normal of the plane the circle was fitted in.
+    pub normal: [f64; 3],
+    /// Mean distance of the path from the centre (m).
+    pub radius: f64,
+    /// Standard deviation of that distance over the path, relative to `radius` (0: a circle).
+    pub roundness: f64,
+    /// `(max - min)` of that distance over the path, relative to `radius`.
+    pub radius_variation: f64,
+}
+
+/// Fits [`LoopFit`] to `points`, in the plane with normal `normal` through their centroid,
+/// or, with `None`, in their best-fitting plane (smallest principal axis). `None` for fewer
+/// than 3 points, non-finite points or collinear ones.
+pub fn fit_loop(points: &[[f64; 3]], normal: Option<[f64; 3]>) -> Option<LoopFit> {
+    use capl_kinematics::nalgebra::Matrix3;
+    if points.len() < 3 || points.iter().flatten().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let count = points.len() as f64;
+    let mean = points
+        .iter()
+        .fold(Vector3::zeros(), |a, p| a + Vector3::from(*p) / count);
+    let n = match normal {
+        Some(n) => Vector3::from(n).try_normalize(1e-12)?,
+        None => {
+            let mut cov = Matrix3::zeros();
+            for p in points {
+                let d = Vector3::from(*p) - mean;
+                cov += d * d.transpose();
+            }
+            let eig = cov.symmetric_eigen();
+            eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned()
+        }
+    };
+    let seed = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = (seed - n * n.dot(&seed)).normalize();
+    let e2 = n.cross(&e1);
+    let plane: Vec<[f64; 2]> = points
+        .iter()
+        .map(|p| {
+            let d = Vector3::from(*p) - mean;
+            [e1.dot(&d), e2.dot(&d)]
+        })
+        .collect();
+    // x² + y² + D x + E y + F = 0 in the least-squares sense.
+    let mut m = Matrix3::zeros();
+    let mut r = Vector3::zeros();
+    for &[x, y] in &plane {
+        let row = Vector3::new(x, y, 1.0);
+        m += row * row.transpose();
+        r -= row * (x * x + y * y);
+    }
+    let s = m.lu().solve(&r)?;
+    let (cx, cy) = (-s[0] / 2.0, -s[1] / 2.0);
+    let radii: Vec<f64> = plane.iter().map(|p| (p[0] - cx).hypot(p[1] - cy)).collect();
+    let radius = radii.iter().sum::<f64>() / count;
+    if !(radius.is_finite() && radius > 0.0) {
+        return None;
+    }
+    let var = radii.iter().map(|v| (v - radius).powi(2)).sum::<f64>() / count;
+    let (lo, hi) = radii.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &v| {
+        (lo.min(v), hi.max(v))
+    });
+    let centre = mean + e1 * cx + e2 * cy;
+    Some(LoopFit {
+        centre: centre.into(),
+        normal: n.into(),
+        radius,
+        roundness: var.sqrt() / radius,
+        radius_variation: (hi - lo) / radius,
+    })
+}
+
+/// The tool positions of the joint states `q` (`n` per sample, sample-major, as
+/// [`Demonstration::q`]).
+///
+/// # Errors
+/// Kinematic errors (a wrong length, NaN).
+pub fn tool_path(chain: &SerialChain, q: &[f64]) -> Result<Vec<[f64; 3]>> {
+    let n = chain.dof().max(1);
+    let mut d = chain.data();
+    q.chunks_exact(n)
+        .map(|qk| {
+            chain.forward_kinematics(qk, &mut d)?;
+            Ok((*d.tool_position()).into())
+        })
+        .collect()
 }
 
 /// Integrates `ẋ = N π(x)` under the plane through the origin with unit normal `n` (RK4,

@@ -287,6 +287,32 @@ pub fn write_panels(stem: &Path, charts: &[Chart]) -> Result<()> {
     write_stacked(stem, charts, 450)
 }
 
+/// Writes `charts` as small multiples, `cols` per row (450 x 400 each), `<stem>.png` and
+/// `<stem>.svg`.
+///
+/// # Errors
+/// [`PipelineError::Plot`] naming the file.
+pub fn write_grid(stem: &Path, charts: &[Chart], cols: usize) -> Result<()> {
+    ensure_font();
+    let cols = cols.clamp(1, charts.len().max(1));
+    let rows = charts.len().div_ceil(cols).max(1);
+    let size = (450 * cols as u32, 400 * rows as u32);
+    atomic_figure(&stem.with_extension("png"), |tmp| {
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
+        for (area, chart) in root.split_evenly((rows, cols)).iter().zip(charts) {
+            draw_chart(area, chart)?;
+        }
+        root.present().map_err(|e| e.to_string())
+    })?;
+    atomic_figure(&stem.with_extension("svg"), |tmp| {
+        let root = SVGBackend::new(tmp, size).into_drawing_area();
+        for (area, chart) in root.split_evenly((rows, cols)).iter().zip(charts) {
+            draw_chart(area, chart)?;
+        }
+        root.present().map_err(|e| e.to_string())
+    })
+}
+
 /// Writes the figure `path` atomically: `draw` renders into a temporary file beside it
 /// (same extension, which selects the image format), renamed over `path` only when complete,
 /// so a crash or a drawing error leaves any previous figure intact.

@@ -52,7 +52,10 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         constraints: a.constraints,
         with_task: a.with_task,
         local_models: a.local_models,
-        eta: eta_joints(&a.eta, chain.dof())?,
+        eta: match &a.eta {
+            Some(e) => eta_joints(e, chain.dof())?,
+            None => Vec::new(),
+        },
         seed: a.seed,
         ..LearnConfig::default()
     };

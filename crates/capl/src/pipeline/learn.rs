@@ -54,7 +54,8 @@ pub struct LearnConfig {
     pub with_task: bool,
     /// Local models `M` (0: one global model).
     pub local_models: usize,
-    /// η joints of the planar-task policy (0-based).
+    /// η joints of the planar-task policy (0-based; default none: the redundancy beyond the
+    /// tool's motion on the surface stays at rest).
     pub eta: Vec<usize>,
     /// Ridge of the policy fits.
     pub ridge: f64,
@@ -69,7 +70,7 @@ impl Default for LearnConfig {
             constraints: None,
             with_task: false,
             local_models: 0,
-            eta: vec![0, 6],
+            eta: Vec::new(),
             ridge: 1e-9,
             seed: 1,
         }
@@ -439,6 +440,20 @@ pub fn evaluate(
             })
         })
         .collect()
+}
+
+/// NCPE (see [`capl_policy::ncpe`]) of `policy` on the demonstration `d` under the
+/// constraint `c` (for a planar-task policy, `π` is evaluated under `c`).
+///
+/// # Errors
+/// Evaluation errors.
+pub fn ncpe_under<R: ConstraintRegressor>(
+    d: &DemoMats,
+    c: &ConstraintModel<R>,
+    policy: &LoadedPolicy,
+) -> Result<f64> {
+    let projected = ProjectedSamples::from_constraint(c, &d.samples()?)?;
+    Ok(ncpe(&projected, &values(d, c, policy)?)?)
 }
 
 /// Values of a loaded policy at every sample of `d` (planar-task policies under `c`).
