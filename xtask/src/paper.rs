@@ -529,7 +529,7 @@ fn human_experiment(
     let generator = HumanDemos71 {
         seed: opts.seed ^ 0x71,
         count: 12,
-        samples: if opts.quick { 800 } else { 2000 },
+        samples: if opts.quick { 1200 } else { 2000 },
         ..HumanDemos71::default()
     };
     let mut ds = generator.generate(&chain).map_err(err("§7.1 data"))?;
@@ -1001,6 +1001,27 @@ pub(crate) fn summary(r: &Value) -> String {
         "§7.1 J1 ≪ J2 on all 12 demonstrations",
         "yes",
         if ok { "yes" } else { "no" }
+    );
+    let _ = writeln!(
+        s,
+        "{:<44} {:>14} {:>14}",
+        "§7.1 tables whose circle the policy redraws",
+        "4 of 4 shown",
+        format!("{} of 12", g("/training_planes/pass"))
+    );
+    let _ = writeln!(
+        s,
+        "{:<44} {:>14} {:>14.3}",
+        "§7.1 leave-tables-out NCPE (worst)",
+        "-",
+        g("/leave_tables_out/worst")
+    );
+    let _ = writeln!(
+        s,
+        "{:<44} {:>14} {:>14.3}",
+        "§7.1 curved panel loop radius (m)",
+        "3-5 cm",
+        g("/curved/loop_radius_m")
     );
     let _ = writeln!(
         s,

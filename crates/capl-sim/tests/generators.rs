@@ -263,3 +263,63 @@ fn lwr_demonstrations_wipe_circles_of_their_radius() {
         assert!(turns > 2.0, "{}: {turns} turns", demo.name());
     }
 }
+
+/// The §7.1 defaults are one spot per table: centres within `centre_spread` of the nominal
+/// centre, radii in `radius_range`; the demonstrator's radius wander is corrected (it returns
+/// to the table's radius), while the periodic stress case drifts by design.
+#[test]
+fn human_demos_wipe_one_spot_per_table_and_correct_the_radius() {
+    use capl_sim::RadiusDrift;
+    let chain = lwr();
+    for seed in [3, 71] {
+        let cfg = HumanDemos71 {
+            seed,
+            count: 6,
+            samples: 1200,
+            ..HumanDemos71::default()
+        };
+        let ds = cfg.generate(&chain).unwrap();
+        let mut d = chain.data();
+        for demo in &ds.demonstrations {
+            let truth = &demo.annotations()[0].truth;
+            let c = &truth["circle_centre"];
+            let nominal = [0.45, 0.0, cfg.centre_height];
+            for j in 0..3 {
+                assert!(
+                    (c[j] - nominal[j]).abs() <= cfg.centre_spread[j] + 1e-12,
+                    "{c:?}"
+                );
+            }
+            let r0 = truth["circle_radius"][0];
+            assert!((cfg.radius_range[0]..=cfg.radius_range[1]).contains(&r0));
+            // Distance of the tool from the centre in the table plane: within ±30 % of the
+            // table's radius at every sample (a wander of about 5 mm, corrected).
+            let n = Vector3::new(
+                truth["plane_normal"][0],
+                truth["plane_normal"][1],
+                truth["plane_normal"][2],
+            );
+            let centre = Vector3::new(c[0], c[1], c[2]);
+            for t in 0..demo.len() {
+                chain
+                    .forward_kinematics(&demo.q()[7 * t..7 * t + 7], &mut d)
+                    .unwrap();
+                let mut v = d.tool_position() - centre;
+                v -= n * n.dot(&v);
+                assert!(
+                    (v.norm() / r0 - 1.0).abs() < 0.3,
+                    "{}: sample {t} at {} m from the centre, radius {r0}",
+                    demo.name(),
+                    v.norm()
+                );
+            }
+        }
+        let periodic = HumanDemos71 {
+            radius_drift: RadiusDrift::Periodic,
+            ..cfg
+        }
+        .generate(&chain)
+        .unwrap();
+        assert_ne!(periodic.demonstrations[0].q(), ds.demonstrations[0].q());
+    }
+}
