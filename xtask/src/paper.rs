@@ -681,6 +681,40 @@ fn human_experiment(
         }),
     );
 
+    // The same experiment on other seeds (other tables, circles and noise).
+    st.begin("§7.1 other seeds");
+    let seeds: Vec<u64> = if opts.quick {
+        vec![opts.seed + 1]
+    } else {
+        vec![opts.seed + 1, opts.seed + 2]
+    };
+    let _ = writeln!(
+        report,
+        "\nThe same on other seeds (`--seed N` changes all of them):\n\n\
+         | seed | tables met | largest radius error | largest centre error (m) |\n|---|---|---|---|\n\
+         | {} | {pass} / {} | {:.1} % | {max_c:.4} |",
+        opts.seed,
+        runs.len(),
+        100.0 * max_r
+    );
+    let mut other = Vec::new();
+    for &seed in &seeds {
+        let g = HumanDemos71 {
+            seed: seed ^ 0x71,
+            ..generator
+        };
+        let runs = wiping::stress_case(&chain, &g, &cfg, seconds, seed)?;
+        let (p, r, c) = wiping::summary(&runs);
+        let _ = writeln!(
+            report,
+            "| {seed} | {p} / {} | {:.1} % | {c:.4} |",
+            runs.len(),
+            100.0 * r
+        );
+        other.push(json!({"seed": seed, "pass": p, "tables": runs.len(), "max_radius_error": r, "max_centre_error_m": c}));
+    }
+    results.insert("training_planes_other_seeds".into(), Value::Array(other));
+
     // Stress cases: demonstrations no single state-dependent policy reproduces.
     st.begin("§7.1 stress cases");
     let wide = HumanDemos71 {

@@ -206,6 +206,10 @@ pub(crate) struct LearnArgs {
     /// surface is the policy and the remaining redundancy stays at rest).
     #[arg(long, value_name = "J1,J2")]
     pub(crate) eta: Option<String>,
+    /// The tool's pressing axis X,Y,Z in the base frame, the plane frame's reference (default:
+    /// the mean demonstrated tool axis).
+    #[arg(long, value_name = "X,Y,Z")]
+    pub(crate) tool_axis: Option<String>,
     /// Learn from the `segment` annotations (`capl segment -o`), one demonstration each.
     #[arg(long)]
     pub(crate) segments: bool,

@@ -27,6 +27,9 @@ pub enum PipelineError {
         /// Why it failed.
         source: Box<PipelineError>,
     },
+    /// The data do not support a step's default; the message says what to give instead.
+    #[error("{0}")]
+    Invalid(String),
     /// Writing a figure failed.
     #[error("figure {path}: {message}")]
     Plot {

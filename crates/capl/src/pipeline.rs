@@ -35,7 +35,10 @@ mod segment;
 
 pub use compare::{CompareConfig, METHODS, MethodScore, compare_methods};
 
-pub use learn::{Evaluation, LearnConfig, Learned, TaskKind, evaluate, learn, ncpe_under};
+pub use learn::{
+    ACTION_RANK_TOLERANCE, DEGENERATE_J2_FRACTION, Evaluation, LearnConfig, Learned, TaskKind,
+    evaluate, learn, ncpe_under,
+};
 pub use segment::{
     SEGMENT_LABEL, annotate_segments, segment_mats, segment_stream, wiping_segment_options,
 };
@@ -188,6 +191,10 @@ pub struct PlanarPolicyConfig {
     pub fields: usize,
     /// Plane-coordinate origin (default: the mean tool position of the training data).
     pub origin: Option<[f64; 3]>,
+    /// The tool's nominal pressing axis, the plane frame's reference (see [`PlaneFrame`];
+    /// default: the mean tool axis `z_T` of the training data, so the frame is well defined
+    /// whichever way the URDF's tool `z` points).
+    pub tool_axis: Option<[f64; 3]>,
     /// Ridge of the least-squares fits.
     pub ridge: f64,
     /// k-means seed.
@@ -201,6 +208,7 @@ impl Default for PlanarPolicyConfig {
             kappa: KappaBasis::Cubic,
             fields: 0,
             origin: None,
+            tool_axis: None,
             ridge: 1e-9,
             seed: 1,
         }
@@ -222,8 +230,12 @@ pub fn learn_planar_policy(
         Some(o) => o,
         None => mean_tool_position(chain, demos)?,
     };
+    let axis = match cfg.tool_axis {
+        Some(a) => a,
+        None => mean_tool_axis(chain, demos)?,
+    };
     let mut features =
-        PlanarTaskFeatures::new(chain.clone(), PlaneFrame::default(), cfg.kappa, &cfg.eta)?
+        PlanarTaskFeatures::new(chain.clone(), PlaneFrame::new(axis)?, cfg.kappa, &cfg.eta)?
             .with_origin(origin);
     let samples: Vec<Samples<'_>> = demos.iter().map(DemoMats::samples).collect::<Result<_>>()?;
     let refs: Vec<&ConstraintModel<PlanarSurface>> = constraints.iter().collect();
@@ -266,6 +278,38 @@ fn concat_states(demos: &[DemoMats]) -> Mat<f64> {
         }
     }
     all
+}
+
+/// Mean tool axis `z_T` over all samples (not normalised; the plane frame normalises it).
+///
+/// # Errors
+/// Kinematic errors; [`PipelineError::Step`] when the axes cancel out (a tool turned through
+/// every direction: give the axis).
+pub fn mean_tool_axis(chain: &SerialChain, demos: &[DemoMats]) -> Result<[f64; 3]> {
+    let mut d = chain.data();
+    let mut sum = Vector3::zeros();
+    let mut q = vec![0.0; chain.dof()];
+    for demo in demos {
+        for k in 0..demo.q.ncols() {
+            for (i, v) in q.iter_mut().enumerate() {
+                *v = demo.q[(i, k)];
+            }
+            chain.forward_kinematics(&q, &mut d)?;
+            sum += d.z_t();
+        }
+    }
+    let count: usize = demos.iter().map(|d| d.q.ncols()).sum();
+    if !(sum.norm() > 0.5 * count as f64) {
+        return Err(PipelineError::Step {
+            step: "choosing the plane frame from the demonstrated tool axis".into(),
+            source: Box::new(PipelineError::Invalid(format!(
+                "the tool axis turns through more than a hemisphere over the demonstrations \
+                 (mean length {:.2} of 1): give the tool's pressing axis (--tool-axis)",
+                sum.norm() / count.max(1) as f64
+            ))),
+        });
+    }
+    Ok(sum.into())
 }
 
 /// Mean tool position over all samples.

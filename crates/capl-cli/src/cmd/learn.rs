@@ -12,6 +12,17 @@ use crate::output::Output;
 use crate::robot;
 
 /// 1-based joint numbers to 0-based indices of a chain with `n` joints.
+/// `--tool-axis X,Y,Z`: three finite numbers, not all zero.
+fn tool_axis(s: &str) -> Result<[f64; 3]> {
+    let v = robot::numbers("--tool-axis", s)?;
+    match v[..] {
+        [x, y, z] if (x * x + y * y + z * z) > 0.0 => Ok([x, y, z]),
+        _ => Err(CliError::input(format!(
+            "--tool-axis {s}: give three numbers X,Y,Z, not all zero (the tool's pressing axis in the base frame)"
+        ))),
+    }
+}
+
 pub(crate) fn eta_joints(s: &str, n: usize) -> Result<Vec<usize>> {
     let v = robot::numbers("--eta", s)?;
     v.iter()
@@ -52,6 +63,10 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         constraints: a.constraints,
         with_task: a.with_task,
         local_models: a.local_models,
+        tool_axis: match &a.tool_axis {
+            Some(t) => Some(tool_axis(t)?),
+            None => None,
+        },
         eta: match &a.eta {
             Some(e) => eta_joints(e, chain.dof())?,
             None => Vec::new(),

@@ -57,6 +57,8 @@ pub struct LearnConfig {
     /// η joints of the planar-task policy (0-based; default none: the redundancy beyond the
     /// tool's motion on the surface stays at rest).
     pub eta: Vec<usize>,
+    /// The tool's pressing axis for the plane frame (default: the mean demonstrated tool axis).
+    pub tool_axis: Option<[f64; 3]>,
     /// Ridge of the policy fits.
     pub ridge: f64,
     /// k-means seed.
@@ -71,6 +73,7 @@ impl Default for LearnConfig {
             with_task: false,
             local_models: 0,
             eta: Vec::new(),
+            tool_axis: None,
             ridge: 1e-9,
             seed: 1,
         }
@@ -123,6 +126,9 @@ pub fn learn(
         TaskKind::Constant => None,
         _ => Some(3),
     });
+    if let Some(s) = s {
+        refuse_unexcited(demos, s)?;
+    }
     let opts = EstimationOptions {
         constraints: s,
         ..EstimationOptions::default()
@@ -152,6 +158,7 @@ pub fn learn(
                 },
                 fields: cfg.local_models,
                 origin: None,
+                tool_axis: cfg.tool_axis,
                 ridge: cfg.ridge,
                 seed: cfg.seed,
             };
@@ -202,12 +209,72 @@ pub fn learn(
             warnings.push(w);
         }
     }
+    refuse_degenerate(&model.training.demonstrations)?;
     Ok(Learned {
         model,
         diagnoses,
         similarity,
         warnings,
     })
+}
+
+/// A learnt constraint that leaves less than this fraction of a demonstration's motion to
+/// the policy (`J2 / J`) explains all of it: it blocks every motion the policy could make,
+/// and [`learn`] refuses it.
+pub const DEGENERATE_J2_FRACTION: f64 = 1e-6;
+
+/// Relative eigenvalue tolerance of the action covariance `Σ u uᵀ` below which a direction
+/// counts as not excited (the rank `s` must stay below).
+pub const ACTION_RANK_TOLERANCE: f64 = 1e-9;
+
+/// Refuses `s` constraints on demonstrations whose actions span `s` directions or fewer: such
+/// a constraint can absorb every demonstrated motion and leaves no null space to learn from.
+fn refuse_unexcited(demos: &[DemoMats], s: usize) -> Result<()> {
+    use capl_kinematics::nalgebra::DMatrix;
+    for d in demos {
+        let (n, t) = (d.u.nrows(), d.u.ncols());
+        let mut cov = DMatrix::<f64>::zeros(n, n);
+        for k in 0..t {
+            for i in 0..n {
+                for j in 0..n {
+                    cov[(i, j)] += d.u[(i, k)] * d.u[(j, k)];
+                }
+            }
+        }
+        let eig = cov.symmetric_eigen().eigenvalues;
+        let top = eig.iter().fold(0.0f64, |a, v| a.max(*v));
+        let rank = eig
+            .iter()
+            .filter(|v| **v > ACTION_RANK_TOLERANCE * top)
+            .count();
+        if s >= rank {
+            return Err(PipelineError::Invalid(format!(
+                "'{}': its actions span {rank} direction(s) of the {n} joints, so {s} constraint(s) \
+                 would explain every motion and leave nothing to the policy: give --constraints \
+                 below {rank}, or demonstrations that move in more directions",
+                d.name
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a model whose constraint explains (almost) all demonstrated motion.
+fn refuse_degenerate(rows: &[DemoCosts]) -> Result<()> {
+    if let Some(r) = rows
+        .iter()
+        .find(|r| r.j > 0.0 && r.j2 < DEGENERATE_J2_FRACTION * r.j)
+    {
+        return Err(PipelineError::Invalid(format!(
+            "'{}': the learnt constraint explains all of its motion (J2 / J = {:.1e} < {:.0e}): \
+             the model would block every motion the policy makes. Give fewer constraints \
+             (--constraints), or check that the demonstration moves within the constraint",
+            r.name,
+            r.j2 / r.j,
+            DEGENERATE_J2_FRACTION
+        )));
+    }
+    Ok(())
 }
 
 fn step<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {

@@ -1,0 +1,146 @@
+//! `capl learn` on a chain unlike the shipped arms: a fingertip tracker expressed as three
+//! prismatic joints (`datasets/robots/tracker_xyz.urdf`, tool z up), with recordings of a
+//! person drawing circles on a tilted table at about 50 Hz with irregular stamps and noise.
+//! The defaults must come from the chain and the data: no η joints assumed, the plane frame
+//! from the demonstrated tool axis, and a constraint that would block every motion refused.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use capl::dataset::{Dataset, DatasetMetadata, Demonstration, VelocitySource, write_dataset};
+use capl::policy::LearnedPolicy;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn capl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_capl"))
+        .args(args)
+        .output()
+        .expect("the capl binary runs")
+}
+
+/// xorshift64*: uniform in [-1, 1).
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let v = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d);
+        (v >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    }
+}
+
+/// A person's circles (radius 3-5 cm, a few mm of wander) on the plane through `c` with unit
+/// normal `n`, tracked at 16-24 ms stamps with 0.2 mm position noise; velocities from the
+/// tracker (the motion's derivative plus 5 mm/s noise).
+fn circles(name: &str, n: [f64; 3], c: [f64; 3], seconds: f64, rng: &mut Rng) -> Demonstration {
+    let seed = if n[0].abs() < 0.9 {
+        [1.0, 0.0, 0.0]
+    } else {
+        [0.0, 1.0, 0.0]
+    };
+    let d = seed[0] * n[0] + seed[1] * n[1] + seed[2] * n[2];
+    let mut e1 = [seed[0] - d * n[0], seed[1] - d * n[1], seed[2] - d * n[2]];
+    let l = (e1[0] * e1[0] + e1[1] * e1[1] + e1[2] * e1[2]).sqrt();
+    e1 = e1.map(|v| v / l);
+    let e2 = [
+        n[1] * e1[2] - n[2] * e1[1],
+        n[2] * e1[0] - n[0] * e1[2],
+        n[0] * e1[1] - n[1] * e1[0],
+    ];
+    let r0 = 0.04 + 0.01 * rng.next();
+    let w = 1.6 * (1.0 + 0.1 * rng.next());
+    let (mut t, mut stamps, mut q, mut u) = (0.0, Vec::new(), Vec::new(), Vec::new());
+    while t < seconds {
+        let r = r0 + 0.004 * (0.7 * t).sin();
+        let dr = 0.004 * 0.7 * (0.7 * t).cos();
+        let (s, co) = (w * t).sin_cos();
+        for j in 0..3 {
+            let p = c[j] + r * (co * e1[j] + s * e2[j]);
+            let v = dr * (co * e1[j] + s * e2[j]) + r * w * (-s * e1[j] + co * e2[j]);
+            q.push(p + 2e-4 * rng.next());
+            u.push(v + 5e-3 * rng.next());
+        }
+        stamps.push((t * 1e9) as u64);
+        t += 0.020 + 0.004 * rng.next();
+    }
+    Demonstration::new(
+        name,
+        vec!["x".into(), "y".into(), "z".into()],
+        stamps,
+        q,
+        u,
+        VelocitySource::Measured,
+    )
+    .unwrap()
+}
+
+fn normalised(v: [f64; 3]) -> [f64; 3] {
+    let l = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    v.map(|x| x / l)
+}
+
+#[test]
+fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
+    let urdf = root().join("datasets/robots/tracker_xyz.urdf");
+    let urdf = urdf.to_str().unwrap();
+    for seed in [11u64, 2027] {
+        let dir = std::env::temp_dir().join(format!("capl-tracker-{seed}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut rng = Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
+        let n = normalised([0.25 * rng.next(), 0.25 * rng.next(), 1.0]);
+        let ds = Dataset {
+            metadata: DatasetMetadata::new("tracker_xyz"),
+            demonstrations: vec![
+                circles("table a", n, [0.1, 0.0, 0.2], 30.0, &mut rng),
+                circles("table b", n, [0.12, 0.01, 0.21], 30.0, &mut rng),
+            ],
+        };
+        let data = dir.join("tracker.mcap");
+        write_dataset(&data, &ds).unwrap();
+        let data = data.to_str().unwrap();
+        let model = dir.join("m.json");
+        let model = model.to_str().unwrap();
+        let base = [
+            "learn",
+            data,
+            "--urdf",
+            urdf,
+            "--base",
+            "world",
+            "--tip",
+            "fingertip",
+            "-o",
+            model,
+        ];
+        // The default s = 3 on three joints leaves no motion to learn from: refused, exit 2.
+        let out = capl(&base);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(err.contains("--constraints"), "{err}");
+        assert!(!Path::new(model).exists(), "no model is written");
+        // One constraint: the table's normal, learnt whichever way the tool's z points, and no
+        // η joints asked of a 3-joint chain.
+        let mut args = base.to_vec();
+        args.extend(["--constraints", "1"]);
+        let out = capl(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let m = LearnedPolicy::load(model).unwrap();
+        let w = &m.constraint.w_a[0];
+        let learnt = normalised([w[0], w[1], w[2]]);
+        let cos = (learnt[0] * n[0] + learnt[1] * n[1] + learnt[2] * n[2]).abs();
+        assert!(
+            cos.acos().to_degrees() < 2.0,
+            "normal {learnt:?} against {n:?}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
