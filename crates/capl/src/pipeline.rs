@@ -299,7 +299,8 @@ pub fn mean_tool_axis(chain: &SerialChain, demos: &[DemoMats]) -> Result<[f64; 3
         }
     }
     let count: usize = demos.iter().map(|d| d.q.ncols()).sum();
-    if !(sum.norm() > 0.5 * count as f64) {
+    let enough = sum.norm() > 0.5 * count as f64;
+    if !enough {
         return Err(PipelineError::Step {
             step: "choosing the plane frame from the demonstrated tool axis".into(),
             source: Box::new(PipelineError::Invalid(format!(
