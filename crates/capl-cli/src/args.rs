@@ -236,6 +236,20 @@ pub(crate) struct EvaluateArgs {
     /// Evaluate on the `segment` annotations, one demonstration each.
     #[arg(long)]
     pub(crate) segments: bool,
+    /// The constraint the policy is scored under: the model's own (`trained`), or each
+    /// held-out demonstration's, learnt from it with the model's regressors (`refit`).
+    /// Default: `trained` for constant constraints, `refit` for surfaces.
+    #[arg(long, value_enum, value_name = "SOURCE")]
+    pub(crate) constraint: Option<ConstraintArg>,
+}
+
+/// `--constraint` of `capl evaluate`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum ConstraintArg {
+    /// The model's own learnt constraint.
+    Trained,
+    /// Each demonstration's constraint learnt from its own data.
+    Refit,
 }
 
 /// `capl simulate`.

@@ -141,6 +141,46 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
             cos.acos().to_degrees() < 2.0,
             "normal {learnt:?} against {n:?}"
         );
+        // `evaluate` says which constraint it scores: refit by default for a surface model;
+        // `--constraint trained` scores the model's own (the first demonstration's, which the
+        // model file keeps), which on that demonstration gives its training J1.
+        let eval = |extra: &[&str]| -> serde_json::Value {
+            let mut a = vec![
+                "evaluate",
+                model,
+                data,
+                "--urdf",
+                urdf,
+                "--base",
+                "world",
+                "--tip",
+                "fingertip",
+                "--json",
+            ];
+            a.extend(extra);
+            let out = capl(&a);
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            serde_json::from_slice(&out.stdout).unwrap()
+        };
+        let refit = eval(&[]);
+        assert_eq!(refit["constraint"], "refit");
+        assert_eq!(refit["constraint_defaulted"], true);
+        let trained = eval(&["--constraint", "trained"]);
+        assert_eq!(trained["constraint"], "trained");
+        assert_eq!(trained["constraint_defaulted"], false);
+        let j1 = trained["demonstrations"][0]["j1"].as_f64().unwrap();
+        let t = &m.training.demonstrations[0];
+        assert!((j1 - t.j1).abs() <= 1e-9 * t.j1, "{j1} vs {}", t.j1);
+        let refit_j1 = refit["demonstrations"][1]["j1"].as_f64().unwrap();
+        let trained_j1 = trained["demonstrations"][1]["j1"].as_f64().unwrap();
+        assert!(
+            refit_j1 <= trained_j1 * (1.0 + 1e-9),
+            "a refit fits its own data best"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

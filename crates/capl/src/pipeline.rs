@@ -36,8 +36,8 @@ mod segment;
 pub use compare::{CompareConfig, METHODS, MethodScore, compare_methods};
 
 pub use learn::{
-    ACTION_RANK_TOLERANCE, DEGENERATE_J2_FRACTION, Evaluation, LearnConfig, Learned, TaskKind,
-    evaluate, learn, ncpe_under,
+    ACTION_RANK_TOLERANCE, ConstraintSource, DEGENERATE_J2_FRACTION, Evaluation, LearnConfig,
+    Learned, TaskKind, evaluate, learn, ncpe_under,
 };
 pub use segment::{
     SEGMENT_LABEL, annotate_segments, segment_mats, segment_stream, wiping_segment_options,

@@ -2,11 +2,11 @@
 
 use std::fmt::Write;
 
-use capl::pipeline;
+use capl::pipeline::{self, ConstraintSource};
 use capl::policy::LearnedPolicy;
 use serde_json::json;
 
-use crate::args::EvaluateArgs;
+use crate::args::{ConstraintArg, EvaluateArgs};
 use crate::error::{Result, ctx};
 use crate::output::Output;
 use crate::robot;
@@ -41,20 +41,36 @@ pub(crate) fn run(a: &EvaluateArgs, out: &Output) -> Result<()> {
     }
     .map_err(ctx(format!("'{}'", a.dataset.display())))?;
     out.stage(&format!("evaluating on {} demonstration(s)", demos.len()));
-    let rows = pipeline::evaluate(&model, reference.as_ref(), &robot.chain, &demos).map_err(
-        ctx(format!(
+    let source = match a.constraint {
+        Some(ConstraintArg::Trained) => ConstraintSource::Trained,
+        Some(ConstraintArg::Refit) => ConstraintSource::Refit,
+        None => ConstraintSource::default_for(&model),
+    };
+    let how = if a.constraint.is_some() {
+        "given"
+    } else {
+        "default"
+    };
+    let rows = pipeline::evaluate(&model, reference.as_ref(), &robot.chain, &demos, source)
+        .map_err(ctx(format!(
             "evaluating '{}' on '{}'",
             a.model.display(),
             a.dataset.display()
-        )),
-    )?;
+        )))?;
     let mut s = String::new();
+    let s_count = model.constraint.w_a.len();
+    let under = match source {
+        ConstraintSource::Trained => format!("under the model's own constraint, s = {s_count}"),
+        ConstraintSource::Refit => format!(
+            "each demonstration's constraint learnt from it with the model's regressors, s = {s_count}"
+        ),
+    };
     let _ = writeln!(
         s,
-        "'{}' on '{}' (each demonstration's constraint learnt with the model's regressors, s = {}):",
+        "'{}' on '{}' ({under}; --constraint {} ({how})):",
         a.model.display(),
         a.dataset.display(),
-        model.constraint.w_a.len()
+        source.name()
     );
     let _ = writeln!(
         s,
@@ -87,6 +103,8 @@ pub(crate) fn run(a: &EvaluateArgs, out: &Output) -> Result<()> {
         "model": a.model.display().to_string(),
         "dataset": a.dataset.display().to_string(),
         "reference": a.reference.as_ref().map(|p| p.display().to_string()),
+        "constraint": source.name(),
+        "constraint_defaulted": a.constraint.is_none(),
         "demonstrations": rows.iter().map(|r| json!({
             "name": r.costs.name,
             "samples": r.costs.samples,

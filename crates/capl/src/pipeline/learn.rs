@@ -462,8 +462,7 @@ pub(super) fn demo_costs<R: ConstraintRegressor, P: Policy>(
 /// A model file's scores on one held-out demonstration (see [`evaluate`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Evaluation {
-    /// `J`, `J1`, `J2` under the demonstration's own constraint, learnt with the model's
-    /// regressors and `s`.
+    /// `J`, `J1`, `J2` under the constraint of the [`ConstraintSource`].
     pub costs: DemoCosts,
     /// NCPE of the policy projected by that constraint.
     pub ncpe: f64,
@@ -473,12 +472,43 @@ pub struct Evaluation {
     pub nppe: Option<f64>,
 }
 
-/// Scores `model` on held-out demonstrations: each one's constraint is learnt with the model's
-/// regressors and constraint count (the constraint is a property of the new data; the policy
-/// is what generalises), then `J`, `J1`, `J2` (eqs 11-14) and NCPE follow. NUPE and NPPE
-/// need the true policy, which recorded data do not carry: they are given against
-/// `reference` (e.g. the model a simulation was generated with, or a previous model), and
-/// `None` without one.
+/// Which constraint [`evaluate`] scores the policy under.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConstraintSource {
+    /// The model's own learnt constraint, on every held-out demonstration: scores the
+    /// constraint and the policy together (right when the held-out data share the training
+    /// constraint, e.g. a constant joint-space constraint).
+    Trained,
+    /// Each held-out demonstration's constraint learnt from its own data with the model's
+    /// regressors and `s`, as the paper does for other surfaces: scores the policy alone.
+    Refit,
+}
+
+impl ConstraintSource {
+    /// The default for a model: [`Trained`](Self::Trained) for a constant constraint,
+    /// [`Refit`](Self::Refit) for surface constraints (each held-out table is another surface).
+    pub fn default_for(model: &LearnedPolicy) -> Self {
+        match model.constraint.regressor {
+            capl_policy::RegressorSpec::Constant { .. } => Self::Trained,
+            capl_policy::RegressorSpec::PlanarSurface { .. } => Self::Refit,
+        }
+    }
+
+    /// `"trained"` or `"refit"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Trained => "trained",
+            Self::Refit => "refit",
+        }
+    }
+}
+
+/// Scores `model` on held-out demonstrations under the constraint `source` says (the model's
+/// own, or each demonstration's refit with the model's regressors and constraint count: the
+/// constraint is a property of the new data, the policy is what generalises), then `J`,
+/// `J1`, `J2` (eqs 11-14) and NCPE follow. NUPE and NPPE need the true policy, which
+/// recorded data do not carry: they are given against `reference` (e.g. the model a
+/// simulation was generated with, or a previous model), and `None` without one.
 ///
 /// # Errors
 /// [`PipelineError::Step`] naming the demonstration: a robot mismatch, too few samples, or
@@ -488,6 +518,7 @@ pub fn evaluate(
     reference: Option<&LearnedPolicy>,
     chain: &SerialChain,
     demos: &[DemoMats],
+    source: ConstraintSource,
 ) -> Result<Vec<Evaluation>> {
     let constraint = model.constraint_model(chain)?;
     let s = model.constraint.w_a.len();
@@ -496,14 +527,17 @@ pub fn evaluate(
     demos
         .par_iter()
         .map(|d| {
-            step(&format!("evaluating on '{}'", d.name), || {
-                let samples = d.samples()?;
-                let c = ConstraintModel::fit(
-                    constraint.regressor().clone(),
-                    &[samples],
-                    EstimationOptions::with_constraints(s),
-                )?;
-                score(d, &c, &policy, reference.as_ref())
+            step(&format!("evaluating on '{}'", d.name), || match source {
+                ConstraintSource::Trained => score(d, &constraint, &policy, reference.as_ref()),
+                ConstraintSource::Refit => {
+                    let samples = d.samples()?;
+                    let c = ConstraintModel::fit(
+                        constraint.regressor().clone(),
+                        &[samples],
+                        EstimationOptions::with_constraints(s),
+                    )?;
+                    score(d, &c, &policy, reference.as_ref())
+                }
             })
         })
         .collect()
