@@ -146,6 +146,21 @@ pub(crate) struct ImportArgs {
     /// Output capl dataset.
     #[arg(short, long, value_name = "FILE")]
     pub(crate) output: PathBuf,
+    /// Samples flagged as glitches (repeated stamps, speeds above the URDF's limits, position
+    /// jumps far above the local step): dropped (listed in the report), kept, or an error.
+    #[arg(long, value_enum, default_value = "drop")]
+    pub(crate) outliers: OutliersArg,
+}
+
+/// `--outliers` of `capl import`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum OutliersArg {
+    /// Remove flagged samples (velocities are never differentiated across a removed stretch).
+    Drop,
+    /// Keep every sample.
+    Keep,
+    /// Refuse a recording with glitches (exit 2).
+    Error,
 }
 
 /// `capl segment`.

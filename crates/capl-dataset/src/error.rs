@@ -165,6 +165,25 @@ pub enum DatasetError {
         minimum: usize,
     },
 
+    /// A recording has glitches and the import was asked to refuse them.
+    #[error(
+        "{what}: {count} glitch(es), the first a {kind} at sample {first} ({start_s:.3}-{end_s:.3} s): \
+         import with --outliers drop to remove them or --outliers keep to keep them"
+    )]
+    Glitch {
+        /// File and topic.
+        what: String,
+        /// The first glitch's kind.
+        kind: &'static str,
+        /// Its first sample.
+        first: usize,
+        /// Its time span (s from the first sample).
+        start_s: f64,
+        /// See `start_s`.
+        end_s: f64,
+        /// Glitches found in all.
+        count: usize,
+    },
     /// An option is out of range.
     #[error("option {name} = {value} is invalid: {hint}")]
     InvalidOption {

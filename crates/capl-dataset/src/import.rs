@@ -9,6 +9,7 @@ use mcap::records::Record;
 use crate::demo::{Demonstration, VelocitySource, WrenchSeries, check_finite, check_monotonic};
 use crate::derive::{Differentiator, differentiate};
 use crate::error::{DatasetError, Result};
+use crate::glitch::{GlitchOptions, GlitchReport, OutlierPolicy, find_glitches};
 use crate::ros2::{self, JOINT_STATE, JointStateBuffers, WRENCH_STAMPED, WrenchStamped};
 use crate::stream::{Truncation, for_each_record};
 
@@ -48,6 +49,9 @@ pub struct Ros2Import {
     pub velocity: VelocityChoice,
     /// Demonstration name (default: the file stem).
     pub name: Option<String>,
+    /// Glitch detection: repeated stamps, speeds above the chain's limits, position jumps
+    /// (default: found and dropped, see [`GlitchOptions`]).
+    pub glitches: GlitchOptions,
 }
 
 impl Default for Ros2Import {
@@ -59,6 +63,7 @@ impl Default for Ros2Import {
             time_source: TimeSource::HeaderStamp,
             velocity: VelocityChoice::FromMessage,
             name: None,
+            glitches: GlitchOptions::default(),
         }
     }
 }
@@ -79,6 +84,8 @@ pub struct ImportReport {
     /// Set when the file is damaged (e.g. cut off by a crash): everything before `offset` was
     /// read.
     pub truncation: Option<Truncation>,
+    /// Glitches found, and what was dropped.
+    pub glitches: GlitchReport,
 }
 
 #[derive(Debug)]
@@ -306,9 +313,56 @@ pub fn import_ros2(
         ..
     } = joints;
     let n = names.len();
-    check_monotonic(&what, &stamps)?;
+    // Out-of-order stamps are an error; repeated ones are glitches (below).
+    if let Some(i) = stamps.windows(2).position(|w| w[1] < w[0]) {
+        return Err(DatasetError::NonMonotonicTime {
+            what,
+            index: i + 1,
+            time_ns: stamps[i + 1],
+            previous_ns: stamps[i],
+        });
+    }
     check_finite(&what, "position", &q, n, &stamps)?;
-    let (u, source) = match opts.velocity {
+    if opts.velocity == VelocityChoice::FromMessage {
+        if let Some(v) = &v {
+            check_finite(&what, "velocity", v, n, &stamps)?;
+        }
+    }
+    let (flags, mut glitches) = find_glitches(&stamps, &q, v.as_deref(), n, &opts.glitches)?;
+    if let (OutlierPolicy::Error, Some(g)) = (opts.glitches.policy, glitches.ranges.first()) {
+        return Err(DatasetError::Glitch {
+            what,
+            kind: g.kind.name(),
+            first: g.first,
+            start_s: g.start_s,
+            end_s: g.end_s,
+            count: glitches.ranges.len(),
+        });
+    }
+    // Contiguous runs of kept samples (one run with `keep`).
+    let keep = |k: usize| opts.glitches.policy == OutlierPolicy::Keep || !flags[k];
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    let mut k = 0;
+    while k < stamps.len() {
+        if keep(k) {
+            let start = k;
+            while k < stamps.len() && keep(k) {
+                k += 1;
+            }
+            runs.push((start, k));
+        } else {
+            k += 1;
+        }
+    }
+    if opts.glitches.policy == OutlierPolicy::Keep {
+        check_monotonic(&what, &stamps)?;
+    }
+    let pick = |x: &[f64], runs: &[(usize, usize)]| -> Vec<f64> {
+        runs.iter()
+            .flat_map(|&(a, b)| x[a * n..b * n].iter().copied())
+            .collect()
+    };
+    let (stamps, q, u, source) = match opts.velocity {
         VelocityChoice::FromMessage => {
             let v = v.ok_or_else(|| DatasetError::JointState {
                 path: path.to_owned(),
@@ -316,15 +370,46 @@ pub fn import_ros2(
                 index: 0,
                 problem: "has no velocities: import with velocity differentiation instead".into(),
             })?;
-            check_finite(&what, "velocity", &v, n, &stamps)?;
-            (v, VelocitySource::Measured)
+            let st: Vec<u64> = runs
+                .iter()
+                .flat_map(|&(a, b)| stamps[a..b].iter().copied())
+                .collect();
+            (
+                st,
+                pick(&q, &runs),
+                pick(&v, &runs),
+                VelocitySource::Measured,
+            )
         }
         VelocityChoice::Differentiate(d) => {
-            let v = differentiate(&stamps, &q, n, d)?;
-            check_finite(&what, "velocity", &v, n, &stamps)?;
-            (v, VelocitySource::Differentiated(d.describe()))
+            // Each run on its own, so no velocity spans a dropped stretch; runs too short for
+            // the differentiator are dropped too.
+            let (mut st, mut qs, mut us) = (Vec::new(), Vec::new(), Vec::new());
+            for &(a, b) in &runs {
+                match differentiate(&stamps[a..b], &q[a * n..b * n], n, d) {
+                    Ok(vr) => {
+                        st.extend_from_slice(&stamps[a..b]);
+                        qs.extend_from_slice(&q[a * n..b * n]);
+                        us.extend(vr);
+                    }
+                    Err(e) if runs.len() == 1 => return Err(e),
+                    Err(_) => {}
+                }
+            }
+            check_finite(&what, "velocity", &us, n, &st)?;
+            (st, qs, us, VelocitySource::Differentiated(d.describe()))
         }
     };
+    glitches.dropped = report.joint_messages.saturating_sub(stamps.len());
+    if stamps.len() < 2 {
+        return Err(DatasetError::TooFewSamples {
+            what,
+            samples: stamps.len(),
+            minimum: 2,
+        });
+    }
+    check_monotonic(&what, &stamps)?;
+    report.glitches = glitches;
     let name = opts.name.clone().unwrap_or_else(|| {
         path.file_stem()
             .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned())

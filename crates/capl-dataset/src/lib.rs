@@ -39,6 +39,7 @@ mod demo;
 mod derive;
 pub mod error;
 mod file;
+mod glitch;
 mod import;
 mod inspect;
 pub mod ros2;
@@ -53,6 +54,9 @@ pub use error::{DatasetError, Result};
 pub use file::{
     ANNOTATION_TOPIC, FORMAT, FORMAT_VERSION, RecordingTopics, read_dataset, write_dataset,
     write_ros2_recording,
+};
+pub use glitch::{
+    GlitchKind, GlitchOptions, GlitchRange, GlitchReport, OutlierPolicy, find_glitches,
 };
 pub use import::{ImportReport, Ros2Import, TimeSource, VelocityChoice, import_ros2};
 pub use inspect::{Inspection, TopicInfo, inspect};

@@ -10,7 +10,8 @@ use capl_dataset::ros2::{
     wrench_stamped_schema,
 };
 use capl_dataset::{
-    DatasetError, Differentiator, Ros2Import, TimeSource, VelocityChoice, import_ros2, inspect,
+    DatasetError, Differentiator, GlitchOptions, OutlierPolicy, Ros2Import, TimeSource,
+    VelocityChoice, import_ros2, inspect,
 };
 use mcap::records::MessageHeader;
 
@@ -494,7 +495,34 @@ fn malformed_messages_are_errors() {
             js(2_000, vec![0.0, 1.0], vec![0.0; 2]),
         ],
     );
-    let err = import_ros2(&p, &o).unwrap_err();
+    // A repeated stamp is a glitch: dropped and reported by default, an error on request,
+    // and kept only as the error it makes in a demonstration (stamps must increase).
+    let (demo, report) = import_ros2(&p, &o).unwrap();
+    assert_eq!(demo.len(), 2);
+    assert_eq!(demo.stamps_ns(), &[1_000, 2_000]);
+    assert_eq!(report.glitches.repeated_stamps, 1);
+    assert_eq!(report.glitches.dropped, 1);
+    let strict = Ros2Import {
+        glitches: GlitchOptions {
+            policy: OutlierPolicy::Error,
+            ..GlitchOptions::default()
+        },
+        ..o.clone()
+    };
+    let err = import_ros2(&p, &strict).unwrap_err();
+    assert!(
+        matches!(err, DatasetError::Glitch { first: 2, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("repeated stamp"), "{err}");
+    let keep = Ros2Import {
+        glitches: GlitchOptions {
+            policy: OutlierPolicy::Keep,
+            ..GlitchOptions::default()
+        },
+        ..o.clone()
+    };
+    let err = import_ros2(&p, &keep).unwrap_err();
     assert!(
         matches!(
             err,

@@ -3,12 +3,12 @@
 use std::fmt::Write;
 
 use capl::dataset::{
-    Dataset, DatasetMetadata, Differentiator, Ros2Import, TimeSource, VelocityChoice, import_ros2,
-    write_dataset,
+    Dataset, DatasetMetadata, Differentiator, GlitchOptions, OutlierPolicy, Ros2Import, TimeSource,
+    VelocityChoice, import_ros2, write_dataset,
 };
 use serde_json::{Value, json};
 
-use crate::args::{ImportArgs, TimeArg, VelocityArg};
+use crate::args::{ImportArgs, OutliersArg, TimeArg, VelocityArg};
 use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 use crate::robot;
@@ -69,6 +69,15 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
             },
             velocity: vel,
             name: None,
+            glitches: GlitchOptions {
+                policy: match a.outliers {
+                    OutliersArg::Drop => OutlierPolicy::Drop,
+                    OutliersArg::Keep => OutlierPolicy::Keep,
+                    OutliersArg::Error => OutlierPolicy::Error,
+                },
+                speed_limits: Some(robot.chain.limits().map(|l| l.velocity).collect()),
+                ..GlitchOptions::default()
+            },
         };
         let (demo, report) = import_ros2(bag, &opts).map_err(ctx("cannot import the recording"))?;
         let duration = demo.times_s().last().copied().unwrap_or(0.0);
@@ -101,6 +110,41 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
                 report.wrench_held
             ));
         }
+        let g = &report.glitches;
+        let joint_name = |j: Option<usize>| {
+            j.and_then(|j| robot.chain.joint_names().nth(j))
+                .map_or_else(String::new, |n| format!(", joint {n}"))
+        };
+        if !g.is_empty() {
+            let mut w = format!(
+                "'{}': {} glitch(es) ({} repeated stamp(s), {} sample(s) above a joint's speed limit, {} displaced by position jumps), {}:",
+                bag.display(),
+                g.ranges.len(),
+                g.repeated_stamps,
+                g.over_speed,
+                g.jumps,
+                match a.outliers {
+                    OutliersArg::Drop => format!("{} sample(s) dropped", g.dropped),
+                    _ => "kept (--outliers keep)".to_owned(),
+                }
+            );
+            for r in g.ranges.iter().take(10) {
+                let _ = write!(
+                    w,
+                    "\n    {} {:.3}-{:.3} s ({} sample(s){}, worst {:.3e})",
+                    r.kind.name(),
+                    r.start_s,
+                    r.end_s,
+                    r.last - r.first + 1,
+                    joint_name(r.joint),
+                    r.worst
+                );
+            }
+            if g.ranges.len() > 10 {
+                let _ = write!(w, "\n    … and {} more", g.ranges.len() - 10);
+            }
+            warnings.push(w);
+        }
         let _ = writeln!(
             text,
             "{}: '{}', {} samples, {duration:.2} s at {rate:.1} Hz, velocities {}{}",
@@ -126,6 +170,26 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
             "other_messages": report.other_messages,
             "stamp_fallbacks": report.stamp_fallbacks,
             "truncated": report.truncation.is_some(),
+            "outliers": match a.outliers {
+                OutliersArg::Drop => "drop",
+                OutliersArg::Keep => "keep",
+                OutliersArg::Error => "error",
+            },
+            "glitches": {
+                "repeated_stamps": g.repeated_stamps,
+                "over_speed": g.over_speed,
+                "jumps": g.jumps,
+                "dropped": g.dropped,
+                "ranges": g.ranges.iter().map(|r| json!({
+                    "kind": r.kind.name(),
+                    "first_sample": r.first,
+                    "last_sample": r.last,
+                    "start_s": r.start_s,
+                    "end_s": r.end_s,
+                    "joint": r.joint.and_then(|j| robot.chain.joint_names().nth(j)),
+                    "worst": r.worst,
+                })).collect::<Vec<_>>(),
+            },
         }));
         dataset.demonstrations.push(demo);
     }

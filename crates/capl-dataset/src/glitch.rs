@@ -1,0 +1,287 @@
+//! Glitches of real recordings, found at import: repeated stamps, joint speeds above the
+//! chain's limits, and position jumps far above the local step size (tracker dropouts, mirror
+//! images, spikes). Thresholds come from the data (the local median step) and the chain (its
+//! speed limits), never from fixed constants in the recording's units.
+
+use crate::error::{DatasetError, Result};
+
+/// What the import does with flagged samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OutlierPolicy {
+    /// Remove them (the default): the report lists what was removed, and velocities are
+    /// never differentiated across a removed stretch.
+    #[default]
+    Drop,
+    /// Keep every sample; the report still lists the glitches.
+    Keep,
+    /// Refuse the recording, naming the first glitch.
+    Error,
+}
+
+impl OutlierPolicy {
+    /// `"drop"`, `"keep"` or `"error"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Drop => "drop",
+            Self::Keep => "keep",
+            Self::Error => "error",
+        }
+    }
+}
+
+/// How glitches are found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlitchOptions {
+    /// What to do with them.
+    pub policy: OutlierPolicy,
+    /// Speed limit of each joint in chain order (rad/s or m/s, from the URDF); `None` skips
+    /// the speed check.
+    pub speed_limits: Option<Vec<f64>>,
+    /// A step `|q_k - q_{k-1}|` of a joint larger than this many times its local median step
+    /// (over `window` samples on each side) is a jump. Default 25.
+    pub jump_factor: f64,
+    /// Half-width of the local median window, in samples. Default 25.
+    pub window: usize,
+    /// Longest run of displaced samples (between a jump and the jump back) flagged as one
+    /// glitch, in samples. Default 1000.
+    pub max_stretch: usize,
+}
+
+impl Default for GlitchOptions {
+    fn default() -> Self {
+        Self {
+            policy: OutlierPolicy::Drop,
+            speed_limits: None,
+            jump_factor: 25.0,
+            window: 25,
+            max_stretch: 1000,
+        }
+    }
+}
+
+/// What kind of glitch a [`GlitchRange`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GlitchKind {
+    /// A stamp equal to the previous one (a duplicated message).
+    RepeatedStamp,
+    /// A joint faster than its limit.
+    OverSpeed,
+    /// Positions displaced by a jump (and, for a stretch, back).
+    Jump,
+}
+
+impl GlitchKind {
+    /// A short name for reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::RepeatedStamp => "repeated stamp",
+            Self::OverSpeed => "speed above the limit",
+            Self::Jump => "position jump",
+        }
+    }
+}
+
+/// A run of consecutive flagged samples of one kind.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GlitchRange {
+    /// Kind.
+    pub kind: GlitchKind,
+    /// First and last sample index (in the recording's order).
+    pub first: usize,
+    /// See `first`.
+    pub last: usize,
+    /// Time of the first and last sample (s from the first sample).
+    pub start_s: f64,
+    /// See `start_s`.
+    pub end_s: f64,
+    /// The joint (chain order) with the largest excess, if the kind is per joint.
+    pub joint: Option<usize>,
+    /// The largest value seen: speed (units/s) for over-speed, step for a jump.
+    pub worst: f64,
+}
+
+/// What glitch detection found.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct GlitchReport {
+    /// Samples flagged, by kind.
+    pub repeated_stamps: usize,
+    /// See `repeated_stamps`.
+    pub over_speed: usize,
+    /// See `repeated_stamps`.
+    pub jumps: usize,
+    /// Samples removed (with [`OutlierPolicy::Drop`]; also the too-short runs between removed
+    /// stretches when velocities are differentiated).
+    pub dropped: usize,
+    /// The runs of flagged samples.
+    pub ranges: Vec<GlitchRange>,
+}
+
+impl GlitchReport {
+    /// Whether anything was flagged.
+    pub fn is_empty(&self) -> bool {
+        self.ranges.is_empty()
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mid = v.len() / 2;
+    *v.select_nth_unstable_by(mid, f64::total_cmp).1
+}
+
+/// Flags glitches in `T` samples of `n` joints (`q`, and `v` when measured, sample-major;
+/// `stamps` in ns, non-decreasing). Returns the per-sample flags and the report (without
+/// `dropped`).
+///
+/// # Errors
+/// [`DatasetError::InvalidOption`] for a speed-limit list of the wrong length or bad options.
+pub fn find_glitches(
+    stamps: &[u64],
+    q: &[f64],
+    v: Option<&[f64]>,
+    n: usize,
+    opts: &GlitchOptions,
+) -> Result<(Vec<bool>, GlitchReport)> {
+    let t = stamps.len();
+    if let Some(l) = &opts.speed_limits {
+        if l.len() != n {
+            return Err(DatasetError::InvalidOption {
+                name: "speed limits",
+                value: format!("{} limits", l.len()),
+                hint: "give one speed limit per joint, in chain order",
+            });
+        }
+    }
+    if !(opts.jump_factor.is_finite() && opts.jump_factor > 1.0) || opts.window == 0 {
+        return Err(DatasetError::InvalidOption {
+            name: "jump factor / window",
+            value: format!("{} / {}", opts.jump_factor, opts.window),
+            hint: "a jump factor above 1 and a window of at least one sample",
+        });
+    }
+    let mut kind: Vec<Option<GlitchKind>> = vec![None; t];
+    let mut joint: Vec<Option<usize>> = vec![None; t];
+    let mut worst = vec![0.0f64; t];
+    // Repeated stamps.
+    for k in 1..t {
+        if stamps[k] == stamps[k - 1] {
+            kind[k] = Some(GlitchKind::RepeatedStamp);
+        }
+    }
+    // Jumps: steps far above the local median step of that joint, paired with the step back.
+    let mut steps = vec![0.0; t * n];
+    for k in 1..t {
+        for j in 0..n {
+            steps[k * n + j] = q[k * n + j] - q[(k - 1) * n + j];
+        }
+    }
+    let mut scale = vec![0.0; t * n];
+    let mut buf = Vec::with_capacity(2 * opts.window + 1);
+    for j in 0..n {
+        let mut all: Vec<f64> = (1..t).map(|k| steps[k * n + j].abs()).collect();
+        let global = median(&mut all);
+        let range = (0..t)
+            .map(|k| q[k * n + j])
+            .fold(0.0f64, |a, x| a.max(x.abs()));
+        let floor = global.max(1e-12 * (1.0 + range));
+        for k in 1..t {
+            buf.clear();
+            let lo = k.saturating_sub(opts.window).max(1);
+            let hi = (k + opts.window).min(t - 1);
+            buf.extend((lo..=hi).map(|i| steps[i * n + j].abs()));
+            scale[k * n + j] = median(&mut buf).max(floor);
+        }
+    }
+    let is_jump = |k: usize| -> Option<(usize, f64)> {
+        (0..n)
+            .filter(|&j| steps[k * n + j].abs() > opts.jump_factor * scale[k * n + j])
+            .map(|j| (j, steps[k * n + j].abs() / scale[k * n + j]))
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+    };
+    let mut k = 1;
+    while k < t {
+        let Some((j, _)) = is_jump(k) else {
+            k += 1;
+            continue;
+        };
+        let dk: Vec<f64> = steps[k * n..(k + 1) * n].to_vec();
+        let size = dk.iter().map(|x| x * x).sum::<f64>().sqrt();
+        // The jump back: a later jump whose step cancels this one within half its size.
+        let back = (k + 1..t.min(k + 1 + opts.max_stretch)).find(|&b| {
+            is_jump(b).is_some() && {
+                let rest: f64 = (0..n)
+                    .map(|i| (dk[i] + steps[b * n + i]).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                rest < 0.5 * size
+            }
+        });
+        let end = back.unwrap_or(k + 1);
+        for i in k..end {
+            if kind[i].is_none() {
+                kind[i] = Some(GlitchKind::Jump);
+                joint[i] = Some(j);
+                worst[i] = steps[k * n + j].abs();
+            }
+        }
+        k = end.max(k + 1);
+        if back.is_some() {
+            k += 1;
+        }
+    }
+    // Speeds above the chain's limits (measured velocities).
+    if let (Some(limits), Some(v)) = (&opts.speed_limits, v) {
+        for k in 0..t {
+            let over = (0..n)
+                .filter(|&j| limits[j] > 0.0 && v[k * n + j].abs() > limits[j])
+                .max_by(|&a, &b| {
+                    (v[k * n + a].abs() / limits[a]).total_cmp(&(v[k * n + b].abs() / limits[b]))
+                });
+            if let Some(j) = over {
+                if kind[k].is_none() {
+                    kind[k] = Some(GlitchKind::OverSpeed);
+                    joint[k] = Some(j);
+                    worst[k] = v[k * n + j].abs();
+                }
+            }
+        }
+    }
+    let t0 = stamps.first().copied().unwrap_or(0);
+    let secs = |k: usize| (stamps[k] - t0) as f64 * 1e-9;
+    let mut report = GlitchReport::default();
+    let mut k = 0;
+    while k < t {
+        let Some(kd) = kind[k] else {
+            k += 1;
+            continue;
+        };
+        let first = k;
+        let (mut w, mut jw) = (worst[k], joint[k]);
+        while k + 1 < t && kind[k + 1] == Some(kd) {
+            k += 1;
+            if worst[k] > w {
+                w = worst[k];
+                jw = joint[k];
+            }
+        }
+        let count = k - first + 1;
+        match kd {
+            GlitchKind::RepeatedStamp => report.repeated_stamps += count,
+            GlitchKind::OverSpeed => report.over_speed += count,
+            GlitchKind::Jump => report.jumps += count,
+        }
+        report.ranges.push(GlitchRange {
+            kind: kd,
+            first,
+            last: k,
+            start_s: secs(first),
+            end_s: secs(k),
+            joint: jw,
+            worst: w,
+        });
+        k += 1;
+    }
+    Ok((kind.iter().map(Option::is_some).collect(), report))
+}
