@@ -145,13 +145,16 @@ fn mirror_stretches_and_spikes_are_found_dropped_kept_or_refused() {
         }
 
         // Differentiated velocities are never taken across a dropped stretch: at every kept
-        // sample they match the true velocity to the differentiator's noise (a chord across
-        // the 1 s stretch at 50 Hz would be off by about 5 cm/s).
+        // sample they match the true velocity to the differentiator's noise (a Savitzky-Golay
+        // window reaching across the 1 s gap at 50 Hz is biased beyond it).
         let (d, _) = import_ros2(
             &path,
             &opts(
                 OutlierPolicy::Drop,
-                VelocityChoice::Differentiate(Differentiator::Central),
+                VelocityChoice::Differentiate(Differentiator::SavitzkyGolay {
+                    window: 9,
+                    order: 2,
+                }),
             ),
         )
         .unwrap();
