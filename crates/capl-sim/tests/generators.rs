@@ -292,27 +292,39 @@ fn human_demos_wipe_one_spot_per_table_and_correct_the_radius() {
             }
             let r0 = truth["circle_radius"][0];
             assert!((cfg.radius_range[0]..=cfg.radius_range[1]).contains(&r0));
-            // Distance of the tool from the centre in the table plane: within ±30 % of the
-            // table's radius at every sample (a wander of about 5 mm, corrected).
+            // Distance of the tool from the centre in the table plane: it wanders around the
+            // table's radius (a mean-reverting wander of about 5 mm, 0.5 s) and comes back, so
+            // over 12 s its mean stays within 5 mm of the radius (the mean's spread is about
+            // 1.4 mm) and its spread is a few millimetres.
             let n = Vector3::new(
                 truth["plane_normal"][0],
                 truth["plane_normal"][1],
                 truth["plane_normal"][2],
             );
             let centre = Vector3::new(c[0], c[1], c[2]);
-            for t in 0..demo.len() {
-                chain
-                    .forward_kinematics(&demo.q()[7 * t..7 * t + 7], &mut d)
-                    .unwrap();
-                let mut v = d.tool_position() - centre;
-                v -= n * n.dot(&v);
-                assert!(
-                    (v.norm() / r0 - 1.0).abs() < 0.3,
-                    "{}: sample {t} at {} m from the centre, radius {r0}",
-                    demo.name(),
-                    v.norm()
-                );
-            }
+            let dev: Vec<f64> = (0..demo.len())
+                .map(|t| {
+                    chain
+                        .forward_kinematics(&demo.q()[7 * t..7 * t + 7], &mut d)
+                        .unwrap();
+                    let mut v = d.tool_position() - centre;
+                    v -= n * n.dot(&v);
+                    v.norm() - r0
+                })
+                .collect();
+            let mean = dev.iter().sum::<f64>() / dev.len() as f64;
+            let sd =
+                (dev.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / dev.len() as f64).sqrt();
+            assert!(
+                mean.abs() < 0.005,
+                "{}: mean radius error {mean}",
+                demo.name()
+            );
+            assert!(
+                (0.001..0.012).contains(&sd),
+                "{}: radius spread {sd}",
+                demo.name()
+            );
         }
         let periodic = HumanDemos71 {
             radius_drift: RadiusDrift::Periodic,
