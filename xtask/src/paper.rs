@@ -22,7 +22,9 @@ use capl::plot::{Chart, Heatmap, Series, run_charts, write_chart, write_grid, wr
 use capl::policy::{
     FitOptions, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, Policy, ProjectedSamples,
 };
-use capl::sim::{HumanDemos71, Iiwa62, RadiusDrift, particle, unsegmented_stream};
+use capl::sim::{
+    FingertipTracker, HumanDemos71, Iiwa62, Plane, RadiusDrift, particle, unsegmented_stream,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{Value, json};
 
@@ -1168,6 +1170,31 @@ pub(crate) fn gen_datasets(root: &Path) -> Res<Vec<PathBuf>> {
     write_ros2_recording(&path, &recorded, &RecordingTopics::default())
         .map_err(err("writing the recording"))?;
     written.push(path);
+
+    // A person's fingertip wiping a table tilted by about 15°, tracked at 50 Hz with the
+    // tracker's glitches: the tutorial's "your own robot or tracker".
+    let normal = [0.2, -0.17, 0.965];
+    let table = Plane::new([0.1, 0.0, 0.2], normal).map_err(err("tracker table"))?;
+    let tracked = FingertipTracker {
+        seed: 0x7ac4,
+        ..FingertipTracker::new(table, [0.1, 0.0, 0.2], normal)
+    }
+    .generate()
+    .map_err(err("tracker data"))?;
+    let d = &tracked.demonstrations[0];
+    let recorded = capl::dataset::Demonstration::new(
+        "tracker_wiping",
+        d.joint_names().to_vec(),
+        d.stamps_ns().iter().map(|t| t + epoch).collect(),
+        d.q().to_vec(),
+        d.u().to_vec(),
+        capl::dataset::VelocitySource::Measured,
+    )
+    .map_err(err("tracker recording"))?;
+    let path = recordings.join("tracker_wiping.mcap");
+    write_ros2_recording(&path, &recorded, &RecordingTopics::default())
+        .map_err(err("writing the tracker recording"))?;
+    written.push(path);
     Ok(written)
 }
 
@@ -1286,7 +1313,7 @@ mod tests {
     fn committed_datasets_regenerate_byte_identical() {
         let dir = scratch("datasets");
         let files = gen_datasets(&dir).unwrap();
-        assert_eq!(files.len(), 4);
+        assert_eq!(files.len(), 5);
         let committed = workspace_root().join("datasets");
         for f in files {
             let name = f.strip_prefix(&dir).unwrap();

@@ -37,13 +37,14 @@ pub struct GlitchOptions {
     /// Speed limit of each joint in chain order (rad/s or m/s, from the URDF); `None` skips
     /// the speed check.
     pub speed_limits: Option<Vec<f64>>,
-    /// A step `|q_k - q_{k-1}|` of a joint larger than this many times its local median step
-    /// (over `window` samples on each side) is a jump. Default 25.
+    /// A step of a joint whose rate `|q_k - q_{k-1}| / Δt` is larger than this many times its
+    /// local median rate (over `window` samples on each side) is a jump. Default 25.
     pub jump_factor: f64,
     /// Half-width of the local median window, in samples. Default 25.
     pub window: usize,
-    /// Longest run of displaced samples (between a jump and the jump back) flagged as one
-    /// glitch, in samples. Default 1000.
+    /// Longest run of displaced samples flagged as one glitch, in samples: a longer run of
+    /// continuous motion after a jump is taken as real (e.g. the tracker re-homed). Default
+    /// 1000.
     pub max_stretch: usize,
 }
 
@@ -96,7 +97,8 @@ pub struct GlitchRange {
     pub end_s: f64,
     /// The joint (chain order) with the largest excess, if the kind is per joint.
     pub joint: Option<usize>,
-    /// The largest value seen: speed (units/s) for over-speed, step for a jump.
+    /// The largest value seen: speed (units/s) for over-speed, the jump's rate (units/s) for
+    /// a jump.
     pub worst: f64,
 }
 
@@ -171,12 +173,28 @@ pub fn find_glitches(
         }
     }
     // Jumps: steps far above the local median step of that joint, paired with the step back.
+    // Steps as rates (per second), so a gap in the stamps (a dropout) is no jump; a repeated
+    // stamp counts as one median interval.
+    let mut dts: Vec<f64> = stamps
+        .windows(2)
+        .map(|w| (w[1] - w[0]) as f64 * 1e-9)
+        .collect();
+    let median_dt = median(&mut dts.clone()).max(1e-12);
+    for d in &mut dts {
+        if *d <= 0.0 {
+            *d = median_dt;
+        }
+    }
     let mut steps = vec![0.0; t * n];
     for k in 1..t {
         for j in 0..n {
-            steps[k * n + j] = q[k * n + j] - q[(k - 1) * n + j];
+            steps[k * n + j] = (q[k * n + j] - q[(k - 1) * n + j]) / dts[k - 1];
         }
     }
+    let elapsed = |a: usize, b: usize| -> f64 {
+        let (a, b) = (a.min(b), a.max(b));
+        dts[a..b].iter().sum()
+    };
     let mut scale = vec![0.0; t * n];
     let mut buf = Vec::with_capacity(2 * opts.window + 1);
     for j in 0..n {
@@ -200,35 +218,53 @@ pub fn find_glitches(
             .map(|j| (j, steps[k * n + j].abs() / scale[k * n + j]))
             .max_by(|a, b| a.1.total_cmp(&b.1))
     };
-    let mut k = 1;
-    while k < t {
-        let Some((j, _)) = is_jump(k) else {
-            k += 1;
-            continue;
-        };
-        let dk: Vec<f64> = steps[k * n..(k + 1) * n].to_vec();
-        let size = dk.iter().map(|x| x * x).sum::<f64>().sqrt();
-        // The jump back: a later jump whose step cancels this one within half its size.
-        let back = (k + 1..t.min(k + 1 + opts.max_stretch)).find(|&b| {
-            is_jump(b).is_some() && {
-                let rest: f64 = (0..n)
-                    .map(|i| (dk[i] + steps[b * n + i]).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
-                rest < 0.5 * size
-            }
-        });
-        let end = back.unwrap_or(k + 1);
-        for i in k..end {
-            if kind[i].is_none() {
-                kind[i] = Some(GlitchKind::Jump);
-                joint[i] = Some(j);
-                worst[i] = steps[k * n + j].abs();
+    // The recording split at every jump into pieces of continuous motion; the longest piece
+    // is good, and a neighbouring piece is good when it continues the good track (each joint
+    // within `jump_factor` local steps per sample of the last good sample), else displaced.
+    let jumps: Vec<usize> = (1..t).filter(|&k| is_jump(k).is_some()).collect();
+    let mut bounds = Vec::with_capacity(jumps.len() + 2);
+    bounds.push(0);
+    bounds.extend(&jumps);
+    bounds.push(t);
+    let pieces: Vec<(usize, usize)> = bounds.windows(2).map(|w| (w[0], w[1])).collect();
+    let continues = |from: usize, to: usize| -> bool {
+        let gap = elapsed(from, to);
+        (0..n).all(|j| {
+            let s = scale[from.max(to).min(t - 1).max(1) * n + j];
+            (q[to * n + j] - q[from * n + j]).abs() <= opts.jump_factor * s * gap
+        })
+    };
+    if let Some(main) = (0..pieces.len()).max_by_key(|&i| pieces[i].1 - pieces[i].0) {
+        let mut good = vec![false; pieces.len()];
+        good[main] = true;
+        // Forward from the main piece, then backward.
+        let mut last = pieces[main].1 - 1;
+        for (i, &(a, b)) in pieces.iter().enumerate().skip(main + 1) {
+            if b - a > opts.max_stretch || continues(last, a) {
+                good[i] = true;
+                last = b - 1;
             }
         }
-        k = end.max(k + 1);
-        if back.is_some() {
-            k += 1;
+        let mut first = pieces[main].0;
+        for i in (0..main).rev() {
+            let (a, b) = pieces[i];
+            if b - a > opts.max_stretch || continues(first, b - 1) {
+                good[i] = true;
+                first = a;
+            }
+        }
+        for (i, &(a, b)) in pieces.iter().enumerate() {
+            if good[i] {
+                continue;
+            }
+            let (j, _) = is_jump(a).unwrap_or((0, 0.0));
+            for k in a..b {
+                if kind[k].is_none() {
+                    kind[k] = Some(GlitchKind::Jump);
+                    joint[k] = Some(j);
+                    worst[k] = steps[a * n + j].abs();
+                }
+            }
         }
     }
     // Speeds above the chain's limits (measured velocities).

@@ -11,6 +11,7 @@
 //! | force/torque sensor at `d_S` behind the contact (§7.1), noise, bias, rate | [`FtSensor`], [`SensorParams`] |
 //! | all of it stepped together | [`World`] |
 //! | §6.1 particle, §6.2 iiwa7, §7.1 LWR4+ human-like, §7.2 stream | [`particle`], [`Iiwa62`], [`HumanDemos71`], [`unsegmented_stream`] |
+//! | a fingertip tracker's recording of a person wiping (irregular stamps, glitches) | [`FingertipTracker`] |
 //!
 //! Conventions: world frame at the robot base; the tool axis `z_T` points from the flange
 //! into the surface; surface normals point out of the surface (towards the tool); wrenches are
@@ -23,6 +24,7 @@ mod generators;
 mod protocol;
 mod robot;
 mod surface;
+mod tracker;
 mod world;
 
 pub use contact::{Contact, FtSensor, SensorParams, Sponge, SpongeParams};
@@ -31,4 +33,5 @@ pub use generators::{HumanDemos71, Iiwa62, LWR_Q0, RadiusDrift, particle, unsegm
 pub use protocol::{Protocol2d, Trajectory2d, add_noise, policy_2d};
 pub use robot::{ClampCounts, ClampReport, KinematicRobot};
 pub use surface::{CurvedPanel, Cylinder, Plane, Sphere, Surface, SurfacePoint};
+pub use tracker::FingertipTracker;
 pub use world::World;
