@@ -6,6 +6,7 @@ use capl::dataset::{
     Dataset, DatasetMetadata, Differentiator, GlitchOptions, OutlierPolicy, Ros2Import, TimeSource,
     VelocityChoice, import_ros2, write_dataset,
 };
+use capl::kinematics::JointKind;
 use serde_json::{Value, json};
 
 use crate::args::{ImportArgs, OutliersArg, TimeArg, VelocityArg};
@@ -129,9 +130,14 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
                 }
             );
             for r in g.ranges.iter().take(10) {
+                let unit = match r.joint.map(|j| robot.chain.joints()[j].kind()) {
+                    Some(JointKind::Prismatic) => " m/s",
+                    Some(_) => " rad/s",
+                    None => "",
+                };
                 let _ = write!(
                     w,
-                    "\n    {} {:.3}-{:.3} s ({} sample(s){}, worst {:.3e})",
+                    "\n    {} {:.3}-{:.3} s ({} sample(s){}, up to {:.3}{unit})",
                     r.kind.name(),
                     r.start_s,
                     r.end_s,
