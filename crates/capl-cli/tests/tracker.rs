@@ -133,6 +133,19 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
+        // Text and JSON say what was given and what was defaulted.
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("s = 1 (given)"), "{text}");
+        let mut ja = args.clone();
+        ja.push("--json");
+        let out = capl(&ja);
+        assert!(out.status.success());
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(doc["settings"]["constraints"]["value"], 1);
+        assert_eq!(doc["settings"]["constraints"]["defaulted"], false);
+        assert_eq!(doc["settings"]["eta"]["defaulted"], true);
+        assert_eq!(doc["settings"]["eta"]["value"], serde_json::json!([]));
+        assert_eq!(doc["demonstrations"][0]["s_defaulted"], false);
         let m = LearnedPolicy::load(model).unwrap();
         let w = &m.constraint.w_a[0];
         let learnt = normalised([w[0], w[1], w[2]]);

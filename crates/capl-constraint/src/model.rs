@@ -69,6 +69,9 @@ pub struct ConstraintDiagnosis {
     pub s: usize,
     /// Whether `s` was given (`true`) or chosen from the gap.
     pub s_given: bool,
+    /// Whether a given `s` was the caller's default rather than the user's choice (reports
+    /// only; set by callers, `false` from the estimation).
+    pub s_defaulted: bool,
     /// All finite generalised eigenvalues, ascending: each is the mean squared residual
     /// `(1/T) Σ (θᵀ h)²` of its eigenvector under the normalisation `θᵀ Q θ = 1`.
     pub eigenvalues: Vec<f64>,
@@ -95,10 +98,10 @@ impl fmt::Display for ConstraintDiagnosis {
                 "b ≠ 0, constraint GEVP"
             },
             self.s,
-            if self.s_given {
-                "given"
-            } else {
-                "from the eigenvalue gap"
+            match (self.s_given, self.s_defaulted) {
+                (true, false) => "given",
+                (true, true) => "the task's default",
+                (false, _) => "from the eigenvalue gap",
             }
         )?;
         let shown: Vec<String> = self
@@ -306,6 +309,7 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             regressor: regressor.name(),
             s,
             s_given: opts.constraints.is_some(),
+            s_defaulted: false,
             eigenvalues,
             gap,
             dropped_rank,
@@ -372,6 +376,7 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             regressor: regressor.name(),
             s,
             s_given: true,
+            s_defaulted: false,
             eigenvalues: Vec::new(),
             gap: eigen_gap(&[], Some(s), 1.0)?,
             dropped_rank: 0,

@@ -137,6 +137,12 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         "task": cfg.task.name(),
         "local_models": cfg.local_models,
         "with_task": cfg.with_task,
+        "settings": {
+            "constraints": {"value": cfg.constraints, "defaulted": a.constraints.is_none()},
+            "eta": {"value": cfg.eta.iter().map(|j| j + 1).collect::<Vec<_>>(), "defaulted": a.eta.is_none()},
+            "tool_axis": {"value": cfg.tool_axis, "defaulted": a.tool_axis.is_none()},
+            "local_models": {"value": cfg.local_models, "defaulted": a.local_models == 0},
+        },
         "demonstrations": table.iter().zip(&learned.diagnoses).map(|(r, (_, d))| json!({
             "name": r.name,
             "samples": r.samples,
@@ -145,6 +151,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             "j2": r.j2,
             "s": d.s,
             "s_given": d.s_given,
+            "s_defaulted": d.s_defaulted,
             "eigenvalues": d.eigenvalues.iter().take(d.s + 3).collect::<Vec<_>>(),
             "diagnosis": d.to_string(),
         })).collect::<Vec<_>>(),

@@ -199,6 +199,12 @@ pub fn learn(
         }
     };
     let mut model = model;
+    let mut diagnoses = diagnoses;
+    if cfg.constraints.is_none() {
+        for (_, d) in &mut diagnoses {
+            d.s_defaulted = d.s_given;
+        }
+    }
     for (name, d) in &diagnoses {
         if d.dropped_rank > 0 {
             let w = format!(
