@@ -225,6 +225,11 @@ pub(crate) struct LearnArgs {
     /// the mean demonstrated tool axis).
     #[arg(long, value_name = "X,Y,Z")]
     pub(crate) tool_axis: Option<String>,
+    /// Robust constraint estimation: reweighted closed forms that ignore outlying samples
+    /// (`tukey`) or shrink them (`huber`). Default: the paper's closed form (glitches are
+    /// dropped at import).
+    #[arg(long, value_enum, value_name = "LOSS")]
+    pub(crate) robust: Option<RobustArg>,
     /// Learn from the `segment` annotations (`capl segment -o`), one demonstration each.
     #[arg(long)]
     pub(crate) segments: bool,
@@ -256,6 +261,15 @@ pub(crate) struct EvaluateArgs {
     /// Default: `trained` for constant constraints, `refit` for surfaces.
     #[arg(long, value_enum, value_name = "SOURCE")]
     pub(crate) constraint: Option<ConstraintArg>,
+}
+
+/// `--robust` of `capl learn`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum RobustArg {
+    /// Tukey's biweight (outliers get weight 0).
+    Tukey,
+    /// Huber's weights (outliers shrunk).
+    Huber,
 }
 
 /// `--constraint` of `capl evaluate`.

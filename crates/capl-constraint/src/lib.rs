@@ -51,6 +51,7 @@ mod fields;
 mod local;
 mod model;
 mod regressor;
+mod robust;
 mod samples;
 mod segment;
 mod similarity;
@@ -65,6 +66,7 @@ pub use fields::{KMeansOptions, ReceptiveFields};
 pub use local::{LocallyWeighted, LocallyWeightedWorkspace};
 pub use model::{ConstraintDiagnosis, ConstraintModel, ConstraintWorkspace, EstimationOptions};
 pub use regressor::{Constant, ConstraintRegressor, FnRegressor, PlanarSurface, RegressorFn};
+pub use robust::{RobustLoss, RobustOptions, RobustReport, fit_robust};
 pub use samples::Samples;
 pub use segment::{
     BoundaryScore, Segment, SegmentOptions, Segmentation, WindowLabel, boundary_score,

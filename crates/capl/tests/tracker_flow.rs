@@ -4,6 +4,7 @@
 //! three-prismatic-joint chain of `datasets/robots/tracker_xyz.urdf`. On several seeds and at
 //! 50 Hz and 1 kHz.
 
+use capl::constraint::RobustLoss;
 use capl::dataset::{GlitchOptions, OutlierPolicy};
 use capl::dataset::{RecordingTopics, Ros2Import, import_ros2, write_ros2_recording};
 use capl::kinematics::SerialChain;
@@ -117,8 +118,28 @@ fn glitches_are_found_and_the_table_normal_is_learnt() {
             .acos()
             .to_degrees();
         assert!(
-            raw_angle > angle,
+            raw_angle > 10.0 && raw_angle > angle,
             "seed {seed}: kept glitches {raw_angle}° vs dropped {angle}°"
+        );
+        // Robust estimation on the glitched samples recovers the normal too.
+        let robust = LearnConfig {
+            robust: Some(RobustLoss::Tukey),
+            ..cfg.clone()
+        };
+        let learned = pipeline::learn(&info, &chain, &[DemoMats::of(&raw)], &robust).unwrap();
+        let w = &learned.model.constraint.w_a[0];
+        let l = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+        let robust_angle = ((w[0] * n[0] + w[1] * n[1] + w[2] * n[2]) / l)
+            .abs()
+            .min(1.0)
+            .acos()
+            .to_degrees();
+        println!(
+            "seed {seed}: dropped {angle:.2}°, kept {raw_angle:.2}°, kept + robust {robust_angle:.2}°"
+        );
+        assert!(
+            robust_angle < 2.0,
+            "seed {seed}: robust {robust_angle}° (kept {raw_angle}°)"
         );
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -3,10 +3,11 @@
 
 use std::fmt::Write;
 
+use capl::constraint::RobustLoss;
 use capl::pipeline::{self, LearnConfig, TaskKind};
 use serde_json::json;
 
-use crate::args::{LearnArgs, TaskArg};
+use crate::args::{LearnArgs, RobustArg, TaskArg};
 use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 use crate::robot;
@@ -63,6 +64,10 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         constraints: a.constraints,
         with_task: a.with_task,
         local_models: a.local_models,
+        robust: a.robust.map(|r| match r {
+            RobustArg::Tukey => RobustLoss::Tukey,
+            RobustArg::Huber => RobustLoss::Huber,
+        }),
         tool_axis: match &a.tool_axis {
             Some(t) => Some(tool_axis(t)?),
             None => None,
@@ -142,6 +147,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             "eta": {"value": cfg.eta.iter().map(|j| j + 1).collect::<Vec<_>>(), "defaulted": a.eta.is_none()},
             "tool_axis": {"value": cfg.tool_axis, "defaulted": a.tool_axis.is_none()},
             "local_models": {"value": cfg.local_models, "defaulted": a.local_models == 0},
+            "robust": {"value": cfg.robust.map(|r| format!("{r:?}").to_lowercase()), "defaulted": a.robust.is_none()},
         },
         "demonstrations": table.iter().zip(&learned.diagnoses).map(|(r, (_, d))| json!({
             "name": r.name,

@@ -3,7 +3,7 @@
 
 use capl_constraint::{
     Constant, ConstraintDiagnosis, ConstraintModel, ConstraintRegressor, EstimationOptions,
-    PlanarSurface, similarity_matrix,
+    PlanarSurface, RobustLoss, RobustOptions, fit_robust, similarity_matrix,
 };
 use capl_kinematics::SerialChain;
 use capl_policy::{
@@ -59,6 +59,9 @@ pub struct LearnConfig {
     pub eta: Vec<usize>,
     /// The tool's pressing axis for the plane frame (default: the mean demonstrated tool axis).
     pub tool_axis: Option<[f64; 3]>,
+    /// Robust constraint estimation ([`capl_constraint::fit_robust`]; default `None`, the
+    /// paper's closed form).
+    pub robust: Option<RobustLoss>,
     /// Ridge of the policy fits.
     pub ridge: f64,
     /// k-means seed.
@@ -74,6 +77,7 @@ impl Default for LearnConfig {
             local_models: 0,
             eta: Vec::new(),
             tool_axis: None,
+            robust: None,
             ridge: 1e-9,
             seed: 1,
         }
@@ -148,7 +152,7 @@ pub fn learn(
     let (model, diagnoses, similarity) = match cfg.task {
         TaskKind::PlanarSurface => {
             let reg = surface_regressor(chain, cfg.with_task);
-            let constraints = fit_each(&reg, demos, opts)?;
+            let constraints = fit_each(&reg, demos, opts, cfg.robust, &mut warnings)?;
             let pcfg = PlanarPolicyConfig {
                 eta: cfg.eta.clone(),
                 kappa: if cfg.local_models == 0 {
@@ -303,15 +307,42 @@ fn fit_each<R: ConstraintRegressor + Clone>(
     reg: &R,
     demos: &[DemoMats],
     opts: EstimationOptions,
+    robust: Option<RobustLoss>,
+    warnings: &mut Vec<String>,
 ) -> Result<Vec<ConstraintModel<R>>> {
-    demos
+    let fitted: Vec<(ConstraintModel<R>, Option<usize>)> = demos
         .par_iter()
         .map(|d| {
             step(&format!("learning the constraint of '{}'", d.name), || {
-                Ok(ConstraintModel::fit(reg.clone(), &[d.samples()?], opts)?)
+                let samples = [d.samples()?];
+                Ok(match robust {
+                    None => (ConstraintModel::fit(reg.clone(), &samples, opts)?, None),
+                    Some(loss) => {
+                        let (m, report) = fit_robust(
+                            reg.clone(),
+                            &samples,
+                            opts,
+                            RobustOptions {
+                                loss,
+                                ..RobustOptions::default()
+                            },
+                        )?;
+                        (m, Some(report.down_weighted[0]))
+                    }
+                })
             })
         })
-        .collect()
+        .collect::<Result<_>>()?;
+    for (d, (_, down)) in demos.iter().zip(&fitted) {
+        if let Some(k) = down {
+            warnings.push(format!(
+                "'{}': robust estimation gave {k} of {} samples a weight below 0.5",
+                d.name,
+                d.q.ncols()
+            ));
+        }
+    }
+    Ok(fitted.into_iter().map(|(m, _)| m).collect())
 }
 
 fn diagnoses_of<R: ConstraintRegressor>(
@@ -393,7 +424,7 @@ fn joint_space<R: ConstraintRegressor + Clone>(
     warnings: &mut Vec<String>,
     summary: &dyn Fn(Vec<DemoCosts>, &[String]) -> TrainingSummary,
 ) -> Result<Stage> {
-    let constraints = fit_each(&reg, demos, opts)?;
+    let constraints = fit_each(&reg, demos, opts, cfg.robust, warnings)?;
     let sim = match similarity(&reg, demos, &constraints, opts) {
         Ok(sim) => sim,
         // Gap-chosen counts may differ between demonstrations; then there is no common s to
