@@ -294,7 +294,8 @@ pub(crate) struct SimulateArgs {
     /// Simulated seconds.
     #[arg(long, default_value_t = 10.0, value_name = "S")]
     pub(crate) duration: f64,
-    /// Start pose, radians (default: the model's first training sample).
+    /// Start pose in chain order: radians for revolute joints, metres for prismatic ones
+    /// (default: the model's first training sample).
     #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true)]
     pub(crate) q0: Option<String>,
     /// Desired contact force f_c (N).
@@ -322,10 +323,11 @@ pub(crate) struct KinematicsArgs {
     /// Chain tip link.
     #[arg(long, value_name = "LINK")]
     pub(crate) tip: String,
-    /// Joint positions in chain order (radians, or degrees with --degrees).
+    /// Joint positions in chain order: radians (or degrees with --degrees) for revolute
+    /// joints, metres for prismatic ones.
     #[arg(long, value_name = "Q1,...,QN", allow_hyphen_values = true)]
     pub(crate) q: String,
-    /// Read --q in degrees.
+    /// Read the revolute joints of --q in degrees.
     #[arg(long)]
     pub(crate) degrees: bool,
 }

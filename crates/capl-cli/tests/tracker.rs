@@ -197,3 +197,54 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+#[test]
+fn prismatic_joints_stay_in_metres() {
+    let urdf = root().join("datasets/robots/tracker_xyz.urdf");
+    let urdf = urdf.to_str().unwrap();
+    for extra in [&[][..], &["--degrees"][..]] {
+        let mut a = vec![
+            "kinematics",
+            urdf,
+            "--base",
+            "world",
+            "--tip",
+            "fingertip",
+            "--q",
+            "0.1,-0.2,0.3",
+            "--json",
+        ];
+        a.extend(extra);
+        let out = capl(&a);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let text = doc.to_string();
+        let p = doc["position"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{text}"));
+        for (got, want) in p.iter().zip([0.1, -0.2, 0.3]) {
+            assert!((got.as_f64().unwrap() - want).abs() < 1e-12, "{text}");
+        }
+    }
+    // Out of limits: reported in metres.
+    let out = capl(&[
+        "kinematics",
+        urdf,
+        "--base",
+        "world",
+        "--tip",
+        "fingertip",
+        "--q",
+        "1.5,0,0",
+    ]);
+    let all = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(all.contains("x = 1.5000 m"), "{all}");
+}

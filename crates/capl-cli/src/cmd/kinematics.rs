@@ -14,7 +14,12 @@ pub(crate) fn run(a: &KinematicsArgs, out: &Output) -> Result<()> {
     let chain = &robot.chain;
     let mut q = robot::numbers("--q", &a.q)?;
     if a.degrees {
-        q.iter_mut().for_each(|v| *v = v.to_radians());
+        // Degrees for the rotational joints only; prismatic joints stay in metres.
+        for (v, j) in q.iter_mut().zip(chain.joints()) {
+            if j.kind().is_rotational() {
+                *v = v.to_radians();
+            }
+        }
     }
     let names: Vec<&str> = chain.joint_names().collect();
     if q.len() != chain.dof() {
@@ -45,7 +50,10 @@ pub(crate) fn run(a: &KinematicsArgs, out: &Output) -> Result<()> {
         .iter()
         .zip(&q)
         .filter(|(j, v)| !j.limits().contains(**v))
-        .map(|(j, v)| format!("{} = {v:.4} rad", j.name()))
+        .map(|(j, v)| {
+            let unit = if j.kind().is_rotational() { "rad" } else { "m" };
+            format!("{} = {v:.4} {unit}", j.name())
+        })
         .collect();
     let mut s = String::new();
     let _ = writeln!(
