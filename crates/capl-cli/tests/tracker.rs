@@ -248,3 +248,92 @@ fn prismatic_joints_stay_in_metres() {
     );
     assert!(all.contains("x = 1.5000 m"), "{all}");
 }
+
+/// A two-joint xy stage moving along a guide rail (the constraint: no motion across it):
+/// `--task constant` finds one constraint from the eigen gap, and the planar-surface default
+/// (three constraints on two joints) is refused.
+#[test]
+fn a_two_joint_stage_learns_its_rail() {
+    let dir = std::env::temp_dir().join(format!("capl-stage-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let urdf = dir.join("stage.urdf");
+    std::fs::write(
+        &urdf,
+        r#"<?xml version="1.0"?>
+<robot name="xy_stage">
+  <link name="base"/><link name="carriage"/><link name="head"/>
+  <joint name="sx" type="prismatic"><parent link="base"/><child link="carriage"/>
+    <axis xyz="1 0 0"/><limit lower="-0.5" upper="0.5" velocity="1" effort="0"/></joint>
+  <joint name="sy" type="prismatic"><parent link="carriage"/><child link="head"/>
+    <axis xyz="0 1 0"/><limit lower="-0.5" upper="0.5" velocity="1" effort="0"/></joint>
+</robot>"#,
+    )
+    .unwrap();
+    let urdf = urdf.to_str().unwrap();
+    for seed in [5u64, 6] {
+        let mut rng = Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
+        let a = rng.next() * std::f64::consts::PI;
+        let rail = [a.cos(), a.sin()];
+        let (mut st, mut q, mut u) = (Vec::new(), Vec::new(), Vec::new());
+        let mut t = 0.0f64;
+        while t < 20.0 {
+            let s = 0.2 * (0.9 * t).sin();
+            let v = 0.18 * (0.9 * t).cos();
+            for j in 0..2 {
+                q.push(rail[j] * s + 1e-5 * rng.next());
+                u.push(rail[j] * v + 2e-3 * rng.next());
+            }
+            st.push((t * 1e9) as u64);
+            t += 0.001;
+        }
+        let ds = Dataset {
+            metadata: DatasetMetadata::new("xy_stage"),
+            demonstrations: vec![
+                Demonstration::new(
+                    "rail",
+                    vec!["sx".into(), "sy".into()],
+                    st,
+                    q,
+                    u,
+                    VelocitySource::Measured,
+                )
+                .unwrap(),
+            ],
+        };
+        let data = dir.join(format!("stage-{seed}.mcap"));
+        write_dataset(&data, &ds).unwrap();
+        let data = data.to_str().unwrap();
+        let model = dir.join("stage.json");
+        let model = model.to_str().unwrap();
+        let base = [
+            "learn", data, "--urdf", urdf, "--base", "base", "--tip", "head", "-o", model,
+        ];
+        let out = capl(&base);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "planar-surface default on two joints"
+        );
+        let mut args = base.to_vec();
+        args.extend(["--task", "constant", "--json"]);
+        let out = capl(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(doc["demonstrations"][0]["s"], 1, "{doc}");
+        assert_eq!(doc["demonstrations"][0]["s_given"], false);
+        let m = LearnedPolicy::load(model).unwrap();
+        let w = &m.constraint.w_a[0];
+        let l = (w[0] * w[0] + w[1] * w[1]).sqrt();
+        let along = ((w[0] * rail[0] + w[1] * rail[1]) / l).abs();
+        assert!(
+            along < (1f64).to_radians().sin(),
+            "constraint {w:?} vs rail {rail:?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
