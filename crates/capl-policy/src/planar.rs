@@ -585,7 +585,44 @@ impl PlanarTaskPolicy {
         opts: FitOptions,
     ) -> Result<Self> {
         let mut shell = Self::checked_shell(features, demos, constraints, opts)?;
-        shell.solve_all(demos, constraints, opts, false)?;
+        shell.solve_all(demos, constraints, opts, false, None)?;
+        Ok(shell)
+    }
+
+    /// Lemma 3 with the tool's motion first: `κ` is fitted as if there were no `η` rows
+    /// (Lemma 3 under `T = [A; J^z]`), then `γ` by Lemma 3 with `κ` held fixed. With `η`
+    /// regressors that explain little of the demonstrated redundancy (affine `γ` in a few
+    /// joints against a person's posture), the joint fit of [`fit`](Self::fit) lets the
+    /// unexplained part bias `κ` through the joint-space weighting of eq 36; here `κ` is the
+    /// fit of the demonstrated tool motion alone and `γ` takes what is left. `J2` is then at
+    /// least the joint fit's (which is its minimum), and `J^z π = κ` either way. Local models
+    /// (`local`: [`fit_local`](Self::fit_local)'s per-field problems) or the global fit.
+    ///
+    /// # Errors
+    /// As [`fit`](Self::fit) (or [`fit_local`](Self::fit_local)).
+    pub fn fit_prioritised<R: ConstraintRegressor>(
+        features: PlanarTaskFeatures,
+        demos: &[Samples<'_>],
+        constraints: &[&ConstraintModel<R>],
+        opts: FitOptions,
+        local: bool,
+    ) -> Result<Self> {
+        if local && features.fields().is_none() {
+            return Err(PolicyError::InvalidOption {
+                name: "receptive fields of a local fit",
+                value: 0.0,
+                hint: "the local fit needs locally weighted features (PlanarTaskFeatures::with_fields)",
+            });
+        }
+        let mut kappa_only = features.clone();
+        kappa_only.eta.clear();
+        let mut first = Self::checked_shell(kappa_only, demos, constraints, opts)?;
+        first.solve_all(demos, constraints, opts, local, None)?;
+        let mut shell = Self::checked_shell(features, demos, constraints, opts)?;
+        if shell.features.eta.is_empty() {
+            return Ok(first);
+        }
+        shell.solve_all(demos, constraints, opts, local, Some(&first.w))?;
         Ok(shell)
     }
 
@@ -675,16 +712,19 @@ impl PlanarTaskPolicy {
             });
         }
         let mut shell = Self::checked_shell(features, demos, constraints, opts)?;
-        shell.solve_all(demos, constraints, opts, true)?;
+        shell.solve_all(demos, constraints, opts, true, None)?;
         Ok(shell)
     }
 
+    /// Solves Lemma 3's normal equations; with `kappa` (the `κ` parameters of every model, from
+    /// a fit without `η` rows), only the `γ` parameters, `κ` held fixed.
     fn solve_all<R: ConstraintRegressor>(
         &mut self,
         demos: &[Samples<'_>],
         constraints: &[&ConstraintModel<R>],
         opts: FitOptions,
         local: bool,
+        kappa: Option<&[f64]>,
     ) -> Result<()> {
         let parts: Vec<Vec<(Vec<f64>, Vec<f64>)>> = demos
             .par_iter()
@@ -697,6 +737,10 @@ impl PlanarTaskPolicy {
         } else {
             self.features.num_params()
         };
+        let (p0, nk) = (
+            self.features.params_per_model(),
+            2 * self.features.kappa_basis().len(),
+        );
         let solved: Vec<(Vec<f64>, usize)> = (0..models)
             .into_par_iter()
             .map(|mi| {
@@ -706,7 +750,40 @@ impl PlanarTaskPolicy {
                     g.iter_mut().zip(pg).for_each(|(a, b)| *a += b);
                     r.iter_mut().zip(pr).for_each(|(a, b)| *a += b);
                 }
-                solve(p, &g, &r, opts)
+                let Some(kappa) = kappa else {
+                    return solve(p, &g, &r, opts);
+                };
+                // κ fixed (per model: the first `nk` of its `p0` parameters), γ solved from
+                // the γ rows of the normal equations: G_γγ w_γ = r_γ - G_γκ w_κ.
+                let mut w = vec![0.0; p];
+                let mut fixed = vec![false; p];
+                for m in 0..p / p0 {
+                    let src = if local { mi } else { m };
+                    for c in 0..nk {
+                        w[m * p0 + c] = kappa[src * nk + c];
+                        fixed[m * p0 + c] = true;
+                    }
+                }
+                let sym = |i: usize, j: usize| if i <= j { g[i * p + j] } else { g[j * p + i] };
+                let free: Vec<usize> = (0..p).filter(|&i| !fixed[i]).collect();
+                let q = free.len();
+                let mut gg = vec![0.0; q * q];
+                let mut rg = vec![0.0; q];
+                for (a, &i) in free.iter().enumerate() {
+                    for (b, &j) in free.iter().enumerate() {
+                        gg[a * q + b] = sym(i, j);
+                    }
+                    rg[a] = r[i]
+                        - (0..p)
+                            .filter(|&j| fixed[j])
+                            .map(|j| sym(i, j) * w[j])
+                            .sum::<f64>();
+                }
+                let (wg, rank) = solve(q, &gg, &rg, opts)?;
+                for (a, &i) in free.iter().enumerate() {
+                    w[i] = wg[a];
+                }
+                Ok((w, rank + (p - q)))
             })
             .collect::<Result<_>>()?;
         self.w.clear();

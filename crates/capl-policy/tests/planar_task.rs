@@ -541,3 +541,80 @@ fn local_fit_of_locally_weighted_models_recovers_pi() {
         Err(PolicyError::InvalidOption { .. })
     ));
 }
+
+/// `fit_prioritised`: κ is the fit without η rows exactly; on data the regressors represent it
+/// recovers the truth like the joint fit; J2 is never below the joint fit's (Lemma 3's
+/// optimum); and γ regressors that cannot represent the demonstrated redundancy bias the
+/// joint fit's κ but not the prioritised one's.
+#[test]
+fn prioritised_fit_keeps_kappa_from_the_tool_motion() {
+    let s = setup(&[0, 6], 300);
+    let demos = samples(&s.data);
+    let models: Vec<_> = demos.iter().map(|d| learnt_constraint(&s, d)).collect();
+    let refs: Vec<&ConstraintModel<PlanarSurface>> = models.iter().collect();
+    let opts = FitOptions::default();
+    let joint = PlanarTaskPolicy::fit(s.features.clone(), &demos, &refs, opts).unwrap();
+    let prio =
+        PlanarTaskPolicy::fit_prioritised(s.features.clone(), &demos, &refs, opts, false).unwrap();
+    let chain = s.chain.clone();
+    let mut d = chain.data();
+    chain.tool_features(&Q0, &mut d).unwrap();
+    let origin: [f64; 3] = (*d.tool_position()).into();
+    let kappa_only = PlanarTaskFeatures::new(chain, PlaneFrame::default(), KappaBasis::Cubic, &[])
+        .unwrap()
+        .with_origin(origin);
+    let k_fit = PlanarTaskPolicy::fit(kappa_only, &demos, &refs, opts).unwrap();
+    assert_eq!(&prio.parameters()[..20], k_fit.parameters());
+    for (k, dd) in demos.iter().enumerate() {
+        let e = nupe_under(&s, &prio, &models[k], dd);
+        assert!(e < 1e-6, "table {k}: NUPE {e:e}");
+        let cj = costs(&models[k], &joint.under(&models[k]).unwrap(), dd).unwrap();
+        let cp = costs(&models[k], &prio.under(&models[k]).unwrap(), dd).unwrap();
+        assert!(cp.j2 >= cj.j2 * (1.0 - 1e-9) - 1e-15, "{cp:?} vs {cj:?}");
+    }
+    // Redundancy the affine γ cannot represent: add a fast oscillation of joint 1 in the
+    // null space of [A; J^z] (it moves neither the tool nor the constraint rows).
+    let mut noisy = Vec::new();
+    for (k, (q, u)) in s.data.iter().enumerate() {
+        let mut u2 = u.clone();
+        let mut ws = s.truth.workspace(&models[k]);
+        let mut tmp = [0.0; 7];
+        for t in 0..q.ncols() {
+            let qt: Vec<f64> = (0..7).map(|i| q[(i, t)]).collect();
+            s.truth
+                .evaluate(&models[k], &mut ws, &qt, &mut tmp)
+                .unwrap();
+            // E_γ's first column is a null-space direction of [A; J^z] that moves joint 1.
+            let es = ws.inverse().e_s();
+            let wobble = 0.3 * (0.37 * t as f64).sin();
+            for i in 0..7 {
+                u2[(i, t)] += wobble * es[i * 4 + 2];
+            }
+        }
+        noisy.push((q.clone(), u2));
+    }
+    let nd = samples(&noisy);
+    let joint = PlanarTaskPolicy::fit(s.features.clone(), &nd, &refs, opts).unwrap();
+    let prio =
+        PlanarTaskPolicy::fit_prioritised(s.features.clone(), &nd, &refs, opts, false).unwrap();
+    let kappa_error = |p: &PlanarTaskPolicy| -> f64 {
+        let mut fws = s.features.workspace();
+        let (mut a, mut b) = ([0.0; 4], [0.0; 4]);
+        let mut worst = 0.0f64;
+        for dd in &nd {
+            for t in 0..dd.len() {
+                let q = column(dd, t);
+                p.secondary(&mut fws, &q, &mut a).unwrap();
+                s.truth.secondary(&mut fws, &q, &mut b).unwrap();
+                worst = worst.max((a[0] - b[0]).abs()).max((a[1] - b[1]).abs());
+            }
+        }
+        worst
+    };
+    let (ej, ep) = (kappa_error(&joint), kappa_error(&prio));
+    assert!(ep < 1e-3 * 0.064, "prioritised κ error {ep:e}");
+    assert!(
+        ej > 10.0 * ep,
+        "joint fit κ error {ej:e} vs prioritised {ep:e}"
+    );
+}

@@ -195,6 +195,11 @@ pub struct PlanarPolicyConfig {
     /// default: the mean tool axis `z_T` of the training data, so the frame is well defined
     /// whichever way the URDF's tool `z` points).
     pub tool_axis: Option<[f64; 3]>,
+    /// Fit `κ` from the tool motion first and `γ` on what is left
+    /// ([`PlanarTaskPolicy::fit_prioritised`], the default), instead of Lemma 3's joint fit
+    /// (eq 36), whose joint-space weighting lets redundancy that `γ` cannot represent bias `κ`.
+    /// The same without `η` joints.
+    pub prioritised: bool,
     /// Ridge of the least-squares fits.
     pub ridge: f64,
     /// k-means seed.
@@ -209,6 +214,7 @@ impl Default for PlanarPolicyConfig {
             fields: 0,
             origin: None,
             tool_axis: None,
+            prioritised: true,
             ridge: 1e-9,
             seed: 1,
         }
@@ -243,13 +249,15 @@ pub fn learn_planar_policy(
         ridge: cfg.ridge,
         ..FitOptions::default()
     };
-    if cfg.fields == 0 {
-        return Ok(PlanarTaskPolicy::fit(features, &samples, &refs, opts)?);
+    let local = cfg.fields > 0;
+    if local {
+        features = features.with_fields(kmeans_fields(demos, cfg.fields, cfg.seed)?)?;
     }
-    features = features.with_fields(kmeans_fields(demos, cfg.fields, cfg.seed)?)?;
-    Ok(PlanarTaskPolicy::fit_local(
-        features, &samples, &refs, opts,
-    )?)
+    Ok(match (cfg.prioritised, local) {
+        (true, _) => PlanarTaskPolicy::fit_prioritised(features, &samples, &refs, opts, local)?,
+        (false, false) => PlanarTaskPolicy::fit(features, &samples, &refs, opts)?,
+        (false, true) => PlanarTaskPolicy::fit_local(features, &samples, &refs, opts)?,
+    })
 }
 
 /// `m` receptive fields placed by seeded k-means over every training state.

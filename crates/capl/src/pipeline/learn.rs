@@ -163,6 +163,7 @@ pub fn learn(
                 fields: cfg.local_models,
                 origin: None,
                 tool_axis: cfg.tool_axis,
+                prioritised: true,
                 ridge: cfg.ridge,
                 seed: cfg.seed,
             };
