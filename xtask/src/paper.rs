@@ -373,8 +373,10 @@ fn wiping_sim_experiment(
     let mats = pipeline::demo_mats(&ds, &robot.chain).map_err(err("§6.2"))?;
     let constraints =
         pipeline::learn_constraints(&robot.chain, &mats, 3, false).map_err(err("§6.2"))?;
+    // The paper's Lemma 3 (the joint fit of eq 36), whose J values §6.2 reports.
     let cfg = PlanarPolicyConfig {
         eta: vec![0, 2, 6],
+        prioritised: false,
         ..PlanarPolicyConfig::default()
     };
     let policy = pipeline::learn_planar_policy(&robot.chain, &mats, &constraints, &cfg)
