@@ -22,6 +22,17 @@ fn chain() -> (SerialChain, RobotInfo) {
     (chain, info)
 }
 
+/// Angle (deg) between the first three entries of a learnt `w_A` row (the constraint's normal
+/// for the tracker chain) and the unit normal `n`, either sign.
+fn normal_error(w: &[f64], n: [f64; 3]) -> f64 {
+    let l = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    ((w[0] * n[0] + w[1] * n[1] + w[2] * n[2]) / l)
+        .abs()
+        .min(1.0)
+        .acos()
+        .to_degrees()
+}
+
 #[test]
 fn glitches_are_found_and_the_table_normal_is_learnt() {
     let (chain, info) = chain();
@@ -95,10 +106,7 @@ fn glitches_are_found_and_the_table_normal_is_learnt() {
             ..LearnConfig::default()
         };
         let learned = pipeline::learn(&info, &chain, &[DemoMats::of(&demo)], &cfg).unwrap();
-        let w = &learned.model.constraint.w_a[0];
-        let l = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
-        let cos = ((w[0] * n[0] + w[1] * n[1] + w[2] * n[2]) / l).abs();
-        let angle = cos.min(1.0).acos().to_degrees();
+        let angle = normal_error(&learned.model.constraint.w_a[0], n);
         assert!(angle < 2.0, "seed {seed}: normal off by {angle}°");
         // Without dropping, the same recording's glitches tilt it further.
         let kept = Ros2Import {
@@ -110,13 +118,7 @@ fn glitches_are_found_and_the_table_normal_is_learnt() {
         };
         let (raw, _) = import_ros2(&path, &kept).unwrap();
         let learned = pipeline::learn(&info, &chain, &[DemoMats::of(&raw)], &cfg).unwrap();
-        let w = &learned.model.constraint.w_a[0];
-        let l = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
-        let raw_angle = ((w[0] * n[0] + w[1] * n[1] + w[2] * n[2]) / l)
-            .abs()
-            .min(1.0)
-            .acos()
-            .to_degrees();
+        let raw_angle = normal_error(&learned.model.constraint.w_a[0], n);
         assert!(
             raw_angle > 10.0 && raw_angle > angle,
             "seed {seed}: kept glitches {raw_angle}° vs dropped {angle}°"
@@ -127,13 +129,7 @@ fn glitches_are_found_and_the_table_normal_is_learnt() {
             ..cfg.clone()
         };
         let learned = pipeline::learn(&info, &chain, &[DemoMats::of(&raw)], &robust).unwrap();
-        let w = &learned.model.constraint.w_a[0];
-        let l = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
-        let robust_angle = ((w[0] * n[0] + w[1] * n[1] + w[2] * n[2]) / l)
-            .abs()
-            .min(1.0)
-            .acos()
-            .to_degrees();
+        let robust_angle = normal_error(&learned.model.constraint.w_a[0], n);
         println!(
             "seed {seed}: dropped {angle:.2}°, kept {raw_angle:.2}°, kept + robust {robust_angle:.2}°"
         );
