@@ -1211,7 +1211,7 @@ mod tests {
         dir
     }
 
-    /// `reproduce-paper --quick` runs every experiment and meets the issue's targets.
+    /// `reproduce-paper --quick` runs every experiment and meets its targets.
     #[test]
     fn quick_run_meets_the_targets() {
         for seed in [2018, 5] {
@@ -1246,7 +1246,7 @@ mod tests {
             let v = g(p);
             assert!(v < 10.0 * paper && v > paper / 10.0, "{p} = {v} vs {paper}");
         }
-        // §7.1: J1 ≪ J2 on all 12; the curved panel targets of the control issue.
+        // §7.1: J1 ≪ J2 on all 12; the curved panel's force, alignment and contact targets.
         assert_eq!(
             r.pointer("/human/table")
                 .and_then(Value::as_array)
