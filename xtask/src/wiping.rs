@@ -6,32 +6,32 @@ use capl::control::PrimaryTask;
 use capl::dataset::Dataset;
 use capl::kinematics::SerialChain;
 use capl::kinematics::nalgebra::Vector3;
-use capl::pipeline::{self, ClosedLoop, DemoMats, LoopFit, PlanarPolicyConfig};
+use capl::pipeline::{self, ClosedLoop, DemoMats, KappaChoice, LoopFit, PlanarPolicyConfig};
 use capl::plot::{Chart, Series};
-use capl::policy::{KappaBasis, LoadedPolicy, PlanarTaskPolicy};
+use capl::policy::{LoadedPolicy, PlanarTaskPolicy};
 use capl::sim::{HumanDemos71, Plane};
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
 use crate::paper::{Res, err};
 
-/// A run counts from this long after the first contact (the approach and the first half
-/// circle settle first).
-pub(crate) const SETTLE_S: f64 = 2.0;
+/// A run counts from this long after the first contact.
+pub(crate) const SETTLE_S: f64 = pipeline::LOOP_SETTLE_S;
 /// Largest relative error of a run's loop radius against the demonstrated one.
 pub(crate) const RADIUS_TOLERANCE: f64 = 0.2;
 /// Largest distance (m) of a run's loop centre from the demonstrated one, in the table plane.
 pub(crate) const CENTRE_TOLERANCE: f64 = 0.015;
 
-/// The §7.1 policy: one global planar-task model with eq 39's cubic `κ` regressors and no
-/// `η` rows. A circle that attracts is a cubic vector field in the plane (eq 39), which local
-/// linear models over the joint state cannot form; affine `γ` in two joints explains almost
-/// none of a demonstrator's redundant motion, and Lemma 3's joint-space weighting then lets
-/// that unexplained part bias `κ`.
+/// The §7.1 policy: one global planar-task model with `κ` of eq 39 for the circle the
+/// demonstrated path traces ([`KappaChoice::Circle`]: an attracting limit cycle by
+/// construction; the cubic monomials leave how the circle attracts to data off the circle,
+/// and local linear models over the joint state cannot form a limit cycle) and no `η` rows:
+/// affine `γ` in two joints explains almost none of a demonstrator's redundant motion, and
+/// Lemma 3's joint-space weighting then lets that unexplained part bias `κ`.
 pub(crate) fn policy_config(seed: u64) -> PlanarPolicyConfig {
     PlanarPolicyConfig {
         eta: Vec::new(),
-        kappa: KappaBasis::Cubic,
+        kappa: KappaChoice::Circle,
         fields: 0,
         seed,
         ..PlanarPolicyConfig::default()

@@ -203,8 +203,11 @@ pub enum PolicySpec {
     PlanarTask {
         /// [`PlaneFrame`] reference axis.
         frame_reference: [f64; 3],
-        /// `κ` basis name (`"cubic"` or `"linear"`).
+        /// `κ` basis name (`"cubic"`, `"linear"` or `"circle"`).
         kappa: String,
+        /// For the `"circle"` basis, its centre and radius `[c_x, c_y, ρ]` (m).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        kappa_circle: Option<[f64; 3]>,
         /// η joints (0-based).
         eta_joints: Vec<usize>,
         /// Plane-coordinate origin.
@@ -222,9 +225,10 @@ impl PolicySpec {
         let f = policy.features();
         Self::PlanarTask {
             frame_reference: f.frame().reference(),
-            kappa: match f.kappa_basis() {
-                KappaBasis::Cubic => "cubic".into(),
-                KappaBasis::Linear => "linear".into(),
+            kappa: f.kappa_basis().name().into(),
+            kappa_circle: match f.kappa_basis() {
+                KappaBasis::Circle { centre, radius } => Some([centre[0], centre[1], radius]),
+                _ => None,
             },
             eta_joints: f.eta_joints().to_vec(),
             origin: f.origin(),
@@ -619,19 +623,26 @@ impl LearnedPolicy {
             PolicySpec::PlanarTask {
                 frame_reference,
                 kappa,
+                kappa_circle,
                 eta_joints,
                 origin,
                 fields,
                 w,
             } => {
-                let kappa = match kappa.as_str() {
-                    "cubic" => KappaBasis::Cubic,
-                    "linear" => KappaBasis::Linear,
-                    other => {
+                let kappa = match (kappa.as_str(), kappa_circle) {
+                    ("cubic", None) => KappaBasis::Cubic,
+                    ("linear", None) => KappaBasis::Linear,
+                    ("circle", Some([cx, cy, radius])) => KappaBasis::Circle {
+                        centre: [*cx, *cy],
+                        radius: *radius,
+                    },
+                    (other, circle) => {
                         return Err(PolicyError::ModelFile {
                             path: PathBuf::new(),
                             message: format!(
-                                "unknown κ basis {other:?} (this build knows \"cubic\" and \"linear\")"
+                                "κ basis {other:?} with kappa_circle {circle:?}: this build knows \
+                                 \"cubic\" and \"linear\" (no kappa_circle) and \"circle\" \
+                                 (with kappa_circle [c_x, c_y, radius])"
                             ),
                         });
                     }

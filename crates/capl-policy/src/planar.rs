@@ -5,7 +5,7 @@
 //! |---|---|
 //! | plane frame `ξ_x(n)`, `ξ_y(n)` (eqs 32-33) | [`PlaneFrame`] |
 //! | `J^z` (eq 33), `κ̃ = J^z u` (eq 34), `J^η`, `γ̃ = J^η u` | [`PlanarTaskFeatures`], [`PlanarTaskScratch`] |
-//! | `κ` regressors for curve tracking (eq 39) | [`KappaBasis::Cubic`] |
+//! | `κ` regressors for curve tracking (eq 39) | [`KappaBasis`], [`PlanarTaskFeatures::fit_circle`] |
 //! | `γ` affine comfortable-pose regressors (§4.2.2) | [`PlanarTaskFeatures::new`] (`eta_joints`) |
 //! | `T = [A; J^z; J^η]`, `[E_b E_κ E_γ] = T⁻¹` (eq 35) | [`capl_linalg::PriorityInverse`] |
 //! | Lemma 3 (eq 36) and `π` (eqs 37-38) | [`PlanarTaskPolicy::fit`], [`PlanarTaskPolicy::evaluate`] |
@@ -107,41 +107,82 @@ impl PlaneFrame {
     }
 }
 
-/// The `κ` regressors (§4.2.1) in the plane coordinates `v = (v_x, v_y)` of the tool.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// The `κ` regressors (§4.2.1) in the plane coordinates `v = (v_x, v_y)` of the tool:
+/// `κ = Φ_κ(v) w_κ` with `Φ_κ` of 2 rows.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum KappaBasis {
     /// The monomials of eq 39 for a circle `(v_x - c_x)² + (v_y - c_y)² - ρ² = 0` with unknown
     /// centre and radius: `1, v_x, v_y, v_x², v_x v_y, v_y², v_x³, v_x² v_y, v_x v_y², v_y³`
-    /// (10 per component of `κ`, 20 in all). The tangential term of eq 39 is linear and the
-    /// radial term cubic in `v`, so a tool tracking a circle at constant speed with
-    /// proportional radial feedback has exact ("ground-truth") coefficients.
+    /// per component of `κ` (`Φ_κ = I_2 ⊗ mᵀ`, 20 parameters). The tangential term of eq 39
+    /// is linear and the radial term cubic in `v`, so a tool tracking a circle at constant
+    /// speed with proportional radial feedback has exact ("ground-truth") coefficients. On a
+    /// circle the 10 monomials span only 7 functions, so how the path attracts is set by
+    /// data off the circle alone, and nothing makes the fitted field's limit cycle stable.
     Cubic,
-    /// `1, v_x, v_y` (3 per component): the local linearisation of any planar vector field,
-    /// the natural local model of a locally weighted policy (§3.4 on top of §4.2) — a cubic
-    /// fitted on a short arc of a circle extrapolates wildly a few centimetres away, a linear
-    /// model does not.
+    /// `1, v_x, v_y` per component (6 parameters): the local linearisation of any planar
+    /// vector field, the natural local model of a locally weighted policy (§3.4 on top of
+    /// §4.2) — a cubic fitted on a short arc of a circle extrapolates wildly a few centimetres
+    /// away, a linear model does not.
     Linear,
+    /// Eq 39 itself for one known circle `f(v) = (‖v - c‖² - ρ²) / (2ρ) = 0` (the scaling
+    /// makes `f` the distance to the circle to first order and `‖∇f‖ = 1` on it):
+    /// `κ = [-∂f/∂v_y; ∂f/∂v_x] w_t - ∇f f w_r`, two parameters per model, `w_t` the
+    /// tangential speed on the circle (m/s, its sign the direction of travel) and `w_r` the
+    /// radial feedback rate (1/s). With `w_r > 0` the circle is an attracting limit cycle by
+    /// construction, whatever the data. [`PlanarTaskFeatures::fit_circle`] finds `c` and `ρ`
+    /// from the demonstrated tool path.
+    Circle {
+        /// Centre `c` in plane coordinates (m).
+        centre: [f64; 2],
+        /// Radius `ρ` (m).
+        radius: f64,
+    },
 }
 
 impl KappaBasis {
-    /// Monomials per component.
-    pub fn len(self) -> usize {
+    /// `κ` parameters of one local model (columns of `Φ_κ`).
+    pub fn params(self) -> usize {
         match self {
-            Self::Cubic => 10,
-            Self::Linear => 3,
+            Self::Cubic => 20,
+            Self::Linear => 6,
+            Self::Circle { .. } => 2,
         }
     }
 
-    /// Whether the basis is empty (never, for the provided bases).
-    pub fn is_empty(self) -> bool {
-        self.len() == 0
+    /// The basis name stored in model files: `"cubic"`, `"linear"` or `"circle"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Cubic => "cubic",
+            Self::Linear => "linear",
+            Self::Circle { .. } => "circle",
+        }
     }
 
+    fn check(self) -> Result<()> {
+        if let Self::Circle { centre, radius } = self
+            && !(centre.iter().all(|c| c.is_finite()) && radius.is_finite() && radius > 0.0)
+        {
+            return Err(PolicyError::InvalidOption {
+                name: "κ circle radius",
+                value: radius,
+                hint: "the circle of eq 39 needs a finite centre and a finite positive radius",
+            });
+        }
+        Ok(())
+    }
+
+    /// Writes `Φ_κ(v)` (2 x [`params`](Self::params), row-major) into `out`.
     fn eval(self, v: [f64; 2], out: &mut [f64]) {
         let [x, y] = v;
+        let mut monomials = |m: &[f64]| {
+            let nb = m.len();
+            out.fill(0.0);
+            out[..nb].copy_from_slice(m);
+            out[2 * nb + nb..].copy_from_slice(m);
+        };
         match self {
-            Self::Linear => out.copy_from_slice(&[1.0, x, y]),
-            Self::Cubic => out.copy_from_slice(&[
+            Self::Linear => monomials(&[1.0, x, y]),
+            Self::Cubic => monomials(&[
                 1.0,
                 x,
                 y,
@@ -153,6 +194,12 @@ impl KappaBasis {
                 x * y * y,
                 y * y * y,
             ]),
+            Self::Circle { centre, radius } => {
+                let (dx, dy) = (x - centre[0], y - centre[1]);
+                let f = (dx * dx + dy * dy - radius * radius) / (2.0 * radius);
+                let (gx, gy) = (dx / radius, dy / radius);
+                out.copy_from_slice(&[-gy, -gx * f, gx, -gy * f]);
+            }
         }
     }
 }
@@ -164,7 +211,7 @@ impl KappaBasis {
 ///   [`origin`](Self::with_origin));
 /// * `J^η` (one row `e_jᵀ` per joint `j` in `eta_joints`), with `η = q_j`: the redundancy
 ///   quantities of §6.2's joint-limit-avoidance policy (joints 1, 3, 7);
-/// * `Φ_κ = I_2 ⊗ m(v)ᵀ` with the monomials `m` of the [`KappaBasis`], so `κ = Φ_κ w_κ`;
+/// * `Φ_κ(v)` of the [`KappaBasis`] (`I_2 ⊗ m(v)ᵀ` for monomials `m`), so `κ = Φ_κ w_κ`;
 /// * `Φ_γ = I_k ⊗ [ηᵀ 1]`, the affine regressors of §4.2.2 (`γ = K_η(η_ref - η)` is
 ///   `w_γ`'s ground truth);
 /// * with receptive fields, the locally weighted version (eq 25) of both:
@@ -190,7 +237,7 @@ pub struct PlanarTaskScratch {
     j_s: Vec<f64>,
     phi_s: Vec<f64>,
     phi0: Vec<f64>,
-    mono: Vec<f64>,
+    phi_kappa: Vec<f64>,
     weights: Vec<f64>,
     blended: Vec<f64>,
     v: [f64; 2],
@@ -230,6 +277,7 @@ impl PlanarTaskFeatures {
         kappa: KappaBasis,
         eta_joints: &[usize],
     ) -> Result<Self> {
+        kappa.check()?;
         for (i, &j) in eta_joints.iter().enumerate() {
             if j >= chain.dof() || eta_joints[..i].contains(&j) {
                 return Err(PolicyError::InvalidOption {
@@ -327,10 +375,10 @@ impl PlanarTaskFeatures {
         2 + self.eta.len()
     }
 
-    /// Parameters of one local model: `2·|basis| + k(k + 1)`.
+    /// Parameters of one local model: the basis's `κ` parameters plus `k(k + 1)`.
     pub fn params_per_model(&self) -> usize {
         let k = self.eta.len();
-        2 * self.kappa.len() + k * (k + 1)
+        self.kappa.params() + k * (k + 1)
     }
 
     /// Number of local models (1 without fields).
@@ -343,6 +391,75 @@ impl PlanarTaskFeatures {
         self.models() * self.params_per_model()
     }
 
+    /// The circle `f(v) = 0` of eq 39 that the demonstrated tool path traces: the algebraic
+    /// least-squares circle (`min Σ (‖v‖² - 2cᵀv - d)²`, `ρ² = d + ‖c‖²`, closed form) of the
+    /// plane coordinates `v` of every sample of `demos`, pooled (one circle common to all
+    /// demonstrations, as the policy is), as a [`KappaBasis::Circle`].
+    ///
+    /// # Errors
+    /// [`PolicyError::Empty`] without samples; kinematic errors at a named sample;
+    /// [`PolicyError::InvalidOption`] when the path is not a loop (a point or a line: the
+    /// normal equations are singular or give no positive radius).
+    pub fn fit_circle(&self, demos: &[Samples<'_>]) -> Result<KappaBasis> {
+        let n = self.dof();
+        let mut ws = self.workspace();
+        let mut q = vec![0.0; n];
+        // Normal equations in (2c_x, 2c_y, d), centred on the mean for conditioning.
+        let (mut g, mut r, mut count) = ([[0.0f64; 3]; 3], [0.0f64; 3], 0usize);
+        let mut vs = Vec::new();
+        for d in demos {
+            for k in 0..d.len() {
+                for (i, v) in q.iter_mut().enumerate() {
+                    *v = d.x()[(i, k)];
+                }
+                self.secondary_tasks(&mut ws, &q)
+                    .map_err(|e| e.at_sample(k))?;
+                vs.push(ws.v);
+            }
+        }
+        if vs.is_empty() {
+            return Err(PolicyError::Empty {
+                what: "circle fit of the demonstrated tool path",
+            });
+        }
+        let mean = vs
+            .iter()
+            .fold([0.0, 0.0], |a, v| [a[0] + v[0], a[1] + v[1]]);
+        let mean = [mean[0] / vs.len() as f64, mean[1] / vs.len() as f64];
+        for v in &vs {
+            let (x, y) = (v[0] - mean[0], v[1] - mean[1]);
+            let row = [x, y, 1.0];
+            let t = x * x + y * y;
+            for i in 0..3 {
+                for j in 0..3 {
+                    g[i][j] += row[i] * row[j];
+                }
+                r[i] += row[i] * t;
+            }
+            count += 1;
+        }
+        let m = capl_kinematics::nalgebra::Matrix3::from_fn(|i, j| g[i][j] / count as f64);
+        let rhs = Vector3::from(r) / count as f64;
+        let not_a_loop = || PolicyError::InvalidOption {
+            name: "κ circle radius",
+            value: 0.0,
+            hint: "the demonstrated tool path is not a loop in the plane (a point or a line); \
+                   use the cubic or linear κ basis",
+        };
+        let sol = m.lu().solve(&rhs).ok_or_else(not_a_loop)?;
+        let c = [sol[0] / 2.0, sol[1] / 2.0];
+        let rho2 = sol[2] + c[0] * c[0] + c[1] * c[1];
+        if !(rho2.is_finite() && rho2 > 0.0) {
+            return Err(not_a_loop());
+        }
+        let basis = KappaBasis::Circle {
+            centre: [c[0] + mean[0], c[1] + mean[1]],
+            radius: rho2.sqrt(),
+        };
+        basis.check()?;
+        Ok(basis)
+    }
+
     /// Fresh scratch.
     pub fn workspace(&self) -> PlanarTaskScratch {
         let (n, m, p0) = (self.dof(), self.secondary_dim(), self.params_per_model());
@@ -351,7 +468,7 @@ impl PlanarTaskFeatures {
             j_s: vec![0.0; m * n],
             phi_s: vec![0.0; m * self.num_params()],
             phi0: vec![0.0; m * p0],
-            mono: vec![0.0; self.kappa.len()],
+            phi_kappa: vec![0.0; 2 * self.kappa.params()],
             weights: vec![0.0; self.models()],
             blended: vec![0.0; p0],
             v: [0.0; 2],
@@ -383,7 +500,7 @@ impl PlanarTaskFeatures {
         out: &mut [f64],
     ) -> Result<()> {
         self.secondary_tasks(ws, q)?;
-        let (p0, nb, k) = (self.params_per_model(), self.kappa.len(), self.eta.len());
+        let (p0, nk, k) = (self.params_per_model(), self.kappa.params(), self.eta.len());
         // Blend the local models' parameters first (Φ_s⁰ is the same for every model), then
         // evaluate the block structure of Φ_s⁰ once.
         let wm: &[f64] = if self.fields.is_some() {
@@ -402,15 +519,14 @@ impl PlanarTaskFeatures {
         };
         out.fill(0.0);
         for comp in 0..2 {
-            out[comp] = ws
-                .mono
+            out[comp] = ws.phi_kappa[comp * nk..(comp + 1) * nk]
                 .iter()
-                .zip(&wm[comp * nb..(comp + 1) * nb])
+                .zip(&wm[..nk])
                 .map(|(a, b)| a * b)
                 .sum();
         }
         for i in 0..k {
-            let wg = &wm[2 * nb + i * (k + 1)..2 * nb + (i + 1) * (k + 1)];
+            let wg = &wm[nk + i * (k + 1)..nk + (i + 1) * (k + 1)];
             let mut c = wg[k];
             for (wj, &j) in wg.iter().zip(&self.eta) {
                 c += wj * q[j];
@@ -437,7 +553,7 @@ impl PlanarTaskFeatures {
         for (i, &j) in self.eta.iter().enumerate() {
             ws.j_s[(2 + i) * n + j] = 1.0;
         }
-        self.kappa.eval(ws.v, &mut ws.mono);
+        self.kappa.eval(ws.v, &mut ws.phi_kappa);
         if let Some(fields) = &self.fields {
             fields.normalised_weights(q, &mut ws.weights);
         }
@@ -452,14 +568,15 @@ impl PlanarTaskFeatures {
 
     /// `Φ_s⁰`, the regressors of one local model.
     fn local_regressors(&self, ws: &mut PlanarTaskScratch, q: &[f64]) {
-        // Φ_s⁰ = blockdiag(I_2 ⊗ mᵀ, I_k ⊗ [ηᵀ 1]).
-        let (p0, nb, k) = (self.params_per_model(), self.kappa.len(), self.eta.len());
+        // Φ_s⁰ = blockdiag(Φ_κ, I_k ⊗ [ηᵀ 1]).
+        let (p0, nk, k) = (self.params_per_model(), self.kappa.params(), self.eta.len());
         ws.phi0.fill(0.0);
         for comp in 0..2 {
-            ws.phi0[comp * p0 + comp * nb..comp * p0 + (comp + 1) * nb].copy_from_slice(&ws.mono);
+            ws.phi0[comp * p0..comp * p0 + nk]
+                .copy_from_slice(&ws.phi_kappa[comp * nk..(comp + 1) * nk]);
         }
         for i in 0..k {
-            let row = &mut ws.phi0[(2 + i) * p0 + 2 * nb + i * (k + 1)..][..k + 1];
+            let row = &mut ws.phi0[(2 + i) * p0 + nk + i * (k + 1)..][..k + 1];
             for (slot, &j) in row.iter_mut().zip(&self.eta) {
                 *slot = q[j];
             }
@@ -585,7 +702,7 @@ impl PlanarTaskPolicy {
         opts: FitOptions,
     ) -> Result<Self> {
         let mut shell = Self::checked_shell(features, demos, constraints, opts)?;
-        shell.solve_all(demos, constraints, opts, false, None)?;
+        shell.solve_all(demos, constraints, opts, false, None, None)?;
         Ok(shell)
     }
 
@@ -616,14 +733,118 @@ impl PlanarTaskPolicy {
         }
         let mut kappa_only = features.clone();
         kappa_only.eta.clear();
+        // About each demonstration's own circle: offsets between the demonstrations' circles
+        // are not attraction onto the common one.
+        let own_circles = match kappa_only.kappa {
+            KappaBasis::Circle { .. } => Some(
+                demos
+                    .iter()
+                    .map(|d| kappa_only.fit_circle(std::slice::from_ref(d)))
+                    .collect::<Result<Vec<_>>>()?,
+            ),
+            _ => None,
+        };
         let mut first = Self::checked_shell(kappa_only, demos, constraints, opts)?;
-        first.solve_all(demos, constraints, opts, local, None)?;
+        first.solve_all(
+            demos,
+            constraints,
+            opts,
+            local,
+            None,
+            own_circles.as_deref(),
+        )?;
+        if let Some(own) = &own_circles {
+            first.attract(demos, own)?;
+        }
         let mut shell = Self::checked_shell(features, demos, constraints, opts)?;
         if shell.features.eta.is_empty() {
             return Ok(first);
         }
-        shell.solve_all(demos, constraints, opts, local, Some(&first.w))?;
+        shell.solve_all(demos, constraints, opts, local, Some(&first.w), None)?;
         Ok(shell)
+    }
+
+    /// Makes the circle of eq 39 attract: `w_r ≥ |w_t| / (ρ Θ_c)` in every model, where `Θ_c`
+    /// is the loop phase over which the demonstrated distance to each demonstration's own
+    /// circle decorrelates (its autocorrelation falls below 1/e), so that the run returns to
+    /// the circle on the scale over which the demonstrator wandered off it. Least squares
+    /// alone cannot give this: for a smooth stationary wander `f(t)`, `Σ f ḟ ≈ 0`, so the
+    /// fitted `w_r` is noise about 0 (and a repelling circle when negative). `w_t` is kept:
+    /// the two columns of `Φ_κ` are orthogonal at every `v`.
+    fn attract(&mut self, demos: &[Samples<'_>], own: &[KappaBasis]) -> Result<()> {
+        let KappaBasis::Circle { radius, .. } = self.features.kappa else {
+            return Ok(());
+        };
+        let n = self.features.dof();
+        let mut ws = self.features.workspace();
+        let mut q = vec![0.0; n];
+        let (mut phase_per_sample, mut steps) = (0.0, 0usize);
+        let mut lags: Vec<(f64, f64)> = Vec::new(); // (Σ f_k f_{k+l}, Σ f_k²) per lag l
+        for (d, basis) in demos.iter().zip(own) {
+            let KappaBasis::Circle {
+                centre,
+                radius: rho,
+            } = *basis
+            else {
+                continue;
+            };
+            let mut f = Vec::with_capacity(d.len());
+            let mut last: Option<f64> = None;
+            for k in 0..d.len() {
+                for (i, v) in q.iter_mut().enumerate() {
+                    *v = d.x()[(i, k)];
+                }
+                self.features
+                    .secondary_tasks(&mut ws, &q)
+                    .map_err(|e| e.at_sample(k))?;
+                let (dx, dy) = (ws.v[0] - centre[0], ws.v[1] - centre[1]);
+                f.push((dx * dx + dy * dy).sqrt() - rho);
+                let theta = dy.atan2(dx);
+                if let Some(prev) = last {
+                    let mut dt = theta - prev;
+                    dt -= std::f64::consts::TAU * (dt / std::f64::consts::TAU).round();
+                    phase_per_sample += dt.abs();
+                    steps += 1;
+                }
+                last = Some(theta);
+            }
+            let mean = f.iter().sum::<f64>() / f.len().max(1) as f64;
+            f.iter_mut().for_each(|x| *x -= mean);
+            let var: f64 = f.iter().map(|x| x * x).sum();
+            for l in 0..f.len() / 2 {
+                if lags.len() <= l {
+                    lags.push((0.0, 0.0));
+                }
+                let c: f64 = f[..f.len() - l]
+                    .iter()
+                    .zip(&f[l..])
+                    .map(|(a, b)| a * b)
+                    .sum();
+                lags[l].0 += c;
+                lags[l].1 += var * (f.len() - l) as f64 / f.len() as f64;
+                if c < var * (-1.0f64).exp() * 0.5 {
+                    break;
+                }
+            }
+        }
+        if steps == 0 || lags.is_empty() {
+            return Ok(());
+        }
+        let decorrelation = lags
+            .iter()
+            .position(|&(c, v)| v > 0.0 && c / v < (-1.0f64).exp())
+            .unwrap_or(lags.len())
+            .max(1);
+        let theta_c = decorrelation as f64 * phase_per_sample / steps as f64;
+        if !(theta_c.is_finite() && theta_c > 0.0) {
+            return Ok(());
+        }
+        let p0 = self.features.params_per_model();
+        for m in 0..self.w.len() / p0 {
+            let (w_t, w_r) = (self.w[m * p0], self.w[m * p0 + 1]);
+            self.w[m * p0 + 1] = w_r.max(w_t.abs() / (radius * theta_c));
+        }
+        Ok(())
     }
 
     fn checked_shell<R: ConstraintRegressor>(
@@ -712,12 +933,13 @@ impl PlanarTaskPolicy {
             });
         }
         let mut shell = Self::checked_shell(features, demos, constraints, opts)?;
-        shell.solve_all(demos, constraints, opts, true, None)?;
+        shell.solve_all(demos, constraints, opts, true, None, None)?;
         Ok(shell)
     }
 
     /// Solves Lemma 3's normal equations; with `kappa` (the `κ` parameters of every model, from
-    /// a fit without `η` rows), only the `γ` parameters, `κ` held fixed.
+    /// a fit without `η` rows), only the `γ` parameters, `κ` held fixed; with `bases`, each
+    /// demonstration's regressors use its own `κ` basis.
     fn solve_all<R: ConstraintRegressor>(
         &mut self,
         demos: &[Samples<'_>],
@@ -725,11 +947,26 @@ impl PlanarTaskPolicy {
         opts: FitOptions,
         local: bool,
         kappa: Option<&[f64]>,
+        bases: Option<&[KappaBasis]>,
     ) -> Result<()> {
         let parts: Vec<Vec<(Vec<f64>, Vec<f64>)>> = demos
             .par_iter()
             .enumerate()
-            .map(|(i, d)| self.accumulate(constraints[i.min(constraints.len() - 1)], d, local))
+            .map(|(i, d)| {
+                let constraint = constraints[i.min(constraints.len() - 1)];
+                match bases {
+                    Some(b) => {
+                        let mut own = Self {
+                            features: self.features.clone(),
+                            w: Vec::new(),
+                            ranks: Vec::new(),
+                        };
+                        own.features.kappa = b[i];
+                        own.accumulate(constraint, d, local)
+                    }
+                    None => self.accumulate(constraint, d, local),
+                }
+            })
             .collect::<Result<_>>()?;
         let models = parts.first().map_or(0, Vec::len);
         let p = if local {
@@ -739,7 +976,7 @@ impl PlanarTaskPolicy {
         };
         let (p0, nk) = (
             self.features.params_per_model(),
-            2 * self.features.kappa_basis().len(),
+            self.features.kappa_basis().params(),
         );
         let solved: Vec<(Vec<f64>, usize)> = (0..models)
             .into_par_iter()

@@ -367,8 +367,8 @@ impl Iiwa62 {
 ///
 /// `count` tables (12), each rotated from horizontal by a roll and a pitch drawn uniformly in
 /// ±`max_tilt` (30°); the table passes through a circle centre drawn uniformly within
-/// `centre_spread` (±1 cm in x, y and z) of `[0.45, 0, centre_height]` m: a person wiping
-/// one spot on each table (in this URDF's base frame a 0.35 m table bends the elbow to
+/// `centre_spread` of `[0.45, 0, centre_height]` m (uniform in the ellipsoid of those
+/// semi-axes; by default within 1 cm): a person wiping one spot on each table (in this URDF's base frame a 0.35 m table bends the elbow to
 /// within 5° of its limit, so the default height is 0.45 m). The authors' simulated centres
 /// spread over `[0.45 ± 0.15, -0.05..0.05, 0.35 ± 0.15]`; with centres that far apart the
 /// circles of different tables cross each other in tool position with different centres,
@@ -383,7 +383,11 @@ impl Iiwa62 {
 /// * task: `b = -K_p [nᵀ(p - c) + δ; nᵀx_T - α_x(t); nᵀy_T - α_y(t)]`, `K_p` = 5 (the
 ///   authors' alignment controller), where `α_x`, `α_y` are the demonstrator's slowly
 ///   varying alignment errors (amplitude `alignment_error`, 1°);
-/// * null space: circle tracking of radius drawn in `radius_range` (3-5 cm) with tangential
+/// * null space: circle tracking of radius drawn in `radius_range` (3.8-4.2 cm: a person's
+///   habitual circle, about the same size on every table; with the wander below, the
+///   demonstrated mean radii span about 3.5-4.5 cm. Radii drawn in 3-5 cm per table are a
+///   stress case: one common circle is then within 20 % of every table's radius only when
+///   the largest is at most 1.5 times the smallest) with tangential
 ///   gain `w_t` (about 1.6 rad/s, one circle per 4 s) and radial gain 10 1/s; the speed drifts
 ///   ±15 % over three circles, and the radius wanders ±5 mm (`drift` x 3.3 cm) as set by
 ///   `radius_drift`: by default a wander the person corrects (mean-reverting, 0.5 s), so the
@@ -422,8 +426,8 @@ pub struct HumanDemos71 {
     pub press_depth: f64,
     /// Nominal height of the circle centres above the base (m).
     pub centre_height: f64,
-    /// Half-widths (m) of the uniform spread of the circle centres around
-    /// `[0.45, 0, centre_height]` in x, y and z.
+    /// Semi-axes (m) in x, y and z of the ellipsoid around `[0.45, 0, centre_height]` in
+    /// which the circle centres are drawn uniformly.
     pub centre_spread: [f64; 3],
     /// Range (m) of the circle radius drawn per table.
     pub radius_range: [f64; 2],
@@ -456,7 +460,7 @@ impl Default for HumanDemos71 {
             press_depth: 0.002,
             centre_height: 0.45,
             centre_spread: [0.01, 0.01, 0.01],
-            radius_range: [0.03, 0.05],
+            radius_range: [0.038, 0.042],
             radius_drift: RadiusDrift::Corrected { time_constant: 0.5 },
             drift: 0.15,
             alignment_error: 1f64.to_radians(),
@@ -551,10 +555,17 @@ impl HumanDemos71 {
         // Outward normal (towards the tool, which comes from above).
         let n_out = rot * Vector3::z();
         let [sx, sy, sz] = self.centre_spread;
+        // Uniform in the ellipsoid of semi-axes `centre_spread` (rejection from its box).
+        let offset = loop {
+            let o: [f64; 3] = std::array::from_fn(|_| rng.random_range(-1.0..1.0));
+            if o.iter().map(|x| x * x).sum::<f64>() <= 1.0 {
+                break o;
+            }
+        };
         let centre = Vector3::new(
-            0.45 + sx * rng.random_range(-1.0..1.0),
-            sy * rng.random_range(-1.0..1.0),
-            self.centre_height + sz * rng.random_range(-1.0..1.0),
+            0.45 + sx * offset[0],
+            sy * offset[1],
+            self.centre_height + sz * offset[2],
         );
         let radius0 = self.radius_range[0]
             + (self.radius_range[1] - self.radius_range[0]) * rng.random_range(0.0..1.0);

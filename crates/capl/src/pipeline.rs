@@ -179,13 +179,26 @@ pub fn learn_constraints(
         .collect()
 }
 
+/// The `κ` regressors of a planar-task policy (§4.2.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KappaChoice {
+    /// Eq 39 for the circle the demonstrated tool path traces
+    /// ([`PlanarTaskFeatures::fit_circle`], [`KappaBasis::Circle`]): tangential speed and radial
+    /// feedback, a limit cycle that attracts by construction.
+    Circle,
+    /// Eq 39's cubic monomials ([`KappaBasis::Cubic`]).
+    Cubic,
+    /// Linear fields ([`KappaBasis::Linear`]), for local models.
+    Linear,
+}
+
 /// How to learn a planar-task policy (§4.2).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanarPolicyConfig {
     /// η joints (0-based), the redundancy quantities `γ` of §4.2.2.
     pub eta: Vec<usize>,
-    /// `κ` regressors (eq 39's cubic for one global model; linear for local models).
-    pub kappa: KappaBasis,
+    /// `κ` regressors.
+    pub kappa: KappaChoice,
     /// Receptive fields (0: one global model; otherwise k-means over the training states and
     /// the local fit).
     pub fields: usize,
@@ -210,7 +223,7 @@ impl Default for PlanarPolicyConfig {
     fn default() -> Self {
         Self {
             eta: vec![0, 6],
-            kappa: KappaBasis::Cubic,
+            kappa: KappaChoice::Circle,
             fields: 0,
             origin: None,
             tool_axis: None,
@@ -240,10 +253,19 @@ pub fn learn_planar_policy(
         Some(a) => a,
         None => mean_tool_axis(chain, demos)?,
     };
-    let mut features =
-        PlanarTaskFeatures::new(chain.clone(), PlaneFrame::new(axis)?, cfg.kappa, &cfg.eta)?
-            .with_origin(origin);
     let samples: Vec<Samples<'_>> = demos.iter().map(DemoMats::samples).collect::<Result<_>>()?;
+    let frame = PlaneFrame::new(axis)?;
+    let kappa = match cfg.kappa {
+        KappaChoice::Cubic => KappaBasis::Cubic,
+        KappaChoice::Linear => KappaBasis::Linear,
+        KappaChoice::Circle => {
+            PlanarTaskFeatures::new(chain.clone(), frame, KappaBasis::Linear, &[])?
+                .with_origin(origin)
+                .fit_circle(&samples)?
+        }
+    };
+    let mut features =
+        PlanarTaskFeatures::new(chain.clone(), frame, kappa, &cfg.eta)?.with_origin(origin);
     let refs: Vec<&ConstraintModel<PlanarSurface>> = constraints.iter().collect();
     let opts = FitOptions {
         ridge: cfg.ridge,
@@ -571,27 +593,10 @@ pub fn execute(chain: &SerialChain, policy: LoadedPolicy, cfg: ClosedLoop) -> Re
 }
 
 impl RunLog {
-    /// Mean distance of the tool path from its centroid, from 1 s after the first contact
-    /// (the wiped loop's radius; NaN without contact).
-    pub fn loop_radius(&self) -> f64 {
-        let pts: Vec<[f64; 3]> = self
-            .tool
-            .iter()
-            .zip(&self.t)
-            .filter(|(_, t)| **t > self.approach_s + 1.0)
-            .map(|(p, _)| *p)
-            .collect();
-        if pts.is_empty() {
-            return f64::NAN;
-        }
-        let n = pts.len() as f64;
-        let c = pts.iter().fold([0.0; 3], |a, p| {
-            [a[0] + p[0] / n, a[1] + p[1] / n, a[2] + p[2] / n]
-        });
-        pts.iter()
-            .map(|p| ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt())
-            .sum::<f64>()
-            / n
+    /// The wiped loop ([`fit_loop`] in the path's best-fitting plane) from
+    /// [`LOOP_SETTLE_S`] after the first contact on (`None` without contact or loop).
+    pub fn wiped_loop(&self) -> Option<LoopFit> {
+        fit_loop(&self.path_after(LOOP_SETTLE_S), None)
     }
 
     /// The logged tool positions from `after` s after the first contact on (empty without
@@ -627,6 +632,10 @@ impl RunLog {
         Ok(demo)
     }
 }
+
+/// A run's wiped loop is measured from this long after the first contact (s): the approach
+/// and the first half circle settle first.
+pub const LOOP_SETTLE_S: f64 = 2.0;
 
 /// A wiped loop: the least-squares circle through a tool path in a plane (Kåsa's algebraic
 /// fit), the measure of whether a run redraws the demonstrated circle.

@@ -104,7 +104,7 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
     let modes = |m: Mode| log.mode.iter().filter(|x| **x == m).count();
     let last_mode = log.mode.last().copied().unwrap_or(Mode::Approach);
     let contact = !log.approach_s.is_nan();
-    let radius = log.loop_radius();
+    let wiped = log.wiped_loop();
 
     if let Some(path) = &a.output {
         out.stage(&format!("writing {}", path.display()));
@@ -151,8 +151,27 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
             "  time in contact      {:.2} %",
             100.0 * log.contact_fraction
         );
-        let _ = writeln!(s, "  wiped loop radius    {radius:.3} m");
-        let _ = writeln!(s, "  (measured from 1 s after the first contact)");
+        match wiped {
+            Some(l) => {
+                let _ = writeln!(
+                    s,
+                    "  wiped loop radius    {:.3} m, varying by {:.1} % around the loop",
+                    l.radius,
+                    100.0 * l.radius_variation
+                );
+            }
+            None => {
+                let _ = writeln!(
+                    s,
+                    "  wiped loop           none (the tool did not move on the surface)"
+                );
+            }
+        }
+        let _ = writeln!(
+            s,
+            "  (the loop measured from {} s after the first contact)",
+            pipeline::LOOP_SETTLE_S
+        );
     }
     let _ = writeln!(
         s,
@@ -179,6 +198,12 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
             a.duration
         ));
     }
+    if contact && wiped.is_none() {
+        warnings.push(
+            "the tool touched the surface but wiped no loop on it: the policy's motion on the surface is (almost) zero"
+                .to_owned(),
+        );
+    }
     if matches!(last_mode, Mode::Fault | Mode::Stopped | Mode::Retreat) {
         warnings.push(format!(
             "the controller ended in {last_mode:?} (force above the {force_limit} N limit or invalid input)"
@@ -197,7 +222,9 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
         "force_rmse_n": log.force_rmse,
         "misalignment_rms_deg": log.misalignment_rms_deg,
         "contact_fraction": log.contact_fraction,
-        "loop_radius_m": radius,
+        "loop_radius_m": wiped.map(|l| l.radius),
+        "loop_radius_variation": wiped.map(|l| l.radius_variation),
+        "loop_roundness": wiped.map(|l| l.roundness),
         "robot_clamps": log.robot_clamps,
         "final_mode": format!("{last_mode:?}"),
         "logged_wipe_fraction": modes(Mode::Wipe) as f64 / log.mode.len().max(1) as f64,

@@ -7,20 +7,20 @@ use capl_constraint::{
 };
 use capl_kinematics::SerialChain;
 use capl_policy::{
-    DemoCosts, FitOptions, KappaBasis, LearnedPolicy, LinearFeatures, LinearPolicy, LoadedPolicy,
+    DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearPolicy, LoadedPolicy,
     LocallyWeightedFeatures, Policy, PolicySpec, ProjectedSamples, RegressorSpec, RobotInfo,
     TrainingSummary, constraint_spec, costs, ncpe, nppe, nupe,
 };
 use rayon::prelude::*;
 
-use super::{DemoMats, PlanarPolicyConfig, kmeans_fields, learn_planar_policy};
+use super::{DemoMats, KappaChoice, PlanarPolicyConfig, kmeans_fields, learn_planar_policy};
 use crate::error::{PipelineError, Result};
 
 /// Which constraint regressors and policy model `learn` uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TaskKind {
     /// A flat surface under the tool (§4): `Φ_A = J_T` (eq 29) per demonstration, and the
-    /// planar-task policy of §4.2 (Lemma 3; `κ` cubic for one model, linear for local models).
+    /// planar-task policy of §4.2 (Lemma 3; `κ` the circle of eq 39 for one model, linear for local models).
     /// The wiping case of the paper.
     PlanarSurface,
     /// A constant constraint in joint space (`Φ_A = I_n`, §6.1) and a joint-space policy
@@ -156,9 +156,9 @@ pub fn learn(
             let pcfg = PlanarPolicyConfig {
                 eta: cfg.eta.clone(),
                 kappa: if cfg.local_models == 0 {
-                    KappaBasis::Cubic
+                    KappaChoice::Circle
                 } else {
-                    KappaBasis::Linear
+                    KappaChoice::Linear
                 },
                 fields: cfg.local_models,
                 origin: None,
