@@ -211,9 +211,14 @@ pub(crate) struct LearnArgs {
     /// Constraints s (default: 3 for surfaces, the eigenvalue gap for constant).
     #[arg(long, value_name = "S")]
     pub(crate) constraints: Option<usize>,
-    /// Locally weighted models M (0: one global model).
-    #[arg(long, default_value_t = 0, value_name = "M")]
-    pub(crate) local_models: usize,
+    /// Locally weighted models M (default 0: one global model).
+    #[arg(long, value_name = "M")]
+    pub(crate) local_models: Option<usize>,
+    /// The planar-task policy's κ regressors (eq 39): the circle the demonstrated path traces
+    /// (default for one model), its cubic monomials, or linear fields (default for local
+    /// models).
+    #[arg(long, value_enum, value_name = "BASIS")]
+    pub(crate) kappa: Option<KappaArg>,
     /// Learn a task b(x) ≠ 0 (generalised eigenvalue problem) instead of b = 0.
     #[arg(long)]
     pub(crate) with_task: bool,
@@ -270,6 +275,17 @@ pub(crate) enum RobustArg {
     Tukey,
     /// Huber's weights (outliers shrunk).
     Huber,
+}
+
+/// `--kappa` of `capl learn`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub(crate) enum KappaArg {
+    /// Eq 39 for the demonstrated circle: tangential speed and radial feedback.
+    Circle,
+    /// Eq 39's cubic monomials in the plane coordinates.
+    Cubic,
+    /// Linear fields in the plane coordinates.
+    Linear,
 }
 
 /// `--constraint` of `capl evaluate`.

@@ -146,7 +146,15 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
         assert_eq!(doc["settings"]["eta"]["defaulted"], true);
         assert_eq!(doc["settings"]["eta"]["value"], serde_json::json!([]));
         assert_eq!(doc["demonstrations"][0]["s_defaulted"], false);
+        assert_eq!(doc["settings"]["kappa"]["value"], "circle");
+        assert_eq!(doc["settings"]["kappa"]["defaulted"], true);
+        assert_eq!(doc["settings"]["local_models"]["defaulted"], true);
         let m = LearnedPolicy::load(model).unwrap();
+        // The policy's circle is the demonstrated one (radius 3-5 cm, ±4 mm wander).
+        let policy = serde_json::to_value(&m.policy).unwrap();
+        assert_eq!(policy["kappa"], "circle");
+        let radius = policy["kappa_circle"][2].as_f64().unwrap();
+        assert!((0.025..0.055).contains(&radius), "circle radius {radius}");
         let w = &m.constraint.w_a[0];
         let learnt = normalised([w[0], w[1], w[2]]);
         let cos = (learnt[0] * n[0] + learnt[1] * n[1] + learnt[2] * n[2]).abs();
@@ -194,8 +202,76 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
             refit_j1 <= trained_j1 * (1.0 + 1e-9),
             "a refit fits its own data best"
         );
+        // Other κ regressors on request, and said so.
+        let mut ka = args.clone();
+        ka.extend(["--kappa", "cubic", "--local-models", "0", "--json"]);
+        let out = capl(&ka);
+        assert!(out.status.success());
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(doc["settings"]["kappa"]["value"], "cubic");
+        assert_eq!(doc["settings"]["kappa"]["defaulted"], false);
+        assert_eq!(doc["settings"]["local_models"]["defaulted"], false);
+        let m = LearnedPolicy::load(model).unwrap();
+        assert_eq!(serde_json::to_value(&m.policy).unwrap()["kappa"], "cubic");
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+#[test]
+fn strokes_that_draw_no_loop_are_refused_for_the_circle() {
+    // A hand stroking back and forth along one line on a flat table: no circle to learn.
+    let dir = std::env::temp_dir().join(format!("capl-strokes-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut rng = Rng(77);
+    let (mut stamps, mut q, mut u) = (Vec::new(), Vec::new(), Vec::new());
+    let mut t = 0.0;
+    while t < 30.0 {
+        let (s, c) = (1.3f64 * t).sin_cos();
+        q.extend([0.1 + 0.05 * s + 2e-4 * rng.next(), 2e-4 * rng.next(), 0.2]);
+        u.extend([0.05 * 1.3 * c + 5e-3 * rng.next(), 5e-3 * rng.next(), 0.0]);
+        stamps.push((t * 1e9) as u64);
+        t += 0.02;
+    }
+    let demo = Demonstration::new(
+        "strokes",
+        vec!["x".into(), "y".into(), "z".into()],
+        stamps,
+        q,
+        u,
+        VelocitySource::Measured,
+    )
+    .unwrap();
+    let data = dir.join("strokes.mcap");
+    write_dataset(
+        &data,
+        &Dataset {
+            metadata: DatasetMetadata::new("tracker_xyz"),
+            demonstrations: vec![demo],
+        },
+    )
+    .unwrap();
+    let urdf = root().join("datasets/robots/tracker_xyz.urdf");
+    let model = dir.join("m.json");
+    let out = capl(&[
+        "learn",
+        data.to_str().unwrap(),
+        "--urdf",
+        urdf.to_str().unwrap(),
+        "--base",
+        "world",
+        "--tip",
+        "fingertip",
+        "--constraints",
+        "1",
+        "-o",
+        model.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("not a loop") && err.contains("cubic"), "{err}");
+    assert!(!model.exists());
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

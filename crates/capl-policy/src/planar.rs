@@ -398,8 +398,9 @@ impl PlanarTaskFeatures {
     ///
     /// # Errors
     /// [`PolicyError::Empty`] without samples; kinematic errors at a named sample;
-    /// [`PolicyError::InvalidOption`] when the path is not a loop (a point or a line: the
-    /// normal equations are singular or give no positive radius).
+    /// [`PolicyError::InvalidOption`] when the path is not a loop: a point or a line (the
+    /// normal equations are singular or give no positive radius), or a path that covers
+    /// fewer than 6 of 8 directions around the fitted centre (a stroke, an arc).
     pub fn fit_circle(&self, demos: &[Samples<'_>]) -> Result<KappaBasis> {
         let n = self.dof();
         let mut ws = self.workspace();
@@ -451,6 +452,23 @@ impl PlanarTaskFeatures {
         let rho2 = sol[2] + c[0] * c[0] + c[1] * c[1];
         if !(rho2.is_finite() && rho2 > 0.0) {
             return Err(not_a_loop());
+        }
+        // A loop goes round its centre: the points must lie in at least 6 of 8 directions
+        // about it (a stroke along a line fits a huge circle seen from one direction).
+        let mut sectors = [false; 8];
+        for v in &vs {
+            let a = (v[1] - mean[1] - c[1]).atan2(v[0] - mean[0] - c[0]);
+            let k = ((a + std::f64::consts::PI) / std::f64::consts::FRAC_PI_4) as usize;
+            sectors[k.min(7)] = true;
+        }
+        let covered = sectors.iter().filter(|&&x| x).count();
+        if covered < 6 {
+            return Err(PolicyError::InvalidOption {
+                name: "directions (of 8) around the circle's centre that the path covers",
+                value: covered as f64,
+                hint: "the demonstrated tool path is not a loop in the plane (it stays on one \
+                       side of its best-fitting circle's centre); use the cubic or linear κ basis",
+            });
         }
         let basis = KappaBasis::Circle {
             centre: [c[0] + mean[0], c[1] + mean[1]],

@@ -192,6 +192,17 @@ pub enum KappaChoice {
     Linear,
 }
 
+impl KappaChoice {
+    /// `"circle"`, `"cubic"` or `"linear"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Circle => "circle",
+            Self::Cubic => "cubic",
+            Self::Linear => "linear",
+        }
+    }
+}
+
 /// How to learn a planar-task policy (§4.2).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanarPolicyConfig {

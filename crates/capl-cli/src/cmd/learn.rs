@@ -4,10 +4,10 @@
 use std::fmt::Write;
 
 use capl::constraint::RobustLoss;
-use capl::pipeline::{self, LearnConfig, TaskKind};
+use capl::pipeline::{self, KappaChoice, LearnConfig, TaskKind};
 use serde_json::json;
 
-use crate::args::{LearnArgs, RobustArg, TaskArg};
+use crate::args::{KappaArg, LearnArgs, RobustArg, TaskArg};
 use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 use crate::robot;
@@ -63,7 +63,12 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         },
         constraints: a.constraints,
         with_task: a.with_task,
-        local_models: a.local_models,
+        local_models: a.local_models.unwrap_or(0),
+        kappa: a.kappa.map(|k| match k {
+            KappaArg::Circle => KappaChoice::Circle,
+            KappaArg::Cubic => KappaChoice::Cubic,
+            KappaArg::Linear => KappaChoice::Linear,
+        }),
         robust: a.robust.map(|r| match r {
             RobustArg::Tukey => RobustLoss::Tukey,
             RobustArg::Huber => RobustLoss::Huber,
@@ -111,6 +116,10 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             "one global model".to_owned()
         } else {
             format!("{} locally weighted models", cfg.local_models)
+        } + &if cfg.task == TaskKind::PlanarSurface {
+            format!(", κ {}", cfg.kappa_choice().name())
+        } else {
+            String::new()
         }
     );
     let _ = writeln!(
@@ -146,7 +155,8 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             "constraints": {"value": cfg.constraints, "defaulted": a.constraints.is_none()},
             "eta": {"value": cfg.eta.iter().map(|j| j + 1).collect::<Vec<_>>(), "defaulted": a.eta.is_none()},
             "tool_axis": {"value": cfg.tool_axis, "defaulted": a.tool_axis.is_none()},
-            "local_models": {"value": cfg.local_models, "defaulted": a.local_models == 0},
+            "local_models": {"value": cfg.local_models, "defaulted": a.local_models.is_none()},
+            "kappa": {"value": (cfg.task == TaskKind::PlanarSurface).then(|| cfg.kappa_choice().name()), "defaulted": a.kappa.is_none()},
             "robust": {"value": cfg.robust.map(|r| format!("{r:?}").to_lowercase()), "defaulted": a.robust.is_none()},
         },
         "demonstrations": table.iter().zip(&learned.diagnoses).map(|(r, (_, d))| json!({

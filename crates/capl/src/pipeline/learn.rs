@@ -54,6 +54,9 @@ pub struct LearnConfig {
     pub with_task: bool,
     /// Local models `M` (0: one global model).
     pub local_models: usize,
+    /// `κ` regressors of the planar-task policy (default: [`KappaChoice::Circle`] for one
+    /// model, [`KappaChoice::Linear`] for local models).
+    pub kappa: Option<KappaChoice>,
     /// η joints of the planar-task policy (0-based; default none: the redundancy beyond the
     /// tool's motion on the surface stays at rest).
     pub eta: Vec<usize>,
@@ -75,12 +78,24 @@ impl Default for LearnConfig {
             constraints: None,
             with_task: false,
             local_models: 0,
+            kappa: None,
             eta: Vec::new(),
             tool_axis: None,
             robust: None,
             ridge: 1e-9,
             seed: 1,
         }
+    }
+}
+
+impl LearnConfig {
+    /// The `κ` regressors used: the given ones or the default for the model count.
+    pub fn kappa_choice(&self) -> KappaChoice {
+        self.kappa.unwrap_or(if self.local_models == 0 {
+            KappaChoice::Circle
+        } else {
+            KappaChoice::Linear
+        })
     }
 }
 
@@ -155,11 +170,7 @@ pub fn learn(
             let constraints = fit_each(&reg, demos, opts, cfg.robust, &mut warnings)?;
             let pcfg = PlanarPolicyConfig {
                 eta: cfg.eta.clone(),
-                kappa: if cfg.local_models == 0 {
-                    KappaChoice::Circle
-                } else {
-                    KappaChoice::Linear
-                },
+                kappa: cfg.kappa_choice(),
                 fields: cfg.local_models,
                 origin: None,
                 tool_axis: cfg.tool_axis,
