@@ -26,6 +26,7 @@ use capl::sim::{
     FingertipTracker, HumanDemos71, Iiwa62, Plane, RadiusDrift, particle, unsegmented_stream,
 };
 use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
 use serde_json::{Value, json};
 
 /// Options of a run.
@@ -919,10 +920,11 @@ fn similarity_experiment(
         ));
     }
     write_chart(&figs.join("fig12_stream"), &fig12).map_err(err("Fig 12"))?;
-    // The options are measured on these streams (see `wiping_segment_options`).
-    let seg_opts = pipeline::wiping_segment_options();
-    let (ws, seg) = pipeline::segment_stream(chain, &sm, 400, 50, 3, seg_opts)
-        .map_err(err("§7.2 windows and segments"))?;
+    // Every threshold from the stream itself.
+    let segmented =
+        pipeline::segment_stream(chain, &sm, pipeline::StreamSegmentOptions::new(400, 50, 3))
+            .map_err(err("§7.2 windows and segments"))?;
+    let (ws, seg) = (&segmented.windows, &segmented.segmentation);
     let nw = ws.starts.len();
     let wvals: Vec<Vec<f64>> = (0..nw)
         .map(|i| (0..nw).map(|j| ws.matrix.normalised[(i, j)]).collect())
@@ -950,6 +952,56 @@ fn similarity_experiment(
         })
         .collect();
     let score = boundary_score(&seg.segments, &truth, 2 * 50);
+    // The same on streams of other seeds (nothing was tuned on any of them).
+    st.begin("§7.2 other seeds");
+    let seeds: Vec<u64> = if opts.quick {
+        vec![opts.seed + 1]
+    } else {
+        (1..=5).map(|k| opts.seed + k).collect()
+    };
+    let other: Vec<(u64, usize, f64, f64)> = seeds
+        .par_iter()
+        .map(|&seed| -> Res<(u64, usize, f64, f64)> {
+            let g = HumanDemos71 {
+                seed: seed ^ 0x71,
+                count: 12,
+                samples: if opts.quick { 1200 } else { 2000 },
+                ..HumanDemos71::default()
+            };
+            let ds = g.generate(chain).map_err(err("§7.2 other seed"))?;
+            let st = unsegmented_stream(&ds, 1.0, 2.0, seed).map_err(err("§7.2 other seed"))?;
+            let d = &st.demonstrations[0];
+            let r = pipeline::segment_stream(
+                chain,
+                &DemoMats::of(d),
+                pipeline::StreamSegmentOptions::new(400, 50, 3),
+            )
+            .map_err(err("§7.2 other seed"))?;
+            let t: Vec<(usize, usize)> = d
+                .annotations()
+                .iter()
+                .filter(|a| a.label.starts_with("table"))
+                .map(|a| {
+                    (
+                        (a.start_s / dt).round() as usize,
+                        (a.end_s / dt).round() as usize + 1,
+                    )
+                })
+                .collect();
+            let sc = boundary_score(&r.segmentation.segments, &t, 2 * 50);
+            Ok((seed, r.segmentation.segments.len(), sc.precision, sc.recall))
+        })
+        .collect::<Res<_>>()?;
+    let est = segmented.estimated;
+    results.insert(
+        "similarity_other_seeds".into(),
+        Value::Array(
+            other
+                .iter()
+                .map(|&(seed, n, p, r)| json!({"seed": seed, "segments_found": n, "boundary_precision": p, "boundary_recall": r}))
+                .collect(),
+        ),
+    );
     results.insert(
         "similarity".into(),
         json!({
@@ -962,6 +1014,10 @@ fn similarity_experiment(
             "boundary_precision": score.precision,
             "boundary_recall": score.recall,
             "boundary_tolerance_samples": score.tolerance,
+            "threshold": segmented.options.threshold,
+            "max_own_residual": segmented.options.max_own_residual,
+            "min_windows": segmented.options.min_windows,
+            "class_ratio": est.map(|e| e.class_ratio),
         }),
     );
     let _ = writeln!(
@@ -975,18 +1031,26 @@ fn similarity_experiment(
          (`datasets/lwr4_unsegmented_stream.mcap`, Fig 12: `figures/fig12_stream.png`); window similarity with \
          400-sample windows every 50 samples ({nw} windows, Fig 13: `figures/fig13_window_similarity.png`); \
          automatic segmentation (`capl::pipeline::segment_stream`: capl-constraint's `segment` on the windows, \
-         thresholds 3e-2 / own residual 3e-4, no clear-gap requirement — a 4 s window holds about one circle, \
-         too little excitation for the eigen-gap reading — then `merge_segments` on whole segments: fragments \
-         of one table joined, segments shorter than 10 windows dropped, edges trimmed to the samples the \
-         segment's constraint explains): {} segments found for {} tables; boundaries within 100 samples: \
-         precision {:.2}, recall {:.2}. The options were chosen on this stream (seed 2018); other seeds are a \
-         fairer test (`--seed N`). The paper shows the matrices (Figs 12-13) and separates demonstrations by \
-         hand; it gives no precision or recall.\n",
+         every threshold estimated from the stream — the similarity τ = {:.2e} splitting nearby window pairs \
+         into one constraint and two (Otsu on their logarithms; the two classes {:.0}x apart), own residuals \
+         up to {:.2e} (the far-out fence of the windows'), segments of at least {} windows (two windows' length) — \
+         then `merge_segments` on whole segments: fragments of one table joined, short segments dropped, edges \
+         trimmed to the samples the segment's constraint explains): {} segments found for {} tables; boundaries \
+         within 100 samples: precision {:.2}, recall {:.2}. The paper shows the matrices (Figs 12-13) and \
+         separates demonstrations by hand; it gives no precision or recall.\n\n\
+         The same on the streams of other seeds:\n\n| seed | segments (of 12) | precision | recall |\n|---|---|---|---|",
+        segmented.options.threshold,
+        est.map_or(f64::NAN, |e| e.class_ratio),
+        segmented.options.max_own_residual,
+        segmented.options.min_windows,
         seg.segments.len(),
         truth.len(),
         score.precision,
         score.recall
     );
+    for (seed, n, p, r) in &other {
+        let _ = writeln!(report, "| {seed} | {n} | {p:.2} | {r:.2} |");
+    }
     Ok(())
 }
 
@@ -1113,6 +1177,31 @@ pub(crate) fn summary(r: &Value) -> String {
         "§7.2 boundary recall",
         "-",
         g("/similarity/boundary_recall")
+    );
+    let others = r
+        .pointer("/similarity_other_seeds")
+        .and_then(Value::as_array)
+        .cloned()
+        .unwrap_or_default();
+    let worst = |key: &str| {
+        others
+            .iter()
+            .filter_map(|o| o.get(key).and_then(Value::as_f64))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let _ = writeln!(
+        s,
+        "{:<44} {:>14} {:>14}",
+        format!(
+            "§7.2 other {} seeds: worst precision / recall",
+            others.len()
+        ),
+        "-",
+        format!(
+            "{:.2} / {:.2}",
+            worst("boundary_precision"),
+            worst("boundary_recall")
+        )
     );
     let _ = writeln!(
         s,
@@ -1304,11 +1393,12 @@ mod tests {
             g("/leave_tables_out/worst")
         );
         // §7.2: the true boundaries are found.
-        assert!(
-            g("/similarity/boundary_recall") >= 0.5,
-            "recall {}",
-            g("/similarity/boundary_recall")
-        );
+        for k in ["boundary_precision", "boundary_recall"] {
+            let v = g(&format!("/similarity/{k}"));
+            assert!(v >= 0.8, "{k} {v}");
+            let w = g(&format!("/similarity_other_seeds/0/{k}"));
+            assert!(w >= 0.8, "next seed's {k} {w}");
+        }
         assert!(g("/similarity/off_diagonal_median") > 100.0 * g("/similarity/diagonal_max"));
         assert!(g("/similarity/off_diagonal_min") > g("/similarity/diagonal_max"));
         // Outputs on disk: report, results, figures (PNG and SVG), datasets, the model.

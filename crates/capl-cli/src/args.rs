@@ -179,6 +179,17 @@ pub(crate) struct SegmentArgs {
     /// Constraints per window (planar surface: 3).
     #[arg(long, default_value_t = 3)]
     pub(crate) constraints: usize,
+    /// Similarity τ below which two windows share a constraint (default: estimated from the
+    /// stream, the split between nearby windows under one constraint and across a boundary).
+    #[arg(long, value_name = "TAU")]
+    pub(crate) threshold: Option<f64>,
+    /// Largest own residual of a usable window, normalised by its mean squared action
+    /// (default: estimated from the stream, the far-out fence of the windows' own residuals).
+    #[arg(long, value_name = "R")]
+    pub(crate) max_own_residual: Option<f64>,
+    /// Shortest segment in windows (default: two windows' length, window / step + 1).
+    #[arg(long, value_name = "N")]
+    pub(crate) min_windows: Option<usize>,
     /// Write the dataset with the segments as annotations.
     #[arg(short, long, value_name = "FILE")]
     pub(crate) output: Option<PathBuf>,
@@ -214,9 +225,9 @@ pub(crate) struct LearnArgs {
     /// Locally weighted models M (default 0: one global model).
     #[arg(long, value_name = "M")]
     pub(crate) local_models: Option<usize>,
-    /// The planar-task policy's κ regressors (eq 39): the circle the demonstrated path traces
-    /// (default for one model), its cubic monomials, or linear fields (default for local
-    /// models).
+    /// The planar-task policy's κ regressors (eq 39): the circle the demonstrated path traces,
+    /// its cubic monomials, or linear fields (default for local models); `auto` (default for
+    /// one model): the circle when the path goes round one, cubic otherwise.
     #[arg(long, value_enum, value_name = "BASIS")]
     pub(crate) kappa: Option<KappaArg>,
     /// Learn a task b(x) ≠ 0 (generalised eigenvalue problem) instead of b = 0.
@@ -280,6 +291,8 @@ pub(crate) enum RobustArg {
 /// `--kappa` of `capl learn`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub(crate) enum KappaArg {
+    /// The circle when the demonstrated path goes round one, cubic otherwise.
+    Auto,
     /// Eq 39 for the demonstrated circle: tangential speed and radial feedback.
     Circle,
     /// Eq 39's cubic monomials in the plane coordinates.

@@ -219,6 +219,29 @@ fn import_segment_learn_evaluate_simulate() {
         );
     }
     assert_eq!(d["similarity"].as_array().unwrap().len(), 65);
+    // Thresholds from the stream, said so; every window with its label and the reason.
+    let th = &d["thresholds"];
+    assert_eq!(th["threshold"]["defaulted"], true);
+    assert_eq!(th["max_own_residual"]["defaulted"], true);
+    assert_eq!(th["estimated"]["two_populations"], true);
+    let rows = d["window_rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 65);
+    for r in rows {
+        let in_segment = r["label"].get("segment").is_some();
+        assert_eq!(in_segment, r["reason"] == "segment", "{r}");
+        assert!(r["why"].as_str().is_some_and(|w| !w.is_empty()), "{r}");
+    }
+    // A given threshold is used and said so; a nonsensical one is refused.
+    let given = json(&["segment", &session, "--threshold", "1e-9"]);
+    let g = &given["demonstrations"][0];
+    assert_eq!(g["thresholds"]["threshold"]["value"], 1e-9);
+    assert_eq!(g["thresholds"]["threshold"]["defaulted"], false);
+    // No two windows are that similar: nothing is one constraint.
+    assert!(g["segments"].as_array().unwrap().is_empty(), "{g}");
+    for bad in ["-1", "nan", "0"] {
+        let out = capl(&["segment", &session, "--threshold", bad]);
+        assert_eq!(out.status.code(), Some(2), "--threshold {bad}");
+    }
     assert!(dir.join("similarity.png").is_file() && dir.join("similarity.svg").is_file());
     let sds = read_dataset(&seg).unwrap();
     let labels: Vec<&str> = sds.demonstrations[0]

@@ -218,7 +218,7 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
 }
 
 #[test]
-fn strokes_that_draw_no_loop_are_refused_for_the_circle() {
+fn strokes_that_draw_no_loop_get_the_cubic_and_are_refused_the_circle() {
     // A hand stroking back and forth along one line on a flat table: no circle to learn.
     let dir = std::env::temp_dir().join(format!("capl-strokes-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -253,7 +253,7 @@ fn strokes_that_draw_no_loop_are_refused_for_the_circle() {
     .unwrap();
     let urdf = root().join("datasets/robots/tracker_xyz.urdf");
     let model = dir.join("m.json");
-    let out = capl(&[
+    let args = [
         "learn",
         data.to_str().unwrap(),
         "--urdf",
@@ -266,7 +266,20 @@ fn strokes_that_draw_no_loop_are_refused_for_the_circle() {
         "1",
         "-o",
         model.to_str().unwrap(),
-    ]);
+    ];
+    // By default the cubic, with a warning that says why.
+    let out = capl(&args);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("does not go round a circle"), "{err}");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("κ cubic"));
+    let m = LearnedPolicy::load(&model).unwrap();
+    assert_eq!(serde_json::to_value(&m.policy).unwrap()["kappa"], "cubic");
+    std::fs::remove_file(&model).unwrap();
+    // The circle on request: refused, no model written.
+    let mut circle = args.to_vec();
+    circle.extend(["--kappa", "circle"]);
+    let out = capl(&circle);
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("not a loop") && err.contains("cubic"), "{err}");

@@ -69,8 +69,9 @@ pub use regressor::{Constant, ConstraintRegressor, FnRegressor, PlanarSurface, R
 pub use robust::{RobustLoss, RobustOptions, RobustReport, fit_robust};
 pub use samples::Samples;
 pub use segment::{
-    BoundaryScore, Segment, SegmentOptions, Segmentation, WindowLabel, boundary_score,
-    merge_segments, segment, segment_and_merge,
+    BoundaryScore, GROUP_RELATIVE, Segment, SegmentOptions, Segmentation, StreamThresholds,
+    WindowLabel, WindowReason, boundary_score, merge_segments, segment, segment_and_merge,
+    window_reasons,
 };
 pub use similarity::{
     SimilarityMatrix, WindowOptions, WindowSimilarity, similarity_matrix, window_similarity,

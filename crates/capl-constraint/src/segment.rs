@@ -43,7 +43,8 @@
 //! 8. Each end is trimmed up to the innermost statistics block, within one window of the end,
 //!    that is static or that the segment's constraint does not explain (a window is accepted
 //!    whole, so the last one may reach through a standstill into the next free motion).
-//! 9. Groups are recomputed from the segment constraints (step 3's rule between segments).
+//! 9. Groups are recomputed from the segment constraints (step 3's rule between segments,
+//!    and within [`GROUP_RELATIVE`] times their own residuals).
 
 use capl_linalg::Parametrisation;
 
@@ -69,6 +70,10 @@ pub struct SegmentOptions {
     pub static_fraction: f64,
     /// Shortest run of windows reported as a segment (default 2).
     pub min_windows: usize,
+    /// For whole segments (joining and groups), `τ` is also at most this multiple of the two
+    /// segments' own residuals (default `None`: `τ` alone). Whole segments are much better
+    /// excited than windows, so a bound set by the windows' scatter is too loose for them.
+    pub segment_relative: Option<f64>,
 }
 
 impl Default for SegmentOptions {
@@ -80,8 +85,300 @@ impl Default for SegmentOptions {
             require_clear_gap: true,
             static_fraction: 0.01,
             min_windows: 2,
+            segment_relative: None,
         }
     }
+}
+
+/// Thresholds of [`SegmentOptions`] estimated from a stream's own windows
+/// ([`SegmentOptions::from_stream`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamThresholds {
+    /// `τ`: the split of the similarities of nearby window pairs into "one constraint" and
+    /// "two constraints" (Otsu's two-class split of their logarithms).
+    pub threshold: f64,
+    /// Largest own residual of a usable window: Tukey's far-out fence of the moving
+    /// windows' own residuals (in logarithms, `Q3 + 3 IQR`).
+    pub max_own_residual: f64,
+    /// How well the split separates two populations: the between-class share of the
+    /// variance of the log similarities (Otsu's `η`, in `[0, 1]`; a single log-normal
+    /// population gives about `2/π`).
+    pub separation: f64,
+    /// Ratio of the geometric means of the two classes of the split (upper over lower).
+    pub class_ratio: f64,
+    /// Whether two populations were found (`class_ratio ≥` [`Self::MIN_CLASS_RATIO`]); if not,
+    /// the stream holds one constraint and `threshold` is the far-out fence of the pair
+    /// similarities, so that every moving window joins.
+    pub two_populations: bool,
+    /// Nearby window pairs the split was computed from.
+    pub pairs: usize,
+}
+
+impl StreamThresholds {
+    /// Class ratio below which the pair similarities are read as one population: splitting
+    /// one population of similarities leaves its two halves within a small factor of each
+    /// other, while windows under different constraints differ by more than their noise.
+    pub const MIN_CLASS_RATIO: f64 = 2.0;
+}
+
+impl SegmentOptions {
+    /// The options with `threshold` and `max_own_residual` estimated from the stream's own
+    /// windows (`relative` 1, so `τ` alone decides, and no clear-gap requirement: a window of
+    /// about one wiping circle rarely shows exactly `s` small eigenvalues), instead of fixed
+    /// numbers that hold for one noise level only. Two windows less than two window lengths
+    /// apart mostly lie under one constraint, and the pairs across a boundary are much less
+    /// similar: `τ` is the two-class split of the logarithms of those pairs' similarities
+    /// (Otsu), and a window whose own residual is far out from the rest (Tukey's far-out
+    /// fence) explains its own data worse than windows under one constraint do. `static_fraction`
+    /// and `min_windows` are kept from `self`.
+    ///
+    /// # Errors
+    /// [`ConstraintError::Empty`] with fewer than 3 moving windows with finite residuals.
+    pub fn from_stream(self, ws: &WindowSimilarity) -> Result<(Self, StreamThresholds)> {
+        let m = &ws.matrix;
+        let k = ws.starts.len();
+        let mut energies: Vec<f64> = m.mean_action_sq.clone();
+        energies.sort_by(f64::total_cmp);
+        let median = energies.get(k / 2).copied().unwrap_or(0.0);
+        let moving: Vec<usize> = (0..k)
+            .filter(|&w| {
+                m.mean_action_sq[w] >= self.static_fraction * median
+                    && m.mean_action_sq[w] > 0.0
+                    && m.failures[w].is_none()
+                    && m.normalised[(w, w)].is_finite()
+            })
+            .collect();
+        if moving.len() < 3 {
+            return Err(ConstraintError::Empty {
+                what: "moving windows with a learnt constraint (at least 3 to estimate the \
+                       segmentation thresholds from the stream; give them instead)",
+            });
+        }
+        let log = |v: f64| v.max(f64::MIN_POSITIVE).ln();
+        let own: Vec<f64> = moving.iter().map(|&w| log(m.normalised[(w, w)])).collect();
+        let max_own_residual = far_out_fence(&own).exp();
+        let reach = (2 * ws.size).div_ceil(ws.step.max(1)).max(1);
+        let mut pairs = Vec::new();
+        for (i, &a) in moving.iter().enumerate() {
+            for &b in moving[i + 1..].iter().take_while(|&&b| b - a < reach) {
+                let v = m.normalised[(a, b)].max(m.normalised[(b, a)]);
+                if v.is_finite() {
+                    pairs.push(log(v));
+                }
+            }
+        }
+        if pairs.len() < 3 {
+            return Err(ConstraintError::Empty {
+                what: "nearby window pairs with finite similarities (at least 3 to estimate the \
+                       segmentation threshold from the stream; give it instead)",
+            });
+        }
+        let (split, separation, class_ratio) = otsu(&pairs);
+        let two_populations = class_ratio >= StreamThresholds::MIN_CLASS_RATIO;
+        let threshold = if two_populations {
+            split.exp()
+        } else {
+            far_out_fence(&pairs).exp()
+        };
+        let est = StreamThresholds {
+            threshold,
+            max_own_residual,
+            separation,
+            class_ratio,
+            two_populations,
+            pairs: pairs.len(),
+        };
+        Ok((
+            Self {
+                threshold,
+                max_own_residual,
+                relative: 1.0,
+                require_clear_gap: false,
+                // Between segments: the geometric middle of the two classes' ratio above the
+                // segments' own residuals.
+                segment_relative: two_populations.then(|| class_ratio.sqrt()),
+                ..self
+            },
+            est,
+        ))
+    }
+}
+
+/// Tukey's far-out fence `Q3 + 3 (Q3 - Q1)` of `v` (not empty).
+fn far_out_fence(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    let (q1, q3) = (q(0.25), q(0.75));
+    q3 + 3.0 * (q3 - q1)
+}
+
+/// Otsu's two-class split of `v` (at least 2 values): the threshold maximising the
+/// between-class variance, that variance's share of the total (`η`; 0 when all values are
+/// equal), and `exp` of the difference of the class means.
+fn otsu(v: &[f64]) -> (f64, f64, f64) {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    let n = v.len() as f64;
+    let total: f64 = v.iter().sum();
+    let mean = total / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    let (mut best, mut split, mut sum0, mut gap) = (0.0, v[v.len() - 1], 0.0, 0.0);
+    for i in 0..v.len() - 1 {
+        sum0 += v[i];
+        if v[i + 1] <= v[i] {
+            continue;
+        }
+        let n0 = (i + 1) as f64;
+        let (w0, w1) = (n0 / n, 1.0 - n0 / n);
+        let (m0, m1) = (sum0 / n0, (total - sum0) / (n - n0));
+        let between = w0 * w1 * (m0 - m1).powi(2);
+        if between > best {
+            best = between;
+            split = 0.5 * (v[i] + v[i + 1]);
+            gap = m1 - m0;
+        }
+    }
+    (split, if var > 0.0 { best / var } else { 0.0 }, gap.exp())
+}
+
+/// Why a window got its [`WindowLabel`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WindowReason {
+    /// In a segment.
+    InSegment,
+    /// Mean squared action below `static_fraction` times the median (`bound`).
+    Static {
+        /// The window's mean squared action.
+        mean_action_sq: f64,
+        /// The bound.
+        bound: f64,
+    },
+    /// No constraint could be learnt on the window.
+    FitFailed,
+    /// Its eigenvalues show no clear gap at `s` (with `require_clear_gap`).
+    NoClearGap,
+    /// Its own residual is above `max_own_residual`.
+    OwnResidual {
+        /// `Ĵ_{k,k}`.
+        own: f64,
+        /// The bound.
+        bound: f64,
+    },
+    /// Usable, but in a run (after joining) of fewer than `min_windows` windows.
+    ShortRun {
+        /// Windows in the run.
+        windows: usize,
+        /// `min_windows`.
+        min: usize,
+    },
+}
+
+impl WindowReason {
+    /// A short name: `segment`, `static`, `fit-failed`, `no-clear-gap`, `own-residual`,
+    /// `short-run`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::InSegment => "segment",
+            Self::Static { .. } => "static",
+            Self::FitFailed => "fit-failed",
+            Self::NoClearGap => "no-clear-gap",
+            Self::OwnResidual { .. } => "own-residual",
+            Self::ShortRun { .. } => "short-run",
+        }
+    }
+}
+
+impl std::fmt::Display for WindowReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::InSegment => write!(f, "in a segment"),
+            Self::Static {
+                mean_action_sq,
+                bound,
+            } => write!(
+                f,
+                "static: mean squared action {mean_action_sq:.3e} below {bound:.3e}"
+            ),
+            Self::FitFailed => write!(f, "no constraint could be learnt on the window"),
+            Self::NoClearGap => write!(f, "its eigenvalues show no clear gap at s"),
+            Self::OwnResidual { own, bound } => write!(
+                f,
+                "its own constraint leaves a residual {own:.3e} above {bound:.3e}"
+            ),
+            Self::ShortRun { windows, min } => write!(
+                f,
+                "in a run of {windows} window(s), fewer than the {min} a segment needs"
+            ),
+        }
+    }
+}
+
+/// Why each window of `seg` got its label under `opts` (the options `seg` was computed
+/// with), one entry per window of `ws`.
+pub fn window_reasons(
+    ws: &WindowSimilarity,
+    seg: &Segmentation,
+    opts: SegmentOptions,
+) -> Vec<WindowReason> {
+    let m = &ws.matrix;
+    let k = ws.starts.len();
+    let mut energies: Vec<f64> = m.mean_action_sq.clone();
+    energies.sort_by(f64::total_cmp);
+    let bound = opts.static_fraction * energies.get(k / 2).copied().unwrap_or(0.0);
+    let usable = |w: usize| {
+        let own = m.normalised[(w, w)];
+        if m.mean_action_sq[w] < bound || m.mean_action_sq[w] == 0.0 {
+            Err(WindowReason::Static {
+                mean_action_sq: m.mean_action_sq[w],
+                bound,
+            })
+        } else if m.failures[w].is_some() {
+            Err(WindowReason::FitFailed)
+        } else if opts.require_clear_gap && m.readings[w] != Some(Parametrisation::Consistent) {
+            Err(WindowReason::NoClearGap)
+        } else if !(own.is_finite() && own <= opts.max_own_residual) {
+            Err(WindowReason::OwnResidual {
+                own,
+                bound: opts.max_own_residual,
+            })
+        } else {
+            Ok(())
+        }
+    };
+    let n = k.min(seg.labels.len());
+    let mut reasons = Vec::with_capacity(n);
+    let mut w = 0;
+    while w < n {
+        match (seg.labels[w], usable(w)) {
+            (WindowLabel::Segment(_), _) => {
+                reasons.push(WindowReason::InSegment);
+                w += 1;
+            }
+            (_, Err(r)) => {
+                reasons.push(r);
+                w += 1;
+            }
+            (_, Ok(())) => {
+                // A run of usable windows outside every segment.
+                let start = w;
+                while w < n
+                    && seg.labels[w] != WindowLabel::Static
+                    && usable(w).is_ok()
+                    && !matches!(seg.labels[w], WindowLabel::Segment(_))
+                {
+                    w += 1;
+                }
+                let windows = (w - start).max(1);
+                w = w.max(start + 1);
+                reasons.extend((0..windows).map(|_| WindowReason::ShortRun {
+                    windows,
+                    min: opts.min_windows,
+                }));
+            }
+        }
+    }
+    reasons
 }
 
 /// What a window was classified as.
@@ -291,6 +588,9 @@ pub fn merge_segments<R: ConstraintRegressor>(
     for g in &mut segs {
         trim_edges(reg, stream, ws, g, opts, estimation, &is_static)?;
     }
+    // ... and so are segments that trimming left shorter than `min_windows` windows span.
+    let min_len = ws.size + opts.min_windows.max(1).saturating_sub(1) * ws.step;
+    segs.retain(|g| g.end - g.start >= min_len.min(stream.len()));
     // Groups from the segments' own constraints.
     if !segs.is_empty() {
         let parts: Vec<Samples<'_>> = segs.iter().map(|g| stream.slice(g.start, g.end)).collect();
@@ -298,7 +598,8 @@ pub fn merge_segments<R: ConstraintRegressor>(
         let nrm = |a: usize, b: usize| m.normalised[(a, b)];
         let same = |a: usize, b: usize| {
             let v = nrm(a, b).max(nrm(b, a));
-            let tau = opts.threshold.max(opts.relative * nrm(a, a).max(nrm(b, b)));
+            let own = nrm(a, a).max(nrm(b, b));
+            let tau = segment_tau(opts, own).min(GROUP_RELATIVE * own);
             v.is_finite() && v <= tau
         };
         let mut next_group = 0;
@@ -419,13 +720,28 @@ fn pair_cost<R: ConstraintRegressor>(
     }
     let m = similarity_matrix(reg, &parts, estimation)?;
     let nrm = |i: usize, j: usize| m.normalised[(i, j)];
-    let tau = opts.threshold.max(opts.relative * nrm(0, 0).max(nrm(1, 1)));
+    let tau = segment_tau(opts, nrm(0, 0).max(nrm(1, 1)));
     let mut cost = nrm(0, 1).max(nrm(1, 0));
     if gap {
         let energy = 0.5 * (m.mean_action_sq[0] + m.mean_action_sq[1]);
         cost = cost.max(m.j1[(0, 2)] / energy).max(m.j1[(1, 2)] / energy);
     }
     Ok((cost.is_finite() && tau > 0.0 && cost <= tau).then_some(cost / tau))
+}
+
+/// Two segments are in one group (step 9) only when each one's constraint explains the
+/// other's data within this factor of their own residuals, whatever `τ`: whole segments are
+/// well excited, so a larger ratio is a different constraint (for example two tables 4° apart),
+/// even where joining fragments of one table needs the looser `τ`.
+pub const GROUP_RELATIVE: f64 = 20.0;
+
+/// `τ` between whole segments whose larger own residual is `own`.
+fn segment_tau(opts: SegmentOptions, own: f64) -> f64 {
+    let tau = opts.threshold.max(opts.relative * own);
+    match opts.segment_relative {
+        Some(r) => tau.min(r * own),
+        None => tau,
+    }
 }
 
 /// Precision and recall of proposed segment boundaries against the true ones.

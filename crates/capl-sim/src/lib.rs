@@ -33,5 +33,5 @@ pub use generators::{HumanDemos71, Iiwa62, LWR_Q0, RadiusDrift, particle, unsegm
 pub use protocol::{Protocol2d, Trajectory2d, add_noise, policy_2d};
 pub use robot::{ClampCounts, ClampReport, KinematicRobot};
 pub use surface::{CurvedPanel, Cylinder, Plane, Sphere, Surface, SurfacePoint};
-pub use tracker::FingertipTracker;
+pub use tracker::{FingertipTracker, tracker_session};
 pub use world::World;

@@ -241,3 +241,121 @@ impl<S: Surface> FingertipTracker<S> {
         })
     }
 }
+
+/// A tracker session on several flat tables, one stream: for each unit normal in `normals`, a
+/// glitch-free [`FingertipTracker`] recording of `seconds` on a table through a point 30 cm
+/// further along x than the last, then (between tables) 1 s with the hand at rest (velocity
+/// noise only) and 2 s lifting it 5 cm and moving it to the next table's first point
+/// (minimum jerk), sampled every 20 ms. The true tables are annotations `"table k"` (times in
+/// the stream, ground truth `plane_normal`).
+///
+/// # Errors
+/// [`SimError::InvalidParameter`] without tables or with a zero normal; the recordings'
+/// errors.
+pub fn tracker_session(normals: &[[f64; 3]], seconds: f64, seed: u64) -> Result<Dataset> {
+    if normals.is_empty() {
+        return Err(SimError::InvalidParameter {
+            name: "tracker session tables",
+            value: 0.0,
+            hint: "at least one table normal",
+        });
+    }
+    let mut rng = Pcg64Mcg::seed_from_u64(seed ^ 0x5e55);
+    let (mut stamps, mut q, mut u) = (Vec::<u64>::new(), Vec::<f64>::new(), Vec::<f64>::new());
+    let mut tables = Vec::new();
+    let step = 0.02;
+    let mut t_end = 0.0f64;
+    for (i, normal) in normals.iter().enumerate() {
+        let c = [0.1 + 0.3 * i as f64, 0.05 * i as f64, 0.2];
+        let plane = crate::surface::Plane::new(c, *normal)?;
+        let ds = FingertipTracker {
+            seed: seed.wrapping_add(i as u64),
+            seconds,
+            mirror_stretches: 0,
+            spikes: 0,
+            dropouts: 0,
+            ..FingertipTracker::new(plane, c, *normal)
+        }
+        .generate()?;
+        let d = &ds.demonstrations[0];
+        if let Some(last) = q.len().checked_sub(3).map(|k| [q[k], q[k + 1], q[k + 2]]) {
+            let first = [d.q()[0], d.q()[1], d.q()[2]];
+            let mut push = |t: f64, p: [f64; 3], v: [f64; 3], rng: &mut Pcg64Mcg| {
+                stamps.push((t * 1e9).round() as u64);
+                for j in 0..3 {
+                    let z: f64 = StandardNormal.sample(rng);
+                    q.push(p[j]);
+                    u.push(v[j] + 0.01 * z);
+                }
+            };
+            let rest = (1.0 / step) as usize;
+            for k in 1..=rest {
+                push(t_end + k as f64 * step, last, [0.0; 3], &mut rng);
+            }
+            let t0 = t_end + rest as f64 * step;
+            let moves = (2.0 / step) as usize;
+            for k in 1..=moves {
+                let s = k as f64 / moves as f64;
+                let m = 10.0 * s.powi(3) - 15.0 * s.powi(4) + 6.0 * s.powi(5);
+                let dm = (30.0 * s.powi(2) - 60.0 * s.powi(3) + 30.0 * s.powi(4)) / 2.0;
+                let (pi, lift) = (std::f64::consts::PI, 0.05);
+                let p = std::array::from_fn(|j| {
+                    last[j]
+                        + (first[j] - last[j]) * m
+                        + if j == 2 { lift * (pi * s).sin() } else { 0.0 }
+                });
+                let v = std::array::from_fn(|j| {
+                    (first[j] - last[j]) * dm
+                        + if j == 2 {
+                            lift * pi * (pi * s).cos() / 2.0
+                        } else {
+                            0.0
+                        }
+                });
+                push(t0 + k as f64 * step, p, v, &mut rng);
+            }
+            t_end = t0 + moves as f64 * step;
+        }
+        let offset = if stamps.is_empty() { 0.0 } else { t_end + step };
+        let times = d.times_s();
+        for (k, t) in times.iter().enumerate() {
+            stamps.push(((offset + t) * 1e9).round() as u64);
+            q.extend_from_slice(&d.q()[3 * k..3 * k + 3]);
+            u.extend_from_slice(&d.u()[3 * k..3 * k + 3]);
+        }
+        let last_t = offset + times.last().copied().unwrap_or(0.0);
+        tables.push((
+            offset,
+            last_t,
+            d.annotations()[0].truth["plane_normal"].clone(),
+        ));
+        t_end = last_t;
+    }
+    let mut demo = Demonstration::new(
+        "tracker session",
+        vec!["x".into(), "y".into(), "z".into()],
+        stamps,
+        q,
+        u,
+        VelocitySource::Measured,
+    )?;
+    for (k, (start_s, end_s, n)) in tables.into_iter().enumerate() {
+        demo = demo.with_annotation(Annotation {
+            label: format!("table {}", k + 1),
+            start_s,
+            end_s,
+            truth: [("plane_normal".to_owned(), n)].into_iter().collect(),
+        })?;
+    }
+    let mut metadata = DatasetMetadata::new("tracker_xyz");
+    metadata.generator = Some(format!(
+        "capl-sim {}: fingertip tracker session on {} tables",
+        env!("CARGO_PKG_VERSION"),
+        normals.len()
+    ));
+    metadata.seed = Some(seed);
+    Ok(Dataset {
+        metadata,
+        demonstrations: vec![demo],
+    })
+}

@@ -21,8 +21,8 @@ use capl_kinematics::nalgebra::Vector3;
 use capl_linalg::faer::Mat;
 use capl_policy::{
     DemoCosts, FitOptions, KappaBasis, LearnedPolicy, LoadedPolicy, PlanarTaskFeatures,
-    PlanarTaskPolicy, PlaneFrame, PolicySpec, RegressorSpec, RobotInfo, TrainingSummary,
-    constraint_spec,
+    PlanarTaskPolicy, PlaneFrame, PolicyError, PolicySpec, RegressorSpec, RobotInfo,
+    TrainingSummary, constraint_spec,
 };
 use capl_sim::{FtSensor, KinematicRobot, SensorParams, Sponge, SpongeParams, Surface, World};
 use rayon::prelude::*;
@@ -40,7 +40,8 @@ pub use learn::{
     Learned, TaskKind, evaluate, learn, ncpe_under,
 };
 pub use segment::{
-    SEGMENT_LABEL, annotate_segments, segment_mats, segment_stream, wiping_segment_options,
+    SEGMENT_LABEL, StreamSegmentOptions, StreamSegmentation, annotate_segments, segment_mats,
+    segment_stream,
 };
 
 /// The robot models shipped in `datasets/robots/` (compiled in, so no path is needed).
@@ -182,6 +183,9 @@ pub fn learn_constraints(
 /// The `κ` regressors of a planar-task policy (§4.2.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum KappaChoice {
+    /// [`Circle`](Self::Circle) when the demonstrated tool path goes round a circle,
+    /// [`Cubic`](Self::Cubic) when it does not (strokes, arcs).
+    Auto,
     /// Eq 39 for the circle the demonstrated tool path traces
     /// ([`PlanarTaskFeatures::fit_circle`], [`KappaBasis::Circle`]): tangential speed and radial
     /// feedback, a limit cycle that attracts by construction.
@@ -196,6 +200,7 @@ impl KappaChoice {
     /// `"circle"`, `"cubic"` or `"linear"`.
     pub fn name(self) -> &'static str {
         match self {
+            Self::Auto => "auto",
             Self::Circle => "circle",
             Self::Cubic => "cubic",
             Self::Linear => "linear",
@@ -269,10 +274,16 @@ pub fn learn_planar_policy(
     let kappa = match cfg.kappa {
         KappaChoice::Cubic => KappaBasis::Cubic,
         KappaChoice::Linear => KappaBasis::Linear,
-        KappaChoice::Circle => {
-            PlanarTaskFeatures::new(chain.clone(), frame, KappaBasis::Linear, &[])?
+        KappaChoice::Circle | KappaChoice::Auto => {
+            let fitted = PlanarTaskFeatures::new(chain.clone(), frame, KappaBasis::Linear, &[])?
                 .with_origin(origin)
-                .fit_circle(&samples)?
+                .fit_circle(&samples);
+            match fitted {
+                Err(PolicyError::InvalidOption { .. }) if cfg.kappa == KappaChoice::Auto => {
+                    KappaBasis::Cubic
+                }
+                other => other?,
+            }
         }
     };
     let mut features =

@@ -5,6 +5,7 @@ use std::fmt::Write;
 
 use capl::constraint::RobustLoss;
 use capl::pipeline::{self, KappaChoice, LearnConfig, TaskKind};
+use capl::policy::PolicySpec;
 use serde_json::json;
 
 use crate::args::{KappaArg, LearnArgs, RobustArg, TaskArg};
@@ -65,6 +66,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         with_task: a.with_task,
         local_models: a.local_models.unwrap_or(0),
         kappa: a.kappa.map(|k| match k {
+            KappaArg::Auto => KappaChoice::Auto,
             KappaArg::Circle => KappaChoice::Circle,
             KappaArg::Cubic => KappaChoice::Cubic,
             KappaArg::Linear => KappaChoice::Linear,
@@ -105,6 +107,11 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         .map_err(ctx("cannot write the model file"))?;
 
     let table = &learned.model.training.demonstrations;
+    // The κ basis the model uses (`auto` resolved).
+    let kappa_used = match &learned.model.policy {
+        PolicySpec::PlanarTask { kappa, .. } => Some(kappa.clone()),
+        _ => None,
+    };
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -116,10 +123,9 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             "one global model".to_owned()
         } else {
             format!("{} locally weighted models", cfg.local_models)
-        } + &if cfg.task == TaskKind::PlanarSurface {
-            format!(", κ {}", cfg.kappa_choice().name())
-        } else {
-            String::new()
+        } + &match &kappa_used {
+            Some(k) => format!(", κ {k}"),
+            None => String::new(),
         }
     );
     let _ = writeln!(
@@ -156,7 +162,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             "eta": {"value": cfg.eta.iter().map(|j| j + 1).collect::<Vec<_>>(), "defaulted": a.eta.is_none()},
             "tool_axis": {"value": cfg.tool_axis, "defaulted": a.tool_axis.is_none()},
             "local_models": {"value": cfg.local_models, "defaulted": a.local_models.is_none()},
-            "kappa": {"value": (cfg.task == TaskKind::PlanarSurface).then(|| cfg.kappa_choice().name()), "defaulted": a.kappa.is_none()},
+            "kappa": {"value": kappa_used, "defaulted": a.kappa.is_none()},
             "robust": {"value": cfg.robust.map(|r| format!("{r:?}").to_lowercase()), "defaulted": a.robust.is_none()},
         },
         "demonstrations": table.iter().zip(&learned.diagnoses).map(|(r, (_, d))| json!({

@@ -19,6 +19,21 @@ pub(crate) fn run(a: &SegmentArgs, out: &Output) -> Result<()> {
             "--window and --step must be at least 1 sample (the paper: 400 and 50)",
         ));
     }
+    for (flag, v) in [
+        ("--threshold", a.threshold),
+        ("--max-own-residual", a.max_own_residual),
+    ] {
+        if let Some(v) = v
+            && !(v.is_finite() && v > 0.0)
+        {
+            return Err(CliError::input(format!(
+                "{flag} {v}: a normalised residual is a finite positive number (leave it out to estimate it from the stream)"
+            )));
+        }
+    }
+    if a.min_windows == Some(0) {
+        return Err(CliError::input("--min-windows must be at least 1"));
+    }
     let ds = robot::read(&a.dataset)?;
     let robot = robot::for_dataset(&a.robot, &ds, &a.dataset)?;
     let mats = pipeline::demo_mats(&ds, &robot.chain)
@@ -37,15 +52,18 @@ pub(crate) fn run(a: &SegmentArgs, out: &Output) -> Result<()> {
             )));
         }
         out.stage(&format!("window similarity of '{}'", m.name));
-        let (ws, seg) = pipeline::segment_stream(
+        let result = pipeline::segment_stream(
             &robot.chain,
             m,
-            a.window,
-            a.step,
-            a.constraints,
-            pipeline::wiping_segment_options(),
+            pipeline::StreamSegmentOptions {
+                threshold: a.threshold,
+                max_own_residual: a.max_own_residual,
+                min_windows: a.min_windows,
+                ..pipeline::StreamSegmentOptions::new(a.window, a.step, a.constraints)
+            },
         )
         .map_err(ctx(format!("segmenting '{}'", a.dataset.display())))?;
+        let (ws, seg, used) = (&result.windows, &result.segmentation, result.options);
         let times = demo.times_s();
         let count = |l: WindowLabel| seg.labels.iter().filter(|x| **x == l).count();
         let (stat, trans) = (count(WindowLabel::Static), count(WindowLabel::Transition));
@@ -58,6 +76,47 @@ pub(crate) fn run(a: &SegmentArgs, out: &Output) -> Result<()> {
             a.window,
             a.step,
             seg.segments.len()
+        );
+        let source = |given: bool| if given { "given" } else { "from the stream" };
+        let _ = writeln!(
+            text,
+            "  thresholds: similarity τ = {:.3e} ({}), own residual ≤ {:.3e} ({}), segments of ≥ {} windows ({})",
+            used.threshold,
+            source(a.threshold.is_some()),
+            used.max_own_residual,
+            source(a.max_own_residual.is_some()),
+            used.min_windows,
+            if a.min_windows.is_some() {
+                "given"
+            } else {
+                "two windows' length"
+            }
+        );
+        if let Some(e) = &result.estimated
+            && !e.two_populations
+            && a.threshold.is_none()
+        {
+            let _ = writeln!(
+                text,
+                "  the nearby windows' similarities form one population (classes within {:.1}x): one constraint throughout",
+                e.class_ratio
+            );
+        }
+        let mut reasons: Vec<(&str, usize)> = Vec::new();
+        for r in &result.reasons {
+            match reasons.iter_mut().find(|(n, _)| *n == r.name()) {
+                Some((_, c)) => *c += 1,
+                None => reasons.push((r.name(), 1)),
+            }
+        }
+        let _ = writeln!(
+            text,
+            "  windows by reason: {}",
+            reasons
+                .iter()
+                .map(|(n, c)| format!("{n} {c}"))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
         let _ = writeln!(
             text,
@@ -88,8 +147,39 @@ pub(crate) fn run(a: &SegmentArgs, out: &Output) -> Result<()> {
         let matrix: Vec<Vec<f64>> = (0..nw)
             .map(|i| (0..nw).map(|j| ws.matrix.normalised[(i, j)]).collect())
             .collect();
+        let window_rows: Vec<Value> = (0..nw)
+            .map(|w| {
+                let r = result.reasons.get(w);
+                json!({
+                    "window": w,
+                    "start_s": times.get(ws.starts[w]).copied().unwrap_or(0.0),
+                    "label": match seg.labels[w] {
+                        WindowLabel::Segment(i) => json!({"segment": i + 1}),
+                        WindowLabel::Static => json!("static"),
+                        WindowLabel::Transition => json!("transition"),
+                    },
+                    "reason": r.map(|r| r.name()),
+                    "why": r.map(|r| r.to_string()),
+                    "own_residual": ws.matrix.normalised[(w, w)],
+                })
+            })
+            .collect();
         rows.push(json!({
             "demonstration": m.name,
+            "thresholds": {
+                "threshold": {"value": used.threshold, "defaulted": a.threshold.is_none()},
+                "max_own_residual": {"value": used.max_own_residual, "defaulted": a.max_own_residual.is_none()},
+                "min_windows": {"value": used.min_windows, "defaulted": a.min_windows.is_none()},
+                "estimated": result.estimated.map(|e| json!({
+                    "threshold": e.threshold,
+                    "max_own_residual": e.max_own_residual,
+                    "separation": e.separation,
+                    "class_ratio": e.class_ratio,
+                    "two_populations": e.two_populations,
+                    "pairs": e.pairs,
+                })),
+            },
+            "window_rows": window_rows,
             "windows": nw,
             "window_starts": ws.starts,
             "static_windows": stat,
@@ -101,7 +191,7 @@ pub(crate) fn run(a: &SegmentArgs, out: &Output) -> Result<()> {
             first_matrix = Some((m.name.clone(), matrix));
         }
         annotated.push(
-            pipeline::annotate_segments(demo, &seg)
+            pipeline::annotate_segments(demo, seg)
                 .map_err(ctx(format!("annotating '{}'", m.name)))?,
         );
     }

@@ -54,7 +54,7 @@ pub struct LearnConfig {
     pub with_task: bool,
     /// Local models `M` (0: one global model).
     pub local_models: usize,
-    /// `κ` regressors of the planar-task policy (default: [`KappaChoice::Circle`] for one
+    /// `κ` regressors of the planar-task policy (default: [`KappaChoice::Auto`] for one
     /// model, [`KappaChoice::Linear`] for local models).
     pub kappa: Option<KappaChoice>,
     /// η joints of the planar-task policy (0-based; default none: the redundancy beyond the
@@ -92,7 +92,7 @@ impl LearnConfig {
     /// The `κ` regressors used: the given ones or the default for the model count.
     pub fn kappa_choice(&self) -> KappaChoice {
         self.kappa.unwrap_or(if self.local_models == 0 {
-            KappaChoice::Circle
+            KappaChoice::Auto
         } else {
             KappaChoice::Linear
         })
@@ -181,6 +181,16 @@ pub fn learn(
             let policy = step("learning the planar-task policy", || {
                 learn_planar_policy(chain, demos, &constraints, &pcfg)
             })?;
+            if pcfg.kappa == KappaChoice::Auto
+                && policy.features().kappa_basis() == capl_policy::KappaBasis::Cubic
+            {
+                warnings.push(
+                    "κ: the demonstrated tool path does not go round a circle (strokes or arcs), \
+                     so the policy uses eq 39's cubic monomials, whose limit cycles are not \
+                     guaranteed to attract; demonstrate whole loops for the circle"
+                        .to_owned(),
+                );
+            }
             let table = super::cost_table(demos, &constraints, &policy)?;
             let sim = similarity(&reg, demos, &constraints, opts)?;
             warn_variety(&sim, &mut warnings);

@@ -3,8 +3,9 @@
 //! `capl learn --segments`.
 
 use capl_constraint::{
-    EstimationOptions, PlanarSurface, SegmentOptions, Segmentation, WindowOptions,
-    WindowSimilarity, segment_and_merge, window_similarity,
+    EstimationOptions, PlanarSurface, SegmentOptions, Segmentation, StreamThresholds,
+    WindowOptions, WindowReason, WindowSimilarity, segment_and_merge, window_reasons,
+    window_similarity,
 };
 use capl_dataset::{Annotation, Dataset, Demonstration};
 use capl_kinematics::SerialChain;
@@ -15,43 +16,73 @@ use crate::error::{PipelineError, Result};
 /// Label prefix of the annotations [`annotate_segments`] writes and [`segment_mats`] reads.
 pub const SEGMENT_LABEL: &str = "segment";
 
-/// The segmentation options measured on emulated wiping streams (`cargo xtask
-/// reproduce-paper`, §7.2): a 400-sample window holds about one wiping circle, too little
-/// excitation for the eigen-gap reading to show exactly `s` small eigenvalues, so the clear-gap
-/// requirement is off; the thresholds sit between the measured within-table (≤ 1e-2) and
-/// between-table (≥ 3e-2) window similarities. A segment must span at least 10 windows
-/// (850 samples, 8.5 s at 100 Hz): the transfer motions between tables (3 s with the
-/// standstill) gave runs of 4 to 9 windows, each 20 s table 33 after joining. Chosen on the
-/// seed-2018 stream; boundary precision / recall within 100 samples, measured with
-/// `cargo xtask reproduce-paper --seed N`: 1.00 / 1.00 (2018), and on other seeds 1.00 / 0.92
-/// (2015), 1.00 / 1.00 (1), 0.96 / 0.96 (3), 0.88 / 0.96 (7), 0.92 / 1.00 (42).
-pub fn wiping_segment_options() -> SegmentOptions {
-    SegmentOptions {
-        threshold: 3e-2,
-        max_own_residual: 3e-4,
-        require_clear_gap: false,
-        min_windows: 10,
-        ..SegmentOptions::default()
+/// How to segment a stream: windows, constraint count, and the thresholds, each estimated from
+/// the stream ([`SegmentOptions::from_stream`]) unless given.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StreamSegmentOptions {
+    /// Window size in samples.
+    pub window: usize,
+    /// Window step in samples.
+    pub step: usize,
+    /// Constraints `s` per window (planar surface).
+    pub constraints: usize,
+    /// `τ`, the similarity below which two windows share a constraint (default: from the
+    /// stream).
+    pub threshold: Option<f64>,
+    /// Largest own residual of a usable window (default: from the stream).
+    pub max_own_residual: Option<f64>,
+    /// Shortest segment in windows (default: `window / step + 1`, a segment at least two
+    /// windows long: shorter consistent runs are the free motions between surfaces).
+    pub min_windows: Option<usize>,
+}
+
+impl StreamSegmentOptions {
+    /// `window` samples every `step`, `s` constraints, every threshold from the stream.
+    pub fn new(window: usize, step: usize, constraints: usize) -> Self {
+        Self {
+            window,
+            step,
+            constraints,
+            threshold: None,
+            max_own_residual: None,
+            min_windows: None,
+        }
     }
 }
 
-/// Window similarity (eq 46 between windows of `size` samples every `step`, `s` planar-surface
-/// constraints, `b = 0`) and the proposed segments of one stream (capl-constraint's
-/// `segment_and_merge`: `segment` on the windows, then `merge_segments` on whole segments).
+/// A segmented stream: the windows, the segments, the options used (and what was estimated),
+/// and why each window got its label.
+#[derive(Debug, Clone)]
+pub struct StreamSegmentation {
+    /// The window similarity (eq 46 between windows).
+    pub windows: WindowSimilarity,
+    /// The segments and window labels.
+    pub segmentation: Segmentation,
+    /// The options the segmentation used.
+    pub options: SegmentOptions,
+    /// The thresholds estimated from the stream (also when some were given and not used).
+    pub estimated: Option<StreamThresholds>,
+    /// Why each window got its label.
+    pub reasons: Vec<WindowReason>,
+}
+
+/// Window similarity (eq 46 between windows of `opts.window` samples every `opts.step`,
+/// `opts.constraints` planar-surface constraints, `b = 0`) and the proposed segments of one
+/// stream (capl-constraint's `segment_and_merge`: `segment` on the windows, then
+/// `merge_segments` on whole segments), with the thresholds estimated from the stream unless
+/// given.
 ///
 /// # Errors
-/// [`PipelineError::Step`]: a stream shorter than one window, a zero size or step.
+/// [`PipelineError::Step`]: a stream shorter than one window, a zero size or step, a stream
+/// too short or too still to estimate the thresholds from (give them).
 pub fn segment_stream(
     chain: &SerialChain,
     stream: &DemoMats,
-    size: usize,
-    step: usize,
-    s: usize,
-    opts: SegmentOptions,
-) -> Result<(WindowSimilarity, Segmentation)> {
+    opts: StreamSegmentOptions,
+) -> Result<StreamSegmentation> {
     let reg = PlanarSurface::without_task(chain.clone());
     let samples = stream.samples()?;
-    let estimation = EstimationOptions::with_constraints(s);
+    let estimation = EstimationOptions::with_constraints(opts.constraints);
     let step_err = |what: &str| {
         let step = format!("{what} of '{}'", stream.name);
         move |e: capl_constraint::ConstraintError| PipelineError::Step {
@@ -63,15 +94,52 @@ pub fn segment_stream(
         &reg,
         &samples,
         WindowOptions {
-            size,
-            step,
+            size: opts.window,
+            step: opts.step,
             estimation,
         },
     )
     .map_err(step_err("window similarity"))?;
-    let seg =
-        segment_and_merge(&reg, &samples, &ws, opts, estimation).map_err(step_err("segments"))?;
-    Ok((ws, seg))
+    let base = SegmentOptions {
+        min_windows: opts
+            .min_windows
+            .unwrap_or(opts.window.div_ceil(opts.step.max(1)) + 1),
+        ..SegmentOptions::default()
+    };
+    let (mut options, estimated) = match (opts.threshold, opts.max_own_residual) {
+        (Some(threshold), Some(max_own_residual)) => (
+            SegmentOptions {
+                threshold,
+                max_own_residual,
+                relative: 1.0,
+                require_clear_gap: false,
+                ..base
+            },
+            base.from_stream(&ws).ok().map(|(_, e)| e),
+        ),
+        _ => {
+            let (o, e) = base
+                .from_stream(&ws)
+                .map_err(step_err("the segmentation thresholds"))?;
+            (o, Some(e))
+        }
+    };
+    if let Some(t) = opts.threshold {
+        options.threshold = t;
+    }
+    if let Some(m) = opts.max_own_residual {
+        options.max_own_residual = m;
+    }
+    let seg = segment_and_merge(&reg, &samples, &ws, options, estimation)
+        .map_err(step_err("segments"))?;
+    let reasons = window_reasons(&ws, &seg, options);
+    Ok(StreamSegmentation {
+        windows: ws,
+        segmentation: seg,
+        options,
+        estimated,
+        reasons,
+    })
 }
 
 /// `demo` with one annotation per proposed segment (label `segment {k}`, times from the
