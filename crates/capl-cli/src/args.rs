@@ -219,7 +219,8 @@ pub(crate) struct LearnArgs {
     /// Constraint and policy model.
     #[arg(long, value_enum, default_value = "planar-surface")]
     pub(crate) task: TaskArg,
-    /// Constraints s (default: 3 for surfaces, the eigenvalue gap for constant).
+    /// Constraints s (default: for surfaces what a flat table fixes of the chain's tool, height
+    /// and the tilts it can make, 3 for an arm with a wrist; the eigenvalue gap for constant).
     #[arg(long, value_name = "S")]
     pub(crate) constraints: Option<usize>,
     /// Locally weighted models M (default 0: one global model).

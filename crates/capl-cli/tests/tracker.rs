@@ -117,12 +117,28 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
             "-o",
             model,
         ];
-        // The default s = 3 on three joints leaves no motion to learn from: refused, exit 2.
-        let out = capl(&base);
+        // As many constraints as joints: refused, exit 2, no model.
+        let mut three = base.to_vec();
+        three.extend(["--constraints", "3"]);
+        let out = capl(&three);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{err}");
         assert!(err.contains("--constraints"), "{err}");
         assert!(!Path::new(model).exists(), "no model is written");
+        // By default one constraint, the chain's (a point has no tilt): the same model as
+        // `--constraints 1`, said to be the default.
+        let out = capl(&base);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            text.contains("s = 1 (the task's default for this chain)"),
+            "{text}"
+        );
+        let by_default = LearnedPolicy::load(model).unwrap();
         // One constraint: the table's normal, learnt whichever way the tool's z points, and no
         // η joints asked of a 3-joint chain.
         let mut args = base.to_vec();
@@ -150,6 +166,8 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
         assert_eq!(doc["settings"]["kappa"]["defaulted"], true);
         assert_eq!(doc["settings"]["local_models"]["defaulted"], true);
         let m = LearnedPolicy::load(model).unwrap();
+        assert_eq!(m.constraint, by_default.constraint);
+        assert_eq!(m.policy, by_default.policy);
         // The policy's circle is the demonstrated one (radius 3-5 cm, ±4 mm wander).
         let policy = serde_json::to_value(&m.policy).unwrap();
         assert_eq!(policy["kappa"], "circle");
@@ -276,6 +294,15 @@ fn strokes_that_draw_no_loop_get_the_cubic_and_are_refused_the_circle() {
     let m = LearnedPolicy::load(&model).unwrap();
     assert_eq!(serde_json::to_value(&m.policy).unwrap()["kappa"], "cubic");
     std::fs::remove_file(&model).unwrap();
+    // The actions span two directions (no motion along z): two constraints would leave
+    // nothing to the policy, refused.
+    let mut two = args.to_vec();
+    two[9] = "2";
+    let out = capl(&two);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("span 2 direction(s)"), "{err}");
+    assert!(!model.exists());
     // The circle on request: refused, no model written.
     let mut circle = args.to_vec();
     circle.extend(["--kappa", "circle"]);
@@ -339,8 +366,9 @@ fn prismatic_joints_stay_in_metres() {
 }
 
 /// A two-joint xy stage moving along a guide rail (the constraint: no motion across it):
-/// `--task constant` finds one constraint from the eigen gap, and the planar-surface default
-/// (three constraints on two joints) is refused.
+/// `--task constant` finds one constraint from the eigen gap, and the planar-surface task (a
+/// stage can neither move its tool along the tool axis nor tilt it) is refused, naming the
+/// task to use.
 #[test]
 fn a_two_joint_stage_learns_its_rail() {
     let dir = std::env::temp_dir().join(format!("capl-stage-{}", std::process::id()));
@@ -399,11 +427,13 @@ fn a_two_joint_stage_learns_its_rail() {
             "learn", data, "--urdf", urdf, "--base", "base", "--tip", "head", "-o", model,
         ];
         let out = capl(&base);
+        let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(
             out.status.code(),
             Some(2),
-            "planar-surface default on two joints"
+            "planar-surface task on an xy stage: {err}"
         );
+        assert!(err.contains("--task constant"), "{err}");
         let mut args = base.to_vec();
         args.extend(["--task", "constant", "--json"]);
         let out = capl(&args);

@@ -100,7 +100,7 @@ impl fmt::Display for ConstraintDiagnosis {
             self.s,
             match (self.s_given, self.s_defaulted) {
                 (true, false) => "given",
-                (true, true) => "the task's default",
+                (true, true) => "the task's default for this chain",
                 (false, _) => "from the eigenvalue gap",
             }
         )?;

@@ -37,7 +37,7 @@ pub use compare::{CompareConfig, METHODS, MethodScore, compare_methods};
 
 pub use learn::{
     ACTION_RANK_TOLERANCE, ConstraintSource, DEGENERATE_J2_FRACTION, Evaluation, LearnConfig,
-    Learned, TaskKind, evaluate, learn, ncpe_under,
+    Learned, TaskKind, evaluate, learn, ncpe_under, surface_constraints,
 };
 pub use segment::{
     SEGMENT_LABEL, StreamSegmentOptions, StreamSegmentation, annotate_segments, segment_mats,

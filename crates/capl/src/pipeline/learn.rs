@@ -47,8 +47,9 @@ impl TaskKind {
 pub struct LearnConfig {
     /// Regressors and policy model.
     pub task: TaskKind,
-    /// Constraint count `s`. `None`: 3 for the surface tasks (a flat table fixes the tool's
-    /// height and two tilts, §4.1), the eigenvalue gap for [`TaskKind::Constant`].
+    /// Constraint count `s`. `None`: for the surface tasks what a flat table fixes of this
+    /// chain's tool ([`surface_constraints`]: height and two tilts for an arm with a wrist,
+    /// §4.1; height alone for a point tracker), the eigenvalue gap for [`TaskKind::Constant`].
     pub constraints: Option<usize>,
     /// Learn a task `b(x) ≠ 0` (the GEVP, eqs 18-20) instead of `b = 0` (the scaled SVD).
     pub with_task: bool,
@@ -141,10 +142,11 @@ pub fn learn(
         });
     }
     let n = chain.dof();
-    let s = cfg.constraints.or(match cfg.task {
-        TaskKind::Constant => None,
-        _ => Some(3),
-    });
+    let s = match (cfg.constraints, cfg.task) {
+        (Some(s), _) => Some(s),
+        (None, TaskKind::Constant) => None,
+        (None, _) => Some(surface_constraints(chain, demos)?),
+    };
     if let Some(s) = s {
         refuse_unexcited(demos, s)?;
     }
@@ -289,6 +291,66 @@ fn refuse_unexcited(demos: &[DemoMats], s: usize) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The constraints a flat surface puts on this chain's tool (§4.1): its height along the tool
+/// axis, if the chain can move the tool point along it, and the tilts about the two in-plane
+/// axes the chain can rotate the tool through (0-2) — 3 for an arm with a wrist, 1 for a
+/// point tracker (no orientation), evaluated at the first sample of each demonstration and the
+/// smallest taken. Relative tolerance `1e-6` of the Jacobian's largest entry.
+///
+/// # Errors
+/// Kinematic errors; [`PipelineError::Invalid`] when the chain can move its tool neither
+/// along the axis nor in tilt (no surface constraint to learn: use the constant task).
+pub fn surface_constraints(chain: &SerialChain, demos: &[DemoMats]) -> Result<usize> {
+    use capl_kinematics::nalgebra::{DMatrix, Vector3};
+    let n = chain.dof();
+    let mut data = chain.data();
+    let mut best: Option<usize> = None;
+    for d in demos {
+        if d.q.ncols() == 0 {
+            continue;
+        }
+        let q: Vec<f64> = (0..n).map(|i| d.q[(i, 0)]).collect();
+        chain.tool_features(&q, &mut data)?;
+        let jac = data.jacobian();
+        let z = data.z_t();
+        let (x, y) = (data.x_t(), data.y_t());
+        let scale = (0..6)
+            .flat_map(|r| (0..n).map(move |c| (r, c)))
+            .map(|(r, c)| jac[(r, c)].abs())
+            .fold(0.0f64, f64::max);
+        let tol = 1e-6 * scale.max(f64::MIN_POSITIVE);
+        let row = |axis: &Vector3<f64>, angular: bool| -> Vec<f64> {
+            let o = if angular { 3 } else { 0 };
+            (0..n)
+                .map(|c| axis.x * jac[(o, c)] + axis.y * jac[(o + 1, c)] + axis.z * jac[(o + 2, c)])
+                .collect()
+        };
+        let height = usize::from(row(&z, false).iter().any(|v| v.abs() > tol));
+        let tilts = DMatrix::from_fn(2, n, |r, c| {
+            if r == 0 {
+                row(&x, true)[c]
+            } else {
+                row(&y, true)[c]
+            }
+        })
+        .singular_values()
+        .iter()
+        .filter(|v| **v > tol)
+        .count();
+        let s = height + tilts;
+        best = Some(best.map_or(s, |b| b.min(s)));
+    }
+    match best {
+        Some(0) => Err(PipelineError::Invalid(
+            "the chain can neither move its tool along the tool axis nor tilt it: a surface \
+             constrains nothing here (use --task constant)"
+                .into(),
+        )),
+        Some(s) => Ok(s),
+        None => Err(PipelineError::Invalid("no samples to learn from".into())),
+    }
 }
 
 /// Refuses a model whose constraint explains (almost) all demonstrated motion.
