@@ -390,6 +390,22 @@ fn bad_input_is_exit_code_2_with_a_message_naming_it() {
     let lwr = data("robots/kuka_lwr4plus.urdf");
     let iiwa = data("robots/kuka_iiwa7_r800.urdf");
 
+    // One flipped byte inside a chunk: refused, naming the checksum, no output.
+    let mut bytes = std::fs::read(&rec).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0x01;
+    let flipped = dir.join("flipped.mcap").display().to_string();
+    std::fs::write(&flipped, &bytes).unwrap();
+    let mut a = vec!["import", flipped.as_str(), "-o", out.as_str()];
+    a.extend(lwr_args(&lwr));
+    let (code, msg) = fails(&a);
+    assert_eq!(code, 2);
+    assert!(
+        msg.contains("flipped.mcap") && msg.contains("checksum mismatch"),
+        "{msg}"
+    );
+    assert!(!std::path::Path::new(&out).exists());
+
     // Missing topic: names it and lists what is there.
     let mut a = vec![
         "import",

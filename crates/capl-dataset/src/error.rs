@@ -39,6 +39,27 @@ pub enum DatasetError {
         message: String,
     },
 
+    /// A checksum of the file does not match its content: the bytes were changed after they
+    /// were written (a disk or transfer error, an edit), so none of that part is used.
+    #[error(
+        "{}: {what} checksum mismatch in the bytes read up to byte {offset} (stored \
+         {saved:#010x}, computed {calculated:#010x}): the file is corrupted; recopy it from its \
+         source",
+        path.display()
+    )]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// Which checksum: `"chunk"`, `"data section"` or `"summary section"`.
+        what: &'static str,
+        /// Bytes of the file read when the mismatch was found (the end of the checked part).
+        offset: u64,
+        /// The CRC-32 stored in the file.
+        saved: u32,
+        /// The CRC-32 of the bytes read.
+        calculated: u32,
+    },
+
     /// The requested topic is not in the file, or has another type.
     #[error(
         "{}: topic '{topic}' {problem}; topics present: {available}",

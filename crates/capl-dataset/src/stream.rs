@@ -5,10 +5,15 @@ use std::fs::File;
 use std::io::Read;
 use std::path::Path;
 
+use mcap::McapError;
 use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
 use crate::error::{DatasetError, Result};
+
+/// Largest decompressed chunk read from a file smaller than this (64 MiB; rosbag2 writes
+/// chunks of about 768 KiB).
+pub(crate) const CHUNK_LIMIT: usize = 64 << 20;
 
 /// Where and why a damaged file stopped being readable.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -22,12 +27,14 @@ pub struct Truncation {
 }
 
 /// Calls `f` on every record of the MCAP file at `path`, chunks decompressed and flattened, in
-/// file order. Returns `Some(truncation)` when the file is damaged after at least one record
+/// file order, each chunk's CRC checked before its records are delivered (and the data and
+/// summary sections' when the file is complete). Returns `Some(truncation)` when the file is damaged after at least one record
 /// (the records before it were delivered), `None` when it was read to its end magic.
 ///
 /// # Errors
 /// [`DatasetError::Io`], [`DatasetError::EmptyFile`], [`DatasetError::NotMcap`] when nothing
-/// could be read, or the first error `f` returns.
+/// could be read, [`DatasetError::Corrupt`] on a checksum mismatch, or the first error `f`
+/// returns.
 pub(crate) fn for_each_record(
     path: &Path,
     mut f: impl FnMut(Record<'_>) -> Result<()>,
@@ -43,9 +50,20 @@ pub(crate) fn for_each_record(
             path: path.to_owned(),
         });
     }
-    let limit = usize::try_from(file_size).unwrap_or(usize::MAX);
+    // No record is longer than the file, and no chunk decompresses to more than
+    // `CHUNK_LIMIT` (or the file's size, if larger): a forged length cannot make the reader
+    // allocate beyond that.
+    let limit = usize::try_from(file_size)
+        .unwrap_or(usize::MAX)
+        .max(CHUNK_LIMIT);
+    // Every CRC the file carries is checked (a zero CRC means "not computed"), a chunk's
+    // before any of its records is delivered.
     let mut reader = LinearReader::new_with_options(
-        LinearReaderOptions::default().with_record_length_limit(limit),
+        LinearReaderOptions::default()
+            .with_record_length_limit(limit)
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true),
     );
     let mut offset = 0u64;
     let mut records = 0usize;
@@ -54,7 +72,25 @@ pub(crate) fn for_each_record(
             None => return Ok(None),
             Some(Ok(ev)) => ev,
             Some(Err(e)) => {
-                return broken(path, records, offset, file_size, e.to_string());
+                let corrupt = |what, saved, calculated| DatasetError::Corrupt {
+                    path: path.to_owned(),
+                    what,
+                    offset,
+                    saved,
+                    calculated,
+                };
+                return match e {
+                    McapError::BadChunkCrc { saved, calculated } => {
+                        Err(corrupt("chunk", saved, calculated))
+                    }
+                    McapError::BadDataCrc { saved, calculated } => {
+                        Err(corrupt("data section", saved, calculated))
+                    }
+                    McapError::BadSummaryCrc { saved, calculated } => {
+                        Err(corrupt("summary section", saved, calculated))
+                    }
+                    e => damaged(&mut file, path, records, offset, file_size, e.to_string()),
+                };
             }
         };
         match event {
@@ -69,10 +105,34 @@ pub(crate) fn for_each_record(
                     records += 1;
                     f(rec)?;
                 }
-                Err(e) => return broken(path, records, offset, file_size, e.to_string()),
+                Err(e) => {
+                    return damaged(&mut file, path, records, offset, file_size, e.to_string());
+                }
             },
         }
     }
+}
+
+/// A structural error: corruption when the file was written to its end (it ends with the
+/// MCAP magic), otherwise a truncation ([`broken`]).
+fn damaged(
+    file: &mut File,
+    path: &Path,
+    records: usize,
+    offset: u64,
+    file_size: u64,
+    error: String,
+) -> Result<Option<Truncation>> {
+    if ends_with_magic(file, file_size) {
+        return Err(DatasetError::NotMcap {
+            path: path.to_owned(),
+            message: format!(
+                "the file is complete (it ends with the MCAP magic) but its structure is broken \
+                 near byte {offset}: {error}; it is corrupted, recopy it from its source"
+            ),
+        });
+    }
+    broken(path, records, offset, file_size, error)
 }
 
 fn broken(
@@ -94,6 +154,17 @@ fn broken(
             error,
         }))
     }
+}
+
+/// Whether the last 8 bytes of `file` are the MCAP magic (a file written to its end, unlike
+/// one cut off by a crash).
+fn ends_with_magic(file: &mut File, file_size: u64) -> bool {
+    use std::io::{Seek, SeekFrom};
+    if file_size < 8 || file.seek(SeekFrom::Start(file_size - 8)).is_err() {
+        return false;
+    }
+    let mut tail = [0u8; 8];
+    read_full(file, &mut tail).is_ok_and(|n| n == 8) && tail == *mcap::MAGIC
 }
 
 /// Reads until `buf` is full or the file ends; returns the bytes read.

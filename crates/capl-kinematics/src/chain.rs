@@ -231,11 +231,25 @@ impl SerialChain {
     /// [`KinematicsError::UrdfFile`] when the file cannot be read or parsed, otherwise as
     /// [`SerialChain::from_robot`].
     pub fn from_urdf_file(path: impl AsRef<Path>, base: &str, tip: &str) -> Result<Self> {
+        use std::io::Read;
         let path = path.as_ref();
-        let robot = urdf_rs::read_file(path).map_err(|e| KinematicsError::UrdfFile {
+        let fail = |message: String| KinematicsError::UrdfFile {
             path: path.to_path_buf(),
-            message: e.to_string(),
-        })?;
+            message,
+        };
+        let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+        let meta = file.metadata().map_err(|e| fail(e.to_string()))?;
+        if !meta.is_file() {
+            return Err(fail(
+                "not a regular file (a directory, pipe or device)".into(),
+            ));
+        }
+        let mut text = String::new();
+        file.take(URDF_SIZE_LIMIT as u64 + 1)
+            .read_to_string(&mut text)
+            .map_err(|e| fail(e.to_string()))?;
+        check_urdf_text(&text).map_err(fail)?;
+        let robot = urdf_rs::read_from_string(&text).map_err(|e| fail(e.to_string()))?;
         Self::from_robot(&robot, base, tip)
     }
 
@@ -244,6 +258,7 @@ impl SerialChain {
     /// # Errors
     /// [`KinematicsError::UrdfParse`], otherwise as [`SerialChain::from_robot`].
     pub fn from_urdf_str(urdf: &str, base: &str, tip: &str) -> Result<Self> {
+        check_urdf_text(urdf).map_err(|message| KinematicsError::UrdfParse { message })?;
         let robot = urdf_rs::read_from_string(urdf).map_err(|e| KinematicsError::UrdfParse {
             message: e.to_string(),
         })?;
@@ -259,6 +274,29 @@ impl SerialChain {
     /// [`KinematicsError::MimicJoint`], [`KinematicsError::ZeroAxis`],
     /// [`KinematicsError::NonFiniteUrdf`] or [`KinematicsError::NoMovableJoints`].
     pub fn from_robot(robot: &urdf_rs::Robot, base: &str, tip: &str) -> Result<Self> {
+        for (kind, names) in [
+            (
+                "link",
+                robot
+                    .links
+                    .iter()
+                    .map(|l| l.name.as_str())
+                    .collect::<Vec<_>>(),
+            ),
+            (
+                "joint",
+                robot.joints.iter().map(|j| j.name.as_str()).collect(),
+            ),
+        ] {
+            let mut seen = std::collections::HashSet::with_capacity(names.len());
+            if let Some(name) = names.into_iter().find(|n| !seen.insert(*n)) {
+                return Err(KinematicsError::DuplicateName {
+                    robot: robot.name.clone(),
+                    kind,
+                    name: name.to_owned(),
+                });
+            }
+        }
         for link in [base, tip] {
             if !robot.links.iter().any(|l| l.name == link) {
                 let mut available: Vec<&str> = robot
@@ -338,15 +376,36 @@ impl SerialChain {
                 });
             }
             let a = j.axis.xyz.0;
-            let v = Vector3::new(a[0], a[1], a[2]);
+            if a.iter().any(|v| !v.is_finite()) {
+                return Err(KinematicsError::NonFiniteUrdf {
+                    joint: j.name.clone(),
+                    field: "axis xyz",
+                });
+            }
+            // Scaled first, so that huge finite components keep their direction.
+            let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let v = if scale > 0.0 {
+                Vector3::new(a[0], a[1], a[2]) / scale
+            } else {
+                Vector3::zeros()
+            };
             let norm = v.norm();
-            if !(norm.is_finite() && norm > 1e-12) {
+            if !(norm.is_finite() && norm > 1e-12 && scale > 1e-300) {
                 return Err(KinematicsError::ZeroAxis {
                     joint: j.name.clone(),
                     axis: a,
                 });
             }
             let l = &j.limit;
+            if kind != JointKind::Continuous
+                && !(l.lower.is_finite() && l.upper.is_finite() && l.lower <= l.upper)
+            {
+                return Err(KinematicsError::BadLimits {
+                    joint: j.name.clone(),
+                    lower: l.lower,
+                    upper: l.upper,
+                });
+            }
             let limits = match kind {
                 JointKind::Continuous => JointLimits {
                     velocity: positive_or_inf(l.velocity),
@@ -472,4 +531,65 @@ fn unsupported(j: &urdf_rs::Joint, kind: &'static str) -> KinematicsError {
         joint: j.name.clone(),
         kind,
     }
+}
+
+/// Largest URDF read (16 MiB; robot descriptions without meshes are a few hundred KiB).
+pub const URDF_SIZE_LIMIT: usize = 16 << 20;
+
+/// Deepest element nesting accepted in a URDF (URDFs nest about 4 levels).
+pub const URDF_DEPTH_LIMIT: usize = 256;
+
+/// Checks a URDF's text before the XML parser sees it: at most [`URDF_SIZE_LIMIT`] bytes, and
+/// elements nested at most [`URDF_DEPTH_LIMIT`] deep (a linear scan, so hostile nesting
+/// cannot exhaust the parser's stack).
+fn check_urdf_text(text: &str) -> std::result::Result<(), String> {
+    if text.len() > URDF_SIZE_LIMIT {
+        return Err(format!(
+            "larger than {} MiB: not a robot description (meshes belong in their own files)",
+            URDF_SIZE_LIMIT >> 20
+        ));
+    }
+    let b = text.as_bytes();
+    let (mut depth, mut i) = (0usize, 0usize);
+    let find = |from: usize, pat: &[u8]| {
+        b[from..]
+            .windows(pat.len())
+            .position(|w| w == pat)
+            .map(|p| from + p + pat.len())
+    };
+    while i < b.len() {
+        if b[i] != b'<' {
+            i += 1;
+            continue;
+        }
+        let rest = &b[i..];
+        let end = if rest.starts_with(b"<!--") {
+            find(i, b"-->")
+        } else if rest.starts_with(b"<![CDATA[") {
+            find(i, b"]]>")
+        } else if rest.starts_with(b"<?") {
+            find(i, b"?>")
+        } else {
+            let close = find(i, b">");
+            if let Some(c) = close {
+                if rest.starts_with(b"</") {
+                    depth = depth.saturating_sub(1);
+                } else if !rest.starts_with(b"<!") && b[c - 2] != b'/' {
+                    depth += 1;
+                    if depth > URDF_DEPTH_LIMIT {
+                        return Err(format!(
+                            "elements nested deeper than {URDF_DEPTH_LIMIT} levels: not a robot \
+                             description"
+                        ));
+                    }
+                }
+            }
+            close
+        };
+        match end {
+            Some(e) => i = e,
+            None => break,
+        }
+    }
+    Ok(())
 }

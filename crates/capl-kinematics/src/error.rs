@@ -90,6 +90,31 @@ pub enum KinematicsError {
         axis: [f64; 3],
     },
 
+    /// Two links or two joints of the URDF have the same name (a chain would silently take one).
+    #[error("robot '{robot}' has two {kind}s named '{name}': names must be unique, fix the URDF")]
+    DuplicateName {
+        /// The robot.
+        robot: String,
+        /// `"link"` or `"joint"`.
+        kind: &'static str,
+        /// The repeated name.
+        name: String,
+    },
+
+    /// A joint's position limits are NaN, infinite or reversed.
+    #[error(
+        "joint '{joint}' has limits lower {lower} > upper {upper} or not finite: give finite \
+         <limit lower upper> with lower ≤ upper"
+    )]
+    BadLimits {
+        /// The joint.
+        joint: String,
+        /// `lower` as written.
+        lower: f64,
+        /// `upper` as written.
+        upper: f64,
+    },
+
     /// A joint origin or limit in the URDF is NaN or infinite.
     #[error("joint '{joint}' has a non-finite {field}: fix the URDF")]
     NonFiniteUrdf {

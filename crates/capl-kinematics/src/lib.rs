@@ -32,7 +32,7 @@ pub mod error;
 mod trig;
 mod wrench;
 
-pub use chain::{Joint, JointKind, JointLimits, SerialChain};
+pub use chain::{Joint, JointKind, JointLimits, SerialChain, URDF_DEPTH_LIMIT, URDF_SIZE_LIMIT};
 pub use data::{ChainData, Matrix6xN, Matrix9xN};
 pub use error::{KinematicsError, Result};
 pub use nalgebra;
