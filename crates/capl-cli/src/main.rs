@@ -14,6 +14,7 @@ mod args;
 mod cmd;
 mod error;
 mod output;
+mod paths;
 mod robot;
 
 use args::{Cli, Command};

@@ -572,3 +572,61 @@ fn every_command_has_help_with_examples() {
         );
     }
 }
+
+#[test]
+fn outputs_never_overwrite_inputs_and_symlinks_are_written_through() {
+    let dir = scratch("outputs");
+    let ds = dir.join("ds.mcap");
+    std::fs::copy(data("demos/lwr4_wiping_3_tables.mcap"), &ds).unwrap();
+    let before = std::fs::read(&ds).unwrap();
+    let ds_s = ds.display().to_string();
+    let link = dir.join("link.mcap");
+    std::os::unix::fs::symlink(&ds, &link).unwrap();
+    let hard = dir.join("hard.mcap");
+    std::fs::hard_link(&ds, &hard).unwrap();
+    let (link_s, hard_s) = (link.display().to_string(), hard.display().to_string());
+    let rec = data("recordings/lwr4_wiping_session.mcap");
+    let urdf = data("robots/kuka_lwr4plus.urdf");
+    let rec_copy = dir.join("rec.mcap").display().to_string();
+    std::fs::copy(&rec, &rec_copy).unwrap();
+    let mut import = vec!["import", rec_copy.as_str(), "-o", rec_copy.as_str()];
+    import.extend(lwr_args(&urdf));
+    for args in [
+        vec!["learn", ds_s.as_str(), "-o", ds_s.as_str()],
+        vec!["learn", ds_s.as_str(), "-o", link_s.as_str()],
+        vec!["learn", ds_s.as_str(), "-o", hard_s.as_str()],
+        vec!["segment", ds_s.as_str(), "-o", ds_s.as_str()],
+        vec!["segment", link_s.as_str(), "-o", ds_s.as_str()],
+        import,
+    ] {
+        let (code, msg) = fails(&args);
+        assert_eq!(code, 2, "{args:?}");
+        assert!(msg.contains("is the input"), "{args:?}: {msg}");
+    }
+    assert_eq!(std::fs::read(&ds).unwrap(), before, "the input is intact");
+    assert!(
+        std::fs::symlink_metadata(&link)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
+    // A symlinked output is written through: the link stays, its target gets the model.
+    let target = dir.join("model-target.json");
+    std::fs::write(&target, "old").unwrap();
+    let out_link = dir.join("model.json");
+    std::os::unix::fs::symlink(&target, &out_link).unwrap();
+    ok(&[
+        "learn",
+        ds_s.as_str(),
+        "-o",
+        &out_link.display().to_string(),
+    ]);
+    assert!(
+        std::fs::symlink_metadata(&out_link)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
+    assert!(LearnedPolicy::load(&target).is_ok());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -433,6 +433,35 @@ pub fn constraint_spec<R: ConstraintRegressor>(
     }
 }
 
+/// Largest magnitude of any number in a model file (parameters, poses, costs): far above what
+/// learning produces, far below where products overflow.
+pub const MODEL_VALUE_LIMIT: f64 = 1e12;
+
+/// The first number of `v` beyond [`MODEL_VALUE_LIMIT`], with its JSON path.
+fn out_of_range(v: &serde_json::Value, at: String) -> Option<(String, f64)> {
+    match v {
+        serde_json::Value::Number(n) => n
+            .as_f64()
+            .filter(|x| !x.is_finite() || x.abs() > MODEL_VALUE_LIMIT)
+            .map(|x| (at, x)),
+        serde_json::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .find_map(|(i, x)| out_of_range(x, format!("{at}[{i}]"))),
+        serde_json::Value::Object(o) => o.iter().find_map(|(k, x)| {
+            out_of_range(
+                x,
+                if at.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{at}.{k}")
+                },
+            )
+        }),
+        _ => None,
+    }
+}
+
 impl LearnedPolicy {
     /// A model of `policy` under `constraint` for `robot`.
     pub fn new(
@@ -507,7 +536,29 @@ impl LearnedPolicy {
                  re-learn the model or use the capl release that wrote it"
             )));
         }
-        serde_json::from_str(&text).map_err(|e| err(format!("malformed model: {e}")))
+        if let Some((at, v)) = out_of_range(&probe, String::new()) {
+            return Err(err(format!(
+                "{at} = {v:e} is beyond ±{MODEL_VALUE_LIMIT:e}: no learnt model holds such a \
+                 value; the file is damaged or forged"
+            )));
+        }
+        let model: Self =
+            serde_json::from_str(&text).map_err(|e| err(format!("malformed model: {e}")))?;
+        let q = model.robot.tool_quaternion_xyzw;
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (norm - 1.0).abs() > 1e-6 {
+            return Err(err(format!(
+                "robot.tool_quaternion_xyzw has norm {norm}, not a unit quaternion (within 1e-6)"
+            )));
+        }
+        if model.robot.joint_names.len() != model.robot.dof {
+            return Err(err(format!(
+                "robot.joint_names has {} names for robot.dof = {}",
+                model.robot.joint_names.len(),
+                model.robot.dof
+            )));
+        }
+        Ok(model)
     }
 
     /// Refuses a chain that is not the one the model was learnt on: robot name, degrees of

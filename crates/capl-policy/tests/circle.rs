@@ -238,6 +238,35 @@ fn the_circle_survives_a_model_file_and_a_forged_one_is_refused() {
         loaded.secondary(&mut w2, &q, &mut b).unwrap();
         assert_eq!(a, b);
     }
+    // Saved and loaded; forged values (a huge weight, a scaled quaternion, a dof that does not
+    // match the names) are refused naming the field.
+    let dir = std::env::temp_dir().join(format!("capl-circle-model-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("m.json");
+    file.save(&path).unwrap();
+    assert_eq!(LearnedPolicy::load(&path).unwrap(), file);
+    for (edit, field) in [
+        (
+            ("policy", "w", serde_json::json!([1e300, 1.5])),
+            "policy.w[0]",
+        ),
+        (
+            (
+                "robot",
+                "tool_quaternion_xyzw",
+                serde_json::json!([0.0, 0.0, 0.0, 2.0]),
+            ),
+            "tool_quaternion_xyzw",
+        ),
+        (("robot", "dof", serde_json::json!(4)), "joint_names"),
+    ] {
+        let mut j = json.clone();
+        j[edit.0][edit.1] = edit.2;
+        std::fs::write(&path, serde_json::to_string(&j).unwrap()).unwrap();
+        let e = LearnedPolicy::load(&path).unwrap_err().to_string();
+        assert!(e.contains(field) && e.contains("m.json"), "{field}: {e}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
     // A circle without its centre and radius, a negative radius, a radius for a cubic basis.
     for (kappa, circle) in [
         ("circle", serde_json::json!(null)),

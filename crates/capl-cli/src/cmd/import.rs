@@ -45,6 +45,13 @@ fn velocity(a: &ImportArgs) -> Result<VelocityChoice> {
 }
 
 pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
+    let inputs: Vec<&std::path::Path> = a
+        .bags
+        .iter()
+        .map(|p| p.as_path())
+        .chain([a.urdf.as_path()])
+        .collect();
+    let target = crate::paths::output("-o", &a.output, &inputs)?;
     let robot = robot::from_urdf(&a.urdf, &a.base, &a.tip)?;
     let vel = velocity(a)?;
     let mut metadata = DatasetMetadata::new(robot.chain.robot_name());
@@ -200,7 +207,7 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
         dataset.demonstrations.push(demo);
     }
     out.stage(&format!("writing {}", a.output.display()));
-    write_dataset(&a.output, &dataset).map_err(ctx("cannot write the dataset"))?;
+    write_dataset(&target, &dataset).map_err(ctx("cannot write the dataset"))?;
     let _ = writeln!(
         text,
         "wrote {} ({} demonstration(s), joints {})",

@@ -41,6 +41,11 @@ pub(crate) fn eta_joints(s: &str, n: usize) -> Result<Vec<usize>> {
 }
 
 pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
+    let inputs: Vec<&std::path::Path> = [Some(a.dataset.as_path()), a.robot.urdf.as_deref()]
+        .into_iter()
+        .flatten()
+        .collect();
+    let target = crate::paths::output("-o", &a.output, &inputs)?;
     let ds = robot::read(&a.dataset)?;
     let robot = robot::for_dataset(&a.robot, &ds, &a.dataset)?;
     let chain = &robot.chain;
@@ -103,7 +108,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     out.stage(&format!("writing {}", a.output.display()));
     learned
         .model
-        .save(&a.output)
+        .save(&target)
         .map_err(ctx("cannot write the model file"))?;
 
     let table = &learned.model.training.demonstrations;

@@ -61,6 +61,17 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
             a.duration
         )));
     }
+    let inputs: Vec<&std::path::Path> = [Some(a.model.as_path()), a.robot.urdf.as_deref()]
+        .into_iter()
+        .flatten()
+        .collect();
+    let target = match &a.output {
+        Some(o) => Some(crate::paths::output("-o", o, &inputs)?),
+        None => None,
+    };
+    if let Some(p) = &a.plot {
+        crate::paths::figure("--plot", &p.with_extension(""), &inputs)?;
+    }
     let (model, robot) = robot::for_model(&a.robot, &a.model)?;
     let chain = &robot.chain;
     let q0 = match (&a.q0, &model.training.start_pose) {
@@ -121,7 +132,7 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
         ));
         meta.seed = Some(a.seed);
         write_dataset(
-            path,
+            target.as_deref().unwrap_or(path),
             &Dataset {
                 metadata: meta,
                 demonstrations: vec![demo],
