@@ -19,7 +19,22 @@ mod robot;
 
 use args::{Cli, Command};
 
+/// On SIGINT, SIGTERM or SIGHUP: remove the temporary files of the writes in progress (their
+/// targets keep their old content) and exit with `128 + signal`, as a shell reports it.
+fn clean_up_on_signals() {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    if let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) {
+        std::thread::spawn(move || {
+            if let Some(sig) = signals.forever().next() {
+                capl::dataset::remove_temporary_files();
+                std::process::exit(128 + sig);
+            }
+        });
+    }
+}
+
 fn main() -> ExitCode {
+    clean_up_on_signals();
     let cli = Cli::parse();
     let out = output::Output::new(cli.json);
     let result = match cli.command {

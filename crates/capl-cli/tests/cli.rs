@@ -630,3 +630,61 @@ fn outputs_never_overwrite_inputs_and_symlinks_are_written_through() {
     assert!(LearnedPolicy::load(&target).is_ok());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn interrupted_writes_leave_no_temporary_files() {
+    let dir = scratch("interrupted");
+    let rec = data("recordings/lwr4_wiping_session.mcap");
+    let urdf = data("robots/kuka_lwr4plus.urdf");
+    let out = dir.join("out.mcap");
+    let out_s = out.display().to_string();
+    // A stale temporary file of a process that is gone (killed with -9 earlier).
+    let stale = dir.join(".out.mcap.tmp-4194303");
+    std::fs::write(&stale, b"half a dataset").unwrap();
+    let strays = || {
+        std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().contains(".tmp-") && e.path() != stale)
+            .count()
+    };
+    let mut interrupted = 0;
+    for (k, signal) in ["-INT", "-TERM", "-HUP"]
+        .iter()
+        .cycle()
+        .take(12)
+        .enumerate()
+    {
+        let mut args: Vec<String> = vec!["import".into()];
+        args.extend(std::iter::repeat_n(rec.clone(), 8));
+        args.extend(["-o".into(), out_s.clone()]);
+        args.extend(lwr_args(&urdf).iter().map(|s| s.to_string()));
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_capl"))
+            .args(&args)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(30 + 40 * k as u64));
+        let _ = std::process::Command::new("kill")
+            .args([signal.to_string(), child.id().to_string()])
+            .status();
+        let status = child.wait().unwrap();
+        if !status.success() {
+            interrupted += 1;
+        }
+        assert_eq!(strays(), 0, "run {k} ({signal}) left a temporary file");
+    }
+    println!("{interrupted} of 12 imports interrupted, 0 temporary files left");
+    assert!(
+        interrupted > 0,
+        "no run was interrupted: the test proves nothing"
+    );
+    // The next write into the directory removes the dead process's temporary file.
+    let mut args = vec!["import", rec.as_str(), "-o", out_s.as_str()];
+    args.extend(lwr_args(&urdf));
+    ok(&args);
+    assert!(!stale.exists());
+    assert_eq!(strays(), 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}

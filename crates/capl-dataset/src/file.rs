@@ -119,7 +119,9 @@ fn write_atomically(
     path: &Path,
     body: impl FnOnce(&mut McapOut, &Path) -> Result<()>,
 ) -> Result<()> {
+    remove_stale_temporaries(path);
     let tmp = temp_path(path);
+    let _guard = InFlight::register(&tmp);
     let result = write_to(&tmp, path, body);
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
@@ -134,11 +136,79 @@ fn write_atomically(
     })
 }
 
-fn temp_path(path: &Path) -> PathBuf {
+fn temp_prefix(path: &Path) -> String {
     let name = path
         .file_name()
         .map_or_else(|| "dataset".into(), |n| n.to_string_lossy().into_owned());
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+    format!(".{name}.tmp-")
+}
+
+fn temp_path(path: &Path) -> PathBuf {
+    path.with_file_name(format!("{}{}", temp_prefix(path), std::process::id()))
+}
+
+/// Temporary files being written now, for [`remove_temporary_files`].
+static IN_FLIGHT: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Registers a temporary file for its lifetime.
+struct InFlight(PathBuf);
+
+impl InFlight {
+    fn register(path: &Path) -> Self {
+        if let Ok(mut v) = IN_FLIGHT.lock() {
+            v.push(path.to_owned());
+        }
+        Self(path.to_owned())
+    }
+}
+
+impl Drop for InFlight {
+    fn drop(&mut self) {
+        if let Ok(mut v) = IN_FLIGHT.lock() {
+            v.retain(|p| p != &self.0);
+        }
+    }
+}
+
+/// Removes the temporary files of the writes in progress (their targets are untouched): what
+/// a program's SIGINT/SIGTERM handler calls before exiting, so an interrupted write leaves
+/// nothing behind. Safe to call from any thread.
+pub fn remove_temporary_files() {
+    // `try_lock`: a handler must not wait on a writer it interrupted mid-registration.
+    if let Ok(v) = IN_FLIGHT.try_lock() {
+        for p in v.iter() {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+}
+
+/// Removes temporary files of earlier writes to `path` whose process is gone (killed before
+/// it could clean up: `kill -9`, a power loss). Linux only (it reads `/proc`).
+fn remove_stale_temporaries(path: &Path) {
+    if !cfg!(target_os = "linux") {
+        return;
+    }
+    let prefix = temp_prefix(path);
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(pid) = name
+            .to_str()
+            .and_then(|n| n.strip_prefix(&prefix))
+            .and_then(|p| p.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 fn write_error(target: &Path) -> impl Fn(mcap::McapError) -> DatasetError + '_ {

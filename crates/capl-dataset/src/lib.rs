@@ -52,8 +52,8 @@ pub use demo::{
 pub use derive::{Differentiator, differentiate};
 pub use error::{DatasetError, Result};
 pub use file::{
-    ANNOTATION_TOPIC, FORMAT, FORMAT_VERSION, RecordingTopics, read_dataset, write_dataset,
-    write_ros2_recording,
+    ANNOTATION_TOPIC, FORMAT, FORMAT_VERSION, RecordingTopics, read_dataset,
+    remove_temporary_files, write_dataset, write_ros2_recording,
 };
 pub use glitch::{
     GlitchKind, GlitchOptions, GlitchRange, GlitchReport, OutlierPolicy, find_glitches,

@@ -43,8 +43,18 @@ pub(crate) fn for_each_record(
         path: path.to_owned(),
         source,
     };
-    let mut file = File::open(path).map_err(io)?;
-    let file_size = file.metadata().map_err(io)?.len();
+    // Checked before opening: opening a named pipe blocks until something writes to it.
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if !meta.is_file() {
+        return Err(DatasetError::NotMcap {
+            path: path.to_owned(),
+            message: "not a regular file (a directory, pipe or device)".into(),
+        });
+    }
+    let raw = File::open(path).map_err(io)?;
+    let file_size = meta.len();
+    // Buffered: the reader asks for a record header (9 bytes) at a time between chunks.
+    let mut file = std::io::BufReader::with_capacity(1 << 16, raw);
     if file_size == 0 {
         return Err(DatasetError::EmptyFile {
             path: path.to_owned(),
@@ -100,6 +110,18 @@ pub(crate) fn for_each_record(
                 offset += read as u64;
                 reader.notify_read(read);
             }
+            // Opcode 0 is no record: zero bytes where a record should be are what a power loss
+            // leaves after the last write; stop there instead of reading them 9 bytes at a time.
+            LinearReadEvent::Record { opcode: 0, .. } => {
+                return damaged(
+                    &mut file,
+                    path,
+                    records,
+                    offset,
+                    file_size,
+                    "zero bytes where a record should start (a zero-filled tail)".into(),
+                );
+            }
             LinearReadEvent::Record { data, opcode } => match mcap::parse_record(opcode, data) {
                 Ok(rec) => {
                     records += 1;
@@ -116,7 +138,7 @@ pub(crate) fn for_each_record(
 /// A structural error: corruption when the file was written to its end (it ends with the
 /// MCAP magic), otherwise a truncation ([`broken`]).
 fn damaged(
-    file: &mut File,
+    file: &mut (impl Read + std::io::Seek),
     path: &Path,
     records: usize,
     offset: u64,
@@ -158,8 +180,8 @@ fn broken(
 
 /// Whether the last 8 bytes of `file` are the MCAP magic (a file written to its end, unlike
 /// one cut off by a crash).
-fn ends_with_magic(file: &mut File, file_size: u64) -> bool {
-    use std::io::{Seek, SeekFrom};
+fn ends_with_magic(file: &mut (impl Read + std::io::Seek), file_size: u64) -> bool {
+    use std::io::SeekFrom;
     if file_size < 8 || file.seek(SeekFrom::Start(file_size - 8)).is_err() {
         return false;
     }
@@ -168,7 +190,7 @@ fn ends_with_magic(file: &mut File, file_size: u64) -> bool {
 }
 
 /// Reads until `buf` is full or the file ends; returns the bytes read.
-fn read_full(file: &mut File, buf: &mut [u8]) -> std::io::Result<usize> {
+fn read_full(file: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     let mut done = 0;
     while done < buf.len() {
         match file.read(&mut buf[done..]) {

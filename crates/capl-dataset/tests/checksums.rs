@@ -171,3 +171,39 @@ fn flipped_bytes_across_the_shipped_tracker_recording_are_refused_or_harmless() 
     );
     assert_eq!(changed, 0);
 }
+
+#[test]
+fn a_zero_filled_tail_is_a_truncation_found_at_once() {
+    // What a power loss leaves: the recording cut inside its summary, then zeros. The samples
+    // before the damage are kept and the damage is reported at its offset.
+    let path = scratch("zeros.mcap");
+    write_ros2_recording(&path, &demo(60), &RecordingTopics::default()).unwrap();
+    let clean = std::fs::read(&path).unwrap();
+    let (d0, _) = import_ros2(&path, &Ros2Import::default()).unwrap();
+    // Cut after the chunk (the last quarter is index and summary), then 64 MiB of zeros.
+    let cut = clean.len() * 3 / 4;
+    let mut bytes = clean[..cut].to_vec();
+    bytes.resize(cut + (64 << 20), 0);
+    std::fs::write(&path, &bytes).unwrap();
+    let (d, report) = import_ros2(&path, &Ros2Import::default()).unwrap();
+    let t = report.truncation.expect("the damage is reported");
+    assert!(
+        t.offset < (cut + (1 << 20)) as u64,
+        "found near the cut, not at the end: {t:?}"
+    );
+    assert!(t.error.contains("zero"), "{t:?}");
+    assert_eq!(d.q(), d0.q());
+    let _ = std::fs::remove_file(&path);
+}
+
+#[test]
+fn a_named_pipe_is_not_an_empty_file() {
+    let path = scratch("pipe.mcap");
+    let made = std::process::Command::new("mkfifo").arg(&path).status();
+    if !made.is_ok_and(|s| s.success()) {
+        return; // no mkfifo here
+    }
+    let e = import_ros2(&path, &Ros2Import::default()).unwrap_err();
+    assert!(e.to_string().contains("not a regular file"), "{e}");
+    let _ = std::fs::remove_file(&path);
+}

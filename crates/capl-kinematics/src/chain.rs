@@ -237,13 +237,14 @@ impl SerialChain {
             path: path.to_path_buf(),
             message,
         };
-        let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
-        let meta = file.metadata().map_err(|e| fail(e.to_string()))?;
+        // Checked before opening: opening a named pipe blocks until something writes to it.
+        let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
         if !meta.is_file() {
             return Err(fail(
                 "not a regular file (a directory, pipe or device)".into(),
             ));
         }
+        let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
         let mut text = String::new();
         file.take(URDF_SIZE_LIMIT as u64 + 1)
             .read_to_string(&mut text)

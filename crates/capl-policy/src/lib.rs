@@ -32,8 +32,8 @@ pub use features::{
 pub use metrics::{Costs, costs, ncpe, nppe, nupe};
 pub use model_file::{
     AnyRegressor, AnyRegressorWorkspace, ConstraintSpec, DemoCosts, FieldsSpec, LearnedPolicy,
-    LoadedPolicy, MODEL_FORMAT, MODEL_VALUE_LIMIT, MODEL_VERSION, PolicySpec, RegressorSpec,
-    RobotInfo, TrainingSummary, constraint_spec,
+    LoadedPolicy, MODEL_FORMAT, MODEL_SIZE_LIMIT, MODEL_VALUE_LIMIT, MODEL_VERSION, PolicySpec,
+    RegressorSpec, RobotInfo, TrainingSummary, constraint_spec,
 };
 pub use planar::{
     Constrained, KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlanarTaskScratch,

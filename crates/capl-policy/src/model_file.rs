@@ -433,6 +433,9 @@ pub fn constraint_spec<R: ConstraintRegressor>(
     }
 }
 
+/// Largest model file read (64 MiB: thousands of local models).
+pub const MODEL_SIZE_LIMIT: u64 = 64 << 20;
+
 /// Largest magnitude of any number in a model file (parameters, poses, costs): far above what
 /// learning produces, far below where products overflow.
 pub const MODEL_VALUE_LIMIT: f64 = 1e12;
@@ -520,6 +523,20 @@ impl LearnedPolicy {
             path: path.to_owned(),
             message,
         };
+        // Checked before reading: a named pipe would block, a huge file is no model.
+        let meta = std::fs::metadata(path).map_err(|e| err(format!("cannot read: {e}")))?;
+        if !meta.is_file() {
+            return Err(err(
+                "not a regular file (a directory, pipe or device)".into()
+            ));
+        }
+        if meta.len() > MODEL_SIZE_LIMIT {
+            return Err(err(format!(
+                "{} bytes, larger than the {} MiB a model file can be",
+                meta.len(),
+                MODEL_SIZE_LIMIT >> 20
+            )));
+        }
         let text = std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))?;
         let probe: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| err(format!("not JSON: {e}")))?;
