@@ -143,10 +143,24 @@ impl Channels {
         if v.is_empty() {
             "none".into()
         } else {
-            v.join(", ")
+            listed(&v)
         }
     }
 }
+
+/// The first [`LISTED`] of `items`, comma-separated, and how many were left out: error
+/// messages stay short whatever the file claims.
+pub(crate) fn listed(items: &[impl AsRef<str>]) -> String {
+    let shown: Vec<&str> = items.iter().take(LISTED).map(AsRef::as_ref).collect();
+    let mut s = shown.join(", ");
+    if items.len() > LISTED {
+        s.push_str(&format!(" and {} more", items.len() - LISTED));
+    }
+    s
+}
+
+/// Items named in one error message.
+const LISTED: usize = 20;
 
 /// Reads the recording at `path` into one demonstration (see [`Ros2Import`]).
 ///
@@ -536,7 +550,7 @@ impl JointAccumulator {
                             path: path.to_owned(),
                             topic: topic.to_owned(),
                             joint: joint.clone(),
-                            available: msg.names.join(", "),
+                            available: listed(&msg.names),
                         });
                     }
                 }
@@ -578,4 +592,18 @@ fn interpolate(src: &[u64], data: &[f64], dst: &[u64]) -> (Vec<f64>, usize) {
         }
     }
     (out, held)
+}
+
+#[cfg(test)]
+mod listing_tests {
+    use super::listed;
+
+    #[test]
+    fn long_listings_are_cut_with_a_count() {
+        let many: Vec<String> = (0..65_535).map(|k| format!("/topic_{k}")).collect();
+        let s = listed(&many);
+        assert!(s.len() < 400, "{} bytes", s.len());
+        assert!(s.ends_with(" and 65515 more"), "{s}");
+        assert_eq!(listed(&["a", "b"]), "a, b");
+    }
 }
