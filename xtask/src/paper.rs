@@ -23,7 +23,8 @@ use capl::policy::{
     FitOptions, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, Policy, ProjectedSamples,
 };
 use capl::sim::{
-    FingertipTracker, HumanDemos71, Iiwa62, Plane, RadiusDrift, particle, unsegmented_stream,
+    FingertipTracker, HumanDemos71, Iiwa62, Plane, RadiusDrift, particle, tracker_session,
+    unsegmented_stream,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -1304,6 +1305,34 @@ pub(crate) fn gen_datasets(root: &Path) -> Res<Vec<PathBuf>> {
     write_ros2_recording(&path, &recorded, &RecordingTopics::default())
         .map_err(err("writing the tracker recording"))?;
     written.push(path);
+
+    // The same person on four tables in one recording (rests and lifts between them): what
+    // the tutorial segments with thresholds from the data.
+    let session = tracker_session(
+        &[
+            [0.0, 0.0, 1.0],
+            [0.4, 0.1, 1.0],
+            [-0.2, 0.45, 1.0],
+            [0.3, -0.3, 1.0],
+        ],
+        30.0,
+        0x5e57,
+    )
+    .map_err(err("tracker session"))?;
+    let d = &session.demonstrations[0];
+    let recorded = capl::dataset::Demonstration::new(
+        "tracker_session",
+        d.joint_names().to_vec(),
+        d.stamps_ns().iter().map(|t| t + epoch).collect(),
+        d.q().to_vec(),
+        d.u().to_vec(),
+        capl::dataset::VelocitySource::Measured,
+    )
+    .map_err(err("tracker session recording"))?;
+    let path = recordings.join("tracker_session.mcap");
+    write_ros2_recording(&path, &recorded, &RecordingTopics::default())
+        .map_err(err("writing the tracker session"))?;
+    written.push(path);
     Ok(written)
 }
 
@@ -1425,7 +1454,7 @@ mod tests {
     fn committed_datasets_regenerate_byte_identical() {
         let dir = scratch("datasets");
         let files = gen_datasets(&dir).unwrap();
-        assert_eq!(files.len(), 5);
+        assert_eq!(files.len(), 6);
         let committed = workspace_root().join("datasets");
         for f in files {
             let name = f.strip_prefix(&dir).unwrap();
