@@ -59,13 +59,22 @@ pub(crate) fn output(flag: &str, output: &Path, inputs: &[&Path]) -> Result<Path
     Ok(target)
 }
 
-/// [`output`] for a figure stem, written as `STEM.png` and `STEM.svg`.
+/// A command's optional `-o` and `--plot` (written as `STEM.png` and `STEM.svg`) checked
+/// against its `inputs` and optional `--urdf`: the path to write `-o` to.
 ///
 /// # Errors
-/// As [`output`], for either file.
-pub(crate) fn figure(flag: &str, stem: &Path, inputs: &[&Path]) -> Result<()> {
-    for ext in ["png", "svg"] {
-        output(flag, &stem.with_extension(ext), inputs)?;
+/// As [`output`], for any of the files.
+pub(crate) fn outputs(
+    out: Option<&Path>,
+    plot: Option<&Path>,
+    inputs: &[&Path],
+    urdf: Option<&Path>,
+) -> Result<Option<PathBuf>> {
+    let all: Vec<&Path> = inputs.iter().copied().chain(urdf).collect();
+    if let Some(stem) = plot.map(|p| p.with_extension("")) {
+        for ext in ["png", "svg"] {
+            output("--plot", &stem.with_extension(ext), &all)?;
+        }
     }
-    Ok(())
+    out.map(|o| output("-o", o, &all)).transpose()
 }

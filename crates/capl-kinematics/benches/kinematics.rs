@@ -1,9 +1,9 @@
 //! Kinematics benchmarks (divan). Run with `cargo bench -p capl-kinematics`.
 //!
-//! Target (issue "capl-kinematics"): FK + J_T + Φ_b for the iiwa7 in one call ≤ 200 ns median.
+//! Target: FK + J_T + Φ_b for the iiwa7 in one call ≤ 200 ns median.
 //!
-//! The single-call benches fix 1000 calls per timed sample: on a 2-core AMD EPYC VM divan's own
-//! calibration settled on one call per sample there, and the timer's overhead read 197 ns as 300.
+//! The single-call benches fix 1000 calls per timed sample, so the timer's own overhead does
+//! not dominate a sub-microsecond call (`docs/benchmarks.md`).
 
 use capl_kinematics::SerialChain;
 use divan::{Bencher, black_box};

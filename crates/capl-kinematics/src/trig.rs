@@ -7,10 +7,8 @@
 //! magic-number rounding and the sign and swap done on the bits: no float-to-int conversion and
 //! no lane comparison, which the `wide` crate emulates lane by lane without SSE4. On x86-64
 //! CPUs with AVX2 the kernel runs from a second, AVX2 build of the same code (four lanes per
-//! instruction), chosen at run time. Measured in the iiwa7's forward kinematics on a 2-core AMD
-//! EPYC VM: with `wide`'s `f64x4` as fast as with glibc's scalar `sin_cos` (175 ns), 161 ns with
-//! this kernel's SSE2 build, 137 ns with its AVX2 build writing straight into the FK's
-//! buffers (104 ns with no trigonometry at all). A fixed sequence of IEEE
+//! instruction), chosen at run time; the timings that chose it are in `docs/benchmarks.md`. A
+//! fixed sequence of IEEE
 //! operations without fused multiply-adds: the same bits on every platform and either build
 //! (a test compares them).
 //!

@@ -3,10 +3,8 @@
 //! faer 0.24 multiplies larger matrices with generated AVX2/AVX-512 assembly
 //! (`private-gemm-x86`) that returns without `vzeroupper`. Until the upper register halves
 //! are cleared, every call into the C math library pays an SSE/AVX state-transition penalty,
-//! and the state survives context switches: on the 2-core Xeon development machine, glibc's
-//! `exp`, `sin_cos` and `atan2` went from 8-30 ns to about 300 ns per call after a single
-//! 16 x 1000 x 50 product, until the thread ran `vzeroupper` (measured with the release
-//! profile). Receptive-field weights, forward kinematics and the controller step are built
+//! and the state survives context switches: glibc's `exp`, `sin_cos` and `atan2` become about
+//! ten times slower until the thread runs `vzeroupper` (`docs/benchmarks.md`). Receptive-field weights, forward kinematics and the controller step are built
 //! on those calls, so they clear the state on entry, and the kernels of this crate clear it
 //! before returning.
 

@@ -34,17 +34,12 @@ pub(crate) fn run(a: &SegmentArgs, out: &Output) -> Result<()> {
     if a.min_windows == Some(0) {
         return Err(CliError::input("--min-windows must be at least 1"));
     }
-    let inputs: Vec<&std::path::Path> = [Some(a.dataset.as_path()), a.robot.urdf.as_deref()]
-        .into_iter()
-        .flatten()
-        .collect();
-    let target = match &a.output {
-        Some(o) => Some(crate::paths::output("-o", o, &inputs)?),
-        None => None,
-    };
-    if let Some(p) = &a.plot {
-        crate::paths::figure("--plot", &p.with_extension(""), &inputs)?;
-    }
+    let target = crate::paths::outputs(
+        a.output.as_deref(),
+        a.plot.as_deref(),
+        &[a.dataset.as_path()],
+        a.robot.urdf.as_deref(),
+    )?;
     let ds = robot::read(&a.dataset)?;
     let robot = robot::for_dataset(&a.robot, &ds, &a.dataset)?;
     let mats = pipeline::demo_mats(&ds, &robot.chain)

@@ -61,17 +61,12 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
             a.duration
         )));
     }
-    let inputs: Vec<&std::path::Path> = [Some(a.model.as_path()), a.robot.urdf.as_deref()]
-        .into_iter()
-        .flatten()
-        .collect();
-    let target = match &a.output {
-        Some(o) => Some(crate::paths::output("-o", o, &inputs)?),
-        None => None,
-    };
-    if let Some(p) = &a.plot {
-        crate::paths::figure("--plot", &p.with_extension(""), &inputs)?;
-    }
+    let target = crate::paths::outputs(
+        a.output.as_deref(),
+        a.plot.as_deref(),
+        &[a.model.as_path()],
+        a.robot.urdf.as_deref(),
+    )?;
     let (model, robot) = robot::for_model(&a.robot, &a.model)?;
     let chain = &robot.chain;
     let q0 = match (&a.q0, &model.training.start_pose) {
