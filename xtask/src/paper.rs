@@ -1264,22 +1264,11 @@ pub(crate) fn gen_datasets(root: &Path) -> Res<Vec<PathBuf>> {
     .generate(&lwr.chain)
     .map_err(err("session data"))?;
     let stream = unsegmented_stream(&session, 1.0, 2.0, 0x5e55).map_err(err("session stream"))?;
-    // A recorder stamps messages with the wall clock: start at 2026-01-01T00:00:00Z.
-    let d = &stream.demonstrations[0];
-    let epoch = 1_767_225_600_000_000_000u64;
-    let recorded = capl::dataset::Demonstration::new(
+    written.push(record(
+        &recordings,
         "lwr4_wiping_session",
-        d.joint_names().to_vec(),
-        d.stamps_ns().iter().map(|t| t + epoch).collect(),
-        d.q().to_vec(),
-        d.u().to_vec(),
-        capl::dataset::VelocitySource::Measured,
-    )
-    .map_err(err("session recording"))?;
-    let path = recordings.join("lwr4_wiping_session.mcap");
-    write_ros2_recording(&path, &recorded, &RecordingTopics::default())
-        .map_err(err("writing the recording"))?;
-    written.push(path);
+        &stream.demonstrations[0],
+    )?);
 
     // A person's fingertip wiping a table tilted by about 15°, tracked at 50 Hz with the
     // tracker's glitches: the tutorial's "your own robot or tracker".
@@ -1291,20 +1280,11 @@ pub(crate) fn gen_datasets(root: &Path) -> Res<Vec<PathBuf>> {
     }
     .generate()
     .map_err(err("tracker data"))?;
-    let d = &tracked.demonstrations[0];
-    let recorded = capl::dataset::Demonstration::new(
+    written.push(record(
+        &recordings,
         "tracker_wiping",
-        d.joint_names().to_vec(),
-        d.stamps_ns().iter().map(|t| t + epoch).collect(),
-        d.q().to_vec(),
-        d.u().to_vec(),
-        capl::dataset::VelocitySource::Measured,
-    )
-    .map_err(err("tracker recording"))?;
-    let path = recordings.join("tracker_wiping.mcap");
-    write_ros2_recording(&path, &recorded, &RecordingTopics::default())
-        .map_err(err("writing the tracker recording"))?;
-    written.push(path);
+        &tracked.demonstrations[0],
+    )?);
 
     // The same person on four tables in one recording (rests and lifts between them): what
     // the tutorial segments with thresholds from the data.
@@ -1319,21 +1299,31 @@ pub(crate) fn gen_datasets(root: &Path) -> Res<Vec<PathBuf>> {
         0x5e57,
     )
     .map_err(err("tracker session"))?;
-    let d = &session.demonstrations[0];
-    let recorded = capl::dataset::Demonstration::new(
+    written.push(record(
+        &recordings,
         "tracker_session",
+        &session.demonstrations[0],
+    )?);
+    Ok(written)
+}
+
+/// Writes `d` as the ROS 2 recording `recordings/{name}.mcap`, named `name` and stamped as a
+/// recorder stamps with the wall clock (from 2026-01-01T00:00:00Z).
+fn record(recordings: &Path, name: &str, d: &capl::dataset::Demonstration) -> Res<PathBuf> {
+    let epoch = 1_767_225_600_000_000_000u64;
+    let recorded = capl::dataset::Demonstration::new(
+        name,
         d.joint_names().to_vec(),
         d.stamps_ns().iter().map(|t| t + epoch).collect(),
         d.q().to_vec(),
         d.u().to_vec(),
         capl::dataset::VelocitySource::Measured,
     )
-    .map_err(err("tracker session recording"))?;
-    let path = recordings.join("tracker_session.mcap");
+    .map_err(err("recording"))?;
+    let path = recordings.join(format!("{name}.mcap"));
     write_ros2_recording(&path, &recorded, &RecordingTopics::default())
-        .map_err(err("writing the tracker session"))?;
-    written.push(path);
-    Ok(written)
+        .map_err(err("writing the recording"))?;
+    Ok(path)
 }
 
 #[cfg(test)]

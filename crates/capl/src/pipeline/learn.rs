@@ -328,17 +328,12 @@ pub fn surface_constraints(chain: &SerialChain, demos: &[DemoMats]) -> Result<us
                 .collect()
         };
         let height = usize::from(row(&z, false).iter().any(|v| v.abs() > tol));
-        let tilts = DMatrix::from_fn(2, n, |r, c| {
-            if r == 0 {
-                row(&x, true)[c]
-            } else {
-                row(&y, true)[c]
-            }
-        })
-        .singular_values()
-        .iter()
-        .filter(|v| **v > tol)
-        .count();
+        let (tx, ty) = (row(&x, true), row(&y, true));
+        let tilts = DMatrix::from_fn(2, n, |r, c| if r == 0 { tx[c] } else { ty[c] })
+            .singular_values()
+            .iter()
+            .filter(|v| **v > tol)
+            .count();
         let s = height + tilts;
         best = Some(best.map_or(s, |b| b.min(s)));
     }
