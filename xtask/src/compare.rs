@@ -355,9 +355,7 @@ fn machine() -> String {
 }
 
 fn write(path: &Path, bytes: &[u8]) -> Res<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(err("writing"))?;
-    std::fs::rename(&tmp, path).map_err(err("moving into place"))
+    capl::io::write_file(path, bytes).map_err(|e| e.to_string())
 }
 
 #[cfg(test)]

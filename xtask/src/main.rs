@@ -192,8 +192,6 @@ fn bench(package: Option<&str>) -> Result<PathBuf, String> {
     let dir = root.join("target");
     std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let path = dir.join("bench-report.txt");
-    let tmp = dir.join("bench-report.txt.tmp");
-    std::fs::write(&tmp, report).map_err(|e| format!("cannot write {}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, &path).map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+    capl::io::write_file(&path, report.as_bytes()).map_err(|e| e.to_string())?;
     Ok(path)
 }

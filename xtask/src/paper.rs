@@ -164,9 +164,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
 }
 
 fn atomic_write(path: &Path, bytes: &[u8]) -> Res<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(err("writing the report"))?;
-    std::fs::rename(&tmp, path).map_err(err("moving the report into place"))
+    capl::io::write_file(path, bytes).map_err(|e| e.to_string())
 }
 
 // -------------------------------------------------------------------------------------------

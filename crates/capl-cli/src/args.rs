@@ -150,6 +150,11 @@ pub(crate) struct ImportArgs {
     /// jumps far above the local step): dropped (listed in the report), kept, or an error.
     #[arg(long, value_enum, default_value = "drop")]
     pub(crate) outliers: OutliersArg,
+    /// Rescue a damaged recording: leave out chunks that fail their checksum or cannot be
+    /// decoded (listed in the report; their samples are missing and no velocity is
+    /// differentiated across the gap) instead of refusing the file.
+    #[arg(long)]
+    pub(crate) skip_damaged_chunks: bool,
 }
 
 /// `--outliers` of `capl import`.

@@ -144,6 +144,23 @@ pub enum DatasetError {
         previous_ns: u64,
     },
 
+    /// The stamps stopped advancing for [`crate::STUCK_CLOCK_MESSAGES`] messages or more.
+    #[error(
+        "{what}: {messages} consecutive messages up to message {index} carry the same stamp \
+         ({time_ns} ns): the publisher's clock is stuck; import with the log time instead \
+         (--time log) or crop the recording"
+    )]
+    StuckClock {
+        /// Where (file and topic).
+        what: String,
+        /// Message index where the limit was reached.
+        index: usize,
+        /// The stuck stamp.
+        time_ns: u64,
+        /// Messages with that stamp so far.
+        messages: usize,
+    },
+
     /// A value is NaN or infinite.
     #[error(
         "{what}: {field}[{component}] of sample {index} (t = {time_s:.6} s) is {value}; repair \
@@ -224,6 +241,10 @@ pub enum DatasetError {
         /// What is wrong.
         problem: String,
     },
+
+    /// Creating, syncing or renaming the output failed.
+    #[error(transparent)]
+    Output(#[from] capl_io::WriteError),
 
     /// Writing MCAP failed.
     #[error("{}: cannot write MCAP: {message}", path.display())]

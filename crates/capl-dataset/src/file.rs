@@ -16,13 +16,14 @@
 //!   them.
 //! * zstd-compressed chunks; summary with statistics and indexes.
 //!
-//! Writes are atomic: the file is written under a temporary name in the same directory, synced,
-//! then renamed over the target, so a crash leaves the previous file intact.
+//! Writes are atomic ([`capl_io::AtomicFile`]): the file is written under a temporary name in
+//! the same directory, synced, then renamed over the target, so a crash leaves the previous
+//! file intact.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use mcap::records::{MessageHeader, Metadata, Record};
 use serde_json::json;
@@ -35,7 +36,7 @@ use crate::import::{Channels, same_type};
 use crate::ros2::{
     self, Header, JOINT_STATE, JointState, Time, Vector3, WRENCH_STAMPED, Wrench, WrenchStamped,
 };
-use crate::stream::for_each_record;
+use crate::stream::{Item, for_each_record};
 
 /// Format name in the `capl.dataset` metadata record.
 pub const FORMAT: &str = "capl-dataset";
@@ -113,122 +114,33 @@ pub fn write_ros2_recording(
     })
 }
 
-type McapOut = mcap::Writer<BufWriter<File>>;
+type McapOut<'a> = mcap::Writer<BufWriter<&'a mut File>>;
 
 fn write_atomically(
     path: &Path,
-    body: impl FnOnce(&mut McapOut, &Path) -> Result<()>,
+    body: impl FnOnce(&mut McapOut<'_>, &Path) -> Result<()>,
 ) -> Result<()> {
-    remove_stale_temporaries(path);
-    let tmp = temp_path(path);
-    let _guard = InFlight::register(&tmp);
-    let result = write_to(&tmp, path, body);
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-        return result;
-    }
-    std::fs::rename(&tmp, path).map_err(|source| {
-        let _ = std::fs::remove_file(&tmp);
-        DatasetError::Io {
-            path: path.to_owned(),
-            source,
-        }
-    })
-}
-
-fn temp_prefix(path: &Path) -> String {
-    let name = path
-        .file_name()
-        .map_or_else(|| "dataset".into(), |n| n.to_string_lossy().into_owned());
-    format!(".{name}.tmp-")
-}
-
-fn temp_path(path: &Path) -> PathBuf {
-    path.with_file_name(format!("{}{}", temp_prefix(path), std::process::id()))
-}
-
-/// Temporary files being written now, for [`remove_temporary_files`].
-static IN_FLIGHT: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
-
-/// Registers a temporary file for its lifetime.
-struct InFlight(PathBuf);
-
-impl InFlight {
-    fn register(path: &Path) -> Self {
-        if let Ok(mut v) = IN_FLIGHT.lock() {
-            v.push(path.to_owned());
-        }
-        Self(path.to_owned())
-    }
-}
-
-impl Drop for InFlight {
-    fn drop(&mut self) {
-        if let Ok(mut v) = IN_FLIGHT.lock() {
-            v.retain(|p| p != &self.0);
-        }
-    }
-}
-
-/// Removes the temporary files of the writes in progress (their targets are untouched): what
-/// a program's SIGINT/SIGTERM handler calls before exiting, so an interrupted write leaves
-/// nothing behind. Safe to call from any thread.
-pub fn remove_temporary_files() {
-    // `try_lock`: a handler must not wait on a writer it interrupted mid-registration.
-    if let Ok(v) = IN_FLIGHT.try_lock() {
-        for p in v.iter() {
-            let _ = std::fs::remove_file(p);
-        }
-    }
-}
-
-/// Removes temporary files of earlier writes to `path` whose process is gone (killed before
-/// it could clean up: `kill -9`, a power loss). Linux only (it reads `/proc`).
-fn remove_stale_temporaries(path: &Path) {
-    if !cfg!(target_os = "linux") {
-        return;
-    }
-    let prefix = temp_prefix(path);
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let Ok(entries) = std::fs::read_dir(&dir) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let name = e.file_name();
-        let Some(pid) = name
-            .to_str()
-            .and_then(|n| n.strip_prefix(&prefix))
-            .and_then(|p| p.parse::<u32>().ok())
-        else {
-            continue;
-        };
-        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
-            let _ = std::fs::remove_file(e.path());
-        }
-    }
+    let mut out = capl_io::AtomicFile::create(path)?;
+    write_to(out.file(), path, body)?;
+    Ok(out.commit()?)
 }
 
 fn write_error(target: &Path) -> impl Fn(mcap::McapError) -> DatasetError + '_ {
     move |e| DatasetError::Write {
         path: target.to_owned(),
-        message: e.to_string(),
+        message: match &e {
+            mcap::McapError::Io(io) => capl_io::describe(io),
+            e => e.to_string(),
+        },
     }
 }
 
 fn write_to(
-    tmp: &Path,
+    file: &mut File,
     target: &Path,
-    body: impl FnOnce(&mut McapOut, &Path) -> Result<()>,
+    body: impl FnOnce(&mut McapOut<'_>, &Path) -> Result<()>,
 ) -> Result<()> {
-    let io = |source| DatasetError::Io {
-        path: target.to_owned(),
-        source,
-    };
     let wr = write_error(target);
-    let file = File::create(tmp).map_err(io)?;
     let mut out = mcap::WriteOptions::new()
         .profile("ros2")
         .library(concat!("capl-dataset ", env!("CARGO_PKG_VERSION")))
@@ -237,15 +149,14 @@ fn write_to(
         .map_err(&wr)?;
     body(&mut out, target)?;
     out.finish().map_err(&wr)?;
-    let mut buf = out.into_inner();
-    buf.flush().map_err(io)?;
-    let file = buf.into_inner().map_err(|e| io(e.into_error()))?;
-    file.sync_all().map_err(io)?;
-    Ok(())
+    out.into_inner().flush().map_err(|e| DatasetError::Write {
+        path: target.to_owned(),
+        message: capl_io::describe(&e),
+    })
 }
 
 /// The JointState and WrenchStamped schemas (ids).
-fn add_ros2_schemas(out: &mut McapOut, target: &Path) -> Result<(u16, u16)> {
+fn add_ros2_schemas(out: &mut McapOut<'_>, target: &Path) -> Result<(u16, u16)> {
     let wr = write_error(target);
     let js = out
         .add_schema(
@@ -266,7 +177,7 @@ fn add_ros2_schemas(out: &mut McapOut, target: &Path) -> Result<(u16, u16)> {
 
 /// One demonstration's JointState (and WrenchStamped) messages on the given channels.
 fn write_demo_messages(
-    out: &mut McapOut,
+    out: &mut McapOut<'_>,
     target: &Path,
     d: &Demonstration,
     meta: &BTreeMap<String, String>,
@@ -340,7 +251,7 @@ fn write_demo_messages(
     Ok(())
 }
 
-fn write_dataset_records(out: &mut McapOut, target: &Path, dataset: &Dataset) -> Result<()> {
+fn write_dataset_records(out: &mut McapOut<'_>, target: &Path, dataset: &Dataset) -> Result<()> {
     let wr = write_error(target);
     // Metadata first: a damaged file keeps it.
     out.write_metadata(&Metadata {
@@ -472,7 +383,10 @@ pub fn read_dataset(path: impl AsRef<Path>) -> Result<Dataset> {
     let mut meta: HashMap<String, BTreeMap<String, String>> = HashMap::new();
     let mut parts: BTreeMap<usize, DemoParts> = BTreeMap::new();
     let mut seen = 0usize;
-    let truncation = for_each_record(path, |rec| {
+    let streamed = for_each_record(path, false, |item| {
+        let Item::Record(rec) = item else {
+            return Ok(());
+        };
         if channels.note(&rec) {
             return Ok(());
         }
@@ -533,7 +447,7 @@ pub fn read_dataset(path: impl AsRef<Path>) -> Result<Dataset> {
         }
         Ok(())
     })?;
-    if let Some(t) = truncation {
+    if let Some(t) = streamed.truncation {
         return Err(invalid(format!(
             "damaged after byte {} of {} ({}); {seen} messages were intact",
             t.offset, t.file_size, t.error

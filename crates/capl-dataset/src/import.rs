@@ -11,7 +11,7 @@ use crate::derive::{Differentiator, differentiate};
 use crate::error::{DatasetError, Result};
 use crate::glitch::{GlitchOptions, GlitchReport, OutlierPolicy, find_glitches};
 use crate::ros2::{self, JOINT_STATE, JointStateBuffers, WRENCH_STAMPED, WrenchStamped};
-use crate::stream::{Truncation, for_each_record};
+use crate::stream::{Item, SkippedChunk, Truncation, for_each_record};
 
 /// Which clock stamps a sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -52,6 +52,12 @@ pub struct Ros2Import {
     /// Glitch detection: repeated stamps, speeds above the chain's limits, position jumps
     /// (default: found and dropped, see [`GlitchOptions`]).
     pub glitches: GlitchOptions,
+    /// Leave out chunks that fail their checksum or cannot be decoded, and list them in
+    /// [`ImportReport::skipped_chunks`], instead of refusing the file (default `false`: a
+    /// damaged chunk is an error). For rescuing what is intact of a damaged recording; the
+    /// samples of a skipped chunk are missing, and velocities are not differentiated across
+    /// the gap.
+    pub skip_damaged_chunks: bool,
 }
 
 impl Default for Ros2Import {
@@ -64,6 +70,7 @@ impl Default for Ros2Import {
             velocity: VelocityChoice::FromMessage,
             name: None,
             glitches: GlitchOptions::default(),
+            skip_damaged_chunks: false,
         }
     }
 }
@@ -86,6 +93,8 @@ pub struct ImportReport {
     pub truncation: Option<Truncation>,
     /// Glitches found, and what was dropped.
     pub glitches: GlitchReport,
+    /// Damaged chunks left out (with [`Ros2Import::skip_damaged_chunks`]).
+    pub skipped_chunks: Vec<SkippedChunk>,
 }
 
 #[derive(Debug)]
@@ -195,7 +204,17 @@ pub fn import_ros2(
         problem,
         available: channels.listing(),
     };
-    let truncation = for_each_record(path, |rec| {
+    // Joint sample indices where a skipped chunk left a gap (no velocity is differentiated
+    // across one).
+    let mut gaps: Vec<usize> = Vec::new();
+    let streamed = for_each_record(path, opts.skip_damaged_chunks, |item| {
+        let rec = match item {
+            Item::Record(rec) => rec,
+            Item::Skipped => {
+                gaps.push(joints.stamps.len());
+                return Ok(());
+            }
+        };
         if channels.note(&rec) {
             return Ok(());
         }
@@ -278,6 +297,16 @@ pub fn import_ros2(
                 opts.time_source,
                 &mut report,
             );
+            if let Some(&last) = wrench_stamps.last() {
+                if stamp <= last {
+                    return Err(DatasetError::NonMonotonicTime {
+                        what: format!("{}: {}", path.display(), ch.topic),
+                        index,
+                        time_ns: stamp,
+                        previous_ns: last,
+                    });
+                }
+            }
             if wrench_frame.is_empty() {
                 wrench_frame.clone_from(&msg.header.frame_id);
             }
@@ -290,6 +319,8 @@ pub fn import_ros2(
         }
         Ok(())
     })?;
+    let truncation = streamed.truncation;
+    report.skipped_chunks = streamed.skipped;
     // A damaged file may have lost the topic's definition with its first chunk.
     let missing = match &truncation {
         None => "is missing".to_owned(),
@@ -360,7 +391,8 @@ pub fn import_ros2(
     while k < stamps.len() {
         if keep(k) {
             let start = k;
-            while k < stamps.len() && keep(k) {
+            k += 1;
+            while k < stamps.len() && keep(k) && !gaps.contains(&k) {
                 k += 1;
             }
             runs.push((start, k));
@@ -491,7 +523,13 @@ struct JointAccumulator {
     stamps: Vec<u64>,
     q: Vec<f64>,
     v: Option<Vec<f64>>,
+    /// Messages since the stamp last advanced.
+    repeats: usize,
 }
+
+/// Consecutive joint messages with one stamp that make a stuck clock rather than repeated-stamp
+/// glitches: 100 (a publisher that resends a sample does so a few times, not for 100 periods).
+pub const STUCK_CLOCK_MESSAGES: usize = 100;
 
 impl JointAccumulator {
     fn new(wanted: Option<Vec<String>>) -> Self {
@@ -502,6 +540,7 @@ impl JointAccumulator {
             stamps: Vec::new(),
             q: Vec::new(),
             v: Some(Vec::new()),
+            repeats: 0,
         }
     }
 
@@ -554,6 +593,27 @@ impl JointAccumulator {
                         });
                     }
                 }
+            }
+        }
+        // Order checked while streaming, so a file's claims cannot grow memory: going back in
+        // time is an error at once, and a clock stuck for longer than a glitch is too.
+        if let Some(&last) = self.stamps.last() {
+            if stamp < last {
+                return Err(DatasetError::NonMonotonicTime {
+                    what: format!("{}: {topic}", path.display()),
+                    index,
+                    time_ns: stamp,
+                    previous_ns: last,
+                });
+            }
+            self.repeats = if stamp == last { self.repeats + 1 } else { 0 };
+            if self.repeats + 1 >= STUCK_CLOCK_MESSAGES {
+                return Err(DatasetError::StuckClock {
+                    what: format!("{}: {topic}", path.display()),
+                    index,
+                    time_ns: stamp,
+                    messages: self.repeats + 1,
+                });
             }
         }
         self.stamps.push(stamp);

@@ -8,7 +8,7 @@ use mcap::records::Record;
 use crate::error::Result;
 use crate::import::{Channels, same_type};
 use crate::ros2::{self, JOINT_STATE, JointState};
-use crate::stream::{Truncation, for_each_record};
+use crate::stream::{Item, Truncation, for_each_record};
 
 /// One topic of an MCAP file.
 #[derive(Debug, Clone, PartialEq)]
@@ -84,7 +84,10 @@ pub fn inspect(path: impl AsRef<Path>) -> Result<Inspection> {
     let mut channels = Channels::default();
     let mut topics: BTreeMap<u16, TopicInfo> = BTreeMap::new();
     let mut metadata = Vec::new();
-    let truncation = for_each_record(path.as_ref(), |rec| {
+    let truncation = for_each_record(path.as_ref(), false, |item| {
+        let Item::Record(rec) = item else {
+            return Ok(());
+        };
         if channels.note(&rec) {
             if let Record::Channel(c) = &rec {
                 let ch = &channels.channels[&c.id];
@@ -118,7 +121,8 @@ pub fn inspect(path: impl AsRef<Path>) -> Result<Inspection> {
             _ => {}
         }
         Ok(())
-    })?;
+    })?
+    .truncation;
     let mut topics: Vec<TopicInfo> = topics.into_values().collect();
     topics.sort_by(|a, b| a.topic.cmp(&b.topic));
     topics.dedup_by(|a, b| {

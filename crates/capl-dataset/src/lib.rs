@@ -52,12 +52,14 @@ pub use demo::{
 pub use derive::{Differentiator, differentiate};
 pub use error::{DatasetError, Result};
 pub use file::{
-    ANNOTATION_TOPIC, FORMAT, FORMAT_VERSION, RecordingTopics, read_dataset,
-    remove_temporary_files, write_dataset, write_ros2_recording,
+    ANNOTATION_TOPIC, FORMAT, FORMAT_VERSION, RecordingTopics, read_dataset, write_dataset,
+    write_ros2_recording,
 };
 pub use glitch::{
     GlitchKind, GlitchOptions, GlitchRange, GlitchReport, OutlierPolicy, find_glitches,
 };
-pub use import::{ImportReport, Ros2Import, TimeSource, VelocityChoice, import_ros2};
+pub use import::{
+    ImportReport, Ros2Import, STUCK_CLOCK_MESSAGES, TimeSource, VelocityChoice, import_ros2,
+};
 pub use inspect::{Inspection, TopicInfo, inspect};
-pub use stream::Truncation;
+pub use stream::{SkippedChunk, Truncation};

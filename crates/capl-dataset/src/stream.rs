@@ -26,10 +26,44 @@ pub struct Truncation {
     pub error: String,
 }
 
+/// A chunk left out by an import with [`crate::Ros2Import::skip_damaged_chunks`]: its
+/// checksum did not match, or it could not be decompressed or parsed.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SkippedChunk {
+    /// Where the chunk record starts in the file.
+    pub offset: u64,
+    /// Its length in bytes (opcode and length prefix included).
+    pub length: u64,
+    /// Why it was skipped.
+    pub error: String,
+}
+
+/// What [`for_each_record`] read besides the records.
+#[derive(Debug, Default)]
+pub(crate) struct Streamed {
+    /// Set when the file is damaged after at least one record (the records before it were
+    /// delivered).
+    pub(crate) truncation: Option<Truncation>,
+    /// Chunks skipped (only when asked to skip damaged chunks), in file order.
+    pub(crate) skipped: Vec<SkippedChunk>,
+}
+
+/// What [`for_each_record`] hands its function, in file order.
+pub(crate) enum Item<'a> {
+    /// A record (chunks flattened).
+    Record(Record<'a>),
+    /// A chunk was left out here.
+    Skipped,
+}
+
 /// Calls `f` on every record of the MCAP file at `path`, chunks decompressed and flattened, in
 /// file order, each chunk's CRC checked before its records are delivered (and the data and
-/// summary sections' when the file is complete). Returns `Some(truncation)` when the file is damaged after at least one record
-/// (the records before it were delivered), `None` when it was read to its end magic.
+/// summary sections' when the file is complete).
+///
+/// With `skip_damaged_chunks`, a chunk that fails its CRC or cannot be decoded is left out and
+/// listed instead of failing the read; the data-section CRC, which then cannot match, ends the
+/// read at the end of the data section (the summary, which an import does not use, is not
+/// read).
 ///
 /// # Errors
 /// [`DatasetError::Io`], [`DatasetError::EmptyFile`], [`DatasetError::NotMcap`] when nothing
@@ -37,8 +71,9 @@ pub struct Truncation {
 /// returns.
 pub(crate) fn for_each_record(
     path: &Path,
-    mut f: impl FnMut(Record<'_>) -> Result<()>,
-) -> Result<Option<Truncation>> {
+    skip_damaged_chunks: bool,
+    mut f: impl FnMut(Item<'_>) -> Result<()>,
+) -> Result<Streamed> {
     let io = |source| DatasetError::Io {
         path: path.to_owned(),
         source,
@@ -66,20 +101,22 @@ pub(crate) fn for_each_record(
     let limit = usize::try_from(file_size)
         .unwrap_or(usize::MAX)
         .max(CHUNK_LIMIT);
-    // Every CRC the file carries is checked (a zero CRC means "not computed"), a chunk's
-    // before any of its records is delivered.
+    // Chunks are handed over whole and read by `chunks`, which checks each CRC (a zero CRC
+    // means "not computed") before delivering any of the chunk's records.
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
+            .with_emit_chunks(true)
             .with_record_length_limit(limit)
-            .with_prevalidate_chunk_crcs(true)
             .with_validate_data_section_crc(true)
             .with_validate_summary_section_crc(true),
     );
+    let mut chunks = ChunkReader::new(limit);
+    let mut out = Streamed::default();
     let mut offset = 0u64;
     let mut records = 0usize;
     loop {
         let event = match reader.next_event() {
-            None => return Ok(None),
+            None => return Ok(out),
             Some(Ok(ev)) => ev,
             Some(Err(e)) => {
                 let corrupt = |what, saved, calculated| DatasetError::Corrupt {
@@ -90,16 +127,19 @@ pub(crate) fn for_each_record(
                     calculated,
                 };
                 return match e {
-                    McapError::BadChunkCrc { saved, calculated } => {
-                        Err(corrupt("chunk", saved, calculated))
-                    }
+                    // Expected once a chunk was left out; everything before was read.
+                    McapError::BadDataCrc { .. } if !out.skipped.is_empty() => Ok(out),
                     McapError::BadDataCrc { saved, calculated } => {
                         Err(corrupt("data section", saved, calculated))
                     }
                     McapError::BadSummaryCrc { saved, calculated } => {
                         Err(corrupt("summary section", saved, calculated))
                     }
-                    e => damaged(&mut file, path, records, offset, file_size, e.to_string()),
+                    e => {
+                        out.truncation =
+                            damaged(&mut file, path, records, offset, file_size, e.to_string())?;
+                        Ok(out)
+                    }
                 };
             }
         };
@@ -113,24 +153,156 @@ pub(crate) fn for_each_record(
             // Opcode 0 is no record: zero bytes where a record should be are what a power loss
             // leaves after the last write; stop there instead of reading them 9 bytes at a time.
             LinearReadEvent::Record { opcode: 0, .. } => {
-                return damaged(
+                out.truncation = damaged(
                     &mut file,
                     path,
                     records,
                     offset,
                     file_size,
                     "zero bytes where a record should start (a zero-filled tail)".into(),
-                );
+                )?;
+                return Ok(out);
             }
             LinearReadEvent::Record { data, opcode } => match mcap::parse_record(opcode, data) {
+                Ok(Record::Chunk { header, data }) => {
+                    let length = 9 + chunk_header_len(&header) + data.len() as u64;
+                    let start = offset.saturating_sub(length);
+                    match chunks.read(&header, &data, &mut records, &mut f) {
+                        Ok(()) => {}
+                        Err(ChunkError::Callback(e)) => return Err(e),
+                        Err(e) if skip_damaged_chunks => {
+                            chunks = ChunkReader::new(limit);
+                            let chunk = SkippedChunk {
+                                offset: start,
+                                length,
+                                error: e.to_string(),
+                            };
+                            f(Item::Skipped)?;
+                            out.skipped.push(chunk);
+                        }
+                        Err(ChunkError::Crc { saved, calculated }) => {
+                            return Err(DatasetError::Corrupt {
+                                path: path.to_owned(),
+                                what: "chunk",
+                                offset: start,
+                                saved,
+                                calculated,
+                            });
+                        }
+                        Err(ChunkError::Mcap(e)) => {
+                            let e = format!(
+                                "the chunk at byte {start} ({length} bytes) cannot be decoded: {e}"
+                            );
+                            out.truncation =
+                                damaged(&mut file, path, records, start, file_size, e)?;
+                            return Ok(out);
+                        }
+                    }
+                }
                 Ok(rec) => {
                     records += 1;
-                    f(rec)?;
+                    f(Item::Record(rec))?;
                 }
                 Err(e) => {
-                    return damaged(&mut file, path, records, offset, file_size, e.to_string());
+                    out.truncation =
+                        damaged(&mut file, path, records, offset, file_size, e.to_string())?;
+                    return Ok(out);
                 }
             },
+        }
+    }
+}
+
+/// Why a chunk could not be read.
+enum ChunkError {
+    /// Its CRC does not match its content.
+    Crc { saved: u32, calculated: u32 },
+    /// It cannot be decompressed or parsed.
+    Mcap(String),
+    /// The caller's function failed on one of its records.
+    Callback(DatasetError),
+}
+
+impl std::fmt::Display for ChunkError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Crc { saved, calculated } => write!(
+                f,
+                "chunk checksum mismatch (stored {saved:#010x}, computed {calculated:#010x})"
+            ),
+            Self::Mcap(e) => write!(f, "the chunk cannot be decoded: {e}"),
+            Self::Callback(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+fn chunk_header_len(h: &mcap::records::ChunkHeader) -> u64 {
+    8 + 8 + 8 + 4 + 4 + h.compression.len() as u64 + 8
+}
+
+/// Reads the records of whole chunk records: a sans-io reader without magic, fed one chunk at
+/// a time, that checks the chunk's CRC before yielding its records. Kept across chunks, so its
+/// buffers and decompressors are reused.
+struct ChunkReader {
+    reader: LinearReader,
+}
+
+impl ChunkReader {
+    fn new(limit: usize) -> Self {
+        Self {
+            reader: LinearReader::new_with_options(
+                LinearReaderOptions::default()
+                    .with_skip_start_magic(true)
+                    .with_skip_end_magic(true)
+                    .with_prevalidate_chunk_crcs(true)
+                    .with_record_length_limit(limit),
+            ),
+        }
+    }
+
+    /// Delivers the records of the chunk (`header`, compressed `data`) to `f`.
+    fn read(
+        &mut self,
+        header: &mcap::records::ChunkHeader,
+        data: &[u8],
+        records: &mut usize,
+        f: &mut impl FnMut(Item<'_>) -> Result<()>,
+    ) -> std::result::Result<(), ChunkError> {
+        // The chunk record as it was in the file: opcode, length, header fields, data.
+        let body = chunk_header_len(header) + data.len() as u64;
+        let total = 9 + body as usize;
+        let buf = self.reader.insert(total);
+        let mut at = 0;
+        let mut put = |bytes: &[u8]| {
+            buf[at..at + bytes.len()].copy_from_slice(bytes);
+            at += bytes.len();
+        };
+        put(&[0x06]);
+        put(&body.to_le_bytes());
+        put(&header.message_start_time.to_le_bytes());
+        put(&header.message_end_time.to_le_bytes());
+        put(&header.uncompressed_size.to_le_bytes());
+        put(&header.uncompressed_crc.to_le_bytes());
+        put(&(header.compression.len() as u32).to_le_bytes());
+        put(header.compression.as_bytes());
+        put(&header.compressed_size.to_le_bytes());
+        put(data);
+        self.reader.notify_read(total);
+        loop {
+            match self.reader.next_event() {
+                // Everything given was read: the chunk is done.
+                None | Some(Ok(LinearReadEvent::ReadRequest(_))) => return Ok(()),
+                Some(Ok(LinearReadEvent::Record { data, opcode })) => {
+                    let rec = mcap::parse_record(opcode, data)
+                        .map_err(|e| ChunkError::Mcap(e.to_string()))?;
+                    *records += 1;
+                    f(Item::Record(rec)).map_err(ChunkError::Callback)?;
+                }
+                Some(Err(McapError::BadChunkCrc { saved, calculated })) => {
+                    return Err(ChunkError::Crc { saved, calculated });
+                }
+                Some(Err(e)) => return Err(ChunkError::Mcap(e.to_string())),
+            }
         }
     }
 }

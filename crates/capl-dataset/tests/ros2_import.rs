@@ -709,3 +709,129 @@ fn exported_recording_imports_back() {
     assert_eq!(back.stamps_ns(), demo.stamps_ns());
     assert_eq!(back.wrench().unwrap().data, demo.wrench().unwrap().data);
 }
+
+#[test]
+fn stamps_are_checked_while_streaming() {
+    let o = Ros2Import {
+        joint_names: Some(vec!["a".into(), "b".into()]),
+        ..Ros2Import::default()
+    };
+    // A clock stuck for many messages stops the import at the limit, not after the file.
+    let p = scratch("stuck.mcap");
+    let mut msgs = vec![js(1_000, vec![0.0, 1.0], vec![0.0; 2])];
+    msgs.extend(
+        (0..3 * capl_dataset::STUCK_CLOCK_MESSAGES)
+            .map(|_| js(2_000, vec![0.0, 1.0], vec![0.0; 2])),
+    );
+    custom_bag(&p, &msgs);
+    let err = import_ros2(&p, &o).unwrap_err();
+    match &err {
+        DatasetError::StuckClock {
+            index, messages, ..
+        } => {
+            assert_eq!(*messages, capl_dataset::STUCK_CLOCK_MESSAGES);
+            assert_eq!(*index, capl_dataset::STUCK_CLOCK_MESSAGES);
+        }
+        e => panic!("{e}"),
+    }
+    assert!(err.to_string().contains("--time log"), "{err}");
+    // The same file with log times (which advance) imports.
+    let log = Ros2Import {
+        time_source: TimeSource::LogTime,
+        ..o.clone()
+    };
+    let _ = import_ros2(&p, &log);
+    // Going back in time is refused at the message that does it.
+    let p = scratch("back.mcap");
+    custom_bag(
+        &p,
+        &[
+            js(1_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(3_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(2_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(4_000, vec![0.0, 1.0], vec![0.0; 2]),
+        ],
+    );
+    let err = import_ros2(&p, &o).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            DatasetError::NonMonotonicTime {
+                index: 2,
+                time_ns: 2_000,
+                previous_ns: 3_000,
+                ..
+            }
+        ),
+        "{err}"
+    );
+}
+
+#[test]
+fn damaged_chunks_are_refused_or_skipped_on_request() {
+    for layout in [Layout::Zstd, Layout::Lz4, Layout::Uncompressed] {
+        let path = scratch("chunks-clean.mcap");
+        write_bag(&path, &bag(layout));
+        let clean = std::fs::read(&path).unwrap();
+        let summary = mcap::Summary::read(&clean).unwrap().unwrap();
+        let chunks = &summary.chunk_indexes;
+        assert!(chunks.len() >= 4, "{} chunks", chunks.len());
+        let (d0, _) = import_ros2(&path, &opts()).unwrap();
+        // Damage the third chunk's data (its last bytes: compressed records).
+        let c = &chunks[2];
+        let mut bytes = clean.clone();
+        let at = (c.chunk_start_offset + c.chunk_length - 5) as usize;
+        bytes[at] ^= 0x10;
+        let bad = scratch("chunks-bad.mcap");
+        std::fs::write(&bad, &bytes).unwrap();
+        let err = import_ros2(&bad, &opts()).unwrap_err();
+        // A checksum mismatch, or (compressed data) a decompression error, at the chunk.
+        let at_chunk = format!("chunk at byte {}", c.chunk_start_offset);
+        assert!(
+            matches!(err, DatasetError::Corrupt { what: "chunk", offset, .. } if offset == c.chunk_start_offset)
+                || err.to_string().contains(&at_chunk),
+            "{err}"
+        );
+        for velocity in [
+            VelocityChoice::FromMessage,
+            VelocityChoice::Differentiate(Differentiator::Central),
+        ] {
+            let rescue = Ros2Import {
+                skip_damaged_chunks: true,
+                velocity,
+                ..opts()
+            };
+            let (d, report) = import_ros2(&bad, &rescue).unwrap();
+            assert_eq!(report.skipped_chunks.len(), 1);
+            let s = &report.skipped_chunks[0];
+            assert_eq!(s.offset, c.chunk_start_offset);
+            assert_eq!(s.length, c.chunk_length);
+            assert!(
+                s.error.contains("checksum") || s.error.contains("cannot be decoded"),
+                "{}",
+                s.error
+            );
+            // The other chunks' samples, exactly; none invented.
+            assert!(d.len() < d0.len() && d.len() > d0.len() / 2, "{}", d.len());
+            let n = 7;
+            for (k, t) in d.stamps_ns().iter().enumerate() {
+                let i = d0.stamps_ns().binary_search(t).expect("a clean sample");
+                assert_eq!(&d.q()[k * n..k * n + n], &d0.q()[i * n..i * n + n]);
+            }
+            // Differentiated velocities, also at the gap's edges, stay close to the measured
+            // ones (0.5 cos(0.5 t + j)).
+            if matches!(velocity, VelocityChoice::Differentiate(_)) {
+                for (k, &tk) in d.stamps_ns().iter().enumerate() {
+                    for j in 0..n {
+                        let truth = d0.u()[d0.stamps_ns().binary_search(&tk).unwrap() * n + j];
+                        assert!(
+                            (d.u()[k * n + j] - truth).abs() < 0.01,
+                            "sample {k} joint {j}: {} vs {truth}",
+                            d.u()[k * n + j]
+                        );
+                    }
+                }
+            }
+        }
+    }
+}

@@ -198,10 +198,9 @@ fn writes_are_atomic() {
     // failing write to an existing target keeps the old content: simulate by writing into a
     // path whose parent is a file.
     let bad = path.join("inside-a-file.mcap");
-    assert!(matches!(
-        write_dataset(&bad, &first).unwrap_err(),
-        DatasetError::Io { .. }
-    ));
+    let e = write_dataset(&bad, &first).unwrap_err();
+    assert!(matches!(e, DatasetError::Output(_)), "{e:?}");
+    assert!(e.to_string().contains("inside-a-file.mcap"), "{e}");
     assert_eq!(read_dataset(&path).unwrap(), first);
     // Overwrite succeeds and no temporary file remains.
     let second = sample_dataset(30);

@@ -18,8 +18,7 @@
 //! refuses a mismatch with an error that says which field differs.
 
 use std::borrow::Cow;
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use capl_constraint::{
@@ -483,8 +482,9 @@ impl LearnedPolicy {
         }
     }
 
-    /// Writes the model as pretty JSON, atomically: a temporary file in the same directory,
-    /// flushed and synced, then renamed over `path` (a crash leaves the old file intact).
+    /// Writes the model as pretty JSON, atomically ([`capl_io::write_with`]: a temporary file
+    /// in the same directory, synced, then renamed over `path`; a crash leaves the old file
+    /// intact).
     ///
     /// # Errors
     /// [`PolicyError::ModelFile`] naming the path.
@@ -494,21 +494,16 @@ impl LearnedPolicy {
             path: path.to_owned(),
             message,
         };
-        let tmp = temp_path(path);
-        let write = || -> std::io::Result<()> {
-            let mut f = BufWriter::new(File::create(&tmp)?);
-            serde_json::to_writer_pretty(&mut f, self)?;
-            f.write_all(b"\n")?;
-            let f = f.into_inner().map_err(|e| e.into_error())?;
-            f.sync_all()
-        };
-        if let Err(e) = write() {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(err(format!("cannot write: {e}")));
-        }
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            err(format!("cannot move the written file into place: {e}"))
+        capl_io::write_with(path, |f| {
+            serde_json::to_writer_pretty(&mut *f, self)?;
+            f.write_all(b"\n")
+        })
+        .map_err(|e| {
+            err(format!(
+                "cannot write it: {}: {}",
+                e.step,
+                capl_io::describe(&e.source)
+            ))
         })
     }
 
@@ -729,11 +724,4 @@ impl LearnedPolicy {
             }
         })
     }
-}
-
-fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map_or_else(|| "model.json".into(), |n| n.to_string_lossy().into_owned());
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
 }

@@ -20,6 +20,7 @@
 pub use capl_constraint as constraint;
 pub use capl_control as control;
 pub use capl_dataset as dataset;
+pub use capl_io as io;
 pub use capl_kinematics as kinematics;
 pub use capl_linalg as linalg;
 pub use capl_policy as policy;

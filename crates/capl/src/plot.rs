@@ -313,9 +313,9 @@ pub fn write_grid(stem: &Path, charts: &[Chart], cols: usize) -> Result<()> {
     })
 }
 
-/// Writes the figure `path` atomically: `draw` renders into a temporary file beside it
-/// (same extension, which selects the image format), renamed over `path` only when complete,
-/// so a crash or a drawing error leaves any previous figure intact.
+/// Writes the figure `path` atomically ([`capl_io::AtomicFile`]): `draw` renders into the
+/// temporary file beside it (same extension, which selects the image format), renamed over
+/// `path` only when complete, so a crash or a drawing error leaves any previous figure intact.
 fn atomic_figure(
     path: &Path,
     draw: impl FnOnce(&Path) -> std::result::Result<(), String>,
@@ -324,19 +324,9 @@ fn atomic_figure(
         path: path.display().to_string(),
         message: m,
     };
-    let name = path
-        .file_name()
-        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-    let ext = path
-        .extension()
-        .map_or_else(String::new, |e| e.to_string_lossy().into_owned());
-    let tmp = path.with_file_name(format!(".{name}.partial.{ext}"));
-    let written = draw(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
-    if let Err(m) = written {
-        let _ = std::fs::remove_file(&tmp);
-        return Err(fail(m));
-    }
-    Ok(())
+    let out = capl_io::AtomicFile::create(path).map_err(|e| fail(e.to_string()))?;
+    draw(out.temp_path()).map_err(fail)?;
+    out.commit().map_err(|e| fail(e.to_string()))
 }
 
 /// `charts` stacked, `height` pixels each, 900 wide, as PNG and SVG.

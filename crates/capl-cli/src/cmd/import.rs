@@ -86,6 +86,7 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
                 speed_limits: Some(robot.chain.limits().map(|l| l.velocity).collect()),
                 ..GlitchOptions::default()
             },
+            skip_damaged_chunks: a.skip_damaged_chunks,
         };
         let (demo, report) = import_ros2(bag, &opts).map_err(ctx("cannot import the recording"))?;
         let duration = demo.times_s().last().copied().unwrap_or(0.0);
@@ -103,6 +104,24 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
                 t.error,
                 demo.len()
             ));
+        }
+        if !report.skipped_chunks.is_empty() {
+            let mut w = format!(
+                "'{}': {} damaged chunk(s) left out (--skip-damaged-chunks); their samples are missing:",
+                bag.display(),
+                report.skipped_chunks.len()
+            );
+            for c in report.skipped_chunks.iter().take(10) {
+                let _ = write!(
+                    w,
+                    "\n    {} bytes at byte {}: {}",
+                    c.length, c.offset, c.error
+                );
+            }
+            if report.skipped_chunks.len() > 10 {
+                let _ = write!(w, "\n    … and {} more", report.skipped_chunks.len() - 10);
+            }
+            warnings.push(w);
         }
         if report.stamp_fallbacks > 0 {
             warnings.push(format!(
@@ -183,6 +202,11 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
             "other_messages": report.other_messages,
             "stamp_fallbacks": report.stamp_fallbacks,
             "truncated": report.truncation.is_some(),
+            "skipped_chunks": report.skipped_chunks.iter().map(|c| json!({
+                "offset": c.offset,
+                "length": c.length,
+                "error": c.error,
+            })).collect::<Vec<_>>(),
             "outliers": match a.outliers {
                 OutliersArg::Drop => "drop",
                 OutliersArg::Keep => "keep",
