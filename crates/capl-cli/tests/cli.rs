@@ -648,15 +648,14 @@ fn interrupted_writes_leave_no_temporary_files() {
             .filter(|e| e.file_name().to_string_lossy().contains(".tmp-") && e.path() != stale)
             .count()
     };
-    let mut interrupted = 0;
-    for (k, signal) in ["-INT", "-TERM", "-HUP"]
-        .iter()
-        .cycle()
-        .take(12)
-        .enumerate()
-    {
+    // Signals sent at times spread over an import of 12 recordings (about 0.5 s: decoding, then
+    // writing the dataset), until 100 imports were interrupted.
+    let (mut interrupted, mut runs) = (0, 0);
+    let signals = ["-INT", "-TERM", "-HUP"];
+    while interrupted < 100 && runs < 300 {
+        let signal = signals[runs % 3];
         let mut args: Vec<String> = vec!["import".into()];
-        args.extend(std::iter::repeat_n(rec.clone(), 8));
+        args.extend(std::iter::repeat_n(rec.clone(), 12));
         args.extend(["-o".into(), out_s.clone()]);
         args.extend(lwr_args(&urdf).iter().map(|s| s.to_string()));
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_capl"))
@@ -665,7 +664,9 @@ fn interrupted_writes_leave_no_temporary_files() {
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(30 + 40 * k as u64));
+        std::thread::sleep(std::time::Duration::from_millis(
+            20 + 19 * (runs % 29) as u64,
+        ));
         let _ = std::process::Command::new("kill")
             .args([signal.to_string(), child.id().to_string()])
             .status();
@@ -673,13 +674,11 @@ fn interrupted_writes_leave_no_temporary_files() {
         if !status.success() {
             interrupted += 1;
         }
-        assert_eq!(strays(), 0, "run {k} ({signal}) left a temporary file");
+        assert_eq!(strays(), 0, "run {runs} ({signal}) left a temporary file");
+        runs += 1;
     }
-    println!("{interrupted} of 12 imports interrupted, 0 temporary files left");
-    assert!(
-        interrupted > 0,
-        "no run was interrupted: the test proves nothing"
-    );
+    println!("{interrupted} of {runs} imports interrupted, 0 temporary files left");
+    assert_eq!(interrupted, 100, "too few runs were interrupted");
     // The next write into the directory removes the dead process's temporary file.
     let mut args = vec!["import", rec.as_str(), "-o", out_s.as_str()];
     args.extend(lwr_args(&urdf));

@@ -9,6 +9,7 @@ use std::process::{Command, Output};
 
 use capl::dataset::{Dataset, DatasetMetadata, Demonstration, VelocitySource, write_dataset};
 use capl::policy::LearnedPolicy;
+use capl_test_support::Rng;
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -19,18 +20,6 @@ fn capl(args: &[&str]) -> Output {
         .args(args)
         .output()
         .expect("the capl binary runs")
-}
-
-/// xorshift64*: uniform in [-1, 1).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        let v = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d);
-        (v >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    }
 }
 
 /// A person's circles (radius 3-5 cm, a few mm of wander) on the plane through `c` with unit
@@ -51,8 +40,8 @@ fn circles(name: &str, n: [f64; 3], c: [f64; 3], seconds: f64, rng: &mut Rng) ->
         n[2] * e1[0] - n[0] * e1[2],
         n[0] * e1[1] - n[1] * e1[0],
     ];
-    let r0 = 0.04 + 0.01 * rng.next();
-    let w = 1.6 * (1.0 + 0.1 * rng.next());
+    let r0 = 0.04 + 0.01 * rng.symmetric();
+    let w = 1.6 * (1.0 + 0.1 * rng.symmetric());
     let (mut t, mut stamps, mut q, mut u) = (0.0, Vec::new(), Vec::new(), Vec::new());
     while t < seconds {
         let r = r0 + 0.004 * (0.7 * t).sin();
@@ -61,11 +50,11 @@ fn circles(name: &str, n: [f64; 3], c: [f64; 3], seconds: f64, rng: &mut Rng) ->
         for j in 0..3 {
             let p = c[j] + r * (co * e1[j] + s * e2[j]);
             let v = dr * (co * e1[j] + s * e2[j]) + r * w * (-s * e1[j] + co * e2[j]);
-            q.push(p + 2e-4 * rng.next());
-            u.push(v + 5e-3 * rng.next());
+            q.push(p + 2e-4 * rng.symmetric());
+            u.push(v + 5e-3 * rng.symmetric());
         }
         stamps.push((t * 1e9) as u64);
-        t += 0.020 + 0.004 * rng.next();
+        t += 0.020 + 0.004 * rng.symmetric();
     }
     Demonstration::new(
         name,
@@ -91,8 +80,8 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
         let dir = std::env::temp_dir().join(format!("capl-tracker-{seed}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let mut rng = Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
-        let n = normalised([0.25 * rng.next(), 0.25 * rng.next(), 1.0]);
+        let mut rng = Rng::seeded(seed);
+        let n = normalised([0.25 * rng.symmetric(), 0.25 * rng.symmetric(), 1.0]);
         let ds = Dataset {
             metadata: DatasetMetadata::new("tracker_xyz"),
             demonstrations: vec![
@@ -246,8 +235,16 @@ fn strokes_that_draw_no_loop_get_the_cubic_and_are_refused_the_circle() {
     let mut t = 0.0;
     while t < 30.0 {
         let (s, c) = (1.3f64 * t).sin_cos();
-        q.extend([0.1 + 0.05 * s + 2e-4 * rng.next(), 2e-4 * rng.next(), 0.2]);
-        u.extend([0.05 * 1.3 * c + 5e-3 * rng.next(), 5e-3 * rng.next(), 0.0]);
+        q.extend([
+            0.1 + 0.05 * s + 2e-4 * rng.symmetric(),
+            2e-4 * rng.symmetric(),
+            0.2,
+        ]);
+        u.extend([
+            0.05 * 1.3 * c + 5e-3 * rng.symmetric(),
+            5e-3 * rng.symmetric(),
+            0.0,
+        ]);
         stamps.push((t * 1e9) as u64);
         t += 0.02;
     }
@@ -389,8 +386,8 @@ fn a_two_joint_stage_learns_its_rail() {
     .unwrap();
     let urdf = urdf.to_str().unwrap();
     for seed in [5u64, 6] {
-        let mut rng = Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
-        let a = rng.next() * std::f64::consts::PI;
+        let mut rng = Rng::seeded(seed);
+        let a = rng.symmetric() * std::f64::consts::PI;
         let rail = [a.cos(), a.sin()];
         let (mut st, mut q, mut u) = (Vec::new(), Vec::new(), Vec::new());
         let mut t = 0.0f64;
@@ -398,8 +395,8 @@ fn a_two_joint_stage_learns_its_rail() {
             let s = 0.2 * (0.9 * t).sin();
             let v = 0.18 * (0.9 * t).cos();
             for j in 0..2 {
-                q.push(rail[j] * s + 1e-5 * rng.next());
-                u.push(rail[j] * v + 2e-3 * rng.next());
+                q.push(rail[j] * s + 1e-5 * rng.symmetric());
+                u.push(rail[j] * v + 2e-3 * rng.symmetric());
             }
             st.push((t * 1e9) as u64);
             t += 0.001;

@@ -6,18 +6,7 @@ use capl_constraint::{
     Constant, ConstraintModel, EstimationOptions, RobustLoss, RobustOptions, Samples, fit_robust,
 };
 use capl_linalg::faer::Mat;
-
-/// xorshift64*: uniform in [-1, 1).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        let v = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d);
-        (v >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    }
-}
+use capl_test_support::Rng;
 
 fn unit(v: &[f64]) -> Vec<f64> {
     let l = v.iter().map(|x| x * x).sum::<f64>().sqrt();
@@ -36,11 +25,11 @@ fn data(n: &[f64], t: usize, spikes: usize, rng: &mut Rng) -> (Mat<f64>, Mat<f64
     let d = n.len();
     let mut u = Mat::zeros(d, t);
     for k in 0..t {
-        let mut v: Vec<f64> = (0..d).map(|_| rng.next()).collect();
+        let mut v: Vec<f64> = (0..d).map(|_| rng.symmetric()).collect();
         let c: f64 = v.iter().zip(n).map(|(a, b)| a * b).sum();
         for i in 0..d {
             v[i] -= c * n[i];
-            u[(i, k)] = v[i] + 0.02 * rng.next();
+            u[(i, k)] = v[i] + 0.02 * rng.symmetric();
         }
     }
     let clean = u.clone();
@@ -58,7 +47,7 @@ fn data(n: &[f64], t: usize, spikes: usize, rng: &mut Rng) -> (Mat<f64>, Mat<f64
         let k = (s * t) / spikes + 3;
         for i in 0..d {
             u[(i, k)] = if i == joint {
-                20.0 * speed * rng.next().signum()
+                20.0 * speed * rng.symmetric().signum()
             } else {
                 0.0
             };
@@ -70,8 +59,8 @@ fn data(n: &[f64], t: usize, spikes: usize, rng: &mut Rng) -> (Mat<f64>, Mat<f64
 #[test]
 fn reweighting_keeps_the_normal_where_spikes_tilt_the_closed_form() {
     for (seed, d) in [(1u64, 3usize), (2, 3), (3, 4), (4, 5)] {
-        let mut rng = Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
-        let n = unit(&(0..d).map(|_| rng.next()).collect::<Vec<_>>());
+        let mut rng = Rng::seeded(seed);
+        let n = unit(&(0..d).map(|_| rng.symmetric()).collect::<Vec<_>>());
         let t = 2000;
         let (x, clean, spiked) = data(&n, t, t / 50, &mut rng);
         let opts = EstimationOptions::with_constraints(1);

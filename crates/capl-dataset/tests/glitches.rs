@@ -9,23 +9,12 @@ use capl_dataset::{
     DatasetError, Demonstration, Differentiator, GlitchKind, GlitchOptions, OutlierPolicy,
     RecordingTopics, Ros2Import, VelocityChoice, VelocitySource, import_ros2, write_ros2_recording,
 };
+use capl_test_support::Rng;
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("capl-glitch-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     dir.join(name)
-}
-
-/// xorshift64*: uniform in [-1, 1).
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        let v = self.0.wrapping_mul(0x2545_f491_4f6c_dd1d);
-        (v >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-    }
 }
 
 /// A fingertip drawing 4 cm circles around (0.3, 0.1, 0.2) m: stamps, positions (10 µm
@@ -43,12 +32,12 @@ fn clean(rate_hz: f64, seconds: f64, rng: &mut Rng) -> (Vec<u64>, Vec<f64>, Vec<
         ];
         let d = [-0.064 * s, 0.064 * c, 0.001 * (0.5 * t).cos()];
         for j in 0..3 {
-            q.push(p[j] + 1e-5 * rng.next());
-            v.push(d[j] + 2e-3 * rng.next());
+            q.push(p[j] + 1e-5 * rng.symmetric());
+            v.push(d[j] + 2e-3 * rng.symmetric());
             vt.push(d[j]);
         }
         st.push((t * 1e9).round() as u64);
-        t += (1.0 + jitter * rng.next()) / rate_hz;
+        t += (1.0 + jitter * rng.symmetric()) / rate_hz;
     }
     (st, q, v, vt)
 }
@@ -81,13 +70,13 @@ fn opts(policy: OutlierPolicy, velocity: VelocityChoice) -> Ros2Import {
 #[test]
 fn mirror_stretches_and_spikes_are_found_dropped_kept_or_refused() {
     for (seed, rate) in [(1u64, 50.0), (99, 50.0), (7, 1000.0)] {
-        let mut rng = Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
+        let mut rng = Rng::seeded(seed);
         let (st, q0, v0, v_true) = clean(rate, 20.0, &mut rng);
         let t = st.len();
         let (mut q, mut v) = (q0.clone(), v0.clone());
         // A 50-sample stretch mirrored through the y = 0 plane (y -> -y), from a seed-drawn
         // start, and two spikes of 28 m/s on x.
-        let m0 = t / 4 + (rng.next().abs() * (t / 8) as f64) as usize;
+        let m0 = t / 4 + (rng.symmetric().abs() * (t / 8) as f64) as usize;
         let stretch = m0..m0 + 50;
         for k in stretch.clone() {
             q[3 * k + 1] = -q[3 * k + 1];

@@ -159,13 +159,18 @@ impl KappaBasis {
     }
 
     fn check(self) -> Result<()> {
+        /// Below this, `κ = (‖v − c‖² − ρ²) / (2ρ)` overflows for states of ordinary size.
+        const MIN_CIRCLE_RADIUS: f64 = 1e-9;
         if let Self::Circle { centre, radius } = self
-            && !(centre.iter().all(|c| c.is_finite()) && radius.is_finite() && radius > 0.0)
+            && !(centre.iter().all(|c| c.is_finite())
+                && radius.is_finite()
+                && radius >= MIN_CIRCLE_RADIUS)
         {
             return Err(PolicyError::InvalidOption {
                 name: "κ circle radius",
                 value: radius,
-                hint: "the circle of eq 39 needs a finite centre and a finite positive radius",
+                hint: "the circle of eq 39 needs a finite centre and a finite radius of at \
+                       least 1e-9 (κ divides by it)",
             });
         }
         Ok(())
