@@ -23,8 +23,8 @@ use capl::policy::{
     FitOptions, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, Policy, ProjectedSamples,
 };
 use capl::sim::{
-    FingertipTracker, HumanDemos71, Iiwa62, Plane, RadiusDrift, particle, tracker_session,
-    unsegmented_stream,
+    CurvedPanel, FingertipTracker, HumanDemos71, Iiwa62, Plane, RadiusDrift, particle,
+    tracker_session, unsegmented_stream,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -1302,6 +1302,23 @@ pub(crate) fn gen_datasets(root: &Path) -> Res<Vec<PathBuf>> {
         "tracker_session",
         &session.demonstrations[0],
     )?);
+
+    // The same person wiping a curved panel (radii 0.35 m and 0.6 m, the normal turning by
+    // about 7° along each 4 cm circle): what the tutorial learns a position-dependent
+    // constraint from.
+    let centre = [0.1, 0.0, 0.2];
+    let panel = CurvedPanel::train_front(centre).map_err(err("tracker panel"))?;
+    let tracked = FingertipTracker {
+        seed: 0x7ac5,
+        ..FingertipTracker::new(panel, centre, [0.0, 0.0, 1.0])
+    }
+    .generate()
+    .map_err(err("tracker panel data"))?;
+    written.push(record(
+        &recordings,
+        "tracker_curved",
+        &tracked.demonstrations[0],
+    )?);
     Ok(written)
 }
 
@@ -1442,7 +1459,7 @@ mod tests {
     fn committed_datasets_regenerate_byte_identical() {
         let dir = scratch("datasets");
         let files = gen_datasets(&dir).unwrap();
-        assert_eq!(files.len(), 6);
+        assert_eq!(files.len(), 7);
         let committed = workspace_root().join("datasets");
         for f in files {
             let name = f.strip_prefix(&dir).unwrap();

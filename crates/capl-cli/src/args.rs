@@ -231,6 +231,11 @@ pub(crate) struct LearnArgs {
     /// Locally weighted models M (default 0: one global model).
     #[arg(long, value_name = "M")]
     pub(crate) local_models: Option<usize>,
+    /// A position-dependent constraint over K receptive fields per demonstration, for a
+    /// curved surface whose normal changes along the path (planar-surface task, b = 0;
+    /// default 0: one constraint per demonstration, as on a flat table).
+    #[arg(long, value_name = "K")]
+    pub(crate) constraint_local_models: Option<usize>,
     /// The planar-task policy's κ regressors (eq 39): the circle the demonstrated path traces,
     /// its cubic monomials, or linear fields (default for local models); `auto` (default for
     /// one model): the circle when the path goes round one, cubic otherwise.

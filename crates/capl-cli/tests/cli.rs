@@ -368,6 +368,59 @@ fn every_task_learns_a_model_the_simulator_runs() {
 }
 
 #[test]
+fn position_dependent_constraints_reach_the_model_file_evaluate_and_simulate() {
+    let dir = scratch("local-constraints");
+    let demos = data("demos/lwr4_wiping_3_tables.mcap");
+    let model = dir.join("local.json").display().to_string();
+    let v = json(&[
+        "learn",
+        &demos,
+        "--constraint-local-models",
+        "6",
+        "-o",
+        &model,
+    ]);
+    assert_eq!(v["settings"]["constraint_local_models"]["value"], 6);
+    assert_eq!(v["settings"]["constraint_local_models"]["defaulted"], false);
+    let file: Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    let fields = &file["constraint"]["fields"];
+    assert_eq!(fields["centres"].as_array().unwrap().len(), 6);
+    // Each w_A row holds the 6 fields' rows of J_T's 9 entries.
+    for row in file["constraint"]["w_a"].as_array().unwrap() {
+        assert_eq!(row.as_array().unwrap().len(), 6 * 9);
+    }
+    for source in ["trained", "refit"] {
+        let e = json(&["evaluate", &model, &demos, "--constraint", source]);
+        for r in e["demonstrations"].as_array().unwrap() {
+            let (j, j2) = (r["j"].as_f64().unwrap(), r["j2"].as_f64().unwrap());
+            assert!(j.is_finite() && j2 <= j * (1.0 + 1e-9), "{source}: {r}");
+        }
+    }
+    let v = json(&["simulate", &model, "--surface", "panel", "--duration", "2"]);
+    assert!(v["force_rmse_n"].as_f64().unwrap().is_finite(), "{v}");
+    // Refused where they do not apply, with the reason.
+    for (extra, says) in [
+        (vec!["--task", "constant"], "planar-surface task"),
+        (vec!["--with-task"], "b = 0"),
+        (vec!["--robust", "tukey"], "do not combine"),
+    ] {
+        let mut args = vec![
+            "learn",
+            demos.as_str(),
+            "--constraint-local-models",
+            "4",
+            "-o",
+            model.as_str(),
+        ];
+        args.extend(extra);
+        let (code, msg) = fails(&args);
+        assert_eq!(code, 2, "{msg}");
+        assert!(msg.contains(says), "{msg}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn one_constraint_everywhere_is_warned_about() {
     // The three §6.2 iiwa demonstrations share one table: no variety (§7.2).
     let dir = scratch("variety");

@@ -218,7 +218,6 @@ fn hostile_inputs_are_refused_within_bounded_memory() {
             format!("kinematics on {u}"),
             [
                 "kinematics",
-                "--urdf",
                 &path(u),
                 "--base",
                 "world",
@@ -247,6 +246,8 @@ fn hostile_inputs_are_refused_within_bounded_memory() {
         // with the damage reported, or too little is left (exit 2).
         let ok = code == 2 || (name.contains("zero tail") && code == 0);
         assert!(ok, "{name}: exit {code}: {stderr}");
+        // Refused for what the input is, not for how the command was called.
+        assert!(!stderr.contains("Usage:"), "{name}: {stderr}");
         assert!(!stderr.contains("panicked"), "{name}: {stderr}");
         assert!(
             stderr.len() < 4096,

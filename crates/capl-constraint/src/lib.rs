@@ -63,7 +63,7 @@ pub use baselines::{
 };
 pub use error::{ConstraintError, Result};
 pub use fields::{KMeansOptions, ReceptiveFields};
-pub use local::{LocallyWeighted, LocallyWeightedWorkspace};
+pub use local::{LocalFit, LocallyWeighted, LocallyWeightedWorkspace, fit_local};
 pub use model::{ConstraintDiagnosis, ConstraintModel, ConstraintWorkspace, EstimationOptions};
 pub use regressor::{Constant, ConstraintRegressor, FnRegressor, PlanarSurface, RegressorFn};
 pub use robust::{RobustLoss, RobustOptions, RobustReport, fit_robust};

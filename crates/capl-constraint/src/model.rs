@@ -392,6 +392,13 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
         })
     }
 
+    /// The model with another diagnosis (a model assembled from parameters that were learnt
+    /// keeps the diagnosis of the fit behind them).
+    pub(crate) fn with_diagnosis(mut self, diagnosis: ConstraintDiagnosis) -> Self {
+        self.diagnosis = diagnosis;
+        self
+    }
+
     /// The regressor.
     pub fn regressor(&self) -> &R {
         &self.regressor

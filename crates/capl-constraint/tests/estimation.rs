@@ -348,3 +348,157 @@ fn fit_each_learns_one_constraint_per_demonstration() {
     let own = models[1].j1(&samples[1]).unwrap();
     assert!(cross > 1e6 * own.max(1e-30), "{cross} vs {own}");
 }
+
+/// Mean angle (deg) between the blended rows `Σ ρ̄_m w_m` of a locally weighted constant
+/// constraint (`s = 1`) and the unit sphere's normal `x` at every sample.
+fn normal_field_error(model: &ConstraintModel<LocallyWeighted<Constant>>, x: &Mat<f64>) -> f64 {
+    let fields = model.regressor().fields();
+    let w = model.w_a();
+    let mut rho = vec![0.0; fields.len()];
+    let t_len = x.ncols();
+    let mut sum = 0.0;
+    for t in 0..t_len {
+        let p = [x[(0, t)], x[(1, t)], x[(2, t)]];
+        fields.normalised_weights(&p, &mut rho);
+        let mut n = [0.0; 3];
+        for (m, r) in rho.iter().enumerate() {
+            for j in 0..3 {
+                n[j] += r * w[(0, 3 * m + j)];
+            }
+        }
+        let len = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        let cos = (n[0] * p[0] + n[1] * p[1] + n[2] * p[2]).abs() / len;
+        sum += cos.min(1.0).acos().to_degrees();
+    }
+    sum / t_len as f64
+}
+
+/// Wiping loops on the unit sphere: about the pole at a polar angle of 0.3 rad with a ±0.08
+/// rad wander, 12 turns, `t_len` samples (as a surface is wiped: every part of the path is
+/// crossed many times, in more than one direction).
+fn sphere_loops(t_len: usize) -> (Mat<f64>, Mat<f64>) {
+    let (mut x, mut u) = (Mat::zeros(3, t_len), Mat::zeros(3, t_len));
+    let turns = 12.0 * std::f64::consts::TAU / t_len as f64;
+    for t in 0..t_len {
+        let s = t as f64;
+        let (th, ph) = (0.3 + 0.08 * (0.0131 * s).sin(), turns * s);
+        let (dth, dph) = (0.08 * 0.0131 * (0.0131 * s).cos(), turns);
+        let p = [th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()];
+        let v = [
+            th.cos() * ph.cos() * dth - th.sin() * ph.sin() * dph,
+            th.cos() * ph.sin() * dth + th.sin() * ph.cos() * dph,
+            -th.sin() * dth,
+        ];
+        for i in 0..3 {
+            x[(i, t)] = p[i];
+            u[(i, t)] = v[i];
+        }
+    }
+    (x, u)
+}
+
+#[test]
+fn local_fits_follow_a_curved_constraint_field_by_field() {
+    for seed in 1..=3 {
+        let (x, mut u) = sphere_loops(6000);
+        // Velocity noise of 5 % of the speed, as a tracker's.
+        let mut rng = capl_test_support::Rng::seeded(seed);
+        for t in 0..u.ncols() {
+            for i in 0..3 {
+                u[(i, t)] += 0.05 * 0.0038 * rng.symmetric();
+            }
+        }
+        let demo = Samples::new(x.as_ref(), u.as_ref()).unwrap();
+        let single = ConstraintModel::fit(
+            Constant::new(3),
+            &[demo],
+            EstimationOptions::with_constraints(1),
+        )
+        .unwrap();
+        let w = single.w_a();
+        let len = (w[(0, 0)].powi(2) + w[(0, 1)].powi(2) + w[(0, 2)].powi(2)).sqrt();
+        let one = (0..x.ncols())
+            .map(|t| {
+                let c: f64 = (0..3).map(|j| w[(0, j)] * x[(j, t)]).sum::<f64>() / len;
+                c.abs().min(1.0).acos().to_degrees()
+            })
+            .sum::<f64>()
+            / x.ncols() as f64;
+        for m in [8, 16, 32] {
+            let fields =
+                ReceptiveFields::from_kmeans(x.as_ref(), m, KMeansOptions::default()).unwrap();
+            let fit = capl_constraint::fit_local(
+                Constant::new(3),
+                fields.clone(),
+                &[demo],
+                EstimationOptions::with_constraints(1),
+            )
+            .unwrap();
+            assert!(fit.fallback_fields.is_empty(), "{:?}", fit.fallback_fields);
+            assert_eq!(fit.model.s(), 1);
+            assert_eq!(fit.model.diagnosis().s, fit.global.diagnosis().s);
+            let local = normal_field_error(&fit.model, &x);
+            // The same fields fitted in one eigenproblem, normalised jointly: the noise decides
+            // which fields carry the constraint.
+            let joint = ConstraintModel::fit(
+                LocallyWeighted::new(Constant::new(3), fields).unwrap(),
+                &[demo],
+                EstimationOptions::with_constraints(1),
+            )
+            .unwrap();
+            let joint_error = normal_field_error(&joint, &x);
+            println!(
+                "seed {seed}, {m} fields: per-field fits {local:.2}°, one eigenproblem \
+                 {joint_error:.2}°, one constraint {one:.2}° (the loop's polar angle)"
+            );
+            // A field's constant normal cannot follow the curvature inside it; more fields,
+            // less error.
+            assert!(local < 0.7 * one, "{m}: {local} vs {one}");
+            if m == 32 {
+                assert!(local < joint_error, "{local} vs {joint_error}");
+            }
+            // Neighbouring rows point the same way, so blending never cancels them.
+            let w = fit.model.w_a();
+            for k in 0..m {
+                let d: f64 = (0..3)
+                    .map(|j| w[(0, 3 * k + j)] * fit.global.w_a()[(0, j)])
+                    .sum();
+                assert!(d > 0.0, "field {k} points against the global row");
+            }
+        }
+    }
+}
+
+#[test]
+fn local_fits_refuse_a_task_and_fall_back_where_there_is_no_data() {
+    let (x, u) = sphere_loops(2000);
+    let demo = Samples::new(x.as_ref(), u.as_ref()).unwrap();
+    let fields = ReceptiveFields::from_kmeans(x.as_ref(), 6, KMeansOptions::default()).unwrap();
+    let e = capl_constraint::fit_local(
+        Constant::with_constant_task(3),
+        fields,
+        &[demo],
+        EstimationOptions::with_constraints(1),
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("b = 0"), "{e}");
+    // A field far from every sample holds the global constraint.
+    let centres = vec![
+        vec![0.0, 0.0, 1.0],
+        vec![0.0, 0.0, -1.0],
+        vec![50.0, 50.0, 50.0],
+    ];
+    let variances = vec![vec![0.3; 3]; 3];
+    let fields = ReceptiveFields::new(&centres, &variances).unwrap();
+    let fit = capl_constraint::fit_local(
+        Constant::new(3),
+        fields,
+        &[demo],
+        EstimationOptions::with_constraints(1),
+    )
+    .unwrap();
+    assert_eq!(fit.fallback_fields, vec![2]);
+    for j in 0..3 {
+        assert_eq!(fit.model.w_a()[(0, 6 + j)], fit.global.w_a()[(0, j)]);
+    }
+}

@@ -22,7 +22,8 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use capl_constraint::{
-    Constant, ConstraintModel, ConstraintRegressor, PlanarSurface, ReceptiveFields,
+    Constant, ConstraintModel, ConstraintRegressor, LocallyWeighted, LocallyWeightedWorkspace,
+    PlanarSurface, ReceptiveFields,
 };
 use capl_kinematics::SerialChain;
 use capl_kinematics::nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
@@ -141,6 +142,11 @@ pub struct ConstraintSpec {
     pub w_b: Vec<Vec<f64>>,
     /// The estimation's eigenvalues (empty when not learnt).
     pub eigenvalues: Vec<f64>,
+    /// Receptive fields of a position-dependent constraint (`capl_constraint::fit_local`):
+    /// `A(x) = Σ_m ρ̄_m(x) w_{A,m} Φ_A(x)`, each `w_a` row holding the fields' rows one after
+    /// another. Absent: one constraint everywhere.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fields: Option<FieldsSpec>,
 }
 
 /// Receptive fields: centres and diagonal variances.
@@ -317,6 +323,8 @@ pub enum AnyRegressor {
     Constant(Constant),
     /// See [`PlanarSurface`].
     PlanarSurface(PlanarSurface),
+    /// See [`LocallyWeighted`]: a position-dependent constraint over one of the others.
+    LocallyWeighted(Box<LocallyWeighted<AnyRegressor>>),
 }
 
 /// Workspace of [`AnyRegressor`].
@@ -326,6 +334,8 @@ pub enum AnyRegressorWorkspace {
     Constant,
     /// Of [`PlanarSurface`].
     PlanarSurface(Box<capl_kinematics::ChainData>),
+    /// Of [`LocallyWeighted`].
+    LocallyWeighted(Box<LocallyWeightedWorkspace<AnyRegressorWorkspace>>),
 }
 
 impl ConstraintRegressor for AnyRegressor {
@@ -334,36 +344,44 @@ impl ConstraintRegressor for AnyRegressor {
         match self {
             Self::Constant(r) => r.name(),
             Self::PlanarSurface(r) => r.name(),
+            Self::LocallyWeighted(r) => r.name(),
         }
     }
     fn state_dim(&self) -> Option<usize> {
         match self {
             Self::Constant(r) => r.state_dim(),
             Self::PlanarSurface(r) => r.state_dim(),
+            Self::LocallyWeighted(r) => r.state_dim(),
         }
     }
     fn action_dim(&self) -> usize {
         match self {
             Self::Constant(r) => r.action_dim(),
             Self::PlanarSurface(r) => r.action_dim(),
+            Self::LocallyWeighted(r) => r.action_dim(),
         }
     }
     fn w_a(&self) -> usize {
         match self {
             Self::Constant(r) => r.w_a(),
             Self::PlanarSurface(r) => r.w_a(),
+            Self::LocallyWeighted(r) => r.w_a(),
         }
     }
     fn w_b(&self) -> usize {
         match self {
             Self::Constant(r) => r.w_b(),
             Self::PlanarSurface(r) => r.w_b(),
+            Self::LocallyWeighted(r) => r.w_b(),
         }
     }
     fn workspace(&self) -> AnyRegressorWorkspace {
         match self {
             Self::Constant(_) => AnyRegressorWorkspace::Constant,
             Self::PlanarSurface(r) => AnyRegressorWorkspace::PlanarSurface(Box::new(r.workspace())),
+            Self::LocallyWeighted(r) => {
+                AnyRegressorWorkspace::LocallyWeighted(Box::new(r.workspace()))
+            }
         }
     }
     fn is_state_independent(&self) -> bool {
@@ -385,6 +403,15 @@ impl ConstraintRegressor for AnyRegressor {
                 let mut d = Box::new(r.workspace());
                 let res = r.evaluate(&mut d, x, phi_a, phi_b);
                 *ws = AnyRegressorWorkspace::PlanarSurface(d);
+                res
+            }
+            (Self::LocallyWeighted(r), AnyRegressorWorkspace::LocallyWeighted(w)) => {
+                r.evaluate(w, x, phi_a, phi_b)
+            }
+            (Self::LocallyWeighted(r), ws) => {
+                let mut w = Box::new(r.workspace());
+                let res = r.evaluate(&mut w, x, phi_a, phi_b);
+                *ws = AnyRegressorWorkspace::LocallyWeighted(w);
                 res
             }
         }
@@ -429,6 +456,18 @@ pub fn constraint_spec<R: ConstraintRegressor>(
         w_a: to_rows(model.w_a()),
         w_b: to_rows(model.w_b()),
         eigenvalues: model.eigenvalues().to_vec(),
+        fields: None,
+    }
+}
+
+/// The spec of a learnt position-dependent constraint (its fields included).
+pub fn local_constraint_spec<R: ConstraintRegressor>(
+    model: &ConstraintModel<LocallyWeighted<R>>,
+    regressor: RegressorSpec,
+) -> ConstraintSpec {
+    ConstraintSpec {
+        fields: Some(FieldsSpec::of(model.regressor().fields())),
+        ..constraint_spec(model, regressor)
     }
 }
 
@@ -634,6 +673,13 @@ impl LearnedPolicy {
                     PlanarSurface::without_task(chain)
                 })
             }
+        };
+        let regressor = match &self.constraint.fields {
+            None => regressor,
+            Some(f) => AnyRegressor::LocallyWeighted(Box::new(LocallyWeighted::new(
+                regressor,
+                f.build()?,
+            )?)),
         };
         let w_a = rows_to_mat("w_A row length", &self.constraint.w_a, regressor.w_a())?;
         let w_b = rows_to_mat("w_b row length", &self.constraint.w_b, regressor.w_b())?;

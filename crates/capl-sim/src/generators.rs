@@ -376,7 +376,7 @@ impl Iiwa62 {
 /// `[0.03, 0.05, 0.03]` is the stress case `cargo xtask reproduce-paper` reports), offset along its normal so the
 /// sponge is pressed
 /// `press_depth` (2 mm, about 6 N with the default sponge). Each demonstration starts at
-/// `q0 = [0, 0, 0, π/2, 0, -π/2, 0]`, settles onto the table for `settle` s under the
+/// `start_pose` (default `[0, 0, 0, π/2, 0, -π/2, 0]`, [`LWR_Q0`]), settles onto the table for `settle` s under the
 /// alignment task alone (discarded, as the paper crops its data), then wipes `samples` samples
 /// at `rate_hz` (2000 at 100 Hz, several circles):
 ///
@@ -424,6 +424,10 @@ pub struct HumanDemos71 {
     pub k_p: f64,
     /// Sponge compression depth kept by the demonstrator (m).
     pub press_depth: f64,
+    /// Joint positions the demonstrator starts from and whose posture it keeps (rest pose of
+    /// the redundancy; default [`LWR_Q0`], the LWR4+ of §7.1; another arm needs its own, with
+    /// the tool pointing down near `[0.45, 0, centre_height]`).
+    pub start_pose: [f64; 7],
     /// Nominal height of the circle centres above the base (m).
     pub centre_height: f64,
     /// Semi-axes (m) in x, y and z of the ellipsoid around `[0.45, 0, centre_height]` in
@@ -458,6 +462,7 @@ impl Default for HumanDemos71 {
             max_tilt: 30f64.to_radians(),
             k_p: 5.0,
             press_depth: 0.002,
+            start_pose: LWR_Q0,
             centre_height: 0.45,
             centre_spread: [0.01, 0.01, 0.01],
             radius_range: [0.038, 0.042],
@@ -517,6 +522,23 @@ impl HumanDemos71 {
     /// settling failing to reach the table (a centre outside the workspace); kinematic or
     /// dataset errors.
     pub fn generate(&self, chain: &SerialChain) -> Result<Dataset> {
+        self.generate_with(chain, None)
+    }
+
+    /// The same demonstrations on one curved `surface` instead of tilted tables: each loop is
+    /// centred on the surface point nearest the table's centre, drawn in the tangent plane
+    /// there, and the alignment task follows the surface's normal at the tool (height and
+    /// tilts against the tangent plane at the nearest point, every control step), so the
+    /// demonstrated constraint changes along the path. Ground truth `plane_normal` is the
+    /// normal at the loop's centre; the surface's description is in the metadata.
+    ///
+    /// # Errors
+    /// As [`generate`](Self::generate).
+    pub fn generate_on(&self, chain: &SerialChain, surface: &dyn Surface) -> Result<Dataset> {
+        self.generate_with(chain, Some(surface))
+    }
+
+    fn generate_with(&self, chain: &SerialChain, surface: Option<&dyn Surface>) -> Result<Dataset> {
         if chain.dof() != 7 {
             return Err(SimError::DimensionMismatch {
                 what: "§7.1 generator: chain dof",
@@ -534,7 +556,7 @@ impl HumanDemos71 {
         let mut rng = Pcg64Mcg::seed_from_u64(self.seed);
         let mut demos = Vec::with_capacity(self.count);
         for k in 0..self.count {
-            demos.push(self.one(chain, k, &mut rng)?);
+            demos.push(self.one(chain, k, &mut rng, surface)?);
         }
         let mut metadata = DatasetMetadata::new(chain.robot_name());
         metadata.generator = Some(format!(
@@ -548,12 +570,18 @@ impl HumanDemos71 {
         })
     }
 
-    fn one(&self, chain: &SerialChain, k: usize, rng: &mut Pcg64Mcg) -> Result<Demonstration> {
+    fn one(
+        &self,
+        chain: &SerialChain,
+        k: usize,
+        rng: &mut Pcg64Mcg,
+        surface: Option<&dyn Surface>,
+    ) -> Result<Demonstration> {
         let roll = rng.random_range(-self.max_tilt..=self.max_tilt);
         let pitch = rng.random_range(-self.max_tilt..=self.max_tilt);
         let rot = Rotation3::from_euler_angles(roll, pitch, 0.0);
         // Outward normal (towards the tool, which comes from above).
-        let n_out = rot * Vector3::z();
+        let mut n_out = rot * Vector3::z();
         let [sx, sy, sz] = self.centre_spread;
         // Uniform in the ellipsoid of semi-axes `centre_spread` (rejection from its box).
         let offset = loop {
@@ -562,11 +590,26 @@ impl HumanDemos71 {
                 break o;
             }
         };
-        let centre = Vector3::new(
+        let mut centre = Vector3::new(
             0.45 + sx * offset[0],
             sy * offset[1],
             self.centre_height + sz * offset[2],
         );
+        if let Some(surf) = surface {
+            let p = surf.closest(&centre);
+            centre = p.point;
+            n_out = p.normal;
+        }
+        // The constraint at the tool: the table's, or the tangent plane of the surface at the
+        // point nearest the tool.
+        let local = |d: &ChainData, n: &Vector3<f64>, target: &Vector3<f64>| match surface {
+            None => table_constraint(d, n, target),
+            Some(surf) => {
+                let p = surf.closest(d.tool_position());
+                let n_here = -p.normal;
+                table_constraint(d, &n_here, &(p.point + n_here * self.press_depth))
+            }
+        };
         let radius0 = self.radius_range[0]
             + (self.radius_range[1] - self.radius_range[0]) * rng.random_range(0.0..1.0);
         let w_t0 = std::f64::consts::TAU / 4.0 * rng.random_range(0.9..1.1);
@@ -577,7 +620,7 @@ impl HumanDemos71 {
         let dt = 1.0 / self.rate_hz;
         let substeps = ((dt / 1e-3).round() as usize).max(1);
         let h = dt / substeps as f64;
-        let mut q = DVector::from_row_slice(&LWR_Q0);
+        let mut q = DVector::from_row_slice(&self.start_pose);
         let q_rest = q.clone();
         let mut d = chain.data();
         let phase = [rng.random_range(0.0..6.0), rng.random_range(0.0..6.0)];
@@ -609,7 +652,7 @@ impl HumanDemos71 {
         let step =
             |q: &mut DVector<f64>, d: &mut ChainData, t: f64, delta: f64| -> Result<DVector<f64>> {
                 chain.tool_features(q.as_slice(), d)?;
-                let (a, mut e) = table_constraint(d, &n, &target);
+                let (a, mut e) = local(d, &n, &target);
                 let [ax, ay] = align(t);
                 e[1] -= ax;
                 e[2] -= ay;
@@ -633,7 +676,7 @@ impl HumanDemos71 {
         let settle_steps = (self.settle / 1e-3).round() as usize;
         for _ in 0..settle_steps {
             chain.tool_features(q.as_slice(), &mut d)?;
-            let (a, e) = table_constraint(&d, &n, &target);
+            let (a, e) = local(&d, &n, &target);
             let pull = (start_point - d.tool_position()) * 2.0;
             let u = prioritised_action(
                 &d,
@@ -646,7 +689,7 @@ impl HumanDemos71 {
             q += 1e-3 * u;
         }
         chain.tool_features(q.as_slice(), &mut d)?;
-        let (_, e) = table_constraint(&d, &n, &target);
+        let (_, e) = local(&d, &n, &target);
         if e.norm() > 1e-3 {
             return Err(SimError::Unreachable {
                 what: format!("§7.1 table {}: settling onto the surface", k + 1),
@@ -702,8 +745,12 @@ impl HumanDemos71 {
                             w[i] += jac[(i + 3, c)] * u[c];
                         }
                     }
+                    let touched: &dyn Surface = match surface {
+                        Some(surf) => surf,
+                        None => &plane,
+                    };
                     let contact =
-                        sponge.contact(&plane, d.tool_position(), d.tool_rotation(), &v, &w);
+                        sponge.contact(touched, d.tool_position(), d.tool_rotation(), &v, &w);
                     let reading = sensor.read(t, &contact.wrench_tool);
                     wrench.extend_from_slice(&reading.to_array());
                 }
@@ -736,7 +783,10 @@ impl HumanDemos71 {
                 ("press_depth", vec![self.press_depth]),
             ]),
         })?
-        .with_metadata("surface", plane.describe()))
+        .with_metadata(
+            "surface",
+            surface.map_or_else(|| plane.describe(), |s| s.describe()),
+        ))
     }
 }
 

@@ -12,7 +12,8 @@
 use std::path::Path;
 
 use capl_constraint::{
-    ConstraintModel, EstimationOptions, KMeansOptions, PlanarSurface, ReceptiveFields, Samples,
+    ConstraintModel, ConstraintRegressor, EstimationOptions, KMeansOptions, PlanarSurface,
+    ReceptiveFields, Samples,
 };
 use capl_control::{Command, Controller, ControllerConfig, Mode, PrimaryTask};
 use capl_dataset::{Dataset, Demonstration, VelocitySource, WrenchSeries};
@@ -255,10 +256,10 @@ impl Default for PlanarPolicyConfig {
 ///
 /// # Errors
 /// Fit errors.
-pub fn learn_planar_policy(
+pub fn learn_planar_policy<R: ConstraintRegressor>(
     chain: &SerialChain,
     demos: &[DemoMats],
-    constraints: &[ConstraintModel<PlanarSurface>],
+    constraints: &[ConstraintModel<R>],
     cfg: &PlanarPolicyConfig,
 ) -> Result<PlanarTaskPolicy> {
     let origin = match cfg.origin {
@@ -288,7 +289,7 @@ pub fn learn_planar_policy(
     };
     let mut features =
         PlanarTaskFeatures::new(chain.clone(), frame, kappa, &cfg.eta)?.with_origin(origin);
-    let refs: Vec<&ConstraintModel<PlanarSurface>> = constraints.iter().collect();
+    let refs: Vec<&ConstraintModel<R>> = constraints.iter().collect();
     let opts = FitOptions {
         ridge: cfg.ridge,
         ..FitOptions::default()
@@ -391,9 +392,9 @@ pub fn mean_tool_position(chain: &SerialChain, demos: &[DemoMats]) -> Result<[f6
 ///
 /// # Errors
 /// Evaluation errors.
-pub fn cost_table(
+pub fn cost_table<R: ConstraintRegressor>(
     demos: &[DemoMats],
-    constraints: &[ConstraintModel<PlanarSurface>],
+    constraints: &[ConstraintModel<R>],
     policy: &PlanarTaskPolicy,
 ) -> Result<Vec<DemoCosts>> {
     demos
@@ -673,6 +674,61 @@ pub struct LoopFit {
     pub roundness: f64,
     /// `(max - min)` of that distance over the path, relative to `radius`.
     pub radius_variation: f64,
+}
+
+/// The surface normal a learnt planar-surface constraint stands for at state `x` (joint
+/// positions): the direction in which the constraint lets the tool point move least, i.e.
+/// the eigenvector of the smallest eigenvalue of `J_p N(x) J_pᵀ` (`J_p` the tool point's
+/// Jacobian, the first three rows of `J_T`, eq 29; `N` eq 2). Unit length, sign arbitrary.
+/// Invariant to how the constraint's rows are combined, and right on curved surfaces, where
+/// following the surface makes the rows mix the tool's position and axis rates. `None` for a
+/// constraint of other regressors, or a state it cannot be evaluated at.
+pub fn surface_normal(
+    model: &ConstraintModel<capl_policy::AnyRegressor>,
+    x: &[f64],
+) -> Option<[f64; 3]> {
+    use capl_policy::AnyRegressor;
+    let base = match model.regressor() {
+        AnyRegressor::PlanarSurface(_) => model.regressor(),
+        AnyRegressor::LocallyWeighted(lw)
+            if matches!(lw.base(), AnyRegressor::PlanarSurface(_)) =>
+        {
+            lw.base()
+        }
+        _ => return None,
+    };
+    let n = base.action_dim();
+    let mut ws = model.workspace();
+    model.evaluate(&mut ws, x).ok()?;
+    let mut proj = vec![0.0; n * n];
+    ws.null_space_projector(&mut proj);
+    let mut phi_a = Mat::<f64>::zeros(base.w_a(), n);
+    let mut phi_b = vec![0.0; base.w_b()];
+    base.evaluate(&mut base.workspace(), x, phi_a.as_mut(), &mut phi_b)
+        .ok()?;
+    let mut m = capl_kinematics::nalgebra::Matrix3::zeros();
+    for i in 0..3 {
+        for k in 0..3 {
+            let mut v = 0.0;
+            for a in 0..n {
+                for b in 0..n {
+                    v += phi_a[(i, a)] * proj[a * n + b] * phi_a[(k, b)];
+                }
+            }
+            m[(i, k)] = v;
+        }
+    }
+    let e = m.symmetric_eigen();
+    let (k, low) = e
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    if !low.is_finite() || e.eigenvalues.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let v = e.eigenvectors.column(k);
+    Some([v[0], v[1], v[2]])
 }
 
 /// Fits [`LoopFit`] to `points`, in the plane with normal `normal` through their centroid,

@@ -70,6 +70,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         constraints: a.constraints,
         with_task: a.with_task,
         local_models: a.local_models.unwrap_or(0),
+        constraint_local_models: a.constraint_local_models.unwrap_or(0),
         kappa: a.kappa.map(|k| match k {
             KappaArg::Auto => KappaChoice::Auto,
             KappaArg::Circle => KappaChoice::Circle,
@@ -131,6 +132,13 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         } + &match &kappa_used {
             Some(k) => format!(", κ {k}"),
             None => String::new(),
+        } + &if cfg.constraint_local_models > 0 {
+            format!(
+                "; constraint over {} fields per demonstration",
+                cfg.constraint_local_models
+            )
+        } else {
+            String::new()
         }
     );
     let _ = writeln!(
@@ -152,6 +160,32 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             let _ = writeln!(s, "    {line}");
         }
     }
+    // How far the learnt surface normal turns across a position-dependent constraint's fields
+    // (of the model file's constraint: the first demonstration's).
+    let spread = learned.model.constraint.fields.as_ref().and_then(|f| {
+        let c = learned.model.constraint_model(chain).ok()?;
+        let normals: Vec<[f64; 3]> = f
+            .centres
+            .iter()
+            .filter_map(|q| pipeline::surface_normal(&c, q))
+            .collect();
+        let angle = |a: &[f64; 3], b: &[f64; 3]| {
+            let d: f64 = (0..3).map(|i| a[i] * b[i]).sum();
+            d.abs().min(1.0).acos().to_degrees()
+        };
+        normals
+            .iter()
+            .flat_map(|a| normals.iter().map(move |b| angle(a, b)))
+            .reduce(f64::max)
+    });
+    if let Some(deg) = spread {
+        let _ = writeln!(
+            s,
+            "constraint of '{}': the surface normal turns by up to {deg:.1}° across its {} fields",
+            table.first().map_or("", |r| r.name.as_str()),
+            cfg.constraint_local_models
+        );
+    }
     let _ = writeln!(s, "wrote {}", a.output.display());
     out.text(&s);
     for w in &learned.warnings {
@@ -167,9 +201,11 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             "eta": {"value": cfg.eta.iter().map(|j| j + 1).collect::<Vec<_>>(), "defaulted": a.eta.is_none()},
             "tool_axis": {"value": cfg.tool_axis, "defaulted": a.tool_axis.is_none()},
             "local_models": {"value": cfg.local_models, "defaulted": a.local_models.is_none()},
+            "constraint_local_models": {"value": cfg.constraint_local_models, "defaulted": a.constraint_local_models.is_none()},
             "kappa": {"value": kappa_used, "defaulted": a.kappa.is_none()},
             "robust": {"value": cfg.robust.map(|r| format!("{r:?}").to_lowercase()), "defaulted": a.robust.is_none()},
         },
+        "constraint_normal_spread_deg": spread,
         "demonstrations": table.iter().zip(&learned.diagnoses).map(|(r, (_, d))| json!({
             "name": r.name,
             "samples": r.samples,

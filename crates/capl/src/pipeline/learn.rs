@@ -3,13 +3,13 @@
 
 use capl_constraint::{
     Constant, ConstraintDiagnosis, ConstraintModel, ConstraintRegressor, EstimationOptions,
-    PlanarSurface, RobustLoss, RobustOptions, fit_robust, similarity_matrix,
+    LocalFit, PlanarSurface, RobustLoss, RobustOptions, fit_local, fit_robust, similarity_matrix,
 };
 use capl_kinematics::SerialChain;
 use capl_policy::{
     DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearPolicy, LoadedPolicy,
     LocallyWeightedFeatures, Policy, PolicySpec, ProjectedSamples, RegressorSpec, RobotInfo,
-    TrainingSummary, constraint_spec, costs, ncpe, nppe, nupe,
+    TrainingSummary, constraint_spec, costs, local_constraint_spec, ncpe, nppe, nupe,
 };
 use rayon::prelude::*;
 
@@ -53,8 +53,12 @@ pub struct LearnConfig {
     pub constraints: Option<usize>,
     /// Learn a task `b(x) ≠ 0` (the GEVP, eqs 18-20) instead of `b = 0` (the scaled SVD).
     pub with_task: bool,
-    /// Local models `M` (0: one global model).
+    /// Local models `M` of the policy (0: one global model).
     pub local_models: usize,
+    /// Receptive fields of a position-dependent constraint per demonstration
+    /// ([`capl_constraint::fit_local`], for a curved surface whose normal changes along the
+    /// path; planar-surface task, `b = 0`). 0: one constraint per demonstration, the paper's.
+    pub constraint_local_models: usize,
     /// `κ` regressors of the planar-task policy (default: [`KappaChoice::Auto`] for one
     /// model, [`KappaChoice::Linear`] for local models).
     pub kappa: Option<KappaChoice>,
@@ -79,6 +83,7 @@ impl Default for LearnConfig {
             constraints: None,
             with_task: false,
             local_models: 0,
+            constraint_local_models: 0,
             kappa: None,
             eta: Vec::new(),
             tool_axis: None,
@@ -155,11 +160,33 @@ pub fn learn(
         ..EstimationOptions::default()
     };
     let mut warnings = Vec::new();
+    if cfg.constraint_local_models > 0 && cfg.task != TaskKind::PlanarSurface {
+        return Err(PipelineError::Invalid(format!(
+            "--constraint-local-models is for the planar-surface task (a curved surface); the \
+             {} task learns one constraint per demonstration",
+            cfg.task.name()
+        )));
+    }
+    if cfg.constraint_local_models > 0 && cfg.with_task {
+        return Err(PipelineError::Invalid(
+            "--constraint-local-models learns b = 0 (demonstrations that start on the surface, \
+             §4.1): leave out --with-task"
+                .into(),
+        ));
+    }
     let notes = [format!(
-        "task {}, {}, {} local model(s)",
+        "task {}, {}, {} local model(s){}",
         cfg.task.name(),
         if cfg.with_task { "b ≠ 0" } else { "b = 0" },
-        cfg.local_models
+        cfg.local_models,
+        if cfg.constraint_local_models > 0 {
+            format!(
+                ", constraints over {} field(s)",
+                cfg.constraint_local_models
+            )
+        } else {
+            String::new()
+        }
     )];
     let summary = |table, warnings: &[String]| TrainingSummary {
         demonstrations: table,
@@ -169,7 +196,6 @@ pub fn learn(
     let (model, diagnoses, similarity) = match cfg.task {
         TaskKind::PlanarSurface => {
             let reg = surface_regressor(chain, cfg.with_task);
-            let constraints = fit_each(&reg, demos, opts, cfg.robust, &mut warnings)?;
             let pcfg = PlanarPolicyConfig {
                 eta: cfg.eta.clone(),
                 kappa: cfg.kappa_choice(),
@@ -180,26 +206,56 @@ pub fn learn(
                 ridge: cfg.ridge,
                 seed: cfg.seed,
             };
-            let policy = step("learning the planar-task policy", || {
-                learn_planar_policy(chain, demos, &constraints, &pcfg)
-            })?;
-            if pcfg.kappa == KappaChoice::Auto
-                && policy.features().kappa_basis() == capl_policy::KappaBasis::Cubic
-            {
-                warnings.push(
-                    "κ: the demonstrated tool path does not go round a circle (strokes or arcs), \
-                     so the policy uses eq 39's cubic monomials, whose limit cycles are not \
-                     guaranteed to attract; demonstrate whole loops for the circle"
-                        .to_owned(),
+            if cfg.constraint_local_models == 0 {
+                let constraints = fit_each(&reg, demos, opts, cfg.robust, &mut warnings)?;
+                let (policy, table) =
+                    planar_policy(chain, demos, &constraints, &pcfg, &mut warnings)?;
+                let sim = similarity(&reg, demos, &constraints, opts)?;
+                warn_variety(&sim, &mut warnings);
+                let mut model = super::planar_model_file(
+                    robot,
+                    &constraints[0],
+                    &policy,
+                    Vec::new(),
+                    Vec::new(),
                 );
+                model.training = summary(table, &warnings);
+                (model, diagnoses_of(demos, &constraints), sim)
+            } else {
+                if cfg.robust.is_some() {
+                    return Err(PipelineError::Invalid(
+                        "--robust and --constraint-local-models do not combine yet: choose one"
+                            .into(),
+                    ));
+                }
+                let fits =
+                    fit_local_each(&reg, demos, opts, cfg.constraint_local_models, cfg.seed)?;
+                for (d, f) in demos.iter().zip(&fits) {
+                    if !f.fallback_fields.is_empty() {
+                        warnings.push(format!(
+                            "'{}': {} of {} constraint field(s) saw too little data and hold the \
+                             demonstration's single constraint",
+                            d.name,
+                            f.fallback_fields.len(),
+                            cfg.constraint_local_models
+                        ));
+                    }
+                }
+                let constraints: Vec<_> = fits.iter().map(|f| f.model.clone()).collect();
+                let globals: Vec<_> = fits.into_iter().map(|f| f.global).collect();
+                let (policy, table) =
+                    planar_policy(chain, demos, &constraints, &pcfg, &mut warnings)?;
+                let sim = similarity(&reg, demos, &globals, opts)?;
+                warn_variety(&sim, &mut warnings);
+                let mut model =
+                    super::planar_model_file(robot, &globals[0], &policy, Vec::new(), Vec::new());
+                model.constraint = local_constraint_spec(
+                    &constraints[0],
+                    RegressorSpec::PlanarSurface { task: false },
+                );
+                model.training = summary(table, &warnings);
+                (model, diagnoses_of(demos, &constraints), sim)
             }
-            let table = super::cost_table(demos, &constraints, &policy)?;
-            let sim = similarity(&reg, demos, &constraints, opts)?;
-            warn_variety(&sim, &mut warnings);
-            let mut model =
-                super::planar_model_file(robot, &constraints[0], &policy, Vec::new(), Vec::new());
-            model.training = summary(table, &warnings);
-            (model, diagnoses_of(demos, &constraints), sim)
         }
         TaskKind::Generic => joint_space(
             surface_regressor(chain, cfg.with_task),
@@ -379,6 +435,54 @@ fn surface_regressor(chain: &SerialChain, with_task: bool) -> PlanarSurface {
     } else {
         PlanarSurface::without_task(chain.clone())
     }
+}
+
+/// The planar-task policy under the demonstrations' constraints and its cost table.
+fn planar_policy<R: ConstraintRegressor>(
+    chain: &SerialChain,
+    demos: &[DemoMats],
+    constraints: &[ConstraintModel<R>],
+    pcfg: &PlanarPolicyConfig,
+    warnings: &mut Vec<String>,
+) -> Result<(capl_policy::PlanarTaskPolicy, Vec<DemoCosts>)> {
+    let policy = step("learning the planar-task policy", || {
+        learn_planar_policy(chain, demos, constraints, pcfg)
+    })?;
+    if pcfg.kappa == KappaChoice::Auto
+        && policy.features().kappa_basis() == capl_policy::KappaBasis::Cubic
+    {
+        warnings.push(
+            "κ: the demonstrated tool path does not go round a circle (strokes or arcs), \
+             so the policy uses eq 39's cubic monomials, whose limit cycles are not \
+             guaranteed to attract; demonstrate whole loops for the circle"
+                .to_owned(),
+        );
+    }
+    let table = super::cost_table(demos, constraints, &policy)?;
+    Ok((policy, table))
+}
+
+/// One position-dependent constraint per demonstration ([`fit_local`]), each over `m`
+/// receptive fields placed by k-means on that demonstration's states, in parallel.
+fn fit_local_each<R: ConstraintRegressor + Clone>(
+    reg: &R,
+    demos: &[DemoMats],
+    opts: EstimationOptions,
+    m: usize,
+    seed: u64,
+) -> Result<Vec<LocalFit<R>>> {
+    demos
+        .par_iter()
+        .map(|d| {
+            step(
+                &format!("learning the local constraints of '{}'", d.name),
+                || {
+                    let fields = kmeans_fields(std::slice::from_ref(d), m, seed)?;
+                    Ok(fit_local(reg.clone(), fields, &[d.samples()?], opts)?)
+                },
+            )
+        })
+        .collect()
 }
 
 /// One constraint per demonstration, in parallel.
@@ -647,12 +751,21 @@ pub fn evaluate(
                 ConstraintSource::Trained => score(d, &constraint, &policy, reference.as_ref()),
                 ConstraintSource::Refit => {
                     let samples = d.samples()?;
-                    let c = ConstraintModel::fit(
-                        constraint.regressor().clone(),
-                        &[samples],
-                        EstimationOptions::with_constraints(s),
-                    )?;
-                    score(d, &c, &policy, reference.as_ref())
+                    let opts = EstimationOptions::with_constraints(s);
+                    match constraint.regressor() {
+                        // A position-dependent constraint: refit over as many fields, placed
+                        // on the held-out data.
+                        capl_policy::AnyRegressor::LocallyWeighted(lw) => {
+                            let fields =
+                                kmeans_fields(std::slice::from_ref(d), lw.fields().len(), 1)?;
+                            let c = fit_local(lw.base().clone(), fields, &[samples], opts)?;
+                            score(d, &c.model, &policy, reference.as_ref())
+                        }
+                        r => {
+                            let c = ConstraintModel::fit(r.clone(), &[samples], opts)?;
+                            score(d, &c, &policy, reference.as_ref())
+                        }
+                    }
                 }
             })
         })
