@@ -47,9 +47,9 @@ enum Task {
         /// One small dataset per point, two SNRs, two sizes (for tests; not the protocol).
         #[arg(long)]
         quick: bool,
-        /// Datasets per point (the protocol: 40). One dataset per point took 212 s of CPU
-        /// (235 s wall) on the 2-core development VM, so the full run takes about 75 minutes
-        /// on two cores, mostly Towell 2010 and Lin 2015's Levenberg-Marquardt fits.
+        /// Datasets per point (the protocol: 40). The full run takes about 1 h 30 min on two
+        /// cores (the run kept in docs/compare/compare.md), mostly Towell 2010 and Lin 2015's
+        /// Levenberg-Marquardt fits.
         #[arg(long)]
         datasets: Option<u64>,
     },

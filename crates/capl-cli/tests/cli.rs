@@ -298,7 +298,7 @@ fn import_segment_learn_evaluate_simulate() {
         assert_eq!(r["nppe"].as_f64().unwrap(), 0.0);
     }
 
-    // simulate on the curved panel: the control issue's targets.
+    // simulate on the curved panel: the controller's targets (force error, alignment, contact).
     let run = p("run.mcap");
     let plot = p("run.png");
     let v = json(&[

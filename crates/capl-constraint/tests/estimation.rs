@@ -260,17 +260,13 @@ fn user_closure_regressor_is_exact_for_a_sphere() {
     }
 }
 
-/// A particle wandering over the unit sphere along a Lissajous path (`u = ẋ`, tangent).
-fn sphere_motion(t_len: usize) -> (Mat<f64>, Mat<f64>) {
+/// A path on the unit sphere in polar angle `θ(s)` and azimuth `φ(s)` (each with its
+/// derivative), sampled at `s = 0, 1, …` times `step`: positions and velocities (`u = ẋ`, tangent).
+fn on_sphere(t_len: usize, step: f64, path: impl Fn(f64) -> [f64; 4]) -> (Mat<f64>, Mat<f64>) {
     let mut x = Mat::zeros(3, t_len);
     let mut u = Mat::zeros(3, t_len);
     for t in 0..t_len {
-        let s = t as f64 * 0.01;
-        let (th, ph) = (
-            1.2 + 0.9 * (0.7 * s).sin(),
-            2.0 * (0.31 * s).sin() + 0.4 * s,
-        );
-        let (dth, dph) = (0.63 * (0.7 * s).cos(), 0.62 * (0.31 * s).cos() + 0.4);
+        let [th, ph, dth, dph] = path(t as f64 * step);
         let p = [th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()];
         let v = [
             th.cos() * ph.cos() * dth - th.sin() * ph.sin() * dph,
@@ -283,6 +279,18 @@ fn sphere_motion(t_len: usize) -> (Mat<f64>, Mat<f64>) {
         }
     }
     (x, u)
+}
+
+/// A particle wandering over the unit sphere along a Lissajous path.
+fn sphere_motion(t_len: usize) -> (Mat<f64>, Mat<f64>) {
+    on_sphere(t_len, 0.01, |s| {
+        [
+            1.2 + 0.9 * (0.7 * s).sin(),
+            2.0 * (0.31 * s).sin() + 0.4 * s,
+            0.63 * (0.7 * s).cos(),
+            0.62 * (0.31 * s).cos() + 0.4,
+        ]
+    })
 }
 
 #[test]
@@ -377,24 +385,15 @@ fn normal_field_error(model: &ConstraintModel<LocallyWeighted<Constant>>, x: &Ma
 /// rad wander, 12 turns, `t_len` samples (as a surface is wiped: every part of the path is
 /// crossed many times, in more than one direction).
 fn sphere_loops(t_len: usize) -> (Mat<f64>, Mat<f64>) {
-    let (mut x, mut u) = (Mat::zeros(3, t_len), Mat::zeros(3, t_len));
     let turns = 12.0 * std::f64::consts::TAU / t_len as f64;
-    for t in 0..t_len {
-        let s = t as f64;
-        let (th, ph) = (0.3 + 0.08 * (0.0131 * s).sin(), turns * s);
-        let (dth, dph) = (0.08 * 0.0131 * (0.0131 * s).cos(), turns);
-        let p = [th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()];
-        let v = [
-            th.cos() * ph.cos() * dth - th.sin() * ph.sin() * dph,
-            th.cos() * ph.sin() * dth + th.sin() * ph.cos() * dph,
-            -th.sin() * dth,
-        ];
-        for i in 0..3 {
-            x[(i, t)] = p[i];
-            u[(i, t)] = v[i];
-        }
-    }
-    (x, u)
+    on_sphere(t_len, 1.0, |s| {
+        [
+            0.3 + 0.08 * (0.0131 * s).sin(),
+            turns * s,
+            0.08 * 0.0131 * (0.0131 * s).cos(),
+            turns,
+        ]
+    })
 }
 
 #[test]

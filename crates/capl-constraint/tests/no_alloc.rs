@@ -1,8 +1,10 @@
 //! Proves the per-sample paths allocate nothing: accumulating statistics (any number of samples
 //! costs the same allocations as one chunk's set-up) and evaluating a learnt model (A, b, Note
 //! 1, N, the split and the residual) at new states.
-#[path = "../../capl-linalg/tests/counting/mod.rs"]
-mod counting;
+use capl_test_support::counting::{self, Counting};
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
 mod support;
 

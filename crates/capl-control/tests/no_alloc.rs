@@ -1,7 +1,9 @@
 //! Proves `Controller::step` allocates nothing, for a 25-model locally weighted planar-task
 //! policy and a locally weighted linear policy, in every mode.
-#[path = "../../capl-linalg/tests/counting/mod.rs"]
-mod counting;
+use capl_test_support::counting::{self, Counting};
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
 use capl_constraint::ReceptiveFields;
 use capl_control::{Controller, ControllerConfig, Mode, PrimaryTask};

@@ -1,6 +1,8 @@
 //! Proves that FK, the geometric Jacobian, `J_T` and `Φ_b` allocate nothing after set-up.
-#[path = "../../capl-linalg/tests/counting/mod.rs"]
-mod counting;
+use capl_test_support::counting::{self, Counting};
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
 use capl_kinematics::nalgebra::Vector3;
 use capl_kinematics::{Matrix6xN, SerialChain};

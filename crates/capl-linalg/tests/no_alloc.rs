@@ -1,6 +1,9 @@
 //! Proves that the per-sample paths allocate nothing after set-up: the fixed-size projector
 //! update and split, and pushing samples into the statistics.
-mod counting;
+use capl_test_support::counting::{self, Counting};
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
 use capl_linalg::faer::Mat;
 use capl_linalg::nalgebra::{SMatrix, SVector};

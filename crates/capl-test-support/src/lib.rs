@@ -1,6 +1,9 @@
 //! Helpers shared by the workspace's tests (a dev-dependency only; never a dependency of a
-//! library): [`Rng`], a small seeded generator, and [`mutate`], the structure-blind damage
-//! the parsers' fuzz tests apply to real files.
+//! library): [`Rng`], a small seeded generator, [`mutate`], the structure-blind damage the
+//! parsers' fuzz tests apply to real files, and [`counting`], the allocator of the `no_alloc`
+//! tests.
+
+pub mod counting;
 
 use std::path::PathBuf;
 

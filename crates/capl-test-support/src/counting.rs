@@ -1,14 +1,15 @@
-//! A counting global allocator for the `no_alloc` tests of the workspace's crates (included by
-//! path from each, so there is one copy): every allocation and reallocation is counted, on
-//! all threads and per thread.
+//! A counting global allocator for the workspace's `no_alloc` tests.
 #![allow(unsafe_code)] // a counting global allocator needs `unsafe impl GlobalAlloc`
-#![allow(dead_code)] // each test uses the counts it needs
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-struct Counting;
+/// The counting allocator: forwards to the system allocator and counts every allocation and
+/// reallocation, on all threads and per thread. A `no_alloc` test installs it with
+/// `#[global_allocator] static GLOBAL: Counting = Counting;`.
+#[derive(Debug)]
+pub struct Counting;
 
 static ALL: AtomicUsize = AtomicUsize::new(0);
 
@@ -42,22 +43,22 @@ unsafe impl GlobalAlloc for Counting {
     }
 }
 
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
 /// Allocations made by the calling thread so far.
-pub(crate) fn here() -> usize {
+pub fn here() -> usize {
     HERE.with(Cell::get)
 }
 
 /// Allocations made by every thread so far.
-pub(crate) fn everywhere() -> usize {
+pub fn everywhere() -> usize {
     ALL.load(Ordering::SeqCst)
 }
 
 /// Panics unless the counter sees an allocation on this thread (so a zero count means
-/// something).
-pub(crate) fn assert_counting() {
+/// something): the test binary must have installed [`Counting`] as its global allocator.
+///
+/// # Panics
+/// As said.
+pub fn assert_counting() {
     let before = here();
     drop(std::hint::black_box(vec![0u8; 16]));
     assert!(here() > before, "the allocation counter counts");
