@@ -13,7 +13,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
     long_about = "Constraint-aware learning of policies by demonstration (Armesto et al., IJRR 2018): \
                   learn the constraint and one null-space policy from demonstrations recorded as \
                   ROS 2 bags (MCAP), and run it on a simulated robot.",
-    after_help = "Exit codes: 0 success, 2 bad input (file, topic, joint, option), 1 internal failure.\n\
+    after_help = "Exit codes: 0 success, 2 bad input (file, topic, joint, option), 1 internal failure, 3 a result that failed its checks (a simulated run that stopped, faulted or never wiped).\n\
                   Walk-through: docs/tutorial.md"
 )]
 pub(crate) struct Cli {

@@ -1,4 +1,5 @@
-//! The CLI's errors: bad input (exit code 2) or an internal failure (exit code 1).
+//! The CLI's errors: bad input (exit code 2), an internal failure (exit code 1), or a result
+//! that failed its checks (exit code 3: e.g. a simulated run that stopped or never wiped).
 
 use capl::PipelineError;
 
@@ -11,14 +12,18 @@ pub(crate) enum CliError {
     /// Something capl should have handled.
     #[error("{0} (this is a bug in capl; please report it with the command line)")]
     Internal(String),
+    /// The command ran and wrote its report and outputs, but the result failed its checks.
+    #[error("{0}")]
+    Failed(String),
 }
 
 impl CliError {
-    /// 2 for bad input, 1 for internal failures.
+    /// 2 for bad input, 1 for internal failures, 3 for a result that failed its checks.
     pub(crate) fn exit_code(&self) -> u8 {
         match self {
             Self::Input(_) => 2,
             Self::Internal(_) => 1,
+            Self::Failed(_) => 3,
         }
     }
 

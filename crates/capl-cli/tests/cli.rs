@@ -322,15 +322,18 @@ fn import_segment_learn_evaluate_simulate() {
     assert!(rds.demonstrations[0].wrench().is_some());
     assert!(dir.join("run.png").is_file());
 
-    // A plane far from the tool: never touched, reported.
-    let v = json(&[
+    // A plane far from the tool: never touched, reported, and a failed run (exit code 3).
+    let out = capl(&[
         "simulate",
         &model,
         "--surface",
         "plane:0,0,1,-5",
         "--duration",
         "1",
+        "--json",
     ]);
+    assert_eq!(out.status.code(), Some(3));
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["approach_s"].is_null());
     assert!(v["warnings"][0].as_str().unwrap().contains("never touched"));
     let _ = std::fs::remove_dir_all(&dir);
@@ -416,6 +419,44 @@ fn position_dependent_constraints_reach_the_model_file_evaluate_and_simulate() {
         let (code, msg) = fails(&args);
         assert_eq!(code, 2, "{msg}");
         assert!(msg.contains(says), "{msg}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_failed_simulated_run_exits_3_with_its_report() {
+    let dir = scratch("failed-run");
+    let model = dir.join("m.json").display().to_string();
+    json(&[
+        "learn",
+        &data("demos/lwr4_wiping_3_tables.mcap"),
+        "-o",
+        &model,
+    ]);
+    // A sphere that starts inside the tool's reach: the force limit stops the controller.
+    // A sphere far below: the tool never touches it.
+    for (sphere, says) in [
+        ("sphere:0.45,0.0,-0.20,0.65", "ended in Stopped"),
+        ("sphere:0.45,0.0,-0.50,0.65", "never touched"),
+    ] {
+        let out = capl(&[
+            "simulate",
+            &model,
+            "--surface",
+            sphere,
+            "--duration",
+            "5",
+            "--json",
+        ]);
+        assert_eq!(out.status.code(), Some(3), "{sphere}");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            stderr.contains(says) && stderr.contains("exit code 3"),
+            "{stderr}"
+        );
+        // The report is still printed, with the failures named.
+        let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert!(!v["failed"].as_array().unwrap().is_empty(), "{v}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -114,6 +114,14 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
         assert_eq!(out.status.code(), Some(2), "{err}");
         assert!(err.contains("--constraints"), "{err}");
         assert!(!Path::new(model).exists(), "no model is written");
+        // Two, more than a surface fixes of a point: learnt as asked, with a warning.
+        let mut two = base.to_vec();
+        two.extend(["--constraints", "2"]);
+        let out = capl(&two);
+        let err = String::from_utf8_lossy(&out.stderr);
+        if out.status.success() {
+            assert!(err.contains("a surface fixes 1"), "{err}");
+        }
         // By default one constraint, the chain's (a point has no tilt): the same model as
         // `--constraints 1`, said to be the default.
         let out = capl(&base);

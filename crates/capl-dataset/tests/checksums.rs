@@ -153,8 +153,14 @@ fn flipped_bytes_across_the_shipped_tracker_recording_are_refused_or_harmless() 
     let expect = read(&shipped).unwrap();
     let path = scratch("tracker-flipped.mcap");
     let (mut refused, mut same, mut changed) = (0, 0, 0);
-    // Every 53rd byte (a prime stride, so every record kind and offset in a chunk is hit).
-    for i in (0..clean.len()).step_by(53) {
+    // Every 53rd byte (a prime stride, so every record kind and offset in a chunk is hit);
+    // `CAPL_FLIP_STRIDE=1` flips every byte (minutes).
+    let stride = std::env::var("CAPL_FLIP_STRIDE")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(53usize)
+        .max(1);
+    for i in (0..clean.len()).step_by(stride) {
         let mut bytes = clean.clone();
         bytes[i] ^= 0x04;
         std::fs::write(&path, &bytes).unwrap();

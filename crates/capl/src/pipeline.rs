@@ -616,10 +616,20 @@ pub fn execute(chain: &SerialChain, policy: LoadedPolicy, cfg: ClosedLoop) -> Re
 }
 
 impl RunLog {
-    /// The wiped loop ([`fit_loop`] in the path's best-fitting plane) from
-    /// [`LOOP_SETTLE_S`] after the first contact on (`None` without contact or loop).
+    /// The wiped loop ([`fit_loop`] in the path's best-fitting plane) of the tool positions
+    /// logged in [`Mode::Wipe`] from [`LOOP_SETTLE_S`] after the first contact on (`None`
+    /// without contact or loop).
     pub fn wiped_loop(&self) -> Option<LoopFit> {
-        fit_loop(&self.path_after(LOOP_SETTLE_S), None)
+        // Only what the tool did while wiping (not a retreat or a stop after it).
+        let wiping: Vec<[f64; 3]> = self
+            .tool
+            .iter()
+            .zip(&self.t)
+            .zip(&self.mode)
+            .filter(|((_, t), m)| **t >= self.approach_s + LOOP_SETTLE_S && **m == Mode::Wipe)
+            .map(|((p, _), _)| *p)
+            .collect();
+        fit_loop(&wiping, None)
     }
 
     /// The logged tool positions from `after` s after the first contact on (empty without

@@ -198,13 +198,25 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
     }
     out.text(&s);
     let mut warnings = Vec::new();
+    // A loop is judged only when the run was long enough to measure one after the settling.
+    let judged = contact && a.duration - log.approach_s > pipeline::LOOP_SETTLE_S + 1.0;
+    let mut failures = Vec::new();
+    if !contact {
+        failures.push("the tool never touched the surface".to_owned());
+    }
+    if judged && wiped.is_none() {
+        failures.push("the tool wiped no loop on the surface".to_owned());
+    }
+    if matches!(last_mode, Mode::Fault | Mode::Stopped | Mode::Retreat) {
+        failures.push(format!("the controller ended in {last_mode:?}"));
+    }
     if !contact {
         warnings.push(format!(
             "the tool never touched the surface in {} s: place the surface along the tool axis at the start pose, or give --q0",
             a.duration
         ));
     }
-    if contact && wiped.is_none() {
+    if judged && wiped.is_none() {
         warnings.push(
             "the tool touched the surface but wiped no loop on it: the policy's motion on the surface is (almost) zero"
                 .to_owned(),
@@ -236,6 +248,19 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
         "logged_wipe_fraction": modes(Mode::Wipe) as f64 / log.mode.len().max(1) as f64,
         "output": a.output.as_ref().map(|p| p.display().to_string()),
         "warnings": warnings,
+        "failed": failures,
     }));
-    Ok(())
+    if failures.is_empty() {
+        Ok(())
+    } else {
+        Err(CliError::Failed(format!(
+            "the simulated run failed: {} (report{} written; exit code 3)",
+            failures.join("; "),
+            if a.output.is_some() || a.plot.is_some() {
+                " and outputs"
+            } else {
+                ""
+            }
+        )))
+    }
 }
