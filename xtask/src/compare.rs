@@ -1,14 +1,14 @@
 //! `cargo xtask compare`: capl's closed form against Lin 2015, Howard 2009, Towell 2010 and DPL
-//! on the 2-D protocol of the field's comparisons (`capl::sim::Protocol2d`,
-//! `capl::pipeline::compare_methods`), swept over SNR and training size.
+//! on the 2-D protocol of the field's comparisons (`capl_baselines::Protocol2d`,
+//! `capl_baselines::compare_methods`), swept over SNR and training size.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use capl::pipeline::{CompareConfig, METHODS, MethodScore, compare_methods};
 use capl::plot::{Chart, Series, write_chart};
-use capl::sim::{Protocol2d, Trajectory2d, add_noise};
+use capl_baselines::{CompareConfig, Method, MethodScore, compare_methods};
+use capl_baselines::{Protocol2d, Trajectory2d, add_noise};
 use rayon::prelude::*;
 use serde_json::{Value, json};
 
@@ -42,6 +42,11 @@ fn quantiles(v: &[f64]) -> [f64; 3] {
     [q(0.5), q(0.1), q(0.9)]
 }
 
+/// Every method's report name, in report order.
+fn methods() -> [&'static str; 6] {
+    Method::ALL.map(Method::name)
+}
+
 /// Scores of every method on every dataset, by method.
 type Table = BTreeMap<&'static str, Vec<MethodScore>>;
 
@@ -49,7 +54,7 @@ fn collect(runs: Vec<Vec<MethodScore>>) -> Table {
     let mut t: Table = BTreeMap::new();
     for run in runs {
         for s in run {
-            t.entry(s.method).or_default().push(s);
+            t.entry(s.method.name()).or_default().push(s);
         }
     }
     t
@@ -134,7 +139,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
          {datasets} datasets per point; white noise on u at the SNR (noise power relative to the \
          measured power of u). Policies: 16 normalised Gaussians on {{±0.25, ±0.75}}² (variance 1), \
          kron(φᵀ, I₂). Errors on the held-out trajectories (true π and N): NUPE and NCPE; b error \
-         on the training trajectories (see `capl::pipeline::compare`). Median [10th, 90th percentile].\n"
+         on the training trajectories (see `capl_baselines::compare`). Median [10th, 90th percentile].\n"
     );
     let mut all_snr_rows = Vec::new();
     for with_task in [false, true] {
@@ -162,11 +167,11 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
         let _ = writeln!(
             report,
             "## Error against SNR, {variant}\n\n| SNR (dB) | {} |\n|---|{}",
-            METHODS.join(" | "),
-            "---|".repeat(METHODS.len())
+            methods().join(" | "),
+            "---|".repeat(methods().len())
         );
         for (snr, s, _) in &per_snr {
-            let cells: Vec<String> = METHODS
+            let cells: Vec<String> = methods()
                 .iter()
                 .map(|m| {
                     let g = |k: &str, q: &str| s[m][k][q].as_f64().unwrap_or(f64::NAN);
@@ -183,7 +188,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
             let _ = writeln!(
                 report,
                 "Task-part error (median) at 50, 30, 10 dB: {}\n",
-                METHODS
+                methods()
                     .iter()
                     .filter_map(|m| {
                         let at = |snr: f64| {
@@ -210,7 +215,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
         let (mut worse, mut ties) = (Vec::new(), 0usize);
         for (snr, s, _) in &per_snr {
             let capl = s["capl"]["ncpe"]["median"].as_f64().unwrap_or(f64::NAN);
-            for m in METHODS.iter().skip(1) {
+            for m in methods().iter().skip(1) {
                 let other = s[m]["ncpe"]["median"].as_f64().unwrap_or(f64::NAN);
                 if other < capl * 0.99 {
                     worse.push(format!("{m} at {snr:.0} dB ({other:.2e} < {capl:.2e})"));
@@ -237,7 +242,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
                 "SNR (dB)",
                 format!("log10 {label}"),
             );
-            for m in METHODS {
+            for m in methods() {
                 chart = chart.with(Series::line(
                     m,
                     per_snr
@@ -285,7 +290,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
             let table = collect(runs);
             let s = summary(&table);
             if !with_task {
-                for m in METHODS {
+                for m in methods() {
                     let t = s[m]["constraint_ms"]["median"].as_f64().unwrap_or(0.0)
                         + s[m]["policy_ms"]["median"].as_f64().unwrap_or(0.0);
                     if t > 0.0 {
@@ -299,7 +304,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
             size_rows.push(json!({"variant": variant_name(with_task), "train_trajectories": count, "methods": s}));
         }
     }
-    for m in METHODS {
+    for m in methods() {
         if let Some(p) = size_points.remove(m) {
             time_chart = time_chart.with(Series::line(m, p));
         }
@@ -308,11 +313,11 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
     let _ = writeln!(
         report,
         "## Time against training size (50 dB)\n\n| trajectories | {} |\n|---|{}",
-        METHODS.join(" | "),
-        "---|".repeat(METHODS.len())
+        methods().join(" | "),
+        "---|".repeat(methods().len())
     );
     for row in size_rows.iter().filter(|r| r["variant"] == "no task") {
-        let cells: Vec<String> = METHODS
+        let cells: Vec<String> = methods()
             .iter()
             .map(|m| {
                 let g = |k: &str| row["methods"][m][k]["median"].as_f64().unwrap_or(f64::NAN);
@@ -330,7 +335,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
         report,
         "\nCells: median ms for constraints (or null-space components) + policy, no task, one core \
          per dataset (sequential), {} — see `figures/compare_time.png`. Benchmarks of every method on one \
-         dataset: `cargo bench -p capl --bench compare`.\n",
+         dataset: `cargo bench -p capl-baselines --bench compare`.\n",
         machine()
     );
     results.insert("size_sweep".into(), Value::Array(size_rows));

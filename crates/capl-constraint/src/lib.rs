@@ -44,7 +44,6 @@
 //! assert!((w[(0, 1)] - s60).abs() < 1e-9 && (w[(0, 2)] + c60).abs() < 1e-9);
 //! ```
 
-mod baselines;
 mod constant;
 pub mod error;
 mod fields;
@@ -57,10 +56,6 @@ mod segment;
 mod similarity;
 mod statistics;
 
-pub use baselines::{
-    Lin2015Constant, Lin2015Options, Lin2015StateDependent, lin2015_constant,
-    lin2015_state_dependent,
-};
 pub use error::{ConstraintError, Result};
 pub use fields::{KMeansOptions, ReceptiveFields};
 pub use local::{LocalFit, LocallyWeighted, LocallyWeightedWorkspace, fit_local};

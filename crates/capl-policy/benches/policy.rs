@@ -102,7 +102,7 @@ fn fit_global_2d_reference_16_fields(bencher: Bencher<'_, '_>) {
 /// `[-0.5, 0.5]²` under only four constraints, where the 16 wide fields are nearly collinear:
 /// the normal equations fail the Cholesky conditioning test and take the SVD (its
 /// `bidiag_in_place` and `qr_algorithm` show in a profile), so this is the slow path. The
-/// protocol's own data takes Cholesky: `cargo bench -p capl --bench compare -- capl_policy`
+/// protocol's own data takes Cholesky: `cargo bench -p capl-baselines --bench compare -- capl_policy`
 /// times that case, the target.
 #[divan::bench(sample_count = 50)]
 fn fit_global_2d_protocol_rbf_16_fields(bencher: Bencher<'_, '_>) {

@@ -263,3 +263,68 @@ impl<F: PolicyFeatures> PolicyFeatures for LocallyWeightedFeatures<F> {
         }
     }
 }
+
+/// `Ψ(x) = I_n ⊗ φ(x)ᵀ` with `φ` the normalised weights of `fields` (eq 25 without local
+/// models: each action component a weighted sum of the normalised Gaussians).
+#[derive(Debug, Clone)]
+pub struct RbfFeatures {
+    fields: ReceptiveFields,
+    n: usize,
+}
+
+impl RbfFeatures {
+    /// Features over `fields` for an `n`-dimensional action.
+    pub fn new(fields: ReceptiveFields, n: usize) -> Self {
+        Self { fields, n }
+    }
+
+    /// The receptive fields.
+    pub fn fields(&self) -> &ReceptiveFields {
+        &self.fields
+    }
+}
+
+impl PolicyFeatures for RbfFeatures {
+    type Workspace = Vec<f64>;
+    fn state_dim(&self) -> usize {
+        self.fields.dim()
+    }
+    fn action_dim(&self) -> usize {
+        self.n
+    }
+    fn num_params(&self) -> usize {
+        self.n * self.fields.len()
+    }
+    fn workspace(&self) -> Vec<f64> {
+        vec![0.0; self.fields.len()]
+    }
+    fn kronecker_len(&self) -> Option<usize> {
+        Some(self.fields.len())
+    }
+    fn kronecker_phi(&self, x: &[f64], phi: &mut [f64]) {
+        self.fields.normalised_weights(x, phi);
+    }
+    fn kronecker_phi_many(&self, xs: &[&[f64]], phi: &mut [f64]) {
+        self.fields.normalised_weights_many(xs, phi);
+    }
+    fn psi(&self, ws: &mut Vec<f64>, x: &[f64], out: &mut [f64]) {
+        let m = self.fields.len();
+        let p = self.n * m;
+        self.fields.normalised_weights(x, ws);
+        out.fill(0.0);
+        for i in 0..self.n {
+            out[i * p + i * m..i * p + (i + 1) * m].copy_from_slice(ws);
+        }
+    }
+    fn apply(&self, ws: &mut Vec<f64>, x: &[f64], w: &[f64], _psi: &mut [f64], out: &mut [f64]) {
+        let m = self.fields.len();
+        self.fields.normalised_weights(x, ws);
+        for (i, o) in out.iter_mut().enumerate() {
+            *o = w[i * m..(i + 1) * m]
+                .iter()
+                .zip(ws.iter())
+                .map(|(a, b)| a * b)
+                .sum();
+        }
+    }
+}

@@ -15,7 +15,6 @@
 //! | planar-task policy: plane frame, `J^z`, `κ`, `γ`, `T⁻¹`, Lemma 3, eq 37 | §4.2, eqs 32-39 | [`PlanarTaskPolicy`], [`PlanarTaskFeatures`], [`PlaneFrame`], [`KappaBasis`] |
 //! | model files: versioned JSON, atomic, robot checks | — | [`LearnedPolicy`] |
 
-mod baselines;
 pub mod error;
 mod features;
 mod metrics;
@@ -24,10 +23,9 @@ mod planar;
 mod policy;
 mod projected;
 
-pub use baselines::{RbfFeatures, Towell2010, fit_howard2009, towell2010};
 pub use error::{PolicyError, Result};
 pub use features::{
-    LinearFeatures, LocallyWeightedFeatures, LocallyWeightedScratch, PolicyFeatures,
+    LinearFeatures, LocallyWeightedFeatures, LocallyWeightedScratch, PolicyFeatures, RbfFeatures,
 };
 pub use metrics::{Costs, costs, ncpe, nppe, nupe};
 pub use model_file::{

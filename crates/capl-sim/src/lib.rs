@@ -21,7 +21,6 @@
 mod contact;
 pub mod error;
 mod generators;
-mod protocol;
 mod robot;
 mod surface;
 mod tracker;
@@ -30,7 +29,6 @@ mod world;
 pub use contact::{Contact, FtSensor, SensorParams, Sponge, SpongeParams};
 pub use error::{Result, SimError};
 pub use generators::{HumanDemos71, Iiwa62, LWR_Q0, RadiusDrift, particle, unsegmented_stream};
-pub use protocol::{Protocol2d, Trajectory2d, add_noise, policy_2d};
 pub use robot::{ClampCounts, ClampReport, KinematicRobot};
 pub use surface::{CurvedPanel, Cylinder, Plane, Sphere, Surface, SurfacePoint};
 pub use tracker::{FingertipTracker, tracker_session};

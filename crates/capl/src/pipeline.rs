@@ -30,11 +30,8 @@ use rayon::prelude::*;
 
 use crate::error::{PipelineError, Result};
 
-mod compare;
 mod learn;
 mod segment;
-
-pub use compare::{CompareConfig, METHODS, MethodScore, compare_methods};
 
 pub use learn::{
     ACTION_RANK_TOLERANCE, ConstraintSource, DEGENERATE_J2_FRACTION, Evaluation, LearnConfig,

@@ -1,6 +1,6 @@
 //! The 2-D comparison protocol generates what its specification says.
 
-use capl_sim::{Protocol2d, add_noise, policy_2d};
+use capl_baselines::{Protocol2d, add_noise, policy_2d};
 
 #[test]
 fn trajectories_follow_the_specification() {

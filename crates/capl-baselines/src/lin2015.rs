@@ -14,14 +14,12 @@
 //! The angles: a unit vector of `R^d` is `v(θ) = [cos θ₁, sin θ₁ cos θ₂, …, sin θ₁⋯sin θ_{d-1}]`;
 //! the `k`-th row lives in the orthonormal complement `Z` of the rows before it, `a = Z v(θ)`.
 
+use crate::nls::{LmOptions, NonlinearLeastSquares, levenberg_marquardt};
 use capl_linalg::faer::Mat;
-use capl_linalg::{LmOptions, NonlinearLeastSquares, levenberg_marquardt};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64Mcg;
 
-use crate::error::{ConstraintError, Result};
-use crate::fields::ReceptiveFields;
-use crate::samples::Samples;
+use capl_constraint::{ConstraintError, ReceptiveFields, Result, Samples};
 
 /// Options of the Lin 2015 estimators.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,7 +6,7 @@
 use levenberg_marquardt::{LeastSquaresProblem, LevenbergMarquardt, TerminationReason};
 use lm_nalgebra::{DMatrix, DVector, Dyn, Owned};
 
-use crate::error::{LinalgError, Result};
+use capl_linalg::{LinalgError, Result};
 
 /// A problem `min_p ½ Σ_i r_i(p)²`.
 pub trait NonlinearLeastSquares {

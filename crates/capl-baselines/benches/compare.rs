@@ -1,7 +1,7 @@
 //! The comparison protocol's methods on one dataset (divan). Run with
-//! `cargo bench -p capl --bench compare`.
+//! `cargo bench -p capl-baselines --bench compare`.
 //!
-//! One dataset of the 2-D protocol (`capl::sim::Protocol2d`): 40 training trajectories of 100
+//! One dataset of the 2-D protocol (`capl_baselines::Protocol2d`): 40 training trajectories of 100
 //! samples (4000 samples), 30 dB. Targets (issue "baselines"): capl's constraint estimate
 //! ≤ 20 µs without b and ≤ 40 µs with b, the global policy fit ≤ 0.5 ms; the authors' MATLAB
 //! takes 2.7 ms, 12 ms and 45 ms. The constraint here is one estimate per trajectory (the
@@ -10,16 +10,13 @@
 
 use std::sync::OnceLock;
 
-use capl::constraint::{
-    Constant, ConstraintModel, EstimationOptions, Samples, lin2015_constant,
-    lin2015_state_dependent,
+use capl_baselines::{
+    CompareConfig, Protocol2d, add_noise, fit_howard2009, lin2015_constant,
+    lin2015_state_dependent, towell2010,
 };
-use capl::linalg::faer::Mat;
-use capl::pipeline::CompareConfig;
-use capl::policy::{
-    FitOptions, LinearPolicy, ProjectedSamples, RbfFeatures, fit_howard2009, towell2010,
-};
-use capl::sim::{Protocol2d, add_noise};
+use capl_constraint::{Constant, ConstraintModel, EstimationOptions, Samples};
+use capl_linalg::faer::Mat;
+use capl_policy::{FitOptions, LinearPolicy, ProjectedSamples, RbfFeatures};
 use divan::{Bencher, black_box};
 
 fn main() {

@@ -1,12 +1,10 @@
 //! Howard 2009 and Towell 2010 recover a known policy / null-space component from noiseless
 //! data; the RBF features are the Kronecker form.
 
+use capl_baselines::{LmOptions, fit_howard2009, towell2010};
 use capl_constraint::{ReceptiveFields, Samples};
-use capl_linalg::LmOptions;
 use capl_linalg::faer::Mat;
-use capl_policy::{
-    FitOptions, LinearFeatures, PolicyFeatures, RbfFeatures, fit_howard2009, towell2010,
-};
+use capl_policy::{FitOptions, LinearFeatures, PolicyFeatures, RbfFeatures};
 
 /// A linear policy π(x) = W [x; 1].
 const W: [[f64; 3]; 2] = [[-0.5, -1.0, 0.2], [1.0, -0.5, -0.1]];

@@ -1,5 +1,5 @@
 //! capl's closed form against the earlier methods on the 2-D comparison protocol
-//! ([`capl_sim::Protocol2d`]): every method on one train/test split, with its errors and
+//! ([`Protocol2d`](crate::Protocol2d)): every method on one train/test split, with its errors and
 //! times. `cargo xtask compare` sweeps SNR and training size over many datasets.
 //!
 //! Methods (constraints per trajectory, one policy over all training trajectories, the same
@@ -22,28 +22,63 @@
 
 use std::time::Instant;
 
-use capl_constraint::{
-    Constant, ConstraintModel, EstimationOptions, Lin2015Options, ReceptiveFields, Samples,
-    lin2015_constant, lin2015_state_dependent,
-};
-use capl_linalg::LmOptions;
+use capl_constraint::{Constant, ConstraintModel, EstimationOptions, ReceptiveFields, Samples};
 use capl_linalg::faer::Mat;
-use capl_policy::{
-    FitOptions, LinearPolicy, ProjectedSamples, RbfFeatures, fit_howard2009, nppe, nupe, towell2010,
-};
-use capl_sim::Trajectory2d;
+use capl_policy::{FitOptions, LinearPolicy, ProjectedSamples, nppe, nupe};
 
-use crate::error::{PipelineError, Result};
+use crate::error::{BaselineError, Result};
+use crate::lin2015::{Lin2015Options, lin2015_constant, lin2015_state_dependent};
+use crate::nls::LmOptions;
+use crate::policies::{fit_howard2009, towell2010};
+use crate::protocol::Trajectory2d;
+use capl_policy::RbfFeatures;
 
-/// The methods, in report order.
-pub const METHODS: [&str; 6] = [
-    "capl",
-    "lin2015-constant",
-    "lin2015-state",
-    "howard2009",
-    "towell2010",
-    "dpl",
-];
+/// A method of the comparison.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Method {
+    /// capl's closed form (§3.2) and the `J2` policy fit (eq 24).
+    Capl,
+    /// Lin 2015, constant constraint (hyperspherical search).
+    Lin2015Constant,
+    /// Lin 2015, state-dependent constraint (Levenberg-Marquardt).
+    Lin2015State,
+    /// Howard 2009.
+    Howard2009,
+    /// Towell 2010.
+    Towell2010,
+    /// Direct policy learning on `u` (eq 6).
+    Dpl,
+}
+
+impl Method {
+    /// Every method, in report order.
+    pub const ALL: [Method; 6] = [
+        Self::Capl,
+        Self::Lin2015Constant,
+        Self::Lin2015State,
+        Self::Howard2009,
+        Self::Towell2010,
+        Self::Dpl,
+    ];
+
+    /// The name in reports and `compare.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Capl => "capl",
+            Self::Lin2015Constant => "lin2015-constant",
+            Self::Lin2015State => "lin2015-state",
+            Self::Howard2009 => "howard2009",
+            Self::Towell2010 => "towell2010",
+            Self::Dpl => "dpl",
+        }
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// Settings shared by every method.
 #[derive(Debug, Clone)]
@@ -97,8 +132,8 @@ impl CompareConfig {
 /// One method's result on one split.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MethodScore {
-    /// One of [`METHODS`].
-    pub method: &'static str,
+    /// The method.
+    pub method: Method,
     /// NUPE on the test trajectories.
     pub nupe: f64,
     /// NCPE on the test trajectories (true projectors).
@@ -124,8 +159,8 @@ fn mats(t: &Trajectory2d) -> Mats {
     }
 }
 
-fn step(what: &str, e: impl Into<PipelineError>) -> PipelineError {
-    PipelineError::Step {
+fn step(what: &str, e: impl Into<BaselineError>) -> BaselineError {
+    BaselineError::Step {
         step: what.to_owned(),
         source: Box::new(e.into()),
     }
@@ -184,10 +219,10 @@ fn errors(policy: &LinearPolicy<RbfFeatures>, test: &[Trajectory2d]) -> Result<(
     Ok((nupe(&pi_true, &pi_hat, 2)?, nppe(&data, &pi_true, &pi_hat)?))
 }
 
-/// Every method of [`METHODS`] trained on `train` and scored on `test`.
+/// Every method of [`Method::ALL`] trained on `train` and scored on `test`.
 ///
 /// # Errors
-/// [`PipelineError::Step`] naming the method, for a failure that is not the method's normal
+/// [`BaselineError::Step`] naming the method, for a failure that is not the method's normal
 /// behaviour (empty data, non-finite values); a method that finds no constraint is scored as
 /// it is (with `N̂ = I`).
 pub fn compare_methods(
@@ -207,7 +242,7 @@ pub fn compare_methods(
         ..FitOptions::default()
     };
     let truth = true_task(train);
-    let mut scores = Vec::with_capacity(METHODS.len());
+    let mut scores = Vec::with_capacity(Method::ALL.len());
 
     // capl: closed form per trajectory, then J2.
     let clock = Instant::now();
@@ -250,7 +285,7 @@ pub fn compare_methods(
     };
     let (e_u, e_c) = errors(&policy, test)?;
     scores.push(MethodScore {
-        method: METHODS[0],
+        method: Method::Capl,
         nupe: e_u,
         ncpe: e_c,
         b_error,
@@ -259,7 +294,10 @@ pub fn compare_methods(
     });
 
     // Lin 2015, constant and state-dependent: N̂ per sample, then J2.
-    for (k, state) in [(1, false), (2, true)] {
+    for (method, state) in [
+        (Method::Lin2015Constant, false),
+        (Method::Lin2015State, true),
+    ] {
         let clock = Instant::now();
         let mut nproj_all: Vec<Vec<f64>> = Vec::with_capacity(samples.len());
         for s in &samples {
@@ -304,7 +342,7 @@ pub fn compare_methods(
         });
         let (e_u, e_c) = errors(&policy, test)?;
         scores.push(MethodScore {
-            method: METHODS[k],
+            method,
             nupe: e_u,
             ncpe: e_c,
             b_error,
@@ -320,7 +358,7 @@ pub fn compare_methods(
     let policy_s = clock.elapsed().as_secs_f64();
     let (e_u, e_c) = errors(&policy, test)?;
     scores.push(MethodScore {
-        method: METHODS[3],
+        method: Method::Howard2009,
         nupe: e_u,
         ncpe: e_c,
         b_error: None,
@@ -360,7 +398,7 @@ pub fn compare_methods(
     let policy_s = clock.elapsed().as_secs_f64();
     let (e_u, e_c) = errors(&policy, test)?;
     scores.push(MethodScore {
-        method: METHODS[4],
+        method: Method::Towell2010,
         nupe: e_u,
         ncpe: e_c,
         b_error: with_task.then(|| task_error(&truth, &ns_task)),
@@ -378,7 +416,7 @@ pub fn compare_methods(
     let policy_s = clock.elapsed().as_secs_f64();
     let (e_u, e_c) = errors(&policy, test)?;
     scores.push(MethodScore {
-        method: METHODS[5],
+        method: Method::Dpl,
         nupe: e_u,
         ncpe: e_c,
         b_error: None,

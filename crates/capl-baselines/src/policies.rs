@@ -1,8 +1,6 @@
-//! Baselines: the earlier policy-learning methods capl is compared against
-//! (`cargo xtask compare`), with the features of that protocol.
+//! The earlier policy-learning methods capl is compared against (`cargo xtask compare`), on
+//! any [`PolicyFeatures`] (the protocol's are [`capl_policy::RbfFeatures`]).
 //!
-//! * [`RbfFeatures`]: `Ψ(x) = I_n ⊗ φ(x)ᵀ` with normalised Gaussian features `φ` (the
-//!   comparison's `kron(φᵀ, I₂)` regressors, parameters grouped per action component).
 //! * [`fit_howard2009`]: Howard et al. 2009, "A novel method for learning policies from
 //!   variable constraint data": `min Σ_n ‖u_n - r̂_n r̂_nᵀ π(x_n)‖²` with `r̂ = u/‖u‖`, closed
 //!   form. It needs no constraint estimate: the projection onto the observed action is the
@@ -14,78 +12,12 @@
 //!   refined by Levenberg-Marquardt. The policy then follows from the estimated components by
 //!   [`fit_howard2009`].
 
-use capl_constraint::{ReceptiveFields, Samples};
-use capl_linalg::{LmOptions, NonlinearLeastSquares, levenberg_marquardt};
+use capl_constraint::Samples;
+use capl_policy::{
+    FitOptions, LinearPolicy, PolicyError, PolicyFeatures, ProjectedSamples, Result,
+};
 
-use crate::error::{PolicyError, Result};
-use crate::features::PolicyFeatures;
-use crate::policy::{FitOptions, LinearPolicy};
-use crate::projected::ProjectedSamples;
-
-/// `Ψ(x) = I_n ⊗ φ(x)ᵀ` with `φ` the normalised weights of `fields` (eq 25 without local
-/// models: each action component a weighted sum of the normalised Gaussians).
-#[derive(Debug, Clone)]
-pub struct RbfFeatures {
-    fields: ReceptiveFields,
-    n: usize,
-}
-
-impl RbfFeatures {
-    /// Features over `fields` for an `n`-dimensional action.
-    pub fn new(fields: ReceptiveFields, n: usize) -> Self {
-        Self { fields, n }
-    }
-
-    /// The receptive fields.
-    pub fn fields(&self) -> &ReceptiveFields {
-        &self.fields
-    }
-}
-
-impl PolicyFeatures for RbfFeatures {
-    type Workspace = Vec<f64>;
-    fn state_dim(&self) -> usize {
-        self.fields.dim()
-    }
-    fn action_dim(&self) -> usize {
-        self.n
-    }
-    fn num_params(&self) -> usize {
-        self.n * self.fields.len()
-    }
-    fn workspace(&self) -> Vec<f64> {
-        vec![0.0; self.fields.len()]
-    }
-    fn kronecker_len(&self) -> Option<usize> {
-        Some(self.fields.len())
-    }
-    fn kronecker_phi(&self, x: &[f64], phi: &mut [f64]) {
-        self.fields.normalised_weights(x, phi);
-    }
-    fn kronecker_phi_many(&self, xs: &[&[f64]], phi: &mut [f64]) {
-        self.fields.normalised_weights_many(xs, phi);
-    }
-    fn psi(&self, ws: &mut Vec<f64>, x: &[f64], out: &mut [f64]) {
-        let m = self.fields.len();
-        let p = self.n * m;
-        self.fields.normalised_weights(x, ws);
-        out.fill(0.0);
-        for i in 0..self.n {
-            out[i * p + i * m..i * p + (i + 1) * m].copy_from_slice(ws);
-        }
-    }
-    fn apply(&self, ws: &mut Vec<f64>, x: &[f64], w: &[f64], _psi: &mut [f64], out: &mut [f64]) {
-        let m = self.fields.len();
-        self.fields.normalised_weights(x, ws);
-        for (i, o) in out.iter_mut().enumerate() {
-            *o = w[i * m..(i + 1) * m]
-                .iter()
-                .zip(ws.iter())
-                .map(|(a, b)| a * b)
-                .sum();
-        }
-    }
-}
+use crate::nls::{LmOptions, NonlinearLeastSquares, levenberg_marquardt};
 
 /// Actions shorter than this (relative to the largest) carry no direction and are skipped by
 /// [`fit_howard2009`].

@@ -6,7 +6,7 @@ use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 
-use crate::error::{Result, SimError};
+use capl_sim::{Result, SimError};
 
 /// The protocol's parameters (defaults as specified for the comparison).
 #[derive(Debug, Clone, Copy, PartialEq)]

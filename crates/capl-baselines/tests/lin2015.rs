@@ -1,8 +1,7 @@
 //! The Lin 2015 baselines recover known constraints from noiseless null-space data.
 
-use capl_constraint::{
-    Lin2015Options, ReceptiveFields, Samples, lin2015_constant, lin2015_state_dependent,
-};
+use capl_baselines::{Lin2015Options, lin2015_constant, lin2015_state_dependent};
+use capl_constraint::{ReceptiveFields, Samples};
 use capl_linalg::faer::Mat;
 
 /// A spiral-ish field as the null-space policy.
