@@ -244,6 +244,15 @@ impl SerialChain {
                 "not a regular file (a directory, pipe or device)".into(),
             ));
         }
+        // Refused by its size before a byte is read (and the read stays bounded if it grows).
+        if meta.len() > URDF_SIZE_LIMIT as u64 {
+            return Err(fail(format!(
+                "{} MiB, larger than {} MiB: not a robot description (meshes belong in their own \
+                 files)",
+                meta.len() >> 20,
+                URDF_SIZE_LIMIT >> 20
+            )));
+        }
         let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
         let mut text = String::new();
         file.take(URDF_SIZE_LIMIT as u64 + 1)
