@@ -212,7 +212,7 @@ pub fn fit_local<R: ConstraintRegressor + Clone>(
     let reference = global.w_a();
     // Each field's own constraint (None: too little data; it holds the global one).
     let mut local: Vec<Option<Mat<f64>>> = Vec::with_capacity(m_count);
-    let mut totals = Vec::with_capacity(m_count);
+    let mut effective_counts = Vec::with_capacity(m_count);
     for m in 0..m_count {
         // Effective sample count (Σρ)² / Σρ²: scale-free, as raw weights in many dimensions
         // are small everywhere.
@@ -226,7 +226,7 @@ pub fn fit_local<R: ConstraintRegressor + Clone>(
         } else {
             0.0
         };
-        totals.push(effective);
+        effective_counts.push(effective);
         if effective < MIN_FIELD_WEIGHT.max(4.0 * wa as f64) {
             local.push(None);
             continue;
@@ -276,22 +276,35 @@ pub fn fit_local<R: ConstraintRegressor + Clone>(
     let fitted: Vec<usize> = (0..m_count).filter(|&m| local[m].is_some()).collect();
     if let Some(&root) = fitted
         .iter()
-        .max_by(|&&a, &&b| totals[a].total_cmp(&totals[b]))
+        .max_by(|&&a, &&b| effective_counts[a].total_cmp(&effective_counts[b]))
     {
-        let mut done = vec![root];
+        // Prim's algorithm: each field's nearest aligned field so far, updated as fields join.
+        let mut nearest: Vec<Option<(f64, usize)>> = vec![None; m_count];
+        let mut done = vec![false; m_count];
+        let mut next = root;
         aligned_rows[root] = local[root].as_ref().map(|w| aligned(w, reference));
-        while done.len() < fitted.len() {
-            let (next, to) = fitted
+        for _ in 1..fitted.len() {
+            done[next] = true;
+            for &m in fitted.iter().filter(|&&m| !done[m]) {
+                let d = distance(m, next);
+                if nearest[m].is_none_or(|(best, _)| d < best) {
+                    nearest[m] = Some((d, next));
+                }
+            }
+            let Some((m, to)) = fitted
                 .iter()
-                .filter(|m| !done.contains(m))
-                .flat_map(|&m| done.iter().map(move |&d| (m, d)))
-                .min_by(|a, b| distance(a.0, a.1).total_cmp(&distance(b.0, b.1)))
-                .unwrap_or((root, root));
+                .filter(|&&m| !done[m])
+                .filter_map(|&m| nearest[m].map(|(d, to)| (m, d, to)))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(m, _, to)| (m, to))
+            else {
+                break;
+            };
             let target = aligned_rows[to]
                 .clone()
                 .unwrap_or_else(|| reference.to_owned());
-            aligned_rows[next] = local[next].as_ref().map(|w| aligned(w, &target));
-            done.push(next);
+            aligned_rows[m] = local[m].as_ref().map(|w| aligned(w, &target));
+            next = m;
         }
     }
     let mut w_a = Mat::<f64>::zeros(s, m_count * wa);
