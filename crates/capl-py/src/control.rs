@@ -1,0 +1,426 @@
+//! The force-based controller (eqs 40-44) one step at a time, and capl-sim's world for a
+//! closed loop from Python.
+
+use capl::control::{Controller as RsController, ControllerConfig, FaultKind, Mode, PrimaryTask};
+use capl::kinematics::Wrench;
+use capl::pipeline::{self, ClosedLoop};
+use capl::sim::{
+    FtSensor, KinematicRobot, Plane, SensorParams, Sphere, Sponge, SpongeParams,
+    Surface as RsSurface, World as RsWorld,
+};
+use numpy::ndarray::Array1;
+use numpy::{IntoPyArray, PyArray1};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::arrays::Arg;
+use crate::error::{OrRaise, PyRes, input};
+use crate::kinematics::{Chain, matrix};
+use crate::policy::Model;
+
+fn mode_name(m: Mode) -> &'static str {
+    match m {
+        Mode::Approach => "approach",
+        Mode::Wipe => "wipe",
+        Mode::Retreat => "retreat",
+        Mode::Stopped => "stopped",
+        Mode::Fault => "fault",
+    }
+}
+
+fn vector(name: &'static str, obj: &Bound<'_, PyAny>, len: usize) -> PyRes<Vec<f64>> {
+    let a = Arg::new(name, obj)?;
+    a.expect_ndim(&[1], &format!("shape ({len},)"))?;
+    if a.shape()[0] != len {
+        return Err(input(format!(
+            "{name}: expected {len} entries, got shape {:?}",
+            a.shape()
+        )));
+    }
+    Ok(a.c_order().into_owned())
+}
+
+/// Controller parameters from keyword arguments (`f_c`, `k_force`, …: the fields of capl's
+/// `ControllerConfig`).
+fn config(kwargs: Option<&Bound<'_, PyDict>>) -> PyRes<ControllerConfig> {
+    let mut cfg = ControllerConfig::default();
+    let Some(kw) = kwargs else { return Ok(cfg) };
+    for (k, v) in kw.iter() {
+        let key: String = k.extract()?;
+        let value: f64 = v
+            .extract()
+            .map_err(|_| input(format!("{key}: expected a number")))?;
+        let field = match key.as_str() {
+            "f_c" => &mut cfg.f_c,
+            "k_force" => &mut cfg.k_force,
+            "k_torque" => &mut cfg.k_torque,
+            "kd_force" => &mut cfg.kd_force,
+            "kd_torque" => &mut cfg.kd_torque,
+            "wrench_cutoff_hz" => &mut cfg.wrench_cutoff_hz,
+            "d_s" => &mut cfg.d_s,
+            "contact_force" => &mut cfg.contact_force,
+            "lost_force" => &mut cfg.lost_force,
+            "lost_time" => &mut cfg.lost_time,
+            "force_limit" => &mut cfg.force_limit,
+            "approach_speed" => &mut cfg.approach_speed,
+            "retreat_speed" => &mut cfg.retreat_speed,
+            "retreat_time" => &mut cfg.retreat_time,
+            "max_wrench_hold" => &mut cfg.max_wrench_hold,
+            "velocity_margin" => &mut cfg.velocity_margin,
+            "position_margin" => &mut cfg.position_margin,
+            "singular_pivot" => &mut cfg.singular_pivot,
+            "max_damping" => &mut cfg.max_damping,
+            other => {
+                return Err(input(format!(
+                    "{other}: not a controller parameter (f_c, k_force, k_torque, kd_force, kd_torque, wrench_cutoff_hz, d_s, contact_force, lost_force, lost_time, force_limit, approach_speed, retreat_speed, retreat_time, max_wrench_hold, velocity_margin, position_margin, singular_pivot, max_damping)"
+                )));
+            }
+        };
+        *field = value;
+    }
+    Ok(cfg)
+}
+
+fn primary_task(
+    task: &str,
+    normal: Option<[f64; 3]>,
+    point: Option<[f64; 3]>,
+    k_p: f64,
+) -> PyRes<PrimaryTask> {
+    match task {
+        "force" => Ok(PrimaryTask::Force),
+        "geometric" => match (normal, point) {
+            (Some(normal), Some(point)) => Ok(PrimaryTask::Geometric { normal, point, k_p }),
+            _ => Err(input(
+                "task='geometric' needs normal= and point= of the plane",
+            )),
+        },
+        t => Err(input(format!("task: '{t}' is not 'force' or 'geometric'"))),
+    }
+}
+
+/// The closed-loop controller of §5 running a model's policy: `step(q, wrench, dt)` gives the
+/// joint velocities to send. Keyword arguments set controller parameters (`f_c=6.0`, …).
+#[pyclass(module = "capl", name = "Controller")]
+pub(crate) struct Controller {
+    c: RsController,
+    n: usize,
+}
+
+#[pymethods]
+impl Controller {
+    /// A controller for `chain` running `model`'s policy under the force task (`task="force"`,
+    /// eqs 40-41) or a known plane (`task="geometric"` with `normal`, `point`, gain `k_p`).
+    #[new]
+    #[pyo3(signature = (model, chain, task="force", normal=None, point=None, k_p=10.0, **kwargs))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        model: &Model,
+        chain: &Chain,
+        task: &str,
+        normal: Option<[f64; 3]>,
+        point: Option<[f64; 3]>,
+        k_p: f64,
+        kwargs: Option<&Bound<'_, PyDict>>,
+    ) -> PyRes<Self> {
+        let cfg = config(kwargs)?;
+        let task = primary_task(task, normal, point, k_p)?;
+        model
+            .m
+            .check_robot(&chain.chain, Some(&chain.robot.urdf_sha256))
+            .or_raise()?;
+        let c = py
+            .detach(|| -> Result<RsController, capl::PipelineError> {
+                let policy = model.m.policy(&chain.chain)?;
+                Ok(RsController::new(chain.chain.clone(), policy, task, cfg)?)
+            })
+            .or_raise()?;
+        Ok(Self {
+            c,
+            n: chain.chain.dof(),
+        })
+    }
+
+    /// One control period: joint positions `q` `(n,)`, the sensor's wrench `(6,)` (force then
+    /// torque), the period `dt` (s). Returns a dict: `u` (joint velocities), `mode`, `fault`,
+    /// `e_f`, `velocity_scale`, `damping`, `wrench_held`.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        wrench: &Bound<'py, PyAny>,
+        dt: f64,
+    ) -> PyRes<Bound<'py, PyDict>> {
+        let q = vector("q", q, self.n)?;
+        let w = vector("wrench", wrench, 6)?;
+        let w = Wrench::from_array([w[0], w[1], w[2], w[3], w[4], w[5]]);
+        let c = &mut self.c;
+        let cmd = py.detach(|| c.step(&q, &w, dt).cloned()).or_raise()?;
+        let d = PyDict::new(py);
+        d.set_item("u", Array1::from_vec(cmd.u).into_pyarray(py))?;
+        d.set_item("mode", mode_name(cmd.mode))?;
+        d.set_item(
+            "fault",
+            cmd.fault.map(|f| match f {
+                FaultKind::JointState => "joint state",
+                FaultKind::Wrench => "wrench",
+                FaultKind::Evaluation => "evaluation",
+            }),
+        )?;
+        d.set_item("e_f", cmd.e_f.to_vec())?;
+        d.set_item("velocity_scale", cmd.velocity_scale)?;
+        d.set_item("damping", cmd.damping)?;
+        d.set_item("wrench_held", cmd.wrench_held)?;
+        Ok(d)
+    }
+
+    /// The current mode: `"approach"`, `"wipe"`, `"retreat"`, `"stopped"` or `"fault"`.
+    #[getter]
+    fn mode(&self) -> &'static str {
+        mode_name(self.c.mode())
+    }
+
+    /// Back to approach, clearing filters and faults.
+    fn reset(&mut self) {
+        self.c.reset();
+    }
+}
+
+#[derive(Clone)]
+enum SurfaceSpec {
+    Plane {
+        point: [f64; 3],
+        normal: [f64; 3],
+    },
+    Sphere {
+        centre: [f64; 3],
+        radius: f64,
+        inside: bool,
+    },
+    PanelBelow {
+        chain: Box<Chain>,
+        q0: Vec<f64>,
+    },
+}
+
+/// A simulated surface: `Surface.plane(point, normal)`, `Surface.sphere(centre, radius)`, or
+/// `Surface.panel_below(chain, q0)` (the curved panel of §7 under the tool at `q0`).
+#[pyclass(module = "capl", name = "Surface", frozen, skip_from_py_object)]
+#[derive(Clone)]
+pub(crate) struct Surface {
+    spec: SurfaceSpec,
+}
+
+impl Surface {
+    fn build(&self) -> PyRes<Box<dyn RsSurface>> {
+        Ok(match &self.spec {
+            SurfaceSpec::Plane { point, normal } => {
+                Box::new(Plane::new(*point, *normal).or_raise()?)
+            }
+            SurfaceSpec::Sphere {
+                centre,
+                radius,
+                inside,
+            } => {
+                let s = Sphere::new(*centre, *radius).or_raise()?;
+                Box::new(if *inside { s.from_inside() } else { s })
+            }
+            SurfaceSpec::PanelBelow { chain, q0 } => {
+                Box::new(pipeline::panel_below(&chain.chain, q0).or_raise()?)
+            }
+        })
+    }
+}
+
+#[pymethods]
+impl Surface {
+    /// A plane through `point` with `normal` (either sign).
+    #[staticmethod]
+    fn plane(point: [f64; 3], normal: [f64; 3]) -> PyRes<Self> {
+        let s = Self {
+            spec: SurfaceSpec::Plane { point, normal },
+        };
+        s.build()?;
+        Ok(s)
+    }
+
+    /// A sphere; `inside=True` for the concave inside.
+    #[staticmethod]
+    #[pyo3(signature = (centre, radius, inside=false))]
+    fn sphere(centre: [f64; 3], radius: f64, inside: bool) -> PyRes<Self> {
+        let s = Self {
+            spec: SurfaceSpec::Sphere {
+                centre,
+                radius,
+                inside,
+            },
+        };
+        s.build()?;
+        Ok(s)
+    }
+
+    /// The curved panel of §7 placed under the tool of `chain` at `q0`.
+    #[staticmethod]
+    fn panel_below(chain: &Chain, q0: &Bound<'_, PyAny>) -> PyRes<Self> {
+        let q0 = vector("q0", q0, chain.chain.dof())?;
+        let s = Self {
+            spec: SurfaceSpec::PanelBelow {
+                chain: Box::new(chain.clone()),
+                q0,
+            },
+        };
+        s.build()?;
+        Ok(s)
+    }
+
+    fn __repr__(&self) -> PyRes<String> {
+        Ok(format!("Surface({})", self.build()?.describe()))
+    }
+}
+
+/// capl-sim's world: a kinematic arm (velocity-controlled, limits enforced), a surface, the
+/// sponge contact and a noisy force/torque sensor.
+#[pyclass(module = "capl", name = "World")]
+pub(crate) struct World {
+    w: RsWorld,
+    n: usize,
+}
+
+#[pymethods]
+impl World {
+    /// A world with `chain` at `q0` above `surface`; `seed` seeds the sensor noise.
+    #[new]
+    #[pyo3(signature = (chain, surface, q0, seed=1))]
+    fn new(chain: &Chain, surface: &Surface, q0: &Bound<'_, PyAny>, seed: u64) -> PyRes<Self> {
+        let n = chain.chain.dof();
+        let q0 = vector("q0", q0, n)?;
+        let robot = KinematicRobot::new(chain.chain.clone(), &q0).or_raise()?;
+        let w = RsWorld::new(
+            robot,
+            surface.build()?,
+            Sponge::new(SpongeParams::default()).or_raise()?,
+            FtSensor::new(SensorParams::default(), seed).or_raise()?,
+        );
+        Ok(Self { w, n })
+    }
+
+    /// Applies joint velocities `u` `(n,)` for `dt` seconds, then updates contact and sensor.
+    fn step(&mut self, py: Python<'_>, u: &Bound<'_, PyAny>, dt: f64) -> PyRes<()> {
+        let u = vector("u", u, self.n)?;
+        let w = &mut self.w;
+        py.detach(|| w.step(&u, dt).map(|_| ())).or_raise()
+    }
+
+    /// Joint positions `(n,)`.
+    #[getter]
+    fn q<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.w.robot().q())
+    }
+
+    /// Simulated time (s).
+    #[getter]
+    fn t(&self) -> f64 {
+        self.w.robot().time()
+    }
+
+    /// The sensor's reading `(6,)`: force then torque, as `Controller.step` takes it.
+    #[getter]
+    fn reading<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.w.reading().to_array())
+    }
+
+    /// Whether the sponge touches the surface.
+    #[getter]
+    fn in_contact(&self) -> bool {
+        self.w.contact().in_contact
+    }
+
+    /// The tool point's position (base frame).
+    #[getter]
+    fn tool_position(&self) -> [f64; 3] {
+        let p = self.w.robot().data().tool_position();
+        [p[0], p[1], p[2]]
+    }
+}
+
+/// Runs `model` under the force task in capl-sim on `surface` from `q0` (default: the
+/// model's start pose) for `seconds` (`capl simulate`). Returns a dict of arrays logged at
+/// 100 Hz (`t`, `tool` `(K, 3)`, `q`, `u` `(K, n)`, `wrench` `(K, 6)`, `force`,
+/// `misalignment_deg`, `mode`), the run's measures (`approach_s`, `force_rmse`,
+/// `misalignment_rms_deg`, `contact_fraction`, `robot_clamps`) and `loop`: the wiped circle
+/// (`centre`, `normal`, `radius`, `roundness`, `radius_variation`) or `None`.
+#[pyfunction]
+#[pyo3(signature = (model, chain, surface, q0=None, seconds=10.0, seed=1))]
+pub(crate) fn simulate<'py>(
+    py: Python<'py>,
+    model: &Model,
+    chain: &Chain,
+    surface: &Surface,
+    q0: Option<&Bound<'py, PyAny>>,
+    seconds: f64,
+    seed: u64,
+) -> PyRes<Bound<'py, PyDict>> {
+    let n = chain.chain.dof();
+    let q0 = match (q0, &model.m.training.start_pose) {
+        (Some(q), _) => vector("q0", q, n)?,
+        (None, Some(q)) => q.clone(),
+        (None, None) => return Err(input("q0: the model records no start pose; give q0")),
+    };
+    if !(seconds.is_finite() && seconds > 0.0) {
+        return Err(input(format!("seconds: {seconds} must be positive")));
+    }
+    model
+        .m
+        .check_robot(&chain.chain, Some(&chain.robot.urdf_sha256))
+        .or_raise()?;
+    let surf = surface.build()?;
+    let log = py
+        .detach(|| -> Result<pipeline::RunLog, capl::PipelineError> {
+            let policy = model.m.policy(&chain.chain)?;
+            let mut cl = ClosedLoop::new(surf, &q0, seconds, PrimaryTask::Force);
+            cl.seed = seed;
+            pipeline::execute(&chain.chain, policy, cl)
+        })
+        .or_raise()?;
+    let k = log.t.len();
+    let d = PyDict::new(py);
+    d.set_item("t", PyArray1::from_slice(py, &log.t))?;
+    d.set_item(
+        "tool",
+        matrix(py, log.tool.iter().flatten().copied().collect(), k, 3)?,
+    )?;
+    d.set_item("q", matrix(py, log.q.clone(), k, n)?)?;
+    d.set_item("u", matrix(py, log.u.clone(), k, n)?)?;
+    d.set_item(
+        "wrench",
+        matrix(py, log.wrench.iter().flatten().copied().collect(), k, 6)?,
+    )?;
+    d.set_item("force", PyArray1::from_slice(py, &log.force))?;
+    d.set_item(
+        "misalignment_deg",
+        PyArray1::from_slice(py, &log.misalignment_deg),
+    )?;
+    d.set_item(
+        "mode",
+        log.mode.iter().map(|m| mode_name(*m)).collect::<Vec<_>>(),
+    )?;
+    d.set_item("approach_s", log.approach_s)?;
+    d.set_item("force_rmse", log.force_rmse)?;
+    d.set_item("misalignment_rms_deg", log.misalignment_rms_deg)?;
+    d.set_item("contact_fraction", log.contact_fraction)?;
+    d.set_item("robot_clamps", log.robot_clamps)?;
+    match log.wiped_loop() {
+        Some(l) => {
+            let lp = PyDict::new(py);
+            lp.set_item("centre", l.centre)?;
+            lp.set_item("normal", l.normal)?;
+            lp.set_item("radius", l.radius)?;
+            lp.set_item("roundness", l.roundness)?;
+            lp.set_item("radius_variation", l.radius_variation)?;
+            d.set_item("loop", lp)?;
+        }
+        None => d.set_item("loop", py.None())?,
+    }
+    Ok(d)
+}

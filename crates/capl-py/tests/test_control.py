@@ -1,0 +1,63 @@
+"""The controller and capl-sim's world from Python: a closed loop stepped here equals
+`capl.simulate`, and a learnt wiping policy wipes a loop on a surface it never saw."""
+
+import numpy as np
+import pytest
+
+import capl
+
+from conftest import DEMOS, load_chain
+
+
+@pytest.fixture(scope="module")
+def wiping():
+    chain = load_chain("lwr4")
+    demos = capl.read_dataset(str(DEMOS / "lwr4_wiping_3_tables.mcap")).demonstrations
+    return chain, capl.learn(chain, demos)
+
+
+def test_stepping_in_python_equals_simulate(wiping):
+    chain, model = wiping
+    q0 = np.array(model.start_pose)
+    surface = capl.Surface.panel_below(chain, q0)
+    seconds = 3.0
+    run = capl.simulate(model, chain, surface, seconds=seconds, seed=3)
+
+    world = capl.World(chain, surface, q0, seed=3)
+    ctl = capl.Controller(model, chain)
+    modes = []
+    for k in range(int(round(seconds / 1e-3))):
+        cmd = ctl.step(world.q, world.reading, 1e-3)
+        world.step(cmd["u"], 1e-3)
+        if k % 10 == 0:
+            np.testing.assert_array_equal(world.q, run["q"][k // 10])
+            modes.append(cmd["mode"])
+    assert modes == run["mode"]
+    assert "wipe" in modes and world.in_contact
+
+
+def test_the_learnt_policy_wipes_a_loop_on_a_new_surface(wiping):
+    chain, model = wiping
+    run = capl.simulate(model, chain, capl.Surface.sphere([0.45, 0.0, -0.22], 0.65), seconds=8.0)
+    assert run["approach_s"] < 2.0
+    assert run["loop"] is not None and run["loop"]["radius"] > 0.02
+    assert run["force_rmse"] < 3.0 and run["contact_fraction"] > 0.9
+    assert run["tool"].shape == (len(run["t"]), 3)
+
+
+def test_controller_inputs_are_checked(wiping):
+    chain, model = wiping
+    ctl = capl.Controller(model, chain, f_c=5.0)
+    with pytest.raises(capl.InputError, match="7 entries"):
+        ctl.step(np.zeros(6), np.zeros(6), 1e-3)
+    with pytest.raises(capl.InputError, match="not a controller parameter"):
+        capl.Controller(model, chain, gain=1.0)
+    with pytest.raises(capl.InputError, match="geometric"):
+        capl.Controller(model, chain, task="geometric")
+    # A NaN joint state faults the controller to a zero command (it never raises mid-loop).
+    q = np.array(model.start_pose)
+    q[2] = np.nan
+    cmd = ctl.step(q, np.zeros(6), 1e-3)
+    assert cmd["mode"] == "fault" and np.all(cmd["u"] == 0)
+    ctl.reset()
+    assert ctl.mode == "approach"

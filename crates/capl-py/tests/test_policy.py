@@ -1,0 +1,114 @@
+"""Policies from numpy arrays, their costs (J = J1 + J2, Lemma 1) and metrics, and model files
+shared with the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+import capl
+
+from conftest import DEMOS, SEEDS, load_chain, run_cli
+
+
+def circles(rng, normals, samples=300):
+    """Unit circles about the origin in the planes of `normals`, the particle of §6.1."""
+    out = []
+    for n in normals:
+        n = np.asarray(n, float) / np.linalg.norm(n)
+        e1 = np.cross(n, rng.normal(size=3))
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        th = np.linspace(0, 2 * np.pi, samples, endpoint=False) + rng.uniform(0, 2 * np.pi)
+        x = np.outer(np.cos(th), e1) + np.outer(np.sin(th), e2)
+        u = np.outer(-np.sin(th), e1) + np.outer(np.cos(th), e2)
+        out.append((x, u))
+    return out
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_one_policy_common_to_differently_constrained_demonstrations(seed):
+    rng = np.random.default_rng(seed)
+    normals = rng.normal(size=(3, 3))
+    demos = circles(rng, normals)
+    cs = [capl.learn_constraint(x, u, s=1) for x, u in demos]
+    p = capl.fit_policy([x for x, _ in demos], [u for _, u in demos], cs, bias=False)
+    assert p.kind == "linear" and p.state_dim == 3 and p.n == 3
+    # The circular field u = ω × x is linear in x: recovered exactly up to its normal parts.
+    for (x, u), c in zip(demos, cs):
+        costs = p.costs(x, u, c)
+        assert costs["J"] == pytest.approx(costs["J1"] + costs["J2"], abs=1e-12)  # Lemma 1
+        assert costs["J"] < 1e-12
+        pi = p.evaluate(x)
+        np.testing.assert_allclose(np.einsum("tij,tj->ti", c.N(x), pi), u, atol=1e-6)
+        assert capl.ncpe(x, u, c, pi) < 1e-10
+        assert capl.nppe(x, u, c, pi, pi) == 0.0
+    assert capl.nupe(pi, pi) == 0.0
+
+
+def test_locally_weighted_policy_and_errors():
+    rng = np.random.default_rng(9)
+    demos = circles(rng, [[0, 0, 1], [1, 0, 1], [0, 1, 1]])
+    cs = [capl.learn_constraint(x, u, s=1) for x, u in demos]
+    xs, us = [x for x, _ in demos], [u for _, u in demos]
+    p = capl.fit_policy(xs, us, cs, local_models=4)
+    assert p.kind == "locally_weighted"
+    for (x, u), c in zip(demos, cs):
+        costs = p.costs(x, u, c)
+        assert costs["J"] == pytest.approx(costs["J1"] + costs["J2"], abs=1e-12)
+        assert costs["J2"] < 0.05 * np.mean(np.sum(u**2, axis=1))
+    with pytest.raises(capl.InputError, match="constraints for 3"):
+        capl.fit_policy(xs, us, cs[:2])
+    with pytest.raises(capl.InputError, match="ridge"):
+        capl.fit_policy(xs, us, cs, ridge=-1.0)
+    with pytest.raises(capl.InputError, match="length 3"):
+        p.evaluate(np.zeros(2))
+
+
+def test_constraint_equals_the_cli_and_models_go_both_ways(tmp_path, capl_bin):
+    dataset = DEMOS / "lwr4_wiping_3_tables.mcap"
+    chain = load_chain("lwr4")
+    demos = capl.read_dataset(str(dataset)).demonstrations
+
+    # The CLI's model, loaded here: its constraint is the first demonstration's, which
+    # learn_constraint finds from the same arrays.
+    run_cli(capl_bin, "learn", dataset, "-o", tmp_path / "cli.json", cwd=tmp_path)
+    cli = capl.load_model(str(tmp_path / "cli.json"))
+    mine = capl.learn_constraint(demos[0].q, demos[0].u, regressor="planar_surface", chain=chain, s=3)
+    np.testing.assert_allclose(cli.constraint(chain).w_a, mine.w_a, rtol=1e-9, atol=1e-12)
+
+    # Learnt here, saved, and scored by the CLI: the same costs as Model.evaluate.
+    model = capl.learn(chain, demos)
+    model.save(str(tmp_path / "py.json"))
+    out = json.loads(run_cli(capl_bin, "evaluate", tmp_path / "py.json", dataset, "--json", cwd=tmp_path))
+    here = model.evaluate(chain, demos)
+    for row, ours in zip(out["demonstrations"], here):
+        assert row["name"] == ours["name"]
+        assert row["j"] == pytest.approx(ours["J"], rel=1e-9)
+        assert row["ncpe"] == pytest.approx(ours["NCPE"], rel=1e-9)
+    # Saving again gives the same file as the CLI would read it; loading gives the same costs.
+    again = capl.load_model(str(tmp_path / "py.json"))
+    assert [r["J"] for r in again.training] == [r["J"] for r in model.training]
+    for r in model.training:
+        assert r["J"] == pytest.approx(r["J1"] + r["J2"], rel=1e-9)
+
+    # The constant task on the same arm, both ways.
+    run_cli(capl_bin, "learn", dataset, "--task", "constant", "--constraints", "2", "-o", tmp_path / "c.json", cwd=tmp_path)
+    cli_c = capl.load_model(str(tmp_path / "c.json"))
+    mine_c = capl.learn_constraint(demos[0].q, demos[0].u, s=2)
+    np.testing.assert_allclose(cli_c.constraint(chain).N(demos[0].q[:3]), mine_c.N(demos[0].q[:3]), atol=1e-9)
+    p = cli_c.policy(chain)
+    assert p.evaluate(demos[0].q).shape == demos[0].q.shape
+
+
+def test_a_model_refuses_another_robot(tmp_path):
+    chain = load_chain("lwr4")
+    demos = capl.read_dataset(str(DEMOS / "lwr4_wiping_3_tables.mcap")).demonstrations
+    model = capl.learn(chain, demos)
+    with pytest.raises(capl.InputError):
+        model.policy(load_chain("iiwa7"))
+    with pytest.raises(capl.InputError, match="joints"):
+        capl.learn(load_chain("iiwa7"), demos)
+    (tmp_path / "bad.json").write_text('{"format": "something else"}')
+    with pytest.raises(capl.DataError):
+        capl.load_model(str(tmp_path / "bad.json"))
