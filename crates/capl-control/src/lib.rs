@@ -7,6 +7,7 @@
 //! | geometric alignment task on a known plane (eq 27, Fig 10) | [`PrimaryTask::Geometric`] |
 //! | `u = T_o⁻¹ [b_o; κ; γ]` (eqs 42-43); `u = A_o⁺ b_o + N_o π` | [`Controller::step`] |
 //! | approach / wipe / retreat / stop / fault | [`Mode`], [`Command`] |
+//! | any policy, a user's own included | [`ControlPolicy`], [`JointSpace`], [`PlanarTask`], [`Controller::with_policy`] |
 //!
 //! ```no_run
 //! # use capl_control::{Controller, ControllerConfig, PrimaryTask};
@@ -19,8 +20,12 @@
 //! # Ok(()) }
 //! ```
 
+mod config;
 mod controller;
 pub mod error;
+mod policy;
 
-pub use controller::{Command, Controller, ControllerConfig, FaultKind, Mode, PrimaryTask};
+pub use config::{ControllerConfig, PrimaryTask};
+pub use controller::{Command, Controller, FaultKind, Mode};
 pub use error::{ControlError, Result};
+pub use policy::{ControlPolicy, JointSpace, PlanarTask, from_model};

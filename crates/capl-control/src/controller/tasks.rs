@@ -1,0 +1,206 @@
+//! The tasks of each mode: moving along the tool axis (approach, retreat), the primary task
+//! (eqs 40-41 or eq 27) and the policy's execution under it (eqs 42-44), re-solved with joints
+//! frozen at their limits.
+
+use capl_kinematics::nalgebra::Vector3;
+use capl_linalg::{DampingSchedule, RankTolerance, orthonormalise_constraint};
+
+use super::{Controller, kinematics};
+use crate::config::PrimaryTask;
+use crate::policy::ControlPolicy;
+
+impl<P: ControlPolicy> Controller<P> {
+    /// `u = J⁺ [s z_T; 0]` (damped): translate along the tool axis at speed `s` (negative:
+    /// away from the surface), keeping the orientation.
+    pub(super) fn along_axis(&mut self, speed: f64) -> bool {
+        let n = self.n;
+        let d = kinematics(&self.run, &self.data);
+        let j = d.jacobian();
+        for r in 0..6 {
+            for c in 0..n {
+                self.twist_jac[r * n + c] = j[(r, c)];
+            }
+        }
+        if self
+            .approach_inverse
+            .compute(&[], 0, &self.twist_jac, self.cfg.max_damping)
+            .is_err()
+        {
+            return false;
+        }
+        let z = kinematics(&self.run, &self.data).z_t();
+        let twist = [speed * z.x, speed * z.y, speed * z.z, 0.0, 0.0, 0.0];
+        self.approach_inverse
+            .apply_secondary(&twist, &mut self.cmd.u);
+        self.cmd.damping = self.cfg.max_damping;
+        true
+    }
+
+    /// Builds `A_o`, `b_o` of the primary task (before Note 1, into `a_raw`, `b_raw`).
+    pub(super) fn primary(&mut self, f_z: f64, m_x: f64, m_y: f64, dt: f64) -> bool {
+        let n = self.n;
+        let d = kinematics(&self.run, &self.data);
+        let j = d.jacobian();
+        let (x, y, z) = (d.x_t(), d.y_t(), d.z_t());
+        match self.task {
+            PrimaryTask::Force => {
+                // J_F = [-z_Tᵀ J_v; x_Tᵀ J_ω; -y_Tᵀ J_ω] (eq 41 in the alignment frame).
+                for c in 0..n {
+                    let v = Vector3::new(j[(0, c)], j[(1, c)], j[(2, c)]);
+                    let w = Vector3::new(j[(3, c)], j[(4, c)], j[(5, c)]);
+                    self.a_raw[c] = -z.dot(&v);
+                    self.a_raw[n + c] = x.dot(&w);
+                    self.a_raw[2 * n + c] = -y.dot(&w);
+                }
+                let e = [self.cfg.f_c - f_z, -m_x, -m_y];
+                // ė_F by a filtered difference (same cut-off as the wrench).
+                let tau = 1.0 / (std::f64::consts::TAU * self.cfg.wrench_cutoff_hz);
+                let alpha = dt / (tau + dt);
+                for i in 0..3 {
+                    let raw = (e[i] - self.prev_e[i]) / dt;
+                    self.de_f[i] += (raw - self.de_f[i]) * alpha;
+                }
+                self.prev_e = e;
+                let kp = [self.cfg.k_force, self.cfg.k_torque, self.cfg.k_torque];
+                let kd = [self.cfg.kd_force, self.cfg.kd_torque, self.cfg.kd_torque];
+                for i in 0..3 {
+                    self.b_raw[i] = -kp[i] * e[i] - kd[i] * self.de_f[i];
+                }
+                self.cmd.e_f = e;
+            }
+            PrimaryTask::Geometric { normal, point, k_p } => {
+                let nrm = Vector3::from(normal).normalize();
+                let jt = d.tool_jacobian();
+                for r in 0..3 {
+                    for c in 0..n {
+                        self.a_raw[r * n + c] =
+                            (0..3).map(|k| nrm[k] * jt[(3 * r + k, c)]).sum::<f64>();
+                    }
+                }
+                let e = [
+                    nrm.dot(&(d.tool_position() - Vector3::from(point))),
+                    nrm.dot(&x),
+                    nrm.dot(&y),
+                ];
+                for i in 0..3 {
+                    self.b_raw[i] = -k_p * e[i];
+                }
+            }
+        }
+        true
+    }
+
+    /// Primary task, then the policy; when the result drives joints into their position
+    /// limits, those joints are frozen and the task and policy re-solved with the others (their
+    /// columns removed from `A_o` and `J_s`), up to twice: the primary task keeps holding while
+    /// an arm works along a limit, instead of being broken by a clipped joint.
+    pub(super) fn wipe(&mut self, q: &[f64], f_z: f64, m_x: f64, m_y: f64, dt: f64) -> bool {
+        if !self.primary(f_z, m_x, m_y, dt) {
+            return false;
+        }
+        let mut mask = 0u32;
+        for _ in 0..3 {
+            if !self.solve_masked(q, mask) {
+                return false;
+            }
+            let more = self.limited(q, dt) & !mask;
+            if more == 0 {
+                break;
+            }
+            mask |= more;
+        }
+        self.cmd.position_held = mask;
+        true
+    }
+
+    /// `u` from the primary task and the policy with the joints in `mask` frozen.
+    pub(super) fn solve_masked(&mut self, q: &[f64], mask: u32) -> bool {
+        let n = self.n;
+        let frozen = |c: usize| c < 32 && mask & (1 << c) != 0;
+        for r in 0..3 {
+            for c in 0..n {
+                self.a[r * n + c] = if frozen(c) {
+                    0.0
+                } else {
+                    self.a_raw[r * n + c]
+                };
+            }
+        }
+        self.b.copy_from_slice(&self.b_raw);
+        let rank = match orthonormalise_constraint(
+            &mut self.a,
+            &mut self.b,
+            n,
+            RankTolerance::Relative(1e-6),
+        ) {
+            Ok(r) => r,
+            Err(_) => return false,
+        };
+        let Self {
+            run,
+            inverse,
+            cmd,
+            a,
+            b,
+            pi,
+            js,
+            cfg,
+            ..
+        } = self;
+        if run.secondary_dim() > 0 {
+            // [κ; γ] and J_s were evaluated in `prepare`.
+            let (j_s, secondary) = run.secondary();
+            if j_s.len() != js.len() || secondary.len() * n != js.len() {
+                return false;
+            }
+            js.copy_from_slice(j_s);
+            for row in js.chunks_exact_mut(n) {
+                for (c, v) in row.iter_mut().enumerate() {
+                    if frozen(c) {
+                        *v = 0.0;
+                    }
+                }
+            }
+            // Damping schedule on T_o (the policy's fit and evaluation use the same).
+            let schedule = DampingSchedule {
+                singular_pivot: cfg.singular_pivot,
+                max_damping: cfg.max_damping,
+            };
+            let Ok(lambda) = inverse.compute_scheduled(a, rank, js, schedule) else {
+                return false;
+            };
+            cmd.damping = lambda;
+            // u = E_b b̂ + E_s [κ; γ] (eq 43).
+            inverse.apply_secondary(secondary, &mut cmd.u);
+            let eb = inverse.e_b();
+            for c in 0..n {
+                for k in 0..rank {
+                    cmd.u[c] += eb[c * rank + k] * b[k];
+                }
+            }
+        } else {
+            if run.pi(q, pi).is_err() {
+                return false;
+            }
+            project(a, b, rank, n, pi, &mut cmd.u);
+        }
+        for c in 0..n {
+            if frozen(c) {
+                cmd.u[c] = 0.0;
+            }
+        }
+        true
+    }
+}
+
+/// `u = Âᵀ b̂ + (I - ÂᵀÂ) π` for orthonormal rows `Â` (eq 2 with `A_o`, `b_o`).
+fn project(a: &[f64], b: &[f64], rank: usize, n: usize, pi: &[f64], u: &mut [f64]) {
+    u.copy_from_slice(pi);
+    for k in 0..rank {
+        let row = &a[k * n..(k + 1) * n];
+        let c: f64 = row.iter().zip(pi).map(|(x, y)| x * y).sum::<f64>() - b[k];
+        for (ui, ri) in u.iter_mut().zip(row) {
+            *ui -= c * ri;
+        }
+    }
+}

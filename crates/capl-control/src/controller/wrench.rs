@@ -1,0 +1,38 @@
+//! The wrench the controller acts on: validated, held over short dropouts, moved from the
+//! sensor to the contact point and low-pass filtered.
+
+use capl_kinematics::Wrench;
+
+use super::Controller;
+use crate::policy::ControlPolicy;
+
+impl<P: ControlPolicy> Controller<P> {
+    /// Updates the filtered contact wrench from the sensor reading `wrench`; `false` when the
+    /// wrench has been invalid for longer than the hold time (the controller then faults).
+    pub(super) fn filter_wrench(&mut self, wrench: &Wrench, dt: f64) -> bool {
+        let w = if wrench.is_finite() {
+            self.bad_wrench_time = 0.0;
+            self.last_good = *wrench;
+            *wrench
+        } else {
+            self.bad_wrench_time += dt;
+            if self.bad_wrench_time > self.cfg.max_wrench_hold {
+                return false;
+            }
+            self.cmd.wrench_held = true;
+            self.last_good
+        };
+        let at_contact = w.sensor_to_contact(self.cfg.d_s);
+        if self.have_wrench {
+            let tau = 1.0 / (std::f64::consts::TAU * self.cfg.wrench_cutoff_hz);
+            let alpha = dt / (tau + dt);
+            self.filtered.force += (at_contact.force - self.filtered.force) * alpha;
+            self.filtered.torque += (at_contact.torque - self.filtered.torque) * alpha;
+        } else {
+            self.filtered = at_contact;
+            self.have_wrench = true;
+        }
+        self.cmd.contact = self.filtered;
+        true
+    }
+}
