@@ -15,8 +15,9 @@ use capl_policy::{LoadedPolicy, PlanarTaskPolicy, PlanarTaskScratch, Policy, Pol
 /// Implement it for a policy of your own (or wrap any [`capl_policy::Policy`] in
 /// [`JointSpace`]); [`Controller::with_policy`](crate::Controller::with_policy) runs it. The
 /// controller calls [`prepare`](Self::prepare) once per step, then [`pi`](Self::pi) or
-/// [`secondary`](Self::secondary); none of them may allocate.
-pub trait ControlPolicy: Send {
+/// [`secondary`](Self::secondary); none of them may allocate. `Send + Sync`, so a controller
+/// can move to (or be shared with) the control thread.
+pub trait ControlPolicy: Send + Sync {
     /// Length of the state the policy reads (the controller passes `q`: must be `n`).
     fn state_dim(&self) -> usize;
 
@@ -101,7 +102,10 @@ impl<P: Policy> JointSpace<P> {
     }
 }
 
-impl<P: Policy> ControlPolicy for JointSpace<P> {
+impl<P: Policy> ControlPolicy for JointSpace<P>
+where
+    P::Workspace: Sync,
+{
     fn state_dim(&self) -> usize {
         self.policy.state_dim()
     }

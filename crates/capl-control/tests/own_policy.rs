@@ -148,7 +148,10 @@ fn a_policy_of_the_wrong_size_is_refused_or_faults() {
         let u = cmd.u.clone();
         w.step(&u, 1e-3).unwrap();
     }
-    assert!(faulted, "wrong-sized secondary tasks must fault once wiping starts");
+    assert!(
+        faulted,
+        "wrong-sized secondary tasks must fault once wiping starts"
+    );
     let wrong = Controller::with_policy(
         chain,
         JointSpace::new(

@@ -1,9 +1,15 @@
 //! The force-based controller (eqs 40-44) one step at a time, and capl-sim's world for a
 //! closed loop from Python.
 
-use capl::control::{Controller as RsController, ControllerConfig, FaultKind, Mode, PrimaryTask};
+use std::sync::{Arc, Mutex};
+
+use capl::control::{
+    ControlPolicy, Controller as RsController, ControllerConfig, FaultKind, Mode, PrimaryTask,
+    from_model,
+};
 use capl::kinematics::Wrench;
 use capl::pipeline::{self, ClosedLoop};
+use capl::policy::PolicyError;
 use capl::sim::{
     FtSensor, KinematicRobot, Plane, SensorParams, Sphere, Sponge, SpongeParams,
     Surface as RsSurface, World as RsWorld,
@@ -99,47 +105,100 @@ fn primary_task(
     }
 }
 
-/// The closed-loop controller of §5 running a model's policy: `step(q, wrench, dt)` gives the
-/// joint velocities to send. Keyword arguments set controller parameters (`f_c=6.0`, …).
+/// A Python callable `π(q) -> (n,)` as a joint-space policy of the controller.
+struct PyPolicy {
+    f: Py<PyAny>,
+    n: usize,
+    error: Arc<Mutex<Option<PyErr>>>,
+}
+
+impl ControlPolicy for PyPolicy {
+    fn state_dim(&self) -> usize {
+        self.n
+    }
+    fn action_dim(&self) -> usize {
+        self.n
+    }
+    fn pi(&mut self, q: &[f64], out: &mut [f64]) -> Result<(), PolicyError> {
+        let n = self.n;
+        let res = Python::attach(|py| -> PyRes<()> {
+            let r = self.f.bind(py).call1((PyArray1::from_slice(py, q),))?;
+            let v = vector("policy(q)", &r, n)?;
+            out.copy_from_slice(&v);
+            Ok(())
+        });
+        res.map_err(|e| {
+            if let Ok(mut g) = self.error.lock() {
+                g.get_or_insert(e);
+            }
+            PolicyError::InvalidOption {
+                name: "the Python policy",
+                value: f64::NAN,
+                hint: "the callable raised or returned a wrong shape",
+            }
+        })
+    }
+}
+
+/// The closed-loop controller of §5 running a model's policy, or a Python callable
+/// `policy(q) -> (n,)` as a joint-space policy `π(q)`: `step(q, wrench, dt)` gives the joint
+/// velocities to send. Keyword arguments set controller parameters (`f_c=6.0`, …).
 #[pyclass(module = "capl", name = "Controller")]
 pub(crate) struct Controller {
     c: RsController,
     n: usize,
+    error: Option<Arc<Mutex<Option<PyErr>>>>,
 }
 
 #[pymethods]
 impl Controller {
-    /// A controller for `chain` running `model`'s policy under the force task (`task="force"`,
-    /// eqs 40-41) or a known plane (`task="geometric"` with `normal`, `point`, gain `k_p`).
+    /// A controller for `chain` running `model`'s policy (or, with `model=None`, the callable
+    /// `policy`) under the force task (`task="force"`, eqs 40-41) or a known plane
+    /// (`task="geometric"` with `normal`, `point`, gain `k_p`).
     #[new]
-    #[pyo3(signature = (model, chain, task="force", normal=None, point=None, k_p=10.0, **kwargs))]
+    #[pyo3(signature = (model, chain, task="force", normal=None, point=None, k_p=10.0, policy=None, **kwargs))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
-        model: &Model,
+        model: Option<&Model>,
         chain: &Chain,
         task: &str,
         normal: Option<[f64; 3]>,
         point: Option<[f64; 3]>,
         k_p: f64,
+        policy: Option<&Bound<'_, PyAny>>,
         kwargs: Option<&Bound<'_, PyDict>>,
     ) -> PyRes<Self> {
         let cfg = config(kwargs)?;
         let task = primary_task(task, normal, point, k_p)?;
-        model
-            .m
-            .check_robot(&chain.chain, Some(&chain.robot.urdf_sha256))
-            .or_raise()?;
-        let c = py
-            .detach(|| -> Result<RsController, capl::PipelineError> {
-                let policy = model.m.policy(&chain.chain)?;
-                Ok(RsController::new(chain.chain.clone(), policy, task, cfg)?)
-            })
-            .or_raise()?;
-        Ok(Self {
-            c,
-            n: chain.chain.dof(),
-        })
+        let n = chain.chain.dof();
+        let (run, error): (Box<dyn ControlPolicy>, _) = match (model, policy) {
+            (Some(model), None) => {
+                model
+                    .m
+                    .check_robot(&chain.chain, Some(&chain.robot.urdf_sha256))
+                    .or_raise()?;
+                let p = py.detach(|| model.m.policy(&chain.chain)).or_raise()?;
+                (from_model(p), None)
+            }
+            (None, Some(f)) if f.is_callable() => {
+                let error = Arc::new(Mutex::new(None));
+                let p = PyPolicy {
+                    f: f.clone().unbind(),
+                    n,
+                    error: Arc::clone(&error),
+                };
+                (Box::new(p), Some(error))
+            }
+            (None, Some(_)) => return Err(input("policy: a callable q -> (n,) array")),
+            _ => {
+                return Err(input(
+                    "model, policy: give a model, or model=None and a policy callable",
+                ));
+            }
+        };
+        let c = RsController::with_policy(chain.chain.clone(), run, task, cfg).or_raise()?;
+        Ok(Self { c, n, error })
     }
 
     /// One control period: joint positions `q` `(n,)`, the sensor's wrench `(6,)` (force then
@@ -157,6 +216,10 @@ impl Controller {
         let w = Wrench::from_array([w[0], w[1], w[2], w[3], w[4], w[5]]);
         let c = &mut self.c;
         let cmd = py.detach(|| c.step(&q, &w, dt).cloned()).or_raise()?;
+        // A Python policy's exception is raised (the controller has faulted to a zero command).
+        if let Some(e) = self.error.as_ref().and_then(|e| e.lock().ok()?.take()) {
+            return Err(e);
+        }
         let d = PyDict::new(py);
         d.set_item("u", Array1::from_vec(cmd.u).into_pyarray(py))?;
         d.set_item("mode", mode_name(cmd.mode))?;

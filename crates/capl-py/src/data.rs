@@ -125,12 +125,15 @@ impl Demonstration {
             None => {
                 let m = Differentiator::Central;
                 (
-                    dataset::differentiate(&stamps, &q, n, m).or_raise()?,
+                    py.detach(|| dataset::differentiate(&stamps, &q, n, m))
+                        .or_raise()?,
                     VelocitySource::Differentiated(m.describe()),
                 )
             }
         };
-        let mut demo = RsDemo::new(name, joint_names, stamps, q, u, source).or_raise()?;
+        let mut demo = py
+            .detach(|| RsDemo::new(name, joint_names, stamps, q, u, source))
+            .or_raise()?;
         if let Some(w) = wrench {
             let data = rows(&Arg::new("wrench", w)?, 6)?;
             demo = demo

@@ -236,8 +236,9 @@ fn constraints<'py>(
     Ok(cs)
 }
 
-fn projected(c: &ConstraintModel, s: &Samples<'_>) -> PyRes<ProjectedSamples> {
-    with_model!(&c.fitted, m => ProjectedSamples::from_constraint(m, s)).map_err(|e| c.fail(e))
+fn projected(py: Python<'_>, c: &ConstraintModel, s: &Samples<'_>) -> PyRes<ProjectedSamples> {
+    py.detach(|| with_model!(&c.fitted, m => ProjectedSamples::from_constraint(m, s)))
+        .map_err(|e| c.fail(e))
 }
 
 /// Fits a null-space policy to states `x` and actions `u` (`(T, d)`, `(T, n)`, or lists of
@@ -292,7 +293,7 @@ pub(crate) fn fit_policy(
             )));
         }
         let s = Samples::new(x.mat(), u.mat()).or_raise()?;
-        data.push(projected(constraint_of(&cs, k), &s)?);
+        data.push(projected(py, constraint_of(&cs, k), &s)?);
     }
     let opts = FitOptions {
         ridge,
@@ -343,16 +344,21 @@ fn flat_rows(
 
 /// NUPE (normalised unconstrained policy error) of `pi_hat` against `pi_true`, both `(T, n)`.
 #[pyfunction]
-pub(crate) fn nupe(pi_true: &Bound<'_, PyAny>, pi_hat: &Bound<'_, PyAny>) -> PyRes<f64> {
+pub(crate) fn nupe(
+    py: Python<'_>,
+    pi_true: &Bound<'_, PyAny>,
+    pi_hat: &Bound<'_, PyAny>,
+) -> PyRes<f64> {
     let (a, t, n) = flat_rows("pi_true", pi_true, None)?;
     let (b, t2, _) = flat_rows("pi_hat", pi_hat, Some(n))?;
     if t != t2 {
         return Err(input(format!("pi_hat: {t2} rows but pi_true has {t}")));
     }
-    rp::nupe(&a, &b, n).or_raise()
+    py.detach(|| rp::nupe(&a, &b, n)).or_raise()
 }
 
 fn projected_data(
+    py: Python<'_>,
     x: &Bound<'_, PyAny>,
     u: &Bound<'_, PyAny>,
     constraint: &ConstraintModel,
@@ -360,36 +366,42 @@ fn projected_data(
     let (xa, ua) = (Arg::new("x", x)?, Arg::new("u", u)?);
     let (xv, uv) = (xa.samples(None)?, ua.samples(None)?);
     same_len(&xv, &uv)?;
-    projected(constraint, &Samples::new(xv.mat(), uv.mat()).or_raise()?)
+    projected(
+        py,
+        constraint,
+        &Samples::new(xv.mat(), uv.mat()).or_raise()?,
+    )
 }
 
 /// NPPE (normalised projected policy error) on `(x, u)` under `constraint`.
 #[pyfunction]
 pub(crate) fn nppe(
+    py: Python<'_>,
     x: &Bound<'_, PyAny>,
     u: &Bound<'_, PyAny>,
     constraint: &ConstraintModel,
     pi_true: &Bound<'_, PyAny>,
     pi_hat: &Bound<'_, PyAny>,
 ) -> PyRes<f64> {
-    let data = projected_data(x, u, constraint)?;
+    let data = projected_data(py, x, u, constraint)?;
     let n = data.action_dim();
     let (a, _, _) = flat_rows("pi_true", pi_true, Some(n))?;
     let (b, _, _) = flat_rows("pi_hat", pi_hat, Some(n))?;
-    rp::nppe(&data, &a, &b).or_raise()
+    py.detach(|| rp::nppe(&data, &a, &b)).or_raise()
 }
 
 /// NCPE (normalised constrained policy error) of `pi_hat` on `(x, u)` under `constraint`.
 #[pyfunction]
 pub(crate) fn ncpe(
+    py: Python<'_>,
     x: &Bound<'_, PyAny>,
     u: &Bound<'_, PyAny>,
     constraint: &ConstraintModel,
     pi_hat: &Bound<'_, PyAny>,
 ) -> PyRes<f64> {
-    let data = projected_data(x, u, constraint)?;
+    let data = projected_data(py, x, u, constraint)?;
     let (b, _, _) = flat_rows("pi_hat", pi_hat, Some(data.action_dim()))?;
-    rp::ncpe(&data, &b).or_raise()
+    py.detach(|| rp::ncpe(&data, &b)).or_raise()
 }
 
 /// A model file's content: robot, constraint, policy and training summary. Interoperable

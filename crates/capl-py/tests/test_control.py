@@ -61,3 +61,40 @@ def test_controller_inputs_are_checked(wiping):
     assert cmd["mode"] == "fault" and np.all(cmd["u"] == 0)
     ctl.reset()
     assert ctl.mode == "approach"
+
+
+def test_a_python_policy_runs_as_its_model_twin():
+    """A joint-space policy written in Python gives the controller's commands of the model it
+    reproduces, step for step in closed loop; its exceptions are raised from step()."""
+    chain = load_chain("lwr4")
+    demos = capl.read_dataset(str(DEMOS / "lwr4_wiping_3_tables.mcap")).demonstrations
+    model = capl.learn(chain, demos, task="constant", constraints=3)
+    pi = model.policy(chain)
+    q0 = np.array(model.start_pose)
+    surface = capl.Surface.panel_below(chain, q0)
+    world = capl.World(chain, surface, q0, seed=2)
+    twin = capl.Controller(model, chain)
+    mine = capl.Controller(None, chain, policy=lambda q: pi.evaluate(q))
+    modes = set()
+    for _ in range(1500):
+        a = twin.step(world.q, world.reading, 1e-3)
+        b = mine.step(world.q, world.reading, 1e-3)
+        np.testing.assert_array_equal(a["u"], b["u"])
+        modes.add(b["mode"])
+        world.step(b["u"], 1e-3)
+    assert "wipe" in modes
+
+    def broken(q):
+        raise RuntimeError("policy failed")
+
+    ctl = capl.Controller(None, chain, policy=broken)
+    with pytest.raises(RuntimeError, match="policy failed"):
+        for _ in range(3000):  # raises once wiping starts and the policy is evaluated
+            world.step(ctl.step(world.q, world.reading, 1e-3)["u"], 1e-3)
+    assert ctl.mode == "fault"
+    with pytest.raises(capl.InputError, match="7 entries"):
+        bad = capl.Controller(None, chain, policy=lambda q: np.zeros(3))
+        for _ in range(3000):
+            world.step(bad.step(world.q, world.reading, 1e-3)["u"], 1e-3)
+    with pytest.raises(capl.InputError, match="model"):
+        capl.Controller(None, chain)

@@ -221,16 +221,18 @@ def learn(
 def load_model(path: Path) -> Model: ...
 
 class Controller:
-    """The force-based controller of §5; keyword arguments set its parameters (`f_c`, …)."""
+    """The force-based controller of §5 running a model's policy, or with `model=None` a
+    callable `policy(q) -> (n,)`; keyword arguments set its parameters (`f_c`, …)."""
 
     def __init__(
         self,
-        model: Model,
+        model: Optional[Model],
         chain: Chain,
         task: str = "force",
         normal: Optional[Tuple[float, float, float]] = None,
         point: Optional[Tuple[float, float, float]] = None,
         k_p: float = 10.0,
+        policy: Optional[Callable[[Array], ArrayLike]] = None,
         **config: float,
     ) -> None: ...
     def step(self, q: ArrayLike, wrench: ArrayLike, dt: float) -> dict[str, Any]: ...
