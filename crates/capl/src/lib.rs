@@ -2,7 +2,8 @@
 //! aware learning of policies by demonstration", IJRR 2018), in one dependency.
 //!
 //! The workspace's crates, re-exported under short names, and the [`pipeline`] of steps that
-//! `cargo xtask reproduce-paper` and the `capl` CLI share, with [`plot`] for figures.
+//! `cargo xtask reproduce-paper` and the `capl` CLI share, with `plot` for figures (the default
+//! feature `plot`; `default-features = false` leaves out plotters and the bundled font).
 //!
 //! | module | crate | job |
 //! |---|---|---|
@@ -28,6 +29,7 @@ pub use capl_sim as sim;
 
 pub mod error;
 pub mod pipeline;
+#[cfg(feature = "plot")]
 pub mod plot;
 
 pub use error::{PipelineError, Result};
