@@ -271,6 +271,16 @@ fn remove_stale_temporaries(path: &Path) {
 mod tests {
     use super::*;
 
+    /// `remove_temporary_files` removes every write in progress of the process, the other
+    /// tests' too: each test holds this lock while it writes.
+    static WRITES: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+    fn writes() -> std::sync::MutexGuard<'static, ()> {
+        WRITES
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
     fn scratch(name: &str) -> PathBuf {
         let dir = std::env::temp_dir().join(format!("capl-io-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
@@ -290,6 +300,7 @@ mod tests {
 
     #[test]
     fn a_failed_write_keeps_the_old_file_and_leaves_nothing() {
+        let _writes = writes();
         let dir = scratch("failed");
         let path = dir.join("out.json");
         write_file(&path, b"old").unwrap();
@@ -306,6 +317,7 @@ mod tests {
 
     #[test]
     fn a_full_disk_is_named() {
+        let _writes = writes();
         let dir = scratch("full");
         let path = dir.join("model.json");
         let e = write_with(&path, |_| Err(std::io::Error::from_raw_os_error(28))).unwrap_err();
@@ -319,6 +331,7 @@ mod tests {
 
     #[test]
     fn temporary_files_of_dead_processes_are_removed_and_live_ones_kept() {
+        let _writes = writes();
         let dir = scratch("stale");
         let path = dir.join("fig.png");
         // pid_max is at most 2^22: 4194303 is never alive; this process is.
@@ -344,6 +357,7 @@ mod tests {
 
     #[test]
     fn the_temporary_file_has_the_extension_and_goes_on_signal_cleanup() {
+        let _writes = writes();
         let dir = scratch("inflight");
         let path = dir.join("fig.svg");
         let out = AtomicFile::create(&path).unwrap();
@@ -360,6 +374,7 @@ mod tests {
     #[cfg(unix)]
     #[test]
     fn symlinks_are_written_through_and_permissions_kept() {
+        let _writes = writes();
         use std::os::unix::fs::PermissionsExt;
         let dir = scratch("link");
         let real = dir.join("real.json");
@@ -382,6 +397,7 @@ mod tests {
 
     #[test]
     fn a_missing_directory_is_named() {
+        let _writes = writes();
         let e = write_file("/nonexistent-capl-dir/x.json", b"x").unwrap_err();
         assert!(
             e.to_string().contains("/nonexistent-capl-dir/x.json"),
