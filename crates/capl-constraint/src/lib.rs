@@ -10,6 +10,7 @@
 //! | concept | paper | item |
 //! |---|---|---|
 //! | regressors `Φ_A`, `Φ_b` | eqs 15-16 | [`ConstraintRegressor`] |
+//! | the built-in regressors as one type (what a model file names) | - | [`AnyRegressor`] |
 //! | `Φ_A = I`, no task | §6.1 | [`Constant`] |
 //! | `Φ_A = J_T`, `Φ_b = [p_T; x_T; y_T; 1]` | eqs 29-30 | [`PlanarSurface`] |
 //! | locally weighted regressors, receptive fields | §3.4, eq 25 | [`LocallyWeighted`], [`ReceptiveFields`] |
@@ -44,6 +45,7 @@
 //! assert!((w[(0, 1)] - s60).abs() < 1e-9 && (w[(0, 2)] + c60).abs() < 1e-9);
 //! ```
 
+mod any;
 mod constant;
 pub mod error;
 mod fields;
@@ -56,6 +58,7 @@ mod segment;
 mod similarity;
 mod statistics;
 
+pub use any::{AnyRegressor, AnyRegressorWorkspace};
 pub use error::{ConstraintError, Result};
 pub use fields::{KMeansOptions, ReceptiveFields};
 pub use local::{LocalFit, LocallyWeighted, LocallyWeightedWorkspace, fit_local};

@@ -23,15 +23,17 @@ mod planar;
 mod policy;
 mod projected;
 
+/// Re-exported from capl-constraint, where the regressors live (the model file names them).
+pub use capl_constraint::{AnyRegressor, AnyRegressorWorkspace};
 pub use error::{PolicyError, Result};
 pub use features::{
     LinearFeatures, LocallyWeightedFeatures, LocallyWeightedScratch, PolicyFeatures, RbfFeatures,
 };
 pub use metrics::{Costs, costs, ncpe, nppe, nupe};
 pub use model_file::{
-    AnyRegressor, AnyRegressorWorkspace, ConstraintSpec, DemoCosts, FieldsSpec, LearnedPolicy,
-    LoadedPolicy, MODEL_FORMAT, MODEL_SIZE_LIMIT, MODEL_VALUE_LIMIT, MODEL_VERSION, PolicySpec,
-    RegressorSpec, RobotInfo, TrainingSummary, constraint_spec, local_constraint_spec,
+    ConstraintSpec, DemoCosts, FieldsSpec, LearnedPolicy, LoadedPolicy, MODEL_FORMAT,
+    MODEL_SIZE_LIMIT, MODEL_VALUE_LIMIT, MODEL_VERSION, PolicySpec, RegressorSpec, RobotInfo,
+    TrainingSummary, constraint_spec, local_constraint_spec,
 };
 pub use planar::{
     Constrained, KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlanarTaskScratch,

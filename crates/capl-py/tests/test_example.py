@@ -26,3 +26,12 @@ def test_particle_example(tmp_path):
         assert "no figure" in r.stdout
     else:
         assert figure.exists()
+
+
+def test_the_package_docstring_example():
+    import doctest
+
+    import capl
+
+    result = doctest.testmod(capl)
+    assert result.attempted > 0 and result.failed == 0
