@@ -99,7 +99,10 @@ impl<'py> Arg<'py> {
         let storage = match self.arr.as_slice() {
             Ok(s) if self.arr.is_c_contiguous() => Storage::C(s),
             Ok(s) if self.arr.is_fortran_contiguous() => Storage::F(s),
-            _ => Storage::Owned(Mat::from_fn(n, t, |i, k| self.arr.as_array()[[k, i]])),
+            _ => {
+                let view = self.arr.as_array();
+                Storage::Owned(Mat::from_fn(n, t, |i, k| view[[k, i]]))
+            }
         };
         Ok(Samples { storage, n, t })
     }
@@ -144,22 +147,24 @@ pub(crate) fn one_or_many<'py>(
     name: &'static str,
     obj: &Bound<'py, PyAny>,
 ) -> PyRes<Vec<Arg<'py>>> {
-    if let Ok(list) = obj.cast::<pyo3::types::PyList>() {
-        let args = list
+    let args = if let Ok(list) = obj.cast::<pyo3::types::PyList>() {
+        list.iter()
+            .map(|o| Arg::new(name, &o))
+            .collect::<PyRes<Vec<_>>>()?
+    } else if let Ok(tuple) = obj.cast::<pyo3::types::PyTuple>() {
+        tuple
             .iter()
             .map(|o| Arg::new(name, &o))
-            .collect::<PyRes<Vec<_>>>()?;
-        if args.is_empty() {
-            return Err(input(format!(
-                "{name}: an empty list; give at least one demonstration"
-            )));
-        }
-        return Ok(args);
+            .collect::<PyRes<Vec<_>>>()?
+    } else {
+        vec![Arg::new(name, obj)?]
+    };
+    if args.is_empty() {
+        return Err(input(format!(
+            "{name}: an empty list; give at least one demonstration"
+        )));
     }
-    if let Ok(tuple) = obj.cast::<pyo3::types::PyTuple>() {
-        return tuple.iter().map(|o| Arg::new(name, &o)).collect();
-    }
-    Ok(vec![Arg::new(name, obj)?])
+    Ok(args)
 }
 
 /// An `n x T` matrix as a C-ordered `(T, n)` array's entries.

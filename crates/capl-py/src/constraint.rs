@@ -505,12 +505,12 @@ pub(crate) fn learn_constraint(
             "regressor: a name ('constant', 'planar_surface') or a callable x -> Φ_A or (Φ_A, Φ_b)",
         ));
     }
-    let x0: Vec<f64> = (0..x_views[0].dim())
-        .map(|i| x_views[0].mat()[(i, 0)])
-        .collect();
     if x_views[0].len() == 0 {
         return Err(input("x: no samples"));
     }
+    let x0: Vec<f64> = (0..x_views[0].dim())
+        .map(|i| x_views[0].mat()[(i, 0)])
+        .collect();
     let (reg, err) = callable(py, regressor, &x0, n, with_task)?;
     let res = py.detach(|| RsModel::fit(reg, &samples, opts));
     let stashed = err.lock().ok().and_then(|mut g| g.take());

@@ -173,3 +173,12 @@ def test_bad_inputs_raise():
     c = capl.learn_constraint(x, u, s=1)
     with pytest.raises(capl.InputError, match="shape"):
         c.N(np.zeros((2, 2, 3)))
+
+
+def test_empty_inputs_raise_instead_of_crashing():
+    with pytest.raises(capl.InputError, match="empty"):
+        capl.learn_constraint((), ())
+    with pytest.raises(capl.InputError, match="empty"):
+        capl.fit_policy([], [], [])
+    with pytest.raises(capl.InputError, match="no samples"):
+        capl.learn_constraint(np.zeros((0, 3)), np.zeros((0, 3)), regressor=lambda x: np.eye(3))
