@@ -5,7 +5,7 @@ use std::borrow::Cow;
 use capl_linalg::faer::MatMut;
 
 use crate::local::{LocallyWeighted, LocallyWeightedWorkspace};
-use crate::regressor::{Constant, ConstraintRegressor, PlanarSurface};
+use crate::regressor::{Constant, ConstraintRegressor, PlanarSurface, RegressorForm};
 
 /// The constraint regressors a model file can hold, as one [`ConstraintRegressor`].
 #[derive(Debug, Clone)]
@@ -76,8 +76,12 @@ impl ConstraintRegressor for AnyRegressor {
             }
         }
     }
-    fn is_state_independent(&self) -> bool {
-        matches!(self, Self::Constant(_))
+    fn form(&self) -> RegressorForm {
+        match self {
+            Self::Constant(r) => r.form(),
+            Self::PlanarSurface(r) => r.form(),
+            Self::LocallyWeighted(r) => r.form(),
+        }
     }
     fn evaluate(
         &self,

@@ -1,5 +1,5 @@
 //! The closed form of a constant constraint in a small action space: `Φ_A = I_n`, `Φ_b` empty or
-//! `[1]` ([`Constant`]), `n ≤ 3` — e.g. one constraint per trajectory of the 2-D comparison
+//! `[1]` ([`RegressorForm::Identity`], e.g. [`Constant`](crate::Constant)), `n ≤ 3` — e.g. one constraint per trajectory of the 2-D comparison
 //! protocol, forty estimates per dataset.
 //!
 //! With `Φ_A = I` the normalisation is `Q_a = I` (eq 20) and the statistics (eq 21) reduce to the
@@ -20,7 +20,7 @@ use rayon::prelude::*;
 
 use crate::error::{ConstraintError, Result};
 use crate::model::{ConstraintModel, EstimationOptions};
-use crate::regressor::{Constant, ConstraintRegressor};
+use crate::regressor::{ConstraintRegressor, RegressorForm};
 use crate::samples::Samples;
 use crate::statistics::check_dims;
 
@@ -233,14 +233,28 @@ fn jacobi_2x2(a: f64, b: f64, d: f64) -> ([f64; 2], [[f64; 2]; 2]) {
 
 /// Whether the general solver would keep every direction of `Q_a = I` and accept the
 /// tolerances: only then is this path the same computation.
-fn applies(c: &Constant, opts: &EstimationOptions) -> bool {
+fn applies(n: usize, opts: &EstimationOptions) -> bool {
     let within = |t: RankTolerance, max: f64| match t {
         RankTolerance::Default => true,
         RankTolerance::Relative(v) | RankTolerance::Absolute(v) => {
             v.is_finite() && (0.0..=max).contains(&v)
         }
     };
-    c.action_dim() <= MAX_N && within(opts.excitation, 0.5) && within(opts.tolerance, 0.5)
+    (1..=MAX_N).contains(&n) && within(opts.excitation, 0.5) && within(opts.tolerance, 0.5)
+}
+
+/// `(n, task)` when `regressor` states [`RegressorForm::Identity`] with the sizes that form
+/// implies and this path applies to `opts`.
+fn identity_form<R: ConstraintRegressor>(
+    regressor: &R,
+    opts: &EstimationOptions,
+) -> Option<(usize, bool)> {
+    let RegressorForm::Identity { task } = regressor.form() else {
+        return None;
+    };
+    let n = regressor.action_dim();
+    let sized = regressor.w_a() == n && regressor.w_b() == usize::from(task);
+    (sized && applies(n, opts)).then_some((n, task))
 }
 
 fn fit_n<const N: usize, R: ConstraintRegressor>(
@@ -285,21 +299,17 @@ fn finish<const N: usize, R: ConstraintRegressor>(
     })
 }
 
-/// [`ConstraintModel::fit`] for a [`Constant`] regressor with `n ≤ 3`; the regressor back
+/// [`ConstraintModel::fit`] for a regressor of [`RegressorForm::Identity`] with `n ≤ 3`; the regressor back
 /// when the fixed-size path does not apply.
 pub(crate) fn fit<R: ConstraintRegressor>(
     regressor: R,
     demos: &[Samples<'_>],
     opts: EstimationOptions,
 ) -> std::result::Result<Result<ConstraintModel<R>>, R> {
-    let Some(c) = regressor.as_constant() else {
-        return Err(regressor);
-    };
-    if !applies(c, &opts) {
-        return Err(regressor);
+    match identity_form(&regressor, &opts) {
+        Some((n, task)) => Ok(fit_sized(regressor, demos, opts, n, task)),
+        None => Err(regressor),
     }
-    let (n, task) = (c.action_dim(), c.has_task());
-    Ok(fit_sized(regressor, demos, opts, n, task))
 }
 
 /// [`fit_n`] at the run-time size `n` (1 to [`MAX_N`]).
@@ -317,18 +327,14 @@ fn fit_sized<R: ConstraintRegressor>(
     }
 }
 
-/// [`ConstraintModel::fit_each`] for a [`Constant`] regressor with `n ≤ 3`; `None` when the
+/// [`ConstraintModel::fit_each`] for a regressor of [`RegressorForm::Identity`] with `n ≤ 3`; `None` when the
 /// fixed-size path does not apply.
 pub(crate) fn fit_each<R: ConstraintRegressor + Clone>(
     regressor: &R,
     demos: &[Samples<'_>],
     opts: EstimationOptions,
 ) -> Option<Result<Vec<ConstraintModel<R>>>> {
-    let c = regressor.as_constant()?;
-    if !applies(c, &opts) {
-        return None;
-    }
-    let (n, task) = (c.action_dim(), c.has_task());
+    let (n, task) = identity_form(regressor, &opts)?;
     let one = |(i, d): (usize, &Samples<'_>)| -> Result<ConstraintModel<R>> {
         let r = fit_sized(regressor.clone(), std::slice::from_ref(d), opts, n, task);
         r.map_err(|e| match e {
@@ -350,6 +356,7 @@ mod tests {
     use proptest::prelude::*;
 
     use super::*;
+    use crate::regressor::Constant;
     use crate::statistics::SampleStatistics;
 
     proptest! {

@@ -49,6 +49,7 @@ mod any;
 mod constant;
 pub mod error;
 mod fields;
+mod fit;
 mod local;
 mod model;
 mod regressor;
@@ -63,7 +64,9 @@ pub use error::{ConstraintError, Result};
 pub use fields::{KMeansOptions, ReceptiveFields};
 pub use local::{LocalFit, LocallyWeighted, LocallyWeightedWorkspace, fit_local};
 pub use model::{ConstraintDiagnosis, ConstraintModel, ConstraintWorkspace, EstimationOptions};
-pub use regressor::{Constant, ConstraintRegressor, FnRegressor, PlanarSurface, RegressorFn};
+pub use regressor::{
+    Constant, ConstraintRegressor, FnRegressor, PlanarSurface, RegressorFn, RegressorForm,
+};
 pub use robust::{RobustLoss, RobustOptions, RobustReport, fit_robust};
 pub use samples::Samples;
 pub use segment::{

@@ -6,10 +6,8 @@ use std::borrow::Cow;
 use std::fmt;
 
 use capl_linalg::faer::Mat;
-use capl_linalg::{EigenGap, RankTolerance, eigen_gap, orthonormalise_constraint};
-use rayon::prelude::*;
+use capl_linalg::{EigenGap, OrthonormalRows, RankTolerance, eigen_gap, orthonormalise_constraint};
 
-use crate::constant;
 use crate::error::{ConstraintError, Result};
 use crate::regressor::ConstraintRegressor;
 use crate::samples::Samples;
@@ -150,63 +148,6 @@ pub struct ConstraintModel<R> {
 }
 
 impl<R: ConstraintRegressor> ConstraintModel<R> {
-    /// Learns one constraint common to all `demos` (their statistics are accumulated in
-    /// parallel and merged).
-    ///
-    /// # Errors
-    /// [`ConstraintError::Demonstration`] wrapping the first failing demonstration's error,
-    /// then as [`from_statistics`](Self::from_statistics).
-    pub fn fit(regressor: R, demos: &[Samples<'_>], opts: EstimationOptions) -> Result<Self> {
-        let regressor = match constant::fit(regressor, demos, opts) {
-            Ok(fitted) => return fitted,
-            Err(regressor) => regressor,
-        };
-        if demos.is_empty() {
-            return Err(ConstraintError::Empty {
-                what: "demonstrations",
-            });
-        }
-        let parts: Vec<SampleStatistics> = demos
-            .par_iter()
-            .enumerate()
-            .map(|(i, d)| {
-                SampleStatistics::from_samples(&regressor, d).map_err(|e| e.in_demonstration(i))
-            })
-            .collect::<Result<_>>()?;
-        let mut stats = SampleStatistics::new(&regressor)?;
-        for p in &parts {
-            stats.merge(p)?;
-        }
-        Self::from_statistics(regressor, &stats, opts)
-    }
-
-    /// Learns one constraint per demonstration (e.g. the 12 tables of §7.1, Table 1), in
-    /// parallel, each with a copy of `regressor`.
-    ///
-    /// # Errors
-    /// [`ConstraintError::Demonstration`] wrapping the first failing demonstration's error.
-    pub fn fit_each(
-        regressor: &R,
-        demos: &[Samples<'_>],
-        opts: EstimationOptions,
-    ) -> Result<Vec<Self>>
-    where
-        R: Clone,
-    {
-        if let Some(fitted) = constant::fit_each(regressor, demos, opts) {
-            return fitted;
-        }
-        demos
-            .par_iter()
-            .enumerate()
-            .map(|(i, d)| {
-                SampleStatistics::from_samples(regressor, d)
-                    .and_then(|st| Self::from_statistics(regressor.clone(), &st, opts))
-                    .map_err(|e| e.in_demonstration(i))
-            })
-            .collect()
-    }
-
     /// Learns the constraint from accumulated statistics (e.g. merged across threads, files or
     /// windows).
     ///
@@ -607,22 +548,18 @@ impl<W> ConstraintWorkspace<W> {
         self.n
     }
 
+    /// `Â u = b̂`: the orthonormal rows and task, on which every projection below is computed
+    /// ([`OrthonormalRows`], the one kernel for them).
+    pub fn orthonormal(&self) -> OrthonormalRows<'_> {
+        OrthonormalRows::new(&self.a_hat, &self.b_hat[..self.rank], self.n)
+    }
+
     /// Writes `N(x) = I - A⁺A = I - ÂᵀÂ` (eq 2) into `out`, `n x n` row-major.
     ///
     /// # Panics
     /// When `out.len() != n²`.
     pub fn null_space_projector(&self, out: &mut [f64]) {
-        let n = self.n;
-        assert_eq!(out.len(), n * n, "projector buffer must be n x n");
-        for i in 0..n {
-            for j in 0..n {
-                let mut v = if i == j { 1.0 } else { 0.0 };
-                for k in 0..self.rank {
-                    v -= self.a_hat[k * n + i] * self.a_hat[k * n + j];
-                }
-                out[i * n + j] = v;
-            }
-        }
+        self.orthonormal().null_space_projector(out);
     }
 
     /// Writes `b̃ = A(x) u` (§3.2: the task that makes the constraint hold exactly) into `out`.
@@ -643,22 +580,7 @@ impl<W> ConstraintWorkspace<W> {
     /// # Panics
     /// When a buffer is not of length `n`.
     pub fn split(&mut self, u: &[f64], ts_u: &mut [f64], ns_u: &mut [f64]) {
-        let n = self.n;
-        assert!(
-            u.len() == n && ts_u.len() == n && ns_u.len() == n,
-            "action length"
-        );
-        ts_u.fill(0.0);
-        for k in 0..self.rank {
-            let q = &self.a_hat[k * n..(k + 1) * n];
-            let c = dot(q, u);
-            for (t, qi) in ts_u.iter_mut().zip(q) {
-                *t += c * qi;
-            }
-        }
-        for i in 0..n {
-            ns_u[i] = u[i] - ts_u[i];
-        }
+        self.orthonormal().split(u, ts_u, ns_u);
     }
 
     /// Writes the task-space action `A⁺ b = Âᵀ b̂` (eq 3 with the learnt `b`) into `out`.
@@ -666,14 +588,7 @@ impl<W> ConstraintWorkspace<W> {
     /// # Panics
     /// When `out.len() != n`.
     pub fn task_action(&self, out: &mut [f64]) {
-        let n = self.n;
-        assert_eq!(out.len(), n, "action length");
-        out.fill(0.0);
-        for k in 0..self.rank {
-            for (o, q) in out.iter_mut().zip(&self.a_hat[k * n..(k + 1) * n]) {
-                *o += self.b_hat[k] * q;
-            }
-        }
+        self.orthonormal().task_action(out);
     }
 
     /// `‖Â u - b̂‖²`: this sample's term of `J1` (eq 13) with orthonormal rows.
@@ -681,12 +596,7 @@ impl<W> ConstraintWorkspace<W> {
     /// # Panics
     /// When `u.len() != n`.
     pub fn residual_sq(&self, u: &[f64]) -> f64 {
-        let n = self.n;
-        assert_eq!(u.len(), n, "action length");
-        (0..self.rank)
-            .map(|k| dot(&self.a_hat[k * n..(k + 1) * n], u) - self.b_hat[k])
-            .map(|r| r * r)
-            .sum()
+        self.orthonormal().residual_sq(u)
     }
 }
 

@@ -39,19 +39,10 @@ pub trait ConstraintRegressor: Send + Sync {
     /// Fresh scratch for [`evaluate`](Self::evaluate).
     fn workspace(&self) -> Self::Workspace;
 
-    /// `true` when `Φ_A` and `Φ_b` do not depend on the state (e.g. [`Constant`]): statistics
-    /// are then accumulated with one evaluation per block of samples. Default `false`.
-    fn is_state_independent(&self) -> bool {
-        false
-    }
-
-    /// `Some` when this regressor is a [`Constant`] (`Φ_A = I_n`, `Φ_b` empty or `[1]` at every
-    /// state). [`ConstraintModel::fit`](crate::ConstraintModel::fit) and
-    /// [`fit_each`](crate::ConstraintModel::fit_each) then learn from the action moments with
-    /// fixed-size solvers when `n ≤ 3` (the same estimate as the general GEVP, without its
-    /// allocations). Default `None`.
-    fn as_constant(&self) -> Option<&Constant> {
-        None
+    /// What this regressor states about the form of `Φ_A` and `Φ_b` ([`RegressorForm`]); the
+    /// estimators choose their solver from it. Default [`RegressorForm::StateDependent`].
+    fn form(&self) -> RegressorForm {
+        RegressorForm::StateDependent
     }
 
     /// Writes `Φ_A(x)` into `phi_a` (`w_A x n`) and `Φ_b(x)` into `phi_b` (`w_b`).
@@ -68,6 +59,33 @@ pub trait ConstraintRegressor: Send + Sync {
         phi_a: MatMut<'_, f64>,
         phi_b: &mut [f64],
     ) -> Result<()>;
+}
+
+/// The form of `Φ_A(x)` and `Φ_b(x)` a [`ConstraintRegressor`] states, from which the estimators
+/// choose their solver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[non_exhaustive]
+pub enum RegressorForm {
+    /// `Φ_A` and `Φ_b` depend on the state: the general closed form (eqs 17-21).
+    #[default]
+    StateDependent,
+    /// The same `Φ_A` and `Φ_b` at every state: the statistics take one evaluation per block of
+    /// samples.
+    StateIndependent,
+    /// `Φ_A = I_n` and `Φ_b` empty (`task: false`) or `[1]` (`task: true`) at every state (§6.1,
+    /// [`Constant`]): `w_A = n`, `w_b = task as usize`, and the estimate reduces to the action
+    /// moments (solved with fixed-size storage when `n ≤ 3`).
+    Identity {
+        /// Whether the constant task `Φ_b = [1]` is included.
+        task: bool,
+    },
+}
+
+impl RegressorForm {
+    /// `true` unless `Φ` depends on the state.
+    pub fn is_state_independent(self) -> bool {
+        !matches!(self, Self::StateDependent)
+    }
 }
 
 /// A state-independent constraint: `Φ_A = I_n` (§6.1), so `A = w_A` is a constant `s x n`
@@ -124,12 +142,8 @@ impl ConstraintRegressor for Constant {
 
     fn workspace(&self) {}
 
-    fn is_state_independent(&self) -> bool {
-        true
-    }
-
-    fn as_constant(&self) -> Option<&Constant> {
-        Some(self)
+    fn form(&self) -> RegressorForm {
+        RegressorForm::Identity { task: self.task }
     }
 
     fn evaluate(

@@ -185,7 +185,7 @@ impl SampleStatistics {
             },
             other => other.into(),
         };
-        if reg.is_state_independent() {
+        if reg.form().is_state_independent() {
             if start < end {
                 ev.load(reg, samples, start)?;
                 let before = self.h.samples() as usize;

@@ -8,9 +8,10 @@
 //! | constraint GEVP with singular `Q = blockdiag(Q_a, 0)` | Lemma 2, eqs 18-20 | [`constraint_gevp`] |
 //! | scaled SVD for `b = 0` | end of §3.2 | [`scaled_svd`] |
 //! | streaming, mergeable sufficient statistics (per sample, or in blocks through matrix products) | eqs 18, 20, 21 | [`ConstraintStatistics`], [`BlockWorkspace`] |
-//! | pseudo-inverse, orthonormal rows, `N = I - A⁺A`, action split | eqs 2-5, 22-23, Note 1 | [`pinv`], [`orthonormal_rows`], [`null_space_projector`], [`split_action`] |
-//! | the same, allocation-free for fixed small sizes | per-sample / per-step | [`NullSpaceProjector`] |
 //! | `A u = b` rewritten with orthonormal rows, in place, any size | Note 1 | [`orthonormalise_constraint`] |
+//! | the one projection kernel on those rows: `N = I - ÂᵀÂ`, action split, `A⁺b`, `A⁺b + N π`, residual | eqs 2-5, 13, 22-23 | [`OrthonormalRows`] |
+//! | the same for fixed small sizes in nalgebra types | per-sample / per-step | [`NullSpaceProjector`] |
+//! | pseudo-inverse, QR row basis, `N` and the split for dense matrices (allocating conveniences) | eqs 2-5, 22-23, Note 1 | [`pinv`], [`orthonormal_rows`], [`null_space_projector`], [`split_action`] |
 //! | `T⁻¹ = [E_b E_s]` of `T = [A; J^z; J^η]`, square, tall or damped, allocation-free | Lemma 3, eqs 35-37, 43 | [`PriorityInverse`] |
 //! | rank-revealing weighted ridge least squares | eqs 24, 26, 36 | [`least_squares`] |
 //! | eigen-gap reading of the constraint count | §3.2, §4.1 | [`eigen_gap`], [`gap_ratios`] |
@@ -58,7 +59,7 @@ pub use error::{LinalgError, Result};
 pub use gap::{EigenGap, Parametrisation, eigen_gap, gap_ratios};
 pub use gevp::{ConstraintEigen, constraint_gevp, constraint_gevp_with_excitation, scaled_svd};
 pub use lstsq::{LeastSquaresOptions, LeastSquaresSolution, least_squares};
-pub use pfaffian::orthonormalise_constraint;
+pub use pfaffian::{OrthonormalRows, orthonormalise_constraint};
 pub use priority::{DampingSchedule, PriorityInverse};
 pub use projection::{Pseudoinverse, null_space_projector, orthonormal_rows, pinv, split_action};
 pub use simd::clear_upper_simd_state;

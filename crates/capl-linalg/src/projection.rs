@@ -8,6 +8,7 @@ use faer::{Mat, MatRef};
 
 use crate::check::{RankTolerance, ensure_finite, ensure_finite_result, ensure_shape};
 use crate::error::{LinalgError, Result};
+use crate::pfaffian::OrthonormalRows;
 
 /// Moore-Penrose pseudo-inverse with its numerical rank.
 #[derive(Debug, Clone, PartialEq)]
@@ -97,7 +98,7 @@ pub fn orthonormal_rows(a: MatRef<'_, f64>, tol: RankTolerance) -> Result<Mat<f6
 }
 
 /// `N = I - A⁺A` (eq 2), the orthogonal projector onto the right null space of `A`, computed
-/// as `I - ÂᵀÂ` from [`orthonormal_rows`] so that it is symmetric and idempotent to round-off
+/// as `I - ÂᵀÂ` ([`OrthonormalRows::null_space_projector`]) from [`orthonormal_rows`] so that it is symmetric and idempotent to round-off
 /// whatever the conditioning of `A`.
 ///
 /// # Errors
@@ -105,8 +106,15 @@ pub fn orthonormal_rows(a: MatRef<'_, f64>, tol: RankTolerance) -> Result<Mat<f6
 pub fn null_space_projector(a: MatRef<'_, f64>, tol: RankTolerance) -> Result<Mat<f64>> {
     let _simd = crate::simd::ClearOnDrop;
     let q = orthonormal_rows(a, tol)?;
-    let n = a.ncols();
-    Ok(Mat::<f64>::identity(n, n) - q.transpose() * &q)
+    let (r, n) = (q.nrows(), q.ncols());
+    let rows: Vec<f64> = (0..r)
+        .flat_map(|i| (0..n).map(move |j| (i, j)))
+        .map(|(i, j)| q[(i, j)])
+        .collect();
+    let zeros = vec![0.0; r];
+    let mut out = vec![0.0; n * n];
+    OrthonormalRows::new(&rows, &zeros, n).null_space_projector(&mut out);
+    Ok(Mat::from_fn(n, n, |i, j| out[i * n + j]))
 }
 
 /// Splits an action `u` into its task part `ts_u = u - N u` and null-space part `ns_u = N u`

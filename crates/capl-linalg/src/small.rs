@@ -1,18 +1,18 @@
 //! Allocation-free null-space projection for the small fixed sizes used at every sample and
-//! every control step (a `3 x 7` constraint of a 7-DoF arm, eqs 2-5, 22-23, 42-44).
+//! every control step (a `3 x 7` constraint of a 7-DoF arm, eqs 2-5, 22-23, 42-44), in nalgebra's fixed-size types.
 
 use nalgebra::{SMatrix, SVector};
 
 use crate::check::RankTolerance;
-use crate::error::{LinalgError, Result};
+use crate::error::Result;
+use crate::pfaffian::{OrthonormalRows, orthonormalise_constraint};
 
 /// Reusable workspace computing, for an `S x N` constraint matrix `A`, an orthonormal basis `Â`
 /// of its row space (Note 1), the projector `N = I - A⁺A = I - ÂᵀÂ` and the split of actions
-/// into task and null-space parts.
+/// into task and null-space parts: [`orthonormalise_constraint`] and [`OrthonormalRows`] in
+/// nalgebra's fixed-size types.
 ///
-/// The basis comes from modified Gram-Schmidt over the rows of `A` with one
-/// re-orthogonalisation pass ("twice is enough"), so `Â Âᵀ = I` to round-off even for
-/// ill-conditioned `A`. A row whose remaining norm is at or below
+/// A row whose remaining norm after Gram-Schmidt is at or below
 /// `tol.threshold(max row norm, S, N)` is linearly dependent on the previous ones and dropped;
 /// [`rank`](Self::rank) says how many rows were kept. The default tolerance is
 /// `RankTolerance::Relative(1e-10)`.
@@ -22,6 +22,10 @@ use crate::error::{LinalgError, Result};
 pub struct NullSpaceProjector<const S: usize, const N: usize> {
     tol: RankTolerance,
     basis: SMatrix<f64, S, N>,
+    /// `Â` row-major (the column-major storage of its transpose), the kernel's layout.
+    rows: SMatrix<f64, N, S>,
+    /// `b̂` of the kernel: always zero here (only `A` is given).
+    b: SVector<f64, S>,
     projector: SMatrix<f64, N, N>,
     rank: usize,
 }
@@ -39,6 +43,8 @@ impl<const S: usize, const N: usize> NullSpaceProjector<S, N> {
         Self {
             tol,
             basis: SMatrix::zeros(),
+            rows: SMatrix::zeros(),
+            b: SVector::zeros(),
             projector: SMatrix::identity(),
             rank: 0,
         }
@@ -47,43 +53,35 @@ impl<const S: usize, const N: usize> NullSpaceProjector<S, N> {
     /// Recomputes the basis and projector for a new `A`. Returns the numerical rank.
     ///
     /// # Errors
-    /// [`LinalgError::NonFinite`] (row and column of the entry) or [`LinalgError::InvalidOption`]
-    /// for a bad tolerance; the workspace is then reset to the empty constraint (`N = I`), never
-    /// left holding NaN.
+    /// [`LinalgError::NonFinite`](crate::LinalgError::NonFinite) (row and column of the entry) or
+    /// [`LinalgError::InvalidOption`](crate::LinalgError::InvalidOption) for a bad tolerance;
+    /// the workspace is then reset to the empty constraint (`N = I`), never left holding NaN.
     pub fn update(&mut self, a: &SMatrix<f64, S, N>) -> Result<usize> {
-        if let Err(e) = self.tol.validate().and_then(|_| check_finite(a)) {
-            self.basis.fill(0.0);
-            self.projector.fill_with_identity();
-            self.rank = 0;
-            return Err(e);
-        }
-        let max_norm = (0..S).map(|i| a.row(i).norm()).fold(0.0f64, f64::max);
-        let thr = self.tol.threshold(max_norm, S, N);
-        self.basis.fill(0.0);
-        let mut rank = 0;
-        for i in 0..S {
-            let mut v: SVector<f64, N> = a.row(i).transpose();
-            for _pass in 0..2 {
-                for k in 0..rank {
-                    let q = self.basis.row(k).transpose();
-                    let c = q.dot(&v);
-                    v.axpy(-c, &q, 1.0);
-                }
+        a.transpose_to(&mut self.rows);
+        self.b.fill(0.0);
+        let rank = match orthonormalise_constraint(
+            self.rows.as_mut_slice(),
+            self.b.as_mut_slice(),
+            N,
+            self.tol,
+        ) {
+            Ok(rank) => rank,
+            Err(e) => {
+                self.basis.fill(0.0);
+                self.projector.fill_with_identity();
+                self.rank = 0;
+                return Err(e);
             }
-            let norm = v.norm();
-            if max_norm > 0.0 && norm > thr {
-                self.basis.set_row(rank, &(v / norm).transpose());
-                rank += 1;
-            }
-        }
+        };
         self.rank = rank;
-        // N = I - Σ_k q_k q_kᵀ
-        self.projector.fill_with_identity();
-        for k in 0..rank {
-            let q = self.basis.row(k).transpose();
-            self.projector.ger(-1.0, &q, &q, 1.0);
-        }
+        self.rows.transpose_to(&mut self.basis);
+        OrthonormalRows::new(self.rows.as_slice(), &self.b.as_slice()[..rank], N)
+            .null_space_projector(self.projector.as_mut_slice());
         Ok(rank)
+    }
+
+    fn kernel(&self) -> OrthonormalRows<'_> {
+        OrthonormalRows::new(self.rows.as_slice(), &self.b.as_slice()[..self.rank], N)
     }
 
     /// Numerical rank of the last `A`.
@@ -109,25 +107,7 @@ impl<const S: usize, const N: usize> NullSpaceProjector<S, N> {
         ts_u: &mut SVector<f64, N>,
         ns_u: &mut SVector<f64, N>,
     ) {
-        ns_u.gemv(1.0, &self.projector, u, 0.0);
-        ts_u.copy_from(u);
-        *ts_u -= &*ns_u;
+        self.kernel()
+            .split(u.as_slice(), ts_u.as_mut_slice(), ns_u.as_mut_slice());
     }
-}
-
-fn check_finite<const S: usize, const N: usize>(a: &SMatrix<f64, S, N>) -> Result<()> {
-    for j in 0..N {
-        for i in 0..S {
-            let value = a[(i, j)];
-            if !value.is_finite() {
-                return Err(LinalgError::NonFinite {
-                    what: "A",
-                    row: i,
-                    col: j,
-                    value,
-                });
-            }
-        }
-    }
-    Ok(())
 }

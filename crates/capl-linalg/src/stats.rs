@@ -307,15 +307,13 @@ impl BlockPush<'_> {
         let phi = &mut ws.phi[t * w_a * n..(t + 1) * w_a * n];
         // h = Φ_A u column by column (an axpy per column of Φ_A), Φ_A copied alongside.
         let (ha, hb) = h.split_at_mut(w_a);
-        // The planar-surface regressors' w_A = 9 (eq 29): `h` accumulates in registers.
-        if w_a == 9 {
-            if let Some(ok) = fixed_rows_axpy::<9>(phi_a, u, phi, ha) {
-                for (dst, &p) in hb.iter_mut().zip(phi_b) {
-                    *dst = -p;
-                }
-                let ok = ok && bounded(hb);
-                return self.keep_sample(ok, phi_a, u, phi_b);
+        // Up to FIXED_ROWS rows, `h` accumulates in registers (same order of operations).
+        if let Some(ok) = fixed_rows(w_a, phi_a, u, phi, ha) {
+            for (dst, &p) in hb.iter_mut().zip(phi_b) {
+                *dst = -p;
             }
+            let ok = ok && bounded(hb);
+            return self.keep_sample(ok, phi_a, u, phi_b);
         }
         ha.fill(0.0);
         for ((j, &uj), dst) in u.iter().enumerate().zip(phi.chunks_exact_mut(w_a.max(1))) {
@@ -374,6 +372,30 @@ impl BlockPush<'_> {
 
     /// Adds the buffered samples now (what dropping the guard does).
     pub fn finish(self) {}
+}
+
+/// Largest `w_A` with a fixed-size path in [`BlockPush::push_sample`].
+const FIXED_ROWS: usize = 12;
+
+/// [`fixed_rows_axpy`] at the run-time size `w_a`; `None` above [`FIXED_ROWS`] or when the
+/// layout does not fit.
+fn fixed_rows(
+    w_a: usize,
+    phi_a: MatRef<'_, f64>,
+    u: &[f64],
+    phi: &mut [f64],
+    h_a: &mut [f64],
+) -> Option<bool> {
+    macro_rules! sized {
+        ($($w:literal)*) => {
+            match w_a {
+                $($w => fixed_rows_axpy::<$w>(phi_a, u, phi, h_a),)*
+                _ => None,
+            }
+        };
+    }
+    const _: () = assert!(FIXED_ROWS == 12);
+    sized!(1 2 3 4 5 6 7 8 9 10 11 12)
 }
 
 /// `h_a = Φ_A u` and the copy of `Φ_A` into `phi` for `W` rows, with the `W` sums in registers

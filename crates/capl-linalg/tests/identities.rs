@@ -4,9 +4,9 @@
 use capl_linalg::faer::{Mat, MatRef};
 use capl_linalg::nalgebra::{SMatrix, SVector};
 use capl_linalg::{
-    BlockWorkspace, ConstraintStatistics, NullSpaceProjector, PriorityInverse, RankTolerance,
-    constraint_gevp, null_space_projector, orthonormal_rows, orthonormalise_constraint, pinv,
-    scaled_svd, split_action,
+    BlockWorkspace, ConstraintStatistics, NullSpaceProjector, OrthonormalRows, PriorityInverse,
+    RankTolerance, constraint_gevp, null_space_projector, orthonormal_rows,
+    orthonormalise_constraint, pinv, scaled_svd, split_action,
 };
 use proptest::prelude::*;
 
@@ -214,6 +214,32 @@ proptest! {
             let r2: f64 = (0..n).map(|j| hat[(i, j)] * (u[j] + nw[j])).sum::<f64>();
             prop_assert!((r1 - r2).abs() < 1e-9);
         }
+        // The projection kernel on these rows: its N is I - ÂᵀÂ, the split is orthogonal and
+        // complete, the constrained action meets Â u = b̂ and differs from π only in the rows'
+        // span (N (u - π) = 0), and the task action is the constrained action of π = 0.
+        let k = OrthonormalRows::new(&rows, &b[..rank], n);
+        let mut np = vec![0.0; n * n];
+        k.null_space_projector(&mut np);
+        prop_assert!(max_abs((Mat::from_fn(n, n, |i, j| np[i * n + j]) - &nn_hat).as_ref()) < 1e-14);
+        let (mut ts, mut ns) = (vec![0.0; n], vec![0.0; n]);
+        k.split(u, &mut ts, &mut ns);
+        let scale = 1.0 + u.iter().map(|x| x.abs()).fold(0.0, f64::max);
+        prop_assert!((0..n).all(|i| (ts[i] + ns[i] - u[i]).abs() < 1e-14 * scale));
+        prop_assert!(ts.iter().zip(&ns).map(|(x, y)| x * y).sum::<f64>().abs() < 1e-12 * scale * scale);
+        // Â ns = 0, so ns misses the task by all of b̂.
+        let bb: f64 = b[..rank].iter().map(|x| x * x).sum();
+        prop_assert!((k.residual_sq(&ns) - bb).abs() < 1e-12 * (scale * scale + bb));
+        let mut cu = vec![0.0; n];
+        k.constrained_action(u, &mut cu);
+        prop_assert!(k.residual_sq(&cu) < 1e-20 * scale * scale + 1e-24, "{}", k.residual_sq(&cu));
+        let d: Vec<f64> = (0..n).map(|i| cu[i] - u[i]).collect();
+        let (mut dt, mut dn) = (vec![0.0; n], vec![0.0; n]);
+        k.split(&d, &mut dt, &mut dn);
+        prop_assert!(dn.iter().all(|x| x.abs() < 1e-12 * scale));
+        let (mut task, mut c0) = (vec![0.0; n], vec![0.0; n]);
+        k.task_action(&mut task);
+        k.constrained_action(&vec![0.0; n], &mut c0);
+        prop_assert!(task.iter().zip(&c0).all(|(x, y)| (x - y).abs() < 1e-14 * (1.0 + x.abs())));
     }
 }
 

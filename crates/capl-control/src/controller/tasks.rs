@@ -3,7 +3,7 @@
 //! frozen at their limits.
 
 use capl_kinematics::nalgebra::Vector3;
-use capl_linalg::{DampingSchedule, RankTolerance, orthonormalise_constraint};
+use capl_linalg::{DampingSchedule, OrthonormalRows, RankTolerance, orthonormalise_constraint};
 
 use super::{Controller, kinematics};
 use crate::config::PrimaryTask;
@@ -182,7 +182,8 @@ impl<P: ControlPolicy> Controller<P> {
             if run.pi(q, pi).is_err() {
                 return false;
             }
-            project(a, b, rank, n, pi, &mut cmd.u);
+            // u = Âᵀ b̂ + (I - ÂᵀÂ) π (eq 2 with `A_o`, `b_o`).
+            OrthonormalRows::new(a, &b[..rank], n).constrained_action(pi, &mut cmd.u);
         }
         for c in 0..n {
             if frozen(c) {
@@ -190,17 +191,5 @@ impl<P: ControlPolicy> Controller<P> {
             }
         }
         true
-    }
-}
-
-/// `u = Âᵀ b̂ + (I - ÂᵀÂ) π` for orthonormal rows `Â` (eq 2 with `A_o`, `b_o`).
-fn project(a: &[f64], b: &[f64], rank: usize, n: usize, pi: &[f64], u: &mut [f64]) {
-    u.copy_from_slice(pi);
-    for k in 0..rank {
-        let row = &a[k * n..(k + 1) * n];
-        let c: f64 = row.iter().zip(pi).map(|(x, y)| x * y).sum::<f64>() - b[k];
-        for (ui, ri) in u.iter_mut().zip(row) {
-            *ui -= c * ri;
-        }
     }
 }
