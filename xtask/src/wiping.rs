@@ -39,12 +39,12 @@ pub(crate) fn policy_config(seed: u64) -> PlanarPolicyConfig {
 }
 
 /// Constraints (one per table, eq 29, `b = 0`, s = 3) and the common policy.
-pub(crate) fn learn(
+pub(crate) fn learn<'a>(
     chain: &SerialChain,
-    ds: &Dataset,
+    ds: &'a Dataset,
     cfg: &PlanarPolicyConfig,
 ) -> Res<(
-    Vec<DemoMats>,
+    Vec<DemoMats<'a>>,
     Vec<ConstraintModel<PlanarSurface>>,
     PlanarTaskPolicy,
 )> {
@@ -213,7 +213,7 @@ pub(crate) fn summary(runs: &[TableRun]) -> (usize, f64, f64) {
 /// tables and scoring NCPE on the held-out ones under their own learnt constraints.
 pub(crate) fn leave_tables_out(
     chain: &SerialChain,
-    mats: &[DemoMats],
+    mats: &[DemoMats<'_>],
     constraints: &[ConstraintModel<PlanarSurface>],
     cfg: &PlanarPolicyConfig,
     folds: usize,
@@ -224,7 +224,7 @@ pub(crate) fn leave_tables_out(
     for f in 0..folds {
         let held: Vec<usize> = (0..t).filter(|i| i % folds == f).collect();
         let train: Vec<usize> = (0..t).filter(|i| i % folds != f).collect();
-        let tm: Vec<DemoMats> = train.iter().map(|&i| mats[i].clone()).collect();
+        let tm: Vec<DemoMats<'_>> = train.iter().map(|&i| mats[i].clone()).collect();
         let tc: Vec<ConstraintModel<PlanarSurface>> =
             train.iter().map(|&i| constraints[i].clone()).collect();
         let policy = LoadedPolicy::PlanarTask(

@@ -434,12 +434,13 @@ fn demos_of(obj: &Bound<'_, PyAny>) -> PyRes<Vec<capl::dataset::Demonstration>> 
     Ok(list.iter().map(|d| d.inner.clone()).collect())
 }
 
-fn mats(chain: &Chain, obj: &Bound<'_, PyAny>) -> PyRes<Vec<pipeline::DemoMats>> {
-    let ds = RsDataset {
+/// The demonstrations of `obj` as a dataset of `chain`'s robot (the learners then view it
+/// through [`pipeline::demo_mats`]).
+fn dataset_of(chain: &Chain, obj: &Bound<'_, PyAny>) -> PyRes<RsDataset> {
+    Ok(RsDataset {
         metadata: DatasetMetadata::new(chain.chain.robot_name()),
         demonstrations: demos_of(obj)?,
-    };
-    pipeline::demo_mats(&ds, &chain.chain).or_raise()
+    })
 }
 
 /// Learns one constraint per demonstration and one policy common to all (the steps of
@@ -485,7 +486,8 @@ pub(crate) fn learn(
             )));
         }
     };
-    let demos = mats(chain, demonstrations)?;
+    let ds = dataset_of(chain, demonstrations)?;
+    let demos = pipeline::demo_mats(&ds, &chain.chain).or_raise()?;
     let cfg = LearnConfig {
         task,
         constraints,
@@ -636,7 +638,8 @@ impl Model {
                 )));
             }
         };
-        let demos = mats(chain, demonstrations)?;
+        let ds = dataset_of(chain, demonstrations)?;
+        let demos = pipeline::demo_mats(&ds, &chain.chain).or_raise()?;
         let r = reference.map(|r| &r.m);
         let ev = py
             .detach(|| pipeline::evaluate(&self.m, r, &chain.chain, &demos, source))

@@ -27,14 +27,14 @@ fn angle_deg(a: [f64; 3], b: Vector3<f64>) -> f64 {
 fn mean_error(
     model: &ConstraintModel<AnyRegressor>,
     chain: &SerialChain,
-    demo: &DemoMats,
+    demo: &DemoMats<'_>,
     surface: &dyn Surface,
 ) -> f64 {
-    let (n, t) = (demo.q.nrows(), demo.q.ncols());
+    let (n, t) = (demo.q().nrows(), demo.q().ncols());
     let mut data = chain.data();
     let mut sum = 0.0;
     for k in 0..t {
-        let q: Vec<f64> = (0..n).map(|i| demo.q[(i, k)]).collect();
+        let q: Vec<f64> = (0..n).map(|i| demo.q()[(i, k)]).collect();
         chain.forward_kinematics(&q, &mut data).unwrap();
         let truth = surface.closest(data.tool_position()).normal;
         let learnt = pipeline::surface_normal(model, &q).expect("a surface constraint");
@@ -48,7 +48,7 @@ fn mean_error(
 fn learnt(
     info: &RobotInfo,
     chain: &SerialChain,
-    demo: &DemoMats,
+    demo: &DemoMats<'_>,
     k: usize,
     tag: &str,
 ) -> ConstraintModel<AnyRegressor> {
@@ -107,7 +107,7 @@ fn a_tracker_on_curved_surfaces() {
             }
             .generate()
             .unwrap();
-            let demo = DemoMats::of(&ds.demonstrations[0]);
+            let demo = DemoMats::of(&ds.demonstrations[0]).unwrap();
             let [one, local] = [0, 9].map(|k| {
                 let m = learnt(&info, &chain, &demo, k, "tracker");
                 mean_error(&m, &chain, &demo, surface.as_ref())
@@ -167,7 +167,7 @@ fn an_arm_following_curved_surfaces() {
                 }
                 .generate_on(&robot.chain, surface.as_ref())
                 .unwrap();
-                let demo = DemoMats::of(&ds.demonstrations[0]);
+                let demo = DemoMats::of(&ds.demonstrations[0]).unwrap();
                 let [one, local] = [0, 16].map(|k| {
                     let m = learnt(&robot.info, &robot.chain, &demo, k, "arm");
                     mean_error(&m, &robot.chain, &demo, surface.as_ref())

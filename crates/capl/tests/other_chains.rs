@@ -3,7 +3,7 @@
 //! 2-joint stage. A flat surface fixes what the chain can do of height and tilt; `learn` with
 //! every default recovers a table constraint on the 6-DoF arm from data made under it.
 
-use capl::constraint::{ConstraintModel, EstimationOptions, PlanarSurface};
+use capl::constraint::{ConstraintModel, EstimationOptions, PlanarSurface, Samples};
 use capl::kinematics::SerialChain;
 use capl::kinematics::nalgebra::{DMatrix, DVector, Vector3};
 use capl::linalg::faer::Mat;
@@ -21,9 +21,25 @@ fn ur5() -> SerialChain {
     SerialChain::from_urdf_file(urdf("ur5_like.urdf"), "base_link", "wiping_tool_tip").unwrap()
 }
 
+/// A demonstration's name and matrices, viewed as [`DemoMats`].
+struct Owned {
+    name: String,
+    q: Mat<f64>,
+    u: Mat<f64>,
+}
+
+impl Owned {
+    fn view(&self) -> DemoMats<'_> {
+        DemoMats::new(
+            self.name.clone(),
+            Samples::new(self.q.as_ref(), self.u.as_ref()).unwrap(),
+        )
+    }
+}
+
 /// A one-sample "demonstration" at `q`.
-fn at(q: &[f64]) -> DemoMats {
-    DemoMats {
+fn at(q: &[f64]) -> Owned {
+    Owned {
         name: "pose".into(),
         q: Mat::from_fn(q.len(), 1, |i, _| q[i]),
         u: Mat::zeros(q.len(), 1),
@@ -34,18 +50,24 @@ fn at(q: &[f64]) -> DemoMats {
 fn a_surface_fixes_what_each_chain_can_do() {
     let q6 = [0.3, -1.2, 1.4, -1.7, -1.5, 0.2];
     assert_eq!(
-        pipeline::surface_constraints(&ur5(), &[at(&q6)]).unwrap(),
+        pipeline::surface_constraints(&ur5(), &[at(&q6).view()]).unwrap(),
         3
     );
     let lwr = pipeline::robots::lwr4().unwrap().chain;
     let iiwa = pipeline::robots::iiwa7().unwrap().chain;
     let q7 = [0.1, 0.6, -0.2, -1.3, 0.3, 1.1, 0.2];
-    assert_eq!(pipeline::surface_constraints(&lwr, &[at(&q7)]).unwrap(), 3);
-    assert_eq!(pipeline::surface_constraints(&iiwa, &[at(&q7)]).unwrap(), 3);
+    assert_eq!(
+        pipeline::surface_constraints(&lwr, &[at(&q7).view()]).unwrap(),
+        3
+    );
+    assert_eq!(
+        pipeline::surface_constraints(&iiwa, &[at(&q7).view()]).unwrap(),
+        3
+    );
     let tracker =
         SerialChain::from_urdf_file(urdf("tracker_xyz.urdf"), "world", "fingertip").unwrap();
     assert_eq!(
-        pipeline::surface_constraints(&tracker, &[at(&[0.1, 0.0, 0.2])]).unwrap(),
+        pipeline::surface_constraints(&tracker, &[at(&[0.1, 0.0, 0.2]).view()]).unwrap(),
         1
     );
     // A 2-joint stage moving in the plane of its tool axis' normal: nothing to constrain.
@@ -63,7 +85,7 @@ fn a_surface_fixes_what_each_chain_can_do() {
     )
     .unwrap();
     let stage = SerialChain::from_urdf_file(&stage, "base", "head").unwrap();
-    let e = pipeline::surface_constraints(&stage, &[at(&[0.0, 0.0])]).unwrap_err();
+    let e = pipeline::surface_constraints(&stage, &[at(&[0.0, 0.0]).view()]).unwrap_err();
     assert!(e.to_string().contains("--task constant"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -86,7 +108,7 @@ fn table_rows(chain: &SerialChain, q: &[f64], n: &Vector3<f64>) -> DMatrix<f64> 
 
 /// A demonstration under the table through the start pose: `u = (I - A⁺A) v(t)` for a smooth
 /// joint velocity `v`, 100 Hz, 2 s, with 1e-4 rad/s noise.
-fn demo(chain: &SerialChain, q0: &[f64], seed: u64) -> DemoMats {
+fn demo(chain: &SerialChain, q0: &[f64], seed: u64) -> Owned {
     let dof = chain.dof();
     let mut d = chain.data();
     chain.tool_features(q0, &mut d).unwrap();
@@ -116,7 +138,7 @@ fn demo(chain: &SerialChain, q0: &[f64], seed: u64) -> DemoMats {
         }
         q += dt * &u;
     }
-    DemoMats {
+    Owned {
         name: format!("table {seed}"),
         q: qs,
         u: us,
@@ -131,10 +153,11 @@ fn learn_with_every_default_recovers_a_table_on_a_six_joint_arm() {
         ([0.3, -1.2, 1.4, -1.7, -1.5, 0.2], 3u64),
         ([-0.4, -1.0, 1.2, -1.9, -1.4, -0.3], 8),
     ] {
-        let demos = vec![
+        let owned = [
             demo(&chain, &q0, seed),
             demo(&chain, &q0.map(|v| v * 0.9), seed + 1),
         ];
+        let demos: Vec<DemoMats<'_>> = owned.iter().map(Owned::view).collect();
         let learned = pipeline::learn(&info, &chain, &demos, &LearnConfig::default()).unwrap();
         for (name, d) in &learned.diagnoses {
             assert_eq!(d.s, 3, "{name}");
@@ -145,7 +168,7 @@ fn learn_with_every_default_recovers_a_table_on_a_six_joint_arm() {
         let reg = PlanarSurface::without_task(chain.clone());
         let model = ConstraintModel::fit(
             reg,
-            &[demos[0].samples().unwrap()],
+            &[demos[0].samples()],
             EstimationOptions::with_constraints(3),
         )
         .unwrap();
@@ -154,7 +177,7 @@ fn learn_with_every_default_recovers_a_table_on_a_six_joint_arm() {
         chain.tool_features(&q0, &mut d).unwrap();
         let n = d.z_t();
         for k in [0, 100, 199] {
-            let q: Vec<f64> = (0..6).map(|i| demos[0].q[(i, k)]).collect();
+            let q: Vec<f64> = (0..6).map(|i| demos[0].q()[(i, k)]).collect();
             model.evaluate(&mut ws, &q).unwrap();
             let r = ws.rank();
             let ahat = DMatrix::from_row_slice(r, 6, &ws.a_orthonormal()[..r * 6]);

@@ -62,7 +62,7 @@ fn a_tracker_session_on_four_tables_is_cut_at_its_tables() {
         let d = &ds.demonstrations[0];
         let r = pipeline::segment_stream(
             &chain,
-            &DemoMats::of(d),
+            &DemoMats::of(d).unwrap(),
             StreamSegmentOptions::new(400, 50, 1),
         )
         .unwrap();
@@ -96,7 +96,7 @@ fn a_tracker_session_on_four_tables_is_cut_at_its_tables() {
         // every window of this stream.
         let fixed = pipeline::segment_stream(
             &chain,
-            &DemoMats::of(d),
+            &DemoMats::of(d).unwrap(),
             StreamSegmentOptions {
                 threshold: Some(3e-2),
                 max_own_residual: Some(3e-4),
@@ -121,7 +121,7 @@ fn one_table_is_one_segment() {
         let d = &ds.demonstrations[0];
         let r = pipeline::segment_stream(
             &chain,
-            &DemoMats::of(d),
+            &DemoMats::of(d).unwrap(),
             StreamSegmentOptions::new(400, 50, 1),
         )
         .unwrap();
@@ -147,7 +147,7 @@ fn the_wiping_streams_of_other_seeds_are_cut_at_their_tables() {
         let d = &st.demonstrations[0];
         let r = pipeline::segment_stream(
             &chain,
-            &DemoMats::of(d),
+            &DemoMats::of(d).unwrap(),
             StreamSegmentOptions::new(400, 50, 3),
         )
         .unwrap();

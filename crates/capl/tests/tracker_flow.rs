@@ -105,7 +105,8 @@ fn glitches_are_found_and_the_table_normal_is_learnt() {
             constraints: Some(1),
             ..LearnConfig::default()
         };
-        let learned = pipeline::learn(&info, &chain, &[DemoMats::of(&demo)], &cfg).unwrap();
+        let learned =
+            pipeline::learn(&info, &chain, &[DemoMats::of(&demo).unwrap()], &cfg).unwrap();
         let angle = normal_error(&learned.model.constraint.w_a[0], n);
         assert!(angle < 2.0, "seed {seed}: normal off by {angle}°");
         // Without dropping, the same recording's glitches tilt it further.
@@ -117,7 +118,7 @@ fn glitches_are_found_and_the_table_normal_is_learnt() {
             ..opts.clone()
         };
         let (raw, _) = import_ros2(&path, &kept).unwrap();
-        let learned = pipeline::learn(&info, &chain, &[DemoMats::of(&raw)], &cfg).unwrap();
+        let learned = pipeline::learn(&info, &chain, &[DemoMats::of(&raw).unwrap()], &cfg).unwrap();
         let raw_angle = normal_error(&learned.model.constraint.w_a[0], n);
         assert!(
             raw_angle > 10.0 && raw_angle > angle,
@@ -128,7 +129,8 @@ fn glitches_are_found_and_the_table_normal_is_learnt() {
             robust: Some(RobustLoss::Tukey),
             ..cfg.clone()
         };
-        let learned = pipeline::learn(&info, &chain, &[DemoMats::of(&raw)], &robust).unwrap();
+        let learned =
+            pipeline::learn(&info, &chain, &[DemoMats::of(&raw).unwrap()], &robust).unwrap();
         let robust_angle = normal_error(&learned.model.constraint.w_a[0], n);
         println!(
             "seed {seed}: dropped {angle:.2}°, kept {raw_angle:.2}°, kept + robust {robust_angle:.2}°"

@@ -49,11 +49,11 @@ pub(crate) fn run(a: &SegmentArgs, out: &Output) -> Result<()> {
     let mut text = String::new();
     let mut first_matrix = None;
     for (demo, m) in ds.demonstrations.iter().zip(&mats) {
-        if m.q.ncols() < a.window {
+        if m.len() < a.window {
             return Err(CliError::input(format!(
                 "demonstration '{}' has {} samples, fewer than one --window of {}: use a smaller window",
                 m.name,
-                m.q.ncols(),
+                m.len(),
                 a.window
             )));
         }

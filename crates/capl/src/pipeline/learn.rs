@@ -7,13 +7,16 @@ use capl_constraint::{
 };
 use capl_kinematics::SerialChain;
 use capl_policy::{
-    DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearPolicy, LoadedPolicy,
-    LocallyWeightedFeatures, Policy, PolicySpec, ProjectedSamples, RegressorSpec, RobotInfo,
-    TrainingSummary, constraint_spec, costs, local_constraint_spec, ncpe, nppe, nupe,
+    DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearPolicy, LocallyWeightedFeatures,
+    Policy, PolicySpec, ProjectedSamples, RegressorSpec, RobotInfo, TrainingSummary,
+    constraint_spec, costs, local_constraint_spec,
 };
 use rayon::prelude::*;
 
-use super::{DemoMats, KappaChoice, PlanarPolicyConfig, kmeans_fields, learn_planar_policy};
+use capl_constraint::{KMeansOptions, ReceptiveFields, Samples};
+use capl_policy::{KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlaneFrame, PolicyError};
+
+use super::samples::{DemoMats, concat_states, mean_tool_axis, mean_tool_position};
 use crate::error::{PipelineError, Result};
 
 /// Which constraint regressors and policy model `learn` uses.
@@ -132,7 +135,7 @@ const SAME_CONSTRAINT: f64 = 1e-2;
 pub fn learn(
     robot: &RobotInfo,
     chain: &SerialChain,
-    demos: &[DemoMats],
+    demos: &[DemoMats<'_>],
     cfg: &LearnConfig,
 ) -> Result<Learned> {
     if demos.is_empty() {
@@ -191,7 +194,7 @@ pub fn learn(
     let summary = |table, warnings: &[String]| TrainingSummary {
         demonstrations: table,
         notes: notes.iter().chain(warnings).cloned().collect(),
-        start_pose: Some((0..n).map(|i| demos[0].q[(i, 0)]).collect()),
+        start_pose: Some((0..n).map(|i| demos[0].q()[(i, 0)]).collect()),
     };
     let (model, diagnoses, similarity) = match cfg.task {
         TaskKind::PlanarSurface => {
@@ -319,15 +322,15 @@ pub const ACTION_RANK_TOLERANCE: f64 = 1e-9;
 
 /// Refuses `s` constraints on demonstrations whose actions span `s` directions or fewer: such
 /// a constraint can absorb every demonstrated motion and leaves no null space to learn from.
-fn refuse_unexcited(demos: &[DemoMats], s: usize) -> Result<()> {
+fn refuse_unexcited(demos: &[DemoMats<'_>], s: usize) -> Result<()> {
     use capl_kinematics::nalgebra::DMatrix;
     for d in demos {
-        let (n, t) = (d.u.nrows(), d.u.ncols());
+        let (n, t) = (d.u().nrows(), d.u().ncols());
         let mut cov = DMatrix::<f64>::zeros(n, n);
         for k in 0..t {
             for i in 0..n {
                 for j in 0..n {
-                    cov[(i, j)] += d.u[(i, k)] * d.u[(j, k)];
+                    cov[(i, j)] += d.u()[(i, k)] * d.u()[(j, k)];
                 }
             }
         }
@@ -358,16 +361,16 @@ fn refuse_unexcited(demos: &[DemoMats], s: usize) -> Result<()> {
 /// # Errors
 /// Kinematic errors; [`PipelineError::Invalid`] when the chain can move its tool neither
 /// along the axis nor in tilt (no surface constraint to learn: use the constant task).
-pub fn surface_constraints(chain: &SerialChain, demos: &[DemoMats]) -> Result<usize> {
+pub fn surface_constraints(chain: &SerialChain, demos: &[DemoMats<'_>]) -> Result<usize> {
     use capl_kinematics::nalgebra::{DMatrix, Vector3};
     let n = chain.dof();
     let mut data = chain.data();
     let mut best: Option<usize> = None;
     for d in demos {
-        if d.q.ncols() == 0 {
+        if d.q().ncols() == 0 {
             continue;
         }
-        let q: Vec<f64> = (0..n).map(|i| d.q[(i, 0)]).collect();
+        let q: Vec<f64> = (0..n).map(|i| d.q()[(i, 0)]).collect();
         chain.tool_features(&q, &mut data)?;
         let jac = data.jacobian();
         let z = data.z_t();
@@ -422,7 +425,7 @@ fn refuse_degenerate(rows: &[DemoCosts]) -> Result<()> {
     Ok(())
 }
 
-fn step<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+pub(super) fn step<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
     f().map_err(|e| PipelineError::Step {
         step: what.to_owned(),
         source: Box::new(e),
@@ -440,7 +443,7 @@ fn surface_regressor(chain: &SerialChain, with_task: bool) -> PlanarSurface {
 /// The planar-task policy under the demonstrations' constraints and its cost table.
 fn planar_policy<R: ConstraintRegressor>(
     chain: &SerialChain,
-    demos: &[DemoMats],
+    demos: &[DemoMats<'_>],
     constraints: &[ConstraintModel<R>],
     pcfg: &PlanarPolicyConfig,
     warnings: &mut Vec<String>,
@@ -458,7 +461,7 @@ fn planar_policy<R: ConstraintRegressor>(
                 .to_owned(),
         );
     }
-    let table = super::cost_table(demos, constraints, &policy)?;
+    let table = cost_table(demos, constraints, &policy)?;
     Ok((policy, table))
 }
 
@@ -466,7 +469,7 @@ fn planar_policy<R: ConstraintRegressor>(
 /// receptive fields placed by k-means on that demonstration's states, in parallel.
 fn fit_local_each<R: ConstraintRegressor + Clone>(
     reg: &R,
-    demos: &[DemoMats],
+    demos: &[DemoMats<'_>],
     opts: EstimationOptions,
     m: usize,
     seed: u64,
@@ -478,7 +481,7 @@ fn fit_local_each<R: ConstraintRegressor + Clone>(
                 &format!("learning the local constraints of '{}'", d.name),
                 || {
                     let fields = kmeans_fields(std::slice::from_ref(d), m, seed)?;
-                    Ok(fit_local(reg.clone(), fields, &[d.samples()?], opts)?)
+                    Ok(fit_local(reg.clone(), fields, &[d.samples()], opts)?)
                 },
             )
         })
@@ -488,7 +491,7 @@ fn fit_local_each<R: ConstraintRegressor + Clone>(
 /// One constraint per demonstration, in parallel.
 fn fit_each<R: ConstraintRegressor + Clone>(
     reg: &R,
-    demos: &[DemoMats],
+    demos: &[DemoMats<'_>],
     opts: EstimationOptions,
     robust: Option<RobustLoss>,
     warnings: &mut Vec<String>,
@@ -497,7 +500,7 @@ fn fit_each<R: ConstraintRegressor + Clone>(
         .par_iter()
         .map(|d| {
             step(&format!("learning the constraint of '{}'", d.name), || {
-                let samples = [d.samples()?];
+                let samples = [d.samples()];
                 Ok(match robust {
                     None => (ConstraintModel::fit(reg.clone(), &samples, opts)?, None),
                     Some(loss) => {
@@ -521,7 +524,7 @@ fn fit_each<R: ConstraintRegressor + Clone>(
             warnings.push(format!(
                 "'{}': robust estimation gave {k} of {} samples a weight below 0.5",
                 d.name,
-                d.q.ncols()
+                d.q().ncols()
             ));
         }
     }
@@ -529,7 +532,7 @@ fn fit_each<R: ConstraintRegressor + Clone>(
 }
 
 fn diagnoses_of<R: ConstraintRegressor>(
-    demos: &[DemoMats],
+    demos: &[DemoMats<'_>],
     constraints: &[ConstraintModel<R>],
 ) -> Vec<(String, ConstraintDiagnosis)> {
     demos
@@ -541,12 +544,12 @@ fn diagnoses_of<R: ConstraintRegressor>(
 
 fn similarity<R: ConstraintRegressor>(
     reg: &R,
-    demos: &[DemoMats],
+    demos: &[DemoMats<'_>],
     constraints: &[ConstraintModel<R>],
     opts: EstimationOptions,
 ) -> Result<Vec<Vec<f64>>> {
     let s = constraints.first().map_or(0, ConstraintModel::s);
-    let samples: Vec<_> = demos.iter().map(DemoMats::samples).collect::<Result<_>>()?;
+    let samples: Vec<_> = demos.iter().map(DemoMats::samples).collect();
     let m = similarity_matrix(
         reg,
         &samples,
@@ -601,7 +604,7 @@ fn joint_space<R: ConstraintRegressor + Clone>(
     reg: R,
     spec: RegressorSpec,
     robot: &RobotInfo,
-    demos: &[DemoMats],
+    demos: &[DemoMats<'_>],
     cfg: &LearnConfig,
     opts: EstimationOptions,
     warnings: &mut Vec<String>,
@@ -629,12 +632,12 @@ fn joint_space<R: ConstraintRegressor + Clone>(
 /// The joint-space policy of [`TaskKind::Constant`] and [`TaskKind::Generic`]: linear `[q; 1]`
 /// regressors, blended over k-means receptive fields when `local_models > 0` (local fit).
 fn joint_space_policy<R: ConstraintRegressor>(
-    demos: &[DemoMats],
+    demos: &[DemoMats<'_>],
     constraints: &[ConstraintModel<R>],
     cfg: &LearnConfig,
 ) -> Result<(PolicySpec, Vec<DemoCosts>)> {
-    let n = demos[0].q.nrows();
-    let samples: Vec<_> = demos.iter().map(DemoMats::samples).collect::<Result<_>>()?;
+    let n = demos[0].q().nrows();
+    let samples: Vec<_> = demos.iter().map(DemoMats::samples).collect();
     let projected: Vec<ProjectedSamples> = constraints
         .iter()
         .zip(&samples)
@@ -665,182 +668,220 @@ fn joint_space_policy<R: ConstraintRegressor>(
 }
 
 pub(super) fn demo_costs<R: ConstraintRegressor, P: Policy>(
-    d: &DemoMats,
+    d: &DemoMats<'_>,
     c: &ConstraintModel<R>,
     policy: &P,
 ) -> Result<DemoCosts> {
-    let cst = costs(c, policy, &d.samples()?)?;
+    let cst = costs(c, policy, &d.samples())?;
     Ok(DemoCosts {
         name: d.name.clone(),
-        samples: d.q.ncols(),
+        samples: d.q().ncols(),
         j: cst.j,
         j1: cst.j1,
         j2: cst.j2,
     })
 }
 
-/// A model file's scores on one held-out demonstration (see [`evaluate`]).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Evaluation {
-    /// `J`, `J1`, `J2` under the constraint of the [`ConstraintSource`].
-    pub costs: DemoCosts,
-    /// NCPE of the policy projected by that constraint.
-    pub ncpe: f64,
-    /// NUPE against the reference policy, when one was given.
-    pub nupe: Option<f64>,
-    /// NPPE against the reference policy, when one was given.
-    pub nppe: Option<f64>,
-}
-
-/// Which constraint [`evaluate`] scores the policy under.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ConstraintSource {
-    /// The model's own learnt constraint, on every held-out demonstration: scores the
-    /// constraint and the policy together (right when the held-out data share the training
-    /// constraint, e.g. a constant joint-space constraint).
-    Trained,
-    /// Each held-out demonstration's constraint learnt from its own data with the model's
-    /// regressors and `s`, as the paper does for other surfaces: scores the policy alone.
-    Refit,
-}
-
-impl ConstraintSource {
-    /// The default for a model: [`Trained`](Self::Trained) for a constant constraint,
-    /// [`Refit`](Self::Refit) for surface constraints (each held-out table is another surface).
-    pub fn default_for(model: &LearnedPolicy) -> Self {
-        match model.constraint.regressor {
-            capl_policy::RegressorSpec::Constant { .. } => Self::Trained,
-            capl_policy::RegressorSpec::PlanarSurface { .. } => Self::Refit,
-        }
-    }
-
-    /// `"trained"` or `"refit"`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Trained => "trained",
-            Self::Refit => "refit",
-        }
-    }
-}
-
-/// Scores `model` on held-out demonstrations under the constraint `source` says (the model's
-/// own, or each demonstration's refit with the model's regressors and constraint count: the
-/// constraint is a property of the new data, the policy is what generalises), then `J`,
-/// `J1`, `J2` (eqs 11-14) and NCPE follow. NUPE and NPPE need the true policy, which
-/// recorded data do not carry: they are given against `reference` (e.g. the model a
-/// simulation was generated with, or a previous model), and `None` without one.
+/// One planar-surface constraint per demonstration (§4.1, eq 29 regressors, `s` constraints,
+/// `b = 0` by the scaled SVD unless `with_task`), in parallel: what [`learn`] fits for
+/// [`TaskKind::PlanarSurface`].
 ///
 /// # Errors
-/// [`PipelineError::Step`] naming the demonstration: a robot mismatch, too few samples, or
-/// a reference of another robot.
-pub fn evaluate(
-    model: &LearnedPolicy,
-    reference: Option<&LearnedPolicy>,
+/// The estimation's errors, naming the demonstration.
+pub fn learn_constraints(
     chain: &SerialChain,
-    demos: &[DemoMats],
-    source: ConstraintSource,
-) -> Result<Vec<Evaluation>> {
-    let constraint = model.constraint_model(chain)?;
-    let s = model.constraint.w_a.len();
-    let policy = model.policy(chain)?;
-    let reference = reference.map(|r| r.policy(chain)).transpose()?;
-    demos
-        .par_iter()
-        .map(|d| {
-            step(&format!("evaluating on '{}'", d.name), || match source {
-                ConstraintSource::Trained => score(d, &constraint, &policy, reference.as_ref()),
-                ConstraintSource::Refit => {
-                    let samples = d.samples()?;
-                    let opts = EstimationOptions::with_constraints(s);
-                    match constraint.regressor() {
-                        // A position-dependent constraint: refit over as many fields, placed
-                        // on the held-out data.
-                        capl_policy::AnyRegressor::LocallyWeighted(lw) => {
-                            let fields =
-                                kmeans_fields(std::slice::from_ref(d), lw.fields().len(), 1)?;
-                            let c = fit_local(lw.base().clone(), fields, &[samples], opts)?;
-                            score(d, &c.model, &policy, reference.as_ref())
-                        }
-                        r => {
-                            let c = ConstraintModel::fit(r.clone(), &[samples], opts)?;
-                            score(d, &c, &policy, reference.as_ref())
-                        }
-                    }
-                }
-            })
-        })
-        .collect()
+    demos: &[DemoMats<'_>],
+    s: usize,
+    with_task: bool,
+) -> Result<Vec<ConstraintModel<PlanarSurface>>> {
+    fit_each(
+        &surface_regressor(chain, with_task),
+        demos,
+        EstimationOptions::with_constraints(s),
+        None,
+        &mut Vec::new(),
+    )
 }
 
-/// NCPE (see [`capl_policy::ncpe`]) of `policy` on the demonstration `d` under the
-/// constraint `c` (for a planar-task policy, `π` is evaluated under `c`).
+/// The `κ` regressors of a planar-task policy (§4.2.1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KappaChoice {
+    /// [`Circle`](Self::Circle) when the demonstrated tool path goes round a circle,
+    /// [`Cubic`](Self::Cubic) when it does not (strokes, arcs).
+    Auto,
+    /// Eq 39 for the circle the demonstrated tool path traces
+    /// ([`PlanarTaskFeatures::fit_circle`], [`KappaBasis::Circle`]): tangential speed and radial
+    /// feedback, a limit cycle that attracts by construction.
+    Circle,
+    /// Eq 39's cubic monomials ([`KappaBasis::Cubic`]).
+    Cubic,
+    /// Linear fields ([`KappaBasis::Linear`]), for local models.
+    Linear,
+}
+
+impl KappaChoice {
+    /// `"circle"`, `"cubic"` or `"linear"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Auto => "auto",
+            Self::Circle => "circle",
+            Self::Cubic => "cubic",
+            Self::Linear => "linear",
+        }
+    }
+}
+
+/// How to learn a planar-task policy (§4.2).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanarPolicyConfig {
+    /// η joints (0-based), the redundancy quantities `γ` of §4.2.2.
+    pub eta: Vec<usize>,
+    /// `κ` regressors.
+    pub kappa: KappaChoice,
+    /// Receptive fields (0: one global model; otherwise k-means over the training states and
+    /// the local fit).
+    pub fields: usize,
+    /// Plane-coordinate origin (default: the mean tool position of the training data).
+    pub origin: Option<[f64; 3]>,
+    /// The tool's nominal pressing axis, the plane frame's reference (see [`PlaneFrame`];
+    /// default: the mean tool axis `z_T` of the training data, so the frame is well defined
+    /// whichever way the URDF's tool `z` points).
+    pub tool_axis: Option<[f64; 3]>,
+    /// Fit `κ` from the tool motion first and `γ` on what is left
+    /// ([`PlanarTaskPolicy::fit_prioritised`], the default), instead of Lemma 3's joint fit
+    /// (eq 36), whose joint-space weighting lets redundancy that `γ` cannot represent bias `κ`.
+    /// The same without `η` joints.
+    pub prioritised: bool,
+    /// Ridge of the least-squares fits.
+    pub ridge: f64,
+    /// k-means seed.
+    pub seed: u64,
+}
+
+impl Default for PlanarPolicyConfig {
+    fn default() -> Self {
+        Self {
+            eta: vec![0, 6],
+            kappa: KappaChoice::Circle,
+            fields: 0,
+            origin: None,
+            tool_axis: None,
+            prioritised: true,
+            ridge: 1e-9,
+            seed: 1,
+        }
+    }
+}
+
+/// Learns one planar-task policy common to all demonstrations, each under its own constraint
+/// (Lemma 3, eq 36; with fields, the local fit of the locally weighted models).
+///
+/// # Errors
+/// Fit errors.
+pub fn learn_planar_policy<R: ConstraintRegressor>(
+    chain: &SerialChain,
+    demos: &[DemoMats<'_>],
+    constraints: &[ConstraintModel<R>],
+    cfg: &PlanarPolicyConfig,
+) -> Result<PlanarTaskPolicy> {
+    let origin = match cfg.origin {
+        Some(o) => o,
+        None => mean_tool_position(chain, demos)?,
+    };
+    let axis = match cfg.tool_axis {
+        Some(a) => a,
+        None => mean_tool_axis(chain, demos)?,
+    };
+    let samples: Vec<Samples<'_>> = demos.iter().map(DemoMats::samples).collect();
+    let frame = PlaneFrame::new(axis)?;
+    let kappa = match cfg.kappa {
+        KappaChoice::Cubic => KappaBasis::Cubic,
+        KappaChoice::Linear => KappaBasis::Linear,
+        KappaChoice::Circle | KappaChoice::Auto => {
+            let fitted = PlanarTaskFeatures::new(chain.clone(), frame, KappaBasis::Linear, &[])?
+                .with_origin(origin)
+                .fit_circle(&samples);
+            match fitted {
+                Err(PolicyError::InvalidOption { .. }) if cfg.kappa == KappaChoice::Auto => {
+                    KappaBasis::Cubic
+                }
+                other => other?,
+            }
+        }
+    };
+    let mut features =
+        PlanarTaskFeatures::new(chain.clone(), frame, kappa, &cfg.eta)?.with_origin(origin);
+    let refs: Vec<&ConstraintModel<R>> = constraints.iter().collect();
+    let opts = FitOptions {
+        ridge: cfg.ridge,
+        ..FitOptions::default()
+    };
+    let local = cfg.fields > 0;
+    if local {
+        features = features.with_fields(kmeans_fields(demos, cfg.fields, cfg.seed)?)?;
+    }
+    Ok(match (cfg.prioritised, local) {
+        (true, _) => PlanarTaskPolicy::fit_prioritised(features, &samples, &refs, opts, local)?,
+        (false, false) => PlanarTaskPolicy::fit(features, &samples, &refs, opts)?,
+        (false, true) => PlanarTaskPolicy::fit_local(features, &samples, &refs, opts)?,
+    })
+}
+
+/// `m` receptive fields placed by seeded k-means over every training state.
+pub(super) fn kmeans_fields(
+    demos: &[DemoMats<'_>],
+    m: usize,
+    seed: u64,
+) -> Result<ReceptiveFields> {
+    Ok(ReceptiveFields::from_kmeans(
+        concat_states(demos).as_ref(),
+        m,
+        KMeansOptions {
+            seed,
+            ..KMeansOptions::default()
+        },
+    )?)
+}
+
+/// `J`, `J1`, `J2` (eqs 11, 13, 14) of `policy` on each demonstration under its own learnt
+/// constraint (Table 1).
 ///
 /// # Errors
 /// Evaluation errors.
-pub fn ncpe_under<R: ConstraintRegressor>(
-    d: &DemoMats,
-    c: &ConstraintModel<R>,
-    policy: &LoadedPolicy,
-) -> Result<f64> {
-    let projected = ProjectedSamples::from_constraint(c, &d.samples()?)?;
-    Ok(ncpe(&projected, &values(d, c, policy)?)?)
+pub fn cost_table<R: ConstraintRegressor>(
+    demos: &[DemoMats<'_>],
+    constraints: &[ConstraintModel<R>],
+    policy: &PlanarTaskPolicy,
+) -> Result<Vec<DemoCosts>> {
+    demos
+        .par_iter()
+        .zip(constraints)
+        .map(|(d, c)| demo_costs(d, c, &policy.under(c)?))
+        .collect()
 }
 
-/// Values of a loaded policy at every sample of `d` (planar-task policies under `c`).
-fn values<R: ConstraintRegressor>(
-    d: &DemoMats,
-    c: &ConstraintModel<R>,
-    p: &LoadedPolicy,
-) -> Result<Vec<f64>> {
-    fn run<P: Policy>(d: &DemoMats, p: &P) -> Result<Vec<f64>> {
-        let (n, t) = (d.q.nrows(), d.q.ncols());
-        let mut ws = p.workspace();
-        let (mut x, mut out) = (vec![0.0; n], vec![0.0; n]);
-        let mut all = Vec::with_capacity(n * t);
-        for k in 0..t {
-            for (i, v) in x.iter_mut().enumerate() {
-                *v = d.q[(i, k)];
-            }
-            p.evaluate(&mut ws, &x, &mut out)?;
-            all.extend_from_slice(&out);
-        }
-        Ok(all)
-    }
-    match p {
-        LoadedPolicy::Linear(p) => run(d, p),
-        LoadedPolicy::LocallyWeighted(p) => run(d, p),
-        LoadedPolicy::PlanarTask(p) => run(d, &p.under(c)?),
-    }
-}
-
-fn score<R: ConstraintRegressor>(
-    d: &DemoMats,
-    c: &ConstraintModel<R>,
-    policy: &LoadedPolicy,
-    reference: Option<&LoadedPolicy>,
-) -> Result<Evaluation> {
-    let costs = match policy {
-        LoadedPolicy::Linear(p) => demo_costs(d, c, p)?,
-        LoadedPolicy::LocallyWeighted(p) => demo_costs(d, c, p)?,
-        LoadedPolicy::PlanarTask(p) => demo_costs(d, c, &p.under(c)?)?,
-    };
-    let projected = ProjectedSamples::from_constraint(c, &d.samples()?)?;
-    let pi_hat = values(d, c, policy)?;
-    let ncpe = ncpe(&projected, &pi_hat)?;
-    let (nupe, nppe) = match reference {
-        Some(r) => {
-            let pi_true = values(d, c, r)?;
-            (
-                Some(nupe(&pi_true, &pi_hat, d.q.nrows())?),
-                Some(nppe(&projected, &pi_true, &pi_hat)?),
-            )
-        }
-        None => (None, None),
-    };
-    Ok(Evaluation {
-        costs,
-        ncpe,
-        nupe,
-        nppe,
-    })
+/// The model file of a planar-task policy learnt on `robot`, with the constraint of the first
+/// demonstration as its representative and the per-demonstration costs.
+pub fn planar_model_file(
+    robot: &RobotInfo,
+    constraint: &ConstraintModel<PlanarSurface>,
+    policy: &PlanarTaskPolicy,
+    table: Vec<DemoCosts>,
+    notes: Vec<String>,
+) -> LearnedPolicy {
+    LearnedPolicy::new(
+        robot.clone(),
+        constraint_spec(
+            constraint,
+            RegressorSpec::PlanarSurface {
+                task: constraint.regressor().has_task(),
+            },
+        ),
+        PolicySpec::planar_task(policy),
+        TrainingSummary {
+            demonstrations: table,
+            notes,
+            ..TrainingSummary::default()
+        },
+    )
 }

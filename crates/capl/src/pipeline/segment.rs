@@ -77,11 +77,11 @@ pub struct StreamSegmentation {
 /// too short or too still to estimate the thresholds from (give them).
 pub fn segment_stream(
     chain: &SerialChain,
-    stream: &DemoMats,
+    stream: &DemoMats<'_>,
     opts: StreamSegmentOptions,
 ) -> Result<StreamSegmentation> {
     let reg = PlanarSurface::without_task(chain.clone());
-    let samples = stream.samples()?;
+    let samples = stream.samples();
     let estimation = EstimationOptions::with_constraints(opts.constraints);
     let step_err = |what: &str| {
         let step = format!("{what} of '{}'", stream.name);
@@ -194,7 +194,7 @@ pub fn annotate_segments(demo: &Demonstration, seg: &Segmentation) -> Result<Dem
 ///
 /// # Errors
 /// [`PipelineError::JointMismatch`] for joints other than the chain's.
-pub fn segment_mats(dataset: &Dataset, chain: &SerialChain) -> Result<Vec<DemoMats>> {
+pub fn segment_mats<'a>(dataset: &'a Dataset, chain: &SerialChain) -> Result<Vec<DemoMats<'a>>> {
     let whole = demo_mats(dataset, chain)?;
     let mut out = Vec::new();
     for (d, m) in dataset.demonstrations.iter().zip(whole) {

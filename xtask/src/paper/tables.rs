@@ -1,0 +1,366 @@
+//! §7.1: human demonstrations on twelve tables, the common policy, the closed loop on the
+//! training tables and on an unseen curved panel (Table 1, Figs 8-11).
+use std::fmt::Write as _;
+use std::path::Path;
+
+use capl::control::PrimaryTask;
+use capl::dataset::{Dataset, write_dataset};
+use capl::kinematics::SerialChain;
+use capl::pipeline::{self, ClosedLoop, robots};
+
+use crate::wiping;
+use capl::plot::{run_charts, write_chart, write_grid};
+use capl::sim::{HumanDemos71, RadiusDrift};
+use serde_json::{Value, json};
+
+use super::{Options, Res, Stage, err, through_mcap};
+use capl::policy::{LearnedPolicy, LoadedPolicy};
+
+pub(super) struct Human {
+    pub(super) dataset: Dataset,
+    pub(super) chain: SerialChain,
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(super) fn human_experiment(
+    opts: &Options,
+    st: &mut Stage,
+    figs: &Path,
+    data_dir: &Path,
+    model_dir: &Path,
+    report: &mut String,
+    results: &mut serde_json::Map<String, Value>,
+) -> Res<Human> {
+    st.begin("§7.1 demonstrations");
+    let robot = robots::lwr4().map_err(err("LWR4+"))?;
+    let chain = robot.chain.clone();
+    let generator = HumanDemos71 {
+        seed: opts.seed ^ 0x71,
+        count: 12,
+        samples: if opts.quick { 1200 } else { 2000 },
+        ..HumanDemos71::default()
+    };
+    let mut ds = generator.generate(&chain).map_err(err("§7.1 data"))?;
+    ds.metadata.urdf_file = Some(robot.info.urdf_file.clone());
+    ds.metadata.urdf_sha256 = Some(robot.info.urdf_sha256.clone());
+    let ds = through_mcap(&ds, data_dir, "lwr4_human_wiping")?;
+    st.begin("§7.1 learning");
+    let cfg = wiping::policy_config(opts.seed);
+    let (mats, constraints, policy) = wiping::learn(&chain, &ds, &cfg)?;
+    let table = pipeline::cost_table(&mats, &constraints, &policy).map_err(err("§7.1 costs"))?;
+    let model = pipeline::planar_model_file(
+        &robot.info,
+        &constraints[0],
+        &policy,
+        table.clone(),
+        vec!["one planar-task model, κ of eq 39 for the demonstrated circle, no η rows".to_owned()],
+    );
+    let loaded = save_and_reload(&model, &model_dir.join("lwr4_wiping_policy.json"), &chain)
+        .map_err(err("§7.1 model file"))?;
+    let j1_below_j2 = table.iter().all(|r| r.j1 < 0.1 * r.j2);
+    let j1_over_j2_max = table.iter().map(|r| r.j1 / r.j2).fold(0.0, f64::max);
+    results.insert(
+        "human".into(),
+        json!({
+            "table": table.iter().map(|r| json!({"demo": r.name, "j": r.j, "j1": r.j1, "j2": r.j2, "samples": r.samples})).collect::<Vec<_>>(),
+            "j1_below_j2_everywhere": j1_below_j2,
+            "j1_over_j2_max": j1_over_j2_max,
+            "kappa": "circle (eq 39)",
+            "model_file": "models/lwr4_wiping_policy.json",
+        }),
+    );
+    let _ = writeln!(
+        report,
+        "## §7.1 Emulated human demonstrations, KUKA LWR4+ (Table 1, Figs 8, 10, 11)\n\n\
+         12 tables (roll, pitch within ±30°), {} samples at 100 Hz each, several circles with speed and radius \
+         drift, 1° alignment errors, posture drift and measurement noise (`datasets/lwr4_human_wiping.mcap`). \
+         Each table's circle centre lies within 1 cm of one spot and its radius in 3.8-4.2 cm (a person's habitual circle), \
+         with a radius wander of about ±5 mm the demonstrator corrects. One constraint per table (eq 29, b = 0, s = 3); one policy for all: \
+         one planar-task model with κ of eq 39 for the circle the demonstrated path traces (tangential speed and radial \
+         feedback; the feedback rate from how fast the demonstrated distance to the circle decorrelates, so the circle \
+         attracts by construction) and no η rows (affine γ in two joints explains almost none of the demonstrator's \
+         redundant motion, which through Lemma 3's joint-space weighting then biases κ). The model was saved to \
+         `models/lwr4_wiping_policy.json` and loaded back for every closed-loop run below.\n\n\
+         | demonstration | J | J1 | J2 | paper (its four shown) |\n|---|---|---|---|---|",
+        generator.samples
+    );
+    let paper = [
+        (1, "0.0206 / 0.81e-6 / 0.0199"),
+        (2, "0.0445 / 2.36e-6 / 0.0431"),
+        (4, "0.0319 / 2.39e-6 / 0.0302"),
+        (7, "0.0199 / 4.43e-6 / 0.0175"),
+    ];
+    for (i, r) in table.iter().enumerate() {
+        let p = paper
+            .iter()
+            .find(|(k, _)| *k == i + 1)
+            .map_or("", |(_, v)| v);
+        let _ = writeln!(
+            report,
+            "| {} | {:.4} | {:.2e} | {:.4} | {p} |",
+            r.name, r.j, r.j1, r.j2
+        );
+    }
+    let _ = writeln!(
+        report,
+        "\nJ1 below a tenth of J2 on every demonstration: **{}**; the largest J1 / J2 is {j1_over_j2_max:.3} (the \
+         paper's Table 1 has J1 four orders below J2; ours is set by the emulated alignment errors and noise, \
+         which the b = 0 constraint counts in J1).\n",
+        if j1_below_j2 { "yes" } else { "no" }
+    );
+
+    // Fig 10: the geometric task on every training table.
+    st.begin("§7.1 Fig 10 closed loop");
+    let seconds = if opts.quick { 6.0 } else { 12.0 };
+    let runs = wiping::run_tables(
+        &chain,
+        &ds,
+        &loaded,
+        generator.press_depth,
+        seconds,
+        opts.seed,
+    )?;
+    write_grid(
+        &figs.join("fig10_training_planes"),
+        &wiping::charts(&runs),
+        4,
+    )
+    .map_err(err("Fig 10"))?;
+    let (pass, max_r, max_c) = wiping::summary(&runs);
+    let _ = writeln!(
+        report,
+        "Fig 10 (`figures/fig10_training_planes.png`, one panel per table in its plane): the policy with the geometric \
+         task (eq 27) on every training table from its demonstration's first pose (on the demonstrated path), {seconds} s; \
+         the loop is the least-squares circle of the path from {settle} s after contact, the demonstrated one that of the \
+         whole demonstration. Target: radius within {rt:.0} % and centre within {ct:.1} cm of the demonstrated ones.\n\n\
+         | table | demonstrated radius (m) | wiped loop radius (m) | radius error | centre error (m) | roundness (σ_r / r) | target met |\n\
+         |---|---|---|---|---|---|---|",
+        settle = wiping::SETTLE_S,
+        rt = 100.0 * wiping::RADIUS_TOLERANCE,
+        ct = 100.0 * wiping::CENTRE_TOLERANCE,
+    );
+    for r in &runs {
+        let _ = writeln!(
+            report,
+            "| {} | {:.4} | {:.4} | {:+.1} % | {:.4} | {:.3} | {} |",
+            r.name,
+            r.demo.radius,
+            r.run.map_or(f64::NAN, |f| f.radius),
+            100.0 * r.radius_error,
+            r.centre_error,
+            r.run.map_or(f64::NAN, |f| f.roundness),
+            if r.pass() { "yes" } else { "no" }
+        );
+    }
+    let _ = writeln!(
+        report,
+        "\n**{pass} of {} tables** meet the target (largest radius error {:.1} %, largest centre error {:.4} m).\n",
+        runs.len(),
+        100.0 * max_r,
+        max_c
+    );
+    results.insert(
+        "training_planes".into(),
+        json!({
+            "tables": runs.iter().map(wiping::TableRun::to_json).collect::<Vec<_>>(),
+            "pass": pass,
+            "max_radius_error": max_r,
+            "max_centre_error_m": max_c,
+        }),
+    );
+
+    // Generalisation to tables the policy was not trained on.
+    st.begin("§7.1 leave-tables-out");
+    let held_out = wiping::leave_tables_out(&chain, &mats, &constraints, &cfg, 4)?;
+    let worst = held_out.iter().fold(0.0f64, |a, (_, v)| a.max(*v));
+    let mean = held_out.iter().map(|(_, v)| v).sum::<f64>() / held_out.len().max(1) as f64;
+    let _ = writeln!(
+        report,
+        "Leave tables out: four rotations, each learning the policy on 9 tables and scoring NCPE (1 = no better \
+         than the mean action) on the other 3 under their own learnt constraints: mean **{mean:.3}**, worst {worst:.3} \
+         (target ≤ 0.5).\n\n| held-out table | NCPE |\n|---|---|"
+    );
+    for (name, v) in &held_out {
+        let _ = writeln!(report, "| {name} | {v:.3} |");
+    }
+    results.insert(
+        "leave_tables_out".into(),
+        json!({
+            "ncpe": held_out.iter().map(|(n, v)| json!({"demo": n, "ncpe": v})).collect::<Vec<_>>(),
+            "mean": mean,
+            "worst": worst,
+        }),
+    );
+
+    // The same experiment on other seeds (other tables, circles and noise).
+    st.begin("§7.1 other seeds");
+    let seeds: Vec<u64> = if opts.quick {
+        vec![opts.seed + 1]
+    } else {
+        vec![opts.seed + 1, opts.seed + 2]
+    };
+    let _ = writeln!(
+        report,
+        "\nThe same on other seeds (`--seed N` changes all of them):\n\n\
+         | seed | tables met | largest radius error | largest centre error (m) |\n|---|---|---|---|\n\
+         | {} | {pass} / {} | {:.1} % | {max_c:.4} |",
+        opts.seed,
+        runs.len(),
+        100.0 * max_r
+    );
+    let mut other = Vec::new();
+    for &seed in &seeds {
+        let g = HumanDemos71 {
+            seed: seed ^ 0x71,
+            ..generator
+        };
+        let runs = wiping::stress_case(&chain, &g, &cfg, seconds, seed)?;
+        let (p, r, c) = wiping::summary(&runs);
+        let _ = writeln!(
+            report,
+            "| {seed} | {p} / {} | {:.1} % | {c:.4} |",
+            runs.len(),
+            100.0 * r
+        );
+        other.push(json!({"seed": seed, "pass": p, "tables": runs.len(), "max_radius_error": r, "max_centre_error_m": c}));
+    }
+    results.insert("training_planes_other_seeds".into(), Value::Array(other));
+
+    // Stress cases: demonstrations no single state-dependent policy reproduces.
+    st.begin("§7.1 stress cases");
+    let wide = HumanDemos71 {
+        centre_spread: [0.03, 0.05, 0.03],
+        ..generator
+    };
+    let periodic = HumanDemos71 {
+        radius_drift: RadiusDrift::Periodic,
+        ..generator
+    };
+    let radii = HumanDemos71 {
+        radius_range: [0.03, 0.05],
+        ..generator
+    };
+    let _ = writeln!(
+        report,
+        "\nStress cases, learnt and run the same way (tables meeting the target):\n\n\
+         | demonstrations | tables met | largest radius error | largest centre error (m) |\n|---|---|---|---|"
+    );
+    let mut stress = serde_json::Map::new();
+    for (key, label, g) in [
+        (
+            "wide_centres",
+            "centres spread over an ellipsoid of semi-axes 3 / 5 / 3 cm (circles of different tables cross with different centres)",
+            wide,
+        ),
+        (
+            "uncorrected_radius",
+            "radius drifting as a cosine over five circles, never corrected (no data on how the circle attracts)",
+            periodic,
+        ),
+        (
+            "wide_radii",
+            "radius drawn per table in 3-5 cm (one common circle is within 20 % of every table's only when the largest radius is at most 1.5 times the smallest)",
+            radii,
+        ),
+    ] {
+        let runs = wiping::stress_case(&chain, &g, &cfg, seconds, opts.seed)?;
+        let (p, r, c) = wiping::summary(&runs);
+        let _ = writeln!(
+            report,
+            "| {label} | {p} / {} | {:.0} % | {c:.3} |",
+            runs.len(),
+            100.0 * r
+        );
+        stress.insert(
+            key.into(),
+            json!({"pass": p, "tables": runs.len(), "max_radius_error": r, "max_centre_error_m": c}),
+        );
+    }
+    results.insert("stress_cases".into(), Value::Object(stress));
+
+    // Figs 8, 11: the force-based task on a curved panel.
+    st.begin("§7.1 curved panel closed loop");
+    let q0: Vec<f64> = ds.demonstrations[0].q()[..7].to_vec();
+    let panel = pipeline::panel_below(&chain, &q0).map_err(err("curved panel"))?;
+    let panel_desc = capl::sim::Surface::describe(&panel);
+    let seconds = if opts.quick { 6.0 } else { 15.0 };
+    let mut cl = ClosedLoop::new(Box::new(panel), &q0, seconds, PrimaryTask::Force);
+    cl.seed = opts.seed;
+    let log = pipeline::execute(&chain, loaded, cl).map_err(err("curved panel run"))?;
+    let run_demo = log
+        .to_demonstration("curved panel run", &chain)
+        .map_err(err("run"))?;
+    let mut run_ds = Dataset {
+        metadata: ds.metadata.clone(),
+        demonstrations: vec![run_demo],
+    };
+    run_ds.metadata.generator = Some(format!(
+        "capl {}: closed loop on {panel_desc}",
+        env!("CARGO_PKG_VERSION")
+    ));
+    write_dataset(data_dir.join("lwr4_curved_panel_run.mcap"), &run_ds).map_err(err("run MCAP"))?;
+    let f_c = capl::control::ControllerConfig::default().f_c;
+    let [mut fig8, mut fig11f, mut fig11a] = run_charts(&log, f_c, seconds, "on the curved panel");
+    fig8.title = format!("Figs 8/11: {}", fig8.title);
+    fig11f.title = format!("Fig 11: {}", fig11f.title);
+    fig11a.title = format!("Fig 11: {}", fig11a.title);
+    write_chart(&figs.join("fig11_curved_path"), &fig8).map_err(err("Fig 11 path"))?;
+    write_chart(&figs.join("fig11_force"), &fig11f).map_err(err("Fig 11 force"))?;
+    write_chart(&figs.join("fig11_misalignment"), &fig11a).map_err(err("Fig 11 misalignment"))?;
+    let panel_loop = pipeline::fit_loop(&log.path_after(wiping::SETTLE_S), None);
+    let (radius, variation) =
+        panel_loop.map_or((f64::NAN, f64::NAN), |f| (f.radius, f.radius_variation));
+    results.insert(
+        "curved".into(),
+        json!({
+            "force_rmse_n": log.force_rmse,
+            "misalignment_rms_deg": log.misalignment_rms_deg,
+            "contact_fraction": log.contact_fraction,
+            "approach_s": log.approach_s,
+            "loop_radius_m": radius,
+            "loop_radius_variation": variation,
+            "robot_clamps": log.robot_clamps,
+            "surface": panel_desc,
+        }),
+    );
+    let _ = writeln!(
+        report,
+        "\nCurved panel with the force-based task (eqs 40-44), {panel_desc}, {seconds} s from the first \
+         demonstration's first pose; the run is in `datasets/lwr4_curved_panel_run.mcap` (joint states, \
+         commands, sensor wrench). Measured from 1 s after the first contact:\n\n\
+         | quantity | target | capl |\n|---|---|---|\n\
+         | normal-force RMS error | < 10 % of f_c = {:.1} N | {:.3} N |\n\
+         | misalignment RMS | < 2° | {:.3}° |\n\
+         | time in contact | > 99 % | {:.2} % |\n\
+         | wiped loop radius (least-squares circle from {settle} s after contact) | 3-5 cm | {:.3} m |\n\
+         | loop radius variation around the loop ((max - min) / r) | < 25 % | {:.1} % |\n\n\
+         Figures: `figures/fig11_curved_path.png`, `fig11_force.png`, `fig11_misalignment.png`. The paper \
+         shows the same qualitatively (a video of the real panel); it reports no force numbers.\n",
+        0.1 * f_c,
+        log.force_rmse,
+        log.misalignment_rms_deg,
+        100.0 * log.contact_fraction,
+        radius,
+        100.0 * variation,
+        settle = wiping::SETTLE_S,
+    );
+    Ok(Human { dataset: ds, chain })
+}
+
+// -------------------------------------------------------------------------------------------
+// §7.2
+
+/// Saves `model` to `path` and loads it back: the round trip every experiment goes through.
+///
+/// # Errors
+/// Model-file errors.
+pub(crate) fn save_and_reload(
+    model: &LearnedPolicy,
+    path: &Path,
+    chain: &SerialChain,
+) -> capl::Result<LoadedPolicy> {
+    model.save(path)?;
+    let loaded = LearnedPolicy::load(path)?;
+    loaded.check_robot(chain, Some(&model.robot.urdf_sha256))?;
+    Ok(loaded.policy(chain)?)
+}
