@@ -31,9 +31,9 @@ pub use features::{
 };
 pub use metrics::{Costs, costs, ncpe, nppe, nupe};
 pub use model_file::{
-    ConstraintSpec, DemoCosts, FieldsSpec, LearnedPolicy, LoadedPolicy, MODEL_FORMAT,
-    MODEL_SIZE_LIMIT, MODEL_VALUE_LIMIT, MODEL_VERSION, PolicySpec, RegressorSpec, RobotInfo,
-    TrainingSummary, constraint_spec, local_constraint_spec,
+    ConstraintSpec, DemoCosts, FieldsSpec, LearnedPolicy, LoadedPolicy, LoadedUnder,
+    LoadedUnderWorkspace, MODEL_FORMAT, MODEL_SIZE_LIMIT, MODEL_VALUE_LIMIT, MODEL_VERSION,
+    PolicySpec, RegressorSpec, RobotInfo, TrainingSummary, constraint_spec, local_constraint_spec,
 };
 pub use planar::{
     Constrained, KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlanarTaskScratch,

@@ -31,9 +31,11 @@ use capl_linalg::faer::Mat;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{PolicyError, Result};
-use crate::features::{LinearFeatures, LocallyWeightedFeatures};
-use crate::planar::{KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlaneFrame};
-use crate::policy::LinearPolicy;
+use crate::features::{LinearFeatures, LocallyWeightedFeatures, LocallyWeightedScratch};
+use crate::planar::{
+    Constrained, KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlanarTaskWorkspace, PlaneFrame,
+};
+use crate::policy::{LinearPolicy, Policy, PolicyWorkspace};
 
 /// The format name written in every model file.
 pub const MODEL_FORMAT: &str = "capl-policy";
@@ -324,6 +326,91 @@ pub enum LoadedPolicy {
     LocallyWeighted(LinearPolicy<LocallyWeightedFeatures<LinearFeatures>>),
     /// See [`PolicySpec::PlanarTask`].
     PlanarTask(PlanarTaskPolicy),
+}
+
+impl LoadedPolicy {
+    /// This policy as a joint-space [`Policy`] `π(q)` under `constraint`: a linear or locally
+    /// weighted policy as it is (it does not depend on the constraint), a planar-task policy
+    /// bound to it ([`PlanarTaskPolicy::under`]). What the costs and metrics evaluate.
+    ///
+    /// # Errors
+    /// As [`PlanarTaskPolicy::under`].
+    pub fn under<'a, R: ConstraintRegressor>(
+        &'a self,
+        constraint: &'a ConstraintModel<R>,
+    ) -> Result<LoadedUnder<'a, R>> {
+        Ok(match self {
+            Self::Linear(p) => LoadedUnder::Linear(p),
+            Self::LocallyWeighted(p) => LoadedUnder::LocallyWeighted(p),
+            Self::PlanarTask(p) => LoadedUnder::PlanarTask(p.under(constraint)?),
+        })
+    }
+}
+
+/// A [`LoadedPolicy`] under one constraint ([`LoadedPolicy::under`]), a [`Policy`].
+#[derive(Debug, Clone, Copy)]
+pub enum LoadedUnder<'a, R> {
+    /// See [`LoadedPolicy::Linear`].
+    Linear(&'a LinearPolicy<LinearFeatures>),
+    /// See [`LoadedPolicy::LocallyWeighted`].
+    LocallyWeighted(&'a LinearPolicy<LocallyWeightedFeatures<LinearFeatures>>),
+    /// See [`LoadedPolicy::PlanarTask`].
+    PlanarTask(Constrained<'a, R>),
+}
+
+/// Scratch of a [`LoadedUnder`], one variant per policy kind.
+#[derive(Debug)]
+#[allow(clippy::large_enum_variant)] // one per evaluation loop, never moved per sample
+pub enum LoadedUnderWorkspace<W> {
+    /// Of a linear policy.
+    Linear(PolicyWorkspace<()>),
+    /// Of a locally weighted policy.
+    LocallyWeighted(PolicyWorkspace<LocallyWeightedScratch<()>>),
+    /// Of a planar-task policy.
+    PlanarTask(PlanarTaskWorkspace<W>),
+}
+
+impl<R: ConstraintRegressor> Policy for LoadedUnder<'_, R> {
+    type Workspace = LoadedUnderWorkspace<R::Workspace>;
+
+    fn state_dim(&self) -> usize {
+        match self {
+            Self::Linear(p) => p.state_dim(),
+            Self::LocallyWeighted(p) => p.state_dim(),
+            Self::PlanarTask(p) => p.state_dim(),
+        }
+    }
+
+    fn action_dim(&self) -> usize {
+        match self {
+            Self::Linear(p) => p.action_dim(),
+            Self::LocallyWeighted(p) => p.action_dim(),
+            Self::PlanarTask(p) => p.action_dim(),
+        }
+    }
+
+    fn workspace(&self) -> Self::Workspace {
+        match self {
+            Self::Linear(p) => LoadedUnderWorkspace::Linear(p.workspace()),
+            Self::LocallyWeighted(p) => LoadedUnderWorkspace::LocallyWeighted(p.workspace()),
+            Self::PlanarTask(p) => LoadedUnderWorkspace::PlanarTask(p.workspace()),
+        }
+    }
+
+    fn evaluate(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]) -> Result<()> {
+        match (self, ws) {
+            (Self::Linear(p), LoadedUnderWorkspace::Linear(w)) => p.evaluate(w, x, out),
+            (Self::LocallyWeighted(p), LoadedUnderWorkspace::LocallyWeighted(w)) => {
+                p.evaluate(w, x, out)
+            }
+            (Self::PlanarTask(p), LoadedUnderWorkspace::PlanarTask(w)) => p.evaluate(w, x, out),
+            (p, ws) => {
+                // A workspace of another policy: replace it (allocates once).
+                *ws = p.workspace();
+                p.evaluate(ws, x, out)
+            }
+        }
+    }
 }
 
 fn rows_to_mat(what: &'static str, rows: &[Vec<f64>], cols: usize) -> Result<Mat<f64>> {

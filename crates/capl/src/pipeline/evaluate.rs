@@ -118,34 +118,23 @@ pub fn ncpe_under<R: ConstraintRegressor>(
     policy: &LoadedPolicy,
 ) -> Result<f64> {
     let projected = ProjectedSamples::from_constraint(c, &d.samples())?;
-    Ok(ncpe(&projected, &values(d, c, policy)?)?)
+    Ok(ncpe(&projected, &values(d, &policy.under(c)?)?)?)
 }
 
-/// Values of a loaded policy at every sample of `d` (planar-task policies under `c`).
-fn values<R: ConstraintRegressor>(
-    d: &DemoMats<'_>,
-    c: &ConstraintModel<R>,
-    p: &LoadedPolicy,
-) -> Result<Vec<f64>> {
-    fn run<P: Policy>(d: &DemoMats<'_>, p: &P) -> Result<Vec<f64>> {
-        let (n, t) = (d.q().nrows(), d.q().ncols());
-        let mut ws = p.workspace();
-        let (mut x, mut out) = (vec![0.0; n], vec![0.0; n]);
-        let mut all = Vec::with_capacity(n * t);
-        for k in 0..t {
-            for (i, v) in x.iter_mut().enumerate() {
-                *v = d.q()[(i, k)];
-            }
-            p.evaluate(&mut ws, &x, &mut out)?;
-            all.extend_from_slice(&out);
+/// Values `π(q)` of `p` at every sample of `d`.
+fn values<P: Policy>(d: &DemoMats<'_>, p: &P) -> Result<Vec<f64>> {
+    let (n, t) = (d.q().nrows(), d.q().ncols());
+    let mut ws = p.workspace();
+    let (mut x, mut out) = (vec![0.0; n], vec![0.0; n]);
+    let mut all = Vec::with_capacity(n * t);
+    for k in 0..t {
+        for (i, v) in x.iter_mut().enumerate() {
+            *v = d.q()[(i, k)];
         }
-        Ok(all)
+        p.evaluate(&mut ws, &x, &mut out)?;
+        all.extend_from_slice(&out);
     }
-    match p {
-        LoadedPolicy::Linear(p) => run(d, p),
-        LoadedPolicy::LocallyWeighted(p) => run(d, p),
-        LoadedPolicy::PlanarTask(p) => run(d, &p.under(c)?),
-    }
+    Ok(all)
 }
 
 fn score<R: ConstraintRegressor>(
@@ -154,17 +143,14 @@ fn score<R: ConstraintRegressor>(
     policy: &LoadedPolicy,
     reference: Option<&LoadedPolicy>,
 ) -> Result<Evaluation> {
-    let costs = match policy {
-        LoadedPolicy::Linear(p) => demo_costs(d, c, p)?,
-        LoadedPolicy::LocallyWeighted(p) => demo_costs(d, c, p)?,
-        LoadedPolicy::PlanarTask(p) => demo_costs(d, c, &p.under(c)?)?,
-    };
+    let pi = policy.under(c)?;
+    let costs = demo_costs(d, c, &pi)?;
     let projected = ProjectedSamples::from_constraint(c, &d.samples())?;
-    let pi_hat = values(d, c, policy)?;
+    let pi_hat = values(d, &pi)?;
     let ncpe = ncpe(&projected, &pi_hat)?;
     let (nupe, nppe) = match reference {
         Some(r) => {
-            let pi_true = values(d, c, r)?;
+            let pi_true = values(d, &r.under(c)?)?;
             (
                 Some(nupe(&pi_true, &pi_hat, d.q().nrows())?),
                 Some(nppe(&projected, &pi_true, &pi_hat)?),
