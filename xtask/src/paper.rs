@@ -500,11 +500,9 @@ mod tests {
             let scale = x.iter().fold(1e-300f64, |m, v| m.max(v.abs()));
             match x.len() == y.len() {
                 false => Err(format!("{what}: {} values against {}", x.len(), y.len())),
-                true => match x
-                    .iter()
-                    .zip(y)
-                    .position(|(p, q)| !((p - q).abs() <= CONTENT_TOLERANCE * scale))
-                {
+                true => match x.iter().zip(y).position(|(p, q)| {
+                    (p - q).abs().is_nan() || (p - q).abs() > CONTENT_TOLERANCE * scale
+                }) {
                     Some(k) => Err(format!("{what}[{k}]: {} against {}", x[k], y[k])),
                     None => Ok(()),
                 },
