@@ -10,7 +10,6 @@ use std::time::Instant;
 use capl::dataset::{Dataset, read_dataset, write_dataset};
 
 use indicatif::{ProgressBar, ProgressStyle};
-use serde_json::{Value, json};
 
 /// Options of a run.
 #[derive(Debug, Clone)]
@@ -76,7 +75,7 @@ fn through_mcap(ds: &Dataset, dir: &Path, name: &str) -> Res<Dataset> {
 ///
 /// # Errors
 /// The first failing step, described.
-pub(crate) fn run(opts: &Options) -> Res<Value> {
+pub(crate) fn run(opts: &Options) -> Res<Results> {
     let out = &opts.out;
     let figs = out.join("figures");
     let data_dir = out.join("datasets");
@@ -86,10 +85,12 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
     }
     let mut st = Stage::new(12);
     let mut report = String::new();
-    let mut results = serde_json::Map::new();
-    results.insert("seed".into(), json!(opts.seed));
-    results.insert("capl_version".into(), json!(env!("CARGO_PKG_VERSION")));
-    results.insert("quick".into(), json!(opts.quick));
+    let mut results = Results {
+        seed: opts.seed,
+        capl_version: env!("CARGO_PKG_VERSION").into(),
+        quick: opts.quick,
+        ..Results::default()
+    };
 
     let _ = writeln!(
         report,
@@ -127,18 +128,17 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
     st.end();
     st.bar.finish_and_clear();
     let total = st.start.elapsed().as_secs_f64() * 1e3;
-    let mut timings: serde_json::Map<String, Value> = st
+    let mut timings: BTreeMap<String, f64> = st
         .timings
         .iter()
-        .map(|(k, v)| (k.clone(), json!(v.round())))
+        .map(|(k, v)| (k.clone(), v.round()))
         .collect();
-    timings.insert("total".into(), json!(total.round()));
-    results.insert("timings_ms".into(), Value::Object(timings.clone()));
+    timings.insert("total".into(), total.round());
     let _ = writeln!(report, "## Timings\n\n| stage | ms |\n|---|---:|");
     for (k, v) in &timings {
-        let _ = writeln!(report, "| {k} | {} |", v);
+        let _ = writeln!(report, "| {k} | {} |", serde_json::json!(v));
     }
-    let results = Value::Object(results);
+    results.timings_ms = timings;
     let text = serde_json::to_string_pretty(&results).map_err(err("results.json"))?;
     atomic_write(&out.join("results.json"), text.as_bytes())?;
     atomic_write(&out.join("report.md"), report.as_bytes())?;
@@ -155,149 +155,111 @@ fn atomic_write(path: &Path, bytes: &[u8]) -> Res<()> {
 mod datasets;
 mod iiwa_wiping;
 mod particle;
+pub(crate) mod results;
 mod similarity;
 mod tables;
 
 pub(crate) use datasets::gen_datasets;
 use iiwa_wiping::wiping_sim_experiment;
 use particle::particle_experiment;
+use results::Results;
 use similarity::similarity_experiment;
 use tables::human_experiment;
 
 /// The summary table printed at the end.
-pub(crate) fn summary(r: &Value) -> String {
-    let g = |p: &str| r.pointer(p).and_then(Value::as_f64).unwrap_or(f64::NAN);
+pub(crate) fn summary(r: &Results) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "{:<44} {:>14} {:>14}", "result", "paper", "capl");
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.1e}",
-        "§6.1 normal error",
-        "exact",
-        g("/particle/normal_max_abs_error")
+        "§6.1 normal error", "exact", r.particle.normal_max_abs_error
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.2e}",
-        "§6.1 CAPL radius RMSE",
-        "≈ 0",
-        g("/particle/capl_radius_rmse")
+        "§6.1 CAPL radius RMSE", "≈ 0", r.particle.capl_radius_rmse
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.2e}",
-        "§6.1 DPL radius RMSE",
-        "biased",
-        g("/particle/dpl_radius_rmse")
+        "§6.1 DPL radius RMSE", "biased", r.particle.dpl_radius_rmse
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.2e}",
-        "§6.1 DPL 20 local models radius RMSE",
-        "biased",
-        g("/particle/dpl_lwm_radius_rmse")
+        "§6.1 DPL 20 local models radius RMSE", "biased", r.particle.dpl_lwm_radius_rmse
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.2e}",
-        "§6.2 J1",
-        "0.32e-3",
-        g("/wiping_sim/j1")
+        "§6.2 J1", "0.32e-3", r.wiping_sim.j1
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.2e}",
-        "§6.2 J2",
-        "2.83e-2",
-        g("/wiping_sim/j2")
+        "§6.2 J2", "2.83e-2", r.wiping_sim.j2
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.2e}",
-        "§6.2 J",
-        "2.85e-2",
-        g("/wiping_sim/j")
+        "§6.2 J", "2.85e-2", r.wiping_sim.j
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.3}",
-        "§7.1 largest J1 / J2 of the 12 demonstrations",
-        "≈ 1e-4",
-        g("/human/j1_over_j2_max")
+        "§7.1 largest J1 / J2 of the 12 demonstrations", "≈ 1e-4", r.human.j1_over_j2_max
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14}",
         "§7.1 tables whose circle the policy redraws",
         "4 of 4 shown",
-        format!("{} of 12", g("/training_planes/pass"))
+        format!("{} of 12", r.training_planes.pass)
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.3}",
-        "§7.1 leave-tables-out NCPE (worst)",
-        "-",
-        g("/leave_tables_out/worst")
+        "§7.1 leave-tables-out NCPE (worst)", "-", r.leave_tables_out.worst
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.3}",
-        "§7.1 curved panel loop radius (m)",
-        "3-5 cm",
-        g("/curved/loop_radius_m")
+        "§7.1 curved panel loop radius (m)", "3-5 cm", r.curved.loop_radius_m
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.3}",
-        "§7.1 curved panel loop radius variation",
-        "-",
-        g("/curved/loop_radius_variation")
+        "§7.1 curved panel loop radius variation", "-", r.curved.loop_radius_variation
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.3}",
-        "§7.1 curved panel force RMSE (N)",
-        "-",
-        g("/curved/force_rmse_n")
+        "§7.1 curved panel force RMSE (N)", "-", r.curved.force_rmse_n
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.3}",
-        "§7.1 curved panel misalignment RMS (deg)",
-        "-",
-        g("/curved/misalignment_rms_deg")
+        "§7.1 curved panel misalignment RMS (deg)", "-", r.curved.misalignment_rms_deg
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.4}",
-        "§7.1 curved panel contact fraction",
-        "-",
-        g("/curved/contact_fraction")
+        "§7.1 curved panel contact fraction", "-", r.curved.contact_fraction
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.2}",
-        "§7.2 boundary precision",
-        "-",
-        g("/similarity/boundary_precision")
+        "§7.2 boundary precision", "-", r.similarity.boundary_precision
     );
     let _ = writeln!(
         s,
         "{:<44} {:>14} {:>14.2}",
-        "§7.2 boundary recall",
-        "-",
-        g("/similarity/boundary_recall")
+        "§7.2 boundary recall", "-", r.similarity.boundary_recall
     );
-    let others = r
-        .pointer("/similarity_other_seeds")
-        .and_then(Value::as_array)
-        .cloned()
-        .unwrap_or_default();
-    let worst = |key: &str| {
-        others
-            .iter()
-            .filter_map(|o| o.get(key).and_then(Value::as_f64))
-            .fold(f64::INFINITY, f64::min)
+    let others = &r.similarity_other_seeds;
+    let worst = |key: fn(&results::SimilaritySeed) -> f64| {
+        others.iter().map(key).fold(f64::INFINITY, f64::min)
     };
     let _ = writeln!(
         s,
@@ -309,8 +271,8 @@ pub(crate) fn summary(r: &Value) -> String {
         "-",
         format!(
             "{:.2} / {:.2}",
-            worst("boundary_precision"),
-            worst("boundary_recall")
+            worst(|o| o.boundary_precision),
+            worst(|o| o.boundary_recall)
         )
     );
     let _ = writeln!(
@@ -318,7 +280,7 @@ pub(crate) fn summary(r: &Value) -> String {
         "{:<44} {:>14} {:>14.0}",
         "total time (ms)",
         "-",
-        g("/timings_ms/total")
+        r.timings_ms.get("total").copied().unwrap_or(f64::NAN)
     );
     s
 }
@@ -351,73 +313,64 @@ mod tests {
             quick: true,
         })
         .unwrap();
-        let g = |p: &str| {
-            r.pointer(p)
-                .and_then(Value::as_f64)
-                .unwrap_or_else(|| panic!("{p} missing"))
-        };
         // §6.1: normals within 1e-3; DPL clearly worse than CAPL.
-        assert!(g("/particle/normal_max_abs_error") < 1e-3);
-        assert!(g("/particle/capl_radius_rmse") < 1e-3);
-        assert!(g("/particle/dpl_radius_rmse") > 10.0 * g("/particle/capl_radius_rmse"));
-        assert!(g("/particle/dpl_lwm_radius_rmse") > 10.0 * g("/particle/capl_radius_rmse"));
+        assert!(r.particle.normal_max_abs_error < 1e-3);
+        assert!(r.particle.capl_radius_rmse < 1e-3);
+        assert!(r.particle.dpl_radius_rmse > 10.0 * r.particle.capl_radius_rmse);
+        assert!(r.particle.dpl_lwm_radius_rmse > 10.0 * r.particle.capl_radius_rmse);
         // §6.2: within an order of magnitude of the paper.
-        for (p, paper) in [
-            ("/wiping_sim/j1", 0.32e-3),
-            ("/wiping_sim/j2", 2.83e-2),
-            ("/wiping_sim/j", 2.85e-2),
+        for (p, v, paper) in [
+            ("J1", r.wiping_sim.j1, 0.32e-3),
+            ("J2", r.wiping_sim.j2, 2.83e-2),
+            ("J", r.wiping_sim.j, 2.85e-2),
         ] {
-            let v = g(p);
             assert!(v < 10.0 * paper && v > paper / 10.0, "{p} = {v} vs {paper}");
         }
         // §7.1: J1 ≪ J2 on all 12; the curved panel's force, alignment and contact targets.
-        assert_eq!(
-            r.pointer("/human/table")
-                .and_then(Value::as_array)
-                .map(Vec::len),
-            Some(12)
-        );
-        assert!(g("/human/j1_over_j2_max") < 0.2);
+        assert_eq!(r.human.table.len(), 12);
+        assert!(r.human.j1_over_j2_max < 0.2);
         assert!(
-            g("/curved/force_rmse_n") < 0.6,
+            r.curved.force_rmse_n < 0.6,
             "force {}",
-            g("/curved/force_rmse_n")
+            r.curved.force_rmse_n
         );
-        assert!(g("/curved/misalignment_rms_deg") < 2.0);
-        assert!(g("/curved/contact_fraction") > 0.99);
+        assert!(r.curved.misalignment_rms_deg < 2.0);
+        assert!(r.curved.contact_fraction > 0.99);
         // §7.1 outcome: the policy redraws every table's circle (radius within 20 %, centre
         // within 1.5 cm), on this seed and the next, wipes 3-5 cm loops of steady radius on
         // the panel, and predicts held-out tables far better than the mean action.
+        assert_eq!(r.training_planes.pass, 12, "tables meeting the loop target");
         assert_eq!(
-            g("/training_planes/pass"),
-            12.0,
-            "tables meeting the loop target"
-        );
-        assert_eq!(
-            g("/training_planes_other_seeds/0/pass"),
-            g("/training_planes_other_seeds/0/tables"),
+            r.training_planes_other_seeds[0].runs.pass,
+            r.training_planes_other_seeds[0].runs.tables,
             "tables meeting the loop target on the next seed"
         );
-        let panel_r = g("/curved/loop_radius_m");
+        let panel_r = r.curved.loop_radius_m;
         assert!(
             (0.03..=0.05).contains(&panel_r),
             "panel loop radius {panel_r}"
         );
-        assert!(g("/curved/loop_radius_variation") < 0.25);
+        assert!(r.curved.loop_radius_variation < 0.25);
         assert!(
-            g("/leave_tables_out/worst") <= 0.5,
+            r.leave_tables_out.worst <= 0.5,
             "held-out NCPE {}",
-            g("/leave_tables_out/worst")
+            r.leave_tables_out.worst
         );
         // §7.2: the true boundaries are found.
-        for k in ["boundary_precision", "boundary_recall"] {
-            let v = g(&format!("/similarity/{k}"));
-            assert!(v >= 0.8, "{k} {v}");
-            let w = g(&format!("/similarity_other_seeds/0/{k}"));
-            assert!(w >= 0.8, "next seed's {k} {w}");
+        let next = &r.similarity_other_seeds[0];
+        for (k, v, w) in [
+            (
+                "precision",
+                r.similarity.boundary_precision,
+                next.boundary_precision,
+            ),
+            ("recall", r.similarity.boundary_recall, next.boundary_recall),
+        ] {
+            assert!(v >= 0.8, "boundary {k} {v}");
+            assert!(w >= 0.8, "next seed's boundary {k} {w}");
         }
-        assert!(g("/similarity/off_diagonal_median") > 100.0 * g("/similarity/diagonal_max"));
-        assert!(g("/similarity/off_diagonal_min") > g("/similarity/diagonal_max"));
+        assert!(r.similarity.off_diagonal_median > 100.0 * r.similarity.diagonal_max);
+        assert!(r.similarity.off_diagonal_min > r.similarity.diagonal_max);
         // Outputs on disk: report, results, figures (PNG and SVG), datasets, the model.
         for f in [
             "report.md",

@@ -11,7 +11,6 @@ use capl::plot::{Chart, Series};
 use capl::policy::{LoadedPolicy, PlanarTaskPolicy};
 use capl::sim::{HumanDemos71, Plane};
 use rayon::prelude::*;
-use serde_json::{Value, json};
 
 use crate::paper::{Res, err};
 
@@ -80,22 +79,20 @@ impl TableRun {
         self.radius_error.abs() <= RADIUS_TOLERANCE && self.centre_error <= CENTRE_TOLERANCE
     }
 
-    pub(crate) fn to_json(&self) -> Value {
-        json!({
-            "demo": self.name,
-            "demonstrated_radius_m": self.demo.radius,
-            "demonstrated_roundness": self.demo.roundness,
-            "loop_radius_m": self.run.map(|r| r.radius),
-            "loop_roundness": self.run.map(|r| r.roundness),
-            "radius_error": finite(self.radius_error),
-            "centre_error_m": finite(self.centre_error),
-            "pass": self.pass(),
-        })
+    /// The run as `results.json` has it.
+    pub(crate) fn result(&self) -> crate::paper::results::TableResult {
+        let finite = |v: f64| v.is_finite().then_some(v);
+        crate::paper::results::TableResult {
+            demo: self.name.clone(),
+            demonstrated_radius_m: self.demo.radius,
+            demonstrated_roundness: self.demo.roundness,
+            loop_radius_m: self.run.map(|r| r.radius),
+            loop_roundness: self.run.map(|r| r.roundness),
+            radius_error: finite(self.radius_error),
+            centre_error_m: finite(self.centre_error),
+            pass: self.pass(),
+        }
     }
-}
-
-fn finite(v: f64) -> Value {
-    if v.is_finite() { json!(v) } else { Value::Null }
 }
 
 /// Runs `policy` with the geometric task (eq 27) on every table of `ds` from its

@@ -6,8 +6,8 @@ use capl::pipeline::{self, KappaChoice, PlanarPolicyConfig, robots};
 
 use capl::plot::{Chart, Series, write_chart};
 use capl::sim::Iiwa62;
-use serde_json::{Value, json};
 
+use super::results::*;
 use super::{Options, Res, Stage, err, through_mcap};
 
 pub(super) fn wiping_sim_experiment(
@@ -16,7 +16,7 @@ pub(super) fn wiping_sim_experiment(
     figs: &Path,
     data_dir: &Path,
     report: &mut String,
-    results: &mut serde_json::Map<String, Value>,
+    results: &mut Results,
 ) -> Res<()> {
     st.begin("§6.2 iiwa7 wiping");
     let robot = robots::iiwa7().map_err(err("iiwa7"))?;
@@ -135,10 +135,13 @@ pub(super) fn wiping_sim_experiment(
         ));
     }
     write_chart(&figs.join("fig7_pi"), &fig7).map_err(err("Fig 7"))?;
-    results.insert(
-        "wiping_sim".into(),
-        json!({"j1": c.j1, "j2": c.j2, "j": c.j, "samples": c.samples, "eigenvalues": constraints[0].eigenvalues()}),
-    );
+    results.wiping_sim = WipingSim {
+        j1: c.j1,
+        j2: c.j2,
+        j: c.j,
+        samples: c.samples,
+        eigenvalues: constraints[0].eigenvalues().to_vec(),
+    };
     let within = |v: f64, p: f64| {
         if v / p < 10.0 && p / v < 10.0 {
             "yes"

@@ -14,8 +14,8 @@ use capl::policy::{
     FitOptions, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, Policy, ProjectedSamples,
 };
 use capl::sim::particle;
-use serde_json::{Value, json};
 
+use super::results::*;
 use super::{Options, Res, Stage, err, through_mcap};
 use capl::Result as PipelineResult;
 
@@ -25,7 +25,7 @@ pub(super) fn particle_experiment(
     figs: &Path,
     data_dir: &Path,
     report: &mut String,
-    results: &mut serde_json::Map<String, Value>,
+    results: &mut Results,
 ) -> Res<()> {
     st.begin("§6.1 particle");
     let ds = through_mcap(&particle().map_err(err("§6.1 data"))?, data_dir, "particle")?;
@@ -138,17 +138,19 @@ pub(super) fn particle_experiment(
     }
     write_chart(&figs.join("fig4_particle"), &chart).map_err(err("Fig 4"))?;
     let worst = |k: &str| rmse[k].iter().copied().fold(0.0, f64::max);
-    results.insert(
-        "particle".into(),
-        json!({
-            "normals": normals,
-            "normal_max_abs_error": normal_err,
-            "capl_radius_rmse": worst("CAPL"),
-            "dpl_radius_rmse": worst("DPL"),
-            "dpl_lwm_radius_rmse": worst("DPL, 20 local models"),
-            "radius_rmse_per_plane": {"planes": planes, "capl": rmse["CAPL"], "dpl": rmse["DPL"], "dpl_lwm": rmse["DPL, 20 local models"]},
-        }),
-    );
+    results.particle = Particle {
+        normals: normals.clone(),
+        normal_max_abs_error: normal_err,
+        capl_radius_rmse: worst("CAPL"),
+        dpl_radius_rmse: worst("DPL"),
+        dpl_lwm_radius_rmse: worst("DPL, 20 local models"),
+        radius_rmse_per_plane: RadiusPerPlane {
+            planes: planes.to_vec(),
+            capl: rmse["CAPL"].clone(),
+            dpl: rmse["DPL"].clone(),
+            dpl_lwm: rmse["DPL, 20 local models"].clone(),
+        },
+    };
     let _ = writeln!(
         report,
         "## §6.1 Particle on two planes (Fig 4)\n\n\

@@ -9,8 +9,8 @@ use capl::pipeline::{self, DemoMats};
 use capl::plot::{Chart, Heatmap, Series, write_chart, write_heatmap};
 use capl::sim::{HumanDemos71, unsegmented_stream};
 use rayon::prelude::*;
-use serde_json::{Value, json};
 
+use super::results::*;
 use super::tables::Human;
 use super::{Options, Res, Stage, err, through_mcap};
 
@@ -22,7 +22,7 @@ pub(super) fn similarity_experiment(
     data_dir: &Path,
     human: &Human,
     report: &mut String,
-    results: &mut serde_json::Map<String, Value>,
+    results: &mut Results,
 ) -> Res<()> {
     st.begin("§7.2 similarity");
     let chain = &human.chain;
@@ -153,33 +153,30 @@ pub(super) fn similarity_experiment(
         })
         .collect::<Res<_>>()?;
     let est = segmented.estimated;
-    results.insert(
-        "similarity_other_seeds".into(),
-        Value::Array(
-            other
-                .iter()
-                .map(|&(seed, n, p, r)| json!({"seed": seed, "segments_found": n, "boundary_precision": p, "boundary_recall": r}))
-                .collect(),
-        ),
-    );
-    results.insert(
-        "similarity".into(),
-        json!({
-            "diagonal_max": diag_max,
-            "off_diagonal_min": off_min,
-            "off_diagonal_median": off_median,
-            "windows": nw,
-            "segments_found": seg.segments.len(),
-            "segments_true": truth.len(),
-            "boundary_precision": score.precision,
-            "boundary_recall": score.recall,
-            "boundary_tolerance_samples": score.tolerance,
-            "threshold": segmented.options.threshold,
-            "max_own_residual": segmented.options.max_own_residual,
-            "min_windows": segmented.options.min_windows,
-            "class_ratio": est.map(|e| e.class_ratio),
-        }),
-    );
+    results.similarity_other_seeds = other
+        .iter()
+        .map(|&(seed, n, p, r)| SimilaritySeed {
+            seed,
+            segments_found: n,
+            boundary_precision: p,
+            boundary_recall: r,
+        })
+        .collect();
+    results.similarity = Similarity {
+        diagonal_max: diag_max,
+        off_diagonal_min: off_min,
+        off_diagonal_median: off_median,
+        windows: nw,
+        segments_found: seg.segments.len(),
+        segments_true: truth.len(),
+        boundary_precision: score.precision,
+        boundary_recall: score.recall,
+        boundary_tolerance_samples: score.tolerance,
+        threshold: segmented.options.threshold,
+        max_own_residual: segmented.options.max_own_residual,
+        min_windows: segmented.options.min_windows,
+        class_ratio: est.map(|e| e.class_ratio),
+    };
     let _ = writeln!(
         report,
         "## §7.2 Constraint similarity and segmentation (Figs 12, 13)\n\n\

@@ -11,8 +11,10 @@ use capl::pipeline::{self, ClosedLoop, robots};
 use crate::wiping;
 use capl::plot::{run_charts, write_chart, write_grid};
 use capl::sim::{HumanDemos71, RadiusDrift};
-use serde_json::{Value, json};
 
+use std::collections::BTreeMap;
+
+use super::results::*;
 use super::{Options, Res, Stage, err, through_mcap};
 use capl::policy::{LearnedPolicy, LoadedPolicy};
 
@@ -29,7 +31,7 @@ pub(super) fn human_experiment(
     data_dir: &Path,
     model_dir: &Path,
     report: &mut String,
-    results: &mut serde_json::Map<String, Value>,
+    results: &mut Results,
 ) -> Res<Human> {
     st.begin("§7.1 demonstrations");
     let robot = robots::lwr4().map_err(err("LWR4+"))?;
@@ -59,16 +61,22 @@ pub(super) fn human_experiment(
         .map_err(err("§7.1 model file"))?;
     let j1_below_j2 = table.iter().all(|r| r.j1 < 0.1 * r.j2);
     let j1_over_j2_max = table.iter().map(|r| r.j1 / r.j2).fold(0.0, f64::max);
-    results.insert(
-        "human".into(),
-        json!({
-            "table": table.iter().map(|r| json!({"demo": r.name, "j": r.j, "j1": r.j1, "j2": r.j2, "samples": r.samples})).collect::<Vec<_>>(),
-            "j1_below_j2_everywhere": j1_below_j2,
-            "j1_over_j2_max": j1_over_j2_max,
-            "kappa": "circle (eq 39)",
-            "model_file": "models/lwr4_wiping_policy.json",
-        }),
-    );
+    results.human = Table1 {
+        table: table
+            .iter()
+            .map(|r| CostRow {
+                demo: r.name.clone(),
+                j: r.j,
+                j1: r.j1,
+                j2: r.j2,
+                samples: r.samples,
+            })
+            .collect(),
+        j1_below_j2_everywhere: j1_below_j2,
+        j1_over_j2_max,
+        kappa: "circle (eq 39)".into(),
+        model_file: "models/lwr4_wiping_policy.json".into(),
+    };
     let _ = writeln!(
         report,
         "## §7.1 Emulated human demonstrations, KUKA LWR4+ (Table 1, Figs 8, 10, 11)\n\n\
@@ -159,15 +167,12 @@ pub(super) fn human_experiment(
         100.0 * max_r,
         max_c
     );
-    results.insert(
-        "training_planes".into(),
-        json!({
-            "tables": runs.iter().map(wiping::TableRun::to_json).collect::<Vec<_>>(),
-            "pass": pass,
-            "max_radius_error": max_r,
-            "max_centre_error_m": max_c,
-        }),
-    );
+    results.training_planes = TrainingPlanes {
+        tables: runs.iter().map(wiping::TableRun::result).collect(),
+        pass,
+        max_radius_error: max_r,
+        max_centre_error_m: max_c,
+    };
 
     // Generalisation to tables the policy was not trained on.
     st.begin("§7.1 leave-tables-out");
@@ -183,14 +188,17 @@ pub(super) fn human_experiment(
     for (name, v) in &held_out {
         let _ = writeln!(report, "| {name} | {v:.3} |");
     }
-    results.insert(
-        "leave_tables_out".into(),
-        json!({
-            "ncpe": held_out.iter().map(|(n, v)| json!({"demo": n, "ncpe": v})).collect::<Vec<_>>(),
-            "mean": mean,
-            "worst": worst,
-        }),
-    );
+    results.leave_tables_out = LeaveTablesOut {
+        ncpe: held_out
+            .iter()
+            .map(|(n, v)| HeldOut {
+                demo: n.clone(),
+                ncpe: *v,
+            })
+            .collect(),
+        mean,
+        worst,
+    };
 
     // The same experiment on other seeds (other tables, circles and noise).
     st.begin("§7.1 other seeds");
@@ -222,9 +230,17 @@ pub(super) fn human_experiment(
             runs.len(),
             100.0 * r
         );
-        other.push(json!({"seed": seed, "pass": p, "tables": runs.len(), "max_radius_error": r, "max_centre_error_m": c}));
+        other.push(SeedRuns {
+            seed,
+            runs: Runs {
+                pass: p,
+                tables: runs.len(),
+                max_radius_error: r,
+                max_centre_error_m: c,
+            },
+        });
     }
-    results.insert("training_planes_other_seeds".into(), Value::Array(other));
+    results.training_planes_other_seeds = other;
 
     // Stress cases: demonstrations no single state-dependent policy reproduces.
     st.begin("§7.1 stress cases");
@@ -245,7 +261,7 @@ pub(super) fn human_experiment(
         "\nStress cases, learnt and run the same way (tables meeting the target):\n\n\
          | demonstrations | tables met | largest radius error | largest centre error (m) |\n|---|---|---|---|"
     );
-    let mut stress = serde_json::Map::new();
+    let mut stress = BTreeMap::new();
     for (key, label, g) in [
         (
             "wide_centres",
@@ -272,11 +288,16 @@ pub(super) fn human_experiment(
             100.0 * r
         );
         stress.insert(
-            key.into(),
-            json!({"pass": p, "tables": runs.len(), "max_radius_error": r, "max_centre_error_m": c}),
+            key.to_owned(),
+            Runs {
+                pass: p,
+                tables: runs.len(),
+                max_radius_error: r,
+                max_centre_error_m: c,
+            },
         );
     }
-    results.insert("stress_cases".into(), Value::Object(stress));
+    results.stress_cases = stress;
 
     // Figs 8, 11: the force-based task on a curved panel.
     st.begin("§7.1 curved panel closed loop");
@@ -310,19 +331,16 @@ pub(super) fn human_experiment(
     let panel_loop = pipeline::fit_loop(&log.path_after(wiping::SETTLE_S), None);
     let (radius, variation) =
         panel_loop.map_or((f64::NAN, f64::NAN), |f| (f.radius, f.radius_variation));
-    results.insert(
-        "curved".into(),
-        json!({
-            "force_rmse_n": log.force_rmse,
-            "misalignment_rms_deg": log.misalignment_rms_deg,
-            "contact_fraction": log.contact_fraction,
-            "approach_s": log.approach_s,
-            "loop_radius_m": radius,
-            "loop_radius_variation": variation,
-            "robot_clamps": log.robot_clamps,
-            "surface": panel_desc,
-        }),
-    );
+    results.curved = Curved {
+        force_rmse_n: log.force_rmse,
+        misalignment_rms_deg: log.misalignment_rms_deg,
+        contact_fraction: log.contact_fraction,
+        approach_s: log.approach_s,
+        loop_radius_m: radius,
+        loop_radius_variation: variation,
+        robot_clamps: log.robot_clamps,
+        surface: panel_desc.to_string(),
+    };
     let _ = writeln!(
         report,
         "\nCurved panel with the force-based task (eqs 40-44), {panel_desc}, {seconds} s from the first \
