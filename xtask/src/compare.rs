@@ -10,7 +10,7 @@ use capl::plot::{Chart, Series, write_chart};
 use capl_baselines::{CompareConfig, Method, MethodScore, compare_methods};
 use capl_baselines::{Protocol2d, Trajectory2d, add_noise};
 use rayon::prelude::*;
-use serde_json::{Value, json};
+use serde::Serialize;
 
 type Res<T> = Result<T, String>;
 
@@ -60,30 +60,97 @@ fn collect(runs: Vec<Vec<MethodScore>>) -> Table {
     t
 }
 
-fn summary(t: &Table) -> Value {
-    let mut m = serde_json::Map::new();
-    for (name, scores) in t {
-        let pick = |f: &dyn Fn(&MethodScore) -> Option<f64>| -> Value {
-            let v: Vec<f64> = scores.iter().filter_map(f).collect();
-            if v.is_empty() {
-                return Value::Null;
-            }
-            let [med, p10, p90] = quantiles(&v);
-            json!({"median": med, "p10": p10, "p90": p90})
-        };
-        m.insert(
-            (*name).to_owned(),
-            json!({
-                "nupe": pick(&|s| Some(s.nupe)),
-                "ncpe": pick(&|s| Some(s.ncpe)),
-                "b_error": pick(&|s| s.b_error),
-                "constraint_ms": pick(&|s| Some(s.constraint_s * 1e3)),
-                "policy_ms": pick(&|s| Some(s.policy_s * 1e3)),
-                "datasets": scores.len(),
-            }),
-        );
-    }
-    Value::Object(m)
+/// Median and 10th / 90th percentiles of one score over a point's datasets.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct Quantiles {
+    median: f64,
+    p10: f64,
+    p90: f64,
+}
+
+/// One method's scores at one point of a sweep (`None` where it has no such score).
+#[derive(Debug, Clone, Serialize)]
+struct MethodSummary {
+    nupe: Option<Quantiles>,
+    ncpe: Option<Quantiles>,
+    b_error: Option<Quantiles>,
+    constraint_ms: Option<Quantiles>,
+    policy_ms: Option<Quantiles>,
+    datasets: usize,
+}
+
+/// Every method's scores at one point, by method name.
+type Summary = BTreeMap<String, MethodSummary>;
+
+/// The median of `score` of method `m` in `s`.
+fn median(s: &Summary, m: &str, score: fn(&MethodSummary) -> Option<Quantiles>) -> Option<f64> {
+    s.get(m).and_then(score).map(|q| q.median)
+}
+
+/// One point of the SNR sweep.
+#[derive(Debug, Serialize)]
+struct SnrPoint {
+    snr_db: f64,
+    measured_snr_db: f64,
+    methods: Summary,
+}
+
+/// The SNR sweep of one variant (with or without a task).
+#[derive(Debug, Serialize)]
+struct SnrSweep {
+    variant: &'static str,
+    points: Vec<SnrPoint>,
+}
+
+/// One point of the training-size sweep.
+#[derive(Debug, Serialize)]
+struct SizePoint {
+    variant: &'static str,
+    train_trajectories: usize,
+    methods: Summary,
+}
+
+/// The protocol as run.
+#[derive(Debug, Serialize)]
+struct ProtocolRun {
+    datasets_per_point: u64,
+    trajectories_per_dataset: usize,
+    snr_db: Vec<f64>,
+    train_trajectories: Vec<usize>,
+    seed: u64,
+    quick: bool,
+}
+
+/// `compare.json`.
+#[derive(Debug, Serialize)]
+pub(crate) struct CompareResults {
+    snr_sweep: Vec<SnrSweep>,
+    size_sweep: Vec<SizePoint>,
+    protocol: ProtocolRun,
+    pub(crate) total_s: f64,
+}
+
+fn summary(t: &Table) -> Summary {
+    t.iter()
+        .map(|(name, scores)| {
+            let pick = |f: &dyn Fn(&MethodScore) -> Option<f64>| {
+                let v: Vec<f64> = scores.iter().filter_map(f).collect();
+                (!v.is_empty()).then(|| {
+                    let [median, p10, p90] = quantiles(&v);
+                    Quantiles { median, p10, p90 }
+                })
+            };
+            let m = MethodSummary {
+                nupe: pick(&|s| Some(s.nupe)),
+                ncpe: pick(&|s| Some(s.ncpe)),
+                b_error: pick(&|s| s.b_error),
+                constraint_ms: pick(&|s| Some(s.constraint_s * 1e3)),
+                policy_ms: pick(&|s| Some(s.policy_s * 1e3)),
+                datasets: scores.len(),
+            };
+            ((*name).to_owned(), m)
+        })
+        .collect()
 }
 
 /// One dataset: generated, noised, split 80/20 by trajectory (the last fifth tests).
@@ -112,7 +179,7 @@ fn variant_name(with_task: bool) -> &'static str {
 }
 
 /// Runs both sweeps; writes `compare.json`, `compare.md` and the figures under `opts.out`.
-pub(crate) fn run(opts: &Options) -> Res<Value> {
+pub(crate) fn run(opts: &Options) -> Res<CompareResults> {
     let figs = opts.out.join("figures");
     std::fs::create_dir_all(&figs).map_err(err("creating the output directory"))?;
     let cfg = CompareConfig::protocol().map_err(err("features"))?;
@@ -128,7 +195,6 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
     };
     let datasets = opts.datasets.unwrap_or(datasets).max(1);
     let clock = std::time::Instant::now();
-    let mut results = serde_json::Map::new();
     let mut report = String::new();
     let _ = writeln!(
         report,
@@ -174,8 +240,8 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
             let cells: Vec<String> = methods()
                 .iter()
                 .map(|m| {
-                    let g = |k: &str, q: &str| s[m][k][q].as_f64().unwrap_or(f64::NAN);
-                    format!("{:.2e} / {:.2e}", g("nupe", "median"), g("ncpe", "median"))
+                    let g = |k| median(s, m, k).unwrap_or(f64::NAN);
+                    format!("{:.2e} / {:.2e}", g(|q| q.nupe), g(|q| q.ncpe))
                 })
                 .collect();
             let _ = writeln!(report, "| {snr:.0} | {} |", cells.join(" | "));
@@ -195,7 +261,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
                             per_snr
                                 .iter()
                                 .find(|(s, _, _)| (*s - snr).abs() < 1e-9)
-                                .and_then(|(_, v, _)| v[m]["b_error"]["median"].as_f64())
+                                .and_then(|(_, v, _)| median(v, m, |q| q.b_error))
                         };
                         at(50.0).map(|a| {
                             format!(
@@ -214,9 +280,9 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
         // closed form when b = 0, so the two agree to the search's tolerance).
         let (mut worse, mut ties) = (Vec::new(), 0usize);
         for (snr, s, _) in &per_snr {
-            let capl = s["capl"]["ncpe"]["median"].as_f64().unwrap_or(f64::NAN);
+            let capl = median(s, "capl", |q| q.ncpe).unwrap_or(f64::NAN);
             for m in methods().iter().skip(1) {
-                let other = s[m]["ncpe"]["median"].as_f64().unwrap_or(f64::NAN);
+                let other = median(s, m, |q| q.ncpe).unwrap_or(f64::NAN);
                 if other < capl * 0.99 {
                     worse.push(format!("{m} at {snr:.0} dB ({other:.2e} < {capl:.2e})"));
                 } else if other < capl * 1.01 {
@@ -236,7 +302,9 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
             }
         );
         // Figures: log10 of the median errors against SNR.
-        for (key, label) in [("nupe", "NUPE"), ("ncpe", "NCPE")] {
+        let scores: [(&str, &str, fn(&MethodSummary) -> Option<Quantiles>); 2] =
+            [("nupe", "NUPE", |q| q.nupe), ("ncpe", "NCPE", |q| q.ncpe)];
+        for (key, label, score) in scores {
             let mut chart = Chart::new(
                 format!("{label} against SNR, {variant} (median of {datasets} datasets)"),
                 "SNR (dB)",
@@ -248,8 +316,7 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
                     per_snr
                         .iter()
                         .filter_map(|(snr, s, _)| {
-                            s[m][key]["median"]
-                                .as_f64()
+                            median(s, m, score)
                                 .filter(|v| *v > 0.0)
                                 .map(|v| (*snr, v.log10()))
                         })
@@ -262,12 +329,19 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
             ));
             write_chart(&stem, &chart).map_err(err("figure"))?;
         }
-        all_snr_rows.push(json!({
-            "variant": variant,
-            "points": per_snr.iter().zip(&measured_snr).map(|((snr, s, _), m)| json!({"snr_db": snr, "measured_snr_db": m, "methods": s})).collect::<Vec<_>>(),
-        }));
+        all_snr_rows.push(SnrSweep {
+            variant,
+            points: per_snr
+                .into_iter()
+                .zip(measured_snr)
+                .map(|((snr_db, methods, _), measured_snr_db)| SnrPoint {
+                    snr_db,
+                    measured_snr_db,
+                    methods,
+                })
+                .collect(),
+        });
     }
-    results.insert("snr_sweep".into(), Value::Array(all_snr_rows));
 
     // Training-size sweep at 50 dB, sequential so the times are not shared with other runs.
     let mut size_rows = Vec::new();
@@ -291,8 +365,8 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
             let s = summary(&table);
             if !with_task {
                 for m in methods() {
-                    let t = s[m]["constraint_ms"]["median"].as_f64().unwrap_or(0.0)
-                        + s[m]["policy_ms"]["median"].as_f64().unwrap_or(0.0);
+                    let t = median(&s, m, |q| q.constraint_ms).unwrap_or(0.0)
+                        + median(&s, m, |q| q.policy_ms).unwrap_or(0.0);
                     if t > 0.0 {
                         size_points
                             .entry(m)
@@ -301,7 +375,11 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
                     }
                 }
             }
-            size_rows.push(json!({"variant": variant_name(with_task), "train_trajectories": count, "methods": s}));
+            size_rows.push(SizePoint {
+                variant: variant_name(with_task),
+                train_trajectories: count,
+                methods: s,
+            });
         }
     }
     for m in methods() {
@@ -316,18 +394,21 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
         methods().join(" | "),
         "---|".repeat(methods().len())
     );
-    for row in size_rows.iter().filter(|r| r["variant"] == "no task") {
+    for row in size_rows
+        .iter()
+        .filter(|r| r.variant == variant_name(false))
+    {
         let cells: Vec<String> = methods()
             .iter()
             .map(|m| {
-                let g = |k: &str| row["methods"][m][k]["median"].as_f64().unwrap_or(f64::NAN);
-                format!("{:.3} + {:.3}", g("constraint_ms"), g("policy_ms"))
+                let g = |k| median(&row.methods, m, k).unwrap_or(f64::NAN);
+                format!("{:.3} + {:.3}", g(|q| q.constraint_ms), g(|q| q.policy_ms))
             })
             .collect();
         let _ = writeln!(
             report,
             "| {} | {} |",
-            row["train_trajectories"],
+            row.train_trajectories,
             cells.join(" | ")
         );
     }
@@ -338,13 +419,19 @@ pub(crate) fn run(opts: &Options) -> Res<Value> {
          dataset: `cargo bench -p capl-baselines --bench compare`.\n",
         machine()
     );
-    results.insert("size_sweep".into(), Value::Array(size_rows));
-    results.insert(
-        "protocol".into(),
-        json!({"datasets_per_point": datasets, "trajectories_per_dataset": trajectories, "snr_db": snrs, "train_trajectories": counts, "seed": opts.seed, "quick": opts.quick}),
-    );
-    results.insert("total_s".into(), json!(clock.elapsed().as_secs_f64()));
-    let doc = Value::Object(results);
+    let doc = CompareResults {
+        snr_sweep: all_snr_rows,
+        size_sweep: size_rows,
+        protocol: ProtocolRun {
+            datasets_per_point: datasets,
+            trajectories_per_dataset: trajectories,
+            snr_db: snrs,
+            train_trajectories: counts,
+            seed: opts.seed,
+            quick: opts.quick,
+        },
+        total_s: clock.elapsed().as_secs_f64(),
+    };
     write(
         &opts.out.join("compare.json"),
         serde_json::to_string_pretty(&doc)
@@ -386,20 +473,14 @@ mod tests {
         ] {
             assert!(out.join(f).is_file(), "{f} missing");
         }
-        let pts = doc["snr_sweep"][0]["points"].as_array().unwrap();
+        let pts = &doc.snr_sweep[0].points;
         assert_eq!(pts.len(), 2);
         // Noiseless-ish (50 dB), no task: capl's constrained error is small.
-        let capl = pts[0]["methods"]["capl"]["ncpe"]["median"]
-            .as_f64()
-            .unwrap();
+        let capl = median(&pts[0].methods, "capl", |q| q.ncpe).unwrap();
         assert!(capl < 0.05, "capl NCPE at 50 dB: {capl}");
         // The measured SNR is the asked one.
         for p in pts {
-            let (a, m) = (
-                p["snr_db"].as_f64().unwrap(),
-                p["measured_snr_db"].as_f64().unwrap(),
-            );
-            assert!((a - m).abs() < 0.5);
+            assert!((p.snr_db - p.measured_snr_db).abs() < 0.5);
         }
         let _ = std::fs::remove_dir_all(&out);
     }

@@ -109,7 +109,7 @@ fn main() -> ExitCode {
                 Ok(doc) => {
                     println!(
                         "comparison done in {:.1} s: {}",
-                        doc["total_s"].as_f64().unwrap_or(f64::NAN),
+                        doc.total_s,
                         out.join("compare.md").display()
                     );
                     ExitCode::SUCCESS
