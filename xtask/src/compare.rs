@@ -82,8 +82,11 @@ struct MethodSummary {
 /// Every method's scores at one point, by method name.
 type Summary = BTreeMap<String, MethodSummary>;
 
+/// One score of a method's summary.
+type Score = fn(&MethodSummary) -> Option<Quantiles>;
+
 /// The median of `score` of method `m` in `s`.
-fn median(s: &Summary, m: &str, score: fn(&MethodSummary) -> Option<Quantiles>) -> Option<f64> {
+fn median(s: &Summary, m: &str, score: Score) -> Option<f64> {
     s.get(m).and_then(score).map(|q| q.median)
 }
 
@@ -302,7 +305,7 @@ pub(crate) fn run(opts: &Options) -> Res<CompareResults> {
             }
         );
         // Figures: log10 of the median errors against SNR.
-        let scores: [(&str, &str, fn(&MethodSummary) -> Option<Quantiles>); 2] =
+        let scores: [(&str, &str, Score); 2] =
             [("nupe", "NUPE", |q| q.nupe), ("ncpe", "NCPE", |q| q.ncpe)];
         for (key, label, score) in scores {
             let mut chart = Chart::new(
