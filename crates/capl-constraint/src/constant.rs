@@ -402,6 +402,56 @@ mod tests {
         ConstraintModel::from_statistics(reg.clone(), &stats, opts)
     }
 
+    /// A regressor that states `Identity` with sizes that form does not have.
+    struct Misstated(Constant);
+
+    impl ConstraintRegressor for Misstated {
+        type Workspace = ();
+        fn name(&self) -> std::borrow::Cow<'static, str> {
+            self.0.name()
+        }
+        fn state_dim(&self) -> Option<usize> {
+            self.0.state_dim()
+        }
+        fn action_dim(&self) -> usize {
+            self.0.action_dim()
+        }
+        fn w_a(&self) -> usize {
+            self.0.w_a()
+        }
+        fn w_b(&self) -> usize {
+            self.0.w_b()
+        }
+        fn workspace(&self) {}
+        fn form(&self) -> RegressorForm {
+            RegressorForm::Identity { task: true }
+        }
+        fn evaluate(
+            &self,
+            ws: &mut (),
+            x: &[f64],
+            phi_a: capl_linalg::faer::MatMut<'_, f64>,
+            phi_b: &mut [f64],
+        ) -> Result<()> {
+            self.0.evaluate(ws, x, phi_a, phi_b)
+        }
+    }
+
+    /// The fixed-size path is taken for what `Identity` states and nothing else: a stated form
+    /// whose sizes disagree (`w_b = 0` with `task: true`), or `n` beyond the fixed sizes, goes
+    /// the general way.
+    #[test]
+    fn the_fixed_size_path_checks_the_stated_form() {
+        let opts = EstimationOptions::default();
+        assert_eq!(identity_form(&Constant::new(2), &opts), Some((2, false)));
+        assert_eq!(
+            identity_form(&Constant::with_constant_task(3), &opts),
+            Some((3, true))
+        );
+        assert_eq!(identity_form(&Constant::new(4), &opts), None);
+        assert_eq!(identity_form(&Misstated(Constant::new(2)), &opts), None);
+    }
+
     fn assert_same(fast: &ConstraintModel<Constant>, slow: &ConstraintModel<Constant>) {
         assert_eq!(fast.s(), slow.s());
         let (lf, ls) = (fast.eigenvalues(), slow.eigenvalues());
