@@ -222,6 +222,19 @@ pub enum DatasetError {
         /// Glitches found in all.
         count: usize,
     },
+    /// An error found in one chunk of a recording read chunk by chunk.
+    #[error("{source} (chunk {chunk} of {}, at byte {offset})", path.display())]
+    Chunk {
+        /// The file.
+        path: PathBuf,
+        /// The chunk's index in file order, from 0.
+        chunk: usize,
+        /// Where the chunk record starts in the file.
+        offset: u64,
+        /// What was wrong in it.
+        source: Box<DatasetError>,
+    },
+
     /// An option is out of range.
     #[error("option {name} = {value} is invalid: {hint}")]
     InvalidOption {

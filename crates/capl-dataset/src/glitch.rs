@@ -146,6 +146,58 @@ pub fn find_glitches(
     n: usize,
     opts: &GlitchOptions,
 ) -> Result<(Vec<bool>, GlitchReport)> {
+    let scales = GlitchScales::of(stamps, q, n);
+    find_glitches_scaled(stamps, q, v, n, opts, &scales)
+}
+
+/// The whole-recording scales glitch detection compares local steps with: the median sample
+/// interval and each joint's floor (its median rate `|Δq| / Δt`, at least `1e-12 (1 + max |q|)`).
+/// A streaming read computes them over a long stretch and detects on pieces of it.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct GlitchScales {
+    median_dt: f64,
+    floor: Vec<f64>,
+}
+
+impl GlitchScales {
+    /// The scales of `T` samples of `n` joints.
+    pub(crate) fn of(stamps: &[u64], q: &[f64], n: usize) -> Self {
+        let t = stamps.len();
+        let mut dts: Vec<f64> = stamps
+            .windows(2)
+            .map(|w| (w[1] - w[0]) as f64 * 1e-9)
+            .collect();
+        let median_dt = median(&mut dts.clone()).max(1e-12);
+        for d in &mut dts {
+            if *d <= 0.0 {
+                *d = median_dt;
+            }
+        }
+        let floor = (0..n)
+            .map(|j| {
+                let mut all: Vec<f64> = (1..t)
+                    .map(|k| ((q[k * n + j] - q[(k - 1) * n + j]) / dts[k - 1]).abs())
+                    .collect();
+                let global = median(&mut all);
+                let range = (0..t)
+                    .map(|k| q[k * n + j])
+                    .fold(0.0f64, |a, x| a.max(x.abs()));
+                global.max(1e-12 * (1.0 + range))
+            })
+            .collect();
+        Self { median_dt, floor }
+    }
+}
+
+/// [`find_glitches`] with given [`GlitchScales`] (those of `stamps` and `q` themselves there).
+pub(crate) fn find_glitches_scaled(
+    stamps: &[u64],
+    q: &[f64],
+    v: Option<&[f64]>,
+    n: usize,
+    opts: &GlitchOptions,
+    scales: &GlitchScales,
+) -> Result<(Vec<bool>, GlitchReport)> {
     let t = stamps.len();
     if let Some(l) = &opts.speed_limits {
         if l.len() != n {
@@ -179,7 +231,7 @@ pub fn find_glitches(
         .windows(2)
         .map(|w| (w[1] - w[0]) as f64 * 1e-9)
         .collect();
-    let median_dt = median(&mut dts.clone()).max(1e-12);
+    let median_dt = scales.median_dt;
     for d in &mut dts {
         if *d <= 0.0 {
             *d = median_dt;
@@ -198,12 +250,7 @@ pub fn find_glitches(
     let mut scale = vec![0.0; t * n];
     let mut buf = Vec::with_capacity(2 * opts.window + 1);
     for j in 0..n {
-        let mut all: Vec<f64> = (1..t).map(|k| steps[k * n + j].abs()).collect();
-        let global = median(&mut all);
-        let range = (0..t)
-            .map(|k| q[k * n + j])
-            .fold(0.0f64, |a, x| a.max(x.abs()));
-        let floor = global.max(1e-12 * (1.0 + range));
+        let floor = scales.floor.get(j).copied().unwrap_or(0.0);
         for k in 1..t {
             buf.clear();
             let lo = k.saturating_sub(opts.window).max(1);

@@ -97,7 +97,7 @@ pub struct ImportReport {
     pub skipped_chunks: Vec<SkippedChunk>,
 }
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub(crate) struct ChannelInfo {
     pub(crate) topic: String,
     pub(crate) schema: String,
@@ -110,7 +110,7 @@ pub(crate) fn same_type(found: &str, wanted: &str) -> bool {
 }
 
 /// Tracks schemas and channels while streaming.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub(crate) struct Channels {
     schemas: HashMap<u16, String>,
     pub(crate) channels: HashMap<u16, ChannelInfo>,
@@ -214,6 +214,8 @@ pub fn import_ros2(
                 gaps.push(joints.stamps.len());
                 return Ok(());
             }
+            // Not handed over by `for_each_record`.
+            Item::Chunk(_) => return Ok(()),
         };
         if channels.note(&rec) {
             return Ok(());
@@ -284,7 +286,7 @@ pub fn import_ros2(
                 buffers.stamp,
                 header.log_time,
                 opts.time_source,
-                &mut report,
+                &mut report.stamp_fallbacks,
             );
             joints.push(path, &ch.topic, index, stamp, &buffers)?;
             report.joint_messages += 1;
@@ -295,7 +297,7 @@ pub fn import_ros2(
                 msg.header.stamp,
                 header.log_time,
                 opts.time_source,
-                &mut report,
+                &mut report.stamp_fallbacks,
             );
             if let Some(&last) = wrench_stamps.last() {
                 if stamp <= last {
@@ -489,25 +491,27 @@ pub fn import_ros2(
 
 /// What a channel carries for the import.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Kind {
+pub(crate) enum Kind {
     Unknown,
     Joint,
     Wrench,
     Other,
 }
 
-fn stamp_of(
+/// The sample's time by `source`; counts a zero header stamp replaced by the log time in
+/// `fallbacks`.
+pub(crate) fn stamp_of(
     stamp: ros2::Time,
     log_time: u64,
     source: TimeSource,
-    report: &mut ImportReport,
+    fallbacks: &mut usize,
 ) -> u64 {
     match source {
         TimeSource::LogTime => log_time,
         TimeSource::HeaderStamp => match stamp.to_ns() {
             Some(ns) if !stamp.is_zero() => ns,
             _ => {
-                report.stamp_fallbacks += 1;
+                *fallbacks += 1;
                 log_time
             }
         },
@@ -515,14 +519,14 @@ fn stamp_of(
 }
 
 /// Collects joint samples in chain order.
-struct JointAccumulator {
+pub(crate) struct JointAccumulator {
     wanted: Option<Vec<String>>,
-    names: Vec<String>,
+    pub(crate) names: Vec<String>,
     /// For the current message name order: chain joint k is message entry `map[k]`.
     map: Vec<usize>,
-    stamps: Vec<u64>,
-    q: Vec<f64>,
-    v: Option<Vec<f64>>,
+    pub(crate) stamps: Vec<u64>,
+    pub(crate) q: Vec<f64>,
+    pub(crate) v: Option<Vec<f64>>,
     /// Messages since the stamp last advanced.
     repeats: usize,
 }
@@ -532,7 +536,7 @@ struct JointAccumulator {
 pub const STUCK_CLOCK_MESSAGES: usize = 100;
 
 impl JointAccumulator {
-    fn new(wanted: Option<Vec<String>>) -> Self {
+    pub(crate) fn new(wanted: Option<Vec<String>>) -> Self {
         Self {
             wanted,
             names: Vec::new(),
@@ -544,7 +548,7 @@ impl JointAccumulator {
         }
     }
 
-    fn push(
+    pub(crate) fn push(
         &mut self,
         path: &Path,
         topic: &str,

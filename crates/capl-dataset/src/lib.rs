@@ -9,6 +9,7 @@
 //! | velocities from positions (paper Note 3), irregular timestamps | [`differentiate`], [`Differentiator`] |
 //! | capl datasets on disk (atomic writes) | [`write_dataset`], [`read_dataset`] |
 //! | a demonstration as a plain ROS 2 recording (what a robot would publish) | [`write_ros2_recording`], [`RecordingTopics`] |
+//! | a long recording folded block by block, in parallel, in bounded memory | [`fold_joint_states`], [`JointBlock`] |
 //! | what is in a file | [`inspect`] |
 //! | the ROS 2 messages, schemas and CDR | [`ros2`] |
 //!
@@ -35,6 +36,7 @@
 //! # std::fs::remove_file(&path).unwrap();
 //! ```
 
+mod blocks;
 mod demo;
 mod derive;
 pub mod error;
@@ -45,6 +47,9 @@ mod inspect;
 pub mod ros2;
 mod stream;
 
+pub use blocks::{
+    BLOCK_SAMPLES, JointBlock, STRETCH_SAMPLES, StreamReport, fold_joint_states, read_joint_states,
+};
 pub use demo::{
     Annotation, Dataset, DatasetMetadata, Demonstration, UNITS, VelocitySource, WrenchSeries,
     sha256_hex,

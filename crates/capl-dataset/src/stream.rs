@@ -46,6 +46,9 @@ pub(crate) struct Streamed {
     pub(crate) truncation: Option<Truncation>,
     /// Chunks skipped (only when asked to skip damaged chunks), in file order.
     pub(crate) skipped: Vec<SkippedChunk>,
+    /// With chunks handed over unread ([`for_each_item`]): the data section's CRC did not
+    /// match (`saved`, `calculated`), which the caller judges once it has read the chunks.
+    pub(crate) data_crc_mismatch: Option<(u32, u32)>,
 }
 
 /// What [`for_each_record`] hands its function, in file order.
@@ -54,6 +57,18 @@ pub(crate) enum Item<'a> {
     Record(Record<'a>),
     /// A chunk was left out here.
     Skipped,
+    /// A whole chunk record, not yet decompressed or checked ([`for_each_item`] only).
+    Chunk(RawChunk<'a>),
+}
+
+/// A chunk record as stored: header, compressed records, and where it is in the file.
+pub(crate) struct RawChunk<'a> {
+    pub(crate) header: mcap::records::ChunkHeader,
+    pub(crate) data: &'a [u8],
+    /// Where the chunk record starts in the file.
+    pub(crate) offset: u64,
+    /// Its length in bytes (opcode and length prefix included).
+    pub(crate) length: u64,
 }
 
 /// Calls `f` on every record of the MCAP file at `path`, chunks decompressed and flattened, in
@@ -72,6 +87,27 @@ pub(crate) enum Item<'a> {
 pub(crate) fn for_each_record(
     path: &Path,
     skip_damaged_chunks: bool,
+    f: impl FnMut(Item<'_>) -> Result<()>,
+) -> Result<Streamed> {
+    walk(path, skip_damaged_chunks, false, f)
+}
+
+/// As [`for_each_record`], but chunks are handed over whole ([`Item::Chunk`]), for the caller
+/// to decompress and check (e.g. in parallel, with [`ChunkReader`]); records outside chunks
+/// are delivered as records. A data-section CRC mismatch is reported in
+/// [`Streamed::data_crc_mismatch`] instead of failing, since only the caller knows whether a
+/// damaged chunk explains it.
+pub(crate) fn for_each_item(
+    path: &Path,
+    f: impl FnMut(Item<'_>) -> Result<()>,
+) -> Result<Streamed> {
+    walk(path, false, true, f)
+}
+
+fn walk(
+    path: &Path,
+    skip_damaged_chunks: bool,
+    emit_chunks: bool,
     mut f: impl FnMut(Item<'_>) -> Result<()>,
 ) -> Result<Streamed> {
     let io = |source| DatasetError::Io {
@@ -129,6 +165,10 @@ pub(crate) fn for_each_record(
                 return match e {
                     // Expected once a chunk was left out; everything before was read.
                     McapError::BadDataCrc { .. } if !out.skipped.is_empty() => Ok(out),
+                    McapError::BadDataCrc { saved, calculated } if emit_chunks => {
+                        out.data_crc_mismatch = Some((saved, calculated));
+                        Ok(out)
+                    }
                     McapError::BadDataCrc { saved, calculated } => {
                         Err(corrupt("data section", saved, calculated))
                     }
@@ -167,6 +207,16 @@ pub(crate) fn for_each_record(
                 Ok(Record::Chunk { header, data }) => {
                     let length = 9 + chunk_header_len(&header) + data.len() as u64;
                     let start = offset.saturating_sub(length);
+                    if emit_chunks {
+                        records += 1;
+                        f(Item::Chunk(RawChunk {
+                            header,
+                            data: &data,
+                            offset: start,
+                            length,
+                        }))?;
+                        continue;
+                    }
                     match chunks.read(&header, &data, &mut records, &mut f) {
                         Ok(()) => {}
                         Err(ChunkError::Callback(e)) => return Err(e),
@@ -214,7 +264,7 @@ pub(crate) fn for_each_record(
 }
 
 /// Why a chunk could not be read.
-enum ChunkError {
+pub(crate) enum ChunkError {
     /// Its CRC does not match its content.
     Crc { saved: u32, calculated: u32 },
     /// It cannot be decompressed or parsed.
@@ -236,19 +286,19 @@ impl std::fmt::Display for ChunkError {
     }
 }
 
-fn chunk_header_len(h: &mcap::records::ChunkHeader) -> u64 {
+pub(crate) fn chunk_header_len(h: &mcap::records::ChunkHeader) -> u64 {
     8 + 8 + 8 + 4 + 4 + h.compression.len() as u64 + 8
 }
 
 /// Reads the records of whole chunk records: a sans-io reader without magic, fed one chunk at
 /// a time, that checks the chunk's CRC before yielding its records. Kept across chunks, so its
 /// buffers and decompressors are reused.
-struct ChunkReader {
+pub(crate) struct ChunkReader {
     reader: LinearReader,
 }
 
 impl ChunkReader {
-    fn new(limit: usize) -> Self {
+    pub(crate) fn new(limit: usize) -> Self {
         Self {
             reader: LinearReader::new_with_options(
                 LinearReaderOptions::default()
@@ -261,7 +311,7 @@ impl ChunkReader {
     }
 
     /// Delivers the records of the chunk (`header`, compressed `data`) to `f`.
-    fn read(
+    pub(crate) fn read(
         &mut self,
         header: &mcap::records::ChunkHeader,
         data: &[u8],

@@ -11,7 +11,7 @@ use capl_dataset::ros2::{
 };
 use capl_dataset::{
     DatasetError, Differentiator, GlitchOptions, OutlierPolicy, Ros2Import, TimeSource,
-    VelocityChoice, import_ros2, inspect,
+    VelocityChoice, import_ros2, inspect, read_joint_states,
 };
 use mcap::records::MessageHeader;
 
@@ -834,4 +834,166 @@ fn damaged_chunks_are_refused_or_skipped_on_request() {
             }
         }
     }
+}
+
+/// The streaming reader gives an import's samples, in every layout (the wrench topic, which it
+/// does not read, aside).
+#[test]
+fn a_streaming_read_gives_the_import_samples_in_every_layout() {
+    for (k, layout) in [
+        Layout::Zstd,
+        Layout::Lz4,
+        Layout::Uncompressed,
+        Layout::Unchunked,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let path = scratch(&format!("stream-layout{k}.mcap"));
+        write_bag(
+            &path,
+            &Bag {
+                samples: 3000,
+                ..bag(layout)
+            },
+        );
+        let (demo, report) = import_ros2(&path, &opts()).unwrap();
+        let (streamed, sr) = read_joint_states(&path, &opts()).unwrap();
+        assert_eq!(streamed.stamps_ns(), demo.stamps_ns());
+        assert_eq!(streamed.q(), demo.q());
+        assert_eq!(streamed.u(), demo.u());
+        assert_eq!(sr.joint_messages, report.joint_messages);
+        // The wrench messages count as other topics here.
+        assert_eq!(
+            sr.other_messages,
+            report.other_messages + report.wrench_messages
+        );
+        assert_eq!(sr.samples, demo.len());
+        assert_eq!(
+            sr.span_ns,
+            Some((demo.stamps_ns()[0], *demo.stamps_ns().last().unwrap()))
+        );
+        match layout {
+            Layout::Unchunked => assert_eq!(sr.chunks, 0),
+            _ => assert!(sr.chunks > 2 * 16, "{} chunks", sr.chunks),
+        }
+    }
+    // Without velocities, or asked to differentiate, a streaming read refuses and says why.
+    let path = scratch("stream-novel.mcap");
+    write_bag(
+        &path,
+        &Bag {
+            with_velocity: false,
+            ..bag(Layout::Zstd)
+        },
+    );
+    let err = read_joint_states(&path, &opts()).unwrap_err();
+    assert!(err.to_string().contains("has no velocities"), "{err}");
+    let diff = Ros2Import {
+        velocity: VelocityChoice::Differentiate(Differentiator::Central),
+        ..opts()
+    };
+    let err = read_joint_states(&path, &diff).unwrap_err();
+    assert!(err.to_string().contains("differentiat"), "{err}");
+}
+
+/// Damaged chunks: refused naming the chunk, or skipped on request; order and clock errors
+/// name the message (and the chunk it is in).
+#[test]
+fn a_streaming_read_refuses_or_skips_damaged_chunks_and_names_bad_messages() {
+    let path = scratch("stream-chunks-clean.mcap");
+    write_bag(&path, &bag(Layout::Zstd));
+    let clean = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&clean).unwrap().unwrap();
+    let c = &summary.chunk_indexes[2];
+    let mut bytes = clean.clone();
+    bytes[(c.chunk_start_offset + c.chunk_length - 5) as usize] ^= 0x10;
+    let bad = scratch("stream-chunks-bad.mcap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let err = read_joint_states(&bad, &opts()).unwrap_err();
+    assert!(
+        matches!(err, DatasetError::Corrupt { what: "chunk", offset, .. } if offset == c.chunk_start_offset)
+            || err
+                .to_string()
+                .contains(&format!("at byte {}", c.chunk_start_offset)),
+        "{err}"
+    );
+    let rescue = Ros2Import {
+        skip_damaged_chunks: true,
+        ..opts()
+    };
+    let (d0, _) = import_ros2(&path, &opts()).unwrap();
+    let (d, report) = read_joint_states(&bad, &rescue).unwrap();
+    assert_eq!(report.skipped_chunks.len(), 1);
+    assert_eq!(report.skipped_chunks[0].offset, c.chunk_start_offset);
+    assert!(d.len() < d0.len() && d.len() > d0.len() / 2, "{}", d.len());
+    for (k, t) in d.stamps_ns().iter().enumerate() {
+        let i = d0.stamps_ns().binary_search(t).expect("a clean sample");
+        assert_eq!(&d.q()[k * 7..k * 7 + 7], &d0.q()[i * 7..i * 7 + 7]);
+    }
+
+    let o = Ros2Import {
+        joint_names: Some(vec!["a".into(), "b".into()]),
+        ..Ros2Import::default()
+    };
+    let p = scratch("stream-back.mcap");
+    custom_bag(
+        &p,
+        &[
+            js(1_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(3_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(2_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(4_000, vec![0.0, 1.0], vec![0.0; 2]),
+        ],
+    );
+    let err = read_joint_states(&p, &o).unwrap_err();
+    let inner = match &err {
+        DatasetError::Chunk {
+            source, chunk: 0, ..
+        } => source.as_ref(),
+        e => e,
+    };
+    assert!(
+        matches!(
+            inner,
+            DatasetError::NonMonotonicTime {
+                index: 2,
+                time_ns: 2_000,
+                previous_ns: 3_000,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let p = scratch("stream-stuck.mcap");
+    let mut msgs = vec![js(1_000, vec![0.0, 1.0], vec![0.0; 2])];
+    msgs.extend(
+        (0..3 * capl_dataset::STUCK_CLOCK_MESSAGES)
+            .map(|_| js(2_000, vec![0.0, 1.0], vec![0.0; 2])),
+    );
+    custom_bag(&p, &msgs);
+    let err = read_joint_states(&p, &o).unwrap_err();
+    assert!(err.to_string().contains("--time log"), "{err}");
+    let p = scratch("stream-nan.mcap");
+    custom_bag(
+        &p,
+        &[
+            js(1_000, vec![0.0, 1.0], vec![0.0; 2]),
+            js(2_000, vec![0.0, f64::NAN], vec![0.0; 2]),
+            js(3_000, vec![0.0, 1.0], vec![0.0; 2]),
+        ],
+    );
+    let err = read_joint_states(&p, &o).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            DatasetError::NonFinite {
+                field: "position",
+                component: 1,
+                index: 1,
+                ..
+            }
+        ),
+        "{err}"
+    );
 }

@@ -1,0 +1,961 @@
+//! A ROS 2 recording read as blocks of joint samples for streaming learning: chunks
+//! decompressed and decoded in parallel, samples validated and glitch-filtered as
+//! [`crate::import_ros2`] does, handed to a fold block by block. Memory holds a batch of
+//! chunks and one stretch of samples, whatever the recording's length.
+
+use std::path::Path;
+
+use mcap::records::Record;
+use rayon::prelude::*;
+
+use crate::demo::Demonstration;
+use crate::error::{DatasetError, Result};
+use crate::glitch::{GlitchRange, GlitchReport, GlitchScales, OutlierPolicy, find_glitches_scaled};
+use crate::import::{
+    Channels, JointAccumulator, Kind, Ros2Import, STUCK_CLOCK_MESSAGES, VelocityChoice, same_type,
+    stamp_of,
+};
+use crate::ros2::{JOINT_STATE, JointStateBuffers};
+use crate::stream::{
+    CHUNK_LIMIT, ChunkError, ChunkReader, Item, RawChunk, SkippedChunk, Truncation, for_each_item,
+};
+
+/// Samples per block handed to the fold. Fixed, so the blocks (and the sums folded from them)
+/// do not depend on the thread count.
+pub const BLOCK_SAMPLES: usize = 8192;
+
+/// Samples gathered before glitch detection runs on them: the stretch whose median step and
+/// interval are the detection's scales. A recording up to this length (33 s at 1 kHz, 11 min
+/// at 50 Hz) is filtered exactly as an import filters it; a longer one by these scales,
+/// stretch by stretch.
+pub const STRETCH_SAMPLES: usize = 1 << 15;
+
+/// Samples of glitch detection per parallel piece of a stretch; each piece also sees the
+/// detection's reach (`window + max_stretch + 1` samples) on either side.
+const PIECE_SAMPLES: usize = 1 << 13;
+
+/// Chunks read before they are decoded together, in parallel.
+const BATCH_CHUNKS: usize = 16;
+
+/// Consecutive joint samples of one recording, in chain order, after glitch filtering.
+#[derive(Debug, Clone, Copy)]
+pub struct JointBlock<'a> {
+    /// Index of the first sample among the recording's kept samples.
+    pub first: usize,
+    /// Index (in file order, from 0) of the MCAP chunk the first sample came from (`None`
+    /// for messages outside chunks).
+    pub chunk: Option<usize>,
+    /// Joints `n`.
+    pub n: usize,
+    /// Stamps (ns).
+    pub stamps: &'a [u64],
+    /// Positions, `n x len` column-major (one sample per column).
+    pub q: &'a [f64],
+    /// Velocities from the messages, `n x len` column-major.
+    pub u: &'a [f64],
+}
+
+impl JointBlock<'_> {
+    /// Samples in the block.
+    pub fn len(&self) -> usize {
+        self.stamps.len()
+    }
+
+    /// `true` when the block has no samples.
+    pub fn is_empty(&self) -> bool {
+        self.stamps.is_empty()
+    }
+}
+
+/// What a streaming read saw.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct StreamReport {
+    /// JointState messages read.
+    pub joint_messages: usize,
+    /// Messages on other topics (skipped).
+    pub other_messages: usize,
+    /// Samples whose zero header stamp was replaced by the log time.
+    pub stamp_fallbacks: usize,
+    /// Samples handed to the fold (after glitch filtering).
+    pub samples: usize,
+    /// MCAP chunks read.
+    pub chunks: usize,
+    /// Stamps of the first and last kept sample (ns).
+    pub span_ns: Option<(u64, u64)>,
+    /// Set when the file is damaged (e.g. cut off by a crash): everything before `offset` was
+    /// read.
+    pub truncation: Option<Truncation>,
+    /// Glitches found, and what was dropped (ranges index the recording's joint messages).
+    pub glitches: GlitchReport,
+    /// Damaged chunks left out (with [`Ros2Import::skip_damaged_chunks`]).
+    pub skipped_chunks: Vec<SkippedChunk>,
+}
+
+/// Folds the joint samples of the ROS 2 recording at `path` block by block: `fold` is called
+/// on blocks of at most [`BLOCK_SAMPLES`] consecutive kept samples (in parallel, each block
+/// into a fresh `identity()`), and the blocks' results are merged with `merge` in file order,
+/// so the result does not depend on the thread count.
+///
+/// Samples are checked as [`crate::import_ros2`] checks them (topic type, joint names in
+/// `opts.joint_names` order, non-decreasing stamps, no stuck clock, finite values), and
+/// glitches are found over stretches of [`STRETCH_SAMPLES`] samples and dropped or refused as
+/// `opts.glitches` says. Velocities must be in the messages (a streaming read does not
+/// differentiate); `opts.wrench_topic` and `opts.name` are not used. A chunk that fails its
+/// checksum or cannot be decoded is an error unless `opts.skip_damaged_chunks`.
+///
+/// # Errors
+/// The errors of [`crate::import_ros2`], those found inside a chunk wrapped in
+/// [`DatasetError::Chunk`] (naming the chunk and its byte offset);
+/// [`DatasetError::InvalidOption`] without joint names or with velocity differentiation; the
+/// first error of `fold`, as it is.
+pub fn fold_joint_states<A, E>(
+    path: &Path,
+    opts: &Ros2Import,
+    identity: impl Fn() -> A + Sync,
+    fold: impl Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
+    merge: impl Fn(&mut A, A),
+) -> std::result::Result<(A, StreamReport), E>
+where
+    A: Send,
+    E: From<DatasetError> + Send,
+{
+    let Some(names) = opts.joint_names.clone() else {
+        return Err(DatasetError::InvalidOption {
+            name: "joint names",
+            value: "none".into(),
+            hint: "a streaming read needs the chain's joint names (in chain order)",
+        }
+        .into());
+    };
+    if let VelocityChoice::Differentiate(_) = opts.velocity {
+        return Err(DatasetError::InvalidOption {
+            name: "velocity source",
+            value: "differentiated".into(),
+            hint: "a streaming read uses the velocities in the messages; import the recording \
+                   with velocity differentiation (`capl import --differentiate`) and learn \
+                   from the dataset instead",
+        }
+        .into());
+    }
+    let limit = std::fs::metadata(path)
+        .map(|m| usize::try_from(m.len()).unwrap_or(usize::MAX))
+        .unwrap_or(0)
+        .max(CHUNK_LIMIT);
+    let reach = opts.glitches.window + opts.glitches.max_stretch + 1;
+    let mut st = State {
+        path,
+        opts,
+        n: names.len(),
+        names,
+        limit,
+        reach,
+        channels: Channels::default(),
+        kinds: Vec::new(),
+        report: StreamReport::default(),
+        pending: Vec::new(),
+        chunks_pending: 0,
+        next_chunk: 0,
+        buf: Raw::default(),
+        left: 0,
+        buf_index: 0,
+        first_stamp: None,
+        last_stamp: None,
+        repeats: 0,
+        acc: identity(),
+        failure: None,
+    };
+    let folds = Folds {
+        identity: &identity,
+        fold: &fold,
+        merge: &merge,
+    };
+    let streamed = for_each_item(path, |item| {
+        let r = match item {
+            Item::Chunk(c) => st.chunk(&c, &folds),
+            Item::Record(rec) => st.loose(&rec).map_err(Failure::Dataset),
+            Item::Skipped => Ok(()),
+        };
+        st.stop(r)
+    });
+    if let Some(e) = st.failure.take() {
+        return Err(e);
+    }
+    let streamed = streamed?;
+    let r = st
+        .decode_pending(&folds)
+        .and_then(|()| st.filter(true, &folds));
+    let stopped = st.stop(r);
+    if let Some(e) = st.failure.take() {
+        return Err(e);
+    }
+    stopped?;
+    if let (Some((saved, calculated)), true) = (
+        streamed.data_crc_mismatch,
+        st.report.skipped_chunks.is_empty(),
+    ) {
+        return Err(DatasetError::Corrupt {
+            path: path.to_owned(),
+            what: "data section",
+            offset: std::fs::metadata(path).map_or(0, |m| m.len()),
+            saved,
+            calculated,
+        }
+        .into());
+    }
+    st.report.truncation = streamed.truncation;
+    st.check_complete()?;
+    Ok((st.acc, st.report))
+}
+
+/// A recording read into memory by the streaming reader (every block concatenated): what
+/// [`fold_joint_states`] hands a fold, as one demonstration. For tests and small files; the
+/// name is the file stem.
+///
+/// # Errors
+/// As [`fold_joint_states`].
+pub fn read_joint_states(path: &Path, opts: &Ros2Import) -> Result<(Demonstration, StreamReport)> {
+    let (parts, report) = fold_joint_states(
+        path,
+        opts,
+        || (Vec::new(), Vec::new(), Vec::new()),
+        |a: &mut (Vec<u64>, Vec<f64>, Vec<f64>), b: &JointBlock<'_>| -> Result<()> {
+            a.0.extend_from_slice(b.stamps);
+            a.1.extend_from_slice(b.q);
+            a.2.extend_from_slice(b.u);
+            Ok(())
+        },
+        |a, b| {
+            a.0.extend(b.0);
+            a.1.extend(b.1);
+            a.2.extend(b.2);
+        },
+    )?;
+    let name = path
+        .file_stem()
+        .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned());
+    let names = opts.joint_names.clone().unwrap_or_default();
+    let demo = Demonstration::new(
+        name,
+        names,
+        parts.0,
+        parts.1,
+        parts.2,
+        crate::VelocitySource::Measured,
+    )?;
+    Ok((demo, report))
+}
+
+/// The caller's functions.
+struct Folds<'f, I, F, M> {
+    identity: &'f I,
+    fold: &'f F,
+    merge: &'f M,
+}
+
+/// Why the read stopped: the data, or the caller's fold.
+enum Failure<E> {
+    Dataset(DatasetError),
+    Fold(E),
+}
+
+impl<E> From<DatasetError> for Failure<E> {
+    fn from(e: DatasetError) -> Self {
+        Self::Dataset(e)
+    }
+}
+
+/// A chunk record copied out of the file reader's buffer.
+struct OwnedChunk {
+    index: usize,
+    header: mcap::records::ChunkHeader,
+    data: Vec<u8>,
+    offset: u64,
+    length: u64,
+}
+
+/// What waits to be decoded, in file order.
+enum Pending {
+    Chunk(OwnedChunk),
+    /// Samples of messages outside chunks (an unchunked file), already decoded.
+    Loose(Raw),
+}
+
+/// Raw samples (before glitch filtering), sample-major, with the chunk each came from.
+#[derive(Debug, Default)]
+struct Raw {
+    stamps: Vec<u64>,
+    q: Vec<f64>,
+    v: Vec<f64>,
+    chunk: Vec<Option<usize>>,
+}
+
+impl Raw {
+    fn len(&self) -> usize {
+        self.stamps.len()
+    }
+
+    fn append(&mut self, other: &Raw) {
+        self.stamps.extend_from_slice(&other.stamps);
+        self.q.extend_from_slice(&other.q);
+        self.v.extend_from_slice(&other.v);
+        self.chunk.extend_from_slice(&other.chunk);
+    }
+
+    /// Removes the first `k` samples.
+    fn drain_front(&mut self, k: usize, n: usize) {
+        self.stamps.drain(..k);
+        self.q.drain(..k * n);
+        self.v.drain(..k * n);
+        self.chunk.drain(..k);
+    }
+}
+
+/// One chunk's decode.
+struct Decoded {
+    raw: Raw,
+    other: usize,
+    fallbacks: usize,
+    /// Schema and channel records of the chunk, in order.
+    defs: Vec<Record<'static>>,
+    /// Messages on channels the decode did not know (defined in an earlier chunk of the same
+    /// batch): the chunk is decoded again, in order.
+    unresolved: bool,
+}
+
+/// Decodes JointState messages into chain order.
+struct Decoder {
+    joints: JointAccumulator,
+    buffers: JointStateBuffers,
+    fallbacks: usize,
+}
+
+impl Decoder {
+    fn new(names: &[String]) -> Self {
+        Self {
+            joints: JointAccumulator::new(Some(names.to_vec())),
+            buffers: JointStateBuffers::default(),
+            fallbacks: 0,
+        }
+    }
+
+    fn message(
+        &mut self,
+        path: &Path,
+        opts: &Ros2Import,
+        index: usize,
+        log_time: u64,
+        data: &[u8],
+    ) -> Result<()> {
+        self.buffers
+            .decode(data)
+            .map_err(|message| DatasetError::Decode {
+                path: path.to_owned(),
+                topic: opts.joint_topic.clone(),
+                schema: JOINT_STATE.to_owned(),
+                index,
+                log_time_ns: log_time,
+                message,
+            })?;
+        let stamp = stamp_of(
+            self.buffers.stamp,
+            log_time,
+            opts.time_source,
+            &mut self.fallbacks,
+        );
+        self.joints
+            .push(path, &opts.joint_topic, index, stamp, &self.buffers)
+    }
+
+    /// The samples, with velocities required; `base` is the index of the first message
+    /// among the recording's joint messages.
+    fn finish(
+        self,
+        path: &Path,
+        opts: &Ros2Import,
+        base: usize,
+        chunk: Option<usize>,
+    ) -> Result<Raw> {
+        let JointAccumulator { stamps, q, v, .. } = self.joints;
+        let Some(v) = v else {
+            return Err(DatasetError::JointState {
+                path: path.to_owned(),
+                topic: opts.joint_topic.clone(),
+                index: base,
+                problem: "has no velocities: a streaming read uses the recorded velocities; \
+                          import the recording with velocity differentiation and learn from \
+                          the dataset"
+                    .into(),
+            });
+        };
+        let len = stamps.len();
+        Ok(Raw {
+            stamps,
+            q,
+            v,
+            chunk: vec![chunk; len],
+        })
+    }
+}
+
+/// The kind of channel `id` (its type checked when it is the joint topic), cached in `kinds`.
+fn classify(
+    channels: &Channels,
+    kinds: &mut Vec<Kind>,
+    id: u16,
+    path: &Path,
+    opts: &Ros2Import,
+) -> Result<Kind> {
+    let i = usize::from(id);
+    if kinds.len() <= i {
+        kinds.resize(i + 1, Kind::Unknown);
+    }
+    if kinds[i] != Kind::Unknown {
+        return Ok(kinds[i]);
+    }
+    let Some(ch) = channels.channels.get(&id) else {
+        return Ok(Kind::Unknown);
+    };
+    kinds[i] = if ch.topic == opts.joint_topic {
+        if !same_type(&ch.schema, JOINT_STATE) || ch.encoding != "cdr" {
+            return Err(DatasetError::Topic {
+                path: path.to_owned(),
+                topic: ch.topic.clone(),
+                problem: format!(
+                    "has type {} ({} encoding), expected {JOINT_STATE} (cdr)",
+                    ch.schema, ch.encoding
+                ),
+                available: channels.listing(),
+            });
+        }
+        Kind::Joint
+    } else {
+        Kind::Other
+    };
+    Ok(kinds[i])
+}
+
+/// What one chunk decode needs to know.
+struct ChunkContext<'a> {
+    path: &'a Path,
+    opts: &'a Ros2Import,
+    names: &'a [String],
+    limit: usize,
+}
+
+/// Decodes one chunk with the channels known before it (`channels`, `kinds`), the chunk's own
+/// definitions applied as they come; `base` is the index of its first joint message.
+fn decode_chunk(
+    cx: &ChunkContext<'_>,
+    channels: &Channels,
+    kinds: &[Kind],
+    chunk: &OwnedChunk,
+    base: usize,
+) -> std::result::Result<Decoded, ChunkError> {
+    let mut reader = ChunkReader::new(cx.limit);
+    let mut own: Option<Channels> = None;
+    let mut kinds = kinds.to_vec();
+    let mut dec = Decoder::new(cx.names);
+    let (mut other, mut unresolved, mut messages) = (0usize, false, 0usize);
+    let mut defs = Vec::new();
+    let mut records = 0usize;
+    reader.read(&chunk.header, &chunk.data, &mut records, &mut |item| {
+        let Item::Record(rec) = item else {
+            return Ok(());
+        };
+        if matches!(rec, Record::Schema { .. } | Record::Channel(_)) {
+            own.get_or_insert_with(|| channels.clone()).note(&rec);
+            defs.push(rec.into_owned());
+            return Ok(());
+        }
+        let Record::Message { header, data } = rec else {
+            return Ok(());
+        };
+        let known = own.as_ref().unwrap_or(channels);
+        match classify(known, &mut kinds, header.channel_id, cx.path, cx.opts)? {
+            Kind::Joint => {
+                dec.message(cx.path, cx.opts, base + messages, header.log_time, &data)?;
+                messages += 1;
+            }
+            Kind::Unknown => unresolved = true,
+            _ => other += 1,
+        }
+        Ok(())
+    })?;
+    let fallbacks = dec.fallbacks;
+    let raw = dec
+        .finish(cx.path, cx.opts, base, Some(chunk.index))
+        .map_err(ChunkError::Callback)?;
+    Ok(Decoded {
+        raw,
+        other,
+        fallbacks,
+        defs,
+        unresolved,
+    })
+}
+
+/// The streaming read's state between chunks.
+struct State<'a, A, E> {
+    path: &'a Path,
+    opts: &'a Ros2Import,
+    names: Vec<String>,
+    n: usize,
+    limit: usize,
+    /// How far glitch detection looks on either side of a sample.
+    reach: usize,
+    channels: Channels,
+    kinds: Vec<Kind>,
+    report: StreamReport,
+    pending: Vec<Pending>,
+    chunks_pending: usize,
+    next_chunk: usize,
+    /// Decoded samples: `left` already filtered (context), then those not yet filtered.
+    buf: Raw,
+    left: usize,
+    /// Index (among the recording's joint messages) of `buf`'s first sample.
+    buf_index: usize,
+    first_stamp: Option<u64>,
+    last_stamp: Option<u64>,
+    repeats: usize,
+    acc: A,
+    failure: Option<E>,
+}
+
+impl<A: Send, E: Send> State<'_, A, E> {
+    /// Keeps a fold's error (returned as it is) and stops the file walk with a placeholder.
+    fn stop(&mut self, r: std::result::Result<(), Failure<E>>) -> Result<()> {
+        match r {
+            Ok(()) => Ok(()),
+            Err(Failure::Dataset(e)) => Err(e),
+            Err(Failure::Fold(e)) => {
+                self.failure = Some(e);
+                Err(DatasetError::InvalidOption {
+                    name: "fold",
+                    value: String::new(),
+                    hint: "the caller stopped the read",
+                })
+            }
+        }
+    }
+
+    fn what(&self) -> String {
+        format!("{}: {}", self.path.display(), self.opts.joint_topic)
+    }
+
+    fn chunk<I, F, M>(
+        &mut self,
+        c: &RawChunk<'_>,
+        folds: &Folds<'_, I, F, M>,
+    ) -> std::result::Result<(), Failure<E>>
+    where
+        I: Fn() -> A + Sync,
+        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
+        M: Fn(&mut A, A),
+    {
+        self.pending.push(Pending::Chunk(OwnedChunk {
+            index: self.next_chunk,
+            header: c.header.clone(),
+            data: c.data.to_vec(),
+            offset: c.offset,
+            length: c.length,
+        }));
+        self.next_chunk += 1;
+        self.chunks_pending += 1;
+        if self.chunks_pending >= BATCH_CHUNKS {
+            self.decode_pending(folds)?;
+        }
+        Ok(())
+    }
+
+    /// A record outside any chunk.
+    fn loose(&mut self, rec: &Record<'_>) -> Result<()> {
+        if self.channels.note(rec) {
+            return Ok(());
+        }
+        let Record::Message { header, data } = rec else {
+            return Ok(());
+        };
+        match classify(
+            &self.channels,
+            &mut self.kinds,
+            header.channel_id,
+            self.path,
+            self.opts,
+        )? {
+            Kind::Joint => {}
+            _ => {
+                self.report.other_messages += 1;
+                return Ok(());
+            }
+        }
+        let queued: usize = self
+            .pending
+            .iter()
+            .map(|p| match p {
+                Pending::Loose(r) => r.len(),
+                Pending::Chunk(_) => 0,
+            })
+            .sum();
+        // Loose messages come only from unchunked files, where no chunk waits before them.
+        let base = self.report.joint_messages + queued;
+        let mut dec = Decoder::new(&self.names);
+        dec.message(self.path, self.opts, base, header.log_time, data)?;
+        self.report.stamp_fallbacks += dec.fallbacks;
+        let raw = dec.finish(self.path, self.opts, base, None)?;
+        match self.pending.last_mut() {
+            Some(Pending::Loose(r)) => r.append(&raw),
+            _ => self.pending.push(Pending::Loose(raw)),
+        }
+        Ok(())
+    }
+
+    /// Decodes the waiting chunks in parallel and hands their samples on in file order.
+    fn decode_pending<I, F, M>(
+        &mut self,
+        folds: &Folds<'_, I, F, M>,
+    ) -> std::result::Result<(), Failure<E>>
+    where
+        I: Fn() -> A + Sync,
+        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
+        M: Fn(&mut A, A),
+    {
+        let pending = std::mem::take(&mut self.pending);
+        self.chunks_pending = 0;
+        let cx = ChunkContext {
+            path: self.path,
+            opts: self.opts,
+            names: &self.names,
+            limit: self.limit,
+        };
+        let (channels, kinds) = (&self.channels, &self.kinds);
+        let decoded: Vec<Option<std::result::Result<Decoded, ChunkError>>> = pending
+            .par_iter()
+            .map(|p| match p {
+                Pending::Chunk(c) => Some(decode_chunk(&cx, channels, kinds, c, 0)),
+                Pending::Loose(_) => None,
+            })
+            .collect();
+        for (p, d) in pending.into_iter().zip(decoded) {
+            let c = match p {
+                Pending::Loose(raw) => {
+                    self.push_raw(&raw, folds)?;
+                    continue;
+                }
+                Pending::Chunk(c) => c,
+            };
+            let base = self.report.joint_messages;
+            // Decoded again in order when the parallel decode lacked a definition or failed
+            // (so that an error names the right message).
+            let d = match d {
+                Some(Ok(d)) if !d.unresolved => Ok(d),
+                _ => {
+                    let cx = ChunkContext {
+                        path: self.path,
+                        opts: self.opts,
+                        names: &self.names,
+                        limit: self.limit,
+                    };
+                    decode_chunk(&cx, &self.channels, &self.kinds, &c, base)
+                }
+            };
+            let d = match d {
+                Ok(d) => d,
+                Err(ChunkError::Callback(e)) => {
+                    return Err(Failure::Dataset(DatasetError::Chunk {
+                        path: self.path.to_owned(),
+                        chunk: c.index,
+                        offset: c.offset,
+                        source: Box::new(e),
+                    }));
+                }
+                Err(e) if self.opts.skip_damaged_chunks => {
+                    self.report.skipped_chunks.push(SkippedChunk {
+                        offset: c.offset,
+                        length: c.length,
+                        error: e.to_string(),
+                    });
+                    continue;
+                }
+                Err(ChunkError::Crc { saved, calculated }) => {
+                    return Err(Failure::Dataset(DatasetError::Corrupt {
+                        path: self.path.to_owned(),
+                        what: "chunk",
+                        offset: c.offset,
+                        saved,
+                        calculated,
+                    }));
+                }
+                Err(e) => {
+                    return Err(Failure::Dataset(DatasetError::NotMcap {
+                        path: self.path.to_owned(),
+                        message: format!(
+                            "chunk {} at byte {} ({} bytes): {e}; recopy the file, or skip \
+                             damaged chunks",
+                            c.index, c.offset, c.length
+                        ),
+                    }));
+                }
+            };
+            for rec in &d.defs {
+                self.channels.note(rec);
+            }
+            self.report.chunks += 1;
+            self.report.other_messages += d.other;
+            self.report.stamp_fallbacks += d.fallbacks;
+            self.push_raw(&d.raw, folds)?;
+        }
+        Ok(())
+    }
+
+    /// Appends decoded samples (order and stuck-clock checked across chunks), filtering
+    /// every full stretch.
+    fn push_raw<I, F, M>(
+        &mut self,
+        raw: &Raw,
+        folds: &Folds<'_, I, F, M>,
+    ) -> std::result::Result<(), Failure<E>>
+    where
+        I: Fn() -> A + Sync,
+        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
+        M: Fn(&mut A, A),
+    {
+        let base = self.report.joint_messages;
+        for (k, &t) in raw.stamps.iter().enumerate() {
+            if let Some(last) = self.last_stamp {
+                let index = base + k;
+                if t < last {
+                    return Err(Failure::Dataset(DatasetError::NonMonotonicTime {
+                        what: self.what(),
+                        index,
+                        time_ns: t,
+                        previous_ns: last,
+                    }));
+                }
+                self.repeats = if t == last { self.repeats + 1 } else { 0 };
+                if self.repeats + 1 >= STUCK_CLOCK_MESSAGES {
+                    return Err(Failure::Dataset(DatasetError::StuckClock {
+                        what: self.what(),
+                        index,
+                        time_ns: t,
+                        messages: self.repeats + 1,
+                    }));
+                }
+            }
+            self.last_stamp = Some(t);
+        }
+        if self.first_stamp.is_none() {
+            self.first_stamp = raw.stamps.first().copied();
+        }
+        let n = self.n;
+        for (field, x) in [("position", &raw.q), ("velocity", &raw.v)] {
+            if let Some(k) = x.iter().position(|x| !x.is_finite()) {
+                let t0 = self.first_stamp.unwrap_or(0);
+                return Err(Failure::Dataset(DatasetError::NonFinite {
+                    what: self.what(),
+                    field,
+                    component: k % n,
+                    index: base + k / n,
+                    time_s: (raw.stamps[k / n] - t0) as f64 * 1e-9,
+                    value: x[k],
+                }));
+            }
+        }
+        self.report.joint_messages += raw.len();
+        self.buf.append(raw);
+        if self.buf.len() >= self.left + STRETCH_SAMPLES + self.reach {
+            self.filter(false, folds)?;
+        }
+        Ok(())
+    }
+
+    /// Glitch detection on the unfiltered part of `buf` (all of it at the end of the file,
+    /// else all but the last `reach` samples, kept as its right-hand context), then the kept
+    /// samples to the fold.
+    fn filter<I, F, M>(
+        &mut self,
+        eof: bool,
+        folds: &Folds<'_, I, F, M>,
+    ) -> std::result::Result<(), Failure<E>>
+    where
+        I: Fn() -> A + Sync,
+        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
+        M: Fn(&mut A, A),
+    {
+        let (n, reach, l) = (self.n, self.reach, self.left);
+        let total = self.buf.len();
+        let core = if eof {
+            total - l
+        } else {
+            total.saturating_sub(l + reach)
+        };
+        if core == 0 {
+            return Ok(());
+        }
+        let b = &self.buf;
+        let g = &self.opts.glitches;
+        let scales = GlitchScales::of(&b.stamps, &b.q, n);
+        let t0 = self.first_stamp.unwrap_or(0);
+        let buf_index = self.buf_index;
+        // The whole recording in one stretch: one detection, exactly an import's.
+        let piece = if eof && buf_index == 0 {
+            core
+        } else {
+            PIECE_SAMPLES
+        };
+        let pieces: Vec<(usize, usize)> = (0..core)
+            .step_by(piece)
+            .map(|a| (l + a, l + (a + piece).min(core)))
+            .collect();
+        let found: Vec<(Vec<bool>, Vec<GlitchRange>)> = pieces
+            .par_iter()
+            .map(|&(a, e)| {
+                let (lo, hi) = (a.saturating_sub(reach), (e + reach).min(total));
+                let (flags, report) = find_glitches_scaled(
+                    &b.stamps[lo..hi],
+                    &b.q[lo * n..hi * n],
+                    Some(&b.v[lo * n..hi * n]),
+                    n,
+                    g,
+                    &scales,
+                )?;
+                let ranges = report
+                    .ranges
+                    .into_iter()
+                    .filter_map(|r| {
+                        let (first, last) = ((r.first + lo).max(a), (r.last + lo).min(e - 1));
+                        (first <= last).then(|| GlitchRange {
+                            first: buf_index + first,
+                            last: buf_index + last,
+                            start_s: (b.stamps[first] - t0) as f64 * 1e-9,
+                            end_s: (b.stamps[last] - t0) as f64 * 1e-9,
+                            ..r
+                        })
+                    })
+                    .collect();
+                Ok((flags[a - lo..e - lo].to_vec(), ranges))
+            })
+            .collect::<Result<_>>()?;
+        let keep_all = g.policy == OutlierPolicy::Keep;
+        let mut keep = Vec::with_capacity(core);
+        let mut ranges = Vec::new();
+        for (flags, r) in found {
+            ranges.extend(r);
+            keep.extend(flags.iter().map(|&f| !f || keep_all));
+        }
+        // The kept samples, compacted, in blocks to the fold.
+        let kept = keep.iter().filter(|&&k| k).count();
+        let mut stamps = Vec::with_capacity(kept);
+        let mut q = Vec::with_capacity(kept * n);
+        let mut v = Vec::with_capacity(kept * n);
+        let mut chunk = Vec::with_capacity(kept);
+        for k in (0..core).filter(|&k| keep[k]).map(|k| l + k) {
+            stamps.push(b.stamps[k]);
+            q.extend_from_slice(&b.q[k * n..(k + 1) * n]);
+            v.extend_from_slice(&b.v[k * n..(k + 1) * n]);
+            chunk.push(b.chunk[k]);
+        }
+        for r in ranges {
+            self.note_glitch(r)?;
+        }
+        self.report.glitches.dropped += core - kept;
+        let first = self.report.samples;
+        let starts: Vec<usize> = (0..stamps.len()).step_by(BLOCK_SAMPLES).collect();
+        let parts: Vec<std::result::Result<A, E>> = starts
+            .par_iter()
+            .map(|&a| {
+                let e = (a + BLOCK_SAMPLES).min(stamps.len());
+                let block = JointBlock {
+                    first: first + a,
+                    chunk: chunk[a],
+                    n,
+                    stamps: &stamps[a..e],
+                    q: &q[a * n..e * n],
+                    u: &v[a * n..e * n],
+                };
+                let mut acc = (folds.identity)();
+                (folds.fold)(&mut acc, &block)?;
+                Ok(acc)
+            })
+            .collect();
+        for p in parts {
+            (folds.merge)(&mut self.acc, p.map_err(Failure::Fold)?);
+        }
+        if let (Some(&a), Some(&z)) = (stamps.first(), stamps.last()) {
+            let span = self.report.span_ns.get_or_insert((a, z));
+            span.1 = z;
+        }
+        self.report.samples += stamps.len();
+        // Keep `reach` filtered samples as the next stretch's left context.
+        let drop = (l + core).saturating_sub(reach);
+        self.buf.drain_front(drop, n);
+        self.buf_index += drop;
+        self.left = l + core - drop;
+        Ok(())
+    }
+
+    fn note_glitch(&mut self, r: GlitchRange) -> Result<()> {
+        use crate::glitch::GlitchKind;
+        let count = r.last - r.first + 1;
+        let what = self.what();
+        let g = &mut self.report.glitches;
+        match r.kind {
+            GlitchKind::RepeatedStamp => g.repeated_stamps += count,
+            GlitchKind::OverSpeed => g.over_speed += count,
+            GlitchKind::Jump => g.jumps += count,
+        }
+        // A range cut by a piece boundary continues in the next piece.
+        match g.ranges.last_mut() {
+            Some(prev) if prev.kind == r.kind && prev.last + 1 == r.first => {
+                prev.last = r.last;
+                prev.end_s = r.end_s;
+                if r.worst > prev.worst {
+                    prev.worst = r.worst;
+                    prev.joint = r.joint;
+                }
+            }
+            _ => g.ranges.push(r),
+        }
+        if self.opts.glitches.policy == OutlierPolicy::Error {
+            let r = &g.ranges[0];
+            return Err(DatasetError::Glitch {
+                what,
+                kind: r.kind.name(),
+                first: r.first,
+                start_s: r.start_s,
+                end_s: r.end_s,
+                count: g.ranges.len(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The checks an import makes once the file is read.
+    fn check_complete(&self) -> Result<()> {
+        let topic = &self.opts.joint_topic;
+        if !self.channels.channels.values().any(|c| &c.topic == topic) {
+            let problem = match &self.report.truncation {
+                None => "is missing".to_owned(),
+                Some(t) => format!(
+                    "is missing from the intact part (the file is damaged after byte {} of {}: {})",
+                    t.offset, t.file_size, t.error
+                ),
+            };
+            return Err(DatasetError::Topic {
+                path: self.path.to_owned(),
+                topic: topic.clone(),
+                problem,
+                available: self.channels.listing(),
+            });
+        }
+        for samples in [self.report.joint_messages, self.report.samples] {
+            if samples < 2 {
+                return Err(DatasetError::TooFewSamples {
+                    what: self.what(),
+                    samples,
+                    minimum: 2,
+                });
+            }
+        }
+        Ok(())
+    }
+}
