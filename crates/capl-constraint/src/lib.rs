@@ -17,7 +17,7 @@
 //! | streaming, mergeable statistics | eqs 18, 20, 21 | [`SampleStatistics`] |
 //! | the estimate, `N(x)`, split, `J1` | eqs 13, 22-23, Note 1 | [`ConstraintModel`], [`ConstraintWorkspace`] |
 //! | constraint count and diagnosis | §3.2, §4.1 | [`ConstraintDiagnosis`] |
-//! | similarity `J_{1,k,l}` | eq 46 | [`similarity_matrix`], [`window_similarity`] |
+//! | similarity `J_{1,k,l}` | eq 46 | [`similarity_matrix`] (or [`similarity_from_statistics`]), [`window_similarity`] |
 //! | automatic segmentation (beyond the paper) | §7.2 | [`segment`], [`merge_segments`], [`segment_and_merge`], [`boundary_score`] |
 //!
 //! The crate works on plain samples ([`Samples`]: borrowed `faer` matrices, one column per
@@ -75,6 +75,7 @@ pub use segment::{
     window_reasons,
 };
 pub use similarity::{
-    SimilarityMatrix, WindowOptions, WindowSimilarity, similarity_matrix, window_similarity,
+    SimilarityMatrix, WindowOptions, WindowSimilarity, similarity_from_statistics,
+    similarity_matrix, window_similarity,
 };
 pub use statistics::SampleStatistics;

@@ -114,6 +114,26 @@ pub fn similarity_matrix<R: ConstraintRegressor>(
     Ok(matrix_from_statistics(&stats, s, opts))
 }
 
+/// [`similarity_matrix`] of sub-datasets given by their statistics (e.g. accumulated while
+/// streaming, or merged from files): each fitted on its own, `J1` of each constraint on each
+/// statistics set.
+///
+/// # Errors
+/// [`ConstraintError::Empty`] without statistics, [`ConstraintError::InvalidOption`] without
+/// a constraint count.
+pub fn similarity_from_statistics(
+    stats: &[SampleStatistics],
+    opts: EstimationOptions,
+) -> Result<SimilarityMatrix> {
+    if stats.is_empty() {
+        return Err(ConstraintError::Empty {
+            what: "similarity sub-datasets",
+        });
+    }
+    let s = required_s(opts)?;
+    Ok(matrix_from_statistics(stats, s, opts))
+}
+
 /// The window x window similarity of one stream (§7.2, Fig 13): statistics are accumulated once
 /// per block of `gcd(size, step)` samples (in parallel), each window's statistics are the merge
 /// of its blocks, every window is fitted (in parallel) and `J_{1,k,l}` follows from the window

@@ -11,6 +11,7 @@
 //! | regressors `Ψ(x)` | eq 26 | [`PolicyFeatures`], [`LinearFeatures`] |
 //! | locally weighted models | eq 25 | [`LocallyWeightedFeatures`] (global fit [`LinearPolicy::fit`], local fit [`LinearPolicy::fit_local`]) |
 //! | samples with projectors; DPL's `N = I` | eqs 22, 24, 6 | [`ProjectedSamples`] |
+//! | the fit's sums, merged across chunks, files or machines | eq 24 | [`NormalEquations`], [`LinearPolicy::normal_equations`], [`LinearPolicy::fit_normal_equations`] |
 //! | `J`, `J1`, `J2`; NUPE, NPPE, NCPE | eqs 11, 13, 14 | [`costs`], [`nupe`], [`nppe`], [`ncpe`] |
 //! | planar-task policy: plane frame, `J^z`, `κ`, `γ`, `T⁻¹`, Lemma 3, eq 37 | §4.2, eqs 32-39 | [`PlanarTaskPolicy`], [`PlanarTaskFeatures`], [`PlaneFrame`], [`KappaBasis`] |
 //! | model files: versioned JSON, atomic, robot checks | — | [`LearnedPolicy`] |
@@ -39,5 +40,5 @@ pub use planar::{
     Constrained, KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlanarTaskScratch,
     PlanarTaskWorkspace, PlaneFrame,
 };
-pub use policy::{FitOptions, LinearPolicy, Policy, PolicyWorkspace};
+pub use policy::{FitOptions, LinearPolicy, NormalEquations, Policy, PolicyWorkspace};
 pub use projected::ProjectedSamples;

@@ -257,6 +257,14 @@ fn check(
     data: &[ProjectedSamples],
     opts: FitOptions,
 ) -> Result<()> {
+    check_ridge(opts)?;
+    if data.iter().all(ProjectedSamples::is_empty) {
+        return Err(PolicyError::Empty { what: "policy fit" });
+    }
+    check_dims(features, data)
+}
+
+fn check_ridge(opts: FitOptions) -> Result<()> {
     if !(opts.ridge.is_finite() && opts.ridge >= 0.0) {
         return Err(PolicyError::InvalidOption {
             name: "ridge",
@@ -264,9 +272,10 @@ fn check(
             hint: "the ridge must be finite and non-negative",
         });
     }
-    if data.iter().all(ProjectedSamples::is_empty) {
-        return Err(PolicyError::Empty { what: "policy fit" });
-    }
+    Ok(())
+}
+
+fn check_dims(features: &impl PolicyFeatures, data: &[ProjectedSamples]) -> Result<()> {
     for d in data {
         if d.action_dim() != features.action_dim() {
             return Err(PolicyError::DimensionMismatch {
@@ -286,7 +295,148 @@ fn check(
     Ok(())
 }
 
+/// The normal equations of a `J2` fit (eq 24) over some samples: `G = Σ (N Ψ)ᵀ (N Ψ)` (upper
+/// triangle, `p x p` row-major), `r = Σ (N Ψ)ᵀ N u`, and the scalar equations behind them.
+/// Sums, so those of chunks, files or machines merge by addition and the fit is solved once
+/// ([`LinearPolicy::fit_normal_equations`]): the policy stage of streaming learning.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NormalEquations {
+    p: usize,
+    g: Vec<f64>,
+    r: Vec<f64>,
+    rows: usize,
+}
+
+impl NormalEquations {
+    /// Empty equations of `p` parameters.
+    pub fn new(p: usize) -> Self {
+        Self {
+            p,
+            g: vec![0.0; p * p],
+            r: vec![0.0; p],
+            rows: 0,
+        }
+    }
+
+    /// Equations from stored sums (`g`: `p x p` row-major, upper triangle used; `r`: `p`).
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] for lengths that do not fit `p`,
+    /// [`PolicyError::NonFinite`] for a NaN or infinite entry.
+    pub fn from_parts(p: usize, g: Vec<f64>, r: Vec<f64>, rows: usize) -> Result<Self> {
+        for (what, len, want) in [
+            ("normal-equation matrix G", g.len(), p * p),
+            ("normal-equation vector r", r.len(), p),
+        ] {
+            if len != want {
+                return Err(PolicyError::DimensionMismatch {
+                    what,
+                    expected: want,
+                    found: len,
+                });
+            }
+        }
+        if let Some((index, &value)) = g.iter().chain(&r).enumerate().find(|(_, v)| !v.is_finite())
+        {
+            return Err(PolicyError::NonFinite {
+                what: "normal equations [G; r]",
+                index,
+                value,
+            });
+        }
+        Ok(Self { p, g, r, rows })
+    }
+
+    /// Parameters `p`.
+    pub fn params(&self) -> usize {
+        self.p
+    }
+
+    /// Scalar equations summed (samples times actions).
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// `G` (`p x p` row-major; the upper triangle holds the sums).
+    pub fn g(&self) -> &[f64] {
+        &self.g
+    }
+
+    /// `r`.
+    pub fn r(&self) -> &[f64] {
+        &self.r
+    }
+
+    /// Adds `other`'s sums.
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] for another parameter count.
+    pub fn merge(&mut self, other: &Self) -> Result<()> {
+        if other.p != self.p {
+            return Err(PolicyError::DimensionMismatch {
+                what: "parameters of merged normal equations",
+                expected: self.p,
+                found: other.p,
+            });
+        }
+        self.g.iter_mut().zip(&other.g).for_each(|(a, b)| *a += b);
+        self.r.iter_mut().zip(&other.r).for_each(|(a, b)| *a += b);
+        self.rows += other.rows;
+        Ok(())
+    }
+}
+
 impl<F: PolicyFeatures> LinearPolicy<F> {
+    /// The normal equations of [`fit`](Self::fit) over `data`, for merging with others'.
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] for samples of other sizes than the features'.
+    pub fn normal_equations(features: &F, data: &[ProjectedSamples]) -> Result<NormalEquations> {
+        check_dims(features, data)?;
+        let (g, r) = gram(features, data, |_| 1.0);
+        let rows = data.iter().map(|d| d.len() * features.action_dim()).sum();
+        NormalEquations::from_parts(features.num_params(), g, r, rows)
+    }
+
+    /// The policy solving merged normal equations (of [`normal_equations`](Self::normal_equations)):
+    /// what [`fit`](Self::fit) gives on all their samples at once, to rounding.
+    ///
+    /// # Errors
+    /// [`PolicyError::Empty`] without equations, [`PolicyError::DimensionMismatch`] for
+    /// equations of another parameter count, [`PolicyError::InvalidOption`],
+    /// [`PolicyError::TooFewSamples`], or a kernel error.
+    pub fn fit_normal_equations(
+        features: F,
+        equations: &NormalEquations,
+        opts: FitOptions,
+    ) -> Result<Self> {
+        check_ridge(opts)?;
+        let p = features.num_params();
+        if equations.p != p {
+            return Err(PolicyError::DimensionMismatch {
+                what: "parameters of the normal equations against the features",
+                expected: p,
+                found: equations.p,
+            });
+        }
+        if equations.rows == 0 {
+            return Err(PolicyError::Empty { what: "policy fit" });
+        }
+        if equations.rows < p && opts.ridge == 0.0 {
+            return Err(PolicyError::TooFewSamples {
+                what: "policy fit".into(),
+                rows: equations.rows,
+                params: p,
+            });
+        }
+        let (w, rank) = solve(p, &equations.g, &equations.r, opts)?;
+        Ok(Self {
+            features,
+            w,
+            rank: vec![rank],
+        })
+    }
+
     /// Fits `w` minimising `J2 = Σ_i ‖N_i u_i - N_i Ψ(x_i) w‖²` (eq 24) over all datasets
     /// (each with its own projectors), plus `λ ‖w‖²`, through the normal equations
     /// `Σ (N Ψ)ᵀ (N Ψ) w = Σ (N Ψ)ᵀ N u` (datasets accumulated in parallel) solved by a
@@ -447,21 +597,75 @@ impl<F: PolicyFeatures> LinearPolicy<LocallyWeightedFeatures<F>> {
         F: Clone,
     {
         check(&features, data, opts)?;
-        let fields = features.fields().clone();
-        let base = features.base().clone();
+        let equations = Self::local_normal_equations(&features, data)?;
+        Self::fit_local_normal_equations(features, &equations, opts)
+    }
+
+    /// The normal equations of [`fit_local`](Self::fit_local) over `data`, one set per local
+    /// model, for merging with others'.
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] for samples of other sizes than the features'.
+    pub fn local_normal_equations(
+        features: &LocallyWeightedFeatures<F>,
+        data: &[ProjectedSamples],
+    ) -> Result<Vec<NormalEquations>>
+    where
+        F: Clone,
+    {
+        check_dims(features, data)?;
+        let fields = features.fields();
+        let base = features.base();
         let p0 = base.num_params();
-        let m_count = fields.len();
-        let solved: Vec<(Vec<f64>, usize)> = (0..m_count)
+        (0..fields.len())
             .into_par_iter()
             .map(|m| {
-                let fields = &fields;
                 let rho = move |x: &[f64]| {
                     let w = fields.weight(m, x);
                     if w < 1e-12 { 0.0 } else { w }
                 };
-                let (g, r) = gram(&base, data, rho);
-                solve(p0, &g, &r, opts)
+                let (g, r) = gram(base, data, rho);
+                let rows = data.iter().map(|d| d.len() * base.action_dim()).sum();
+                NormalEquations::from_parts(p0, g, r, rows)
             })
+            .collect()
+    }
+
+    /// The local models solving merged per-model normal equations (of
+    /// [`local_normal_equations`](Self::local_normal_equations)): what
+    /// [`fit_local`](Self::fit_local) gives on all their samples at once, to rounding.
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] for another model or parameter count,
+    /// [`PolicyError::InvalidOption`], or a kernel error.
+    pub fn fit_local_normal_equations(
+        features: LocallyWeightedFeatures<F>,
+        equations: &[NormalEquations],
+        opts: FitOptions,
+    ) -> Result<Self>
+    where
+        F: Clone,
+    {
+        check_ridge(opts)?;
+        let p0 = features.base().num_params();
+        let m_count = features.fields().len();
+        if equations.len() != m_count {
+            return Err(PolicyError::DimensionMismatch {
+                what: "normal equations per local model",
+                expected: m_count,
+                found: equations.len(),
+            });
+        }
+        if let Some(e) = equations.iter().find(|e| e.p != p0) {
+            return Err(PolicyError::DimensionMismatch {
+                what: "parameters of a local model's normal equations",
+                expected: p0,
+                found: e.p,
+            });
+        }
+        let solved: Vec<(Vec<f64>, usize)> = equations
+            .par_iter()
+            .map(|e| solve(p0, &e.g, &e.r, opts))
             .collect::<Result<_>>()?;
         let mut w = Vec::with_capacity(m_count * p0);
         let mut rank = Vec::with_capacity(m_count);

@@ -6,6 +6,7 @@
 //! | `samples` | demonstrations as borrowed `n x T` views ([`DemoMats`]) and tool-path quantities |
 //! | `learn` | demonstrations to constraints, a policy and a model file ([`learn`], [`learn_constraints`], [`learn_planar_policy`]) |
 //! | `evaluate` | a model file against held-out data ([`evaluate`]); what a constraint stands for ([`surface_normal`]) |
+//! | `stream` | ROS 2 recordings of any length to a model in passes that keep only sums ([`learn_recordings`]) |
 //! | `segment` | window similarity and segmentation of a recording ([`segment_stream`]) |
 //! | `execute` | a closed-loop run in capl-sim and what it measured ([`execute`], [`RunLog`], [`fit_loop`]) |
 //!
@@ -20,6 +21,7 @@ mod learn;
 pub mod robots;
 mod samples;
 mod segment;
+mod stream;
 
 pub use evaluate::{ConstraintSource, Evaluation, evaluate, ncpe_under, surface_normal};
 pub use execute::{ClosedLoop, LOOP_SETTLE_S, LoopFit, RunLog, execute, fit_loop, panel_below};
@@ -33,3 +35,4 @@ pub use segment::{
     SEGMENT_LABEL, StreamSegmentOptions, StreamSegmentation, annotate_segments, segment_mats,
     segment_stream,
 };
+pub use stream::{Progress, StreamLearned, StreamOptions, learn_recordings, recording_import};

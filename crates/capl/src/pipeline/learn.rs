@@ -177,20 +177,7 @@ pub fn learn(
                 .into(),
         ));
     }
-    let notes = [format!(
-        "task {}, {}, {} local model(s){}",
-        cfg.task.name(),
-        if cfg.with_task { "b ≠ 0" } else { "b = 0" },
-        cfg.local_models,
-        if cfg.constraint_local_models > 0 {
-            format!(
-                ", constraints over {} field(s)",
-                cfg.constraint_local_models
-            )
-        } else {
-            String::new()
-        }
-    )];
+    let notes = [training_note(cfg)];
     let summary = |table, warnings: &[String]| TrainingSummary {
         demonstrations: table,
         notes: notes.iter().chain(warnings).cloned().collect(),
@@ -285,6 +272,36 @@ pub fn learn(
             joint_space(reg, spec, robot, demos, cfg, opts, &mut warnings, &summary)?
         }
     };
+    finish(model, diagnoses, similarity, warnings, cfg)
+}
+
+/// The model file's note of how it was learnt.
+pub(super) fn training_note(cfg: &LearnConfig) -> String {
+    format!(
+        "task {}, {}, {} local model(s){}",
+        cfg.task.name(),
+        if cfg.with_task { "b ≠ 0" } else { "b = 0" },
+        cfg.local_models,
+        if cfg.constraint_local_models > 0 {
+            format!(
+                ", constraints over {} field(s)",
+                cfg.constraint_local_models
+            )
+        } else {
+            String::new()
+        }
+    )
+}
+
+/// The checks and warnings every learnt model goes through: defaulted counts marked, never
+/// excited directions noted, a constraint that blocks all motion refused.
+pub(super) fn finish(
+    model: LearnedPolicy,
+    diagnoses: Vec<(String, ConstraintDiagnosis)>,
+    similarity: Vec<Vec<f64>>,
+    mut warnings: Vec<String>,
+    cfg: &LearnConfig,
+) -> Result<Learned> {
     let mut model = model;
     let mut diagnoses = diagnoses;
     if cfg.constraints.is_none() {
@@ -323,31 +340,37 @@ pub const ACTION_RANK_TOLERANCE: f64 = 1e-9;
 /// Refuses `s` constraints on demonstrations whose actions span `s` directions or fewer: such
 /// a constraint can absorb every demonstrated motion and leaves no null space to learn from.
 fn refuse_unexcited(demos: &[DemoMats<'_>], s: usize) -> Result<()> {
-    use capl_kinematics::nalgebra::DMatrix;
     for d in demos {
         let (n, t) = (d.u().nrows(), d.u().ncols());
-        let mut cov = DMatrix::<f64>::zeros(n, n);
+        let mut cov = vec![0.0; n * n];
         for k in 0..t {
             for i in 0..n {
                 for j in 0..n {
-                    cov[(i, j)] += d.u()[(i, k)] * d.u()[(j, k)];
+                    cov[i * n + j] += d.u()[(i, k)] * d.u()[(j, k)];
                 }
             }
         }
-        let eig = cov.symmetric_eigen().eigenvalues;
-        let top = eig.iter().fold(0.0f64, |a, v| a.max(*v));
-        let rank = eig
-            .iter()
-            .filter(|v| **v > ACTION_RANK_TOLERANCE * top)
-            .count();
-        if s >= rank {
-            return Err(PipelineError::Invalid(format!(
-                "'{}': its actions span {rank} direction(s) of the {n} joints, so {s} constraint(s) \
-                 would explain every motion and leave nothing to the policy: give --constraints \
-                 below {rank}, or demonstrations that move in more directions",
-                d.name
-            )));
-        }
+        refuse_unexcited_by(&d.name, n, &cov, s)?;
+    }
+    Ok(())
+}
+
+/// [`refuse_unexcited`] of one demonstration given its action moments `Σ u uᵀ` (`n x n`).
+pub(super) fn refuse_unexcited_by(name: &str, n: usize, cov: &[f64], s: usize) -> Result<()> {
+    use capl_kinematics::nalgebra::DMatrix;
+    let cov = DMatrix::<f64>::from_fn(n, n, |i, j| cov[i * n + j]);
+    let eig = cov.symmetric_eigen().eigenvalues;
+    let top = eig.iter().fold(0.0f64, |a, v| a.max(*v));
+    let rank = eig
+        .iter()
+        .filter(|v| **v > ACTION_RANK_TOLERANCE * top)
+        .count();
+    if s >= rank {
+        return Err(PipelineError::Invalid(format!(
+            "'{name}': its actions span {rank} direction(s) of the {n} joints, so {s} constraint(s) \
+             would explain every motion and leave nothing to the policy: give --constraints \
+             below {rank}, or demonstrations that move in more directions"
+        )));
     }
     Ok(())
 }
@@ -362,16 +385,23 @@ fn refuse_unexcited(demos: &[DemoMats<'_>], s: usize) -> Result<()> {
 /// Kinematic errors; [`PipelineError::Invalid`] when the chain can move its tool neither
 /// along the axis nor in tilt (no surface constraint to learn: use the constant task).
 pub fn surface_constraints(chain: &SerialChain, demos: &[DemoMats<'_>]) -> Result<usize> {
+    let n = chain.dof();
+    let first: Vec<Vec<f64>> = demos
+        .iter()
+        .filter(|d| d.q().ncols() > 0)
+        .map(|d| (0..n).map(|i| d.q()[(i, 0)]).collect())
+        .collect();
+    surface_constraints_at(chain, &first)
+}
+
+/// [`surface_constraints`] at given first poses (one per demonstration).
+pub(super) fn surface_constraints_at(chain: &SerialChain, first: &[Vec<f64>]) -> Result<usize> {
     use capl_kinematics::nalgebra::{DMatrix, Vector3};
     let n = chain.dof();
     let mut data = chain.data();
     let mut best: Option<usize> = None;
-    for d in demos {
-        if d.q().ncols() == 0 {
-            continue;
-        }
-        let q: Vec<f64> = (0..n).map(|i| d.q()[(i, 0)]).collect();
-        chain.tool_features(&q, &mut data)?;
+    for q in first {
+        chain.tool_features(q, &mut data)?;
         let jac = data.jacobian();
         let z = data.z_t();
         let (x, y) = (data.x_t(), data.y_t());
@@ -566,7 +596,7 @@ fn similarity<R: ConstraintRegressor>(
 
 /// §7.2: a policy common to demonstrations is only learnt where some demonstration let it act;
 /// demonstrations that all share one constraint leave it unknown in the constrained directions.
-fn warn_variety(sim: &[Vec<f64>], warnings: &mut Vec<String>) {
+pub(super) fn warn_variety(sim: &[Vec<f64>], warnings: &mut Vec<String>) {
     let k = sim.len();
     if k == 0 {
         return;
@@ -833,8 +863,17 @@ pub(super) fn kmeans_fields(
     m: usize,
     seed: u64,
 ) -> Result<ReceptiveFields> {
+    kmeans_on(concat_states(demos).as_ref(), m, seed)
+}
+
+/// `m` receptive fields placed by seeded k-means over `states` (one per column).
+pub(super) fn kmeans_on(
+    states: capl_linalg::faer::MatRef<'_, f64>,
+    m: usize,
+    seed: u64,
+) -> Result<ReceptiveFields> {
     Ok(ReceptiveFields::from_kmeans(
-        concat_states(demos).as_ref(),
+        states,
         m,
         KMeansOptions {
             seed,

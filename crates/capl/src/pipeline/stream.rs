@@ -1,0 +1,646 @@
+//! Learning from ROS 2 recordings too long to hold: each recording is one demonstration, read
+//! block by block ([`capl_dataset::fold_joint_states`]) in passes that only keep sums. The
+//! closed form needs nothing else: the constraint from its statistics `Σ h hᵀ`, `Σ Φ_A Φ_Aᵀ`
+//! (eqs 18-21), then, with each demonstration's constraint known, the policy from its normal
+//! equations (eq 24), then the costs (eqs 11, 13, 14). Memory is the model's and a few chunks',
+//! whatever the recordings' length; the result is [`learn`](super::learn)'s on the imported
+//! demonstrations, to rounding.
+
+use std::path::{Path, PathBuf};
+
+use capl_constraint::{
+    Constant, ConstraintDiagnosis, ConstraintModel, ConstraintRegressor, EstimationOptions,
+    PlanarSurface, SampleStatistics, Samples, similarity_from_statistics,
+};
+use capl_dataset::{JointBlock, Ros2Import, StreamReport, fold_joint_states};
+use capl_kinematics::SerialChain;
+use capl_linalg::faer::{Mat, MatRef};
+use capl_policy::{
+    DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearPolicy, LocallyWeightedFeatures,
+    NormalEquations, Policy, PolicySpec, ProjectedSamples, RegressorSpec, RobotInfo,
+    TrainingSummary, constraint_spec, costs,
+};
+
+use super::learn::{
+    LearnConfig, Learned, TaskKind, finish, kmeans_on, refuse_unexcited_by, surface_constraints_at,
+    training_note, warn_variety,
+};
+use crate::error::{PipelineError, Result};
+
+/// Options of [`learn_recordings`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamOptions {
+    /// How the recordings are read: topic, clock, glitches, damaged chunks (see
+    /// [`recording_import`] for the chain's joint names and speed limits).
+    pub import: Ros2Import,
+    /// States kept for the k-means of local models: the samples of smallest seeded hash over
+    /// all recordings (every state when there are fewer), in recording order.
+    pub reservoir: usize,
+}
+
+impl Default for StreamOptions {
+    fn default() -> Self {
+        Self {
+            import: Ros2Import::default(),
+            reservoir: 1 << 16,
+        }
+    }
+}
+
+/// What [`learn_recordings`] reports while it runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    /// A pass over the recordings starts (`pass` of `passes`, from 1).
+    Pass {
+        /// This pass.
+        pass: usize,
+        /// Passes in all.
+        passes: usize,
+        /// What it accumulates.
+        what: &'static str,
+        /// Samples it will read, when known (after the first pass).
+        samples: Option<usize>,
+    },
+    /// Samples read (called from the reading threads).
+    Samples(usize),
+}
+
+/// What [`learn_recordings`] produced.
+#[derive(Debug, Clone)]
+pub struct StreamLearned {
+    /// The model and its diagnoses, as [`learn`](super::learn) gives them.
+    pub learned: Learned,
+    /// Each recording's read (of the first pass).
+    pub reports: Vec<(PathBuf, StreamReport)>,
+    /// Passes made over the recordings.
+    pub passes: usize,
+}
+
+/// `base` with the chain's joint names (chain order) and, unless given, its velocity limits
+/// as the glitch detection's speed limits: how a recording of this chain is read.
+pub fn recording_import(chain: &SerialChain, base: &Ros2Import) -> Ros2Import {
+    let mut o = base.clone();
+    o.joint_names = Some(chain.joint_names().map(str::to_owned).collect());
+    if o.glitches.speed_limits.is_none() {
+        o.glitches.speed_limits = Some(chain.limits().map(|l| l.velocity).collect());
+    }
+    o
+}
+
+/// Learns one constraint per recording and one policy common to all, as
+/// [`learn`](super::learn) does on the imported recordings, in passes over the files that keep
+/// only sums: the constraint statistics (and action moments, first poses, a bounded sample of
+/// states for local models), then the policy's normal equations, then the costs. The
+/// [`TaskKind::Constant`] and [`TaskKind::Generic`] tasks, with one global or locally
+/// weighted policy.
+///
+/// # Errors
+/// [`PipelineError::Invalid`] for what only the in-memory path does (the planar-surface
+/// task, robust estimation, position-dependent constraints); the reading errors of each file
+/// (naming the file, chunk and message), then [`learn`](super::learn)'s.
+pub fn learn_recordings(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    paths: &[PathBuf],
+    cfg: &LearnConfig,
+    opts: &StreamOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<StreamLearned> {
+    if paths.is_empty() {
+        return Err(PipelineError::Invalid("no recordings to learn from".into()));
+    }
+    let unsupported = match cfg.task {
+        TaskKind::PlanarSurface => Some("the planar-surface task (--task planar-surface)"),
+        _ if cfg.robust.is_some() => Some("robust estimation (--robust)"),
+        _ if cfg.constraint_local_models > 0 => {
+            Some("position-dependent constraints (--constraint-local-models)")
+        }
+        _ => None,
+    };
+    if let Some(what) = unsupported {
+        return Err(PipelineError::Invalid(format!(
+            "learning from recordings directly does not do {what} yet: import them \
+             (`capl import`) and learn from the dataset"
+        )));
+    }
+    let n = chain.dof();
+    let import = recording_import(chain, &opts.import);
+    match cfg.task {
+        TaskKind::Constant => {
+            let reg = if cfg.with_task {
+                Constant::with_constant_task(n)
+            } else {
+                Constant::new(n)
+            };
+            let spec = RegressorSpec::Constant {
+                n,
+                task: cfg.with_task,
+            };
+            joint_space(reg, spec, robot, chain, paths, cfg, &import, opts, progress)
+        }
+        _ => {
+            let reg = if cfg.with_task {
+                PlanarSurface::new(chain.clone())
+            } else {
+                PlanarSurface::without_task(chain.clone())
+            };
+            let spec = RegressorSpec::PlanarSurface {
+                task: cfg.with_task,
+            };
+            joint_space(reg, spec, robot, chain, paths, cfg, &import, opts, progress)
+        }
+    }
+}
+
+/// A recording's name as a demonstration: its file stem (as an import names it).
+fn name_of(path: &Path) -> String {
+    path.file_stem()
+        .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned())
+}
+
+/// The samples of a block as the learners' view.
+fn samples_of<'a>(b: &JointBlock<'a>) -> Result<Samples<'a>> {
+    let q = MatRef::from_column_major_slice(b.q, b.n, b.len());
+    let u = MatRef::from_column_major_slice(b.u, b.n, b.len());
+    Ok(Samples::new(q, u)?)
+}
+
+/// Reads one recording, folding its blocks; errors name the file.
+fn read<A: Send>(
+    path: &Path,
+    import: &Ros2Import,
+    identity: impl Fn() -> A + Sync,
+    fold: impl Fn(&mut A, &JointBlock<'_>) -> Result<()> + Sync,
+    merge: impl Fn(&mut A, A),
+) -> Result<(A, StreamReport)> {
+    fold_joint_states(path, import, identity, fold, merge).map_err(|e| PipelineError::Step {
+        step: format!("reading '{}'", path.display()),
+        source: Box::new(e),
+    })
+}
+
+/// The first pass's sums of one recording.
+#[derive(Debug, Clone)]
+pub(super) struct ConstraintSums {
+    pub(super) stats: SampleStatistics,
+    /// `Σ u uᵀ` (`n x n`, row-major).
+    pub(super) moments: Vec<f64>,
+    pub(super) samples: usize,
+    /// The first sample's joint positions.
+    pub(super) first: Option<Vec<f64>>,
+    pub(super) reservoir: Reservoir,
+}
+
+impl ConstraintSums {
+    fn merge(&mut self, other: Self) -> Result<()> {
+        self.stats.merge(&other.stats)?;
+        self.moments
+            .iter_mut()
+            .zip(&other.moments)
+            .for_each(|(a, b)| *a += b);
+        self.samples += other.samples;
+        if self.first.is_none() {
+            self.first = other.first;
+        }
+        self.reservoir.merge(other.reservoir);
+        Ok(())
+    }
+}
+
+/// A bounded sample of states: the `cap` of smallest key, the key a seeded hash of the
+/// recording and sample index, so that any grouping of the merges keeps the same states.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Reservoir {
+    cap: usize,
+    n: usize,
+    /// (key, recording, sample) per kept state.
+    ids: Vec<(u64, u32, u64)>,
+    states: Vec<f64>,
+}
+
+impl Reservoir {
+    pub(super) fn new(cap: usize, n: usize) -> Self {
+        Self {
+            cap,
+            n,
+            ids: Vec::new(),
+            states: Vec::new(),
+        }
+    }
+
+    fn key(seed: u64, file: u32, index: u64) -> u64 {
+        // splitmix64 of the three.
+        let mut z = seed
+            ^ (u64::from(file)).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03);
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    fn offer(&mut self, seed: u64, file: u32, first: usize, q: &[f64]) {
+        if self.cap == 0 {
+            return;
+        }
+        let n = self.n;
+        for (k, x) in q.chunks_exact(n).enumerate() {
+            let index = (first + k) as u64;
+            self.ids.push((Self::key(seed, file, index), file, index));
+            self.states.extend_from_slice(x);
+        }
+        self.trim();
+    }
+
+    fn merge(&mut self, other: Self) {
+        self.ids.extend(other.ids);
+        self.states.extend(other.states);
+        self.trim();
+    }
+
+    /// Keeps the `cap` smallest keys (ties broken by recording and sample, so the set is
+    /// unique).
+    fn trim(&mut self) {
+        if self.ids.len() <= self.cap {
+            return;
+        }
+        let n = self.n;
+        let mut order: Vec<usize> = (0..self.ids.len()).collect();
+        order.select_nth_unstable_by_key(self.cap - 1, |&i| self.ids[i]);
+        order.truncate(self.cap);
+        order.sort_unstable();
+        self.ids = order.iter().map(|&i| self.ids[i]).collect();
+        self.states = order
+            .iter()
+            .flat_map(|&i| self.states[i * n..(i + 1) * n].iter().copied())
+            .collect();
+    }
+
+    /// The kept states in recording and sample order, one per column.
+    pub(super) fn states(mut parts: Vec<Reservoir>) -> Mat<f64> {
+        let n = parts.first().map_or(0, |r| r.n);
+        let cap = parts.first().map_or(0, |r| r.cap);
+        let mut all = Reservoir::new(cap, n);
+        for p in parts.drain(..) {
+            all.merge(p);
+        }
+        let mut order: Vec<usize> = (0..all.ids.len()).collect();
+        order.sort_unstable_by_key(|&i| (all.ids[i].1, all.ids[i].2));
+        Mat::from_fn(n, order.len(), |i, c| all.states[order[c] * n + i])
+    }
+}
+
+/// Pass 1 over one recording: its constraint statistics through `reg` and the rest of
+/// [`ConstraintSums`].
+#[allow(clippy::too_many_arguments)] // the pass's inputs, passed through once
+pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
+    reg: &R,
+    path: &Path,
+    file: u32,
+    n: usize,
+    reservoir: usize,
+    seed: u64,
+    import: &Ros2Import,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<(ConstraintSums, StreamReport)> {
+    let empty = ConstraintSums {
+        stats: SampleStatistics::new(reg)?,
+        moments: vec![0.0; n * n],
+        samples: 0,
+        first: None,
+        reservoir: Reservoir::new(reservoir, n),
+    };
+    let (sums, report) = read(
+        path,
+        import,
+        || empty.clone(),
+        |acc: &mut ConstraintSums, b| {
+            let samples = samples_of(b)?;
+            let st = SampleStatistics::from_samples(reg, &samples)?;
+            acc.stats.merge(&st)?;
+            for u in b.u.chunks_exact(n) {
+                for i in 0..n {
+                    for j in 0..n {
+                        acc.moments[i * n + j] += u[i] * u[j];
+                    }
+                }
+            }
+            acc.samples += b.len();
+            if b.first == 0 {
+                acc.first = Some(b.q[..n].to_vec());
+            }
+            acc.reservoir.offer(seed, file, b.first, b.q);
+            progress(Progress::Samples(b.len()));
+            Ok(())
+        },
+        |a, b| {
+            // Statistics of one regressor on both sides: the merge cannot fail.
+            let _ = a.merge(b);
+        },
+    )?;
+    Ok((sums, report))
+}
+
+/// The joint-space policy of the streaming path: linear `[q; 1]` features, one global model
+/// or locally weighted ones.
+enum JointPolicy {
+    Global(LinearPolicy<LinearFeatures>),
+    Local(LinearPolicy<LocallyWeightedFeatures<LinearFeatures>>),
+}
+
+impl JointPolicy {
+    fn spec(&self) -> PolicySpec {
+        match self {
+            Self::Global(p) => PolicySpec::linear(p),
+            Self::Local(p) => PolicySpec::locally_weighted(p),
+        }
+    }
+}
+
+/// Each recording's constraint, the policy common to all, and their costs.
+#[allow(clippy::too_many_arguments)] // the learn call's pieces, passed through once
+fn joint_space<R: ConstraintRegressor + Clone + Sync>(
+    reg: R,
+    spec: RegressorSpec,
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    paths: &[PathBuf],
+    cfg: &LearnConfig,
+    import: &Ros2Import,
+    opts: &StreamOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<StreamLearned> {
+    let n = chain.dof();
+    let passes = 3;
+    progress(Progress::Pass {
+        pass: 1,
+        passes,
+        what: "constraint statistics",
+        samples: None,
+    });
+    let reservoir = if cfg.local_models > 0 {
+        opts.reservoir
+    } else {
+        0
+    };
+    let mut firsts = Vec::with_capacity(paths.len());
+    let mut reports = Vec::with_capacity(paths.len());
+    for (i, p) in paths.iter().enumerate() {
+        let file = u32::try_from(i).unwrap_or(u32::MAX);
+        let (sums, report) =
+            constraint_pass(&reg, p, file, n, reservoir, cfg.seed, import, progress)?;
+        firsts.push((name_of(p), sums));
+        reports.push((p.clone(), report));
+    }
+    let learned = fit_from_sums(
+        reg, spec, robot, chain, paths, firsts, cfg, import, progress,
+    )?;
+    Ok(StreamLearned {
+        learned,
+        reports,
+        passes,
+    })
+}
+
+/// From the first pass's sums of each recording (named): the constraints, then passes 2 and
+/// 3 over `paths` for the policy and the costs.
+#[allow(clippy::too_many_arguments)] // the learn call's pieces, passed through once
+pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
+    reg: R,
+    spec: RegressorSpec,
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    paths: &[PathBuf],
+    sums: Vec<(String, ConstraintSums)>,
+    cfg: &LearnConfig,
+    import: &Ros2Import,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Learned> {
+    let n = chain.dof();
+    let total: usize = sums.iter().map(|(_, s)| s.samples).sum();
+    let s = match (cfg.constraints, cfg.task) {
+        (Some(s), _) => Some(s),
+        (None, TaskKind::Constant) => None,
+        (None, _) => {
+            let first: Vec<Vec<f64>> = sums.iter().filter_map(|(_, s)| s.first.clone()).collect();
+            Some(surface_constraints_at(chain, &first)?)
+        }
+    };
+    if let Some(s) = s {
+        for (name, d) in &sums {
+            refuse_unexcited_by(name, n, &d.moments, s)?;
+        }
+    }
+    let est = EstimationOptions {
+        constraints: s,
+        ..EstimationOptions::default()
+    };
+    let constraints: Vec<ConstraintModel<R>> = sums
+        .iter()
+        .map(|(name, d)| {
+            ConstraintModel::from_statistics(reg.clone(), &d.stats, est).map_err(|e| {
+                PipelineError::Step {
+                    step: format!("learning the constraint of '{name}'"),
+                    source: Box::new(e.into()),
+                }
+            })
+        })
+        .collect::<Result<_>>()?;
+    let mut warnings = Vec::new();
+    let stats: Vec<SampleStatistics> = sums.iter().map(|(_, d)| d.stats.clone()).collect();
+    let common = constraints.first().map_or(0, ConstraintModel::s);
+    let sim = match similarity_from_statistics(
+        &stats,
+        EstimationOptions {
+            constraints: Some(est.constraints.unwrap_or(common)),
+            ..est
+        },
+    ) {
+        Ok(m) => {
+            let k = m.normalised.nrows();
+            (0..k)
+                .map(|i| (0..k).map(|j| m.normalised[(i, j)]).collect())
+                .collect()
+        }
+        Err(_) if est.constraints.is_none() => Vec::new(),
+        Err(e) => return Err(e.into()),
+    };
+    warn_variety(&sim, &mut warnings);
+
+    // Pass 2: the policy's normal equations under each recording's constraint.
+    progress(Progress::Pass {
+        pass: 2,
+        passes: 3,
+        what: "policy normal equations",
+        samples: Some(total),
+    });
+    let fit = FitOptions {
+        ridge: cfg.ridge,
+        ..FitOptions::default()
+    };
+    let base = LinearFeatures::new(n, n, true);
+    let policy = if cfg.local_models == 0 {
+        let mut all = NormalEquations::new(capl_policy::PolicyFeatures::num_params(&base));
+        for (p, c) in paths.iter().zip(&constraints) {
+            let (ne, _) = read(
+                p,
+                import,
+                || None,
+                |acc: &mut Option<NormalEquations>, b| {
+                    let proj = ProjectedSamples::from_constraint(c, &samples_of(b)?)?;
+                    let ne = LinearPolicy::normal_equations(&base, &[proj])?;
+                    match acc {
+                        Some(a) => a.merge(&ne)?,
+                        None => *acc = Some(ne),
+                    }
+                    progress(Progress::Samples(b.len()));
+                    Ok(())
+                },
+                merge_equations,
+            )?;
+            if let Some(ne) = ne {
+                all.merge(&ne)?;
+            }
+        }
+        JointPolicy::Global(step("fitting the joint-space policy", || {
+            Ok(LinearPolicy::fit_normal_equations(base, &all, fit)?)
+        })?)
+    } else {
+        let states = Reservoir::states(sums.iter().map(|(_, d)| d.reservoir.clone()).collect());
+        let fields = kmeans_on(states.as_ref(), cfg.local_models, cfg.seed)?;
+        let features = LocallyWeightedFeatures::new(base, fields)?;
+        let mut all: Option<Vec<NormalEquations>> = None;
+        for (p, c) in paths.iter().zip(&constraints) {
+            let (ne, _) = read(
+                p,
+                import,
+                || None,
+                |acc: &mut Option<Vec<NormalEquations>>, b| {
+                    let proj = ProjectedSamples::from_constraint(c, &samples_of(b)?)?;
+                    let ne = LinearPolicy::local_normal_equations(&features, &[proj])?;
+                    merge_all(acc, ne)?;
+                    progress(Progress::Samples(b.len()));
+                    Ok(())
+                },
+                |a, b| {
+                    if let Some(b) = b {
+                        let _ = merge_all(a, b);
+                    }
+                },
+            )?;
+            if let Some(ne) = ne {
+                merge_all(&mut all, ne)?;
+            }
+        }
+        let all = all.unwrap_or_default();
+        JointPolicy::Local(step(
+            "fitting the locally weighted joint-space policy",
+            || {
+                Ok(LinearPolicy::fit_local_normal_equations(
+                    features, &all, fit,
+                )?)
+            },
+        )?)
+    };
+
+    // Pass 3: J, J1, J2 of each recording under its own constraint.
+    progress(Progress::Pass {
+        pass: 3,
+        passes: 3,
+        what: "costs",
+        samples: Some(total),
+    });
+    let table = paths
+        .iter()
+        .zip(&constraints)
+        .zip(&sums)
+        .map(|((p, c), (name, d))| {
+            let sums = match &policy {
+                JointPolicy::Global(pol) => cost_pass(p, import, c, pol, progress)?,
+                JointPolicy::Local(pol) => cost_pass(p, import, c, pol, progress)?,
+            };
+            let t = d.samples.max(1) as f64;
+            Ok(DemoCosts {
+                name: name.clone(),
+                samples: d.samples,
+                j: sums[0] / t,
+                j1: sums[1] / t,
+                j2: sums[2] / t,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let mut notes = vec![training_note(cfg)];
+    notes.extend(warnings.iter().cloned());
+    let model = LearnedPolicy::new(
+        robot.clone(),
+        constraint_spec(&constraints[0], spec),
+        policy.spec(),
+        TrainingSummary {
+            demonstrations: table,
+            notes,
+            start_pose: sums.first().and_then(|(_, d)| d.first.clone()),
+        },
+    );
+    let diagnoses: Vec<(String, ConstraintDiagnosis)> = sums
+        .iter()
+        .zip(&constraints)
+        .map(|((name, _), c)| (name.clone(), c.diagnosis().clone()))
+        .collect();
+    finish(model, diagnoses, sim, warnings, cfg)
+}
+
+fn step<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
+    super::learn::step(what, f)
+}
+
+fn merge_equations(a: &mut Option<NormalEquations>, b: Option<NormalEquations>) {
+    match (a.as_mut(), b) {
+        (Some(a), Some(b)) => {
+            // Equal parameter counts on both sides: the merge cannot fail.
+            let _ = a.merge(&b);
+        }
+        (None, b) => *a = b,
+        (_, None) => {}
+    }
+}
+
+fn merge_all(acc: &mut Option<Vec<NormalEquations>>, ne: Vec<NormalEquations>) -> Result<()> {
+    match acc {
+        Some(a) => {
+            for (x, y) in a.iter_mut().zip(&ne) {
+                x.merge(y)?;
+            }
+        }
+        None => *acc = Some(ne),
+    }
+    Ok(())
+}
+
+/// `[Σ J, Σ J1, Σ J2]` (sums over samples) of `policy` on one recording under `c`.
+fn cost_pass<R: ConstraintRegressor, P: Policy>(
+    path: &Path,
+    import: &Ros2Import,
+    c: &ConstraintModel<R>,
+    policy: &P,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<[f64; 3]> {
+    let (sums, _) = read(
+        path,
+        import,
+        || [0.0; 3],
+        |acc: &mut [f64; 3], b| {
+            let k = costs(c, policy, &samples_of(b)?)?;
+            let t = b.len() as f64;
+            acc[0] += k.j * t;
+            acc[1] += k.j1 * t;
+            acc[2] += k.j2 * t;
+            progress(Progress::Samples(b.len()));
+            Ok(())
+        },
+        |a, b| {
+            for i in 0..3 {
+                a[i] += b[i];
+            }
+        },
+    )?;
+    Ok(sums)
+}

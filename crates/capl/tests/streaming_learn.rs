@@ -1,0 +1,412 @@
+//! Learning straight from ROS 2 recordings (`learn_recordings`, in passes that keep only sums)
+//! gives the model that importing the recordings and learning in memory gives, to rounding: on
+//! a 7-joint arm at 1 kHz (constant constraints, one global and locally weighted policies), a
+//! 6-joint arm at 100 Hz (table constraints, the generic task), a 3-axis tracker at 50 Hz with
+//! jittered stamps, and the shipped recordings; and it does not depend on the thread count.
+
+use std::path::{Path, PathBuf};
+
+use capl::constraint::{ConstraintModel, EstimationOptions, Samples};
+use capl::dataset::{
+    Demonstration, RecordingTopics, VelocitySource, import_ros2, write_ros2_recording,
+};
+use capl::kinematics::SerialChain;
+use capl::kinematics::nalgebra::{DMatrix, DVector};
+use capl::linalg::faer::MatRef;
+use capl::pipeline::{
+    self, DemoMats, LearnConfig, Progress, StreamOptions, TaskKind, learn_recordings,
+    recording_import,
+};
+use capl::policy::{LearnedPolicy, Policy, RobotInfo};
+use capl_test_support::Rng;
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("capl-stream-learn-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+fn urdf(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../datasets/robots/{name}"))
+}
+
+fn chain(file: &str, base: &str, tip: &str) -> (SerialChain, RobotInfo) {
+    let c = SerialChain::from_urdf_file(urdf(file), base, tip).unwrap();
+    let info = RobotInfo::from_chain(&c, urdf(file)).unwrap();
+    (c, info)
+}
+
+/// Rows of a constraint for demonstration `d`: a constant random `s x n` matrix, or the
+/// table rows at `q` (height along the tool axis at the start, two tilts).
+enum Rows {
+    Constant(DMatrix<f64>),
+    Table,
+}
+
+/// The policy common to all demonstrations: a slowly decaying rotation about `q*`,
+/// `π(q) = (0.6 S - 0.05 I)(q - q*)` with a seeded skew-symmetric `S`, which keeps exciting
+/// the joints the constraint leaves free.
+fn policy(n: usize, seed: u64) -> (DMatrix<f64>, DVector<f64>) {
+    let mut rng = Rng::seeded(seed);
+    let s = DMatrix::from_fn(n, n, |_, _| rng.symmetric());
+    let skew = (&s - s.transpose()) * 0.5;
+    let k = skew * 0.6 - DMatrix::identity(n, n) * 0.05;
+    let star = DVector::from_fn(n, |_, _| 0.2 * rng.symmetric());
+    (k, star)
+}
+
+/// `t` samples at `rate_hz` (jittered by 20 % below 100 Hz) of `u = N(q) π(q) + noise`
+/// ([`policy`]), integrated from `q0`.
+fn demo(
+    chain: &SerialChain,
+    q0: &[f64],
+    centre: &[f64],
+    rows: &Rows,
+    rate_hz: f64,
+    t: usize,
+    rng: &mut Rng,
+) -> Demonstration {
+    let n = chain.dof();
+    let mut d = chain.data();
+    chain.tool_features(q0, &mut d).unwrap();
+    let axis = d.z_t();
+    let mut q = DVector::from_row_slice(q0);
+    let (k, star) = policy(n, 99);
+    let star = DVector::from_row_slice(centre) + star;
+    let jitter = if rate_hz < 100.0 { 0.2 } else { 0.0 };
+    let (mut st, mut qs, mut us) = (Vec::new(), Vec::new(), Vec::new());
+    let mut time = 0.0f64;
+    for _ in 0..t {
+        let a = match rows {
+            Rows::Constant(a) => a.clone(),
+            Rows::Table => {
+                let mut dd = chain.data();
+                chain.tool_features(q.as_slice(), &mut dd).unwrap();
+                let j = dd.jacobian();
+                let e1 = axis
+                    .cross(&capl::kinematics::nalgebra::Vector3::x())
+                    .normalize();
+                let e2 = axis.cross(&e1);
+                DMatrix::from_fn(3, n, |r, c| match r {
+                    0 => axis.x * j[(0, c)] + axis.y * j[(1, c)] + axis.z * j[(2, c)],
+                    1 => e1.x * j[(3, c)] + e1.y * j[(4, c)] + e1.z * j[(5, c)],
+                    _ => e2.x * j[(3, c)] + e2.y * j[(4, c)] + e2.z * j[(5, c)],
+                })
+            }
+        };
+        let v = &k * (&q - &star);
+        let pinv = a.clone().pseudo_inverse(1e-12).unwrap();
+        let u = &v - &pinv * (&a * &v);
+        for i in 0..n {
+            qs.push(q[i]);
+            us.push(u[i] + 1e-4 * rng.symmetric());
+        }
+        st.push(1_000_000_000 + (time * 1e9).round() as u64);
+        let dt = (1.0 + jitter * rng.symmetric()) / rate_hz;
+        q += dt * &u;
+        time += dt;
+    }
+    let names = chain.joint_names().map(str::to_owned).collect();
+    Demonstration::new("demo", names, st, qs, us, VelocitySource::Measured).unwrap()
+}
+
+/// Two models agree: every number of their files' JSON (the constraint, the costs, the
+/// fields) to 1e-8 of its magnitude (at least 1), except the policy parameters, which are
+/// compared by what the data determine of them: the constrained actions `N_d π` at every state
+/// of each demonstration `d` (`N_d` its own constraint's null space), to `tol` of the RMS of
+/// `N_d u`. Parameters in directions no demonstration excites (and the actions there) move by
+/// the rounding of the sums times the normal equations' condition number. Returns the largest
+/// relative difference of the constrained actions.
+fn same_model(
+    chain: &SerialChain,
+    a: &LearnedPolicy,
+    b: &LearnedPolicy,
+    demos: &[Demonstration],
+    tol: f64,
+) -> f64 {
+    // The files' numbers to 1e-8; the constrained actions to `tol`.
+    let file_tol = 1e-8;
+    let (pa, pb) = (scratch("a.json"), scratch("b.json"));
+    a.save(&pa).unwrap();
+    b.save(&pb).unwrap();
+    let mut va: serde_json::Value = serde_json::from_slice(&std::fs::read(&pa).unwrap()).unwrap();
+    let mut vb: serde_json::Value = serde_json::from_slice(&std::fs::read(&pb).unwrap()).unwrap();
+    for v in [&mut va, &mut vb] {
+        v["policy"]["w"] = serde_json::Value::Null;
+    }
+    walk(&va, &vb, "", file_tol, &mut 0.0);
+    let c = a.constraint_model(chain).unwrap();
+    let (pa, pb) = (a.policy(chain).unwrap(), b.policy(chain).unwrap());
+    let (pa, pb) = (pa.under(&c).unwrap(), pb.under(&c).unwrap());
+    let (mut wa, mut wb) = (pa.workspace(), pb.workspace());
+    let n = chain.dof();
+    let s = c.s();
+    let (mut ua, mut ub, mut np) = (vec![0.0; n], vec![0.0; n], vec![0.0; n * n]);
+    let (mut diff, mut norm, mut count) = (0.0f64, 0.0f64, 0usize);
+    for d in demos {
+        let q = MatRef::from_column_major_slice(d.q(), n, d.len());
+        let u = MatRef::from_column_major_slice(d.u(), n, d.len());
+        let own = ConstraintModel::fit(
+            c.regressor().clone(),
+            &[Samples::new(q, u).unwrap()],
+            EstimationOptions::with_constraints(s),
+        )
+        .unwrap();
+        let mut ws = own.workspace();
+        for (x, uk) in d.q().chunks_exact(n).zip(d.u().chunks_exact(n)) {
+            pa.evaluate(&mut wa, x, &mut ua).unwrap();
+            pb.evaluate(&mut wb, x, &mut ub).unwrap();
+            own.evaluate(&mut ws, x).unwrap();
+            ws.null_space_projector(&mut np);
+            let (mut e, mut m) = (0.0, 0.0);
+            for i in 0..n {
+                let row = &np[i * n..(i + 1) * n];
+                let de: f64 = (0..n).map(|j| row[j] * (ua[j] - ub[j])).sum();
+                let nu: f64 = (0..n).map(|j| row[j] * uk[j]).sum();
+                e += de * de;
+                m += nu * nu;
+            }
+            diff = diff.max(e.sqrt());
+            norm += m;
+            count += 1;
+        }
+    }
+    let rms = (norm / count as f64).sqrt();
+    let rel = diff / rms;
+    assert!(
+        rel <= tol,
+        "constrained actions differ by {rel:.1e} of their RMS {rms:.3e}"
+    );
+    rel
+}
+
+fn walk(a: &serde_json::Value, b: &serde_json::Value, at: &str, tol: f64, worst: &mut f64) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            let d = (x - y).abs() / x.abs().max(y.abs()).max(1.0);
+            *worst = worst.max(d);
+            assert!(d <= tol, "{at}: {x} vs {y} ({d:.1e} > {tol:.0e})");
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len(), "{at}: lengths");
+            for (k, (p, q)) in x.iter().zip(y).enumerate() {
+                walk(p, q, &format!("{at}[{k}]"), tol, worst);
+            }
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            let keys: Vec<_> = x.keys().collect();
+            assert_eq!(keys, y.keys().collect::<Vec<_>>(), "{at}: keys");
+            for k in keys {
+                walk(&x[k], &y[k], &format!("{at}.{k}"), tol, worst);
+            }
+        }
+        _ => assert_eq!(a, b, "{at}"),
+    }
+}
+
+/// The recordings written, imported and learnt in memory, and learnt streaming.
+fn both(
+    chain: &SerialChain,
+    info: &RobotInfo,
+    demos: &[Demonstration],
+    cfg: &LearnConfig,
+    label: &str,
+) -> (pipeline::Learned, pipeline::StreamLearned) {
+    let opts = StreamOptions::default();
+    let import = recording_import(chain, &opts.import);
+    let mut paths = Vec::new();
+    let mut imported = Vec::new();
+    for (k, d) in demos.iter().enumerate() {
+        let p = scratch(&format!("{label}-{k}.mcap"));
+        write_ros2_recording(&p, d, &RecordingTopics::default()).unwrap();
+        imported.push(import_ros2(&p, &import).unwrap().0);
+        paths.push(p);
+    }
+    let mats: Vec<DemoMats<'_>> = imported.iter().map(|d| DemoMats::of(d).unwrap()).collect();
+    let memory = pipeline::learn(info, chain, &mats, cfg).unwrap();
+    let streamed = learn_recordings(info, chain, &paths, cfg, &opts, &|_| {}).unwrap();
+    (memory, streamed)
+}
+
+#[test]
+fn a_seven_joint_arm_with_constant_constraints_at_1_khz() {
+    let (c, info) = chain("kuka_lwr4plus.urdf", "lwr_link_0", "wiping_tool_tip");
+    for seed in [4u64, 17] {
+        let mut rng = Rng::seeded(seed);
+        let q0 = [0.1, 0.5, 0.0, -1.2, 0.1, 0.6, 0.0];
+        let demos: Vec<Demonstration> = (0..3)
+            .map(|_| {
+                let a = DMatrix::from_fn(2, 7, |_, _| rng.symmetric());
+                demo(&c, &q0, &q0, &Rows::Constant(a), 1000.0, 12_000, &mut rng)
+            })
+            .collect();
+        for local_models in [0, 4] {
+            let cfg = LearnConfig {
+                task: TaskKind::Constant,
+                constraints: Some(2),
+                local_models,
+                ..LearnConfig::default()
+            };
+            let (memory, streamed) = both(&c, &info, &demos, &cfg, &format!("lwr-{seed}"));
+            let worst = same_model(&c, &memory.model, &streamed.learned.model, &demos, 1e-6);
+            eprintln!("seed {seed}, {local_models} local models: actions agree to {worst:.1e}");
+            assert_eq!(memory.warnings, streamed.learned.warnings);
+            assert_eq!(streamed.passes, 3);
+            for (p, r) in &streamed.reports {
+                assert_eq!(r.samples, 12_000, "{}", p.display());
+                assert!(r.chunks > 1);
+            }
+        }
+        // The eigenvalue gap chooses s when it is not given: the same s both ways.
+        let cfg = LearnConfig {
+            task: TaskKind::Constant,
+            ..LearnConfig::default()
+        };
+        let (memory, streamed) = both(&c, &info, &demos, &cfg, &format!("lwr-gap-{seed}"));
+        for ((_, a), (_, b)) in memory.diagnoses.iter().zip(&streamed.learned.diagnoses) {
+            assert!(a.s >= 2, "{}", a.s);
+            assert_eq!(a.s, b.s);
+            assert_eq!(a.s_defaulted, b.s_defaulted);
+        }
+        same_model(&c, &memory.model, &streamed.learned.model, &demos, 1e-6);
+    }
+}
+
+#[test]
+fn a_six_joint_arm_under_tables_and_a_tracker_at_50_hz() {
+    let (c, info) = chain("ur5_like.urdf", "base_link", "wiping_tool_tip");
+    let mut rng = Rng::seeded(23);
+    let q0s = [
+        [0.3, -1.2, 1.4, -1.7, -1.5, 0.2],
+        [-0.4, -1.0, 1.2, -1.9, -1.4, -0.3],
+        [0.1, -1.4, 1.5, -1.4, -1.6, 0.5],
+    ];
+    let demos: Vec<Demonstration> = q0s
+        .iter()
+        .map(|q0| demo(&c, q0, &q0s[0], &Rows::Table, 100.0, 1500, &mut rng))
+        .collect();
+    let cfg = LearnConfig {
+        task: TaskKind::Generic,
+        ..LearnConfig::default()
+    };
+    let (memory, streamed) = both(&c, &info, &demos, &cfg, "ur5");
+    let worst = same_model(&c, &memory.model, &streamed.learned.model, &demos, 1e-6);
+    eprintln!("ur5: actions agree to {worst:.1e}");
+    assert_eq!(memory.similarity.len(), 3);
+    for (a, b) in memory.similarity.iter().zip(&streamed.learned.similarity) {
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() <= 1e-8 * x.abs().max(1.0), "{x} vs {y}");
+        }
+    }
+
+    // A 3-axis tracker (n ≤ 3: the in-memory fit takes the fixed-size closed form) at 50 Hz.
+    let (c, info) = chain("tracker_xyz.urdf", "world", "fingertip");
+    let demos: Vec<Demonstration> = (0..3)
+        .map(|_| {
+            let a = DMatrix::from_fn(1, 3, |_, _| rng.symmetric());
+            demo(
+                &c,
+                &[0.3, 0.1, 0.2],
+                &[0.3, 0.1, 0.2],
+                &Rows::Constant(a),
+                50.0,
+                900,
+                &mut rng,
+            )
+        })
+        .collect();
+    let cfg = LearnConfig {
+        task: TaskKind::Constant,
+        constraints: Some(1),
+        ..LearnConfig::default()
+    };
+    let (memory, streamed) = both(&c, &info, &demos, &cfg, "tracker");
+    let worst = same_model(&c, &memory.model, &streamed.learned.model, &demos, 1e-6);
+    eprintln!("tracker: actions agree to {worst:.1e}");
+}
+
+/// Progress counts every sample of every pass; the model is the same on 1 and 3 threads, bit
+/// for bit.
+#[test]
+fn progress_and_thread_counts() {
+    let (c, info) = chain("kuka_lwr4plus.urdf", "lwr_link_0", "wiping_tool_tip");
+    let mut rng = Rng::seeded(31);
+    let q0 = [0.1, 0.5, 0.0, -1.2, 0.1, 0.6, 0.0];
+    let mut paths = Vec::new();
+    for k in 0..2 {
+        let a = DMatrix::from_fn(2, 7, |_, _| rng.symmetric());
+        let d = demo(&c, &q0, &q0, &Rows::Constant(a), 1000.0, 20_000, &mut rng);
+        let p = scratch(&format!("threads-{k}.mcap"));
+        write_ros2_recording(&p, &d, &RecordingTopics::default()).unwrap();
+        paths.push(p);
+    }
+    let cfg = LearnConfig {
+        task: TaskKind::Constant,
+        constraints: Some(2),
+        local_models: 3,
+        ..LearnConfig::default()
+    };
+    let run =
+        |threads: usize| {
+            let seen = std::sync::atomic::AtomicUsize::new(0);
+            let passes = std::sync::Mutex::new(Vec::new());
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let out =
+                pool.install(|| {
+                    learn_recordings(&info, &c, &paths, &cfg, &StreamOptions::default(), &|p| {
+                        match p {
+                            Progress::Samples(k) => {
+                                seen.fetch_add(k, std::sync::atomic::Ordering::Relaxed);
+                            }
+                            Progress::Pass { pass, .. } => passes.lock().unwrap().push(pass),
+                        }
+                    })
+                    .unwrap()
+                });
+            (out, seen.into_inner(), passes.into_inner().unwrap())
+        };
+    let (one, seen, passes) = run(1);
+    assert_eq!(seen, 3 * 40_000);
+    assert_eq!(passes, vec![1, 2, 3]);
+    let (three, _, _) = run(3);
+    let (a, b) = (scratch("t1.json"), scratch("t3.json"));
+    one.learned.model.save(&a).unwrap();
+    three.learned.model.save(&b).unwrap();
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+}
+
+/// What only the in-memory path does is refused, saying what to do.
+#[test]
+fn what_streaming_does_not_do_is_refused() {
+    let (c, info) = chain("kuka_lwr4plus.urdf", "lwr_link_0", "wiping_tool_tip");
+    let p = scratch("refused.mcap");
+    let mut rng = Rng::seeded(2);
+    let a = DMatrix::from_fn(2, 7, |_, _| rng.symmetric());
+    let q0 = [0.1, 0.5, 0.0, -1.2, 0.1, 0.6, 0.0];
+    let d = demo(&c, &q0, &q0, &Rows::Constant(a), 100.0, 300, &mut rng);
+    write_ros2_recording(&p, &d, &RecordingTopics::default()).unwrap();
+    for cfg in [
+        LearnConfig::default(),
+        LearnConfig {
+            task: TaskKind::Constant,
+            robust: Some(capl::constraint::RobustLoss::Huber),
+            ..LearnConfig::default()
+        },
+    ] {
+        let err = learn_recordings(
+            &info,
+            &c,
+            &[p.clone()],
+            &cfg,
+            &StreamOptions::default(),
+            &|_| {},
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("capl import"), "{err}");
+    }
+}
