@@ -7,6 +7,7 @@ use std::process::{Command, ExitCode};
 
 use clap::{Parser, Subcommand};
 
+mod bench_stream;
 mod compare;
 mod paper;
 mod wiping;
@@ -61,6 +62,28 @@ enum Task {
         /// Only this package (e.g. capl-linalg).
         #[arg(long, short)]
         package: Option<String>,
+    },
+    /// Learning straight from a long recording (7 joints, written at bench time into
+    /// target/bench-stream/): one read pass, the constant and the generic task, each timed
+    /// from the file to the written model with its peak memory, in its own process.
+    BenchStream {
+        /// Length of the recording, in minutes.
+        #[arg(long, default_value_t = 60.0)]
+        minutes: f64,
+        /// Sample rate, in Hz.
+        #[arg(long, default_value_t = 1000.0)]
+        rate: f64,
+        /// Where the recording and the results go.
+        #[arg(long, default_value = "target/bench-stream")]
+        out: PathBuf,
+    },
+    /// One measurement of bench-stream in this process (printed as JSON).
+    #[command(hide = true)]
+    BenchStreamRun {
+        /// `read`, `constant` or `generic`.
+        what: String,
+        /// The recording.
+        file: PathBuf,
     },
 }
 
@@ -129,6 +152,41 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 eprintln!("xtask gen-datasets: {e}");
+                ExitCode::FAILURE
+            }
+        },
+        Task::BenchStream { minutes, rate, out } => {
+            let out = if out.is_absolute() {
+                out
+            } else {
+                workspace_root().join(out)
+            };
+            let o = bench_stream::Options {
+                minutes,
+                rate_hz: rate,
+                out,
+            };
+            match bench_stream::run(&o) {
+                Ok(_) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("xtask bench-stream: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Task::BenchStreamRun { what, file } => match bench_stream::measure(&what, &file) {
+            Ok(m) => match serde_json::to_string(&m) {
+                Ok(s) => {
+                    println!("{s}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("{e}");
+                    ExitCode::FAILURE
+                }
+            },
+            Err(e) => {
+                eprintln!("{e}");
                 ExitCode::FAILURE
             }
         },

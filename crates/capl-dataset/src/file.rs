@@ -114,6 +114,152 @@ pub fn write_ros2_recording(
     })
 }
 
+/// A ROS 2 recording written sample by sample, laid out as [`write_ros2_recording`] lays it
+/// out (JointState only): for recordings too long to build as a [`Demonstration`] first, such
+/// as generated benchmarks or a bridge from another recorder. Memory is one chunk. The write is
+/// atomic: nothing appears at the path until [`finish`](Self::finish), and a writer dropped
+/// unfinished leaves no file.
+pub struct RecordingWriter {
+    out: mcap::Writer<BufWriter<File>>,
+    file: capl_io::AtomicFile,
+    target: std::path::PathBuf,
+    channel: u16,
+    msg: JointState,
+    sequence: u32,
+    last: Option<u64>,
+}
+
+impl std::fmt::Debug for RecordingWriter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RecordingWriter")
+            .field("target", &self.target)
+            .field("joints", &self.msg.name)
+            .field("messages", &self.sequence)
+            .finish_non_exhaustive()
+    }
+}
+
+impl RecordingWriter {
+    /// Starts a recording of `joint_names` on `topics.joint_topic` at `path`.
+    ///
+    /// # Errors
+    /// [`DatasetError::Io`] or [`DatasetError::Write`].
+    pub fn create(
+        path: impl AsRef<Path>,
+        joint_names: &[String],
+        topics: &RecordingTopics,
+    ) -> Result<Self> {
+        let target = path.as_ref().to_owned();
+        let mut file = capl_io::AtomicFile::create(&target)?;
+        let handle = file.file().try_clone().map_err(|source| DatasetError::Io {
+            path: target.clone(),
+            source,
+        })?;
+        let wr = write_error(&target);
+        let mut out = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(concat!("capl-dataset ", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            .create(BufWriter::new(handle))
+            .map_err(&wr)?;
+        let js = out
+            .add_schema(
+                JOINT_STATE,
+                "ros2msg",
+                ros2::joint_state_schema().as_bytes(),
+            )
+            .map_err(&wr)?;
+        let mut meta = BTreeMap::new();
+        meta.insert("offered_qos_profiles".to_owned(), String::new());
+        let channel = out
+            .add_channel(js, &topics.joint_topic, "cdr", &meta)
+            .map_err(&wr)?;
+        drop(wr);
+        let n = joint_names.len();
+        Ok(Self {
+            out,
+            file,
+            target,
+            channel,
+            msg: JointState {
+                header: Header::default(),
+                name: joint_names.to_vec(),
+                position: vec![0.0; n],
+                velocity: vec![0.0; n],
+                effort: Vec::new(),
+            },
+            sequence: 0,
+            last: None,
+        })
+    }
+
+    /// Writes one JointState: stamp (ns, also the log time), positions and velocities in the
+    /// writer's joint order.
+    ///
+    /// # Errors
+    /// [`DatasetError::DimensionMismatch`] for arrays of another length,
+    /// [`DatasetError::NonMonotonicTime`] for a stamp before the previous one,
+    /// [`DatasetError::Write`].
+    pub fn push(&mut self, stamp_ns: u64, q: &[f64], v: &[f64]) -> Result<()> {
+        let n = self.msg.name.len();
+        for (what, len) in [("positions", q.len()), ("velocities", v.len())] {
+            if len != n {
+                return Err(DatasetError::DimensionMismatch {
+                    what: format!("{what} of a recorded sample against the joints"),
+                    expected: n,
+                    found: len,
+                });
+            }
+        }
+        if let Some(last) = self.last.filter(|&l| stamp_ns < l) {
+            return Err(DatasetError::NonMonotonicTime {
+                what: format!("{}: written samples", self.target.display()),
+                index: self.sequence as usize,
+                time_ns: stamp_ns,
+                previous_ns: last,
+            });
+        }
+        self.last = Some(stamp_ns);
+        self.msg.header.stamp = Time::from_ns(stamp_ns);
+        self.msg.position.copy_from_slice(q);
+        self.msg.velocity.copy_from_slice(v);
+        let payload = ros2::encode(&self.msg).map_err(|message| DatasetError::Write {
+            path: self.target.clone(),
+            message,
+        })?;
+        let header = MessageHeader {
+            channel_id: self.channel,
+            sequence: self.sequence,
+            log_time: stamp_ns,
+            publish_time: stamp_ns,
+        };
+        self.out
+            .write_to_known_channel(&header, &payload)
+            .map_err(write_error(&self.target))?;
+        self.sequence = self.sequence.wrapping_add(1);
+        Ok(())
+    }
+
+    /// Finishes the file (summary, indexes) and puts it in place.
+    ///
+    /// # Errors
+    /// [`DatasetError::Io`] or [`DatasetError::Write`]; nothing is at the path then.
+    pub fn finish(self) -> Result<()> {
+        let Self {
+            mut out,
+            file,
+            target,
+            ..
+        } = self;
+        out.finish().map_err(write_error(&target))?;
+        out.into_inner().flush().map_err(|e| DatasetError::Write {
+            path: target.clone(),
+            message: capl_io::describe(&e),
+        })?;
+        Ok(file.commit()?)
+    }
+}
+
 type McapOut<'a> = mcap::Writer<BufWriter<&'a mut File>>;
 
 fn write_atomically(

@@ -247,22 +247,27 @@ pub(crate) fn find_glitches_scaled(
         let (a, b) = (a.min(b), a.max(b));
         dts[a..b].iter().sum()
     };
-    let mut scale = vec![0.0; t * n];
-    let mut buf = Vec::with_capacity(2 * opts.window + 1);
-    for j in 0..n {
-        let floor = scales.floor.get(j).copied().unwrap_or(0.0);
-        for k in 1..t {
-            buf.clear();
-            let lo = k.saturating_sub(opts.window).max(1);
-            let hi = (k + opts.window).min(t - 1);
-            buf.extend((lo..=hi).map(|i| steps[i * n + j].abs()));
-            scale[k * n + j] = median(&mut buf).max(floor);
-        }
-    }
+    // The local scale of joint `j` at step `k`: the median rate over `window` steps on each
+    // side, at least the joint's floor. Computed only where needed: a step within
+    // `jump_factor` floors is no jump whatever the median (scale ≥ floor), which is almost
+    // every step of a recording.
+    let floors: Vec<f64> = (0..n)
+        .map(|j| scales.floor.get(j).copied().unwrap_or(0.0))
+        .collect();
+    let scale = |k: usize, j: usize| -> f64 {
+        let lo = k.saturating_sub(opts.window).max(1);
+        let hi = (k + opts.window).min(t - 1);
+        let mut buf: Vec<f64> = (lo..=hi).map(|i| steps[i * n + j].abs()).collect();
+        median(&mut buf).max(floors[j])
+    };
     let is_jump = |k: usize| -> Option<(usize, f64)> {
         (0..n)
-            .filter(|&j| steps[k * n + j].abs() > opts.jump_factor * scale[k * n + j])
-            .map(|j| (j, steps[k * n + j].abs() / scale[k * n + j]))
+            .filter(|&j| steps[k * n + j].abs() > opts.jump_factor * floors[j])
+            .filter_map(|j| {
+                let sc = scale(k, j);
+                let step = steps[k * n + j].abs();
+                (step > opts.jump_factor * sc).then_some((j, step / sc))
+            })
             .max_by(|a, b| a.1.total_cmp(&b.1))
     };
     // The recording split at every jump into pieces of continuous motion; the longest piece
@@ -277,7 +282,7 @@ pub(crate) fn find_glitches_scaled(
     let continues = |from: usize, to: usize| -> bool {
         let gap = elapsed(from, to);
         (0..n).all(|j| {
-            let s = scale[from.max(to).min(t - 1).max(1) * n + j];
+            let s = scale(from.max(to).min(t - 1).max(1), j);
             (q[to * n + j] - q[from * n + j]).abs() <= opts.jump_factor * s * gap
         })
     };

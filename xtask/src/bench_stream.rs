@@ -1,0 +1,212 @@
+//! `cargo xtask bench-stream`: learning straight from a long recording, timed end to end
+//! (file to written model) with its peak memory. The recording (7 LWR joints, a wiping-like
+//! motion under a tilted table, `u = N(q) π(q)` plus noise) is written at bench time with
+//! capl-dataset's [`RecordingWriter`] into `target/bench-stream/`, never committed; each
+//! measurement runs in a fresh process so that its peak resident memory (VmHWM) is the
+//! learning's alone.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use capl::dataset::{RecordingTopics, RecordingWriter, Ros2Import, fold_joint_states};
+use capl::kinematics::nalgebra::{DMatrix, DVector, Vector3};
+use capl::pipeline::{self, LearnConfig, StreamOptions, TaskKind, learn_recordings};
+use serde::{Deserialize, Serialize};
+
+/// Options of [`run`].
+pub(crate) struct Options {
+    pub(crate) minutes: f64,
+    pub(crate) rate_hz: f64,
+    pub(crate) out: PathBuf,
+}
+
+/// One measured run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct Measurement {
+    /// What was run: `read` (one pass, nothing learnt), `constant` or `generic`.
+    pub(crate) what: String,
+    pub(crate) samples: usize,
+    pub(crate) passes: usize,
+    pub(crate) seconds: f64,
+    pub(crate) threads: usize,
+    /// Samples of the recording per second of wall time per thread.
+    pub(crate) samples_per_s_per_core: f64,
+    /// Peak resident memory of the process (VmHWM).
+    pub(crate) peak_bytes: Option<u64>,
+}
+
+/// The recording's path for these options, written if missing.
+fn recording(o: &Options) -> Result<PathBuf, String> {
+    std::fs::create_dir_all(&o.out).map_err(|e| format!("{}: {e}", o.out.display()))?;
+    let path = o
+        .out
+        .join(format!("lwr4-{}min-{}hz.mcap", o.minutes, o.rate_hz as u64));
+    if path.is_file() {
+        return Ok(path);
+    }
+    let robot = pipeline::robots::lwr4().map_err(|e| e.to_string())?;
+    let chain = &robot.chain;
+    let n = chain.dof();
+    let names: Vec<String> = chain.joint_names().map(str::to_owned).collect();
+    let mut w = RecordingWriter::create(&path, &names, &RecordingTopics::default())
+        .map_err(|e| e.to_string())?;
+    let samples = (o.minutes * 60.0 * o.rate_hz) as usize;
+    let dt = 1.0 / o.rate_hz;
+    let q0 = DVector::from_row_slice(&[0.0, 0.6, 0.0, -1.3, 0.0, 0.8, 0.0]);
+    // A slowly decaying rotation about q0 in joint space, as the policy.
+    let s = DMatrix::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 5) as f64 / 5.0 - 0.4);
+    let k = (&s - s.transpose()) * 0.8 - DMatrix::identity(n, n) * 0.02;
+    let mut q = q0.clone() + DVector::from_fn(n, |i, _| 0.05 * (i as f64).sin());
+    let mut data = chain.data();
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut noise = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    let normal = Vector3::new(0.2, 0.1, 1.0).normalize();
+    let e1 = normal.cross(&Vector3::x()).normalize();
+    let e2 = normal.cross(&e1);
+    let (mut qv, mut uv) = (vec![0.0; n], vec![0.0; n]);
+    for t in 0..samples {
+        chain
+            .tool_features(q.as_slice(), &mut data)
+            .map_err(|e| e.to_string())?;
+        let j = data.jacobian();
+        let a = DMatrix::from_fn(3, n, |r, c| match r {
+            0 => normal.x * j[(0, c)] + normal.y * j[(1, c)] + normal.z * j[(2, c)],
+            1 => e1.x * j[(3, c)] + e1.y * j[(4, c)] + e1.z * j[(5, c)],
+            _ => e2.x * j[(3, c)] + e2.y * j[(4, c)] + e2.z * j[(5, c)],
+        });
+        let v = &k * (&q - &q0);
+        let pinv = a.clone().pseudo_inverse(1e-12).map_err(|e| e.to_string())?;
+        let u = &v - &pinv * (&a * &v);
+        for i in 0..n {
+            qv[i] = q[i];
+            uv[i] = u[i] + 1e-4 * noise();
+        }
+        w.push(1_000_000_000 + (t as f64 * dt * 1e9) as u64, &qv, &uv)
+            .map_err(|e| e.to_string())?;
+        q += dt * &u;
+    }
+    w.finish().map_err(|e| e.to_string())?;
+    Ok(path)
+}
+
+/// VmHWM of this process, from `/proc/self/status` (Linux).
+pub(crate) fn peak_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// One measurement in this process (`what`: `read`, `constant` or `generic`), printed as JSON.
+pub(crate) fn measure(what: &str, file: &Path) -> Result<Measurement, String> {
+    let robot = pipeline::robots::lwr4().map_err(|e| e.to_string())?;
+    let threads = rayon::current_num_threads();
+    let start = Instant::now();
+    let (samples, passes) = match what {
+        "read" => {
+            let import = pipeline::recording_import(&robot.chain, &Ros2Import::default());
+            let (count, _) = fold_joint_states(
+                file,
+                &import,
+                || 0usize,
+                |a, b| -> Result<(), capl::dataset::DatasetError> {
+                    *a += b.len();
+                    Ok(())
+                },
+                |a, b| *a += b,
+            )
+            .map_err(|e| e.to_string())?;
+            (count, 1)
+        }
+        "constant" | "generic" => {
+            let cfg = LearnConfig {
+                task: if what == "constant" {
+                    TaskKind::Constant
+                } else {
+                    TaskKind::Generic
+                },
+                constraints: Some(3),
+                ..LearnConfig::default()
+            };
+            let learned = learn_recordings(
+                &robot.info,
+                &robot.chain,
+                &[file.to_owned()],
+                &cfg,
+                &StreamOptions::default(),
+                &|_| {},
+            )
+            .map_err(|e| e.to_string())?;
+            let model = file.with_extension(format!("{what}.json"));
+            learned
+                .learned
+                .model
+                .save(&model)
+                .map_err(|e| e.to_string())?;
+            let samples = learned.reports.iter().map(|(_, r)| r.samples).sum();
+            (samples, learned.passes)
+        }
+        other => return Err(format!("unknown measurement '{other}'")),
+    };
+    let seconds = start.elapsed().as_secs_f64();
+    Ok(Measurement {
+        what: what.to_owned(),
+        samples,
+        passes,
+        seconds,
+        threads,
+        samples_per_s_per_core: samples as f64 / seconds / threads as f64,
+        peak_bytes: peak_bytes(),
+    })
+}
+
+/// Writes the recording if needed, measures each case in its own process, prints a table and
+/// writes `bench-stream.json` beside the recording.
+pub(crate) fn run(o: &Options) -> Result<Vec<Measurement>, String> {
+    let started = Instant::now();
+    let file = recording(o)?;
+    println!(
+        "recording {} ({:.1} MB, written or reused in {:.1} s)",
+        file.display(),
+        std::fs::metadata(&file).map_or(0.0, |m| m.len() as f64 / 1e6),
+        started.elapsed().as_secs_f64()
+    );
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let mut all = Vec::new();
+    for what in ["read", "constant", "generic"] {
+        let out = Command::new(&exe)
+            .args(["bench-stream-run", what])
+            .arg(&file)
+            .output()
+            .map_err(|e| format!("cannot run {}: {e}", exe.display()))?;
+        if !out.status.success() {
+            return Err(format!(
+                "{what}: {}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            ));
+        }
+        let m: Measurement = serde_json::from_slice(&out.stdout)
+            .map_err(|e| format!("{what}: unreadable measurement: {e}"))?;
+        println!(
+            "{:<9} {:>9} samples  {:>2} pass(es)  {:>7.2} s  {:>6.2} M samples/s/core ({} threads)  peak {}",
+            m.what,
+            m.samples,
+            m.passes,
+            m.seconds,
+            m.samples_per_s_per_core / 1e6,
+            m.threads,
+            m.peak_bytes
+                .map_or_else(|| "n/a".into(), |b| format!("{:.1} MB", b as f64 / 1e6))
+        );
+        all.push(m);
+    }
+    let json = serde_json::to_vec_pretty(&all).map_err(|e| e.to_string())?;
+    capl::io::write_file(o.out.join("bench-stream.json"), &json).map_err(|e| e.to_string())?;
+    Ok(all)
+}
