@@ -48,7 +48,8 @@ pub(crate) enum Command {
     #[command(after_help = "Examples:\n  \
         capl learn datasets/demos/lwr4_wiping_3_tables.mcap -o policy.json\n  \
         capl learn segmented.mcap --segments --task planar-surface --constraints 3 --local-models 9 -o policy.json\n  \
-        capl learn demos.mcap --urdf robot.urdf --base base_link --tip tool0 --task generic --local-models 16 -o policy.json")]
+        capl learn demos.mcap --urdf robot.urdf --base base_link --tip tool0 --task generic --local-models 16 -o policy.json\n  \
+        capl learn bags/ --urdf robot.urdf --base base_link --tip tool0 --task constant -o policy.json")]
     Learn(LearnArgs),
     /// Costs (J, J1, J2) and NCPE (NUPE/NPPE against a reference) on held-out demonstrations.
     #[command(after_help = "Examples:\n  \
@@ -217,10 +218,26 @@ pub(crate) enum TaskArg {
 /// `capl learn`.
 #[derive(Debug, Args)]
 pub(crate) struct LearnArgs {
-    /// A capl dataset.
-    pub(crate) dataset: PathBuf,
+    /// A capl dataset, or ROS 2 recordings (files or directories of .mcap files, one
+    /// demonstration each), which are learnt from streaming: read chunk by chunk in passes that
+    /// keep only sums, in memory independent of their length (recordings need --urdf, --base
+    /// and --tip).
+    #[arg(required = true)]
+    pub(crate) inputs: Vec<PathBuf>,
     #[command(flatten)]
     pub(crate) robot: RobotArgs,
+    /// sensor_msgs/msg/JointState topic of the recordings.
+    #[arg(long, default_value = "/joint_states", value_name = "TOPIC")]
+    pub(crate) joint_topic: String,
+    /// Sample clock of the recordings.
+    #[arg(long, value_enum, default_value = "header")]
+    pub(crate) time: TimeArg,
+    /// Samples of the recordings flagged as glitches: dropped, kept, or an error.
+    #[arg(long, value_enum, default_value = "drop")]
+    pub(crate) outliers: OutliersArg,
+    /// Leave out chunks of the recordings that fail their checksum or cannot be decoded.
+    #[arg(long)]
+    pub(crate) skip_damaged_chunks: bool,
     /// Constraint and policy model.
     #[arg(long, value_enum, default_value = "planar-surface")]
     pub(crate) task: TaskArg,

@@ -73,6 +73,67 @@ impl Output {
     }
 }
 
+/// A samples counter for streaming passes: pass, samples read and samples per second on
+/// stderr (a terminal without `--json` only).
+pub(crate) struct Counter {
+    bar: Option<ProgressBar>,
+}
+
+impl Output {
+    /// A counter that replaces the progress line while it runs.
+    pub(crate) fn counter(&self) -> Counter {
+        let bar = self.bar.as_ref().map(|_| {
+            let bar = ProgressBar::new(0);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{spinner} {msg} {human_pos}/{human_len} samples, {per_sec} [{elapsed}]",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            bar.enable_steady_tick(Duration::from_millis(120));
+            bar
+        });
+        self.clear_progress();
+        Counter { bar }
+    }
+}
+
+impl Counter {
+    /// Shows a pipeline progress event (called from the reading threads).
+    pub(crate) fn report(&self, p: capl::pipeline::Progress) {
+        let Some(bar) = &self.bar else {
+            return;
+        };
+        match p {
+            capl::pipeline::Progress::Pass {
+                pass,
+                passes,
+                what,
+                samples,
+            } => {
+                bar.set_message(format!("pass {pass}/{passes}: {what}"));
+                bar.set_position(0);
+                bar.set_length(samples.map_or(0, |s| s as u64));
+                bar.reset_eta();
+            }
+            capl::pipeline::Progress::Samples(k) => {
+                if bar.length() == Some(0) || bar.position() + k as u64 > bar.length().unwrap_or(0)
+                {
+                    bar.inc_length(k as u64);
+                }
+                bar.inc(k as u64);
+            }
+        }
+    }
+
+    /// Removes the counter.
+    pub(crate) fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
 /// Writes to stdout, ignoring a closed pipe (`capl inspect f.mcap | head`).
 fn put(s: &str) {
     use std::io::Write;

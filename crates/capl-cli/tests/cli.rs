@@ -781,3 +781,103 @@ fn interrupted_writes_leave_no_temporary_files() {
     assert_eq!(strays(), 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `capl learn` on ROS 2 recordings (a directory of them) learns streaming, and gives the
+/// model that learning from the same demonstrations as a capl dataset gives; what it cannot
+/// do yet, and inputs it cannot use, are refused with what to do instead.
+#[test]
+fn learn_streams_recordings_to_the_model_of_their_dataset() {
+    let dir = scratch("learn-recordings");
+    let bags = dir.join("bags");
+    std::fs::create_dir_all(&bags).unwrap();
+    let ds_path = data("demos/lwr4_wiping_3_tables.mcap");
+    let ds = read_dataset(&ds_path).unwrap();
+    for (k, d) in ds.demonstrations.iter().enumerate() {
+        capl::dataset::write_ros2_recording(
+            bags.join(format!("table_{k}.mcap")),
+            d,
+            &capl::dataset::RecordingTopics::default(),
+        )
+        .unwrap();
+    }
+    std::fs::write(bags.join("notes.txt"), "not a recording").unwrap();
+    let urdf = data("robots/kuka_lwr4plus.urdf");
+    let (m1, m2) = (dir.join("m1.json"), dir.join("m2.json"));
+    let (m1s, m2s, bags_s) = (
+        m1.display().to_string(),
+        m2.display().to_string(),
+        bags.display().to_string(),
+    );
+    let mut args = vec!["learn", bags_s.as_str(), "--task", "generic", "-o", &m1s];
+    args.extend(lwr_args(&urdf));
+    let streamed = json(&args);
+    let memory = json(&["learn", &ds_path, "--task", "generic", "-o", &m2s]);
+    let r = &streamed["recordings"];
+    assert_eq!(r["passes"], 3);
+    assert_eq!(r["files"].as_array().unwrap().len(), 3);
+    let total: usize = ds.demonstrations.iter().map(|d| d.len()).sum();
+    assert_eq!(r["samples"].as_u64().unwrap() as usize, total);
+    assert!(memory["recordings"].is_null());
+    let (a, b) = (
+        streamed["demonstrations"].as_array().unwrap(),
+        memory["demonstrations"].as_array().unwrap(),
+    );
+    assert_eq!(a.len(), 3);
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(x["samples"], y["samples"]);
+        assert_eq!(x["s"], y["s"]);
+        for key in ["j", "j1", "j2"] {
+            let (p, q) = (x[key].as_f64().unwrap(), y[key].as_f64().unwrap());
+            assert!(
+                (p - q).abs() <= 1e-8 * p.abs().max(1e-12),
+                "{key}: {p} vs {q}"
+            );
+        }
+    }
+    LearnedPolicy::load(&m1).unwrap();
+    // Text output says how much was read, in how many passes.
+    let mut args = vec![
+        "learn",
+        bags_s.as_str(),
+        "--task",
+        "constant",
+        "--constraints",
+        "3",
+        "-o",
+        &m1s,
+    ];
+    args.extend(lwr_args(&urdf));
+    let text = ok(&args);
+    assert!(
+        text.contains(&format!(
+            "read {total} samples from 3 recording(s) in 3 passes"
+        )),
+        "{text}"
+    );
+
+    // Recordings name no robot; the planar-surface task is the in-memory path's; a capl
+    // dataset does not mix with recordings.
+    let (code, msg) = fails(&["learn", &bags_s, "--task", "generic", "-o", &m1s]);
+    assert_eq!(code, 2, "{msg}");
+    assert!(msg.contains("--urdf FILE --base LINK --tip LINK"), "{msg}");
+    let mut args = vec!["learn", bags_s.as_str(), "-o", &m1s];
+    args.extend(lwr_args(&urdf));
+    let (_, msg) = fails(&args);
+    assert!(
+        msg.contains("planar-surface") && msg.contains("capl import"),
+        "{msg}"
+    );
+    let mut args = vec![
+        "learn",
+        bags_s.as_str(),
+        ds_path.as_str(),
+        "--task",
+        "generic",
+        "-o",
+        &m1s,
+    ];
+    args.extend(lwr_args(&urdf));
+    let (code, msg) = fails(&args);
+    assert_eq!(code, 2, "{msg}");
+    assert!(msg.contains("1 of the 4 files are capl datasets"), "{msg}");
+}

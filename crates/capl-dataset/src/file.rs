@@ -260,6 +260,36 @@ impl RecordingWriter {
     }
 }
 
+/// Whether the MCAP file at `path` is a capl dataset (its `capl.dataset` metadata record, which
+/// a capl dataset writes before any message) rather than a plain recording. Reads only up to
+/// the first message or chunk.
+///
+/// # Errors
+/// [`DatasetError::Io`], [`DatasetError::EmptyFile`], [`DatasetError::NotMcap`].
+pub fn is_capl_dataset(path: impl AsRef<Path>) -> Result<bool> {
+    let path = path.as_ref();
+    let mut found: Option<bool> = None;
+    let r = crate::stream::for_each_item(path, |item| {
+        found = match item {
+            Item::Record(Record::Metadata(m)) if m.name == "capl.dataset" => Some(true),
+            Item::Record(Record::Message { .. }) | Item::Chunk(_) => Some(false),
+            _ => None,
+        };
+        match found {
+            // Stops the walk: the answer is known.
+            Some(_) => Err(DatasetError::EmptyFile {
+                path: path.to_owned(),
+            }),
+            None => Ok(()),
+        }
+    });
+    match (found, r) {
+        (Some(k), _) => Ok(k),
+        (None, Err(e)) => Err(e),
+        (None, Ok(_)) => Ok(false),
+    }
+}
+
 type McapOut<'a> = mcap::Writer<BufWriter<&'a mut File>>;
 
 fn write_atomically(

@@ -1,14 +1,17 @@
 //! `capl learn demos.mcap --task planar-surface|constant|generic [--constraints S]
-//! [--local-models M] -o policy.json`.
+//! [--local-models M] -o policy.json`, or `capl learn BAG.mcap|DIR... --urdf R --base B --tip T
+//! ...`: ROS 2 recordings learnt from streaming.
 
 use std::fmt::Write;
+use std::path::PathBuf;
 
 use capl::constraint::RobustLoss;
-use capl::pipeline::{self, KappaChoice, LearnConfig, TaskKind};
+use capl::dataset::{GlitchOptions, OutlierPolicy, Ros2Import, TimeSource};
+use capl::pipeline::{self, KappaChoice, LearnConfig, Progress, StreamOptions, TaskKind};
 use capl::policy::PolicySpec;
 use serde_json::json;
 
-use crate::args::{KappaArg, LearnArgs, RobustArg, TaskArg};
+use crate::args::{KappaArg, LearnArgs, OutliersArg, RobustArg, TaskArg, TimeArg};
 use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 use crate::robot;
@@ -40,27 +43,99 @@ pub(crate) fn eta_joints(s: &str, n: usize) -> Result<Vec<usize>> {
         .collect()
 }
 
+/// The MCAP files named on the command line, directories expanded to their `.mcap` files
+/// (sorted by name).
+fn expand(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut files = Vec::new();
+    for p in inputs {
+        if p.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(p)
+                .map_err(|e| CliError::input(format!("'{}': {e}", p.display())))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|f| f.is_file() && f.extension().is_some_and(|x| x == "mcap"))
+                .collect();
+            if found.is_empty() {
+                return Err(CliError::input(format!(
+                    "'{}' holds no .mcap files",
+                    p.display()
+                )));
+            }
+            found.sort();
+            files.extend(found);
+        } else {
+            files.push(p.clone());
+        }
+    }
+    Ok(files)
+}
+
+/// What the inputs are: one capl dataset, or ROS 2 recordings.
+enum Inputs {
+    Dataset(PathBuf),
+    Recordings(Vec<PathBuf>),
+}
+
+fn classify(files: Vec<PathBuf>) -> Result<Inputs> {
+    let mut datasets = Vec::new();
+    for f in &files {
+        if capl::dataset::is_capl_dataset(f).map_err(ctx(format!("'{}'", f.display())))? {
+            datasets.push(f.clone());
+        }
+    }
+    match (datasets.len(), files.len()) {
+        (0, _) => Ok(Inputs::Recordings(files)),
+        (1, 1) => Ok(Inputs::Dataset(
+            files.into_iter().next().unwrap_or_default(),
+        )),
+        _ => Err(CliError::input(format!(
+            "give one capl dataset or ROS 2 recordings: {} of the {} files are capl datasets \
+             ({}); merge datasets with `capl import`, or learn from the recordings",
+            datasets.len(),
+            files.len(),
+            datasets
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ))),
+    }
+}
+
 pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
-    let inputs: Vec<&std::path::Path> = [Some(a.dataset.as_path()), a.robot.urdf.as_deref()]
-        .into_iter()
-        .flatten()
+    let files = expand(&a.inputs)?;
+    let inputs: Vec<&std::path::Path> = files
+        .iter()
+        .map(PathBuf::as_path)
+        .chain(a.robot.urdf.as_deref())
         .collect();
     let target = crate::paths::output("-o", &a.output, &inputs)?;
-    let ds = robot::read(&a.dataset)?;
-    let robot = robot::for_dataset(&a.robot, &ds, &a.dataset)?;
+    let kind = classify(files.clone())?;
+    let (robot, label, dataset) = match &kind {
+        Inputs::Dataset(p) => {
+            let ds = robot::read(p)?;
+            (
+                robot::for_dataset(&a.robot, &ds, p)?,
+                p.display().to_string(),
+                Some(ds),
+            )
+        }
+        Inputs::Recordings(files) => {
+            let (Some(urdf), Some(base), Some(tip)) = (&a.robot.urdf, &a.robot.base, &a.robot.tip)
+            else {
+                return Err(CliError::input(
+                    "ROS 2 recordings name no robot: give --urdf FILE --base LINK --tip LINK \
+                     (the chain whose joints the JointState messages carry)",
+                ));
+            };
+            let label = if files.len() == 1 {
+                files[0].display().to_string()
+            } else {
+                format!("{} recordings", files.len())
+            };
+            (robot::from_urdf(urdf, base, tip)?, label, None)
+        }
+    };
     let chain = &robot.chain;
-    let demos = if a.segments {
-        pipeline::segment_mats(&ds, chain)
-    } else {
-        pipeline::demo_mats(&ds, chain)
-    }
-    .map_err(ctx(format!("'{}'", a.dataset.display())))?;
-    if a.segments && demos.len() == ds.demonstrations.len() {
-        out.warn(&format!(
-            "--segments: '{}' has no segment annotations; learning from whole demonstrations (run `capl segment -o` first)",
-            a.dataset.display()
-        ));
-    }
     let cfg = LearnConfig {
         task: match a.task {
             TaskArg::PlanarSurface => TaskKind::PlanarSurface,
@@ -99,13 +174,71 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             chain.dof()
         )));
     }
-    out.stage(&format!(
-        "learning {} constraint(s) and the policy from {} demonstration(s)",
-        demos.len(),
-        demos.len()
-    ));
-    let learned = pipeline::learn(&robot.info, chain, &demos, &cfg)
-        .map_err(ctx(format!("learning from '{}'", a.dataset.display())))?;
+    let (learned, fixed, streamed) = match &kind {
+        Inputs::Dataset(path) => {
+            let Some(ds) = &dataset else {
+                return Err(CliError::input("no dataset was read"));
+            };
+            let demos = if a.segments {
+                pipeline::segment_mats(ds, chain)
+            } else {
+                pipeline::demo_mats(ds, chain)
+            }
+            .map_err(ctx(format!("'{}'", path.display())))?;
+            if a.segments && demos.len() == ds.demonstrations.len() {
+                out.warn(&format!(
+                    "--segments: '{}' has no segment annotations; learning from whole demonstrations (run `capl segment -o` first)",
+                    path.display()
+                ));
+            }
+            out.stage(&format!(
+                "learning {} constraint(s) and the policy from {} demonstration(s)",
+                demos.len(),
+                demos.len()
+            ));
+            let learned = pipeline::learn(&robot.info, chain, &demos, &cfg)
+                .map_err(ctx(format!("learning from '{}'", path.display())))?;
+            let fixed = pipeline::surface_constraints(chain, &demos).ok();
+            (learned, fixed, None)
+        }
+        Inputs::Recordings(files) => {
+            if a.segments {
+                return Err(CliError::input(
+                    "--segments learns from a capl dataset's segment annotations: import the \
+                     recordings and segment them first (`capl import`, `capl segment -o`)",
+                ));
+            }
+            let opts = StreamOptions {
+                import: Ros2Import {
+                    joint_topic: a.joint_topic.clone(),
+                    time_source: match a.time {
+                        TimeArg::Header => TimeSource::HeaderStamp,
+                        TimeArg::Log => TimeSource::LogTime,
+                    },
+                    glitches: GlitchOptions {
+                        policy: match a.outliers {
+                            OutliersArg::Drop => OutlierPolicy::Drop,
+                            OutliersArg::Keep => OutlierPolicy::Keep,
+                            OutliersArg::Error => OutlierPolicy::Error,
+                        },
+                        ..GlitchOptions::default()
+                    },
+                    skip_damaged_chunks: a.skip_damaged_chunks,
+                    ..Ros2Import::default()
+                },
+                ..StreamOptions::default()
+            };
+            let started = std::time::Instant::now();
+            let counter = out.counter();
+            let progress = |p: Progress| counter.report(p);
+            let learned =
+                pipeline::learn_recordings(&robot.info, chain, files, &cfg, &opts, &progress)
+                    .map_err(ctx(format!("learning from {label}")))?;
+            counter.finish();
+            let seconds = started.elapsed().as_secs_f64();
+            (learned.learned.clone(), None, Some((learned, seconds)))
+        }
+    };
     out.stage(&format!("writing {}", a.output.display()));
     learned
         .model
@@ -123,7 +256,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         s,
         "task {}, {} demonstration(s), robot '{}', policy: {}",
         cfg.task.name(),
-        demos.len(),
+        learned.model.training.demonstrations.len(),
         robot.info.name,
         if cfg.local_models == 0 {
             "one global model".to_owned()
@@ -186,11 +319,21 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             cfg.constraint_local_models
         );
     }
+    if let Some((l, seconds)) = &streamed {
+        let samples: usize = l.reports.iter().map(|(_, r)| r.samples).sum();
+        let _ = writeln!(
+            s,
+            "read {samples} samples from {} recording(s) in {} passes, {seconds:.2} s ({:.2} M samples/s)",
+            l.reports.len(),
+            l.passes,
+            (samples * l.passes) as f64 / seconds.max(1e-9) / 1e6
+        );
+    }
     let _ = writeln!(s, "wrote {}", a.output.display());
     out.text(&s);
     // A given s above what a surface fixes of this tool constrains motions the surface allows.
     if let (Some(given), true) = (cfg.constraints, cfg.task != TaskKind::Constant) {
-        if let Ok(fixed) = pipeline::surface_constraints(chain, &demos) {
+        if let Some(fixed) = fixed {
             if given > fixed {
                 out.warn(&format!(
                     "--constraints {given}: a surface fixes {fixed} of this chain's tool motions \
@@ -205,8 +348,55 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     for w in &learned.warnings {
         out.warn(w);
     }
+    for (p, r) in streamed.iter().flat_map(|(l, _)| &l.reports) {
+        if r.glitches.dropped > 0 {
+            out.warn(&format!(
+                "'{}': {} glitch sample(s) dropped ({} repeated stamps, {} over speed, {} in jumps)",
+                p.display(),
+                r.glitches.dropped,
+                r.glitches.repeated_stamps,
+                r.glitches.over_speed,
+                r.glitches.jumps
+            ));
+        }
+        for c in &r.skipped_chunks {
+            out.warn(&format!(
+                "'{}': damaged chunk at byte {} ({} bytes) left out: {}",
+                p.display(),
+                c.offset,
+                c.length,
+                c.error
+            ));
+        }
+        if let Some(t) = &r.truncation {
+            out.warn(&format!(
+                "'{}': the file is damaged after byte {} of {} ({}); learnt from the intact part",
+                p.display(),
+                t.offset,
+                t.file_size,
+                t.error
+            ));
+        }
+    }
+    let recordings = streamed.as_ref().map(|(l, seconds)| {
+        json!({
+            "passes": l.passes,
+            "seconds": seconds,
+            "samples": l.reports.iter().map(|(_, r)| r.samples).sum::<usize>(),
+            "files": l.reports.iter().map(|(p, r)| json!({
+                "file": p.display().to_string(),
+                "samples": r.samples,
+                "joint_messages": r.joint_messages,
+                "chunks": r.chunks,
+                "glitches_dropped": r.glitches.dropped,
+                "skipped_chunks": r.skipped_chunks.len(),
+                "truncated_at": r.truncation.as_ref().map(|t| t.offset),
+            })).collect::<Vec<_>>(),
+        })
+    });
     out.document(&json!({
-        "dataset": a.dataset.display().to_string(),
+        "dataset": label,
+        "recordings": recordings,
         "task": cfg.task.name(),
         "local_models": cfg.local_models,
         "with_task": cfg.with_task,
