@@ -850,7 +850,7 @@ fn learn_streams_recordings_to_the_model_of_their_dataset() {
     let text = ok(&args);
     assert!(
         text.contains(&format!(
-            "read {total} samples from 3 recording(s) in 3 passes"
+            "read {total} samples from 3 recording(s) in 1 pass"
         )),
         "{text}"
     );

@@ -12,6 +12,7 @@
 //! | locally weighted models | eq 25 | [`LocallyWeightedFeatures`] (global fit [`LinearPolicy::fit`], local fit [`LinearPolicy::fit_local`]) |
 //! | samples with projectors; DPL's `N = I` | eqs 22, 24, 6 | [`ProjectedSamples`] |
 //! | the fit's sums, merged across chunks, files or machines | eq 24 | [`NormalEquations`], [`LinearPolicy::normal_equations`], [`LinearPolicy::fit_normal_equations`] |
+//! | one pass under a state-independent constraint: the fit and costs from moments | eqs 11, 14, 24 | [`LinearMoments`] |
 //! | `J`, `J1`, `J2`; NUPE, NPPE, NCPE | eqs 11, 13, 14 | [`costs`], [`nupe`], [`nppe`], [`ncpe`] |
 //! | planar-task policy: plane frame, `J^z`, `κ`, `γ`, `T⁻¹`, Lemma 3, eq 37 | §4.2, eqs 32-39 | [`PlanarTaskPolicy`], [`PlanarTaskFeatures`], [`PlaneFrame`], [`KappaBasis`] |
 //! | model files: versioned JSON, atomic, robot checks | — | [`LearnedPolicy`] |
@@ -20,6 +21,7 @@ pub mod error;
 mod features;
 mod metrics;
 mod model_file;
+mod moments;
 mod planar;
 mod policy;
 mod projected;
@@ -36,6 +38,7 @@ pub use model_file::{
     LoadedUnderWorkspace, MODEL_FORMAT, MODEL_SIZE_LIMIT, MODEL_VALUE_LIMIT, MODEL_VERSION,
     PolicySpec, RegressorSpec, RobotInfo, TrainingSummary, constraint_spec, local_constraint_spec,
 };
+pub use moments::LinearMoments;
 pub use planar::{
     Constrained, KappaBasis, PlanarTaskFeatures, PlanarTaskPolicy, PlanarTaskScratch,
     PlanarTaskWorkspace, PlaneFrame,

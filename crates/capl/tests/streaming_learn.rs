@@ -253,7 +253,8 @@ fn a_seven_joint_arm_with_constant_constraints_at_1_khz() {
             let worst = same_model(&c, &memory.model, &streamed.learned.model, &demos, 1e-6);
             eprintln!("seed {seed}, {local_models} local models: actions agree to {worst:.1e}");
             assert_eq!(memory.warnings, streamed.learned.warnings);
-            assert_eq!(streamed.passes, 3);
+            // One pass when the policy's sums follow from the first pass's moments.
+            assert_eq!(streamed.passes, if local_models == 0 { 1 } else { 3 });
             for (p, r) in &streamed.reports {
                 assert_eq!(r.samples, 12_000, "{}", p.display());
                 assert!(r.chunks > 1);

@@ -323,9 +323,10 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         let samples: usize = l.reports.iter().map(|(_, r)| r.samples).sum();
         let _ = writeln!(
             s,
-            "read {samples} samples from {} recording(s) in {} passes, {seconds:.2} s ({:.2} M samples/s)",
+            "read {samples} samples from {} recording(s) in {} pass{}, {seconds:.2} s ({:.2} M samples/s)",
             l.reports.len(),
             l.passes,
+            if l.passes == 1 { "" } else { "es" },
             (samples * l.passes) as f64 / seconds.max(1e-9) / 1e6
         );
     }

@@ -16,9 +16,9 @@ use capl_dataset::{JointBlock, Ros2Import, StreamReport, fold_joint_states};
 use capl_kinematics::SerialChain;
 use capl_linalg::faer::{Mat, MatRef};
 use capl_policy::{
-    DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearPolicy, LocallyWeightedFeatures,
-    NormalEquations, Policy, PolicySpec, ProjectedSamples, RegressorSpec, RobotInfo,
-    TrainingSummary, constraint_spec, costs,
+    DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearMoments, LinearPolicy,
+    LocallyWeightedFeatures, NormalEquations, Policy, PolicySpec, ProjectedSamples, RegressorSpec,
+    RobotInfo, TrainingSummary, constraint_spec, costs,
 };
 
 use super::learn::{
@@ -189,6 +189,9 @@ pub(super) struct ConstraintSums {
     /// The first sample's joint positions.
     pub(super) first: Option<Vec<f64>>,
     pub(super) reservoir: Reservoir,
+    /// `Σ φ φᵀ`, `Σ u φᵀ`, `Σ u uᵀ` (`φ = [q; 1]`), kept when the constraint cannot depend on
+    /// the state: then the global policy's fit and costs need no further pass.
+    pub(super) linear: Option<LinearMoments>,
 }
 
 impl ConstraintSums {
@@ -203,6 +206,9 @@ impl ConstraintSums {
             self.first = other.first;
         }
         self.reservoir.merge(other.reservoir);
+        if let (Some(a), Some(b)) = (self.linear.as_mut(), other.linear.as_ref()) {
+            a.merge(b)?;
+        }
         Ok(())
     }
 }
@@ -298,6 +304,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
     file: u32,
     n: usize,
     reservoir: usize,
+    linear: bool,
     seed: u64,
     import: &Ros2Import,
     progress: &(dyn Fn(Progress) + Sync),
@@ -308,6 +315,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
         samples: 0,
         first: None,
         reservoir: Reservoir::new(reservoir, n),
+        linear: linear.then(|| LinearMoments::new(n, n)),
     };
     let (sums, report) = read(
         path,
@@ -329,6 +337,11 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
                 acc.first = Some(b.q[..n].to_vec());
             }
             acc.reservoir.offer(seed, file, b.first, b.q);
+            if let Some(lm) = acc.linear.as_mut() {
+                for (q, u) in b.q.chunks_exact(n).zip(b.u.chunks_exact(n)) {
+                    lm.push(q, u)?;
+                }
+            }
             progress(Progress::Samples(b.len()));
             Ok(())
         },
@@ -370,7 +383,11 @@ fn joint_space<R: ConstraintRegressor + Clone + Sync>(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StreamLearned> {
     let n = chain.dof();
-    let passes = 3;
+    // A constraint that cannot depend on the state and one global model: the policy's fit and
+    // costs follow from the first pass's moments.
+    let one_pass = cfg.local_models == 0
+        && !matches!(reg.form(), capl_constraint::RegressorForm::StateDependent);
+    let passes = if one_pass { 1 } else { 3 };
     progress(Progress::Pass {
         pass: 1,
         passes,
@@ -386,8 +403,9 @@ fn joint_space<R: ConstraintRegressor + Clone + Sync>(
     let mut reports = Vec::with_capacity(paths.len());
     for (i, p) in paths.iter().enumerate() {
         let file = u32::try_from(i).unwrap_or(u32::MAX);
-        let (sums, report) =
-            constraint_pass(&reg, p, file, n, reservoir, cfg.seed, import, progress)?;
+        let (sums, report) = constraint_pass(
+            &reg, p, file, n, reservoir, one_pass, cfg.seed, import, progress,
+        )?;
         firsts.push((name_of(p), sums));
         reports.push((p.clone(), report));
     }
@@ -466,6 +484,61 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
     };
     warn_variety(&sim, &mut warnings);
 
+    let fit = FitOptions {
+        ridge: cfg.ridge,
+        ..FitOptions::default()
+    };
+    let base = LinearFeatures::new(n, n, true);
+    if let Some(linear) = sums
+        .iter()
+        .map(|(_, d)| d.linear.as_ref())
+        .collect::<Option<Vec<_>>>()
+        .filter(|_| cfg.local_models == 0)
+    {
+        // One pass: each recording's constant N and task action, the normal equations and
+        // costs from its moments.
+        let mut all = NormalEquations::new(capl_policy::PolicyFeatures::num_params(&base));
+        let mut under = Vec::with_capacity(constraints.len());
+        for ((c, lm), (_, d)) in constraints.iter().zip(&linear).zip(&sums) {
+            let mut ws = c.workspace();
+            c.evaluate(&mut ws, d.first.as_deref().unwrap_or(&vec![0.0; n]))?;
+            let (mut np, mut task) = (vec![0.0; n * n], vec![0.0; n]);
+            ws.null_space_projector(&mut np);
+            ws.task_action(&mut task);
+            all.merge(&lm.normal_equations(&np)?)?;
+            under.push((np, task));
+        }
+        let policy = step("fitting the joint-space policy", || {
+            Ok(LinearPolicy::fit_normal_equations(base, &all, fit)?)
+        })?;
+        let table = sums
+            .iter()
+            .zip(&linear)
+            .zip(&under)
+            .map(|(((name, d), lm), (np, task))| {
+                let k = lm.costs(&policy, np, task)?;
+                Ok(DemoCosts {
+                    name: name.clone(),
+                    samples: d.samples,
+                    j: k.j,
+                    j1: k.j1,
+                    j2: k.j2,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        return model_of(
+            robot,
+            &constraints,
+            spec,
+            JointPolicy::Global(policy),
+            table,
+            &sums,
+            sim,
+            warnings,
+            cfg,
+        );
+    }
+
     // Pass 2: the policy's normal equations under each recording's constraint.
     progress(Progress::Pass {
         pass: 2,
@@ -473,11 +546,6 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         what: "policy normal equations",
         samples: Some(total),
     });
-    let fit = FitOptions {
-        ridge: cfg.ridge,
-        ..FitOptions::default()
-    };
-    let base = LinearFeatures::new(n, n, true);
     let policy = if cfg.local_models == 0 {
         let mut all = NormalEquations::new(capl_policy::PolicyFeatures::num_params(&base));
         for (p, c) in paths.iter().zip(&constraints) {
@@ -568,6 +636,32 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
             })
         })
         .collect::<Result<Vec<_>>>()?;
+    model_of(
+        robot,
+        &constraints,
+        spec,
+        policy,
+        table,
+        &sums,
+        sim,
+        warnings,
+        cfg,
+    )
+}
+
+/// The model file of the streaming path, through [`finish`]'s checks.
+#[allow(clippy::too_many_arguments)] // the learnt pieces, put together once
+fn model_of<R: ConstraintRegressor>(
+    robot: &RobotInfo,
+    constraints: &[ConstraintModel<R>],
+    spec: RegressorSpec,
+    policy: JointPolicy,
+    table: Vec<DemoCosts>,
+    sums: &[(String, ConstraintSums)],
+    sim: Vec<Vec<f64>>,
+    warnings: Vec<String>,
+    cfg: &LearnConfig,
+) -> Result<Learned> {
     let mut notes = vec![training_note(cfg)];
     notes.extend(warnings.iter().cloned());
     let model = LearnedPolicy::new(
@@ -582,7 +676,7 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
     );
     let diagnoses: Vec<(String, ConstraintDiagnosis)> = sums
         .iter()
-        .zip(&constraints)
+        .zip(constraints)
         .map(|((name, _), c)| (name.clone(), c.diagnosis().clone()))
         .collect();
     finish(model, diagnoses, sim, warnings, cfg)
