@@ -51,6 +51,12 @@ pub(crate) enum Command {
         capl learn demos.mcap --urdf robot.urdf --base base_link --tip tool0 --task generic --local-models 16 -o policy.json\n  \
         capl learn bags/ --urdf robot.urdf --base base_link --tip tool0 --task constant -o policy.json")]
     Learn(LearnArgs),
+    /// The first pass's sums of ROS 2 recordings as a statistics file, for learning from many
+    /// recordings one job per file (`capl learn --from-stats` merges them).
+    #[command(after_help = "Examples:\n  \
+        capl stats bag_017.mcap --urdf robot.urdf --base base_link --tip tool0 --task constant -o bag_017.capl-stats\n  \
+        ls bags/*.mcap | xargs -P 2 -I{} capl stats {} --urdf robot.urdf --base base_link --tip tool0 --task constant -o {}.capl-stats")]
+    Stats(StatsArgs),
     /// Costs (J, J1, J2) and NCPE (NUPE/NPPE against a reference) on held-out demonstrations.
     #[command(after_help = "Examples:\n  \
         capl evaluate policy.json datasets/demos/lwr4_wiping_3_tables.mcap\n  \
@@ -222,8 +228,12 @@ pub(crate) struct LearnArgs {
     /// demonstration each), which are learnt from streaming: read chunk by chunk in passes that
     /// keep only sums, in memory independent of their length (recordings need --urdf, --base
     /// and --tip).
-    #[arg(required = true)]
+    #[arg(required_unless_present = "from_stats")]
     pub(crate) inputs: Vec<PathBuf>,
+    /// Learn from statistics files (`capl stats`) instead: their sums merged (the constant
+    /// task with one global model; needs --urdf, --base, --tip).
+    #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with = "inputs")]
+    pub(crate) from_stats: Vec<PathBuf>,
     #[command(flatten)]
     pub(crate) robot: RobotArgs,
     /// sensor_msgs/msg/JointState topic of the recordings.
@@ -281,6 +291,43 @@ pub(crate) struct LearnArgs {
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
     /// Output model file (JSON).
+    #[arg(short, long, value_name = "FILE")]
+    pub(crate) output: PathBuf,
+}
+
+/// `capl stats`.
+#[derive(Debug, Args)]
+pub(crate) struct StatsArgs {
+    /// ROS 2 recordings (files or directories of .mcap files), one demonstration each.
+    #[arg(required = true)]
+    pub(crate) inputs: Vec<PathBuf>,
+    #[command(flatten)]
+    pub(crate) robot: RobotArgs,
+    /// The task whose constraint regressors make the statistics (constant or generic).
+    #[arg(long, value_enum, default_value = "constant")]
+    pub(crate) task: TaskArg,
+    /// Regressors with a task b(x) ≠ 0.
+    #[arg(long)]
+    pub(crate) with_task: bool,
+    /// Local models M the policy will have (keeps a sample of states for their k-means).
+    #[arg(long, value_name = "M", default_value_t = 0)]
+    pub(crate) local_models: usize,
+    /// k-means and reservoir seed.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) seed: u64,
+    /// sensor_msgs/msg/JointState topic.
+    #[arg(long, default_value = "/joint_states", value_name = "TOPIC")]
+    pub(crate) joint_topic: String,
+    /// Sample clock.
+    #[arg(long, value_enum, default_value = "header")]
+    pub(crate) time: TimeArg,
+    /// Samples flagged as glitches: dropped, kept, or an error.
+    #[arg(long, value_enum, default_value = "drop")]
+    pub(crate) outliers: OutliersArg,
+    /// Leave out chunks that fail their checksum or cannot be decoded.
+    #[arg(long)]
+    pub(crate) skip_damaged_chunks: bool,
+    /// Output statistics file.
     #[arg(short, long, value_name = "FILE")]
     pub(crate) output: PathBuf,
 }

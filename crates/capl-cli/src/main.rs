@@ -42,6 +42,7 @@ fn main() -> ExitCode {
         Command::Import(a) => cmd::import::run(&a, &out),
         Command::Segment(a) => cmd::segment::run(&a, &out),
         Command::Learn(a) => cmd::learn::run(&a, &out),
+        Command::Stats(a) => cmd::stats::run(&a, &out),
         Command::Evaluate(a) => cmd::evaluate::run(&a, &out),
         Command::Simulate(a) => cmd::simulate::run(&a, &out),
         Command::Kinematics(a) => cmd::kinematics::run(&a, &out),

@@ -855,6 +855,56 @@ fn learn_streams_recordings_to_the_model_of_their_dataset() {
         "{text}"
     );
 
+    // One statistics file per recording (as `xargs -P` jobs would write them), merged: the
+    // same model file, to the byte.
+    let mut parts = Vec::new();
+    for k in 0..3 {
+        let bag = bags.join(format!("table_{k}.mcap")).display().to_string();
+        let part = dir
+            .join(format!("table_{k}.capl-stats"))
+            .display()
+            .to_string();
+        let mut args = vec!["stats", bag.as_str(), "--task", "constant", "-o", &part];
+        args.extend(lwr_args(&urdf));
+        let v = json(&args);
+        assert_eq!(v["recordings"][0]["name"], format!("table_{k}"));
+        parts.push(part);
+    }
+    let m3 = dir.join("m3.json").display().to_string();
+    let mut args = vec![
+        "learn",
+        "--task",
+        "constant",
+        "--constraints",
+        "3",
+        "-o",
+        &m3,
+        "--from-stats",
+    ];
+    args.extend(parts.iter().map(String::as_str));
+    args.extend(lwr_args(&urdf));
+    ok(&args);
+    assert_eq!(std::fs::read(&m1).unwrap(), std::fs::read(&m3).unwrap());
+    // Sums of the generic task need the policy's pass over the recordings: refused, saying so.
+    let part = dir.join("g.capl-stats").display().to_string();
+    let bag0 = bags.join("table_0.mcap").display().to_string();
+    let mut args = vec!["stats", bag0.as_str(), "--task", "generic", "-o", &part];
+    args.extend(lwr_args(&urdf));
+    ok(&args);
+    let mut args = vec![
+        "learn",
+        "--task",
+        "generic",
+        "-o",
+        &m3,
+        "--from-stats",
+        &part,
+    ];
+    args.extend(lwr_args(&urdf));
+    let (code, msg) = fails(&args);
+    assert_eq!(code, 2, "{msg}");
+    assert!(msg.contains("learn from the recordings"), "{msg}");
+
     // Recordings name no robot; the planar-surface task is the in-memory path's; a capl
     // dataset does not mix with recordings.
     let (code, msg) = fails(&["learn", &bags_s, "--task", "generic", "-o", &m1s]);

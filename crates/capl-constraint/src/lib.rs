@@ -78,4 +78,4 @@ pub use similarity::{
     SimilarityMatrix, WindowOptions, WindowSimilarity, similarity_from_statistics,
     similarity_matrix, window_similarity,
 };
-pub use statistics::SampleStatistics;
+pub use statistics::{SampleStatistics, SampleStatisticsParts};

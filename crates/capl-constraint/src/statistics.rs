@@ -121,7 +121,53 @@ pub(crate) fn check_dims<R: ConstraintRegressor>(reg: &R, samples: &Samples<'_>)
     Ok(())
 }
 
+/// A [`SampleStatistics`] as plain numbers, to store and restore exactly: the GEVP statistics'
+/// parts and the action summary.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleStatisticsParts {
+    /// The GEVP statistics (`Σ h hᵀ`, `Σ Φ_A Φ_Aᵀ`).
+    pub h: capl_linalg::StatisticsParts,
+    /// `Σ ‖u‖²`.
+    pub action_sq_sum: f64,
+    /// The first action (empty without samples).
+    pub first_action: Vec<f64>,
+    /// Whether every action equals the first.
+    pub all_equal: bool,
+}
+
 impl SampleStatistics {
+    /// The statistics as plain numbers ([`SampleStatisticsParts`]).
+    pub fn to_parts(&self) -> SampleStatisticsParts {
+        SampleStatisticsParts {
+            h: self.h.to_parts(),
+            action_sq_sum: self.actions.sq_sum,
+            first_action: self.actions.first.clone(),
+            all_equal: self.actions.all_equal,
+        }
+    }
+
+    /// Statistics from stored parts, the same to the bit.
+    ///
+    /// # Errors
+    /// [`ConstraintError::Linalg`] for parts that do not fit together or are not finite.
+    pub fn from_parts(p: SampleStatisticsParts) -> Result<Self> {
+        if !p.action_sq_sum.is_finite() || p.first_action.iter().any(|v| !v.is_finite()) {
+            return Err(ConstraintError::InvalidOption {
+                name: "stored action summary",
+                value: p.action_sq_sum,
+                hint: "finite sums, as statistics files hold them",
+            });
+        }
+        Ok(Self {
+            h: ConstraintStatistics::from_parts(p.h)?,
+            actions: ActionSummary {
+                sq_sum: p.action_sq_sum,
+                first: p.first_action,
+                all_equal: p.all_equal,
+            },
+        })
+    }
+
     /// Empty statistics for `reg`.
     ///
     /// # Errors

@@ -64,4 +64,4 @@ pub use priority::{DampingSchedule, PriorityInverse};
 pub use projection::{Pseudoinverse, null_space_projector, orthonormal_rows, pinv, split_action};
 pub use simd::clear_upper_simd_state;
 pub use small::NullSpaceProjector;
-pub use stats::{BlockPush, BlockWorkspace, ConstraintStatistics};
+pub use stats::{BlockPush, BlockWorkspace, ConstraintStatistics, StatisticsParts};

@@ -221,6 +221,25 @@ fn bounded(v: &[f64]) -> bool {
     v.iter().fold(true, |ok, x| ok & (x.abs() < MAX_ENTRY))
 }
 
+/// A [`ConstraintStatistics`] as plain numbers: the regressor sizes, the sample counts and,
+/// for `Σ h hᵀ` (`r`) and `Σ Φ_A Φ_Aᵀ` (`q_a`), the packed upper triangles of the compensated
+/// sum, its compensation and the pending block.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatisticsParts {
+    /// Rows of `Φ_A`.
+    pub w_a: usize,
+    /// Length of `Φ_b`.
+    pub w_b: usize,
+    /// Samples accumulated.
+    pub samples: u64,
+    /// Samples in the pending block.
+    pub pending: u64,
+    /// `Σ h hᵀ`: sum, compensation, pending block.
+    pub r: [Vec<f64>; 3],
+    /// `Σ Φ_A Φ_Aᵀ`: sum, compensation, pending block.
+    pub q_a: [Vec<f64>; 3],
+}
+
 /// Reusable buffers for adding samples to a [`ConstraintStatistics`] a block at a time
 /// ([`ConstraintStatistics::block_push`]): up to 64 samples' `h` (the columns of
 /// `H`, eq 21) and `Φ_A` side by side, whose sums `H Hᵀ` and `Σ Φ_A Φ_Aᵀ` are then two matrix
@@ -762,6 +781,64 @@ impl ConstraintStatistics {
         self.q_a.merge(&other.q_a);
         self.samples += other.samples;
         Ok(())
+    }
+
+    /// The sums as plain numbers ([`StatisticsParts`]), to store them and
+    /// [restore](Self::from_parts) them exactly.
+    pub fn to_parts(&self) -> StatisticsParts {
+        let parts = |c: &CompensatedSym| [c.sum.clone(), c.comp.clone(), c.pending.clone()];
+        StatisticsParts {
+            w_a: self.w_a,
+            w_b: self.w_b,
+            samples: self.samples,
+            pending: self.pending,
+            r: parts(&self.r),
+            q_a: parts(&self.q_a),
+        }
+    }
+
+    /// Statistics from stored [`to_parts`](Self::to_parts), the same to the bit.
+    ///
+    /// # Errors
+    /// [`LinalgError::DimensionMismatch`] for arrays that do not fit `w_A`, `w_b`,
+    /// [`LinalgError::NonFinite`] for a NaN or infinite sum, [`LinalgError::InvalidOption`]
+    /// for a pending count above the samples or the block size.
+    pub fn from_parts(p: StatisticsParts) -> Result<Self> {
+        let mut out = Self::new(p.w_a, p.w_b)?;
+        if p.pending > p.samples || p.pending > BLOCK {
+            return Err(LinalgError::InvalidOption {
+                name: "pending samples of stored statistics",
+                value: p.pending as f64,
+                hint: "at most the samples and the 64-sample block",
+            });
+        }
+        for (c, arrays) in [(&mut out.r, p.r), (&mut out.q_a, p.q_a)] {
+            let len = c.sum.len();
+            for a in &arrays {
+                if a.len() != len {
+                    return Err(LinalgError::DimensionMismatch {
+                        what: "stored statistics (packed triangle)",
+                        expected_rows: len,
+                        expected_cols: 1,
+                        found_rows: a.len(),
+                        found_cols: 1,
+                    });
+                }
+                if let Some(k) = a.iter().position(|v| !v.is_finite()) {
+                    return Err(LinalgError::NonFinite {
+                        what: "stored statistics",
+                        row: k,
+                        col: 0,
+                        value: a[k],
+                    });
+                }
+            }
+            let [sum, comp, pending] = arrays;
+            (c.sum, c.comp, c.pending) = (sum, comp, pending);
+        }
+        out.samples = p.samples;
+        out.pending = p.pending;
+        Ok(out)
     }
 
     /// `Σ h hᵀ` (`d x d`), unnormalised.

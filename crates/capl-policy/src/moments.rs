@@ -43,6 +43,57 @@ impl LinearMoments {
         self.count
     }
 
+    /// The sums, row-major: `Σ φ φᵀ` (`m x m`, `m` = state length + 1), `Σ u φᵀ` (`n x m`),
+    /// `Σ u uᵀ` (`n x n`).
+    pub fn sums(&self) -> (&[f64], &[f64], &[f64]) {
+        (&self.zz, &self.uz, &self.uu)
+    }
+
+    /// Moments from stored [`sums`](Self::sums) of `count` samples.
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] for arrays that do not fit the sizes,
+    /// [`PolicyError::NonFinite`] for a NaN or infinite sum.
+    pub fn from_sums(
+        state_dim: usize,
+        n: usize,
+        count: usize,
+        zz: Vec<f64>,
+        uz: Vec<f64>,
+        uu: Vec<f64>,
+    ) -> Result<Self> {
+        let mut out = Self::new(state_dim, n);
+        let m = out.m;
+        for (what, len, want) in [
+            ("Σ φ φᵀ of stored moments", zz.len(), m * m),
+            ("Σ u φᵀ of stored moments", uz.len(), n * m),
+            ("Σ u uᵀ of stored moments", uu.len(), n * n),
+        ] {
+            if len != want {
+                return Err(PolicyError::DimensionMismatch {
+                    what,
+                    expected: want,
+                    found: len,
+                });
+            }
+        }
+        if let Some((index, &value)) = zz
+            .iter()
+            .chain(&uz)
+            .chain(&uu)
+            .enumerate()
+            .find(|(_, v)| !v.is_finite())
+        {
+            return Err(PolicyError::NonFinite {
+                what: "stored moments",
+                index,
+                value,
+            });
+        }
+        (out.zz, out.uz, out.uu, out.count) = (zz, uz, uu, count);
+        Ok(out)
+    }
+
     /// Adds one sample (lengths as given to [`new`](Self::new)).
     ///
     /// # Errors

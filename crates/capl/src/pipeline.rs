@@ -7,6 +7,7 @@
 //! | `learn` | demonstrations to constraints, a policy and a model file ([`learn`], [`learn_constraints`], [`learn_planar_policy`]) |
 //! | `evaluate` | a model file against held-out data ([`evaluate`]); what a constraint stands for ([`surface_normal`]) |
 //! | `stream` | ROS 2 recordings of any length to a model in passes that keep only sums ([`learn_recordings`]) |
+//! | `stats_file` | those sums in files, one job per recording, merged by another ([`recording_stats`], [`learn_from_stats`], [`StatsFile`]) |
 //! | `segment` | window similarity and segmentation of a recording ([`segment_stream`]) |
 //! | `execute` | a closed-loop run in capl-sim and what it measured ([`execute`], [`RunLog`], [`fit_loop`]) |
 //!
@@ -21,6 +22,7 @@ mod learn;
 pub mod robots;
 mod samples;
 mod segment;
+mod stats_file;
 mod stream;
 
 pub use evaluate::{ConstraintSource, Evaluation, evaluate, ncpe_under, surface_normal};
@@ -34,5 +36,9 @@ pub use samples::{DemoMats, demo_mats, mean_tool_axis, mean_tool_position, tool_
 pub use segment::{
     SEGMENT_LABEL, StreamSegmentOptions, StreamSegmentation, annotate_segments, segment_mats,
     segment_stream,
+};
+pub use stats_file::{
+    RecordingSums, STATS_FORMAT, STATS_SIZE_LIMIT, STATS_VERSION, StatsFile, StatsSettings,
+    StoredStatistics, learn_from_stats, recording_stats,
 };
 pub use stream::{Progress, StreamLearned, StreamOptions, learn_recordings, recording_import};

@@ -411,3 +411,92 @@ fn what_streaming_does_not_do_is_refused() {
         assert!(err.to_string().contains("capl import"), "{err}");
     }
 }
+
+/// Statistics files, one per recording (one job each), merged: the model learnt from the
+/// recordings directly, to the bit; other settings, another robot, another version and a task
+/// that needs more passes are refused by name.
+#[test]
+fn statistics_files_merge_to_the_streaming_model() {
+    use capl::pipeline::{StatsFile, learn_from_stats, recording_stats};
+    let (c, info) = chain("kuka_lwr4plus.urdf", "lwr_link_0", "wiping_tool_tip");
+    let mut rng = Rng::seeded(41);
+    let q0 = [0.1, 0.5, 0.0, -1.2, 0.1, 0.6, 0.0];
+    let mut paths = Vec::new();
+    for k in 0..3 {
+        let a = DMatrix::from_fn(2, 7, |_, _| rng.symmetric());
+        let d = demo(
+            &c,
+            &q0,
+            &q0,
+            &Rows::Constant(a),
+            500.0,
+            9000 + 1000 * k,
+            &mut rng,
+        );
+        let p = scratch(&format!("stats-{k}.mcap"));
+        write_ros2_recording(&p, &d, &RecordingTopics::default()).unwrap();
+        paths.push(p);
+    }
+    let cfg = LearnConfig {
+        task: TaskKind::Constant,
+        constraints: Some(2),
+        ..LearnConfig::default()
+    };
+    let opts = StreamOptions::default();
+    let direct = learn_recordings(&info, &c, &paths, &cfg, &opts, &|_| {}).unwrap();
+    // One file per recording, as separate jobs would write them, read back.
+    let parts: Vec<(PathBuf, StatsFile)> = paths
+        .iter()
+        .map(|p| {
+            let s =
+                recording_stats(&info, &c, std::slice::from_ref(p), &cfg, &opts, &|_| {}).unwrap();
+            let f = p.with_extension("capl-stats");
+            s.save(&f).unwrap();
+            (f.clone(), StatsFile::load(&f).unwrap())
+        })
+        .collect();
+    let merged = learn_from_stats(&info, &c, &parts, &cfg).unwrap();
+    let (a, b) = (scratch("direct.json"), scratch("merged.json"));
+    direct.learned.model.save(&a).unwrap();
+    merged.model.save(&b).unwrap();
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+
+    let refused = |cfg: &LearnConfig, parts: &[(PathBuf, StatsFile)], needle: &str| {
+        let err = learn_from_stats(&info, &c, parts, cfg)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(needle), "{err}");
+    };
+    refused(
+        &LearnConfig {
+            with_task: true,
+            ..cfg.clone()
+        },
+        &parts,
+        "do not merge",
+    );
+    let mut other = parts.clone();
+    other[1].1.robot.urdf_sha256 = "0".repeat(64);
+    refused(&cfg, &other, "was made on robot");
+    let generic = LearnConfig {
+        task: TaskKind::Generic,
+        ..cfg.clone()
+    };
+    let g = recording_stats(&info, &c, &paths[..1], &generic, &opts, &|_| {}).unwrap();
+    refused(
+        &generic,
+        &[(paths[0].clone(), g)],
+        "learn from the recordings",
+    );
+    // Another version is refused naming it; a damaged file too.
+    let f = scratch("v2.capl-stats");
+    let mut v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&parts[0].0).unwrap()).unwrap();
+    v["version"] = 2.into();
+    std::fs::write(&f, serde_json::to_vec(&v).unwrap()).unwrap();
+    let err = StatsFile::load(&f).unwrap_err().to_string();
+    assert!(err.contains("version 2"), "{err}");
+    let bytes = std::fs::read(&parts[0].0).unwrap();
+    std::fs::write(&f, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(StatsFile::load(&f).is_err());
+}

@@ -45,7 +45,7 @@ pub(crate) fn eta_joints(s: &str, n: usize) -> Result<Vec<usize>> {
 
 /// The MCAP files named on the command line, directories expanded to their `.mcap` files
 /// (sorted by name).
-fn expand(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+pub(crate) fn expand(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     let mut files = Vec::new();
     for p in inputs {
         if p.is_dir() {
@@ -69,10 +69,51 @@ fn expand(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(files)
 }
 
-/// What the inputs are: one capl dataset, or ROS 2 recordings.
+/// How recordings are read for streaming.
+pub(crate) fn stream_options(
+    joint_topic: &str,
+    time: TimeArg,
+    outliers: OutliersArg,
+    skip_damaged_chunks: bool,
+) -> StreamOptions {
+    StreamOptions {
+        import: Ros2Import {
+            joint_topic: joint_topic.to_owned(),
+            time_source: match time {
+                TimeArg::Header => TimeSource::HeaderStamp,
+                TimeArg::Log => TimeSource::LogTime,
+            },
+            glitches: GlitchOptions {
+                policy: match outliers {
+                    OutliersArg::Drop => OutlierPolicy::Drop,
+                    OutliersArg::Keep => OutlierPolicy::Keep,
+                    OutliersArg::Error => OutlierPolicy::Error,
+                },
+                ..GlitchOptions::default()
+            },
+            skip_damaged_chunks,
+            ..Ros2Import::default()
+        },
+        ..StreamOptions::default()
+    }
+}
+
+/// The robot of recordings or statistics files: --urdf, --base and --tip.
+pub(crate) fn robot_of_recordings(args: &crate::args::RobotArgs) -> Result<robot::Robot> {
+    let (Some(urdf), Some(base), Some(tip)) = (&args.urdf, &args.base, &args.tip) else {
+        return Err(CliError::input(
+            "ROS 2 recordings name no robot: give --urdf FILE --base LINK --tip LINK \
+             (the chain whose joints the JointState messages carry)",
+        ));
+    };
+    robot::from_urdf(urdf, base, tip)
+}
+
+/// What the inputs are: one capl dataset, ROS 2 recordings, or statistics files.
 enum Inputs {
     Dataset(PathBuf),
     Recordings(Vec<PathBuf>),
+    Stats(Vec<PathBuf>),
 }
 
 fn classify(files: Vec<PathBuf>) -> Result<Inputs> {
@@ -102,14 +143,22 @@ fn classify(files: Vec<PathBuf>) -> Result<Inputs> {
 }
 
 pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
-    let files = expand(&a.inputs)?;
+    let files = if a.from_stats.is_empty() {
+        expand(&a.inputs)?
+    } else {
+        a.from_stats.clone()
+    };
     let inputs: Vec<&std::path::Path> = files
         .iter()
         .map(PathBuf::as_path)
         .chain(a.robot.urdf.as_deref())
         .collect();
     let target = crate::paths::output("-o", &a.output, &inputs)?;
-    let kind = classify(files.clone())?;
+    let kind = if a.from_stats.is_empty() {
+        classify(files.clone())?
+    } else {
+        Inputs::Stats(files.clone())
+    };
     let (robot, label, dataset) = match &kind {
         Inputs::Dataset(p) => {
             let ds = robot::read(p)?;
@@ -119,20 +168,18 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
                 Some(ds),
             )
         }
-        Inputs::Recordings(files) => {
-            let (Some(urdf), Some(base), Some(tip)) = (&a.robot.urdf, &a.robot.base, &a.robot.tip)
-            else {
-                return Err(CliError::input(
-                    "ROS 2 recordings name no robot: give --urdf FILE --base LINK --tip LINK \
-                     (the chain whose joints the JointState messages carry)",
-                ));
+        Inputs::Recordings(files) | Inputs::Stats(files) => {
+            let what = if matches!(kind, Inputs::Stats(_)) {
+                "statistics files"
+            } else {
+                "recordings"
             };
             let label = if files.len() == 1 {
                 files[0].display().to_string()
             } else {
-                format!("{} recordings", files.len())
+                format!("{} {what}", files.len())
             };
-            (robot::from_urdf(urdf, base, tip)?, label, None)
+            (robot_of_recordings(&a.robot)?, label, None)
         }
     };
     let chain = &robot.chain;
@@ -208,26 +255,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
                      recordings and segment them first (`capl import`, `capl segment -o`)",
                 ));
             }
-            let opts = StreamOptions {
-                import: Ros2Import {
-                    joint_topic: a.joint_topic.clone(),
-                    time_source: match a.time {
-                        TimeArg::Header => TimeSource::HeaderStamp,
-                        TimeArg::Log => TimeSource::LogTime,
-                    },
-                    glitches: GlitchOptions {
-                        policy: match a.outliers {
-                            OutliersArg::Drop => OutlierPolicy::Drop,
-                            OutliersArg::Keep => OutlierPolicy::Keep,
-                            OutliersArg::Error => OutlierPolicy::Error,
-                        },
-                        ..GlitchOptions::default()
-                    },
-                    skip_damaged_chunks: a.skip_damaged_chunks,
-                    ..Ros2Import::default()
-                },
-                ..StreamOptions::default()
-            };
+            let opts = stream_options(&a.joint_topic, a.time, a.outliers, a.skip_damaged_chunks);
             let started = std::time::Instant::now();
             let counter = out.counter();
             let progress = |p: Progress| counter.report(p);
@@ -237,6 +265,17 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             counter.finish();
             let seconds = started.elapsed().as_secs_f64();
             (learned.learned.clone(), None, Some((learned, seconds)))
+        }
+        Inputs::Stats(files) => {
+            let loaded = files
+                .iter()
+                .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
+                .collect::<std::result::Result<Vec<_>, capl::PipelineError>>()
+                .map_err(ctx("cannot read the statistics"))?;
+            out.stage(&format!("merging {label}"));
+            let learned = pipeline::learn_from_stats(&robot.info, chain, &loaded, &cfg)
+                .map_err(ctx(format!("learning from {label}")))?;
+            (learned, None, None)
         }
     };
     out.stage(&format!("writing {}", a.output.display()));

@@ -8,3 +8,4 @@ pub(crate) mod kinematics;
 pub(crate) mod learn;
 pub(crate) mod segment;
 pub(crate) mod simulate;
+pub(crate) mod stats;

@@ -109,20 +109,7 @@ pub fn learn_recordings(
     if paths.is_empty() {
         return Err(PipelineError::Invalid("no recordings to learn from".into()));
     }
-    let unsupported = match cfg.task {
-        TaskKind::PlanarSurface => Some("the planar-surface task (--task planar-surface)"),
-        _ if cfg.robust.is_some() => Some("robust estimation (--robust)"),
-        _ if cfg.constraint_local_models > 0 => {
-            Some("position-dependent constraints (--constraint-local-models)")
-        }
-        _ => None,
-    };
-    if let Some(what) = unsupported {
-        return Err(PipelineError::Invalid(format!(
-            "learning from recordings directly does not do {what} yet: import them \
-             (`capl import`) and learn from the dataset"
-        )));
-    }
+    check_supported(cfg)?;
     let n = chain.dof();
     let import = recording_import(chain, &opts.import);
     match cfg.task {
@@ -152,8 +139,27 @@ pub fn learn_recordings(
     }
 }
 
+/// Refuses what only the in-memory path does.
+pub(super) fn check_supported(cfg: &LearnConfig) -> Result<()> {
+    let unsupported = match cfg.task {
+        TaskKind::PlanarSurface => Some("the planar-surface task (--task planar-surface)"),
+        _ if cfg.robust.is_some() => Some("robust estimation (--robust)"),
+        _ if cfg.constraint_local_models > 0 => {
+            Some("position-dependent constraints (--constraint-local-models)")
+        }
+        _ => None,
+    };
+    match unsupported {
+        Some(what) => Err(PipelineError::Invalid(format!(
+            "learning from recordings directly does not do {what} yet: import them \
+             (`capl import`) and learn from the dataset"
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// A recording's name as a demonstration: its file stem (as an import names it).
-fn name_of(path: &Path) -> String {
+pub(super) fn name_of(path: &Path) -> String {
     path.file_stem()
         .map_or_else(|| "recording".into(), |s| s.to_string_lossy().into_owned())
 }
@@ -234,27 +240,69 @@ impl Reservoir {
         }
     }
 
-    fn key(seed: u64, file: u32, index: u64) -> u64 {
+    /// A recording's tag in the keys: FNV-1a of its name, so that keys do not depend on
+    /// which job or list position read it.
+    pub(super) fn tag(name: &str) -> u64 {
+        name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+        })
+    }
+
+    fn key(seed: u64, tag: u64, index: u64) -> u64 {
         // splitmix64 of the three.
         let mut z = seed
-            ^ (u64::from(file)).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            ^ tag.wrapping_mul(0x9E37_79B9_7F4A_7C15)
             ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03);
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
         z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
         z ^ (z >> 31)
     }
 
-    fn offer(&mut self, seed: u64, file: u32, first: usize, q: &[f64]) {
+    fn offer(&mut self, seed: u64, tag: u64, file: u32, first: usize, q: &[f64]) {
         if self.cap == 0 {
             return;
         }
         let n = self.n;
         for (k, x) in q.chunks_exact(n).enumerate() {
             let index = (first + k) as u64;
-            self.ids.push((Self::key(seed, file, index), file, index));
+            self.ids.push((Self::key(seed, tag, index), file, index));
             self.states.extend_from_slice(x);
         }
         self.trim();
+    }
+
+    /// `(key, sample index)` of each kept state, and the states.
+    pub(super) fn parts(&self) -> (Vec<(u64, u64)>, Vec<f64>) {
+        (
+            self.ids.iter().map(|&(k, _, i)| (k, i)).collect(),
+            self.states.clone(),
+        )
+    }
+
+    /// A reservoir of recording `file` (its position in a merge) from stored [`parts`](Self::parts).
+    pub(super) fn from_parts(
+        cap: usize,
+        n: usize,
+        file: u32,
+        ids: Vec<(u64, u64)>,
+        states: Vec<f64>,
+    ) -> std::result::Result<Self, String> {
+        if states.len() != ids.len() * n || ids.len() > cap {
+            return Err(format!(
+                "a reservoir of {} states ({} numbers) does not fit {n} joints and {cap} states",
+                ids.len(),
+                states.len()
+            ));
+        }
+        if states.iter().any(|v| !v.is_finite()) {
+            return Err("a reservoir state is not finite".into());
+        }
+        Ok(Self {
+            cap,
+            n,
+            ids: ids.into_iter().map(|(k, i)| (k, file, i)).collect(),
+            states,
+        })
     }
 
     fn merge(&mut self, other: Self) {
@@ -309,6 +357,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
     import: &Ros2Import,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(ConstraintSums, StreamReport)> {
+    let tag = Reservoir::tag(&name_of(path));
     let empty = ConstraintSums {
         stats: SampleStatistics::new(reg)?,
         moments: vec![0.0; n * n],
@@ -336,7 +385,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
             if b.first == 0 {
                 acc.first = Some(b.q[..n].to_vec());
             }
-            acc.reservoir.offer(seed, file, b.first, b.q);
+            acc.reservoir.offer(seed, tag, file, b.first, b.q);
             if let Some(lm) = acc.linear.as_mut() {
                 for (q, u) in b.q.chunks_exact(n).zip(b.u.chunks_exact(n)) {
                     lm.push(q, u)?;
@@ -539,6 +588,13 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         );
     }
 
+    if paths.len() != sums.len() {
+        return Err(PipelineError::Invalid(
+            "this policy needs a pass over the recordings under the learnt constraints: \
+             learn from the recordings"
+                .into(),
+        ));
+    }
     // Pass 2: the policy's normal equations under each recording's constraint.
     progress(Progress::Pass {
         pass: 2,
