@@ -321,7 +321,8 @@ mod tests {
             assert_eq!(mo.count(), t);
             let base = LinearFeatures::new(n, n, true);
             let proj = ProjectedSamples::from_constraint(&c, &samples).unwrap();
-            let direct = LinearPolicy::normal_equations(&base, &[proj.clone()]).unwrap();
+            let direct =
+                LinearPolicy::normal_equations(&base, std::slice::from_ref(&proj)).unwrap();
             let from = mo.normal_equations(&np).unwrap();
             let p = n * (n + 1);
             let scale = direct.g().iter().fold(1.0f64, |a, v| a.max(v.abs()));

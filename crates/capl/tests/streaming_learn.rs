@@ -402,7 +402,7 @@ fn what_streaming_does_not_do_is_refused() {
         let err = learn_recordings(
             &info,
             &c,
-            &[p.clone()],
+            std::slice::from_ref(&p),
             &cfg,
             &StreamOptions::default(),
             &|_| {},

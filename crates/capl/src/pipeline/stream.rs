@@ -406,7 +406,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
 /// or locally weighted ones.
 enum JointPolicy {
     Global(LinearPolicy<LinearFeatures>),
-    Local(LinearPolicy<LocallyWeightedFeatures<LinearFeatures>>),
+    Local(Box<LinearPolicy<LocallyWeightedFeatures<LinearFeatures>>>),
 }
 
 impl JointPolicy {
@@ -656,14 +656,14 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
             }
         }
         let all = all.unwrap_or_default();
-        JointPolicy::Local(step(
+        JointPolicy::Local(Box::new(step(
             "fitting the locally weighted joint-space policy",
             || {
                 Ok(LinearPolicy::fit_local_normal_equations(
                     features, &all, fit,
                 )?)
             },
-        )?)
+        )?))
     };
 
     // Pass 3: J, J1, J2 of each recording under its own constraint.
@@ -680,7 +680,7 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         .map(|((p, c), (name, d))| {
             let sums = match &policy {
                 JointPolicy::Global(pol) => cost_pass(p, import, c, pol, progress)?,
-                JointPolicy::Local(pol) => cost_pass(p, import, c, pol, progress)?,
+                JointPolicy::Local(pol) => cost_pass(p, import, c, pol.as_ref(), progress)?,
             };
             let t = d.samples.max(1) as f64;
             Ok(DemoCosts {
