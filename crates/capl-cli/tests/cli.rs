@@ -813,7 +813,7 @@ fn learn_streams_recordings_to_the_model_of_their_dataset() {
     let streamed = json(&args);
     let memory = json(&["learn", &ds_path, "--task", "generic", "-o", &m2s]);
     let r = &streamed["recordings"];
-    assert_eq!(r["passes"], 3);
+    assert_eq!(r["passes"], 2);
     assert_eq!(r["files"].as_array().unwrap().len(), 3);
     let total: usize = ds.demonstrations.iter().map(|d| d.len()).sum();
     assert_eq!(r["samples"].as_u64().unwrap() as usize, total);

@@ -367,6 +367,30 @@ impl NormalEquations {
         &self.r
     }
 
+    /// `wᵀ G w - 2 wᵀ r`: with `c = Σ ‖N u‖²` of the same samples, `c + ` this is
+    /// `Σ ‖N u - N Ψ w‖²`, the `J2` (eq 24) of the parameters `w`, without another pass.
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] for `w` of another length.
+    pub fn residual_change(&self, w: &[f64]) -> Result<f64> {
+        let p = self.p;
+        if w.len() != p {
+            return Err(PolicyError::DimensionMismatch {
+                what: "parameters against the normal equations",
+                expected: p,
+                found: w.len(),
+            });
+        }
+        let mut quad = 0.0;
+        for a in 0..p {
+            let row = &self.g[a * p..(a + 1) * p];
+            let off: f64 = (a + 1..p).map(|b| row[b] * w[b]).sum();
+            quad += w[a] * (row[a] * w[a] + 2.0 * off);
+        }
+        let lin: f64 = w.iter().zip(&self.r).map(|(a, b)| a * b).sum();
+        Ok(quad - 2.0 * lin)
+    }
+
     /// Adds `other`'s sums.
     ///
     /// # Errors

@@ -436,7 +436,7 @@ fn joint_space<R: ConstraintRegressor + Clone + Sync>(
     // costs follow from the first pass's moments.
     let one_pass = cfg.local_models == 0
         && !matches!(reg.form(), capl_constraint::RegressorForm::StateDependent);
-    let passes = if one_pass { 1 } else { 3 };
+    let passes = passes_for(cfg, one_pass);
     progress(Progress::Pass {
         pass: 1,
         passes,
@@ -466,6 +466,35 @@ fn joint_space<R: ConstraintRegressor + Clone + Sync>(
         reports,
         passes,
     })
+}
+
+/// Passes over the recordings: one when the policy follows from the first pass's moments; two
+/// when the costs follow from the policy pass's sums (one global model, `b = 0`); else three.
+fn passes_for(cfg: &LearnConfig, one_pass: bool) -> usize {
+    if one_pass {
+        1
+    } else if cfg.local_models == 0 && !cfg.with_task {
+        2
+    } else {
+        3
+    }
+}
+
+/// Pass 2's sums of one recording for one global model: the normal equations and, for the
+/// costs with `b = 0`, `Σ ‖N u‖²` and `Σ ‖u - N u‖²` (`J2`'s constant and `J1`).
+struct PolicySums {
+    equations: NormalEquations,
+    nu_sq: f64,
+    pu_sq: f64,
+}
+
+impl PolicySums {
+    fn merge(&mut self, other: Self) -> Result<()> {
+        self.equations.merge(&other.equations)?;
+        self.nu_sq += other.nu_sq;
+        self.pu_sq += other.pu_sq;
+        Ok(())
+    }
 }
 
 /// From the first pass's sums of each recording (named): the constraints, then passes 2 and
@@ -595,35 +624,50 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
                 .into(),
         ));
     }
+    let passes = passes_for(cfg, false);
     // Pass 2: the policy's normal equations under each recording's constraint.
     progress(Progress::Pass {
         pass: 2,
-        passes: 3,
+        passes,
         what: "policy normal equations",
         samples: Some(total),
     });
+    let p_count = capl_policy::PolicyFeatures::num_params(&base);
+    let mut per_file: Vec<PolicySums> = Vec::new();
     let policy = if cfg.local_models == 0 {
-        let mut all = NormalEquations::new(capl_policy::PolicyFeatures::num_params(&base));
+        let mut all = NormalEquations::new(p_count);
         for (p, c) in paths.iter().zip(&constraints) {
-            let (ne, _) = read(
+            let empty = || PolicySums {
+                equations: NormalEquations::new(p_count),
+                nu_sq: 0.0,
+                pu_sq: 0.0,
+            };
+            let (ps, _) = read(
                 p,
                 import,
-                || None,
-                |acc: &mut Option<NormalEquations>, b| {
+                empty,
+                |acc: &mut PolicySums, b| {
                     let proj = ProjectedSamples::from_constraint(c, &samples_of(b)?)?;
-                    let ne = LinearPolicy::normal_equations(&base, &[proj])?;
-                    match acc {
-                        Some(a) => a.merge(&ne)?,
-                        None => *acc = Some(ne),
+                    for k in 0..proj.len() {
+                        let (np, u) = (proj.projector(k), proj.u(k));
+                        for i in 0..n {
+                            let nu: f64 = (0..n).map(|j| np[i * n + j] * u[j]).sum();
+                            acc.nu_sq += nu * nu;
+                            acc.pu_sq += (u[i] - nu) * (u[i] - nu);
+                        }
                     }
+                    let ne = LinearPolicy::normal_equations(&base, &[proj])?;
+                    acc.equations.merge(&ne)?;
                     progress(Progress::Samples(b.len()));
                     Ok(())
                 },
-                merge_equations,
+                |a, b| {
+                    // Equal parameter counts on both sides: the merge cannot fail.
+                    let _ = a.merge(b);
+                },
             )?;
-            if let Some(ne) = ne {
-                all.merge(&ne)?;
-            }
+            all.merge(&ps.equations)?;
+            per_file.push(ps);
         }
         JointPolicy::Global(step("fitting the joint-space policy", || {
             Ok(LinearPolicy::fit_normal_equations(base, &all, fit)?)
@@ -666,10 +710,40 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         )?))
     };
 
+    if let (JointPolicy::Global(pol), 2) = (&policy, passes) {
+        // b = 0: J2 = Σ ‖N u‖² + wᵀ G w - 2 wᵀ r of each recording's equations, J1 = Σ ‖P u‖²,
+        // J = J1 + J2 (Lemma 1).
+        let table = sums
+            .iter()
+            .zip(&per_file)
+            .map(|((name, d), ps)| {
+                let t = d.samples.max(1) as f64;
+                let j2 = (ps.nu_sq + ps.equations.residual_change(pol.parameters())?).max(0.0);
+                Ok(DemoCosts {
+                    name: name.clone(),
+                    samples: d.samples,
+                    j: (ps.pu_sq + j2) / t,
+                    j1: ps.pu_sq / t,
+                    j2: j2 / t,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        return model_of(
+            robot,
+            &constraints,
+            spec,
+            policy,
+            table,
+            &sums,
+            sim,
+            warnings,
+            cfg,
+        );
+    }
     // Pass 3: J, J1, J2 of each recording under its own constraint.
     progress(Progress::Pass {
         pass: 3,
-        passes: 3,
+        passes,
         what: "costs",
         samples: Some(total),
     });
@@ -740,17 +814,6 @@ fn model_of<R: ConstraintRegressor>(
 
 fn step<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
     super::learn::step(what, f)
-}
-
-fn merge_equations(a: &mut Option<NormalEquations>, b: Option<NormalEquations>) {
-    match (a.as_mut(), b) {
-        (Some(a), Some(b)) => {
-            // Equal parameter counts on both sides: the merge cannot fail.
-            let _ = a.merge(&b);
-        }
-        (None, b) => *a = b,
-        (_, None) => {}
-    }
 }
 
 fn merge_all(acc: &mut Option<Vec<NormalEquations>>, ne: Vec<NormalEquations>) -> Result<()> {
