@@ -57,7 +57,8 @@ enum Task {
     /// Write the small demonstration datasets kept in datasets/demos/ (deterministic).
     GenDatasets,
     /// Run the benchmarks (all crates, or one) and write their output, prefixed with a
-    /// description of this machine, to target/bench-report.txt.
+    /// description of this machine, to target/bench-report.txt; all crates also run
+    /// bench-stream's hour at 1 kHz.
     Bench {
         /// Only this package (e.g. capl-linalg).
         #[arg(long, short)]
@@ -246,7 +247,27 @@ fn bench(package: Option<&str>) -> Result<PathBuf, String> {
         eprint!("{}", String::from_utf8_lossy(&out.stderr));
         return Err(format!("cargo bench failed with {}", out.status));
     }
-    let report = format!("{}\n\n{stdout}", machine_description());
+    let mut report = format!("{}\n\n{stdout}", machine_description());
+    // The whole suite also times learning straight from an hour-long 1 kHz recording.
+    if package.is_none() {
+        let o = bench_stream::Options {
+            minutes: 60.0,
+            rate_hz: 1000.0,
+            out: root.join("target/bench-stream"),
+        };
+        report.push_str("\nbench-stream (60 min at 1 kHz, 7 joints, file to model):\n");
+        for m in bench_stream::run(&o)? {
+            report.push_str(&format!(
+                "{:<9} {} samples, {} pass(es), {:.2} s, {:.3} M samples/s/core, peak {} bytes\n",
+                m.what,
+                m.samples,
+                m.passes,
+                m.seconds,
+                m.samples_per_s_per_core / 1e6,
+                m.peak_bytes.map_or_else(|| "n/a".into(), |b| b.to_string())
+            ));
+        }
+    }
     let dir = root.join("target");
     std::fs::create_dir_all(&dir).map_err(|e| format!("cannot create {}: {e}", dir.display()))?;
     let path = dir.join("bench-report.txt");

@@ -236,18 +236,8 @@ pub(crate) struct LearnArgs {
     pub(crate) from_stats: Vec<PathBuf>,
     #[command(flatten)]
     pub(crate) robot: RobotArgs,
-    /// sensor_msgs/msg/JointState topic of the recordings.
-    #[arg(long, default_value = "/joint_states", value_name = "TOPIC")]
-    pub(crate) joint_topic: String,
-    /// Sample clock of the recordings.
-    #[arg(long, value_enum, default_value = "header")]
-    pub(crate) time: TimeArg,
-    /// Samples of the recordings flagged as glitches: dropped, kept, or an error.
-    #[arg(long, value_enum, default_value = "drop")]
-    pub(crate) outliers: OutliersArg,
-    /// Leave out chunks of the recordings that fail their checksum or cannot be decoded.
-    #[arg(long)]
-    pub(crate) skip_damaged_chunks: bool,
+    #[command(flatten)]
+    pub(crate) recording: RecordingArgs,
     /// Constraint and policy model.
     #[arg(long, value_enum, default_value = "planar-surface")]
     pub(crate) task: TaskArg,
@@ -295,6 +285,23 @@ pub(crate) struct LearnArgs {
     pub(crate) output: PathBuf,
 }
 
+/// How `learn` and `stats` read ROS 2 recordings streaming.
+#[derive(Debug, Args)]
+pub(crate) struct RecordingArgs {
+    /// sensor_msgs/msg/JointState topic of the recordings.
+    #[arg(long, default_value = "/joint_states", value_name = "TOPIC")]
+    pub(crate) joint_topic: String,
+    /// Sample clock of the recordings.
+    #[arg(long, value_enum, default_value = "header")]
+    pub(crate) time: TimeArg,
+    /// Samples of the recordings flagged as glitches: dropped, kept, or an error.
+    #[arg(long, value_enum, default_value = "drop")]
+    pub(crate) outliers: OutliersArg,
+    /// Leave out chunks of the recordings that fail their checksum or cannot be decoded.
+    #[arg(long)]
+    pub(crate) skip_damaged_chunks: bool,
+}
+
 /// `capl stats`.
 #[derive(Debug, Args)]
 pub(crate) struct StatsArgs {
@@ -315,18 +322,8 @@ pub(crate) struct StatsArgs {
     /// k-means and reservoir seed.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
-    /// sensor_msgs/msg/JointState topic.
-    #[arg(long, default_value = "/joint_states", value_name = "TOPIC")]
-    pub(crate) joint_topic: String,
-    /// Sample clock.
-    #[arg(long, value_enum, default_value = "header")]
-    pub(crate) time: TimeArg,
-    /// Samples flagged as glitches: dropped, kept, or an error.
-    #[arg(long, value_enum, default_value = "drop")]
-    pub(crate) outliers: OutliersArg,
-    /// Leave out chunks that fail their checksum or cannot be decoded.
-    #[arg(long)]
-    pub(crate) skip_damaged_chunks: bool,
+    #[command(flatten)]
+    pub(crate) recording: RecordingArgs,
     /// Output statistics file.
     #[arg(short, long, value_name = "FILE")]
     pub(crate) output: PathBuf,

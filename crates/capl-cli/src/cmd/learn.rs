@@ -11,7 +11,7 @@ use capl::pipeline::{self, KappaChoice, LearnConfig, Progress, StreamOptions, Ta
 use capl::policy::PolicySpec;
 use serde_json::json;
 
-use crate::args::{KappaArg, LearnArgs, OutliersArg, RobustArg, TaskArg, TimeArg};
+use crate::args::{KappaArg, LearnArgs, OutliersArg, RecordingArgs, RobustArg, TaskArg, TimeArg};
 use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 use crate::robot;
@@ -70,28 +70,23 @@ pub(crate) fn expand(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
 }
 
 /// How recordings are read for streaming.
-pub(crate) fn stream_options(
-    joint_topic: &str,
-    time: TimeArg,
-    outliers: OutliersArg,
-    skip_damaged_chunks: bool,
-) -> StreamOptions {
+pub(crate) fn stream_options(r: &RecordingArgs) -> StreamOptions {
     StreamOptions {
         import: Ros2Import {
-            joint_topic: joint_topic.to_owned(),
-            time_source: match time {
+            joint_topic: r.joint_topic.clone(),
+            time_source: match r.time {
                 TimeArg::Header => TimeSource::HeaderStamp,
                 TimeArg::Log => TimeSource::LogTime,
             },
             glitches: GlitchOptions {
-                policy: match outliers {
+                policy: match r.outliers {
                     OutliersArg::Drop => OutlierPolicy::Drop,
                     OutliersArg::Keep => OutlierPolicy::Keep,
                     OutliersArg::Error => OutlierPolicy::Error,
                 },
                 ..GlitchOptions::default()
             },
-            skip_damaged_chunks,
+            skip_damaged_chunks: r.skip_damaged_chunks,
             ..Ros2Import::default()
         },
         ..StreamOptions::default()
@@ -255,7 +250,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
                      recordings and segment them first (`capl import`, `capl segment -o`)",
                 ));
             }
-            let opts = stream_options(&a.joint_topic, a.time, a.outliers, a.skip_damaged_chunks);
+            let opts = stream_options(&a.recording);
             let started = std::time::Instant::now();
             let counter = out.counter();
             let progress = |p: Progress| counter.report(p);

@@ -39,7 +39,7 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
         seed: a.seed,
         ..LearnConfig::default()
     };
-    let opts = stream_options(&a.joint_topic, a.time, a.outliers, a.skip_damaged_chunks);
+    let opts = stream_options(&a.recording);
     let started = std::time::Instant::now();
     let counter = out.counter();
     let progress = |p: Progress| counter.report(p);
