@@ -18,8 +18,9 @@ use capl_kinematics::{ChainData, SerialChain};
 use capl_linalg::{DampingSchedule, PriorityInverse};
 use rayon::prelude::*;
 
+use crate::circle::{CircleCoverage, CircleMoments, DemoWander};
 use crate::error::{PolicyError, Result};
-use crate::policy::{FitOptions, Normal, Policy, solve};
+use crate::policy::{FitOptions, Normal, NormalEquations, Policy, solve};
 
 /// The reference frame `(ξ_x(n), ξ_y(n))` on a plane with unit normal `n` (eqs 32-33).
 ///
@@ -158,7 +159,7 @@ impl KappaBasis {
         }
     }
 
-    fn check(self) -> Result<()> {
+    pub(crate) fn check(self) -> Result<()> {
         /// Below this, `κ = (‖v − c‖² − ρ²) / (2ρ)` overflows for states of ordinary size.
         const MIN_CIRCLE_RADIUS: f64 = 1e-9;
         if let Self::Circle { centre, radius } = self
@@ -407,80 +408,80 @@ impl PlanarTaskFeatures {
     /// normal equations are singular or give no positive radius), or a path that covers
     /// fewer than 6 of 8 directions around the fitted centre (a stroke, an arc).
     pub fn fit_circle(&self, demos: &[Samples<'_>]) -> Result<KappaBasis> {
-        let n = self.dof();
         let mut ws = self.workspace();
-        let mut q = vec![0.0; n];
-        // Normal equations in (2c_x, 2c_y, d), centred on the mean for conditioning.
-        let (mut g, mut r, mut count) = ([[0.0f64; 3]; 3], [0.0f64; 3], 0usize);
         let mut vs = Vec::new();
         for d in demos {
-            for k in 0..d.len() {
-                for (i, v) in q.iter_mut().enumerate() {
-                    *v = d.x()[(i, k)];
-                }
-                self.secondary_tasks(&mut ws, &q)
-                    .map_err(|e| e.at_sample(k))?;
-                vs.push(ws.v);
-            }
+            self.plane_path(&mut ws, d, &mut vs)?;
         }
-        if vs.is_empty() {
-            return Err(PolicyError::Empty {
-                what: "circle fit of the demonstrated tool path",
-            });
+        let mut moments = CircleMoments::new();
+        vs.iter().for_each(|v| moments.push(*v));
+        let basis = moments.circle()?;
+        if let KappaBasis::Circle { centre, .. } = basis {
+            let mut coverage = CircleCoverage::new(centre);
+            vs.iter().for_each(|v| coverage.push(*v));
+            coverage.check()?;
         }
-        let mean = vs
-            .iter()
-            .fold([0.0, 0.0], |a, v| [a[0] + v[0], a[1] + v[1]]);
-        let mean = [mean[0] / vs.len() as f64, mean[1] / vs.len() as f64];
-        for v in &vs {
-            let (x, y) = (v[0] - mean[0], v[1] - mean[1]);
-            let row = [x, y, 1.0];
-            let t = x * x + y * y;
-            for i in 0..3 {
-                for j in 0..3 {
-                    g[i][j] += row[i] * row[j];
-                }
-                r[i] += row[i] * t;
-            }
-            count += 1;
-        }
-        let m = capl_kinematics::nalgebra::Matrix3::from_fn(|i, j| g[i][j] / count as f64);
-        let rhs = Vector3::from(r) / count as f64;
-        let not_a_loop = || PolicyError::InvalidOption {
-            name: "κ circle radius",
-            value: 0.0,
-            hint: "the demonstrated tool path is not a loop in the plane (a point or a line); \
-                   use the cubic or linear κ basis",
-        };
-        let sol = m.lu().solve(&rhs).ok_or_else(not_a_loop)?;
-        let c = [sol[0] / 2.0, sol[1] / 2.0];
-        let rho2 = sol[2] + c[0] * c[0] + c[1] * c[1];
-        if !(rho2.is_finite() && rho2 > 0.0) {
-            return Err(not_a_loop());
-        }
-        // A loop goes round its centre: the points must lie in at least 6 of 8 directions
-        // about it (a stroke along a line fits a huge circle seen from one direction).
-        let mut sectors = [false; 8];
-        for v in &vs {
-            let a = (v[1] - mean[1] - c[1]).atan2(v[0] - mean[0] - c[0]);
-            let k = ((a + std::f64::consts::PI) / std::f64::consts::FRAC_PI_4) as usize;
-            sectors[k.min(7)] = true;
-        }
-        let covered = sectors.iter().filter(|&&x| x).count();
-        if covered < 6 {
-            return Err(PolicyError::InvalidOption {
-                name: "directions (of 8) around the circle's centre that the path covers",
-                value: covered as f64,
-                hint: "the demonstrated tool path is not a loop in the plane (it stays on one \
-                       side of its best-fitting circle's centre); use the cubic or linear κ basis",
-            });
-        }
-        let basis = KappaBasis::Circle {
-            centre: [c[0] + mean[0], c[1] + mean[1]],
-            radius: rho2.sqrt(),
-        };
-        basis.check()?;
         Ok(basis)
+    }
+
+    /// The plane coordinates `v` (relative to the [`origin`](Self::with_origin), in the
+    /// frame of the tool's own axis) at the joint state `q`.
+    ///
+    /// # Errors
+    /// As [`evaluate`](Self::evaluate).
+    pub fn plane_coordinates(&self, ws: &mut PlanarTaskScratch, q: &[f64]) -> Result<[f64; 2]> {
+        self.secondary_tasks(ws, q)?;
+        Ok(ws.v)
+    }
+
+    /// Appends the plane coordinates of every sample of `d` to `out`.
+    ///
+    /// # Errors
+    /// As [`evaluate`](Self::evaluate), at a named sample.
+    pub fn plane_path(
+        &self,
+        ws: &mut PlanarTaskScratch,
+        d: &Samples<'_>,
+        out: &mut Vec<[f64; 2]>,
+    ) -> Result<()> {
+        let mut q = vec![0.0; self.dof()];
+        for k in 0..d.len() {
+            for (i, v) in q.iter_mut().enumerate() {
+                *v = d.x()[(i, k)];
+            }
+            out.push(self.plane_coordinates(ws, &q).map_err(|e| e.at_sample(k))?);
+        }
+        Ok(())
+    }
+
+    /// How the demonstration `d` wanders off its own circle `own` (a
+    /// [`KappaBasis::Circle`]): what [`PlanarTaskPolicy::attract`] needs of it.
+    ///
+    /// # Errors
+    /// As [`evaluate`](Self::evaluate), at a named sample.
+    pub fn wander(&self, d: &Samples<'_>, own: KappaBasis) -> Result<DemoWander> {
+        let KappaBasis::Circle { centre, radius } = own else {
+            return Ok(DemoWander::default());
+        };
+        let mut vs = Vec::with_capacity(d.len());
+        self.plane_path(&mut self.workspace(), d, &mut vs)?;
+        let mut f: Vec<f64> = vs
+            .iter()
+            .map(|v| (v[0] - centre[0]).hypot(v[1] - centre[1]) - radius)
+            .collect();
+        let theta: Vec<f64> = vs
+            .iter()
+            .map(|v| (v[1] - centre[1]).atan2(v[0] - centre[0]))
+            .collect();
+        Ok(DemoWander::of_sequence(&mut f, &theta))
+    }
+
+    /// These features without `η` rows: the `κ`-only problem of
+    /// [`PlanarTaskPolicy::fit_prioritised`]'s first step.
+    pub fn without_eta(&self) -> Self {
+        let mut out = self.clone();
+        out.eta.clear();
+        out
     }
 
     /// Fresh scratch.
@@ -754,8 +755,7 @@ impl PlanarTaskPolicy {
                 hint: "the local fit needs locally weighted features (PlanarTaskFeatures::with_fields)",
             });
         }
-        let mut kappa_only = features.clone();
-        kappa_only.eta.clear();
+        let kappa_only = features.without_eta();
         // About each demonstration's own circle: offsets between the demonstrations' circles
         // are not attraction onto the common one.
         let own_circles = match kappa_only.kappa {
@@ -777,7 +777,12 @@ impl PlanarTaskPolicy {
             own_circles.as_deref(),
         )?;
         if let Some(own) = &own_circles {
-            first.attract(demos, own)?;
+            let wanders = demos
+                .iter()
+                .zip(own)
+                .map(|(d, basis)| first.features.wander(d, *basis))
+                .collect::<Result<Vec<_>>>()?;
+            first.attract(&wanders);
         }
         let mut shell = Self::checked_shell(features, demos, constraints, opts)?;
         if shell.features.eta.is_empty() {
@@ -789,85 +794,25 @@ impl PlanarTaskPolicy {
 
     /// Makes the circle of eq 39 attract: `w_r ≥ |w_t| / (ρ Θ_c)` in every model, where `Θ_c`
     /// is the loop phase over which the demonstrated distance to each demonstration's own
-    /// circle decorrelates (its autocorrelation falls below 1/e), so that the run returns to
-    /// the circle on the scale over which the demonstrator wandered off it. Least squares
-    /// alone cannot give this: for a smooth stationary wander `f(t)`, `Σ f ḟ ≈ 0`, so the
-    /// fitted `w_r` is noise about 0 (and a repelling circle when negative). `w_t` is kept:
-    /// the two columns of `Φ_κ` are orthogonal at every `v`.
-    fn attract(&mut self, demos: &[Samples<'_>], own: &[KappaBasis]) -> Result<()> {
+    /// circle decorrelates (its autocorrelation falls below 1/e; `wanders` from
+    /// [`PlanarTaskFeatures::wander`] or [`CircleWander`](crate::CircleWander), one per
+    /// demonstration), so that the run returns to the circle on the scale over which the
+    /// demonstrator wandered off it. Least squares alone cannot give this: for a smooth
+    /// stationary wander `f(t)`, `Σ f ḟ ≈ 0`, so the fitted `w_r` is noise about 0 (and a
+    /// repelling circle when negative). `w_t` is kept: the two columns of `Φ_κ` are orthogonal
+    /// at every `v`. Other bases are left as they are.
+    pub fn attract(&mut self, wanders: &[DemoWander]) {
         let KappaBasis::Circle { radius, .. } = self.features.kappa else {
-            return Ok(());
+            return;
         };
-        let n = self.features.dof();
-        let mut ws = self.features.workspace();
-        let mut q = vec![0.0; n];
-        let (mut phase_per_sample, mut steps) = (0.0, 0usize);
-        let mut lags: Vec<(f64, f64)> = Vec::new(); // (Σ f_k f_{k+l}, Σ f_k²) per lag l
-        for (d, basis) in demos.iter().zip(own) {
-            let KappaBasis::Circle {
-                centre,
-                radius: rho,
-            } = *basis
-            else {
-                continue;
-            };
-            let mut f = Vec::with_capacity(d.len());
-            let mut last: Option<f64> = None;
-            for k in 0..d.len() {
-                for (i, v) in q.iter_mut().enumerate() {
-                    *v = d.x()[(i, k)];
-                }
-                self.features
-                    .secondary_tasks(&mut ws, &q)
-                    .map_err(|e| e.at_sample(k))?;
-                let (dx, dy) = (ws.v[0] - centre[0], ws.v[1] - centre[1]);
-                f.push((dx * dx + dy * dy).sqrt() - rho);
-                let theta = dy.atan2(dx);
-                if let Some(prev) = last {
-                    let mut dt = theta - prev;
-                    dt -= std::f64::consts::TAU * (dt / std::f64::consts::TAU).round();
-                    phase_per_sample += dt.abs();
-                    steps += 1;
-                }
-                last = Some(theta);
-            }
-            let mean = f.iter().sum::<f64>() / f.len().max(1) as f64;
-            f.iter_mut().for_each(|x| *x -= mean);
-            let var: f64 = f.iter().map(|x| x * x).sum();
-            for l in 0..f.len() / 2 {
-                if lags.len() <= l {
-                    lags.push((0.0, 0.0));
-                }
-                let c: f64 = f[..f.len() - l]
-                    .iter()
-                    .zip(&f[l..])
-                    .map(|(a, b)| a * b)
-                    .sum();
-                lags[l].0 += c;
-                lags[l].1 += var * (f.len() - l) as f64 / f.len() as f64;
-                if c < var * (-1.0f64).exp() * 0.5 {
-                    break;
-                }
-            }
-        }
-        if steps == 0 || lags.is_empty() {
-            return Ok(());
-        }
-        let decorrelation = lags
-            .iter()
-            .position(|&(c, v)| v > 0.0 && c / v < (-1.0f64).exp())
-            .unwrap_or(lags.len())
-            .max(1);
-        let theta_c = decorrelation as f64 * phase_per_sample / steps as f64;
-        if !(theta_c.is_finite() && theta_c > 0.0) {
-            return Ok(());
-        }
+        let Some(theta_c) = DemoWander::decorrelation_phase(wanders) else {
+            return;
+        };
         let p0 = self.features.params_per_model();
         for m in 0..self.w.len() / p0 {
             let (w_t, w_r) = (self.w[m * p0], self.w[m * p0 + 1]);
             self.w[m * p0 + 1] = w_r.max(w_t.abs() / (radius * theta_c));
         }
-        Ok(())
     }
 
     fn checked_shell<R: ConstraintRegressor>(
@@ -972,46 +917,172 @@ impl PlanarTaskPolicy {
         kappa: Option<&[f64]>,
         bases: Option<&[KappaBasis]>,
     ) -> Result<()> {
-        let parts: Vec<Vec<(Vec<f64>, Vec<f64>)>> = demos
+        let parts: Vec<Vec<NormalEquations>> = demos
             .par_iter()
             .enumerate()
             .map(|(i, d)| {
                 let constraint = constraints[i.min(constraints.len() - 1)];
                 match bases {
                     Some(b) => {
-                        let mut own = Self {
-                            features: self.features.clone(),
-                            w: Vec::new(),
-                            ranks: Vec::new(),
-                        };
-                        own.features.kappa = b[i];
-                        own.accumulate(constraint, d, local)
+                        let mut own = self.features.clone();
+                        own.kappa = b[i];
+                        Self::lemma3_equations(&own, constraint, d, local)
                     }
-                    None => self.accumulate(constraint, d, local),
+                    None => Self::lemma3_equations(&self.features, constraint, d, local),
                 }
             })
             .collect::<Result<_>>()?;
-        let models = parts.first().map_or(0, Vec::len);
-        let p = if local {
-            self.features.params_per_model()
-        } else {
-            self.features.num_params()
-        };
-        let (p0, nk) = (
-            self.features.params_per_model(),
-            self.features.kappa_basis().params(),
-        );
-        let solved: Vec<(Vec<f64>, usize)> = (0..models)
-            .into_par_iter()
-            .map(|mi| {
-                let (mut g, mut r) = (vec![0.0; p * p], vec![0.0; p]);
-                for part in &parts {
-                    let (pg, pr) = &part[mi];
-                    g.iter_mut().zip(pg).for_each(|(a, b)| *a += b);
-                    r.iter_mut().zip(pr).for_each(|(a, b)| *a += b);
+        let mut merged: Option<Vec<NormalEquations>> = None;
+        for part in parts {
+            match merged.as_mut() {
+                None => merged = Some(part),
+                Some(all) => {
+                    for (a, b) in all.iter_mut().zip(&part) {
+                        a.merge(b)?;
+                    }
                 }
+            }
+        }
+        let solved = Self::from_lemma3_equations(
+            self.features.clone(),
+            &merged.unwrap_or_default(),
+            opts,
+            local,
+            kappa,
+        )?;
+        self.w = solved.w;
+        self.ranks = solved.ranks;
+        Ok(())
+    }
+
+    /// Lemma 3's normal equations (eq 36) of the samples `d` of one demonstration under its
+    /// `constraint`: one set for the global fit (`local = false`), or one per receptive field,
+    /// weighted by its unnormalised weight, for the local fit (samples with weight below
+    /// `1e-12` skipped). Sums over samples, so those of a recording's blocks merge
+    /// ([`NormalEquations::merge`]) into the demonstration's, and those of all demonstrations
+    /// into the fit's ([`from_lemma3_equations`](Self::from_lemma3_equations)).
+    ///
+    /// # Errors
+    /// Dimension mismatches (samples or constraint against the chain), and at a named
+    /// sample: a singular `T`, NaN samples, kinematic or constraint errors.
+    pub fn lemma3_equations<R: ConstraintRegressor>(
+        features: &PlanarTaskFeatures,
+        constraint: &ConstraintModel<R>,
+        d: &Samples<'_>,
+        local: bool,
+    ) -> Result<Vec<NormalEquations>> {
+        check_constraint(features, constraint)?;
+        let n = features.dof();
+        if d.action_dim() != n || d.state_dim() != n {
+            return Err(PolicyError::DimensionMismatch {
+                what: "sample state/action length against the chain's dof",
+                expected: n,
+                found: if d.action_dim() != n {
+                    d.action_dim()
+                } else {
+                    d.state_dim()
+                },
+            });
+        }
+        if local && features.fields().is_none() {
+            return Err(no_fields());
+        }
+        let p = if local {
+            features.params_per_model()
+        } else {
+            features.num_params()
+        };
+        let shell = Self {
+            features: features.clone(),
+            w: Vec::new(),
+            ranks: Vec::new(),
+        };
+        shell
+            .accumulate(constraint, d, local)?
+            .into_iter()
+            .map(|(g, r)| NormalEquations::from_parts(p, g, r, d.len() * n))
+            .collect()
+    }
+
+    /// The policy solving Lemma 3's merged normal equations (of
+    /// [`lemma3_equations`](Self::lemma3_equations), one set for the global fit or one per
+    /// receptive field for the local fit): what [`fit`](Self::fit) or
+    /// [`fit_local`](Self::fit_local) give on all the samples at once, to rounding. With
+    /// `kappa` (the `κ` parameters of every model, from a fit of
+    /// [`without_eta`](PlanarTaskFeatures::without_eta) features), only the `γ` parameters are
+    /// solved, `κ` held fixed: the second step of
+    /// [`fit_prioritised`](Self::fit_prioritised).
+    ///
+    /// # Errors
+    /// [`PolicyError::Empty`] without rows, [`PolicyError::DimensionMismatch`] for equations of
+    /// other counts or sizes (or `kappa` of another length), [`PolicyError::TooFewSamples`],
+    /// [`PolicyError::InvalidOption`] (ridge; features without fields for a local fit).
+    pub fn from_lemma3_equations(
+        features: PlanarTaskFeatures,
+        equations: &[NormalEquations],
+        opts: FitOptions,
+        local: bool,
+        kappa: Option<&[f64]>,
+    ) -> Result<Self> {
+        if !(opts.ridge.is_finite() && opts.ridge >= 0.0) {
+            return Err(PolicyError::InvalidOption {
+                name: "ridge",
+                value: opts.ridge,
+                hint: "the ridge must be finite and non-negative",
+            });
+        }
+        if local && features.fields().is_none() {
+            return Err(no_fields());
+        }
+        let (models, p) = if local {
+            (features.models(), features.params_per_model())
+        } else {
+            (1, features.num_params())
+        };
+        if equations.len() != models {
+            return Err(PolicyError::DimensionMismatch {
+                what: "sets of Lemma 3 normal equations (one, or one per local model)",
+                expected: models,
+                found: equations.len(),
+            });
+        }
+        if let Some(e) = equations.iter().find(|e| e.params() != p) {
+            return Err(PolicyError::DimensionMismatch {
+                what: "parameters of Lemma 3 normal equations",
+                expected: p,
+                found: e.params(),
+            });
+        }
+        let (p0, nk) = (features.params_per_model(), features.kappa_basis().params());
+        if let Some(k) = kappa
+            && k.len() != features.models() * nk
+        {
+            return Err(PolicyError::DimensionMismatch {
+                what: "fixed κ parameters (κ parameters per model times models)",
+                expected: features.models() * nk,
+                found: k.len(),
+            });
+        }
+        let rows = equations.first().map_or(0, NormalEquations::rows);
+        if rows == 0 {
+            return Err(PolicyError::Empty {
+                what: "planar-task policy fit",
+            });
+        }
+        if rows < features.num_params() && opts.ridge == 0.0 {
+            return Err(PolicyError::TooFewSamples {
+                what: "planar-task policy fit".into(),
+                rows,
+                params: features.num_params(),
+            });
+        }
+        let solved: Vec<(Vec<f64>, usize)> = equations
+            .par_iter()
+            .enumerate()
+            .map(|(mi, e)| {
+                let (g, r) = (e.g(), e.r());
                 let Some(kappa) = kappa else {
-                    return solve(p, &g, &r, opts);
+                    return solve(p, g, r, opts);
                 };
                 // κ fixed (per model: the first `nk` of its `p0` parameters), γ solved from
                 // the γ rows of the normal equations: G_γγ w_γ = r_γ - G_γκ w_κ.
@@ -1046,13 +1117,16 @@ impl PlanarTaskPolicy {
                 Ok((w, rank + (p - q)))
             })
             .collect::<Result<_>>()?;
-        self.w.clear();
-        self.ranks.clear();
+        let mut out = Self {
+            features,
+            w: Vec::with_capacity(models * p),
+            ranks: Vec::with_capacity(models),
+        };
         for (w, rank) in solved {
-            self.w.extend(w);
-            self.ranks.push(rank);
+            out.w.extend(w);
+            out.ranks.push(rank);
         }
-        Ok(())
+        Ok(out)
     }
 
     /// Normal equations of one demonstration: one set for the global fit (`local = false`),
@@ -1372,6 +1446,14 @@ impl<R: ConstraintRegressor> Policy for Constrained<'_, R> {
     }
     fn evaluate(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]) -> Result<()> {
         self.policy.evaluate(self.constraint, ws, x, out)
+    }
+}
+
+fn no_fields() -> PolicyError {
+    PolicyError::InvalidOption {
+        name: "receptive fields of a local fit",
+        value: 0.0,
+        hint: "the local fit needs locally weighted features (PlanarTaskFeatures::with_fields)",
     }
 }
 
