@@ -835,6 +835,43 @@ fn learn_streams_recordings_to_the_model_of_their_dataset() {
         }
     }
     LearnedPolicy::load(&m1).unwrap();
+    // The default task (planar surface, the circle of eq 39): the dataset's model too.
+    let mut args = vec!["learn", bags_s.as_str(), "-o", &m1s];
+    args.extend(lwr_args(&urdf));
+    let streamed = json(&args);
+    let memory = json(&["learn", &ds_path, "-o", &m2s]);
+    assert_eq!(streamed["recordings"]["passes"], 4);
+    let (a, b) = (
+        streamed["demonstrations"].as_array().unwrap(),
+        memory["demonstrations"].as_array().unwrap(),
+    );
+    for (x, y) in a.iter().zip(b) {
+        for key in ["j", "j1", "j2"] {
+            let (p, q) = (x[key].as_f64().unwrap(), y[key].as_f64().unwrap());
+            assert!(
+                (p - q).abs() <= 1e-8 * p.abs().max(1e-12),
+                "planar {key}: {p} vs {q}"
+            );
+        }
+    }
+    let (pa, pb) = (
+        LearnedPolicy::load(&m1).unwrap(),
+        LearnedPolicy::load(&m2).unwrap(),
+    );
+    let (va, vb) = (
+        serde_json::to_value(&pa.policy).unwrap(),
+        serde_json::to_value(&pb.policy).unwrap(),
+    );
+    assert_eq!(va["kappa"], "circle");
+    for (x, y) in va["kappa_circle"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(vb["kappa_circle"].as_array().unwrap())
+    {
+        let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+        assert!((x - y).abs() <= 1e-10, "circle {x} vs {y}");
+    }
     // Text output says how much was read, in how many passes.
     let mut args = vec![
         "learn",
@@ -905,16 +942,24 @@ fn learn_streams_recordings_to_the_model_of_their_dataset() {
     assert_eq!(code, 2, "{msg}");
     assert!(msg.contains("learn from the recordings"), "{msg}");
 
-    // Recordings name no robot; the planar-surface task is the in-memory path's; a capl
-    // dataset does not mix with recordings.
+    // Recordings name no robot; position-dependent constraints are the in-memory path's; a
+    // capl dataset does not mix with recordings.
     let (code, msg) = fails(&["learn", &bags_s, "--task", "generic", "-o", &m1s]);
     assert_eq!(code, 2, "{msg}");
     assert!(msg.contains("--urdf FILE --base LINK --tip LINK"), "{msg}");
-    let mut args = vec!["learn", bags_s.as_str(), "-o", &m1s];
+    let mut args = vec![
+        "learn",
+        bags_s.as_str(),
+        "--constraint-local-models",
+        "4",
+        "-o",
+        &m1s,
+    ];
     args.extend(lwr_args(&urdf));
-    let (_, msg) = fails(&args);
+    let (code, msg) = fails(&args);
+    assert_eq!(code, 2, "{msg}");
     assert!(
-        msg.contains("planar-surface") && msg.contains("capl import"),
+        msg.contains("--constraint-local-models") && msg.contains("capl import"),
         "{msg}"
     );
     let mut args = vec![

@@ -476,6 +476,16 @@ impl PlanarTaskFeatures {
         Ok(DemoWander::of_sequence(&mut f, &theta))
     }
 
+    /// These features with the `κ` regressors `kappa` (e.g. a demonstration's own circle).
+    ///
+    /// # Errors
+    /// [`PolicyError::InvalidOption`] for a circle of no finite radius.
+    pub fn with_kappa(mut self, kappa: KappaBasis) -> Result<Self> {
+        kappa.check()?;
+        self.kappa = kappa;
+        Ok(self)
+    }
+
     /// These features without `η` rows: the `κ`-only problem of
     /// [`PlanarTaskPolicy::fit_prioritised`]'s first step.
     pub fn without_eta(&self) -> Self {

@@ -24,6 +24,7 @@ mod samples;
 mod segment;
 mod stats_file;
 mod stream;
+mod stream_planar;
 
 pub use evaluate::{ConstraintSource, Evaluation, evaluate, ncpe_under, surface_normal};
 pub use execute::{ClosedLoop, LOOP_SETTLE_S, LoopFit, RunLog, execute, fit_loop, panel_below};

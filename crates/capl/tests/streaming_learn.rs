@@ -214,6 +214,21 @@ fn both(
     cfg: &LearnConfig,
     label: &str,
 ) -> (pipeline::Learned, pipeline::StreamLearned) {
+    let (a, b) = both_results(chain, info, demos, cfg, label);
+    (a.unwrap(), b.unwrap())
+}
+
+/// [`both`], each result as it is.
+fn both_results(
+    chain: &SerialChain,
+    info: &RobotInfo,
+    demos: &[Demonstration],
+    cfg: &LearnConfig,
+    label: &str,
+) -> (
+    capl::Result<pipeline::Learned>,
+    capl::Result<pipeline::StreamLearned>,
+) {
     let opts = StreamOptions::default();
     let import = recording_import(chain, &opts.import);
     let mut paths = Vec::new();
@@ -225,8 +240,8 @@ fn both(
         paths.push(p);
     }
     let mats: Vec<DemoMats<'_>> = imported.iter().map(|d| DemoMats::of(d).unwrap()).collect();
-    let memory = pipeline::learn(info, chain, &mats, cfg).unwrap();
-    let streamed = learn_recordings(info, chain, &paths, cfg, &opts, &|_| {}).unwrap();
+    let memory = pipeline::learn(info, chain, &mats, cfg);
+    let streamed = learn_recordings(info, chain, &paths, cfg, &opts, &|_| {});
     (memory, streamed)
 }
 
@@ -392,7 +407,10 @@ fn what_streaming_does_not_do_is_refused() {
     let d = demo(&c, &q0, &q0, &Rows::Constant(a), 100.0, 300, &mut rng);
     write_ros2_recording(&p, &d, &RecordingTopics::default()).unwrap();
     for cfg in [
-        LearnConfig::default(),
+        LearnConfig {
+            constraint_local_models: 4,
+            ..LearnConfig::default()
+        },
         LearnConfig {
             task: TaskKind::Constant,
             robust: Some(capl::constraint::RobustLoss::Huber),
@@ -499,4 +517,181 @@ fn statistics_files_merge_to_the_streaming_model() {
     let bytes = std::fs::read(&parts[0].0).unwrap();
     std::fs::write(&f, &bytes[..bytes.len() / 2]).unwrap();
     assert!(StatsFile::load(&f).is_err());
+}
+
+/// The planar-surface task (§4, the paper's wiping case) streams to the in-memory model: the
+/// plane frame and origin, the common circle of eq 39 and each recording's own, the κ-only fit,
+/// the attraction from each recording's wander, γ with κ held, and the costs. On simulated
+/// wiping at 500 Hz (one model with and without η joints, b ≠ 0, local models) and a
+/// joint-space wander under tables on a 6-joint arm (no loop: the cubic κ of eq 39).
+#[test]
+fn the_planar_surface_task_streams_to_the_imported_model() {
+    use capl::pipeline::KappaChoice;
+    let robot = pipeline::robots::lwr4().unwrap();
+    let (c, info) = (&robot.chain, &robot.info);
+    for seed in [3u64, 8] {
+        let ds = capl::sim::HumanDemos71 {
+            seed,
+            count: 3,
+            samples: 2500,
+            rate_hz: 500.0,
+            ..capl::sim::HumanDemos71::default()
+        }
+        .generate(c)
+        .unwrap();
+        let demos = &ds.demonstrations;
+        for (label, cfg, passes) in [
+            ("circle", LearnConfig::default(), 4),
+            (
+                "eta",
+                LearnConfig {
+                    eta: vec![0, 2, 6],
+                    ..LearnConfig::default()
+                },
+                5,
+            ),
+            (
+                "task",
+                LearnConfig {
+                    with_task: true,
+                    ..LearnConfig::default()
+                },
+                4,
+            ),
+            (
+                "local",
+                LearnConfig {
+                    local_models: 3,
+                    eta: vec![0, 6],
+                    ..LearnConfig::default()
+                },
+                4,
+            ),
+        ] {
+            let (memory, streamed) = both(c, info, demos, &cfg, &format!("wipe-{seed}-{label}"));
+            let worst = same_model(c, &memory.model, &streamed.learned.model, demos, 1e-6);
+            eprintln!("wiping seed {seed}, {label}: actions agree to {worst:.1e}");
+            assert_eq!(memory.warnings, streamed.learned.warnings, "{label}");
+            assert_eq!(streamed.passes, passes, "{label}");
+            let spec = serde_json::to_value(&streamed.learned.model.policy).unwrap();
+            let kappa = if cfg.local_models > 0 {
+                "linear"
+            } else {
+                "circle"
+            };
+            assert_eq!(spec["kappa"], kappa, "{label}");
+        }
+    }
+
+    let (c, info) = chain("ur5_like.urdf", "base_link", "wiping_tool_tip");
+    let mut rng = Rng::seeded(5);
+    let q0s = [
+        [0.3, -1.2, 1.4, -1.7, -1.5, 0.2],
+        [-0.4, -1.0, 1.2, -1.9, -1.4, -0.3],
+    ];
+    let demos: Vec<Demonstration> = q0s
+        .iter()
+        .map(|q0| demo(&c, q0, &q0s[0], &Rows::Table, 100.0, 1200, &mut rng))
+        .collect();
+    for kappa in [KappaChoice::Auto, KappaChoice::Circle, KappaChoice::Cubic] {
+        let cfg = LearnConfig {
+            kappa: Some(kappa),
+            ..LearnConfig::default()
+        };
+        let label = format!("ur5-{}", kappa.name());
+        let (memory, streamed) = match both_results(&c, &info, &demos, &cfg, &label) {
+            (Ok(m), Ok(s)) => (m, s),
+            // A path that is not a loop about a circle: the same refusal both ways.
+            (Err(a), Err(b)) => {
+                assert_eq!(a.to_string(), b.to_string());
+                eprintln!("ur5 {}: both refuse: {a}", kappa.name());
+                continue;
+            }
+            (a, b) => panic!("{label}: {:?} vs {:?}", a.err(), b.err()),
+        };
+        let worst = same_model(&c, &memory.model, &streamed.learned.model, &demos, 1e-6);
+        eprintln!("ur5 {}: actions agree to {worst:.1e}", kappa.name());
+        assert_eq!(memory.warnings, streamed.learned.warnings);
+        let spec = serde_json::to_value(&streamed.learned.model.policy).unwrap();
+        assert_eq!(
+            spec["kappa"],
+            serde_json::to_value(&memory.model.policy).unwrap()["kappa"]
+        );
+    }
+}
+
+/// A path that is not a loop, with κ chosen automatically: the common circle fails its
+/// coverage in the κ pass, and both paths fall back to the cubic κ with the same warning.
+#[test]
+fn a_stroke_falls_back_to_the_cubic_kappa_both_ways() {
+    let (c, info) = chain("ur5_like.urdf", "base_link", "wiping_tool_tip");
+    for seed in [5u64, 6] {
+        let mut rng = Rng::seeded(seed);
+        let q0 = [0.3, -1.2, 1.4, -1.7, -1.5, 0.2];
+        let demos = vec![demo(&c, &q0, &q0, &Rows::Table, 100.0, 1200, &mut rng)];
+        let cfg = LearnConfig::default();
+        let (memory, streamed) = both(&c, &info, &demos, &cfg, &format!("stroke-{seed}"));
+        same_model(&c, &memory.model, &streamed.learned.model, &demos, 1e-6);
+        assert_eq!(memory.warnings, streamed.learned.warnings);
+        assert!(
+            streamed
+                .learned
+                .warnings
+                .iter()
+                .any(|w| w.contains("cubic")),
+            "{:?}",
+            streamed.learned.warnings
+        );
+        let spec = serde_json::to_value(&streamed.learned.model.policy).unwrap();
+        assert_eq!(spec["kappa"], "cubic");
+        // Constraints, moments, the circle's κ pass, the cubic κ pass, costs.
+        assert_eq!(streamed.passes, 5);
+    }
+}
+
+/// A wander that has not decorrelated within the lags of one pass gets further passes, and the
+/// model is the one of a single window (the in-memory model).
+#[test]
+fn wander_windows_continue_over_further_passes() {
+    let robot = pipeline::robots::lwr4().unwrap();
+    let (c, info) = (&robot.chain, &robot.info);
+    for seed in [11u64, 12] {
+        let ds = capl::sim::HumanDemos71 {
+            seed,
+            count: 2,
+            samples: 1500,
+            rate_hz: 250.0,
+            ..capl::sim::HumanDemos71::default()
+        }
+        .generate(c)
+        .unwrap();
+        let demos = &ds.demonstrations;
+        let cfg = LearnConfig::default();
+        let (memory, one) = both(c, info, demos, &cfg, &format!("windows-{seed}"));
+        assert_eq!(one.passes, 4);
+        let paths: Vec<PathBuf> = (0..demos.len())
+            .map(|k| scratch(&format!("windows-{seed}-{k}.mcap")))
+            .collect();
+        let opts = StreamOptions {
+            wander_lags: 3,
+            ..StreamOptions::default()
+        };
+        let many = learn_recordings(info, c, &paths, &cfg, &opts, &|_| {}).unwrap();
+        assert!(many.passes > 5, "{} passes", many.passes);
+        same_model(c, &memory.model, &many.learned.model, demos, 1e-6);
+        let (a, b) = (one.learned.model.policy, many.learned.model.policy);
+        let (a, b) = (
+            serde_json::to_value(&a).unwrap(),
+            serde_json::to_value(&b).unwrap(),
+        );
+        for (x, y) in a["w"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(b["w"].as_array().unwrap())
+        {
+            let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+            assert!((x - y).abs() <= 1e-9 * x.abs().max(1e-3), "{x} vs {y}");
+        }
+    }
 }

@@ -470,6 +470,11 @@ fn surface_regressor(chain: &SerialChain, with_task: bool) -> PlanarSurface {
     }
 }
 
+/// Noted when [`KappaChoice::Auto`] found no loop to fit the circle of eq 39 to.
+pub(super) const CUBIC_KAPPA_WARNING: &str = "κ: the demonstrated tool path does not go round a \
+    circle (strokes or arcs), so the policy uses eq 39's cubic monomials, whose limit cycles \
+    are not guaranteed to attract; demonstrate whole loops for the circle";
+
 /// The planar-task policy under the demonstrations' constraints and its cost table.
 fn planar_policy<R: ConstraintRegressor>(
     chain: &SerialChain,
@@ -484,12 +489,7 @@ fn planar_policy<R: ConstraintRegressor>(
     if pcfg.kappa == KappaChoice::Auto
         && policy.features().kappa_basis() == capl_policy::KappaBasis::Cubic
     {
-        warnings.push(
-            "κ: the demonstrated tool path does not go round a circle (strokes or arcs), \
-             so the policy uses eq 39's cubic monomials, whose limit cycles are not \
-             guaranteed to attract; demonstrate whole loops for the circle"
-                .to_owned(),
-        );
+        warnings.push(CUBIC_KAPPA_WARNING.to_owned());
     }
     let table = cost_table(demos, constraints, &policy)?;
     Ok((policy, table))

@@ -139,18 +139,25 @@ pub fn mean_tool_axis(chain: &SerialChain, demos: &[DemoMats<'_>]) -> Result<[f6
         }
     }
     let count: usize = demos.iter().map(|d| d.q().ncols()).sum();
-    let enough = sum.norm() > 0.5 * count as f64;
+    tool_axis_of_sum(sum.into(), count)
+}
+
+/// [`mean_tool_axis`] from `Σ z_T` over `count` samples: the sum, refused when it is shorter
+/// than half the count (the axis turns through more than a hemisphere).
+pub(super) fn tool_axis_of_sum(sum: [f64; 3], count: usize) -> Result<[f64; 3]> {
+    let norm = Vector3::from(sum).norm();
+    let enough = norm > 0.5 * count as f64;
     if !enough {
         return Err(PipelineError::Step {
             step: "choosing the plane frame from the demonstrated tool axis".into(),
             source: Box::new(PipelineError::Invalid(format!(
                 "the tool axis turns through more than a hemisphere over the demonstrations \
                  (mean length {:.2} of 1): give the tool's pressing axis (--tool-axis)",
-                sum.norm() / count.max(1) as f64
+                norm / count.max(1) as f64
             ))),
         });
     }
-    Ok(sum.into())
+    Ok(sum)
 }
 
 /// Mean tool position over all samples.

@@ -205,6 +205,7 @@ pub fn recording_stats(
                     linear,
                     cfg.seed,
                     &import,
+                    None,
                     progress,
                 )?
             }
@@ -223,6 +224,7 @@ pub fn recording_stats(
                     linear,
                     cfg.seed,
                     &import,
+                    None,
                     progress,
                 )?
             }
@@ -405,6 +407,7 @@ pub fn learn_from_stats(
                     first: r.first.clone(),
                     reservoir,
                     linear,
+                    tool: None,
                 },
             ));
         }

@@ -36,6 +36,10 @@ pub struct StreamOptions {
     /// States kept for the k-means of local models: the samples of smallest seeded hash over
     /// all recordings (every state when there are fewer), in recording order.
     pub reservoir: usize,
+    /// Lags of the planar-task policy's wander autocorrelation computed per pass over a
+    /// recording (at least 1; a wander that has not decorrelated by then gets further passes,
+    /// each of as many lags as computed so far).
+    pub wander_lags: usize,
 }
 
 impl Default for StreamOptions {
@@ -43,6 +47,7 @@ impl Default for StreamOptions {
         Self {
             import: Ros2Import::default(),
             reservoir: 1 << 16,
+            wander_lags: 2048,
         }
     }
 }
@@ -113,6 +118,9 @@ pub fn learn_recordings(
     let n = chain.dof();
     let import = recording_import(chain, &opts.import);
     match cfg.task {
+        TaskKind::PlanarSurface => {
+            super::stream_planar::learn_planar(robot, chain, paths, cfg, &import, opts, progress)
+        }
         TaskKind::Constant => {
             let reg = if cfg.with_task {
                 Constant::with_constant_task(n)
@@ -125,7 +133,7 @@ pub fn learn_recordings(
             };
             joint_space(reg, spec, robot, chain, paths, cfg, &import, opts, progress)
         }
-        _ => {
+        TaskKind::Generic => {
             let reg = if cfg.with_task {
                 PlanarSurface::new(chain.clone())
             } else {
@@ -142,7 +150,6 @@ pub fn learn_recordings(
 /// Refuses what only the in-memory path does.
 pub(super) fn check_supported(cfg: &LearnConfig) -> Result<()> {
     let unsupported = match cfg.task {
-        TaskKind::PlanarSurface => Some("the planar-surface task (--task planar-surface)"),
         _ if cfg.robust.is_some() => Some("robust estimation (--robust)"),
         _ if cfg.constraint_local_models > 0 => {
             Some("position-dependent constraints (--constraint-local-models)")
@@ -165,14 +172,14 @@ pub(super) fn name_of(path: &Path) -> String {
 }
 
 /// The samples of a block as the learners' view.
-fn samples_of<'a>(b: &JointBlock<'a>) -> Result<Samples<'a>> {
+pub(super) fn samples_of<'a>(b: &JointBlock<'a>) -> Result<Samples<'a>> {
     let q = MatRef::from_column_major_slice(b.q, b.n, b.len());
     let u = MatRef::from_column_major_slice(b.u, b.n, b.len());
     Ok(Samples::new(q, u)?)
 }
 
 /// Reads one recording, folding its blocks; errors name the file.
-fn read<A: Send>(
+pub(super) fn read<A: Send>(
     path: &Path,
     import: &Ros2Import,
     identity: impl Fn() -> A + Sync,
@@ -198,6 +205,16 @@ pub(super) struct ConstraintSums {
     /// `Σ φ φᵀ`, `Σ u φᵀ`, `Σ u uᵀ` (`φ = [q; 1]`), kept when the constraint cannot depend on
     /// the state: then the global policy's fit and costs need no further pass.
     pub(super) linear: Option<LinearMoments>,
+    /// `Σ p_T` and `Σ z_T` over the samples, kept for the planar-task policy's plane frame
+    /// and origin.
+    pub(super) tool: Option<ToolSums>,
+}
+
+/// Sums of the tool's position and axis over samples.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub(super) struct ToolSums {
+    pub(super) position: [f64; 3],
+    pub(super) axis: [f64; 3],
 }
 
 impl ConstraintSums {
@@ -214,6 +231,12 @@ impl ConstraintSums {
         self.reservoir.merge(other.reservoir);
         if let (Some(a), Some(b)) = (self.linear.as_mut(), other.linear.as_ref()) {
             a.merge(b)?;
+        }
+        if let (Some(a), Some(b)) = (self.tool.as_mut(), other.tool.as_ref()) {
+            for i in 0..3 {
+                a.position[i] += b.position[i];
+                a.axis[i] += b.axis[i];
+            }
         }
         Ok(())
     }
@@ -344,7 +367,7 @@ impl Reservoir {
 }
 
 /// Pass 1 over one recording: its constraint statistics through `reg` and the rest of
-/// [`ConstraintSums`].
+/// [`ConstraintSums`] (the tool sums with `tool`'s forward kinematics).
 #[allow(clippy::too_many_arguments)] // the pass's inputs, passed through once
 pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
     reg: &R,
@@ -355,6 +378,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
     linear: bool,
     seed: u64,
     import: &Ros2Import,
+    tool: Option<&SerialChain>,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(ConstraintSums, StreamReport)> {
     let tag = Reservoir::tag(&name_of(path));
@@ -365,6 +389,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
         first: None,
         reservoir: Reservoir::new(reservoir, n),
         linear: linear.then(|| LinearMoments::new(n, n)),
+        tool: tool.map(|_| ToolSums::default()),
     };
     let (sums, report) = read(
         path,
@@ -389,6 +414,17 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
             if let Some(lm) = acc.linear.as_mut() {
                 for (q, u) in b.q.chunks_exact(n).zip(b.u.chunks_exact(n)) {
                     lm.push(q, u)?;
+                }
+            }
+            if let (Some(chain), Some(sums)) = (tool, acc.tool.as_mut()) {
+                let mut data = chain.data();
+                for q in b.q.chunks_exact(n) {
+                    chain.forward_kinematics(q, &mut data)?;
+                    let (p, z) = (data.tool_position(), data.z_t());
+                    for i in 0..3 {
+                        sums.position[i] += p[i];
+                        sums.axis[i] += z[i];
+                    }
                 }
             }
             progress(Progress::Samples(b.len()));
@@ -453,7 +489,7 @@ fn joint_space<R: ConstraintRegressor + Clone + Sync>(
     for (i, p) in paths.iter().enumerate() {
         let file = u32::try_from(i).unwrap_or(u32::MAX);
         let (sums, report) = constraint_pass(
-            &reg, p, file, n, reservoir, one_pass, cfg.seed, import, progress,
+            &reg, p, file, n, reservoir, one_pass, cfg.seed, import, None, progress,
         )?;
         firsts.push((name_of(p), sums));
         reports.push((p.clone(), report));
@@ -497,22 +533,16 @@ impl PolicySums {
     }
 }
 
-/// From the first pass's sums of each recording (named): the constraints, then passes 2 and
-/// 3 over `paths` for the policy and the costs.
-#[allow(clippy::too_many_arguments)] // the learn call's pieces, passed through once
-pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
-    reg: R,
-    spec: RegressorSpec,
-    robot: &RobotInfo,
+/// Each recording's constraint from its first-pass sums (the count `s` as
+/// [`learn`](super::learn) chooses it, unexcited recordings refused) and the recordings'
+/// similarity (empty when gap-chosen counts differ); no warnings yet.
+pub(super) fn constraints_of<R: ConstraintRegressor + Clone>(
+    reg: &R,
     chain: &SerialChain,
-    paths: &[PathBuf],
-    sums: Vec<(String, ConstraintSums)>,
+    sums: &[(String, ConstraintSums)],
     cfg: &LearnConfig,
-    import: &Ros2Import,
-    progress: &(dyn Fn(Progress) + Sync),
-) -> Result<Learned> {
+) -> Result<(Vec<ConstraintModel<R>>, Vec<Vec<f64>>, Vec<String>)> {
     let n = chain.dof();
-    let total: usize = sums.iter().map(|(_, s)| s.samples).sum();
     let s = match (cfg.constraints, cfg.task) {
         (Some(s), _) => Some(s),
         (None, TaskKind::Constant) => None,
@@ -522,7 +552,7 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         }
     };
     if let Some(s) = s {
-        for (name, d) in &sums {
+        for (name, d) in sums {
             refuse_unexcited_by(name, n, &d.moments, s)?;
         }
     }
@@ -541,7 +571,6 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
             })
         })
         .collect::<Result<_>>()?;
-    let mut warnings = Vec::new();
     let stats: Vec<SampleStatistics> = sums.iter().map(|(_, d)| d.stats.clone()).collect();
     let common = constraints.first().map_or(0, ConstraintModel::s);
     let sim = match similarity_from_statistics(
@@ -560,6 +589,26 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         Err(_) if est.constraints.is_none() => Vec::new(),
         Err(e) => return Err(e.into()),
     };
+    Ok((constraints, sim, Vec::new()))
+}
+
+/// From the first pass's sums of each recording (named): the constraints, then passes 2 and
+/// 3 over `paths` for the policy and the costs.
+#[allow(clippy::too_many_arguments)] // the learn call's pieces, passed through once
+pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
+    reg: R,
+    spec: RegressorSpec,
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    paths: &[PathBuf],
+    sums: Vec<(String, ConstraintSums)>,
+    cfg: &LearnConfig,
+    import: &Ros2Import,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Learned> {
+    let n = chain.dof();
+    let total: usize = sums.iter().map(|(_, s)| s.samples).sum();
+    let (constraints, sim, mut warnings) = constraints_of(&reg, chain, &sums, cfg)?;
     warn_variety(&sim, &mut warnings);
 
     let fit = FitOptions {
@@ -829,7 +878,7 @@ fn merge_all(acc: &mut Option<Vec<NormalEquations>>, ne: Vec<NormalEquations>) -
 }
 
 /// `[Σ J, Σ J1, Σ J2]` (sums over samples) of `policy` on one recording under `c`.
-fn cost_pass<R: ConstraintRegressor, P: Policy>(
+pub(super) fn cost_pass<R: ConstraintRegressor, P: Policy>(
     path: &Path,
     import: &Ros2Import,
     c: &ConstraintModel<R>,

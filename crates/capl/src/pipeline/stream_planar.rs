@@ -1,0 +1,501 @@
+//! The planar-surface task (§4) from recordings too long to hold, in passes that keep sums:
+//!
+//! 1. each recording's constraint statistics (eq 29 regressors), action moments, first pose,
+//!    `Σ p_T` and `Σ z_T` (the plane frame's axis and origin), states for local models;
+//! 2. with the circle of eq 39, the moments of each recording's plane coordinates: the common
+//!    circle and each recording's own ([`CircleMoments`]);
+//! 3. Lemma 3's normal equations of the `κ`-only fit about each recording's own circle, the
+//!    checks that the path goes round the circles ([`CircleCoverage`]) and how it wanders off
+//!    them ([`CircleWander`]; a recording whose wander has not decorrelated within
+//!    [`StreamOptions::wander_lags`] lags gets further passes, each of as many lags again);
+//! 4. with `η` joints, the `γ` fit with `κ` held;
+//! 5. the costs.
+//!
+//! The result is [`learn`](super::learn)'s on the imported recordings, to rounding.
+
+use std::path::PathBuf;
+
+use capl_constraint::{ConstraintModel, PlanarSurface, ReceptiveFields};
+use capl_dataset::Ros2Import;
+use capl_kinematics::SerialChain;
+use capl_policy::{
+    CircleCoverage, CircleMoments, CircleWander, DemoCosts, DemoWander, FitOptions, KappaBasis,
+    NormalEquations, PlanarTaskFeatures, PlanarTaskPolicy, PlaneFrame, PolicyError, RobotInfo,
+    TrainingSummary,
+};
+
+use super::learn::{
+    CUBIC_KAPPA_WARNING, KappaChoice, LearnConfig, finish, kmeans_on, step, training_note,
+    warn_variety,
+};
+use super::samples::tool_axis_of_sum;
+use super::stream::{
+    ConstraintSums, Progress, Reservoir, StreamLearned, StreamOptions, constraint_pass,
+    constraints_of, cost_pass, name_of, read, samples_of,
+};
+use crate::error::{PipelineError, Result};
+
+/// Counts passes for the progress reports.
+struct Passes<'a> {
+    done: usize,
+    planned: usize,
+    total: usize,
+    progress: &'a (dyn Fn(Progress) + Sync),
+}
+
+impl Passes<'_> {
+    fn start(&mut self, what: &'static str) {
+        self.done += 1;
+        self.planned = self.planned.max(self.done);
+        self.progress(what);
+    }
+
+    fn progress(&self, what: &'static str) {
+        (self.progress)(Progress::Pass {
+            pass: self.done,
+            passes: self.planned,
+            what,
+            samples: (self.done > 1).then_some(self.total),
+        });
+    }
+}
+
+/// Pass 3's sums of one recording.
+#[derive(Clone)]
+struct KappaSums {
+    equations: Option<Vec<NormalEquations>>,
+    common: Option<CircleCoverage>,
+    own: Option<CircleCoverage>,
+    wander: Option<CircleWander>,
+}
+
+impl KappaSums {
+    fn merge(&mut self, other: Self) -> Result<()> {
+        match (self.equations.as_mut(), other.equations) {
+            (Some(a), Some(b)) => {
+                for (x, y) in a.iter_mut().zip(&b) {
+                    x.merge(y)?;
+                }
+            }
+            (None, b) => self.equations = b,
+            _ => {}
+        }
+        if let (Some(a), Some(b)) = (self.common.as_mut(), other.common.as_ref()) {
+            a.merge(b);
+        }
+        if let (Some(a), Some(b)) = (self.own.as_mut(), other.own.as_ref()) {
+            a.merge(b);
+        }
+        if let (Some(a), Some(b)) = (self.wander.as_mut(), other.wander) {
+            a.merge(b);
+        }
+        Ok(())
+    }
+}
+
+fn policy_error(e: impl Into<PipelineError>) -> PipelineError {
+    PipelineError::Step {
+        step: "learning the planar-task policy".to_owned(),
+        source: Box::new(e.into()),
+    }
+}
+
+fn merge_equations(
+    all: &mut Option<Vec<NormalEquations>>,
+    part: Vec<NormalEquations>,
+) -> Result<()> {
+    match all {
+        Some(a) => {
+            for (x, y) in a.iter_mut().zip(&part) {
+                x.merge(y)?;
+            }
+        }
+        None => *all = Some(part),
+    }
+    Ok(())
+}
+
+/// [`TaskKind::PlanarSurface`](super::TaskKind::PlanarSurface) for
+/// [`learn_recordings`](super::learn_recordings): one constraint per recording and one
+/// planar-task policy common to all (global or locally weighted), in the passes of this
+/// module.
+pub(super) fn learn_planar(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    paths: &[PathBuf],
+    cfg: &LearnConfig,
+    import: &Ros2Import,
+    opts: &StreamOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<StreamLearned> {
+    let n = chain.dof();
+    let reg = if cfg.with_task {
+        PlanarSurface::new(chain.clone())
+    } else {
+        PlanarSurface::without_task(chain.clone())
+    };
+    let choice = cfg.kappa_choice();
+    let wander_lags = opts.wander_lags.max(1);
+    let circle_wanted = matches!(choice, KappaChoice::Circle | KappaChoice::Auto);
+    let mut passes = Passes {
+        done: 0,
+        planned: 3 + usize::from(circle_wanted) + usize::from(!cfg.eta.is_empty()),
+        total: 0,
+        progress,
+    };
+
+    // Pass 1: constraint statistics and tool sums.
+    passes.start("constraint statistics");
+    let reservoir = if cfg.local_models > 0 {
+        opts.reservoir
+    } else {
+        0
+    };
+    let mut sums: Vec<(String, ConstraintSums)> = Vec::with_capacity(paths.len());
+    let mut reports = Vec::with_capacity(paths.len());
+    for (i, p) in paths.iter().enumerate() {
+        let file = u32::try_from(i).unwrap_or(u32::MAX);
+        let (s, report) = constraint_pass(
+            &reg,
+            p,
+            file,
+            n,
+            reservoir,
+            false,
+            cfg.seed,
+            import,
+            Some(chain),
+            progress,
+        )?;
+        sums.push((name_of(p), s));
+        reports.push((p.clone(), report));
+    }
+    passes.total = sums.iter().map(|(_, s)| s.samples).sum();
+    let (constraints, sim, _) = constraints_of(&reg, chain, &sums, cfg)?;
+
+    // The plane frame and origin of the in-memory fit: mean tool axis and position.
+    let (mut position, mut axis_sum) = ([0.0; 3], [0.0; 3]);
+    for (_, s) in &sums {
+        if let Some(t) = &s.tool {
+            for i in 0..3 {
+                position[i] += t.position[i];
+                axis_sum[i] += t.axis[i];
+            }
+        }
+    }
+    let count = passes.total.max(1) as f64;
+    let origin = position.map(|v| v / count);
+    let axis = match cfg.tool_axis {
+        Some(a) => a,
+        None => tool_axis_of_sum(axis_sum, passes.total).map_err(policy_error)?,
+    };
+    let frame = PlaneFrame::new(axis).map_err(policy_error)?;
+    let fields: Option<ReceptiveFields> = if cfg.local_models > 0 {
+        let states = Reservoir::states(sums.iter().map(|(_, d)| d.reservoir.clone()).collect());
+        Some(kmeans_on(states.as_ref(), cfg.local_models, cfg.seed).map_err(policy_error)?)
+    } else {
+        None
+    };
+    let features_of = |kappa: KappaBasis| -> Result<PlanarTaskFeatures> {
+        let f = PlanarTaskFeatures::new(chain.clone(), frame, kappa, &cfg.eta)?.with_origin(origin);
+        Ok(match &fields {
+            Some(fl) => f.with_fields(fl.clone())?,
+            None => f,
+        })
+    };
+    let plane = PlanarTaskFeatures::new(chain.clone(), frame, KappaBasis::Linear, &[])
+        .map_err(policy_error)?
+        .with_origin(origin);
+    let plane_path = |b: &capl_dataset::JointBlock<'_>| -> Result<Vec<[f64; 2]>> {
+        let mut vs = Vec::with_capacity(b.len());
+        plane.plane_path(&mut plane.workspace(), &samples_of(b)?, &mut vs)?;
+        Ok(vs)
+    };
+
+    // Pass 2: the common circle and each recording's own, from plane-coordinate moments.
+    let mut kappa = match choice {
+        KappaChoice::Cubic => KappaBasis::Cubic,
+        KappaChoice::Linear => KappaBasis::Linear,
+        KappaChoice::Circle | KappaChoice::Auto => KappaBasis::Linear,
+    };
+    let mut own: Vec<std::result::Result<KappaBasis, PolicyError>> = Vec::new();
+    if circle_wanted {
+        passes.start("plane-coordinate moments");
+        let mut all = CircleMoments::new();
+        for p in paths {
+            let (m, _) = read(
+                p,
+                import,
+                CircleMoments::new,
+                |acc: &mut CircleMoments, b| {
+                    plane_path(b)?.iter().for_each(|v| acc.push(*v));
+                    progress(Progress::Samples(b.len()));
+                    Ok(())
+                },
+                |a, b| a.merge(&b),
+            )?;
+            all.merge(&m);
+            own.push(m.circle());
+        }
+        kappa = match all.circle() {
+            Ok(c) => c,
+            Err(PolicyError::InvalidOption { .. }) if choice == KappaChoice::Auto => {
+                KappaBasis::Cubic
+            }
+            Err(e) => return Err(policy_error(e)),
+        };
+    }
+
+    // Pass 3: the κ-only fit, the circles' coverage and the wander.
+    let fit = FitOptions {
+        ridge: cfg.ridge,
+        ..FitOptions::default()
+    };
+    let local = fields.is_some();
+    let (equations, wanders, full) = loop {
+        let full = features_of(kappa).map_err(policy_error)?;
+        let kappa_only = full.without_eta();
+        let circle = matches!(kappa, KappaBasis::Circle { .. });
+        let own_ok: Option<Vec<KappaBasis>> = if circle {
+            own.iter().map(|r| r.as_ref().ok().copied()).collect()
+        } else {
+            None
+        };
+        let own_features: Option<Vec<PlanarTaskFeatures>> = match &own_ok {
+            Some(b) => Some(
+                b.iter()
+                    .map(|c| kappa_only.clone().with_kappa(*c))
+                    .collect::<std::result::Result<_, _>>()
+                    .map_err(policy_error)?,
+            ),
+            None => None,
+        };
+        passes.start("policy normal equations (κ)");
+        let mut per_file: Vec<KappaSums> = Vec::with_capacity(paths.len());
+        for (i, (p, c)) in paths.iter().zip(&constraints).enumerate() {
+            let centre = |b: KappaBasis| match b {
+                KappaBasis::Circle { centre, .. } => centre,
+                _ => [0.0; 2],
+            };
+            let own_basis = own_ok.as_ref().map(|o| o[i]);
+            let empty = KappaSums {
+                equations: None,
+                common: circle.then(|| CircleCoverage::new(centre(kappa))),
+                own: own_basis.map(|b| CircleCoverage::new(centre(b))),
+                wander: own_basis.map(|b| CircleWander::new(b, 0, wander_lags)),
+            };
+            // With a circle but an own fit that failed, only the common circle's coverage
+            // is needed (the failure is reported once that circle stands).
+            let equations_of = match (&own_features, circle) {
+                (Some(f), _) => Some(&f[i]),
+                (None, false) => Some(&kappa_only),
+                (None, true) => None,
+            };
+            let (s, _) = read(
+                p,
+                import,
+                || empty.clone(),
+                |acc: &mut KappaSums, b| {
+                    let samples = samples_of(b)?;
+                    if let Some(f) = equations_of {
+                        acc.equations =
+                            Some(PlanarTaskPolicy::lemma3_equations(f, c, &samples, local)?);
+                    }
+                    if circle {
+                        let vs = plane_path(b)?;
+                        for v in &vs {
+                            if let Some(cov) = acc.common.as_mut() {
+                                cov.push(*v);
+                            }
+                            if let Some(cov) = acc.own.as_mut() {
+                                cov.push(*v);
+                            }
+                        }
+                        if let Some(w) = acc.wander.as_mut() {
+                            *w = CircleWander::block(w, b.first, &vs);
+                        }
+                    }
+                    progress(Progress::Samples(b.len()));
+                    Ok(())
+                },
+                |a, b| {
+                    // Equal parameter counts on both sides: the merge cannot fail.
+                    let _ = a.merge(b);
+                },
+            )?;
+            per_file.push(s);
+        }
+        if circle {
+            let mut common = CircleCoverage::new([0.0; 2]);
+            for s in &per_file {
+                if let Some(c) = &s.common {
+                    common.merge(c);
+                }
+            }
+            if let Err(e) = common.check() {
+                if choice == KappaChoice::Auto {
+                    kappa = KappaBasis::Cubic;
+                    passes.planned += 1;
+                    continue;
+                }
+                return Err(policy_error(e));
+            }
+            for (r, s) in own.iter_mut().zip(&per_file) {
+                if r.is_err()
+                    && let Err(e) = std::mem::replace(r, Ok(KappaBasis::Linear))
+                {
+                    return Err(policy_error(e));
+                }
+                if let Some(cov) = &s.own {
+                    cov.check().map_err(policy_error)?;
+                }
+            }
+        }
+        let mut equations = None;
+        let mut wanders = Vec::with_capacity(per_file.len());
+        for s in per_file {
+            if let Some(e) = s.equations {
+                merge_equations(&mut equations, e)?;
+            }
+            wanders.push(match &s.wander {
+                Some(w) => w.finish(DemoWander::default()).map_err(policy_error)?,
+                None => DemoWander::default(),
+            });
+        }
+        break (equations.unwrap_or_default(), wanders, full);
+    };
+
+    // Further lags of the wander where it has not decorrelated yet.
+    let mut wanders = wanders;
+    let circle = matches!(kappa, KappaBasis::Circle { .. });
+    while circle && wanders.iter().any(|w| !w.is_complete()) {
+        passes.planned += 1;
+        passes.start("wander autocorrelation (further lags)");
+        for (i, p) in paths.iter().enumerate() {
+            if wanders[i].is_complete() {
+                continue;
+            }
+            let Some(Ok(basis)) = own.get(i) else {
+                return Err(PipelineError::Invalid(format!(
+                    "'{}': a wander without its own circle",
+                    p.display()
+                )));
+            };
+            // Windows double, so a wander that decorrelates late costs few passes.
+            let from = wanders[i].lags();
+            let empty = CircleWander::new(*basis, from, from.max(wander_lags));
+            let (w, _) = read(
+                p,
+                import,
+                || empty.clone(),
+                |acc: &mut CircleWander, b| {
+                    *acc = CircleWander::block(acc, b.first, &plane_path(b)?);
+                    progress(Progress::Samples(b.len()));
+                    Ok(())
+                },
+                |a, b| a.merge(b),
+            )?;
+            wanders[i] = w
+                .finish(std::mem::take(&mut wanders[i]))
+                .map_err(policy_error)?;
+        }
+    }
+
+    let mut first = step("learning the planar-task policy", || {
+        Ok(PlanarTaskPolicy::from_lemma3_equations(
+            full.without_eta(),
+            &equations,
+            fit,
+            local,
+            None,
+        )?)
+    })?;
+    if circle {
+        first.attract(&wanders);
+    }
+
+    // Pass 4: γ with κ held.
+    let policy = if cfg.eta.is_empty() {
+        first
+    } else {
+        passes.start("policy normal equations (γ)");
+        let mut all = None;
+        for (p, c) in paths.iter().zip(&constraints) {
+            let (e, _) = read(
+                p,
+                import,
+                || None,
+                |acc: &mut Option<Vec<NormalEquations>>, b| {
+                    let e = PlanarTaskPolicy::lemma3_equations(&full, c, &samples_of(b)?, local)?;
+                    merge_equations(acc, e)?;
+                    progress(Progress::Samples(b.len()));
+                    Ok(())
+                },
+                |a, b| {
+                    if let Some(b) = b {
+                        let _ = merge_equations(a, b);
+                    }
+                },
+            )?;
+            if let Some(e) = e {
+                merge_equations(&mut all, e)?;
+            }
+        }
+        step("learning the planar-task policy", || {
+            Ok(PlanarTaskPolicy::from_lemma3_equations(
+                full,
+                &all.unwrap_or_default(),
+                fit,
+                local,
+                Some(first.parameters()),
+            )?)
+        })?
+    };
+
+    // Pass 5: J, J1, J2 of each recording under its own constraint.
+    passes.start("costs");
+    let table = paths
+        .iter()
+        .zip(&constraints)
+        .zip(&sums)
+        .map(|((p, c), (name, d))| {
+            let k = cost_pass(p, import, c, &policy.under(c)?, progress)?;
+            let t = d.samples.max(1) as f64;
+            Ok(DemoCosts {
+                name: name.clone(),
+                samples: d.samples,
+                j: k[0] / t,
+                j1: k[1] / t,
+                j2: k[2] / t,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+
+    let mut warnings = Vec::new();
+    if choice == KappaChoice::Auto && policy.features().kappa_basis() == KappaBasis::Cubic {
+        warnings.push(CUBIC_KAPPA_WARNING.to_owned());
+    }
+    warn_variety(&sim, &mut warnings);
+    let mut model = super::planar_model_file(robot, &constraints[0], &policy, table, Vec::new());
+    model.training = TrainingSummary {
+        demonstrations: model.training.demonstrations,
+        notes: std::iter::once(training_note(cfg))
+            .chain(warnings.iter().cloned())
+            .collect(),
+        start_pose: sums.first().and_then(|(_, d)| d.first.clone()),
+    };
+    let diagnoses = sums
+        .iter()
+        .zip(&constraints)
+        .map(
+            |((name, _), c): (&(String, ConstraintSums), &ConstraintModel<PlanarSurface>)| {
+                (name.clone(), c.diagnosis().clone())
+            },
+        )
+        .collect();
+    Ok(StreamLearned {
+        learned: finish(model, diagnoses, sim, warnings, cfg)?,
+        reports,
+        passes: passes.done,
+    })
+}
