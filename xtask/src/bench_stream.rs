@@ -1,9 +1,10 @@
 //! `cargo xtask bench-stream`: learning straight from a long recording, timed end to end
-//! (file to written model) with its peak memory. The recording (7 LWR joints, a wiping-like
-//! motion under a tilted table, `u = N(q) π(q)` plus noise) is written at bench time with
-//! capl-dataset's [`RecordingWriter`] into `target/bench-stream/`, never committed; each
-//! measurement runs in a fresh process so that its peak resident memory (VmHWM) is the
-//! learning's alone.
+//! (file to written model) with its peak memory. Two recordings of the 7 LWR joints are written
+//! at bench time into `target/bench-stream/`, never committed: a joint-space motion under a
+//! tilted table (`u = N(q) π(q)` plus noise, capl-dataset's [`RecordingWriter`]) for the read,
+//! constant and generic runs, and capl-sim's wiping demonstrator going round a circle on a
+//! tilted table for the planar-surface run. Each measurement runs in a fresh process so that
+//! its peak resident memory (VmHWM) is the learning's alone.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -24,7 +25,7 @@ pub(crate) struct Options {
 /// One measured run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub(crate) struct Measurement {
-    /// What was run: `read` (one pass, nothing learnt), `constant` or `generic`.
+    /// What was run: `read` (one pass, nothing learnt), `constant`, `generic` or `planar`.
     pub(crate) what: String,
     pub(crate) samples: usize,
     pub(crate) passes: usize,
@@ -95,6 +96,31 @@ fn recording(o: &Options) -> Result<PathBuf, String> {
     Ok(path)
 }
 
+/// The wiping recording's path for these options, written if missing.
+fn wiping_recording(o: &Options) -> Result<PathBuf, String> {
+    std::fs::create_dir_all(&o.out).map_err(|e| format!("{}: {e}", o.out.display()))?;
+    let path = o.out.join(format!(
+        "lwr4-wiping-{}min-{}hz.mcap",
+        o.minutes, o.rate_hz as u64
+    ));
+    if path.is_file() {
+        return Ok(path);
+    }
+    let robot = pipeline::robots::lwr4().map_err(|e| e.to_string())?;
+    let ds = capl::sim::HumanDemos71 {
+        seed: 5,
+        count: 1,
+        samples: (o.minutes * 60.0 * o.rate_hz) as usize,
+        rate_hz: o.rate_hz,
+        ..capl::sim::HumanDemos71::default()
+    }
+    .generate(&robot.chain)
+    .map_err(|e| e.to_string())?;
+    capl::dataset::write_ros2_recording(&path, &ds.demonstrations[0], &RecordingTopics::default())
+        .map_err(|e| e.to_string())?;
+    Ok(path)
+}
+
 /// VmHWM of this process, from `/proc/self/status` (Linux).
 pub(crate) fn peak_bytes() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -124,12 +150,12 @@ pub(crate) fn measure(what: &str, file: &Path) -> Result<Measurement, String> {
             .map_err(|e| e.to_string())?;
             (count, 1)
         }
-        "constant" | "generic" => {
+        "constant" | "generic" | "planar" => {
             let cfg = LearnConfig {
-                task: if what == "constant" {
-                    TaskKind::Constant
-                } else {
-                    TaskKind::Generic
+                task: match what {
+                    "constant" => TaskKind::Constant,
+                    "generic" => TaskKind::Generic,
+                    _ => TaskKind::PlanarSurface,
                 },
                 constraints: Some(3),
                 ..LearnConfig::default()
@@ -178,11 +204,19 @@ pub(crate) fn run(o: &Options) -> Result<Vec<Measurement>, String> {
         started.elapsed().as_secs_f64()
     );
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let wiping = wiping_recording(o)?;
+    println!(
+        "recording {} ({:.1} MB, written or reused in {:.1} s)",
+        wiping.display(),
+        std::fs::metadata(&wiping).map_or(0.0, |m| m.len() as f64 / 1e6),
+        started.elapsed().as_secs_f64()
+    );
     let mut all = Vec::new();
-    for what in ["read", "constant", "generic"] {
+    for what in ["read", "constant", "generic", "planar"] {
+        let input = if what == "planar" { &wiping } else { &file };
         let out = Command::new(&exe)
             .args(["bench-stream-run", what])
-            .arg(&file)
+            .arg(input)
             .output()
             .map_err(|e| format!("cannot run {}: {e}", exe.display()))?;
         if !out.status.success() {

@@ -64,9 +64,10 @@ enum Task {
         #[arg(long, short)]
         package: Option<String>,
     },
-    /// Learning straight from a long recording (7 joints, written at bench time into
-    /// target/bench-stream/): one read pass, the constant and the generic task, each timed
-    /// from the file to the written model with its peak memory, in its own process.
+    /// Learning straight from long recordings (7 joints, written at bench time into
+    /// target/bench-stream/): one read pass, the constant and the generic task, and the
+    /// planar-surface task on a wiping recording, each timed from the file to the written
+    /// model with its peak memory, in its own process.
     BenchStream {
         /// Length of the recording, in minutes.
         #[arg(long, default_value_t = 60.0)]
