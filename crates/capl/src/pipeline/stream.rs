@@ -533,15 +533,18 @@ impl PolicySums {
     }
 }
 
+/// The recordings' normalised similarity (rows: constraint of, columns: data of).
+pub(super) type Similarity = Vec<Vec<f64>>;
+
 /// Each recording's constraint from its first-pass sums (the count `s` as
 /// [`learn`](super::learn) chooses it, unexcited recordings refused) and the recordings'
-/// similarity (empty when gap-chosen counts differ); no warnings yet.
+/// similarity (empty when gap-chosen counts differ).
 pub(super) fn constraints_of<R: ConstraintRegressor + Clone>(
     reg: &R,
     chain: &SerialChain,
     sums: &[(String, ConstraintSums)],
     cfg: &LearnConfig,
-) -> Result<(Vec<ConstraintModel<R>>, Vec<Vec<f64>>, Vec<String>)> {
+) -> Result<(Vec<ConstraintModel<R>>, Similarity)> {
     let n = chain.dof();
     let s = match (cfg.constraints, cfg.task) {
         (Some(s), _) => Some(s),
@@ -589,7 +592,7 @@ pub(super) fn constraints_of<R: ConstraintRegressor + Clone>(
         Err(_) if est.constraints.is_none() => Vec::new(),
         Err(e) => return Err(e.into()),
     };
-    Ok((constraints, sim, Vec::new()))
+    Ok((constraints, sim))
 }
 
 /// From the first pass's sums of each recording (named): the constraints, then passes 2 and
@@ -608,7 +611,8 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
 ) -> Result<Learned> {
     let n = chain.dof();
     let total: usize = sums.iter().map(|(_, s)| s.samples).sum();
-    let (constraints, sim, mut warnings) = constraints_of(&reg, chain, &sums, cfg)?;
+    let (constraints, sim) = constraints_of(&reg, chain, &sums, cfg)?;
+    let mut warnings = Vec::new();
     warn_variety(&sim, &mut warnings);
 
     let fit = FitOptions {

@@ -171,7 +171,7 @@ pub(super) fn learn_planar(
         reports.push((p.clone(), report));
     }
     passes.total = sums.iter().map(|(_, s)| s.samples).sum();
-    let (constraints, sim, _) = constraints_of(&reg, chain, &sums, cfg)?;
+    let (constraints, sim) = constraints_of(&reg, chain, &sums, cfg)?;
 
     // The plane frame and origin of the in-memory fit: mean tool axis and position.
     let (mut position, mut axis_sum) = ([0.0; 3], [0.0; 3]);
