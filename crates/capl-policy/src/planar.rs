@@ -857,17 +857,7 @@ impl PlanarTaskPolicy {
             });
         }
         for d in demos {
-            if d.action_dim() != n || d.state_dim() != n {
-                return Err(PolicyError::DimensionMismatch {
-                    what: "sample state/action length against the chain's dof",
-                    expected: n,
-                    found: if d.action_dim() != n {
-                        d.action_dim()
-                    } else {
-                        d.state_dim()
-                    },
-                });
-            }
+            check_samples(n, d)?;
         }
         let rows = total * n;
         if rows < p && opts.ridge == 0.0 {
@@ -983,17 +973,7 @@ impl PlanarTaskPolicy {
     ) -> Result<Vec<NormalEquations>> {
         check_constraint(features, constraint)?;
         let n = features.dof();
-        if d.action_dim() != n || d.state_dim() != n {
-            return Err(PolicyError::DimensionMismatch {
-                what: "sample state/action length against the chain's dof",
-                expected: n,
-                found: if d.action_dim() != n {
-                    d.action_dim()
-                } else {
-                    d.state_dim()
-                },
-            });
-        }
+        check_samples(n, d)?;
         if local && features.fields().is_none() {
             return Err(no_fields());
         }
@@ -1457,6 +1437,22 @@ impl<R: ConstraintRegressor> Policy for Constrained<'_, R> {
     fn evaluate(&self, ws: &mut Self::Workspace, x: &[f64], out: &mut [f64]) -> Result<()> {
         self.policy.evaluate(self.constraint, ws, x, out)
     }
+}
+
+/// Samples of `n`-joint states and actions.
+fn check_samples(n: usize, d: &Samples<'_>) -> Result<()> {
+    if d.action_dim() != n || d.state_dim() != n {
+        return Err(PolicyError::DimensionMismatch {
+            what: "sample state/action length against the chain's dof",
+            expected: n,
+            found: if d.action_dim() != n {
+                d.action_dim()
+            } else {
+                d.state_dim()
+            },
+        });
+    }
+    Ok(())
 }
 
 fn no_fields() -> PolicyError {

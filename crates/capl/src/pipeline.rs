@@ -6,7 +6,7 @@
 //! | `samples` | demonstrations as borrowed `n x T` views ([`DemoMats`]) and tool-path quantities |
 //! | `learn` | demonstrations to constraints, a policy and a model file ([`learn`], [`learn_constraints`], [`learn_planar_policy`]) |
 //! | `evaluate` | a model file against held-out data ([`evaluate`]); what a constraint stands for ([`surface_normal`]) |
-//! | `stream` | ROS 2 recordings of any length to a model in passes that keep only sums ([`learn_recordings`]) |
+//! | `stream` | ROS 2 recordings of any length to a model in passes that keep only sums ([`learn_recordings`]; `stream_planar` the planar-surface task's passes) |
 //! | `stats_file` | those sums in files, one job per recording, merged by another ([`recording_stats`], [`learn_from_stats`], [`StatsFile`]) |
 //! | `segment` | window similarity and segmentation of a recording ([`segment_stream`]) |
 //! | `execute` | a closed-loop run in capl-sim and what it measured ([`execute`], [`RunLog`], [`fit_loop`]) |
@@ -15,6 +15,38 @@
 //! dataset ─ demo_mats ─ learn_constraints ─ learn_planar_policy ─ cost_table
 //!     ─ planar_model_file / LearnedPolicy::save ─ load ─ execute (capl-sim) ─ RunLog
 //! ```
+
+/// Runs `$body` with `$reg` the constraint regressors of a joint-space task (`Constant` for
+/// [`TaskKind::Constant`], eq 29's `PlanarSurface` otherwise; with or without the task term)
+/// and `$spec` their model-file name: one place for the choice, whose regressor types differ.
+macro_rules! with_task_regressor {
+    ($task:expr, $with_task:expr, $chain:expr, |$reg:ident, $spec:ident| $body:expr) => {
+        match $task {
+            $crate::pipeline::TaskKind::Constant => {
+                let n = $chain.dof();
+                let $reg = if $with_task {
+                    capl_constraint::Constant::with_constant_task(n)
+                } else {
+                    capl_constraint::Constant::new(n)
+                };
+                let $spec = capl_policy::RegressorSpec::Constant {
+                    n,
+                    task: $with_task,
+                };
+                $body
+            }
+            _ => {
+                let $reg = if $with_task {
+                    capl_constraint::PlanarSurface::new($chain.clone())
+                } else {
+                    capl_constraint::PlanarSurface::without_task($chain.clone())
+                };
+                let $spec = capl_policy::RegressorSpec::PlanarSurface { task: $with_task };
+                $body
+            }
+        }
+    };
+}
 
 mod evaluate;
 mod execute;

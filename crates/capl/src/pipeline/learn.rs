@@ -2,8 +2,8 @@
 //! steps behind `capl learn` and `capl evaluate`.
 
 use capl_constraint::{
-    Constant, ConstraintDiagnosis, ConstraintModel, ConstraintRegressor, EstimationOptions,
-    LocalFit, PlanarSurface, RobustLoss, RobustOptions, fit_local, fit_robust, similarity_matrix,
+    ConstraintDiagnosis, ConstraintModel, ConstraintRegressor, EstimationOptions, LocalFit,
+    PlanarSurface, RobustLoss, RobustOptions, fit_local, fit_robust, similarity_matrix,
 };
 use capl_kinematics::SerialChain;
 use capl_policy::{
@@ -247,30 +247,9 @@ pub fn learn(
                 (model, diagnoses_of(demos, &constraints), sim)
             }
         }
-        TaskKind::Generic => joint_space(
-            surface_regressor(chain, cfg.with_task),
-            RegressorSpec::PlanarSurface {
-                task: cfg.with_task,
-            },
-            robot,
-            demos,
-            cfg,
-            opts,
-            &mut warnings,
-            &summary,
-        )?,
-        TaskKind::Constant => {
-            let reg = if cfg.with_task {
-                Constant::with_constant_task(n)
-            } else {
-                Constant::new(n)
-            };
-            let spec = RegressorSpec::Constant {
-                n,
-                task: cfg.with_task,
-            };
+        task => with_task_regressor!(task, cfg.with_task, chain, |reg, spec| {
             joint_space(reg, spec, robot, demos, cfg, opts, &mut warnings, &summary)?
-        }
+        }),
     };
     finish(model, diagnoses, similarity, warnings, cfg)
 }
@@ -462,7 +441,8 @@ pub(super) fn step<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
     })
 }
 
-fn surface_regressor(chain: &SerialChain, with_task: bool) -> PlanarSurface {
+/// Eq 29's regressors on `chain`, with or without the task term.
+pub(super) fn surface_regressor(chain: &SerialChain, with_task: bool) -> PlanarSurface {
     if with_task {
         PlanarSurface::new(chain.clone())
     } else {

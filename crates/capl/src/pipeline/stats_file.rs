@@ -6,10 +6,10 @@
 
 use std::path::{Path, PathBuf};
 
-use capl_constraint::{Constant, PlanarSurface, SampleStatistics, SampleStatisticsParts};
+use capl_constraint::{SampleStatistics, SampleStatisticsParts};
 use capl_kinematics::SerialChain;
 use capl_linalg::StatisticsParts;
-use capl_policy::{LinearMoments, RegressorSpec, RobotInfo};
+use capl_policy::{LinearMoments, RobotInfo};
 use serde::{Deserialize, Serialize};
 
 use super::learn::{LearnConfig, Learned, TaskKind};
@@ -189,46 +189,20 @@ pub fn recording_stats(
     });
     for (i, p) in paths.iter().enumerate() {
         let file = u32::try_from(i).unwrap_or(u32::MAX);
-        let (sums, _) = match cfg.task {
-            TaskKind::Constant => {
-                let reg = if cfg.with_task {
-                    Constant::with_constant_task(n)
-                } else {
-                    Constant::new(n)
-                };
-                constraint_pass(
-                    &reg,
-                    p,
-                    file,
-                    n,
-                    settings.reservoir,
-                    linear,
-                    cfg.seed,
-                    &import,
-                    None,
-                    progress,
-                )?
-            }
-            _ => {
-                let reg = if cfg.with_task {
-                    PlanarSurface::new(chain.clone())
-                } else {
-                    PlanarSurface::without_task(chain.clone())
-                };
-                constraint_pass(
-                    &reg,
-                    p,
-                    file,
-                    n,
-                    settings.reservoir,
-                    linear,
-                    cfg.seed,
-                    &import,
-                    None,
-                    progress,
-                )?
-            }
-        };
+        let (sums, _) = with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, _spec| {
+            constraint_pass(
+                &reg,
+                p,
+                file,
+                n,
+                settings.reservoir,
+                linear,
+                cfg.seed,
+                &import,
+                None,
+                progress,
+            )?
+        });
         let (ids, states) = sums.reservoir.parts();
         recordings.push(RecordingSums {
             name: name_of(p),
@@ -413,29 +387,7 @@ pub fn learn_from_stats(
         }
     }
     let import = capl_dataset::Ros2Import::default();
-    match cfg.task {
-        TaskKind::Constant => {
-            let reg = if cfg.with_task {
-                Constant::with_constant_task(n)
-            } else {
-                Constant::new(n)
-            };
-            let spec = RegressorSpec::Constant {
-                n,
-                task: cfg.with_task,
-            };
-            fit_from_sums(reg, spec, robot, chain, &[], sums, cfg, &import, &|_| {})
-        }
-        _ => {
-            let reg = if cfg.with_task {
-                PlanarSurface::new(chain.clone())
-            } else {
-                PlanarSurface::without_task(chain.clone())
-            };
-            let spec = RegressorSpec::PlanarSurface {
-                task: cfg.with_task,
-            };
-            fit_from_sums(reg, spec, robot, chain, &[], sums, cfg, &import, &|_| {})
-        }
-    }
+    with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, spec| {
+        fit_from_sums(reg, spec, robot, chain, &[], sums, cfg, &import, &|_| {})
+    })
 }

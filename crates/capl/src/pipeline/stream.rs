@@ -9,8 +9,8 @@
 use std::path::{Path, PathBuf};
 
 use capl_constraint::{
-    Constant, ConstraintDiagnosis, ConstraintModel, ConstraintRegressor, EstimationOptions,
-    PlanarSurface, SampleStatistics, Samples, similarity_from_statistics,
+    ConstraintDiagnosis, ConstraintModel, ConstraintRegressor, EstimationOptions, SampleStatistics,
+    Samples, similarity_from_statistics,
 };
 use capl_dataset::{JointBlock, Ros2Import, StreamReport, fold_joint_states};
 use capl_kinematics::SerialChain;
@@ -115,35 +115,14 @@ pub fn learn_recordings(
         return Err(PipelineError::Invalid("no recordings to learn from".into()));
     }
     check_supported(cfg)?;
-    let n = chain.dof();
     let import = recording_import(chain, &opts.import);
     match cfg.task {
         TaskKind::PlanarSurface => {
             super::stream_planar::learn_planar(robot, chain, paths, cfg, &import, opts, progress)
         }
-        TaskKind::Constant => {
-            let reg = if cfg.with_task {
-                Constant::with_constant_task(n)
-            } else {
-                Constant::new(n)
-            };
-            let spec = RegressorSpec::Constant {
-                n,
-                task: cfg.with_task,
-            };
+        task => with_task_regressor!(task, cfg.with_task, chain, |reg, spec| {
             joint_space(reg, spec, robot, chain, paths, cfg, &import, opts, progress)
-        }
-        TaskKind::Generic => {
-            let reg = if cfg.with_task {
-                PlanarSurface::new(chain.clone())
-            } else {
-                PlanarSurface::without_task(chain.clone())
-            };
-            let spec = RegressorSpec::PlanarSurface {
-                task: cfg.with_task,
-            };
-            joint_space(reg, spec, robot, chain, paths, cfg, &import, opts, progress)
-        }
+        }),
     }
 }
 
@@ -731,23 +710,10 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         let features = LocallyWeightedFeatures::new(base, fields)?;
         let mut all: Option<Vec<NormalEquations>> = None;
         for (p, c) in paths.iter().zip(&constraints) {
-            let (ne, _) = read(
-                p,
-                import,
-                || None,
-                |acc: &mut Option<Vec<NormalEquations>>, b| {
-                    let proj = ProjectedSamples::from_constraint(c, &samples_of(b)?)?;
-                    let ne = LinearPolicy::local_normal_equations(&features, &[proj])?;
-                    merge_all(acc, ne)?;
-                    progress(Progress::Samples(b.len()));
-                    Ok(())
-                },
-                |a, b| {
-                    if let Some(b) = b {
-                        let _ = merge_all(a, b);
-                    }
-                },
-            )?;
+            let ne = equations_pass(p, import, progress, |samples| {
+                let proj = ProjectedSamples::from_constraint(c, samples)?;
+                Ok(LinearPolicy::local_normal_equations(&features, &[proj])?)
+            })?;
             if let Some(ne) = ne {
                 merge_all(&mut all, ne)?;
             }
@@ -869,7 +835,11 @@ fn step<T>(what: &str, f: impl FnOnce() -> Result<T>) -> Result<T> {
     super::learn::step(what, f)
 }
 
-fn merge_all(acc: &mut Option<Vec<NormalEquations>>, ne: Vec<NormalEquations>) -> Result<()> {
+/// Adds each of `ne` to its counterpart in `acc` (or takes them when `acc` is empty).
+pub(super) fn merge_all(
+    acc: &mut Option<Vec<NormalEquations>>,
+    ne: Vec<NormalEquations>,
+) -> Result<()> {
     match acc {
         Some(a) => {
             for (x, y) in a.iter_mut().zip(&ne) {
@@ -879,6 +849,33 @@ fn merge_all(acc: &mut Option<Vec<NormalEquations>>, ne: Vec<NormalEquations>) -
         None => *acc = Some(ne),
     }
     Ok(())
+}
+
+/// One recording's normal equations (one set per model), `of` each block merged in file
+/// order; `None` without samples.
+pub(super) fn equations_pass(
+    path: &Path,
+    import: &Ros2Import,
+    progress: &(dyn Fn(Progress) + Sync),
+    of: impl Fn(&Samples<'_>) -> Result<Vec<NormalEquations>> + Sync,
+) -> Result<Option<Vec<NormalEquations>>> {
+    let (ne, _) = read(
+        path,
+        import,
+        || None,
+        |acc: &mut Option<Vec<NormalEquations>>, b| {
+            merge_all(acc, of(&samples_of(b)?)?)?;
+            progress(Progress::Samples(b.len()));
+            Ok(())
+        },
+        |a, b| {
+            if let Some(b) = b {
+                // Equal parameter counts on both sides: the merge cannot fail.
+                let _ = merge_all(a, b);
+            }
+        },
+    )?;
+    Ok(ne)
 }
 
 /// `[Σ J, Σ J1, Σ J2]` (sums over samples) of `policy` on one recording under `c`.

@@ -25,13 +25,13 @@ use capl_policy::{
 };
 
 use super::learn::{
-    CUBIC_KAPPA_WARNING, KappaChoice, LearnConfig, finish, kmeans_on, step, training_note,
-    warn_variety,
+    CUBIC_KAPPA_WARNING, KappaChoice, LearnConfig, finish, kmeans_on, step, surface_regressor,
+    training_note, warn_variety,
 };
 use super::samples::tool_axis_of_sum;
 use super::stream::{
     ConstraintSums, Progress, Reservoir, StreamLearned, StreamOptions, constraint_pass,
-    constraints_of, cost_pass, name_of, read, samples_of,
+    constraints_of, cost_pass, equations_pass, merge_all, name_of, read, samples_of,
 };
 use crate::error::{PipelineError, Result};
 
@@ -100,21 +100,6 @@ fn policy_error(e: impl Into<PipelineError>) -> PipelineError {
     }
 }
 
-fn merge_equations(
-    all: &mut Option<Vec<NormalEquations>>,
-    part: Vec<NormalEquations>,
-) -> Result<()> {
-    match all {
-        Some(a) => {
-            for (x, y) in a.iter_mut().zip(&part) {
-                x.merge(y)?;
-            }
-        }
-        None => *all = Some(part),
-    }
-    Ok(())
-}
-
 /// [`TaskKind::PlanarSurface`](super::TaskKind::PlanarSurface) for
 /// [`learn_recordings`](super::learn_recordings): one constraint per recording and one
 /// planar-task policy common to all (global or locally weighted), in the passes of this
@@ -129,11 +114,7 @@ pub(super) fn learn_planar(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StreamLearned> {
     let n = chain.dof();
-    let reg = if cfg.with_task {
-        PlanarSurface::new(chain.clone())
-    } else {
-        PlanarSurface::without_task(chain.clone())
-    };
+    let reg = surface_regressor(chain, cfg.with_task);
     let choice = cfg.kappa_choice();
     let wander_lags = opts.wander_lags.max(1);
     let circle_wanted = matches!(choice, KappaChoice::Circle | KappaChoice::Auto);
@@ -355,7 +336,7 @@ pub(super) fn learn_planar(
         let mut wanders = Vec::with_capacity(per_file.len());
         for s in per_file {
             if let Some(e) = s.equations {
-                merge_equations(&mut equations, e)?;
+                merge_all(&mut equations, e)?;
             }
             wanders.push(match &s.wander {
                 Some(w) => w.finish(DemoWander::default()).map_err(policy_error)?,
@@ -421,24 +402,13 @@ pub(super) fn learn_planar(
         passes.start("policy normal equations (γ)");
         let mut all = None;
         for (p, c) in paths.iter().zip(&constraints) {
-            let (e, _) = read(
-                p,
-                import,
-                || None,
-                |acc: &mut Option<Vec<NormalEquations>>, b| {
-                    let e = PlanarTaskPolicy::lemma3_equations(&full, c, &samples_of(b)?, local)?;
-                    merge_equations(acc, e)?;
-                    progress(Progress::Samples(b.len()));
-                    Ok(())
-                },
-                |a, b| {
-                    if let Some(b) = b {
-                        let _ = merge_equations(a, b);
-                    }
-                },
-            )?;
+            let e = equations_pass(p, import, progress, |samples| {
+                Ok(PlanarTaskPolicy::lemma3_equations(
+                    &full, c, samples, local,
+                )?)
+            })?;
             if let Some(e) = e {
-                merge_equations(&mut all, e)?;
+                merge_all(&mut all, e)?;
             }
         }
         step("learning the planar-task policy", || {
