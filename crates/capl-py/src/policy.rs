@@ -464,28 +464,7 @@ pub(crate) fn learn(
     ridge: f64,
     seed: u64,
 ) -> PyRes<Model> {
-    let task = match task.replace('-', "_").as_str() {
-        "planar_surface" => TaskKind::PlanarSurface,
-        "constant" => TaskKind::Constant,
-        "generic" => TaskKind::Generic,
-        t => {
-            return Err(input(format!(
-                "task: '{t}' is not one of 'planar_surface', 'constant', 'generic'"
-            )));
-        }
-    };
-    let kappa = match kappa {
-        None => None,
-        Some("auto") => Some(pipeline::KappaChoice::Auto),
-        Some("circle") => Some(pipeline::KappaChoice::Circle),
-        Some("cubic") => Some(pipeline::KappaChoice::Cubic),
-        Some("linear") => Some(pipeline::KappaChoice::Linear),
-        Some(k) => {
-            return Err(input(format!(
-                "kappa: '{k}' is not one of 'auto', 'circle', 'cubic', 'linear'"
-            )));
-        }
-    };
+    let (task, kappa) = (task_of(task)?, kappa_of(kappa)?);
     let ds = dataset_of(chain, demonstrations)?;
     let demos = pipeline::demo_mats(&ds, &chain.chain).or_raise()?;
     let cfg = LearnConfig {
@@ -513,6 +492,145 @@ pub(crate) fn learn(
             .map(|(n, d)| (n.clone(), d.to_string()))
             .collect(),
     })
+}
+
+/// `task` of [`learn`] and [`learn_recordings`].
+fn task_of(task: &str) -> PyRes<TaskKind> {
+    match task.replace('-', "_").as_str() {
+        "planar_surface" => Ok(TaskKind::PlanarSurface),
+        "constant" => Ok(TaskKind::Constant),
+        "generic" => Ok(TaskKind::Generic),
+        t => Err(input(format!(
+            "task: '{t}' is not one of 'planar_surface', 'constant', 'generic'"
+        ))),
+    }
+}
+
+/// `kappa` of [`learn`] and [`learn_recordings`].
+fn kappa_of(kappa: Option<&str>) -> PyRes<Option<pipeline::KappaChoice>> {
+    Ok(match kappa {
+        None => None,
+        Some("auto") => Some(pipeline::KappaChoice::Auto),
+        Some("circle") => Some(pipeline::KappaChoice::Circle),
+        Some("cubic") => Some(pipeline::KappaChoice::Cubic),
+        Some("linear") => Some(pipeline::KappaChoice::Linear),
+        Some(k) => {
+            return Err(input(format!(
+                "kappa: '{k}' is not one of 'auto', 'circle', 'cubic', 'linear'"
+            )));
+        }
+    })
+}
+
+/// Learns from ROS 2 recordings (MCAP files, one demonstration each, with velocities in the
+/// messages) without holding them: `capl learn BAGS...`, the same model as importing them and
+/// calling [`learn`], in passes that keep only sums (memory independent of their length).
+/// Returns the model and, per recording, a dict of what was read (`path`, `samples`,
+/// `chunks`, `dropped` glitch samples, `skipped_chunks` offsets, `passes`). `joint_topic`, `time` (`"header"` or
+/// `"log"`), `outliers` (`"drop"`, `"keep"`, `"error"`) and `skip_damaged_chunks` are the
+/// import's; the other options [`learn`]'s.
+#[pyfunction]
+#[pyo3(signature = (chain, paths, task="planar_surface", constraints=None, with_task=false, local_models=0, kappa=None, eta=None, tool_axis=None, ridge=1e-9, seed=1, joint_topic="/joint_states", time="header", outliers="drop", skip_damaged_chunks=false))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn learn_recordings<'py>(
+    py: Python<'py>,
+    chain: &Chain,
+    paths: Vec<PathBuf>,
+    task: &str,
+    constraints: Option<usize>,
+    with_task: bool,
+    local_models: usize,
+    kappa: Option<&str>,
+    eta: Option<Vec<usize>>,
+    tool_axis: Option<[f64; 3]>,
+    ridge: f64,
+    seed: u64,
+    joint_topic: &str,
+    time: &str,
+    outliers: &str,
+    skip_damaged_chunks: bool,
+) -> PyRes<(Model, Vec<Bound<'py, PyDict>>)> {
+    use capl::dataset::{GlitchOptions, OutlierPolicy, Ros2Import, TimeSource};
+    let (task, kappa) = (task_of(task)?, kappa_of(kappa)?);
+    let time_source = match time {
+        "header" => TimeSource::HeaderStamp,
+        "log" => TimeSource::LogTime,
+        v => return Err(input(format!("time: '{v}' is not one of 'header', 'log'"))),
+    };
+    let policy = match outliers {
+        "drop" => OutlierPolicy::Drop,
+        "keep" => OutlierPolicy::Keep,
+        "error" => OutlierPolicy::Error,
+        v => {
+            return Err(input(format!(
+                "outliers: '{v}' is not one of 'drop', 'keep', 'error'"
+            )));
+        }
+    };
+    let opts = pipeline::StreamOptions {
+        import: Ros2Import {
+            joint_topic: joint_topic.to_owned(),
+            time_source,
+            glitches: GlitchOptions {
+                policy,
+                ..GlitchOptions::default()
+            },
+            skip_damaged_chunks,
+            ..Ros2Import::default()
+        },
+        ..pipeline::StreamOptions::default()
+    };
+    let cfg = LearnConfig {
+        task,
+        constraints,
+        with_task,
+        local_models,
+        constraint_local_models: 0,
+        kappa,
+        eta: eta.unwrap_or_default(),
+        tool_axis,
+        robust: None,
+        ridge,
+        seed,
+    };
+    let streamed = py
+        .detach(|| {
+            pipeline::learn_recordings(&chain.robot, &chain.chain, &paths, &cfg, &opts, &|_| {})
+        })
+        .or_raise()?;
+    let reports = streamed
+        .reports
+        .iter()
+        .map(|(p, r)| {
+            let d = PyDict::new(py);
+            d.set_item("path", p.display().to_string())?;
+            d.set_item("samples", r.samples)?;
+            d.set_item("chunks", r.chunks)?;
+            d.set_item("dropped", r.glitches.dropped)?;
+            d.set_item(
+                "skipped_chunks",
+                r.skipped_chunks
+                    .iter()
+                    .map(|c| c.offset)
+                    .collect::<Vec<_>>(),
+            )?;
+            d.set_item("passes", streamed.passes)?;
+            Ok(d)
+        })
+        .collect::<PyRes<Vec<_>>>()?;
+    let learned = streamed.learned;
+    Ok((
+        Model {
+            m: learned.model,
+            warnings: learned.warnings,
+            diagnoses: learned
+                .diagnoses
+                .iter()
+                .map(|(n, d)| (n.clone(), d.to_string()))
+                .collect(),
+        },
+        reports,
+    ))
 }
 
 /// Loads a model file (as written by `capl learn` or `Model.save`).

@@ -8,7 +8,7 @@ import pytest
 
 import capl
 
-from conftest import DEMOS, SEEDS, load_chain, run_cli
+from conftest import DEMOS, RECORDINGS, SEEDS, load_chain, run_cli
 
 
 def circles(rng, normals, samples=300):
@@ -112,3 +112,35 @@ def test_a_model_refuses_another_robot(tmp_path):
     (tmp_path / "bad.json").write_text('{"format": "something else"}')
     with pytest.raises(capl.DataError):
         capl.load_model(str(tmp_path / "bad.json"))
+
+
+@pytest.mark.parametrize(
+    "chain_name, recording, task",
+    [
+        ("tracker", "tracker_wiping.mcap", "planar_surface"),
+        ("tracker", "tracker_curved.mcap", "constant"),
+        ("lwr4", "lwr4_wiping_session.mcap", "generic"),
+    ],
+)
+def test_learn_recordings_streams_to_the_imported_model(tmp_path, chain_name, recording, task):
+    chain = load_chain(chain_name)
+    path = RECORDINGS / recording
+    constraints = 1 if task == "constant" else None
+    streamed, reports = capl.learn_recordings(chain, [str(path)], task=task, constraints=constraints)
+    demo, report = capl.import_ros2(str(path), chain=chain)
+    imported = capl.learn(chain, [demo], task=task, constraints=constraints)
+    assert reports[0]["samples"] == len(demo.t) and reports[0]["dropped"] == report["dropped"]
+    assert reports[0]["passes"] >= 1
+    for a, b in zip(streamed.training, imported.training):
+        assert a["samples"] == b["samples"]
+        for key in ("J", "J1", "J2"):
+            assert a[key] == pytest.approx(b[key], rel=1e-8)
+    # Scored on the imported data, the two models agree too.
+    for a, b in zip(streamed.evaluate(chain, [demo]), imported.evaluate(chain, [demo])):
+        assert a["J"] == pytest.approx(b["J"], rel=1e-8)
+    streamed.save(str(tmp_path / "streamed.json"))
+    assert capl.load_model(str(tmp_path / "streamed.json")).training == streamed.training
+    with pytest.raises(capl.InputError, match="no recordings"):
+        capl.learn_recordings(chain, [])
+    with pytest.raises(capl.InputError, match="outliers"):
+        capl.learn_recordings(chain, [str(path)], outliers="maybe")

@@ -218,6 +218,28 @@ def learn(
     ridge: float = 1e-9,
     seed: int = 1,
 ) -> Model: ...
+def learn_recordings(
+    chain: Chain,
+    paths: Sequence[Path],
+    task: str = "planar_surface",
+    constraints: Optional[int] = None,
+    with_task: bool = False,
+    local_models: int = 0,
+    kappa: Optional[str] = None,
+    eta: Optional[Sequence[int]] = None,
+    tool_axis: Optional[Tuple[float, float, float]] = None,
+    ridge: float = 1e-9,
+    seed: int = 1,
+    joint_topic: str = "/joint_states",
+    time: str = "header",
+    outliers: str = "drop",
+    skip_damaged_chunks: bool = False,
+) -> Tuple[Model, list[dict[str, Any]]]:
+    """Learns from ROS 2 recordings (one demonstration each) without holding them, in passes
+    that keep only sums: the model `learn` gives on the imported recordings, and per recording
+    what was read (`path`, `samples`, `chunks`, `dropped`, `skipped_chunks`, `passes`)."""
+    ...
+
 def load_model(path: Path) -> Model: ...
 
 class Controller:
