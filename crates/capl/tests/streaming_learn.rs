@@ -695,3 +695,52 @@ fn wander_windows_continue_over_further_passes() {
         }
     }
 }
+
+/// A recording that changes between passes (still being written, or replaced) would mix the
+/// sums of two recordings: refused, naming it, for each task that reads it again.
+#[test]
+fn a_recording_that_changes_between_passes_is_refused() {
+    let (c, info) = chain("ur5_like.urdf", "base_link", "wiping_tool_tip");
+    let mut rng = Rng::seeded(9);
+    let q0 = [0.3, -1.2, 1.4, -1.7, -1.5, 0.2];
+    let short = demo(&c, &q0, &q0, &Rows::Table, 100.0, 600, &mut rng);
+    let long = demo(&c, &q0, &q0, &Rows::Table, 100.0, 900, &mut rng);
+    for (k, cfg) in [
+        LearnConfig {
+            task: TaskKind::Generic,
+            ..LearnConfig::default()
+        },
+        LearnConfig {
+            kappa: Some(capl::pipeline::KappaChoice::Cubic),
+            ..LearnConfig::default()
+        },
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let (a, b) = (
+            scratch(&format!("growing-{k}.mcap")),
+            scratch(&format!("grown-{k}.mcap")),
+        );
+        write_ros2_recording(&a, &short, &RecordingTopics::default()).unwrap();
+        write_ros2_recording(&b, &long, &RecordingTopics::default()).unwrap();
+        let err = learn_recordings(
+            &info,
+            &c,
+            std::slice::from_ref(&a),
+            &cfg,
+            &StreamOptions::default(),
+            &|p| {
+                if let Progress::Pass { pass: 2, .. } = p {
+                    std::fs::copy(&b, &a).unwrap();
+                }
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("changed between passes") && err.contains("600 samples, then 900"),
+            "{err}"
+        );
+    }
+}

@@ -157,18 +157,34 @@ pub(super) fn samples_of<'a>(b: &JointBlock<'a>) -> Result<Samples<'a>> {
     Ok(Samples::new(q, u)?)
 }
 
-/// Reads one recording, folding its blocks; errors name the file.
+/// Reads one recording, folding its blocks; errors name the file. A later pass gives
+/// `expected`, the samples of the first: a recording that changed between passes (still being
+/// written, or replaced) would mix sums of two recordings, and is refused.
 pub(super) fn read<A: Send>(
     path: &Path,
     import: &Ros2Import,
+    expected: Option<usize>,
     identity: impl Fn() -> A + Sync,
     fold: impl Fn(&mut A, &JointBlock<'_>) -> Result<()> + Sync,
     merge: impl Fn(&mut A, A),
 ) -> Result<(A, StreamReport)> {
-    fold_joint_states(path, import, identity, fold, merge).map_err(|e| PipelineError::Step {
-        step: format!("reading '{}'", path.display()),
-        source: Box::new(e),
-    })
+    let (a, report) = fold_joint_states(path, import, identity, fold, merge).map_err(|e| {
+        PipelineError::Step {
+            step: format!("reading '{}'", path.display()),
+            source: Box::new(e),
+        }
+    })?;
+    if let Some(first) = expected
+        && first != report.samples
+    {
+        return Err(PipelineError::Invalid(format!(
+            "'{}' changed between passes over it ({first} samples, then {}): learn from \
+             recordings that are no longer being written",
+            path.display(),
+            report.samples
+        )));
+    }
+    Ok((a, report))
 }
 
 /// The first pass's sums of one recording.
@@ -373,6 +389,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
     let (sums, report) = read(
         path,
         import,
+        None,
         || empty.clone(),
         |acc: &mut ConstraintSums, b| {
             let samples = samples_of(b)?;
@@ -668,7 +685,7 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
     let mut per_file: Vec<PolicySums> = Vec::new();
     let policy = if cfg.local_models == 0 {
         let mut all = NormalEquations::new(p_count);
-        for (p, c) in paths.iter().zip(&constraints) {
+        for ((p, c), (_, d)) in paths.iter().zip(&constraints).zip(&sums) {
             let empty = || PolicySums {
                 equations: NormalEquations::new(p_count),
                 nu_sq: 0.0,
@@ -677,6 +694,7 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
             let (ps, _) = read(
                 p,
                 import,
+                Some(d.samples),
                 empty,
                 |acc: &mut PolicySums, b| {
                     let proj = ProjectedSamples::from_constraint(c, &samples_of(b)?)?;
@@ -709,8 +727,8 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         let fields = kmeans_on(states.as_ref(), cfg.local_models, cfg.seed)?;
         let features = LocallyWeightedFeatures::new(base, fields)?;
         let mut all: Option<Vec<NormalEquations>> = None;
-        for (p, c) in paths.iter().zip(&constraints) {
-            let ne = equations_pass(p, import, progress, |samples| {
+        for ((p, c), (_, d)) in paths.iter().zip(&constraints).zip(&sums) {
+            let ne = equations_pass(p, import, d.samples, progress, |samples| {
                 let proj = ProjectedSamples::from_constraint(c, samples)?;
                 Ok(LinearPolicy::local_normal_equations(&features, &[proj])?)
             })?;
@@ -772,8 +790,10 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         .zip(&sums)
         .map(|((p, c), (name, d))| {
             let sums = match &policy {
-                JointPolicy::Global(pol) => cost_pass(p, import, c, pol, progress)?,
-                JointPolicy::Local(pol) => cost_pass(p, import, c, pol.as_ref(), progress)?,
+                JointPolicy::Global(pol) => cost_pass(p, import, d.samples, c, pol, progress)?,
+                JointPolicy::Local(pol) => {
+                    cost_pass(p, import, d.samples, c, pol.as_ref(), progress)?
+                }
             };
             let t = d.samples.max(1) as f64;
             Ok(DemoCosts {
@@ -856,12 +876,14 @@ pub(super) fn merge_all(
 pub(super) fn equations_pass(
     path: &Path,
     import: &Ros2Import,
+    expected: usize,
     progress: &(dyn Fn(Progress) + Sync),
     of: impl Fn(&Samples<'_>) -> Result<Vec<NormalEquations>> + Sync,
 ) -> Result<Option<Vec<NormalEquations>>> {
     let (ne, _) = read(
         path,
         import,
+        Some(expected),
         || None,
         |acc: &mut Option<Vec<NormalEquations>>, b| {
             merge_all(acc, of(&samples_of(b)?)?)?;
@@ -882,6 +904,7 @@ pub(super) fn equations_pass(
 pub(super) fn cost_pass<R: ConstraintRegressor, P: Policy>(
     path: &Path,
     import: &Ros2Import,
+    expected: usize,
     c: &ConstraintModel<R>,
     policy: &P,
     progress: &(dyn Fn(Progress) + Sync),
@@ -889,6 +912,7 @@ pub(super) fn cost_pass<R: ConstraintRegressor, P: Policy>(
     let (sums, _) = read(
         path,
         import,
+        Some(expected),
         || [0.0; 3],
         |acc: &mut [f64; 3], b| {
             let k = costs(c, policy, &samples_of(b)?)?;

@@ -203,10 +203,11 @@ pub(super) fn learn_planar(
     if circle_wanted {
         passes.start("plane-coordinate moments");
         let mut all = CircleMoments::new();
-        for p in paths {
+        for (p, (_, d)) in paths.iter().zip(&sums) {
             let (m, _) = read(
                 p,
                 import,
+                Some(d.samples),
                 CircleMoments::new,
                 |acc: &mut CircleMoments, b| {
                     plane_path(b)?.iter().for_each(|v| acc.push(*v));
@@ -275,6 +276,7 @@ pub(super) fn learn_planar(
             let (s, _) = read(
                 p,
                 import,
+                Some(sums[i].1.samples),
                 || empty.clone(),
                 |acc: &mut KappaSums, b| {
                     let samples = samples_of(b)?;
@@ -368,6 +370,7 @@ pub(super) fn learn_planar(
             let (w, _) = read(
                 p,
                 import,
+                Some(sums[i].1.samples),
                 || empty.clone(),
                 |acc: &mut CircleWander, b| {
                     *acc = CircleWander::block(acc, b.first, &plane_path(b)?);
@@ -401,8 +404,8 @@ pub(super) fn learn_planar(
     } else {
         passes.start("policy normal equations (γ)");
         let mut all = None;
-        for (p, c) in paths.iter().zip(&constraints) {
-            let e = equations_pass(p, import, progress, |samples| {
+        for ((p, c), (_, d)) in paths.iter().zip(&constraints).zip(&sums) {
+            let e = equations_pass(p, import, d.samples, progress, |samples| {
                 Ok(PlanarTaskPolicy::lemma3_equations(
                     &full, c, samples, local,
                 )?)
@@ -429,7 +432,7 @@ pub(super) fn learn_planar(
         .zip(&constraints)
         .zip(&sums)
         .map(|((p, c), (name, d))| {
-            let k = cost_pass(p, import, c, &policy.under(c)?, progress)?;
+            let k = cost_pass(p, import, d.samples, c, &policy.under(c)?, progress)?;
             let t = d.samples.max(1) as f64;
             Ok(DemoCosts {
                 name: name.clone(),
