@@ -66,7 +66,7 @@ pub struct ControllerConfig {
     /// stopped. Default 0.03.
     pub position_margin: f64,
     /// Damping schedule: below this relative pivot of `T_o` (see
-    /// [`PriorityInverse::compute`]) damping is applied. Default 1e-4.
+    /// [`PriorityInverse::compute`](capl_linalg::PriorityInverse::compute)) damping is applied. Default 1e-4.
     pub singular_pivot: f64,
     /// Damping schedule: the largest damping `λ_max`, reached at an exactly singular `T_o`:
     /// `λ = λ_max sqrt(1 - pivot / singular_pivot)`. Default 0.02.

@@ -329,7 +329,7 @@ fn wrapped(dt: f64) -> f64 {
 }
 
 /// [`DemoWander`] from consecutive blocks of one demonstration: per block the distances `f`
-/// and phases `θ` of its samples ([`push`](Self::push)), the lag sums `Σ f_k f_{k+l}` for a
+/// and phases `θ` of its samples ([`block`](Self::block)), the lag sums `Σ f_k f_{k+l}` for a
 /// window of lags within it, and its first and last values, so that merging consecutive
 /// blocks adds the pairs across their boundary. The mean is removed at the end from the
 /// plain sums (`Σ (f_k - μ)(f_{k+l} - μ)` from `Σ f_k f_{k+l}`, `Σ f` and the sums of the

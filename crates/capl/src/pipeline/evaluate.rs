@@ -66,7 +66,7 @@ impl ConstraintSource {
 /// simulation was generated with, or a previous model), and `None` without one.
 ///
 /// # Errors
-/// [`PipelineError::Step`] naming the demonstration: a robot mismatch, too few samples, or
+/// [`PipelineError::Step`](crate::PipelineError::Step) naming the demonstration: a robot mismatch, too few samples, or
 /// a reference of another robot.
 pub fn evaluate(
     model: &LearnedPolicy,

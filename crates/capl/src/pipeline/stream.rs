@@ -3,7 +3,7 @@
 //! closed form needs nothing else: the constraint from its statistics `Σ h hᵀ`, `Σ Φ_A Φ_Aᵀ`
 //! (eqs 18-21), then, with each demonstration's constraint known, the policy from its normal
 //! equations (eq 24), then the costs (eqs 11, 13, 14). Memory is the model's and a few chunks',
-//! whatever the recordings' length; the result is [`learn`](super::learn)'s on the imported
+//! whatever the recordings' length; the result is [`learn`](super::learn())'s on the imported
 //! demonstrations, to rounding.
 
 use std::path::{Path, PathBuf};
@@ -73,7 +73,7 @@ pub enum Progress {
 /// What [`learn_recordings`] produced.
 #[derive(Debug, Clone)]
 pub struct StreamLearned {
-    /// The model and its diagnoses, as [`learn`](super::learn) gives them.
+    /// The model and its diagnoses, as [`learn`](super::learn()) gives them.
     pub learned: Learned,
     /// Each recording's read (of the first pass).
     pub reports: Vec<(PathBuf, StreamReport)>,
@@ -93,7 +93,7 @@ pub fn recording_import(chain: &SerialChain, base: &Ros2Import) -> Ros2Import {
 }
 
 /// Learns one constraint per recording and one policy common to all, as
-/// [`learn`](super::learn) does on the imported recordings, in passes over the files that keep
+/// [`learn`](super::learn()) does on the imported recordings, in passes over the files that keep
 /// only sums: the constraint statistics (and action moments, first poses, a bounded sample of
 /// states for local models), then the policy's normal equations, then the costs. The
 /// [`TaskKind::Constant`] and [`TaskKind::Generic`] tasks, with one global or locally
@@ -102,7 +102,7 @@ pub fn recording_import(chain: &SerialChain, base: &Ros2Import) -> Ros2Import {
 /// # Errors
 /// [`PipelineError::Invalid`] for what only the in-memory path does (the planar-surface
 /// task, robust estimation, position-dependent constraints); the reading errors of each file
-/// (naming the file, chunk and message), then [`learn`](super::learn)'s.
+/// (naming the file, chunk and message), then [`learn`](super::learn())'s.
 pub fn learn_recordings(
     robot: &RobotInfo,
     chain: &SerialChain,
@@ -533,7 +533,7 @@ impl PolicySums {
 pub(super) type Similarity = Vec<Vec<f64>>;
 
 /// Each recording's constraint from its first-pass sums (the count `s` as
-/// [`learn`](super::learn) chooses it, unexcited recordings refused) and the recordings'
+/// [`learn`](super::learn()) chooses it, unexcited recordings refused) and the recordings'
 /// similarity (empty when gap-chosen counts differ).
 pub(super) fn constraints_of<R: ConstraintRegressor + Clone>(
     reg: &R,

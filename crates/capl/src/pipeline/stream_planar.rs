@@ -11,7 +11,7 @@
 //! 4. with `η` joints, the `γ` fit with `κ` held;
 //! 5. the costs.
 //!
-//! The result is [`learn`](super::learn)'s on the imported recordings, to rounding.
+//! The result is [`learn`](super::learn())'s on the imported recordings, to rounding.
 
 use std::path::PathBuf;
 
