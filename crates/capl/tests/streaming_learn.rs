@@ -744,3 +744,50 @@ fn a_recording_that_changes_between_passes_is_refused() {
         );
     }
 }
+
+/// The planar-surface task's passes (circle moments, coverage, wander, Lemma 3's equations)
+/// merge in file order: the model file is the same on 1 and 3 threads, to the byte.
+#[test]
+fn the_planar_task_does_not_depend_on_the_thread_count() {
+    let robot = pipeline::robots::lwr4().unwrap();
+    let (c, info) = (&robot.chain, &robot.info);
+    let ds = capl::sim::HumanDemos71 {
+        seed: 21,
+        count: 2,
+        samples: 20_000,
+        rate_hz: 1000.0,
+        ..capl::sim::HumanDemos71::default()
+    }
+    .generate(c)
+    .unwrap();
+    let paths: Vec<PathBuf> = ds
+        .demonstrations
+        .iter()
+        .enumerate()
+        .map(|(k, d)| {
+            let p = scratch(&format!("planar-threads-{k}.mcap"));
+            write_ros2_recording(&p, d, &RecordingTopics::default()).unwrap();
+            p
+        })
+        .collect();
+    let cfg = LearnConfig {
+        eta: vec![0, 6],
+        ..LearnConfig::default()
+    };
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let out = pool.install(|| {
+            learn_recordings(info, c, &paths, &cfg, &StreamOptions::default(), &|_| {}).unwrap()
+        });
+        let f = scratch(&format!("planar-threads-{threads}.json"));
+        out.learned.model.save(&f).unwrap();
+        (out.passes, std::fs::read(&f).unwrap())
+    };
+    let (passes, one) = run(1);
+    assert_eq!(passes, 5);
+    let (_, three) = run(3);
+    assert_eq!(one, three);
+}
