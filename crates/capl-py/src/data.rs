@@ -337,6 +337,27 @@ pub(crate) fn write_dataset(
     py.detach(|| dataset::write_dataset(&path, &ds)).or_raise()
 }
 
+/// `time` of the ROS 2 readers: `"header"` or `"log"`.
+pub(crate) fn time_source_of(time: &str) -> PyRes<TimeSource> {
+    match time {
+        "header" => Ok(TimeSource::HeaderStamp),
+        "log" => Ok(TimeSource::LogTime),
+        v => Err(input(format!("time: '{v}' is not one of 'header', 'log'"))),
+    }
+}
+
+/// `outliers` of the ROS 2 readers: `"drop"`, `"keep"` or `"error"`.
+pub(crate) fn outlier_policy_of(outliers: &str) -> PyRes<OutlierPolicy> {
+    match outliers {
+        "drop" => Ok(OutlierPolicy::Drop),
+        "keep" => Ok(OutlierPolicy::Keep),
+        "error" => Ok(OutlierPolicy::Error),
+        v => Err(input(format!(
+            "outliers: '{v}' is not one of 'drop', 'keep', 'error'"
+        ))),
+    }
+}
+
 /// Imports a ROS 2 recording (MCAP: `sensor_msgs/JointState`, optionally
 /// `geometry_msgs/WrenchStamped`) as a demonstration, with what the import saw as a dict.
 ///
@@ -371,21 +392,7 @@ pub(crate) fn import_ros2<'py>(
             )));
         }
     };
-    let time_source = match time {
-        "header" => TimeSource::HeaderStamp,
-        "log" => TimeSource::LogTime,
-        v => return Err(input(format!("time: '{v}' is not one of 'header', 'log'"))),
-    };
-    let policy = match outliers {
-        "drop" => OutlierPolicy::Drop,
-        "keep" => OutlierPolicy::Keep,
-        "error" => OutlierPolicy::Error,
-        v => {
-            return Err(input(format!(
-                "outliers: '{v}' is not one of 'drop', 'keep', 'error'"
-            )));
-        }
-    };
+    let (time_source, policy) = (time_source_of(time)?, outlier_policy_of(outliers)?);
     let opts = Ros2Import {
         joint_topic: joint_topic.to_owned(),
         wrench_topic,

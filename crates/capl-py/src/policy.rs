@@ -550,23 +550,10 @@ pub(crate) fn learn_recordings<'py>(
     outliers: &str,
     skip_damaged_chunks: bool,
 ) -> PyRes<(Model, Vec<Bound<'py, PyDict>>)> {
-    use capl::dataset::{GlitchOptions, OutlierPolicy, Ros2Import, TimeSource};
+    use capl::dataset::{GlitchOptions, Ros2Import};
     let (task, kappa) = (task_of(task)?, kappa_of(kappa)?);
-    let time_source = match time {
-        "header" => TimeSource::HeaderStamp,
-        "log" => TimeSource::LogTime,
-        v => return Err(input(format!("time: '{v}' is not one of 'header', 'log'"))),
-    };
-    let policy = match outliers {
-        "drop" => OutlierPolicy::Drop,
-        "keep" => OutlierPolicy::Keep,
-        "error" => OutlierPolicy::Error,
-        v => {
-            return Err(input(format!(
-                "outliers: '{v}' is not one of 'drop', 'keep', 'error'"
-            )));
-        }
-    };
+    let time_source = crate::data::time_source_of(time)?;
+    let policy = crate::data::outlier_policy_of(outliers)?;
     let opts = pipeline::StreamOptions {
         import: Ros2Import {
             joint_topic: joint_topic.to_owned(),

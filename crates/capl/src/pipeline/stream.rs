@@ -788,21 +788,11 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         .iter()
         .zip(&constraints)
         .zip(&sums)
-        .map(|((p, c), (name, d))| {
-            let sums = match &policy {
-                JointPolicy::Global(pol) => cost_pass(p, import, d.samples, c, pol, progress)?,
-                JointPolicy::Local(pol) => {
-                    cost_pass(p, import, d.samples, c, pol.as_ref(), progress)?
-                }
-            };
-            let t = d.samples.max(1) as f64;
-            Ok(DemoCosts {
-                name: name.clone(),
-                samples: d.samples,
-                j: sums[0] / t,
-                j1: sums[1] / t,
-                j2: sums[2] / t,
-            })
+        .map(|((p, c), (name, d))| match &policy {
+            JointPolicy::Global(pol) => cost_pass(p, import, name, d.samples, c, pol, progress),
+            JointPolicy::Local(pol) => {
+                cost_pass(p, import, name, d.samples, c, pol.as_ref(), progress)
+            }
         })
         .collect::<Result<Vec<_>>>()?;
     model_of(
@@ -900,15 +890,16 @@ pub(super) fn equations_pass(
     Ok(ne)
 }
 
-/// `[Σ J, Σ J1, Σ J2]` (sums over samples) of `policy` on one recording under `c`.
+/// `J`, `J1`, `J2` (means over the samples) of `policy` on the recording `name` under `c`.
 pub(super) fn cost_pass<R: ConstraintRegressor, P: Policy>(
     path: &Path,
     import: &Ros2Import,
+    name: &str,
     expected: usize,
     c: &ConstraintModel<R>,
     policy: &P,
     progress: &(dyn Fn(Progress) + Sync),
-) -> Result<[f64; 3]> {
+) -> Result<DemoCosts> {
     let (sums, _) = read(
         path,
         import,
@@ -929,5 +920,12 @@ pub(super) fn cost_pass<R: ConstraintRegressor, P: Policy>(
             }
         },
     )?;
-    Ok(sums)
+    let t = expected.max(1) as f64;
+    Ok(DemoCosts {
+        name: name.to_owned(),
+        samples: expected,
+        j: sums[0] / t,
+        j1: sums[1] / t,
+        j2: sums[2] / t,
+    })
 }

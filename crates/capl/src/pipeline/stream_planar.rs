@@ -19,7 +19,7 @@ use capl_constraint::{ConstraintModel, PlanarSurface, ReceptiveFields};
 use capl_dataset::Ros2Import;
 use capl_kinematics::SerialChain;
 use capl_policy::{
-    CircleCoverage, CircleMoments, CircleWander, DemoCosts, DemoWander, FitOptions, KappaBasis,
+    CircleCoverage, CircleMoments, CircleWander, DemoWander, FitOptions, KappaBasis,
     NormalEquations, PlanarTaskFeatures, PlanarTaskPolicy, PlaneFrame, PolicyError, RobotInfo,
     TrainingSummary,
 };
@@ -432,15 +432,7 @@ pub(super) fn learn_planar(
         .zip(&constraints)
         .zip(&sums)
         .map(|((p, c), (name, d))| {
-            let k = cost_pass(p, import, d.samples, c, &policy.under(c)?, progress)?;
-            let t = d.samples.max(1) as f64;
-            Ok(DemoCosts {
-                name: name.clone(),
-                samples: d.samples,
-                j: k[0] / t,
-                j1: k[1] / t,
-                j2: k[2] / t,
-            })
+            cost_pass(p, import, name, d.samples, c, &policy.under(c)?, progress)
         })
         .collect::<Result<Vec<_>>>()?;
 
