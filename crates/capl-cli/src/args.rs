@@ -51,11 +51,13 @@ pub(crate) enum Command {
         capl learn demos.mcap --urdf robot.urdf --base base_link --tip tool0 --task generic --local-models 16 -o policy.json\n  \
         capl learn bags/ --urdf robot.urdf --base base_link --tip tool0 --task constant -o policy.json")]
     Learn(LearnArgs),
-    /// The first pass's sums of ROS 2 recordings as a statistics file, for learning from many
-    /// recordings one job per file (`capl learn --from-stats` merges them).
+    /// A round's sums of ROS 2 recordings as a statistics file, for learning from many
+    /// recordings one job per file (`capl learn --from-stats` merges them): the constraint
+    /// statistics, or, --after the earlier rounds' files, the policy's sums.
     #[command(after_help = "Examples:\n  \
         capl stats bag_017.mcap --urdf robot.urdf --base base_link --tip tool0 --task constant -o bag_017.capl-stats\n  \
-        ls bags/*.mcap | xargs -P 2 -I{} capl stats {} --urdf robot.urdf --base base_link --tip tool0 --task constant -o {}.capl-stats")]
+        ls bags/*.mcap | xargs -P 2 -I{} capl stats {} --urdf robot.urdf --base base_link --tip tool0 --task constant -o {}.capl-stats\n  \
+        capl stats bag_017.mcap --urdf robot.urdf --base base_link --tip tool0 --task generic --after round1/*.capl-stats -o round2/bag_017.capl-stats")]
     Stats(StatsArgs),
     /// Costs (J, J1, J2) and NCPE (NUPE/NPPE against a reference) on held-out demonstrations.
     #[command(after_help = "Examples:\n  \
@@ -230,8 +232,9 @@ pub(crate) struct LearnArgs {
     /// and --tip).
     #[arg(required_unless_present = "from_stats")]
     pub(crate) inputs: Vec<PathBuf>,
-    /// Learn from statistics files (`capl stats`) instead: their sums merged (the constant
-    /// task with one global model; needs --urdf, --base, --tip).
+    /// Learn from statistics files (`capl stats`) instead: their sums merged (every round
+    /// the task takes: the first for the constant task with one global model, two or three
+    /// otherwise; needs --urdf, --base, --tip).
     #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with = "inputs")]
     pub(crate) from_stats: Vec<PathBuf>,
     #[command(flatten)]
@@ -322,6 +325,14 @@ pub(crate) struct StatsArgs {
     /// k-means and reservoir seed.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
+    /// The earlier rounds' statistics files of every recording (in the order the final
+    /// `capl learn --from-stats` gets them): make the next round's sums, under each
+    /// recording's constraint learnt from them.
+    #[arg(long, value_name = "FILE", num_args = 1..)]
+    pub(crate) after: Vec<PathBuf>,
+    /// Constraints s the final learn uses (as `capl learn --constraints`; with --after).
+    #[arg(long, value_name = "S", requires = "after")]
+    pub(crate) constraints: Option<usize>,
     #[command(flatten)]
     pub(crate) recording: RecordingArgs,
     /// Output statistics file.

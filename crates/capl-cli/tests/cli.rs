@@ -922,25 +922,49 @@ fn learn_streams_recordings_to_the_model_of_their_dataset() {
     args.extend(lwr_args(&urdf));
     ok(&args);
     assert_eq!(std::fs::read(&m1).unwrap(), std::fs::read(&m3).unwrap());
-    // Sums of the generic task need the policy's pass over the recordings: refused, saying so.
-    let part = dir.join("g.capl-stats").display().to_string();
-    let bag0 = bags.join("table_0.mcap").display().to_string();
-    let mut args = vec!["stats", bag0.as_str(), "--task", "generic", "-o", &part];
+    // The generic task in two rounds of files: round 1 as above, round 2 one job per
+    // recording after round 1's files; merged, the model learnt from the recordings directly,
+    // to the byte. Round 1 alone is refused, naming the command for round 2.
+    let mg1 = dir.join("mg1.json").display().to_string();
+    let mut args = vec!["learn", bags_s.as_str(), "--task", "generic", "-o", &mg1];
     args.extend(lwr_args(&urdf));
     ok(&args);
-    let mut args = vec![
-        "learn",
-        "--task",
-        "generic",
-        "-o",
-        &m3,
-        "--from-stats",
-        &part,
-    ];
-    args.extend(lwr_args(&urdf));
-    let (code, msg) = fails(&args);
+    let stats_of = |k: usize, round: usize, after: &[String]| {
+        let bag = bags.join(format!("table_{k}.mcap")).display().to_string();
+        let part = dir
+            .join(format!("g{round}_{k}.capl-stats"))
+            .display()
+            .to_string();
+        let mut args = vec!["stats", bag.as_str(), "--task", "generic", "-o", &part];
+        if !after.is_empty() {
+            args.push("--after");
+            args.extend(after.iter().map(String::as_str));
+        }
+        args.extend(lwr_args(&urdf));
+        let v = json(&args);
+        assert_eq!(v["round"], round);
+        part
+    };
+    let round1: Vec<String> = (0..3).map(|k| stats_of(k, 1, &[])).collect();
+    let mg2 = dir.join("mg2.json").display().to_string();
+    let learn_from = |files: &[String]| {
+        let mut args = vec!["learn", "--task", "generic", "-o", &mg2, "--from-stats"];
+        args.extend(files.iter().map(String::as_str));
+        args.extend(lwr_args(&urdf));
+        args.into_iter().map(str::to_owned).collect::<Vec<_>>()
+    };
+    let args = learn_from(&round1);
+    let (code, msg) = fails(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(code, 2, "{msg}");
-    assert!(msg.contains("learn from the recordings"), "{msg}");
+    assert!(
+        msg.contains("takes 2 rounds") && msg.contains("capl stats FILE --after"),
+        "{msg}"
+    );
+    let mut all = round1.clone();
+    all.extend((0..3).map(|k| stats_of(k, 2, &round1)));
+    let args = learn_from(&all);
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(std::fs::read(&mg1).unwrap(), std::fs::read(&mg2).unwrap());
 
     // Recordings name no robot; position-dependent constraints are the in-memory path's; a
     // capl dataset does not mix with recordings.

@@ -71,7 +71,8 @@ pub use segment::{
     segment_stream,
 };
 pub use stats_file::{
-    RecordingSums, STATS_FORMAT, STATS_SIZE_LIMIT, STATS_VERSION, StatsFile, StatsSettings,
-    StoredStatistics, learn_from_stats, recording_stats,
+    AfterRounds, RecordingPolicySums, RecordingSums, Round, STATS_FORMAT, STATS_SIZE_LIMIT,
+    STATS_VERSION, StatsFile, StatsSettings, StoredEquations, StoredStatistics, learn_from_stats,
+    recording_stats,
 };
 pub use stream::{Progress, StreamLearned, StreamOptions, learn_recordings, recording_import};

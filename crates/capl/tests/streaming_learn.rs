@@ -466,8 +466,17 @@ fn statistics_files_merge_to_the_streaming_model() {
     let parts: Vec<(PathBuf, StatsFile)> = paths
         .iter()
         .map(|p| {
-            let s =
-                recording_stats(&info, &c, std::slice::from_ref(p), &cfg, &opts, &|_| {}).unwrap();
+            let s = recording_stats(
+                &info,
+                &c,
+                std::slice::from_ref(p),
+                &cfg,
+                &opts,
+                &[],
+                &|_| {},
+            )
+            .unwrap()
+            .0;
             let f = p.with_extension("capl-stats");
             s.save(&f).unwrap();
             (f.clone(), StatsFile::load(&f).unwrap())
@@ -500,23 +509,197 @@ fn statistics_files_merge_to_the_streaming_model() {
         task: TaskKind::Generic,
         ..cfg.clone()
     };
-    let g = recording_stats(&info, &c, &paths[..1], &generic, &opts, &|_| {}).unwrap();
-    refused(
-        &generic,
-        &[(paths[0].clone(), g)],
-        "learn from the recordings",
-    );
+    let g = recording_stats(&info, &c, &paths[..1], &generic, &opts, &[], &|_| {})
+        .unwrap()
+        .0;
+    refused(&generic, &[(paths[0].clone(), g)], "takes 2 rounds");
     // Another version is refused naming it; a damaged file too.
-    let f = scratch("v2.capl-stats");
+    let f = scratch("v1.capl-stats");
     let mut v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&parts[0].0).unwrap()).unwrap();
-    v["version"] = 2.into();
+    v["version"] = 1.into();
     std::fs::write(&f, serde_json::to_vec(&v).unwrap()).unwrap();
     let err = StatsFile::load(&f).unwrap_err().to_string();
-    assert!(err.contains("version 2"), "{err}");
+    assert!(err.contains("version 1"), "{err}");
     let bytes = std::fs::read(&parts[0].0).unwrap();
     std::fs::write(&f, &bytes[..bytes.len() / 2]).unwrap();
     assert!(StatsFile::load(&f).is_err());
+}
+
+/// A task whose policy needs each recording's constraint first, in rounds of statistics files
+/// (each round one job per recording, each job after the earlier rounds' files): the model
+/// learnt from the recordings directly, to the byte. On a 6-joint arm under tables at 100 Hz
+/// with jittered stamps: the generic task with one global model (two rounds), with local models
+/// and with a task `b ≠ 0` (three); files made after other files or options, missing or doubled
+/// recordings, a recording the first round did not see and a round too many are refused by
+/// name.
+#[test]
+fn later_rounds_in_files_give_the_streaming_model() {
+    use capl::pipeline::{Round, StatsFile, learn_from_stats, recording_stats};
+    let (c, info) = chain("ur5_like.urdf", "base_link", "wiping_tool_tip");
+    let q0s = [
+        [0.3, -1.2, 1.4, -1.7, -1.5, 0.2],
+        [-0.4, -1.0, 1.2, -1.9, -1.4, -0.3],
+        [0.1, -1.4, 1.5, -1.4, -1.6, 0.5],
+    ];
+    let opts = StreamOptions::default();
+    for (seed, cfg, rounds) in [
+        (
+            5,
+            LearnConfig {
+                task: TaskKind::Generic,
+                ..LearnConfig::default()
+            },
+            2,
+        ),
+        (
+            6,
+            LearnConfig {
+                task: TaskKind::Generic,
+                local_models: 3,
+                seed: 4,
+                ..LearnConfig::default()
+            },
+            3,
+        ),
+        (
+            7,
+            LearnConfig {
+                task: TaskKind::Generic,
+                with_task: true,
+                constraints: Some(3),
+                ..LearnConfig::default()
+            },
+            3,
+        ),
+    ] {
+        let mut rng = Rng::seeded(seed);
+        let paths: Vec<PathBuf> = q0s
+            .iter()
+            .enumerate()
+            .map(|(k, q0)| {
+                let d = demo(&c, q0, &q0s[0], &Rows::Table, 80.0, 700 + 100 * k, &mut rng);
+                let p = scratch(&format!("rounds-{seed}-{k}.mcap"));
+                write_ros2_recording(&p, &d, &RecordingTopics::default()).unwrap();
+                p
+            })
+            .collect();
+        let direct = learn_recordings(&info, &c, &paths, &cfg, &opts, &|_| {}).unwrap();
+        assert_eq!(direct.passes, rounds);
+        // A round: one job per recording, each file written and read back.
+        let round = |r: usize, after: &[(PathBuf, StatsFile)]| -> Vec<(PathBuf, StatsFile)> {
+            paths
+                .iter()
+                .map(|p| {
+                    let s = recording_stats(
+                        &info,
+                        &c,
+                        std::slice::from_ref(p),
+                        &cfg,
+                        &opts,
+                        after,
+                        &|_| {},
+                    )
+                    .unwrap()
+                    .0;
+                    assert_eq!(s.round.number(), r);
+                    let f = p.with_extension(format!("r{r}.capl-stats"));
+                    s.save(&f).unwrap();
+                    (f.clone(), StatsFile::load(&f).unwrap())
+                })
+                .collect()
+        };
+        let err = |files: &[(PathBuf, StatsFile)], cfg: &LearnConfig| {
+            learn_from_stats(&info, &c, files, cfg)
+                .unwrap_err()
+                .to_string()
+        };
+        let mut files = round(1, &[]);
+        let first = files.clone();
+        let e = err(&files, &cfg);
+        assert!(e.contains(&format!("takes {rounds} rounds")), "{e}");
+        files.extend(round(2, &first));
+        if rounds == 3 {
+            let e = err(&files, &cfg);
+            assert!(e.contains("takes 3 rounds"), "{e}");
+            let earlier = files.clone();
+            files.extend(round(3, &earlier));
+        } else {
+            // No third round: asked for, it is refused.
+            let e = recording_stats(&info, &c, &paths[..1], &cfg, &opts, &files, &|_| {})
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("takes 2 round(s)"), "{e}");
+        }
+        let merged = learn_from_stats(&info, &c, &files, &cfg).unwrap();
+        let (a, b) = (scratch("rounds-direct.json"), scratch("rounds-merged.json"));
+        direct.learned.model.save(&a).unwrap();
+        merged.model.save(&b).unwrap();
+        assert_eq!(
+            std::fs::read(&a).unwrap(),
+            std::fs::read(&b).unwrap(),
+            "{} rounds, seed {seed}",
+            rounds
+        );
+        // The later rounds' files in another order merge the same (matched by name).
+        let mut shuffled = first.clone();
+        shuffled.extend(files[3..].iter().rev().cloned());
+        let again = learn_from_stats(&info, &c, &shuffled, &cfg).unwrap();
+        again.model.save(&b).unwrap();
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+
+        // Round-2 sums made after the first round's files in another order (other recording
+        // indices for the k-means sample, another similarity) are refused, as are other
+        // options, a missing and a doubled recording.
+        let mut other_order = first.clone();
+        other_order.swap(0, 1);
+        let late = recording_stats(&info, &c, &paths[..1], &cfg, &opts, &other_order, &|_| {})
+            .unwrap()
+            .0;
+        let mut mixed = files.clone();
+        mixed[3].1 = late;
+        assert!(
+            err(&mixed, &cfg).contains("made after other"),
+            "{}",
+            err(&mixed, &cfg)
+        );
+        let e = err(
+            &files,
+            &LearnConfig {
+                constraints: Some(2),
+                ..cfg.clone()
+            },
+        );
+        assert!(e.contains("made after other"), "{e}");
+        let mut missing = files.clone();
+        missing.remove(4);
+        let e = err(&missing, &cfg);
+        assert!(e.contains("missing") && e.contains("rounds-"), "{e}");
+        let mut doubled = files.clone();
+        doubled.push(files[3].clone());
+        let e = err(&doubled, &cfg);
+        assert!(e.contains("give each once"), "{e}");
+        // A recording the first round did not see.
+        let e = recording_stats(&info, &c, &paths[..1], &cfg, &opts, &first[1..], &|_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("is not among the first round"), "{e}");
+        assert!(files.iter().any(|(_, f)| f.round == Round::Policy));
+    }
+    // The planar-surface task's rounds are not in files: refused, saying what to do.
+    let cfg = LearnConfig::default();
+    let e = recording_stats(
+        &info,
+        &c,
+        &[scratch("rounds-5-0.mcap")],
+        &cfg,
+        &opts,
+        &[],
+        &|_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("learn from the recordings"), "{e}");
 }
 
 /// The planar-surface task (§4, the paper's wiping case) streams to the in-memory model: the

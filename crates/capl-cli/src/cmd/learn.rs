@@ -383,36 +383,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     for w in &learned.warnings {
         out.warn(w);
     }
-    for (p, r) in streamed.iter().flat_map(|(l, _)| &l.reports) {
-        if r.glitches.dropped > 0 {
-            out.warn(&format!(
-                "'{}': {} glitch sample(s) dropped ({} repeated stamps, {} over speed, {} in jumps)",
-                p.display(),
-                r.glitches.dropped,
-                r.glitches.repeated_stamps,
-                r.glitches.over_speed,
-                r.glitches.jumps
-            ));
-        }
-        for c in &r.skipped_chunks {
-            out.warn(&format!(
-                "'{}': damaged chunk at byte {} ({} bytes) left out: {}",
-                p.display(),
-                c.offset,
-                c.length,
-                c.error
-            ));
-        }
-        if let Some(t) = &r.truncation {
-            out.warn(&format!(
-                "'{}': the file is damaged after byte {} of {} ({}); learnt from the intact part",
-                p.display(),
-                t.offset,
-                t.file_size,
-                t.error
-            ));
-        }
-    }
+    warn_reads(out, streamed.iter().flat_map(|(l, _)| &l.reports));
     let recordings = streamed.as_ref().map(|(l, seconds)| {
         json!({
             "passes": l.passes,
@@ -462,4 +433,41 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         "model": a.output.display().to_string(),
     }));
     Ok(())
+}
+
+/// Warns of what reading each recording left out (glitches, damaged chunks, a damaged tail).
+pub(crate) fn warn_reads<'a>(
+    out: &Output,
+    reports: impl IntoIterator<Item = &'a (std::path::PathBuf, capl::dataset::StreamReport)>,
+) {
+    for (p, r) in reports {
+        if r.glitches.dropped > 0 {
+            out.warn(&format!(
+                "'{}': {} glitch sample(s) dropped ({} repeated stamps, {} over speed, {} in jumps)",
+                p.display(),
+                r.glitches.dropped,
+                r.glitches.repeated_stamps,
+                r.glitches.over_speed,
+                r.glitches.jumps
+            ));
+        }
+        for c in &r.skipped_chunks {
+            out.warn(&format!(
+                "'{}': damaged chunk at byte {} ({} bytes) left out: {}",
+                p.display(),
+                c.offset,
+                c.length,
+                c.error
+            ));
+        }
+        if let Some(t) = &r.truncation {
+            out.warn(&format!(
+                "'{}': the file is damaged after byte {} of {} ({}); learnt from the intact part",
+                p.display(),
+                t.offset,
+                t.file_size,
+                t.error
+            ));
+        }
+    }
 }

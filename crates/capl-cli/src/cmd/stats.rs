@@ -1,12 +1,12 @@
-//! `capl stats BAG.mcap|DIR... --urdf R --base B --tip T [--task constant|generic] -o
-//! part.capl-stats`: the first pass's sums of recordings, to merge with `capl learn
-//! --from-stats`.
+//! `capl stats BAG.mcap|DIR... --urdf R --base B --tip T [--task constant|generic]
+//! [--after EARLIER.capl-stats...] -o part.capl-stats`: a round's sums of recordings, to merge
+//! with `capl learn --from-stats`.
 
 use capl::pipeline::{self, LearnConfig, Progress, TaskKind};
 use serde_json::json;
 
 use crate::args::{StatsArgs, TaskArg};
-use crate::cmd::learn::{expand, robot_of_recordings, stream_options};
+use crate::cmd::learn::{expand, robot_of_recordings, stream_options, warn_reads};
 use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 
@@ -37,24 +37,41 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
         with_task: a.with_task,
         local_models: a.local_models,
         seed: a.seed,
+        constraints: a.constraints,
         ..LearnConfig::default()
     };
+    let after = a
+        .after
+        .iter()
+        .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
+        .collect::<std::result::Result<Vec<_>, capl::PipelineError>>()
+        .map_err(ctx("cannot read the earlier rounds' statistics"))?;
     let opts = stream_options(&a.recording);
     let started = std::time::Instant::now();
     let counter = out.counter();
     let progress = |p: Progress| counter.report(p);
-    let stats =
-        pipeline::recording_stats(&robot.info, &robot.chain, &files, &cfg, &opts, &progress)
-            .map_err(ctx("computing the statistics"))?;
+    let (stats, reports) = pipeline::recording_stats(
+        &robot.info,
+        &robot.chain,
+        &files,
+        &cfg,
+        &opts,
+        &after,
+        &progress,
+    )
+    .map_err(ctx("computing the statistics"))?;
     counter.finish();
+    warn_reads(out, &reports);
     let seconds = started.elapsed().as_secs_f64();
     stats
         .save(&target)
         .map_err(ctx("cannot write the statistics file"))?;
-    let samples: usize = stats.recordings.iter().map(|r| r.samples).sum();
+    let held = stats.summaries();
+    let samples: usize = held.iter().map(|(_, t)| t).sum();
     out.text(&format!(
-        "{} recording(s), {samples} samples, task {} ({:.2} s); wrote {}\n",
-        stats.recordings.len(),
+        "round {}: {} recording(s), {samples} samples, task {} ({:.2} s); wrote {}\n",
+        stats.round.number(),
+        held.len(),
         cfg.task.name(),
         seconds,
         a.output.display()
@@ -62,11 +79,11 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
     out.document(&json!({
         "statistics": a.output.display().to_string(),
         "task": cfg.task.name(),
+        "round": stats.round.number(),
         "seconds": seconds,
-        "recordings": stats.recordings.iter().map(|r| json!({
-            "name": r.name,
-            "file": r.file,
-            "samples": r.samples,
+        "recordings": held.iter().map(|(name, samples)| json!({
+            "name": name,
+            "samples": samples,
         })).collect::<Vec<_>>(),
     }));
     Ok(())

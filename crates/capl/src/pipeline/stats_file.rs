@@ -1,21 +1,26 @@
-//! Statistics files (`.capl-stats`): the first pass's sums of a set of recordings, written by
-//! one job per file and merged by another, so that a fleet's recordings are learnt from on any
-//! engine that maps files and reduces by merging, and only the sums travel. Versioned JSON
-//! (numbers round-trip exactly), with the chain's URDF hash and the settings the sums depend on;
-//! atomic writes.
+//! Statistics files (`.capl-stats`): one round's sums of a set of recordings, written by one
+//! job per file and merged by another, so that a fleet's recordings are learnt from on any
+//! engine that maps files and reduces by merging, and only the sums travel. Round 1 holds the
+//! constraint statistics; a task whose policy needs each recording's constraint first takes a
+//! round 2 (the policy's normal equations under it) and, for local models or a task `b ≠ 0`, a
+//! round 3 (the costs), each made after the earlier rounds' files, whose digest it records.
+//! Versioned JSON (numbers round-trip exactly), with the chain's URDF hash and the settings the
+//! sums depend on; atomic writes.
 
 use std::path::{Path, PathBuf};
 
-use capl_constraint::{SampleStatistics, SampleStatisticsParts};
+use capl_constraint::{ConstraintRegressor, SampleStatistics, SampleStatisticsParts};
+use capl_dataset::StreamReport;
 use capl_kinematics::SerialChain;
 use capl_linalg::StatisticsParts;
-use capl_policy::{LinearMoments, RobotInfo};
+use capl_policy::{DemoCosts, LinearMoments, NormalEquations, RegressorSpec, RobotInfo};
 use serde::{Deserialize, Serialize};
 
 use super::learn::{LearnConfig, Learned, TaskKind};
 use super::stream::{
-    ConstraintSums, Progress, Reservoir, StreamOptions, constraint_pass, fit_from_sums, name_of,
-    recording_import,
+    ConstraintSums, JointPlan, PolicyPart, PolicySums, Progress, Reservoir, StreamOptions,
+    constraint_pass, costs_of_parts, fit_joint_policy, joint_cost_part, joint_plan, model_of,
+    name_of, one_round_model, policy_part, recording_import,
 };
 use crate::error::{PipelineError, Result};
 
@@ -23,7 +28,7 @@ use crate::error::{PipelineError, Result};
 pub const STATS_FORMAT: &str = "capl-stats";
 
 /// The layout version written; files of other versions are refused by name.
-pub const STATS_VERSION: u32 = 1;
+pub const STATS_VERSION: u32 = 2;
 
 /// Largest statistics file read (1 GiB).
 pub const STATS_SIZE_LIMIT: u64 = 1 << 30;
@@ -45,7 +50,42 @@ pub struct StatsSettings {
     pub joint_topic: String,
 }
 
-/// A statistics file: the first pass's sums of each recording.
+/// A round of passes over the recordings.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Round {
+    /// Round 1: the constraint statistics (eq 21) and what else the first pass keeps.
+    Constraint,
+    /// Round 2: the policy's normal equations (eq 24) under each recording's constraint.
+    Policy,
+    /// Round 3: each recording's costs (eqs 11, 13, 14) under the learnt policy.
+    Costs,
+}
+
+impl Round {
+    /// 1, 2 or 3.
+    pub fn number(self) -> usize {
+        match self {
+            Self::Constraint => 1,
+            Self::Policy => 2,
+            Self::Costs => 3,
+        }
+    }
+}
+
+/// What a later round's sums were made after: the earlier rounds' sums (a digest of them, in
+/// the order given) and the learn options the reduce between used.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AfterRounds {
+    /// SHA-256 (hex) of the settings, these options and the earlier rounds' sums.
+    pub digest: String,
+    /// The constraint count `s` given (`--constraints`), if any.
+    pub constraints: Option<usize>,
+    /// The policy fit's ridge.
+    pub ridge: f64,
+}
+
+/// A statistics file: one round's sums of each recording.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StatsFile {
     /// [`STATS_FORMAT`].
@@ -56,11 +96,45 @@ pub struct StatsFile {
     pub robot: RobotInfo,
     /// How.
     pub settings: StatsSettings,
-    /// Each recording's sums.
+    /// The round whose sums the file holds.
+    pub round: Round,
+    /// For rounds 2 and 3: the earlier rounds the sums were made after.
+    pub after: Option<AfterRounds>,
+    /// Round 1: each recording's sums.
+    #[serde(default)]
     pub recordings: Vec<RecordingSums>,
+    /// Round 2: each recording's policy sums.
+    #[serde(default)]
+    pub policy: Vec<RecordingPolicySums>,
+    /// Round 3: each recording's costs.
+    #[serde(default)]
+    pub costs: Vec<DemoCosts>,
 }
 
-/// One recording's sums.
+impl StatsFile {
+    /// The recordings (name, samples) whose sums the file holds.
+    pub fn summaries(&self) -> Vec<(&str, usize)> {
+        match self.round {
+            Round::Constraint => self
+                .recordings
+                .iter()
+                .map(|r| (r.name.as_str(), r.samples))
+                .collect(),
+            Round::Policy => self
+                .policy
+                .iter()
+                .map(|r| (r.name.as_str(), r.samples))
+                .collect(),
+            Round::Costs => self
+                .costs
+                .iter()
+                .map(|r| (r.name.as_str(), r.samples))
+                .collect(),
+        }
+    }
+}
+
+/// One recording's first-round sums.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RecordingSums {
     /// The demonstration's name (the file stem).
@@ -82,6 +156,59 @@ pub struct RecordingSums {
     /// `Σ φ φᵀ`, `Σ u φᵀ`, `Σ u uᵀ` when the policy follows from them (state-independent
     /// constraint, one global model).
     pub linear: Option<[Vec<f64>; 3]>,
+}
+
+/// One recording's second-round sums.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RecordingPolicySums {
+    /// The demonstration's name (the file stem).
+    pub name: String,
+    /// The file read.
+    pub file: String,
+    /// Samples (as its first round read).
+    pub samples: usize,
+    /// Whether these are the equations of local models (one set per model; none for a
+    /// recording without samples) or of one global model (one set).
+    pub local: bool,
+    /// The normal equations `G`, `r` (eq 24) under the recording's constraint.
+    pub equations: Vec<StoredEquations>,
+    /// `Σ ‖N u‖²` (one global model).
+    pub nu_sq: f64,
+    /// `Σ ‖u - N u‖²` (one global model).
+    pub pu_sq: f64,
+}
+
+/// [`NormalEquations`] in a file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StoredEquations {
+    /// Parameters `p`.
+    pub params: usize,
+    /// `G` (`p x p` row-major, upper triangle).
+    pub g: Vec<f64>,
+    /// `r`.
+    pub r: Vec<f64>,
+    /// Scalar equations summed.
+    pub rows: usize,
+}
+
+impl StoredEquations {
+    fn of(e: &NormalEquations) -> Self {
+        Self {
+            params: e.params(),
+            g: e.g().to_vec(),
+            r: e.r().to_vec(),
+            rows: e.rows(),
+        }
+    }
+
+    fn restore(&self) -> Result<NormalEquations> {
+        Ok(NormalEquations::from_parts(
+            self.params,
+            self.g.clone(),
+            self.r.clone(),
+            self.rows,
+        )?)
+    }
 }
 
 /// [`SampleStatisticsParts`] in a file.
@@ -161,26 +288,55 @@ fn state_independent(task: TaskKind) -> bool {
     task == TaskKind::Constant
 }
 
-/// The first pass over each recording (as [`super::learn_recordings`] makes it), as a
-/// statistics file.
+/// Refuses the task whose rounds after the first are not in files.
+fn refuse_planar(cfg: &LearnConfig) -> Result<()> {
+    if cfg.task == TaskKind::PlanarSurface {
+        return Err(PipelineError::Invalid(
+            "statistics files do not hold the planar-surface task's rounds (its policy takes              four or five passes over each recording): learn from the recordings              (`capl learn BAGS...`), or use --task generic or constant"
+                .into(),
+        ));
+    }
+    Ok(())
+}
+
+/// A round's pass over each recording (as [`super::learn_recordings`] makes it), as a
+/// statistics file: with no `after` files, the first round (the constraint statistics); after
+/// the first round's files (every recording's, in the order the final learn will be given
+/// them), the second (the policy's normal equations under each recording's constraint,
+/// recomputed from those files); after the first two rounds' files, the third (the costs).
 ///
 /// # Errors
-/// [`PipelineError::Invalid`] for the tasks streaming does not do; the reading errors of each
-/// file.
+/// [`PipelineError::Invalid`] for the tasks and options streaming does not do, for `after`
+/// files that do not fit together (another robot, settings, missing or doubled recordings,
+/// sums made after other files) or whose task needs no further round, and for a recording
+/// not among them; the reading errors of each file.
+///
+/// Returns the file and, for the first round, each recording's read (glitches dropped,
+/// damaged chunks left out: a later round reads the same samples, or refuses the recording as
+/// changed).
 pub fn recording_stats(
     robot: &RobotInfo,
     chain: &SerialChain,
     paths: &[PathBuf],
     cfg: &LearnConfig,
     opts: &StreamOptions,
+    after: &[(PathBuf, StatsFile)],
     progress: &(dyn Fn(Progress) + Sync),
-) -> Result<StatsFile> {
+) -> Result<(StatsFile, Vec<(PathBuf, StreamReport)>)> {
     super::stream::check_supported(cfg)?;
+    refuse_planar(cfg)?;
+    if !after.is_empty() {
+        return Ok((
+            later_round(robot, chain, paths, cfg, opts, after, progress)?,
+            Vec::new(),
+        ));
+    }
     let n = chain.dof();
     let import = recording_import(chain, &opts.import);
     let settings = settings_of(cfg, opts);
     let linear = cfg.local_models == 0 && state_independent(cfg.task);
     let mut recordings = Vec::with_capacity(paths.len());
+    let mut reports = Vec::with_capacity(paths.len());
     progress(Progress::Pass {
         pass: 1,
         passes: 1,
@@ -189,7 +345,7 @@ pub fn recording_stats(
     });
     for (i, p) in paths.iter().enumerate() {
         let file = u32::try_from(i).unwrap_or(u32::MAX);
-        let (sums, _) = with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, _spec| {
+        let (sums, report) = with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, _spec| {
             constraint_pass(
                 &reg,
                 p,
@@ -218,14 +374,191 @@ pub fn recording_stats(
                 [zz.to_vec(), uz.to_vec(), uu.to_vec()]
             }),
         });
+        reports.push((p.clone(), report));
     }
-    Ok(StatsFile {
+    let file = StatsFile {
         format: STATS_FORMAT.to_owned(),
         version: STATS_VERSION,
         robot: robot.clone(),
         settings,
+        round: Round::Constraint,
+        after: None,
         recordings,
+        policy: Vec::new(),
+        costs: Vec::new(),
+    };
+    Ok((file, reports))
+}
+
+/// Round 2 or 3 over `paths`, after the earlier rounds' files.
+fn later_round(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    paths: &[PathBuf],
+    cfg: &LearnConfig,
+    opts: &StreamOptions,
+    after: &[(PathBuf, StatsFile)],
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<StatsFile> {
+    let g = gather(robot, chain, after, cfg)?;
+    let import = recording_import(chain, &opts.import);
+    if import.joint_topic != g.settings.joint_topic {
+        return Err(PipelineError::Invalid(format!(
+            "the first round read topic '{}', this round '{}': give the same --joint-topic",
+            g.settings.joint_topic, import.joint_topic
+        )));
+    }
+    let (next, digest) = match (&g.policy, &g.costs) {
+        (None, _) => (Round::Policy, g.digest1.clone()),
+        (Some(_), None) => (Round::Costs, g.digest2.clone().unwrap_or_default()),
+        (Some(_), Some(_)) => {
+            return Err(PipelineError::Invalid(
+                "the files given hold every round: learn from them (`capl learn --from-stats`)"
+                    .into(),
+            ));
+        }
+    };
+    let mut policy = Vec::new();
+    let mut costs = Vec::new();
+    with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, _spec| {
+        let plan = joint_plan(&reg, chain, &g.first, cfg)?;
+        if next.number() > plan.passes {
+            return Err(PipelineError::Invalid(format!(
+                "{} takes {} round(s), and the files given hold them: learn from them                  (`capl learn --from-stats`)",
+                task_label(cfg),
+                plan.passes
+            )));
+        }
+        let fitted = match (next, &g.policy) {
+            (Round::Costs, Some(parts)) => Some(fit_joint_policy(&plan, parts, cfg)?),
+            _ => None,
+        };
+        progress(Progress::Pass {
+            pass: next.number(),
+            passes: plan.passes,
+            what: if next == Round::Policy {
+                "policy normal equations"
+            } else {
+                "costs"
+            },
+            samples: None,
+        });
+        for p in paths {
+            let name = name_of(p);
+            let i = g.first.iter().position(|(n, _)| *n == name).ok_or_else(|| {
+                PipelineError::Invalid(format!(
+                    "'{}' (recording '{name}') is not among the first round's recordings of                      the files given: make its first-round sums with `capl stats`, and give                      every recording's",
+                    p.display()
+                ))
+            })?;
+            let expected = g.first[i].1.samples;
+            match &fitted {
+                None => policy.push(policy_sums_of(
+                    &name,
+                    p,
+                    expected,
+                    &policy_part(&plan, i, p, &import, expected, progress)?,
+                )),
+                Some(pol) => costs.push(joint_cost_part(
+                    &plan, pol, i, &name, p, &import, expected, progress,
+                )?),
+            }
+        }
+        Ok::<(), PipelineError>(())
+    })?;
+    Ok(StatsFile {
+        format: STATS_FORMAT.to_owned(),
+        version: STATS_VERSION,
+        robot: robot.clone(),
+        settings: g.settings,
+        round: next,
+        after: Some(AfterRounds {
+            digest,
+            constraints: cfg.constraints,
+            ridge: cfg.ridge,
+        }),
+        recordings: Vec::new(),
+        policy,
+        costs,
     })
+}
+
+/// "the generic task with local models", as messages say it.
+fn task_label(cfg: &LearnConfig) -> String {
+    format!(
+        "the {} task{}{}",
+        cfg.task.name(),
+        if cfg.with_task {
+            " with a task b(x)"
+        } else {
+            ""
+        },
+        if cfg.local_models > 0 {
+            " with local models"
+        } else {
+            ""
+        }
+    )
+}
+
+fn policy_sums_of(
+    name: &str,
+    path: &Path,
+    samples: usize,
+    part: &PolicyPart,
+) -> RecordingPolicySums {
+    let (local, equations, nu_sq, pu_sq) = match part {
+        PolicyPart::Global(ps) => (
+            false,
+            vec![StoredEquations::of(&ps.equations)],
+            ps.nu_sq,
+            ps.pu_sq,
+        ),
+        PolicyPart::Local(ne) => (
+            true,
+            ne.iter().flatten().map(StoredEquations::of).collect(),
+            0.0,
+            0.0,
+        ),
+    };
+    RecordingPolicySums {
+        name: name.to_owned(),
+        file: path.display().to_string(),
+        samples,
+        local,
+        equations,
+        nu_sq,
+        pu_sq,
+    }
+}
+
+fn policy_part_of(r: &RecordingPolicySums) -> Result<PolicyPart> {
+    let equations = r
+        .equations
+        .iter()
+        .map(StoredEquations::restore)
+        .collect::<Result<Vec<_>>>()?;
+    if r.local {
+        return Ok(PolicyPart::Local(
+            (!equations.is_empty()).then_some(equations),
+        ));
+    }
+    let [equations] = <[NormalEquations; 1]>::try_from(equations).map_err(|e| {
+        PipelineError::Invalid(format!(
+            "{} sets of normal equations for one global model",
+            e.len()
+        ))
+    })?;
+    if !(r.nu_sq.is_finite() && r.pu_sq.is_finite()) {
+        return Err(PipelineError::Invalid(
+            "a residual sum is not finite".into(),
+        ));
+    }
+    Ok(PolicyPart::Global(PolicySums {
+        equations,
+        nu_sq: r.nu_sq,
+        pu_sq: r.pu_sq,
+    }))
 }
 
 impl StatsFile {
@@ -274,24 +607,37 @@ impl StatsFile {
     }
 }
 
-/// Merges statistics files and learns from them what [`super::learn_recordings`] learns
-/// from the recordings they summarise: the constraints and, when the first pass's sums
-/// determine it (the constant task with one global model), the policy and its costs.
-///
-/// # Errors
-/// [`PipelineError::Invalid`] for files made on another robot (URDF hash) or with other
-/// settings than `cfg`'s, and for a task whose policy needs a pass over the recordings under
-/// the learnt constraints (learn from the recordings); then as [`super::learn_recordings`].
-pub fn learn_from_stats(
+/// The sums of a set of statistics files, checked and in order: the first round's of each
+/// recording (in the order given), and the later rounds' in that order, with the digests
+/// that later rounds record.
+struct Gathered {
+    settings: StatsSettings,
+    first: Vec<(String, ConstraintSums)>,
+    digest1: String,
+    policy: Option<Vec<PolicyPart>>,
+    digest2: Option<String>,
+    costs: Option<Vec<DemoCosts>>,
+}
+
+/// SHA-256 (hex) of `value`'s JSON.
+fn digest_of(value: &impl Serialize) -> Result<String> {
+    use sha2::Digest;
+    let bytes = serde_json::to_vec(value).map_err(|e| PipelineError::Invalid(e.to_string()))?;
+    Ok(sha2::Sha256::digest(&bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect())
+}
+
+fn gather(
     robot: &RobotInfo,
     chain: &SerialChain,
     files: &[(PathBuf, StatsFile)],
     cfg: &LearnConfig,
-) -> Result<Learned> {
+) -> Result<Gathered> {
     let Some((first_path, first)) = files.first() else {
         return Err(PipelineError::Invalid("no statistics files".into()));
     };
-    super::stream::check_supported(cfg)?;
     let want = StatsSettings {
         reservoir: first.settings.reservoir,
         joint_topic: first.settings.joint_topic.clone(),
@@ -320,22 +666,23 @@ pub fn learn_from_stats(
                 first_path.display()
             )));
         }
-    }
-    if !(cfg.local_models == 0 && state_independent(cfg.task)) {
-        return Err(PipelineError::Invalid(format!(
-            "the {} task{} needs a pass over the recordings under the learnt constraints for \
-             its policy, which statistics files do not hold yet: learn from the recordings \
-             (`capl learn BAGS...`), or use --task constant with one global model",
-            cfg.task.name(),
-            if cfg.local_models > 0 {
-                " with local models"
-            } else {
-                ""
-            }
-        )));
+        let held = match f.round {
+            Round::Constraint => (f.policy.len() + f.costs.len(), f.after.is_some()),
+            Round::Policy => (f.recordings.len() + f.costs.len(), f.after.is_none()),
+            Round::Costs => (f.recordings.len() + f.policy.len(), f.after.is_none()),
+        };
+        if held != (0, false) {
+            return Err(PipelineError::Invalid(format!(
+                "'{}': a round-{} file holding other rounds' sums (damaged): make it again \
+                 with `capl stats`",
+                p.display(),
+                f.round.number()
+            )));
+        }
     }
     let n = chain.dof();
-    let mut sums = Vec::new();
+    let mut sums: Vec<(String, ConstraintSums)> = Vec::new();
+    let mut stored: Vec<&RecordingSums> = Vec::new();
     for (p, f) in files {
         for (k, r) in f.recordings.iter().enumerate() {
             let at = |why: String| {
@@ -384,10 +731,197 @@ pub fn learn_from_stats(
                     tool: None,
                 },
             ));
+            stored.push(r);
         }
     }
-    let import = capl_dataset::Ros2Import::default();
-    with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, spec| {
-        fit_from_sums(reg, spec, robot, chain, &[], sums, cfg, &import, &|_| {})
+    if sums.is_empty() {
+        return Err(PipelineError::Invalid(
+            "none of the statistics files holds first-round sums (`capl stats` without \
+             --after): give every recording's"
+                .into(),
+        ));
+    }
+    let digest1 = digest_of(&(&want, cfg.constraints, cfg.ridge, &stored))?;
+    let names: Vec<&str> = sums.iter().map(|(n, _)| n.as_str()).collect();
+    let later = |round: Round, expected: &str| -> Result<Option<Vec<(usize, &Path)>>> {
+        let mut at: Vec<Option<(usize, &Path)>> = vec![None; names.len()];
+        let mut any = false;
+        for (p, f) in files.iter().filter(|(_, f)| f.round == round) {
+            any = true;
+            let after = f.after.as_ref().map(|a| a.digest.as_str()).unwrap_or("");
+            if after != expected {
+                let opts = f.after.as_ref().map_or(String::new(), |a| {
+                    format!(
+                        " (made with --constraints {:?}, ridge {})",
+                        a.constraints, a.ridge
+                    )
+                });
+                return Err(PipelineError::Invalid(format!(
+                    "'{}' holds round-{} sums made after other earlier-round files or \
+                     options{opts} than these: make it again with `capl stats FILE --after` \
+                     the earlier rounds' files given here, in this order, and the same options",
+                    p.display(),
+                    round.number()
+                )));
+            }
+            for (k, (name, samples)) in f.summaries().into_iter().enumerate() {
+                let mut matches = names.iter().enumerate().filter(|(_, n)| **n == name);
+                let (Some((i, _)), None) = (matches.next(), matches.next()) else {
+                    return Err(PipelineError::Invalid(format!(
+                        "'{}', recording {k} ('{name}'): {} recordings of that name in the \
+                         first round's files (each needs one, under a name of its own)",
+                        p.display(),
+                        names.iter().filter(|n| **n == name).count()
+                    )));
+                };
+                if samples != sums[i].1.samples {
+                    return Err(PipelineError::Invalid(format!(
+                        "'{}', recording '{name}': {samples} samples, its first round {}: \
+                         the recording changed between rounds",
+                        p.display(),
+                        sums[i].1.samples
+                    )));
+                }
+                if let Some((_, earlier)) = at[i] {
+                    return Err(PipelineError::Invalid(format!(
+                        "round-{} sums of '{name}' in both '{}' and '{}': give each once",
+                        round.number(),
+                        earlier.display(),
+                        p.display()
+                    )));
+                }
+                at[i] = Some((k, p.as_path()));
+            }
+        }
+        if !any {
+            return Ok(None);
+        }
+        let missing: Vec<&str> = names
+            .iter()
+            .zip(&at)
+            .filter(|(_, a)| a.is_none())
+            .map(|(n, _)| *n)
+            .collect();
+        if !missing.is_empty() {
+            return Err(PipelineError::Invalid(format!(
+                "round-{} sums of {} recording(s) missing ({}{}): give every recording's",
+                round.number(),
+                missing.len(),
+                missing[..missing.len().min(5)].join(", "),
+                if missing.len() > 5 { ", ..." } else { "" }
+            )));
+        }
+        Ok(Some(at.into_iter().flatten().collect()))
+    };
+    let file_of = |p: &Path| files.iter().find(|(q, _)| q == p).map(|(_, f)| f);
+    let (policy, digest2) = match later(Round::Policy, &digest1)? {
+        None => (None, None),
+        Some(at) => {
+            let stored: Vec<&RecordingPolicySums> = at
+                .iter()
+                .filter_map(|&(k, p)| file_of(p).map(|f| &f.policy[k]))
+                .collect();
+            let parts = stored
+                .iter()
+                .map(|r| {
+                    policy_part_of(r).map_err(|e| {
+                        PipelineError::Invalid(format!("round-2 sums of '{}': {e}", r.name))
+                    })
+                })
+                .collect::<Result<Vec<_>>>()?;
+            (Some(parts), Some(digest_of(&(&digest1, &stored))?))
+        }
+    };
+    let costs = match &digest2 {
+        None => {
+            if files.iter().any(|(_, f)| f.round == Round::Costs) {
+                return Err(PipelineError::Invalid(
+                    "round-3 sums without the round-2 files they were made after: give both".into(),
+                ));
+            }
+            None
+        }
+        Some(d2) => later(Round::Costs, d2)?.map(|at| {
+            at.iter()
+                .filter_map(|&(k, p)| file_of(p).map(|f| f.costs[k].clone()))
+                .collect()
+        }),
+    };
+    Ok(Gathered {
+        settings: want,
+        first: sums,
+        digest1,
+        policy,
+        digest2,
+        costs,
     })
+}
+
+/// Merges statistics files and learns from them what [`super::learn_recordings`] learns
+/// from the recordings they summarise. The files hold every round the task takes: the first
+/// round's alone for the constant task with one global model; with the second round's
+/// ([`recording_stats`] after the first round's files) for a constraint that depends on the
+/// state or local models; with the third's too for local models or a task `b ≠ 0`.
+///
+/// # Errors
+/// [`PipelineError::Invalid`] for files made on another robot (URDF hash), with other
+/// settings than `cfg`'s or after other files, for missing or doubled recordings, and for a
+/// round the task takes that the files do not hold (naming the command that makes it); then
+/// as [`super::learn_recordings`].
+pub fn learn_from_stats(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    files: &[(PathBuf, StatsFile)],
+    cfg: &LearnConfig,
+) -> Result<Learned> {
+    super::stream::check_supported(cfg)?;
+    refuse_planar(cfg)?;
+    let g = gather(robot, chain, files, cfg)?;
+    with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, spec| {
+        reduce(reg, spec, robot, chain, g, cfg)
+    })
+}
+
+fn reduce<R: ConstraintRegressor + Clone>(
+    reg: R,
+    spec: RegressorSpec,
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    g: Gathered,
+    cfg: &LearnConfig,
+) -> Result<Learned> {
+    let plan: JointPlan<R> = joint_plan(&reg, chain, &g.first, cfg)?;
+    let held = 1 + usize::from(g.policy.is_some()) + usize::from(g.costs.is_some());
+    if held > plan.passes {
+        return Err(PipelineError::Invalid(format!(
+            "{} takes {} round(s), and the files given hold {held}: leave out the later \
+             rounds' files",
+            task_label(cfg),
+            plan.passes
+        )));
+    }
+    if held < plan.passes {
+        return Err(PipelineError::Invalid(format!(
+            "{} takes {} rounds (its policy needs each recording's constraint first{}), and \
+             the files given hold {held}: map each recording again with `capl stats FILE \
+             --after` these files (in this order, with the same options), then learn from \
+             all rounds' files (`capl learn --from-stats`)",
+            task_label(cfg),
+            plan.passes,
+            if plan.passes == 3 {
+                ", its costs the policy"
+            } else {
+                ""
+            }
+        )));
+    }
+    let Some(parts) = g.policy else {
+        return one_round_model(plan, spec, robot, &g.first, cfg);
+    };
+    let policy = fit_joint_policy(&plan, &parts, cfg)?;
+    let table = match g.costs {
+        Some(table) => table,
+        None => costs_of_parts(&policy, &g.first, &parts)?,
+    };
+    model_of(robot, plan, spec, policy, table, &g.first, cfg)
 }

@@ -436,7 +436,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
 
 /// The joint-space policy of the streaming path: linear `[q; 1]` features, one global model
 /// or locally weighted ones.
-enum JointPolicy {
+pub(super) enum JointPolicy {
     Global(LinearPolicy<LinearFeatures>),
     Local(Box<LinearPolicy<LocallyWeightedFeatures<LinearFeatures>>>),
 }
@@ -514,10 +514,11 @@ fn passes_for(cfg: &LearnConfig, one_pass: bool) -> usize {
 
 /// Pass 2's sums of one recording for one global model: the normal equations and, for the
 /// costs with `b = 0`, `Σ ‖N u‖²` and `Σ ‖u - N u‖²` (`J2`'s constant and `J1`).
-struct PolicySums {
-    equations: NormalEquations,
-    nu_sq: f64,
-    pu_sq: f64,
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct PolicySums {
+    pub(super) equations: NormalEquations,
+    pub(super) nu_sq: f64,
+    pub(super) pu_sq: f64,
 }
 
 impl PolicySums {
@@ -591,10 +592,288 @@ pub(super) fn constraints_of<R: ConstraintRegressor + Clone>(
     Ok((constraints, sim))
 }
 
-/// From the first pass's sums of each recording (named): the constraints, then passes 2 and
-/// 3 over `paths` for the policy and the costs.
+/// What the reduce after the first round settles for a joint-space policy: each recording's
+/// constraint, their similarity, the warnings so far and the policy's features (the local
+/// models' k-means fields from the merged sample of states). The later rounds' sums of a
+/// recording depend on nothing else, so this is what a job of a later round recomputes from
+/// the first round's statistics files.
+pub(super) struct JointPlan<R> {
+    pub(super) constraints: Vec<ConstraintModel<R>>,
+    sim: Similarity,
+    warnings: Vec<String>,
+    base: LinearFeatures,
+    local: Option<LocallyWeightedFeatures<LinearFeatures>>,
+    /// Rounds (passes over the recordings) in all: 1 when the policy follows from the first
+    /// round's moments, 2 when the costs follow from the policy round's sums, else 3.
+    pub(super) passes: usize,
+}
+
+/// The second round's sums of one recording: its policy normal equations under its own
+/// constraint (one set per local model), with, for one global model, `Σ ‖N u‖²` and
+/// `Σ ‖u - N u‖²` (the costs' constants when `b = 0`).
+#[derive(Debug, Clone, PartialEq)]
+pub(super) enum PolicyPart {
+    Global(PolicySums),
+    Local(Option<Vec<NormalEquations>>),
+}
+
+/// The constraints and the policy's features from the first round's sums of each recording
+/// (named, in order).
+pub(super) fn joint_plan<R: ConstraintRegressor + Clone>(
+    reg: &R,
+    chain: &SerialChain,
+    sums: &[(String, ConstraintSums)],
+    cfg: &LearnConfig,
+) -> Result<JointPlan<R>> {
+    let n = chain.dof();
+    let (constraints, sim) = constraints_of(reg, chain, sums, cfg)?;
+    let mut warnings = Vec::new();
+    warn_variety(&sim, &mut warnings);
+    let base = LinearFeatures::new(n, n, true);
+    let one_pass = cfg.local_models == 0 && sums.iter().all(|(_, d)| d.linear.is_some());
+    let local = if cfg.local_models > 0 {
+        let states = Reservoir::states(sums.iter().map(|(_, d)| d.reservoir.clone()).collect());
+        let fields = kmeans_on(states.as_ref(), cfg.local_models, cfg.seed)?;
+        Some(LocallyWeightedFeatures::new(base, fields)?)
+    } else {
+        None
+    };
+    Ok(JointPlan {
+        constraints,
+        sim,
+        warnings,
+        base,
+        local,
+        passes: passes_for(cfg, one_pass),
+    })
+}
+
+/// The second round over recording `i` of the plan (at `path`, `expected` samples).
+pub(super) fn policy_part<R: ConstraintRegressor + Sync>(
+    plan: &JointPlan<R>,
+    i: usize,
+    path: &Path,
+    import: &Ros2Import,
+    expected: usize,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<PolicyPart> {
+    let c = &plan.constraints[i];
+    if let Some(features) = &plan.local {
+        let ne = equations_pass(path, import, expected, progress, |samples| {
+            let proj = ProjectedSamples::from_constraint(c, samples)?;
+            Ok(LinearPolicy::local_normal_equations(features, &[proj])?)
+        })?;
+        return Ok(PolicyPart::Local(ne));
+    }
+    let base = &plan.base;
+    let n = capl_policy::PolicyFeatures::action_dim(base);
+    let p_count = capl_policy::PolicyFeatures::num_params(base);
+    let empty = || PolicySums {
+        equations: NormalEquations::new(p_count),
+        nu_sq: 0.0,
+        pu_sq: 0.0,
+    };
+    let (ps, _) = read(
+        path,
+        import,
+        Some(expected),
+        empty,
+        |acc: &mut PolicySums, b| {
+            let proj = ProjectedSamples::from_constraint(c, &samples_of(b)?)?;
+            for k in 0..proj.len() {
+                let (np, u) = (proj.projector(k), proj.u(k));
+                for i in 0..n {
+                    let nu: f64 = (0..n).map(|j| np[i * n + j] * u[j]).sum();
+                    acc.nu_sq += nu * nu;
+                    acc.pu_sq += (u[i] - nu) * (u[i] - nu);
+                }
+            }
+            let ne = LinearPolicy::normal_equations(base, &[proj])?;
+            acc.equations.merge(&ne)?;
+            progress(Progress::Samples(b.len()));
+            Ok(())
+        },
+        |a, b| {
+            // Equal parameter counts on both sides: the merge cannot fail.
+            let _ = a.merge(b);
+        },
+    )?;
+    Ok(PolicyPart::Global(ps))
+}
+
+/// The policy from every recording's second-round sums (in the plan's order).
+pub(super) fn fit_joint_policy<R>(
+    plan: &JointPlan<R>,
+    parts: &[PolicyPart],
+    cfg: &LearnConfig,
+) -> Result<JointPolicy> {
+    let fit = FitOptions {
+        ridge: cfg.ridge,
+        ..FitOptions::default()
+    };
+    let mismatch = || {
+        PipelineError::Invalid(
+            "policy sums of one global model and of local models do not merge: make every \
+             recording's second round with the same --local-models"
+                .into(),
+        )
+    };
+    match &plan.local {
+        None => {
+            let p_count = capl_policy::PolicyFeatures::num_params(&plan.base);
+            let mut all = NormalEquations::new(p_count);
+            for part in parts {
+                let PolicyPart::Global(ps) = part else {
+                    return Err(mismatch());
+                };
+                all.merge(&ps.equations)?;
+            }
+            Ok(JointPolicy::Global(step(
+                "fitting the joint-space policy",
+                || Ok(LinearPolicy::fit_normal_equations(plan.base, &all, fit)?),
+            )?))
+        }
+        Some(features) => {
+            let mut all: Option<Vec<NormalEquations>> = None;
+            for part in parts {
+                match part {
+                    PolicyPart::Local(Some(ne)) => merge_all(&mut all, ne.clone())?,
+                    PolicyPart::Local(None) => {}
+                    PolicyPart::Global(_) => return Err(mismatch()),
+                }
+            }
+            let all = all.unwrap_or_default();
+            Ok(JointPolicy::Local(Box::new(step(
+                "fitting the locally weighted joint-space policy",
+                || {
+                    Ok(LinearPolicy::fit_local_normal_equations(
+                        features.clone(),
+                        &all,
+                        fit,
+                    )?)
+                },
+            )?)))
+        }
+    }
+}
+
+/// With two rounds (one global model, `b = 0`), each recording's costs from its second-round
+/// sums: `J2 = Σ ‖N u‖² + wᵀ G w - 2 wᵀ r`, `J1 = Σ ‖u - N u‖²`, `J = J1 + J2` (Lemma 1).
+pub(super) fn costs_of_parts(
+    policy: &JointPolicy,
+    sums: &[(String, ConstraintSums)],
+    parts: &[PolicyPart],
+) -> Result<Vec<DemoCosts>> {
+    let JointPolicy::Global(pol) = policy else {
+        return Err(PipelineError::Invalid(
+            "the costs of local models need a round of their own".into(),
+        ));
+    };
+    sums.iter()
+        .zip(parts)
+        .map(|((name, d), part)| {
+            let PolicyPart::Global(ps) = part else {
+                return Err(PipelineError::Invalid(format!(
+                    "the policy sums of '{name}' are of local models"
+                )));
+            };
+            let t = d.samples.max(1) as f64;
+            let j2 = (ps.nu_sq + ps.equations.residual_change(pol.parameters())?).max(0.0);
+            Ok(DemoCosts {
+                name: name.clone(),
+                samples: d.samples,
+                j: (ps.pu_sq + j2) / t,
+                j1: ps.pu_sq / t,
+                j2: j2 / t,
+            })
+        })
+        .collect()
+}
+
+/// The third round over recording `i` of the plan: its costs under its own constraint.
+#[allow(clippy::too_many_arguments)] // the round's inputs, passed through once
+pub(super) fn joint_cost_part<R: ConstraintRegressor>(
+    plan: &JointPlan<R>,
+    policy: &JointPolicy,
+    i: usize,
+    name: &str,
+    path: &Path,
+    import: &Ros2Import,
+    expected: usize,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<DemoCosts> {
+    let c = &plan.constraints[i];
+    match policy {
+        JointPolicy::Global(pol) => cost_pass(path, import, name, expected, c, pol, progress),
+        JointPolicy::Local(pol) => {
+            cost_pass(path, import, name, expected, c, pol.as_ref(), progress)
+        }
+    }
+}
+
+/// The one-round fit: each recording's constant `N` and task action, the normal equations
+/// and costs from its first-round moments.
+pub(super) fn one_round_model<R: ConstraintRegressor>(
+    plan: JointPlan<R>,
+    spec: RegressorSpec,
+    robot: &RobotInfo,
+    sums: &[(String, ConstraintSums)],
+    cfg: &LearnConfig,
+) -> Result<Learned> {
+    let n = capl_policy::PolicyFeatures::action_dim(&plan.base);
+    let fit = FitOptions {
+        ridge: cfg.ridge,
+        ..FitOptions::default()
+    };
+    let linear: Vec<&LinearMoments> = sums
+        .iter()
+        .map(|(_, d)| d.linear.as_ref())
+        .collect::<Option<_>>()
+        .ok_or_else(|| PipelineError::Invalid("a recording lacks its moments".into()))?;
+    let mut all = NormalEquations::new(capl_policy::PolicyFeatures::num_params(&plan.base));
+    let mut under = Vec::with_capacity(plan.constraints.len());
+    for ((c, lm), (_, d)) in plan.constraints.iter().zip(&linear).zip(sums) {
+        let mut ws = c.workspace();
+        c.evaluate(&mut ws, d.first.as_deref().unwrap_or(&vec![0.0; n]))?;
+        let (mut np, mut task) = (vec![0.0; n * n], vec![0.0; n]);
+        ws.null_space_projector(&mut np);
+        ws.task_action(&mut task);
+        all.merge(&lm.normal_equations(&np)?)?;
+        under.push((np, task));
+    }
+    let policy = step("fitting the joint-space policy", || {
+        Ok(LinearPolicy::fit_normal_equations(plan.base, &all, fit)?)
+    })?;
+    let table = sums
+        .iter()
+        .zip(&linear)
+        .zip(&under)
+        .map(|(((name, d), lm), (np, task))| {
+            let k = lm.costs(&policy, np, task)?;
+            Ok(DemoCosts {
+                name: name.clone(),
+                samples: d.samples,
+                j: k.j,
+                j1: k.j1,
+                j2: k.j2,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    model_of(
+        robot,
+        plan,
+        spec,
+        JointPolicy::Global(policy),
+        table,
+        sums,
+        cfg,
+    )
+}
+
+/// From the first round's sums of each recording (named): the constraints, then rounds 2
+/// and 3 over `paths` for the policy and the costs.
 #[allow(clippy::too_many_arguments)] // the learn call's pieces, passed through once
-pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
+fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
     reg: R,
     spec: RegressorSpec,
     robot: &RobotInfo,
@@ -605,67 +884,11 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
     import: &Ros2Import,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Learned> {
-    let n = chain.dof();
     let total: usize = sums.iter().map(|(_, s)| s.samples).sum();
-    let (constraints, sim) = constraints_of(&reg, chain, &sums, cfg)?;
-    let mut warnings = Vec::new();
-    warn_variety(&sim, &mut warnings);
-
-    let fit = FitOptions {
-        ridge: cfg.ridge,
-        ..FitOptions::default()
-    };
-    let base = LinearFeatures::new(n, n, true);
-    if let Some(linear) = sums
-        .iter()
-        .map(|(_, d)| d.linear.as_ref())
-        .collect::<Option<Vec<_>>>()
-        .filter(|_| cfg.local_models == 0)
-    {
-        // One pass: each recording's constant N and task action, the normal equations and
-        // costs from its moments.
-        let mut all = NormalEquations::new(capl_policy::PolicyFeatures::num_params(&base));
-        let mut under = Vec::with_capacity(constraints.len());
-        for ((c, lm), (_, d)) in constraints.iter().zip(&linear).zip(&sums) {
-            let mut ws = c.workspace();
-            c.evaluate(&mut ws, d.first.as_deref().unwrap_or(&vec![0.0; n]))?;
-            let (mut np, mut task) = (vec![0.0; n * n], vec![0.0; n]);
-            ws.null_space_projector(&mut np);
-            ws.task_action(&mut task);
-            all.merge(&lm.normal_equations(&np)?)?;
-            under.push((np, task));
-        }
-        let policy = step("fitting the joint-space policy", || {
-            Ok(LinearPolicy::fit_normal_equations(base, &all, fit)?)
-        })?;
-        let table = sums
-            .iter()
-            .zip(&linear)
-            .zip(&under)
-            .map(|(((name, d), lm), (np, task))| {
-                let k = lm.costs(&policy, np, task)?;
-                Ok(DemoCosts {
-                    name: name.clone(),
-                    samples: d.samples,
-                    j: k.j,
-                    j1: k.j1,
-                    j2: k.j2,
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        return model_of(
-            robot,
-            &constraints,
-            spec,
-            JointPolicy::Global(policy),
-            table,
-            &sums,
-            sim,
-            warnings,
-            cfg,
-        );
+    let plan = joint_plan(&reg, chain, &sums, cfg)?;
+    if plan.passes == 1 {
+        return one_round_model(plan, spec, robot, &sums, cfg);
     }
-
     if paths.len() != sums.len() {
         return Err(PipelineError::Invalid(
             "this policy needs a pass over the recordings under the learnt constraints: \
@@ -673,154 +896,56 @@ pub(super) fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
                 .into(),
         ));
     }
-    let passes = passes_for(cfg, false);
-    // Pass 2: the policy's normal equations under each recording's constraint.
     progress(Progress::Pass {
         pass: 2,
-        passes,
+        passes: plan.passes,
         what: "policy normal equations",
         samples: Some(total),
     });
-    let p_count = capl_policy::PolicyFeatures::num_params(&base);
-    let mut per_file: Vec<PolicySums> = Vec::new();
-    let policy = if cfg.local_models == 0 {
-        let mut all = NormalEquations::new(p_count);
-        for ((p, c), (_, d)) in paths.iter().zip(&constraints).zip(&sums) {
-            let empty = || PolicySums {
-                equations: NormalEquations::new(p_count),
-                nu_sq: 0.0,
-                pu_sq: 0.0,
-            };
-            let (ps, _) = read(
-                p,
-                import,
-                Some(d.samples),
-                empty,
-                |acc: &mut PolicySums, b| {
-                    let proj = ProjectedSamples::from_constraint(c, &samples_of(b)?)?;
-                    for k in 0..proj.len() {
-                        let (np, u) = (proj.projector(k), proj.u(k));
-                        for i in 0..n {
-                            let nu: f64 = (0..n).map(|j| np[i * n + j] * u[j]).sum();
-                            acc.nu_sq += nu * nu;
-                            acc.pu_sq += (u[i] - nu) * (u[i] - nu);
-                        }
-                    }
-                    let ne = LinearPolicy::normal_equations(&base, &[proj])?;
-                    acc.equations.merge(&ne)?;
-                    progress(Progress::Samples(b.len()));
-                    Ok(())
-                },
-                |a, b| {
-                    // Equal parameter counts on both sides: the merge cannot fail.
-                    let _ = a.merge(b);
-                },
-            )?;
-            all.merge(&ps.equations)?;
-            per_file.push(ps);
-        }
-        JointPolicy::Global(step("fitting the joint-space policy", || {
-            Ok(LinearPolicy::fit_normal_equations(base, &all, fit)?)
-        })?)
-    } else {
-        let states = Reservoir::states(sums.iter().map(|(_, d)| d.reservoir.clone()).collect());
-        let fields = kmeans_on(states.as_ref(), cfg.local_models, cfg.seed)?;
-        let features = LocallyWeightedFeatures::new(base, fields)?;
-        let mut all: Option<Vec<NormalEquations>> = None;
-        for ((p, c), (_, d)) in paths.iter().zip(&constraints).zip(&sums) {
-            let ne = equations_pass(p, import, d.samples, progress, |samples| {
-                let proj = ProjectedSamples::from_constraint(c, samples)?;
-                Ok(LinearPolicy::local_normal_equations(&features, &[proj])?)
-            })?;
-            if let Some(ne) = ne {
-                merge_all(&mut all, ne)?;
-            }
-        }
-        let all = all.unwrap_or_default();
-        JointPolicy::Local(Box::new(step(
-            "fitting the locally weighted joint-space policy",
-            || {
-                Ok(LinearPolicy::fit_local_normal_equations(
-                    features, &all, fit,
-                )?)
-            },
-        )?))
-    };
-
-    if let (JointPolicy::Global(pol), 2) = (&policy, passes) {
-        // b = 0: J2 = Σ ‖N u‖² + wᵀ G w - 2 wᵀ r of each recording's equations, J1 = Σ ‖P u‖²,
-        // J = J1 + J2 (Lemma 1).
-        let table = sums
-            .iter()
-            .zip(&per_file)
-            .map(|((name, d), ps)| {
-                let t = d.samples.max(1) as f64;
-                let j2 = (ps.nu_sq + ps.equations.residual_change(pol.parameters())?).max(0.0);
-                Ok(DemoCosts {
-                    name: name.clone(),
-                    samples: d.samples,
-                    j: (ps.pu_sq + j2) / t,
-                    j1: ps.pu_sq / t,
-                    j2: j2 / t,
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        return model_of(
-            robot,
-            &constraints,
-            spec,
-            policy,
-            table,
-            &sums,
-            sim,
-            warnings,
-            cfg,
-        );
-    }
-    // Pass 3: J, J1, J2 of each recording under its own constraint.
-    progress(Progress::Pass {
-        pass: 3,
-        passes,
-        what: "costs",
-        samples: Some(total),
-    });
-    let table = paths
+    let parts = paths
         .iter()
-        .zip(&constraints)
         .zip(&sums)
-        .map(|((p, c), (name, d))| match &policy {
-            JointPolicy::Global(pol) => cost_pass(p, import, name, d.samples, c, pol, progress),
-            JointPolicy::Local(pol) => {
-                cost_pass(p, import, name, d.samples, c, pol.as_ref(), progress)
-            }
-        })
+        .enumerate()
+        .map(|(i, (p, (_, d)))| policy_part(&plan, i, p, import, d.samples, progress))
         .collect::<Result<Vec<_>>>()?;
-    model_of(
-        robot,
-        &constraints,
-        spec,
-        policy,
-        table,
-        &sums,
-        sim,
-        warnings,
-        cfg,
-    )
+    let policy = fit_joint_policy(&plan, &parts, cfg)?;
+    let table = if plan.passes == 2 {
+        costs_of_parts(&policy, &sums, &parts)?
+    } else {
+        progress(Progress::Pass {
+            pass: 3,
+            passes: plan.passes,
+            what: "costs",
+            samples: Some(total),
+        });
+        paths
+            .iter()
+            .zip(&sums)
+            .enumerate()
+            .map(|(i, (p, (name, d)))| {
+                joint_cost_part(&plan, &policy, i, name, p, import, d.samples, progress)
+            })
+            .collect::<Result<Vec<_>>>()?
+    };
+    model_of(robot, plan, spec, policy, table, &sums, cfg)
 }
 
 /// The model file of the streaming path, through [`finish`]'s checks.
-#[allow(clippy::too_many_arguments)] // the learnt pieces, put together once
-fn model_of<R: ConstraintRegressor>(
+pub(super) fn model_of<R: ConstraintRegressor>(
     robot: &RobotInfo,
-    constraints: &[ConstraintModel<R>],
+    plan: JointPlan<R>,
     spec: RegressorSpec,
     policy: JointPolicy,
     table: Vec<DemoCosts>,
     sums: &[(String, ConstraintSums)],
-    sim: Vec<Vec<f64>>,
-    warnings: Vec<String>,
     cfg: &LearnConfig,
 ) -> Result<Learned> {
+    let JointPlan {
+        constraints,
+        sim,
+        warnings,
+        ..
+    } = plan;
     let mut notes = vec![training_note(cfg)];
     notes.extend(warnings.iter().cloned());
     let model = LearnedPolicy::new(
@@ -835,7 +960,7 @@ fn model_of<R: ConstraintRegressor>(
     );
     let diagnoses: Vec<(String, ConstraintDiagnosis)> = sums
         .iter()
-        .zip(constraints)
+        .zip(&constraints)
         .map(|((name, _), c)| (name.clone(), c.diagnosis().clone()))
         .collect();
     finish(model, diagnoses, sim, warnings, cfg)
