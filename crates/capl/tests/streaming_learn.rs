@@ -430,6 +430,30 @@ fn what_streaming_does_not_do_is_refused() {
     }
 }
 
+/// One statistics file per recording (as separate jobs write them, each after `after`),
+/// written next to it with extension `ext` and read back.
+fn stats_jobs(
+    info: &RobotInfo,
+    c: &SerialChain,
+    paths: &[PathBuf],
+    cfg: &LearnConfig,
+    after: &[(PathBuf, pipeline::StatsFile)],
+    ext: &str,
+) -> Vec<(PathBuf, pipeline::StatsFile)> {
+    let opts = StreamOptions::default();
+    paths
+        .iter()
+        .map(|p| {
+            let one = std::slice::from_ref(p);
+            let (s, _) =
+                pipeline::recording_stats(info, c, one, cfg, &opts, after, &|_| {}).unwrap();
+            let f = p.with_extension(ext);
+            s.save(&f).unwrap();
+            (f.clone(), pipeline::StatsFile::load(&f).unwrap())
+        })
+        .collect()
+}
+
 /// Statistics files, one per recording (one job each), merged: the model learnt from the
 /// recordings directly, to the bit; other settings, another robot, another version and a task
 /// that needs more passes are refused by name.
@@ -463,25 +487,7 @@ fn statistics_files_merge_to_the_streaming_model() {
     let opts = StreamOptions::default();
     let direct = learn_recordings(&info, &c, &paths, &cfg, &opts, &|_| {}).unwrap();
     // One file per recording, as separate jobs would write them, read back.
-    let parts: Vec<(PathBuf, StatsFile)> = paths
-        .iter()
-        .map(|p| {
-            let s = recording_stats(
-                &info,
-                &c,
-                std::slice::from_ref(p),
-                &cfg,
-                &opts,
-                &[],
-                &|_| {},
-            )
-            .unwrap()
-            .0;
-            let f = p.with_extension("capl-stats");
-            s.save(&f).unwrap();
-            (f.clone(), StatsFile::load(&f).unwrap())
-        })
-        .collect();
+    let parts = stats_jobs(&info, &c, &paths, &cfg, &[], "capl-stats");
     let merged = learn_from_stats(&info, &c, &parts, &cfg).unwrap();
     let (a, b) = (scratch("direct.json"), scratch("merged.json"));
     direct.learned.model.save(&a).unwrap();
@@ -588,26 +594,9 @@ fn later_rounds_in_files_give_the_streaming_model() {
         assert_eq!(direct.passes, rounds);
         // A round: one job per recording, each file written and read back.
         let round = |r: usize, after: &[(PathBuf, StatsFile)]| -> Vec<(PathBuf, StatsFile)> {
-            paths
-                .iter()
-                .map(|p| {
-                    let s = recording_stats(
-                        &info,
-                        &c,
-                        std::slice::from_ref(p),
-                        &cfg,
-                        &opts,
-                        after,
-                        &|_| {},
-                    )
-                    .unwrap()
-                    .0;
-                    assert_eq!(s.round.number(), r);
-                    let f = p.with_extension(format!("r{r}.capl-stats"));
-                    s.save(&f).unwrap();
-                    (f.clone(), StatsFile::load(&f).unwrap())
-                })
-                .collect()
+            let files = stats_jobs(&info, &c, &paths, &cfg, after, &format!("r{r}.capl-stats"));
+            assert!(files.iter().all(|(_, f)| f.round.number() == r));
+            files
         };
         let err = |files: &[(PathBuf, StatsFile)], cfg: &LearnConfig| {
             learn_from_stats(&info, &c, files, cfg)
