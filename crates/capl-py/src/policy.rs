@@ -483,15 +483,7 @@ pub(crate) fn learn(
     let learned = py
         .detach(|| pipeline::learn(&chain.robot, &chain.chain, &demos, &cfg))
         .or_raise()?;
-    Ok(Model {
-        m: learned.model,
-        warnings: learned.warnings,
-        diagnoses: learned
-            .diagnoses
-            .iter()
-            .map(|(n, d)| (n.clone(), d.to_string()))
-            .collect(),
-    })
+    Ok(Model::of(learned))
 }
 
 /// `task` of [`learn`] and [`learn_recordings`].
@@ -550,23 +542,8 @@ pub(crate) fn learn_recordings<'py>(
     outliers: &str,
     skip_damaged_chunks: bool,
 ) -> PyRes<(Model, Vec<Bound<'py, PyDict>>)> {
-    use capl::dataset::{GlitchOptions, Ros2Import};
     let (task, kappa) = (task_of(task)?, kappa_of(kappa)?);
-    let time_source = crate::data::time_source_of(time)?;
-    let policy = crate::data::outlier_policy_of(outliers)?;
-    let opts = pipeline::StreamOptions {
-        import: Ros2Import {
-            joint_topic: joint_topic.to_owned(),
-            time_source,
-            glitches: GlitchOptions {
-                policy,
-                ..GlitchOptions::default()
-            },
-            skip_damaged_chunks,
-            ..Ros2Import::default()
-        },
-        ..pipeline::StreamOptions::default()
-    };
+    let opts = stream_options_of(joint_topic, time, outliers, skip_damaged_chunks)?;
     let cfg = LearnConfig {
         task,
         constraints,
@@ -585,8 +562,41 @@ pub(crate) fn learn_recordings<'py>(
             pipeline::learn_recordings(&chain.robot, &chain.chain, &paths, &cfg, &opts, &|_| {})
         })
         .or_raise()?;
-    let reports = streamed
-        .reports
+    let reports = reports_of(py, &streamed.reports, streamed.passes)?;
+    Ok((Model::of(streamed.learned), reports))
+}
+
+/// How recordings are read streaming: the import options of [`learn_recordings`].
+fn stream_options_of(
+    joint_topic: &str,
+    time: &str,
+    outliers: &str,
+    skip_damaged_chunks: bool,
+) -> PyRes<pipeline::StreamOptions> {
+    use capl::dataset::{GlitchOptions, Ros2Import};
+    Ok(pipeline::StreamOptions {
+        import: Ros2Import {
+            joint_topic: joint_topic.to_owned(),
+            time_source: crate::data::time_source_of(time)?,
+            glitches: GlitchOptions {
+                policy: crate::data::outlier_policy_of(outliers)?,
+                ..GlitchOptions::default()
+            },
+            skip_damaged_chunks,
+            ..Ros2Import::default()
+        },
+        ..pipeline::StreamOptions::default()
+    })
+}
+
+/// Each recording's read as a dict (`path`, `samples`, `chunks`, `dropped`, `skipped_chunks`,
+/// `passes`).
+fn reports_of<'py>(
+    py: Python<'py>,
+    reports: &[(PathBuf, capl::dataset::StreamReport)],
+    passes: usize,
+) -> PyRes<Vec<Bound<'py, PyDict>>> {
+    reports
         .iter()
         .map(|(p, r)| {
             let d = PyDict::new(py);
@@ -601,23 +611,114 @@ pub(crate) fn learn_recordings<'py>(
                     .map(|c| c.offset)
                     .collect::<Vec<_>>(),
             )?;
-            d.set_item("passes", streamed.passes)?;
+            d.set_item("passes", passes)?;
             Ok(d)
         })
-        .collect::<PyRes<Vec<_>>>()?;
-    let learned = streamed.learned;
-    Ok((
-        Model {
-            m: learned.model,
-            warnings: learned.warnings,
-            diagnoses: learned
-                .diagnoses
+        .collect()
+}
+
+/// One round's sums of ROS 2 recordings written to the statistics file `output` (atomic):
+/// with no `after` files the first round (constraint statistics), after the earlier rounds'
+/// files the next (the policy's sums under each recording's constraint, then the costs), as
+/// `capl stats` writes them; one call per recording is one job of a map over a fleet's files.
+/// Returns the round, the recordings written (`name`, `samples`) and the first round's reads.
+#[pyfunction]
+#[pyo3(signature = (chain, paths, output, task="constant", constraints=None, with_task=false, local_models=0, seed=1, after=None, joint_topic="/joint_states", time="header", outliers="drop", skip_damaged_chunks=false))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn recording_stats<'py>(
+    py: Python<'py>,
+    chain: &Chain,
+    paths: Vec<PathBuf>,
+    output: PathBuf,
+    task: &str,
+    constraints: Option<usize>,
+    with_task: bool,
+    local_models: usize,
+    seed: u64,
+    after: Option<Vec<PathBuf>>,
+    joint_topic: &str,
+    time: &str,
+    outliers: &str,
+    skip_damaged_chunks: bool,
+) -> PyRes<Bound<'py, PyDict>> {
+    let opts = stream_options_of(joint_topic, time, outliers, skip_damaged_chunks)?;
+    let cfg = LearnConfig {
+        task: task_of(task)?,
+        constraints,
+        with_task,
+        local_models,
+        seed,
+        ..LearnConfig::default()
+    };
+    let after = after.unwrap_or_default();
+    let (file, reports) = py
+        .detach(|| {
+            let after = after
                 .iter()
-                .map(|(n, d)| (n.clone(), d.to_string()))
-                .collect(),
-        },
-        reports,
-    ))
+                .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
+                .collect::<capl::Result<Vec<_>>>()?;
+            let (file, reports) = pipeline::recording_stats(
+                &chain.robot,
+                &chain.chain,
+                &paths,
+                &cfg,
+                &opts,
+                &after,
+                &|_| {},
+            )?;
+            file.save(&output)?;
+            Ok::<_, capl::PipelineError>((file, reports))
+        })
+        .or_raise()?;
+    let d = PyDict::new(py);
+    d.set_item("round", file.round.number())?;
+    d.set_item("path", output.display().to_string())?;
+    d.set_item(
+        "recordings",
+        file.summaries()
+            .into_iter()
+            .map(|(name, samples)| (name.to_owned(), samples))
+            .collect::<Vec<_>>(),
+    )?;
+    d.set_item("reports", reports_of(py, &reports, file.round.number())?)?;
+    Ok(d)
+}
+
+/// Merges statistics files (every round the task takes, from [`recording_stats`]) and learns
+/// the model `learn_recordings` learns from the recordings they summarise, to the byte.
+#[pyfunction]
+#[pyo3(signature = (chain, files, task="constant", constraints=None, with_task=false, local_models=0, ridge=1e-9, seed=1))]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn learn_from_stats(
+    py: Python<'_>,
+    chain: &Chain,
+    files: Vec<PathBuf>,
+    task: &str,
+    constraints: Option<usize>,
+    with_task: bool,
+    local_models: usize,
+    ridge: f64,
+    seed: u64,
+) -> PyRes<Model> {
+    let cfg = LearnConfig {
+        task: task_of(task)?,
+        constraints,
+        with_task,
+        local_models,
+        ridge,
+        seed,
+        ..LearnConfig::default()
+    };
+    let learned = py
+        .detach(|| {
+            let loaded = files
+                .iter()
+                .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
+                .collect::<capl::Result<Vec<_>>>()?;
+            pipeline::learn_from_stats(&chain.robot, &chain.chain, &loaded, &cfg)
+        })
+        .or_raise()?;
+    Ok(Model::of(learned))
 }
 
 /// Loads a model file (as written by `capl learn` or `Model.save`).
@@ -632,6 +733,19 @@ pub(crate) fn load_model(py: Python<'_>, path: PathBuf) -> PyRes<Model> {
 }
 
 impl Model {
+    /// A learnt model with its warnings and diagnoses.
+    fn of(learned: pipeline::Learned) -> Self {
+        Model {
+            diagnoses: learned
+                .diagnoses
+                .iter()
+                .map(|(n, d)| (n.clone(), d.to_string()))
+                .collect(),
+            m: learned.model,
+            warnings: learned.warnings,
+        }
+    }
+
     fn checked(&self, chain: &Chain) -> PyRes<()> {
         self.m
             .check_robot(&chain.chain, Some(&chain.robot.urdf_sha256))

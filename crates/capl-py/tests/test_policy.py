@@ -144,3 +144,46 @@ def test_learn_recordings_streams_to_the_imported_model(tmp_path, chain_name, re
         capl.learn_recordings(chain, [])
     with pytest.raises(capl.InputError, match="outliers"):
         capl.learn_recordings(chain, [str(path)], outliers="maybe")
+
+
+@pytest.mark.parametrize(
+    "task, local_models, rounds",
+    [("constant", 0, 1), ("generic", 0, 2), ("generic", 3, 3)],
+)
+def test_statistics_rounds_merge_to_the_streamed_model(tmp_path, task, local_models, rounds):
+    """A map over recordings one job per file (threads here, as a Ray or Dask worker pool would
+    run them; the GIL is released), round after round, then the merge: the model
+    `learn_recordings` learns from the recordings, to the byte."""
+    from concurrent.futures import ThreadPoolExecutor
+    from pathlib import Path
+
+    chain = load_chain("tracker")
+    paths = [str(RECORDINGS / r) for r in ("tracker_wiping.mcap", "tracker_curved.mcap", "tracker_session.mcap")]
+    opts = dict(task=task, constraints=1, local_models=local_models)
+    direct, reports = capl.learn_recordings(chain, paths, **opts)
+    assert reports[0]["passes"] == rounds
+    files = []
+    for r in range(1, rounds + 1):
+        earlier = list(files)
+
+        def job(p, r=r, earlier=earlier):
+            out = str(tmp_path / f"r{r}_{Path(p).stem}.capl-stats")
+            return out, capl.recording_stats(chain, [p], out, after=earlier or None, **opts)
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            done = list(pool.map(job, paths))
+        for (out, got), p, rep in zip(done, paths, reports):
+            assert got["round"] == r and got["recordings"] == [(Path(p).stem, rep["samples"])]
+            assert len(got["reports"]) == (1 if r == 1 else 0)
+            files.append(out)
+        if r < rounds:
+            with pytest.raises(capl.InputError, match=f"takes {rounds} rounds"):
+                capl.learn_from_stats(chain, files, **opts)
+    merged = capl.learn_from_stats(chain, files, **opts)
+    direct.save(str(tmp_path / "direct.json"))
+    merged.save(str(tmp_path / "merged.json"))
+    assert (tmp_path / "direct.json").read_bytes() == (tmp_path / "merged.json").read_bytes()
+    # Later rounds made after other options do not merge.
+    if rounds > 1:
+        with pytest.raises(capl.InputError, match="made after other"):
+            capl.learn_from_stats(chain, files, **dict(opts, constraints=2))

@@ -240,6 +240,42 @@ def learn_recordings(
     what was read (`path`, `samples`, `chunks`, `dropped`, `skipped_chunks`, `passes`)."""
     ...
 
+def recording_stats(
+    chain: Chain,
+    paths: Sequence[Path],
+    output: Path,
+    task: str = "constant",
+    constraints: Optional[int] = None,
+    with_task: bool = False,
+    local_models: int = 0,
+    seed: int = 1,
+    after: Optional[Sequence[Path]] = None,
+    joint_topic: str = "/joint_states",
+    time: str = "header",
+    outliers: str = "drop",
+    skip_damaged_chunks: bool = False,
+) -> dict[str, Any]:
+    """One round's sums of ROS 2 recordings written to the statistics file `output`: the
+    constraint statistics, or, `after` the earlier rounds' files (every recording's, in the
+    order `learn_from_stats` gets them), the next round's (as `capl stats`). One call per
+    recording is one job of a map over a fleet's files. Returns `round`, `path`, `recordings`
+    (`(name, samples)`) and the first round's `reports`."""
+    ...
+
+def learn_from_stats(
+    chain: Chain,
+    files: Sequence[Path],
+    task: str = "constant",
+    constraints: Optional[int] = None,
+    with_task: bool = False,
+    local_models: int = 0,
+    ridge: float = 1e-9,
+    seed: int = 1,
+) -> Model:
+    """Merges statistics files (every round the task takes) and learns the model
+    `learn_recordings` learns from the recordings they summarise, to the byte."""
+    ...
+
 def load_model(path: Path) -> Model: ...
 
 class Controller:
