@@ -47,7 +47,7 @@ fn binomial(n: usize, k: usize) -> f64 {
 /// of blocks merge exactly (a merge moves the other's moments to this reference by the
 /// binomial expansion); the reference is the first point pushed, so the sums stay of the size
 /// of the path, not of its distance from the origin.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CircleMoments {
     reference: [f64; 2],
     m: [f64; 10],
@@ -181,7 +181,7 @@ impl CircleMoments {
 /// Which of 8 directions about a circle's centre a path visits: a loop goes round its centre,
 /// so it must visit at least [`CircleCoverage::REQUIRED`] (a stroke along a line fits a huge
 /// circle seen from one direction). Blocks merge by union.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CircleCoverage {
     centre: [f64; 2],
     sectors: u8,
@@ -235,7 +235,7 @@ impl CircleCoverage {
 /// the circle `f` (mean removed) at lags `0, 1, …` up to where it first falls below half of
 /// `1/e`, and the loop phase it travels per sample. What
 /// [`PlanarTaskPolicy::attract`](crate::PlanarTaskPolicy::attract) needs of it.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
 pub struct DemoWander {
     /// `(Σ_k f_k f_{k+l}, Σ f² (T - l) / T)` per lag `l` (mean removed).
     pub(crate) lags: Vec<(f64, f64)>,

@@ -299,12 +299,30 @@ fn check_dims(features: &impl PolicyFeatures, data: &[ProjectedSamples]) -> Resu
 /// triangle, `p x p` row-major), `r = Σ (N Ψ)ᵀ N u`, and the scalar equations behind them.
 /// Sums, so those of chunks, files or machines merge by addition and the fit is solved once
 /// ([`LinearPolicy::fit_normal_equations`]): the policy stage of streaming learning.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "StoredEquations")]
 pub struct NormalEquations {
     p: usize,
     g: Vec<f64>,
     r: Vec<f64>,
     rows: usize,
+}
+
+/// [`NormalEquations`] as read, checked by [`NormalEquations::from_parts`].
+#[derive(serde::Deserialize)]
+struct StoredEquations {
+    p: usize,
+    g: Vec<f64>,
+    r: Vec<f64>,
+    rows: usize,
+}
+
+impl TryFrom<StoredEquations> for NormalEquations {
+    type Error = PolicyError;
+
+    fn try_from(s: StoredEquations) -> Result<Self> {
+        Self::from_parts(s.p, s.g, s.r, s.rows)
+    }
 }
 
 impl NormalEquations {

@@ -13,20 +13,22 @@
 //!
 //! The result is [`learn`](super::learn())'s on the imported recordings, to rounding.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 use capl_constraint::{ConstraintModel, PlanarSurface, ReceptiveFields};
 use capl_dataset::Ros2Import;
 use capl_kinematics::SerialChain;
 use capl_policy::{
-    CircleCoverage, CircleMoments, CircleWander, DemoWander, FitOptions, KappaBasis,
+    CircleCoverage, CircleMoments, CircleWander, DemoCosts, DemoWander, FitOptions, KappaBasis,
     NormalEquations, PlanarTaskFeatures, PlanarTaskPolicy, PlaneFrame, PolicyError, RobotInfo,
     TrainingSummary,
 };
 
 use super::learn::{
-    CUBIC_KAPPA_WARNING, KappaChoice, LearnConfig, finish, kmeans_on, step, surface_regressor,
-    training_note, warn_variety,
+    CUBIC_KAPPA_WARNING, KappaChoice, LearnConfig, Learned, finish, kmeans_on, step,
+    surface_regressor, training_note, warn_variety,
 };
 use super::samples::tool_axis_of_sum;
 use super::stream::{
@@ -47,10 +49,6 @@ impl Passes<'_> {
     fn start(&mut self, what: &'static str) {
         self.done += 1;
         self.planned = self.planned.max(self.done);
-        self.progress(what);
-    }
-
-    fn progress(&self, what: &'static str) {
         (self.progress)(Progress::Pass {
             pass: self.done,
             passes: self.planned,
@@ -60,7 +58,53 @@ impl Passes<'_> {
     }
 }
 
-/// Pass 3's sums of one recording.
+/// Where the passes after the first get each recording's sums: read here from the recordings
+/// ([`Here`]), or held in statistics files with only one job's recordings read (the
+/// `stats_file` module). The passes' order and what each needs follow from the sums before
+/// them, so a job of a later pass recomputes them from the files as this process does.
+pub(super) trait PassSums {
+    /// Pass `key`'s sums of the recordings `which` (indices, in order), `pass(i)` reading
+    /// recording `i`; `None` when not all are at hand (a job that read its own recordings, or
+    /// a merge without that pass's files): the learn stops there.
+    fn pass<T: Serialize + DeserializeOwned>(
+        &mut self,
+        key: &str,
+        what: &'static str,
+        which: &[usize],
+        pass: &dyn Fn(usize) -> Result<T>,
+    ) -> Result<Option<Vec<T>>>;
+
+    /// `more` passes beyond those planned (for the progress reports).
+    fn plan(&mut self, more: usize);
+}
+
+/// Every pass read here, in turn.
+struct Here<'a> {
+    passes: Passes<'a>,
+}
+
+impl PassSums for Here<'_> {
+    fn pass<T: Serialize + DeserializeOwned>(
+        &mut self,
+        _key: &str,
+        what: &'static str,
+        which: &[usize],
+        pass: &dyn Fn(usize) -> Result<T>,
+    ) -> Result<Option<Vec<T>>> {
+        self.passes.start(what);
+        which
+            .iter()
+            .map(|&i| pass(i))
+            .collect::<Result<_>>()
+            .map(Some)
+    }
+
+    fn plan(&mut self, more: usize) {
+        self.passes.planned += more;
+    }
+}
+
+/// Pass 3's sums of one recording, while it is read.
 #[derive(Clone)]
 struct KappaSums {
     equations: Option<Vec<NormalEquations>>,
@@ -93,11 +137,27 @@ impl KappaSums {
     }
 }
 
+/// Pass 3's result for one recording: [`KappaSums`] with the wander finished.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(super) struct KappaPart {
+    equations: Option<Vec<NormalEquations>>,
+    common: Option<CircleCoverage>,
+    own: Option<CircleCoverage>,
+    wander: Option<DemoWander>,
+}
+
 fn policy_error(e: impl Into<PipelineError>) -> PipelineError {
     PipelineError::Step {
         step: "learning the planar-task policy".to_owned(),
         source: Box::new(e.into()),
     }
+}
+
+/// Passes planned at the start: statistics, κ equations and costs, with the moments for a
+/// circle and the γ equations for η joints.
+fn planned_passes(cfg: &LearnConfig) -> usize {
+    let circle_wanted = matches!(cfg.kappa_choice(), KappaChoice::Circle | KappaChoice::Auto);
+    3 + usize::from(circle_wanted) + usize::from(!cfg.eta.is_empty())
 }
 
 /// [`TaskKind::PlanarSurface`](super::TaskKind::PlanarSurface) for
@@ -113,62 +173,119 @@ pub(super) fn learn_planar(
     opts: &StreamOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StreamLearned> {
-    let n = chain.dof();
-    let reg = surface_regressor(chain, cfg.with_task);
-    let choice = cfg.kappa_choice();
-    let wander_lags = opts.wander_lags.max(1);
-    let circle_wanted = matches!(choice, KappaChoice::Circle | KappaChoice::Auto);
-    let mut passes = Passes {
-        done: 0,
-        planned: 3 + usize::from(circle_wanted) + usize::from(!cfg.eta.is_empty()),
-        total: 0,
-        progress,
+    let mut here = Here {
+        passes: Passes {
+            done: 0,
+            planned: planned_passes(cfg),
+            total: 0,
+            progress,
+        },
     };
-
     // Pass 1: constraint statistics and tool sums.
-    passes.start("constraint statistics");
+    here.passes.start("constraint statistics");
+    let mut sums: Vec<(String, ConstraintSums)> = Vec::with_capacity(paths.len());
+    let mut reports = Vec::with_capacity(paths.len());
+    for (i, p) in paths.iter().enumerate() {
+        let (s, report) = planar_first_pass(chain, p, i, cfg, opts, import, progress)?;
+        sums.push((name_of(p), s));
+        reports.push((p.clone(), report));
+    }
+    here.passes.total = sums.iter().map(|(_, s)| s.samples).sum();
+    let path_of = |i: usize| paths.get(i).map(PathBuf::as_path);
+    let learned = planar_from_sums(
+        robot,
+        chain,
+        &sums,
+        cfg,
+        import,
+        opts.wander_lags,
+        &path_of,
+        &mut here,
+        progress,
+    )?
+    .ok_or_else(|| PipelineError::Invalid("a pass over the recordings gave no sums".into()))?;
+    Ok(StreamLearned {
+        learned,
+        reports,
+        passes: here.passes.done,
+    })
+}
+
+/// Pass 1 over recording `i` (at `path`): constraint statistics (eq 29 regressors), action
+/// moments, first pose, tool sums, states for local models.
+pub(super) fn planar_first_pass(
+    chain: &SerialChain,
+    path: &Path,
+    i: usize,
+    cfg: &LearnConfig,
+    opts: &StreamOptions,
+    import: &Ros2Import,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<(ConstraintSums, capl_dataset::StreamReport)> {
+    let reg = surface_regressor(chain, cfg.with_task);
     let reservoir = if cfg.local_models > 0 {
         opts.reservoir
     } else {
         0
     };
-    let mut sums: Vec<(String, ConstraintSums)> = Vec::with_capacity(paths.len());
-    let mut reports = Vec::with_capacity(paths.len());
-    for (i, p) in paths.iter().enumerate() {
-        let file = u32::try_from(i).unwrap_or(u32::MAX);
-        let (s, report) = constraint_pass(
-            &reg,
-            p,
-            file,
-            n,
-            reservoir,
-            false,
-            cfg.seed,
-            import,
-            Some(chain),
-            progress,
-        )?;
-        sums.push((name_of(p), s));
-        reports.push((p.clone(), report));
-    }
-    passes.total = sums.iter().map(|(_, s)| s.samples).sum();
-    let (constraints, sim) = constraints_of(&reg, chain, &sums, cfg)?;
+    constraint_pass(
+        &reg,
+        path,
+        u32::try_from(i).unwrap_or(u32::MAX),
+        chain.dof(),
+        reservoir,
+        false,
+        cfg.seed,
+        import,
+        Some(chain),
+        progress,
+    )
+}
+
+/// Passes 2 to 5 from the first pass's sums of each recording (named, in order), their sums
+/// from `rounds`; `path_of(i)` is recording `i`'s file where it is read. `None` when `rounds`
+/// lacks a pass.
+#[allow(clippy::too_many_arguments)] // the learn call's pieces, passed through once
+pub(super) fn planar_from_sums<'p, S: PassSums>(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    sums: &[(String, ConstraintSums)],
+    cfg: &LearnConfig,
+    import: &Ros2Import,
+    wander_lags: usize,
+    path_of: &dyn Fn(usize) -> Option<&'p Path>,
+    rounds: &mut S,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Option<Learned>> {
+    let reg = surface_regressor(chain, cfg.with_task);
+    let choice = cfg.kappa_choice();
+    let wander_lags = wander_lags.max(1);
+    let circle_wanted = matches!(choice, KappaChoice::Circle | KappaChoice::Auto);
+    let total: usize = sums.iter().map(|(_, s)| s.samples).sum();
+    let all: Vec<usize> = (0..sums.len()).collect();
+    let path = |i: usize| {
+        path_of(i).ok_or_else(|| {
+            PipelineError::Invalid(format!("recording {i} has no file to read here"))
+        })
+    };
+    let (constraints, sim) = constraints_of(&reg, chain, sums, cfg)?;
 
     // The plane frame and origin of the in-memory fit: mean tool axis and position.
     let (mut position, mut axis_sum) = ([0.0; 3], [0.0; 3]);
-    for (_, s) in &sums {
-        if let Some(t) = &s.tool {
-            for i in 0..3 {
-                position[i] += t.position[i];
-                axis_sum[i] += t.axis[i];
-            }
+    for (name, s) in sums {
+        let t = s.tool.as_ref().ok_or_else(|| {
+            PipelineError::Invalid(format!("'{name}': first-pass sums without the tool's"))
+        })?;
+        for i in 0..3 {
+            position[i] += t.position[i];
+            axis_sum[i] += t.axis[i];
         }
     }
-    let count = passes.total.max(1) as f64;
+    let count = total.max(1) as f64;
     let origin = position.map(|v| v / count);
     let axis = match cfg.tool_axis {
         Some(a) => a,
-        None => tool_axis_of_sum(axis_sum, passes.total).map_err(policy_error)?,
+        None => tool_axis_of_sum(axis_sum, total).map_err(policy_error)?,
     };
     let frame = PlaneFrame::new(axis).map_err(policy_error)?;
     let fields: Option<ReceptiveFields> = if cfg.local_models > 0 {
@@ -201,13 +318,11 @@ pub(super) fn learn_planar(
     };
     let mut own: Vec<std::result::Result<KappaBasis, PolicyError>> = Vec::new();
     if circle_wanted {
-        passes.start("plane-coordinate moments");
-        let mut all = CircleMoments::new();
-        for (p, (_, d)) in paths.iter().zip(&sums) {
+        let moments_of = |i: usize| -> Result<CircleMoments> {
             let (m, _) = read(
-                p,
+                path(i)?,
                 import,
-                Some(d.samples),
+                Some(sums[i].1.samples),
                 CircleMoments::new,
                 |acc: &mut CircleMoments, b| {
                     plane_path(b)?.iter().for_each(|v| acc.push(*v));
@@ -216,10 +331,19 @@ pub(super) fn learn_planar(
                 },
                 |a, b| a.merge(&b),
             )?;
-            all.merge(&m);
+            Ok(m)
+        };
+        let Some(moments) =
+            rounds.pass("moments", "plane-coordinate moments", &all, &moments_of)?
+        else {
+            return Ok(None);
+        };
+        let mut common = CircleMoments::new();
+        for m in &moments {
+            common.merge(m);
             own.push(m.circle());
         }
-        kappa = match all.circle() {
+        kappa = match common.circle() {
             Ok(c) => c,
             Err(PolicyError::InvalidOption { .. }) if choice == KappaChoice::Auto => {
                 KappaBasis::Cubic
@@ -252,9 +376,7 @@ pub(super) fn learn_planar(
             ),
             None => None,
         };
-        passes.start("policy normal equations (κ)");
-        let mut per_file: Vec<KappaSums> = Vec::with_capacity(paths.len());
-        for (i, (p, c)) in paths.iter().zip(&constraints).enumerate() {
+        let kappa_of = |i: usize| -> Result<KappaPart> {
             let centre = |b: KappaBasis| match b {
                 KappaBasis::Circle { centre, .. } => centre,
                 _ => [0.0; 2],
@@ -273,8 +395,9 @@ pub(super) fn learn_planar(
                 (None, false) => Some(&kappa_only),
                 (None, true) => None,
             };
+            let c = &constraints[i];
             let (s, _) = read(
-                p,
+                path(i)?,
                 import,
                 Some(sums[i].1.samples),
                 || empty.clone(),
@@ -306,8 +429,21 @@ pub(super) fn learn_planar(
                     let _ = a.merge(b);
                 },
             )?;
-            per_file.push(s);
-        }
+            Ok(KappaPart {
+                equations: s.equations,
+                common: s.common,
+                own: s.own,
+                wander: match &s.wander {
+                    Some(w) => Some(w.finish(DemoWander::default()).map_err(policy_error)?),
+                    None => None,
+                },
+            })
+        };
+        let key = format!("kappa:{}", kappa_key(kappa));
+        let Some(per_file) = rounds.pass(&key, "policy normal equations (κ)", &all, &kappa_of)?
+        else {
+            return Ok(None);
+        };
         if circle {
             let mut common = CircleCoverage::new([0.0; 2]);
             for s in &per_file {
@@ -318,7 +454,7 @@ pub(super) fn learn_planar(
             if let Err(e) = common.check() {
                 if choice == KappaChoice::Auto {
                     kappa = KappaBasis::Cubic;
-                    passes.planned += 1;
+                    rounds.plan(1);
                     continue;
                 }
                 return Err(policy_error(e));
@@ -340,10 +476,7 @@ pub(super) fn learn_planar(
             if let Some(e) = s.equations {
                 merge_all(&mut equations, e)?;
             }
-            wanders.push(match &s.wander {
-                Some(w) => w.finish(DemoWander::default()).map_err(policy_error)?,
-                None => DemoWander::default(),
-            });
+            wanders.push(s.wander.unwrap_or_default());
         }
         break (equations.unwrap_or_default(), wanders, full);
     };
@@ -351,24 +484,25 @@ pub(super) fn learn_planar(
     // Further lags of the wander where it has not decorrelated yet.
     let mut wanders = wanders;
     let circle = matches!(kappa, KappaBasis::Circle { .. });
+    let mut further = 0;
     while circle && wanders.iter().any(|w| !w.is_complete()) {
-        passes.planned += 1;
-        passes.start("wander autocorrelation (further lags)");
-        for (i, p) in paths.iter().enumerate() {
-            if wanders[i].is_complete() {
-                continue;
-            }
+        further += 1;
+        rounds.plan(1);
+        let which: Vec<usize> = (0..wanders.len())
+            .filter(|&i| !wanders[i].is_complete())
+            .collect();
+        let wander_of = |i: usize| -> Result<DemoWander> {
             let Some(Ok(basis)) = own.get(i) else {
                 return Err(PipelineError::Invalid(format!(
                     "'{}': a wander without its own circle",
-                    p.display()
+                    sums[i].0
                 )));
             };
             // Windows double, so a wander that decorrelates late costs few passes.
             let from = wanders[i].lags();
             let empty = CircleWander::new(*basis, from, from.max(wander_lags));
             let (w, _) = read(
-                p,
+                path(i)?,
                 import,
                 Some(sums[i].1.samples),
                 || empty.clone(),
@@ -379,9 +513,20 @@ pub(super) fn learn_planar(
                 },
                 |a, b| a.merge(b),
             )?;
-            wanders[i] = w
-                .finish(std::mem::take(&mut wanders[i]))
-                .map_err(policy_error)?;
+            w.finish(wanders[i].clone()).map_err(policy_error)
+        };
+        let key = format!("wander:{further}");
+        let Some(more) = rounds.pass(
+            &key,
+            "wander autocorrelation (further lags)",
+            &which,
+            &wander_of,
+        )?
+        else {
+            return Ok(None);
+        };
+        for (i, w) in which.into_iter().zip(more) {
+            wanders[i] = w;
         }
     }
 
@@ -402,22 +547,26 @@ pub(super) fn learn_planar(
     let policy = if cfg.eta.is_empty() {
         first
     } else {
-        passes.start("policy normal equations (γ)");
-        let mut all = None;
-        for ((p, c), (_, d)) in paths.iter().zip(&constraints).zip(&sums) {
-            let e = equations_pass(p, import, d.samples, progress, |samples| {
+        let gamma_of = |i: usize| -> Result<Option<Vec<NormalEquations>>> {
+            let c = &constraints[i];
+            equations_pass(path(i)?, import, sums[i].1.samples, progress, |samples| {
                 Ok(PlanarTaskPolicy::lemma3_equations(
                     &full, c, samples, local,
                 )?)
-            })?;
-            if let Some(e) = e {
-                merge_all(&mut all, e)?;
-            }
+            })
+        };
+        let Some(parts) = rounds.pass("gamma", "policy normal equations (γ)", &all, &gamma_of)?
+        else {
+            return Ok(None);
+        };
+        let mut all_eq = None;
+        for e in parts.into_iter().flatten() {
+            merge_all(&mut all_eq, e)?;
         }
         step("learning the planar-task policy", || {
             Ok(PlanarTaskPolicy::from_lemma3_equations(
-                full,
-                &all.unwrap_or_default(),
+                full.clone(),
+                &all_eq.unwrap_or_default(),
                 fit,
                 local,
                 Some(first.parameters()),
@@ -426,15 +575,22 @@ pub(super) fn learn_planar(
     };
 
     // Pass 5: J, J1, J2 of each recording under its own constraint.
-    passes.start("costs");
-    let table = paths
-        .iter()
-        .zip(&constraints)
-        .zip(&sums)
-        .map(|((p, c), (name, d))| {
-            cost_pass(p, import, name, d.samples, c, &policy.under(c)?, progress)
-        })
-        .collect::<Result<Vec<_>>>()?;
+    let costs_of = |i: usize| -> Result<DemoCosts> {
+        let (name, d) = &sums[i];
+        let c = &constraints[i];
+        cost_pass(
+            path(i)?,
+            import,
+            name,
+            d.samples,
+            c,
+            &policy.under(c)?,
+            progress,
+        )
+    };
+    let Some(table) = rounds.pass("costs", "costs", &all, &costs_of)? else {
+        return Ok(None);
+    };
 
     let mut warnings = Vec::new();
     if choice == KappaChoice::Auto && policy.features().kappa_basis() == KappaBasis::Cubic {
@@ -458,9 +614,14 @@ pub(super) fn learn_planar(
             },
         )
         .collect();
-    Ok(StreamLearned {
-        learned: finish(model, diagnoses, sim, warnings, cfg)?,
-        reports,
-        passes: passes.done,
-    })
+    Ok(Some(finish(model, diagnoses, sim, warnings, cfg)?))
+}
+
+/// The κ basis's part of a pass key: which fit the pass's equations are of.
+fn kappa_key(kappa: KappaBasis) -> &'static str {
+    match kappa {
+        KappaBasis::Circle { .. } => "circle",
+        KappaBasis::Cubic => "cubic",
+        KappaBasis::Linear => "linear",
+    }
 }
