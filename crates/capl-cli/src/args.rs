@@ -13,7 +13,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
     long_about = "Constraint-aware learning of policies by demonstration (Armesto et al., IJRR 2018): \
                   learn the constraint and one null-space policy from demonstrations recorded as \
                   ROS 2 bags (MCAP), and run it on a simulated robot.",
-    after_help = "Exit codes: 0 success, 2 bad input (file, topic, joint, option), 1 internal failure, 3 a result that failed its checks (a simulated run that stopped, faulted or never wiped).\n\
+    after_help = "Exit codes: 0 success, 2 bad input (file, topic, joint, option), 1 internal failure, 3 a result that failed its checks (a simulated run that stopped, faulted or never wiped), 4 statistics files that lack a round the task takes (learn --from-stats).\n\
                   Walk-through: docs/tutorial.md"
 )]
 pub(crate) struct Cli {
@@ -256,22 +256,11 @@ pub(crate) struct LearnArgs {
     /// default 0: one constraint per demonstration, as on a flat table).
     #[arg(long, value_name = "K")]
     pub(crate) constraint_local_models: Option<usize>,
-    /// The planar-task policy's κ regressors (eq 39): the circle the demonstrated path traces,
-    /// its cubic monomials, or linear fields (default for local models); `auto` (default for
-    /// one model): the circle when the path goes round one, cubic otherwise.
-    #[arg(long, value_enum, value_name = "BASIS")]
-    pub(crate) kappa: Option<KappaArg>,
+    #[command(flatten)]
+    pub(crate) planar: PlanarArgs,
     /// Learn a task b(x) ≠ 0 (generalised eigenvalue problem) instead of b = 0.
     #[arg(long)]
     pub(crate) with_task: bool,
-    /// η joints of the planar-task policy, 1-based (default: none; the tool's motion on the
-    /// surface is the policy and the remaining redundancy stays at rest).
-    #[arg(long, value_name = "J1,J2")]
-    pub(crate) eta: Option<String>,
-    /// The tool's pressing axis X,Y,Z in the base frame, the plane frame's reference (default:
-    /// the mean demonstrated tool axis).
-    #[arg(long, value_name = "X,Y,Z")]
-    pub(crate) tool_axis: Option<String>,
     /// Robust constraint estimation: reweighted closed forms that ignore outlying samples
     /// (`tukey`) or shrink them (`huber`). Default: the paper's closed form (glitches are
     /// dropped at import).
@@ -286,6 +275,24 @@ pub(crate) struct LearnArgs {
     /// Output model file (JSON).
     #[arg(short, long, value_name = "FILE")]
     pub(crate) output: PathBuf,
+}
+
+/// The planar-task policy's shape, of `learn` and `stats`.
+#[derive(Debug, Args)]
+pub(crate) struct PlanarArgs {
+    /// The planar-task policy's κ regressors (eq 39): the circle the demonstrated path traces,
+    /// its cubic monomials, or linear fields (default for local models); `auto` (default for
+    /// one model): the circle when the path goes round one, cubic otherwise.
+    #[arg(long, value_enum, value_name = "BASIS")]
+    pub(crate) kappa: Option<KappaArg>,
+    /// η joints of the planar-task policy, 1-based (default: none; the tool's motion on the
+    /// surface is the policy and the remaining redundancy stays at rest).
+    #[arg(long, value_name = "J1,J2")]
+    pub(crate) eta: Option<String>,
+    /// The tool's pressing axis X,Y,Z in the base frame, the plane frame's reference (default:
+    /// the mean demonstrated tool axis).
+    #[arg(long, value_name = "X,Y,Z")]
+    pub(crate) tool_axis: Option<String>,
 }
 
 /// How `learn` and `stats` read ROS 2 recordings streaming.
@@ -313,7 +320,7 @@ pub(crate) struct StatsArgs {
     pub(crate) inputs: Vec<PathBuf>,
     #[command(flatten)]
     pub(crate) robot: RobotArgs,
-    /// The task whose constraint regressors make the statistics (constant or generic).
+    /// The task whose constraint regressors make the statistics.
     #[arg(long, value_enum, default_value = "constant")]
     pub(crate) task: TaskArg,
     /// Regressors with a task b(x) ≠ 0.
@@ -333,6 +340,8 @@ pub(crate) struct StatsArgs {
     /// Constraints s the final learn uses (as `capl learn --constraints`; with --after).
     #[arg(long, value_name = "S", requires = "after")]
     pub(crate) constraints: Option<usize>,
+    #[command(flatten)]
+    pub(crate) planar: PlanarArgs,
     #[command(flatten)]
     pub(crate) recording: RecordingArgs,
     /// Output statistics file.

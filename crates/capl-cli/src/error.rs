@@ -1,5 +1,6 @@
-//! The CLI's errors: bad input (exit code 2), an internal failure (exit code 1), or a result
-//! that failed its checks (exit code 3: e.g. a simulated run that stopped or never wiped).
+//! The CLI's errors: bad input (exit code 2), an internal failure (exit code 1), a result
+//! that failed its checks (exit code 3: e.g. a simulated run that stopped or never wiped), or
+//! statistics files that lack a round the task takes (exit code 4: map the recordings again).
 
 use capl::PipelineError;
 
@@ -15,15 +16,20 @@ pub(crate) enum CliError {
     /// The command ran and wrote its report and outputs, but the result failed its checks.
     #[error("{0}")]
     Failed(String),
+    /// Statistics files lack a round the task takes; the message names the command for it.
+    #[error("{0}")]
+    RoundNeeded(String),
 }
 
 impl CliError {
-    /// 2 for bad input, 1 for internal failures, 3 for a result that failed its checks.
+    /// 2 for bad input, 1 for internal failures, 3 for a result that failed its checks, 4
+    /// for statistics files that need another round.
     pub(crate) fn exit_code(&self) -> u8 {
         match self {
             Self::Input(_) => 2,
             Self::Internal(_) => 1,
             Self::Failed(_) => 3,
+            Self::RoundNeeded(_) => 4,
         }
     }
 
@@ -43,11 +49,21 @@ pub(crate) fn context(what: impl std::fmt::Display) -> impl FnOnce(PipelineError
     move |e| {
         let internal = is_internal(&e);
         let msg = format!("{what}: {e}");
-        if internal {
+        if round_needed(&e) {
+            CliError::RoundNeeded(msg)
+        } else if internal {
             CliError::Internal(msg)
         } else {
             CliError::Input(msg)
         }
+    }
+}
+
+fn round_needed(e: &PipelineError) -> bool {
+    match e {
+        PipelineError::Step { source, .. } => round_needed(source),
+        PipelineError::RoundNeeded(_) => true,
+        _ => false,
     }
 }
 

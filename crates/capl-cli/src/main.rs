@@ -3,7 +3,8 @@
 //! From a ROS 2 recording (`ros2 bag record -s mcap`) and a URDF to a learnt, simulated,
 //! plotted wiping policy: `inspect`, `import`, `segment`, `learn`, `evaluate`, `simulate`,
 //! `kinematics`. Every command takes `--json` and then prints one JSON document on stdout.
-//! Exit codes: 0 success, 2 bad input (a file, topic, joint or option), 1 internal failure.
+//! Exit codes: 0 success, 2 bad input (a file, topic, joint or option), 1 internal failure, 3 a
+//! result that failed its checks, 4 statistics files that lack a round the task takes.
 //! See `docs/tutorial.md`.
 
 use std::process::ExitCode;

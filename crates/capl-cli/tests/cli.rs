@@ -955,7 +955,7 @@ fn learn_streams_recordings_to_the_model_of_their_dataset() {
     };
     let args = learn_from(&round1);
     let (code, msg) = fails(&args.iter().map(String::as_str).collect::<Vec<_>>());
-    assert_eq!(code, 2, "{msg}");
+    assert_eq!(code, 4, "{msg}");
     assert!(
         msg.contains("takes 2 rounds") && msg.contains("capl stats FILE --after"),
         "{msg}"

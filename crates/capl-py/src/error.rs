@@ -99,7 +99,9 @@ fn policy_kind(e: &PolicyError) -> Kind {
 pub(crate) fn kind(e: &PipelineError) -> Kind {
     match e {
         PipelineError::Step { source, .. } => kind(source),
-        PipelineError::JointMismatch { .. } | PipelineError::Invalid(_) => Kind::Input,
+        PipelineError::JointMismatch { .. }
+        | PipelineError::Invalid(_)
+        | PipelineError::RoundNeeded(_) => Kind::Input,
         PipelineError::Kinematics(k) => match k {
             capl::kinematics::KinematicsError::UrdfFile { .. } => Kind::Data,
             _ => Kind::Input,

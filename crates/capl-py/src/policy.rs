@@ -671,7 +671,7 @@ pub(crate) fn recording_stats<'py>(
         })
         .or_raise()?;
     let d = PyDict::new(py);
-    d.set_item("round", file.round.number())?;
+    d.set_item("round", file.round_number())?;
     d.set_item("path", output.display().to_string())?;
     d.set_item(
         "recordings",
@@ -680,7 +680,7 @@ pub(crate) fn recording_stats<'py>(
             .map(|(name, samples)| (name.to_owned(), samples))
             .collect::<Vec<_>>(),
     )?;
-    d.set_item("reports", reports_of(py, &reports, file.round.number())?)?;
+    d.set_item("reports", reports_of(py, &reports, file.round_number())?)?;
     Ok(d)
 }
 

@@ -30,6 +30,10 @@ pub enum PipelineError {
     /// The data do not support a step's default; the message says what to give instead.
     #[error("{0}")]
     Invalid(String),
+    /// Statistics files lack a round (a pass over the recordings) the task takes; the message
+    /// names it and the command that makes it.
+    #[error("{0}")]
+    RoundNeeded(String),
     /// Writing a figure failed.
     #[error("figure {path}: {message}")]
     Plot {

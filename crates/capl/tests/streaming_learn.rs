@@ -440,13 +440,25 @@ fn stats_jobs(
     after: &[(PathBuf, pipeline::StatsFile)],
     ext: &str,
 ) -> Vec<(PathBuf, pipeline::StatsFile)> {
-    let opts = StreamOptions::default();
+    stats_jobs_with(info, c, paths, cfg, &StreamOptions::default(), after, ext)
+}
+
+/// [`stats_jobs`] reading with `opts`.
+fn stats_jobs_with(
+    info: &RobotInfo,
+    c: &SerialChain,
+    paths: &[PathBuf],
+    cfg: &LearnConfig,
+    opts: &StreamOptions,
+    after: &[(PathBuf, pipeline::StatsFile)],
+    ext: &str,
+) -> Vec<(PathBuf, pipeline::StatsFile)> {
     paths
         .iter()
         .map(|p| {
             let one = std::slice::from_ref(p);
             let (s, _) =
-                pipeline::recording_stats(info, c, one, cfg, &opts, after, &|_| {}).unwrap();
+                pipeline::recording_stats(info, c, one, cfg, opts, after, &|_| {}).unwrap();
             let f = p.with_extension(ext);
             s.save(&f).unwrap();
             (f.clone(), pipeline::StatsFile::load(&f).unwrap())
@@ -595,7 +607,7 @@ fn later_rounds_in_files_give_the_streaming_model() {
         // A round: one job per recording, each file written and read back.
         let round = |r: usize, after: &[(PathBuf, StatsFile)]| -> Vec<(PathBuf, StatsFile)> {
             let files = stats_jobs(&info, &c, &paths, &cfg, after, &format!("r{r}.capl-stats"));
-            assert!(files.iter().all(|(_, f)| f.round.number() == r));
+            assert!(files.iter().all(|(_, f)| f.round_number() == r));
             files
         };
         let err = |files: &[(PathBuf, StatsFile)], cfg: &LearnConfig| {
@@ -675,20 +687,6 @@ fn later_rounds_in_files_give_the_streaming_model() {
         assert!(e.contains("is not among the first round"), "{e}");
         assert!(files.iter().any(|(_, f)| f.round == Round::Policy));
     }
-    // The planar-surface task's rounds are not in files: refused, saying what to do.
-    let cfg = LearnConfig::default();
-    let e = recording_stats(
-        &info,
-        &c,
-        &[scratch("rounds-5-0.mcap")],
-        &cfg,
-        &opts,
-        &[],
-        &|_| {},
-    )
-    .unwrap_err()
-    .to_string();
-    assert!(e.contains("learn from the recordings"), "{e}");
 }
 
 /// The planar-surface task (§4, the paper's wiping case) streams to the in-memory model: the
@@ -865,6 +863,109 @@ fn wander_windows_continue_over_further_passes() {
             let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
             assert!((x - y).abs() <= 1e-9 * x.abs().max(1e-3), "{x} vs {y}");
         }
+    }
+}
+
+/// The planar-surface task's passes in statistics files, one job per recording and pass, each
+/// after the earlier passes' files, until the merge stops asking for another: the model learnt
+/// from the recordings directly, to the byte, in as many passes. On simulated wiping at 500 Hz
+/// (the circle, η joints) and at 250 Hz with a short wander window (further wander passes for
+/// the recordings that need them); a pass file given twice and files made under other options
+/// are refused by name.
+#[test]
+fn planar_passes_in_files_give_the_streaming_model() {
+    use capl::PipelineError;
+    use capl::pipeline::{KappaChoice, learn_from_stats};
+    let robot = pipeline::robots::lwr4().unwrap();
+    let (c, info) = (&robot.chain, &robot.info);
+    let short = StreamOptions {
+        wander_lags: 3,
+        ..StreamOptions::default()
+    };
+    let cases = [
+        (
+            3u64,
+            500.0,
+            3,
+            LearnConfig::default(),
+            StreamOptions::default(),
+        ),
+        (
+            8,
+            500.0,
+            3,
+            LearnConfig {
+                eta: vec![0, 2, 6],
+                ..LearnConfig::default()
+            },
+            StreamOptions::default(),
+        ),
+        (11, 250.0, 2, LearnConfig::default(), short),
+    ];
+    for (seed, rate_hz, count, cfg, opts) in cases {
+        let ds = capl::sim::HumanDemos71 {
+            seed,
+            count,
+            samples: 1500,
+            rate_hz,
+            ..capl::sim::HumanDemos71::default()
+        }
+        .generate(c)
+        .unwrap();
+        let paths: Vec<PathBuf> = ds
+            .demonstrations
+            .iter()
+            .enumerate()
+            .map(|(k, d)| {
+                let p = scratch(&format!("planar-files-{seed}-{k}.mcap"));
+                write_ros2_recording(&p, d, &RecordingTopics::default()).unwrap();
+                p
+            })
+            .collect();
+        let direct = learn_recordings(info, c, &paths, &cfg, &opts, &|_| {}).unwrap();
+        let mut files = stats_jobs_with(info, c, &paths, &cfg, &opts, &[], "p1.capl-stats");
+        let mut passes = 1;
+        let merged = loop {
+            match learn_from_stats(info, c, &files, &cfg) {
+                Ok(l) => break l,
+                Err(PipelineError::RoundNeeded(msg)) => {
+                    passes += 1;
+                    assert!(msg.contains(&format!("pass {passes} (")), "{msg}");
+                    let ext = format!("p{passes}.capl-stats");
+                    let more = stats_jobs_with(info, c, &paths, &cfg, &opts, &files, &ext);
+                    files.extend(more);
+                }
+                Err(e) => panic!("seed {seed}: {e}"),
+            }
+            assert!(passes <= direct.passes, "seed {seed}: {passes} passes");
+        };
+        assert_eq!(passes, direct.passes, "seed {seed}");
+        let (a, b) = (scratch("planar-direct.json"), scratch("planar-merged.json"));
+        direct.learned.model.save(&a).unwrap();
+        merged.model.save(&b).unwrap();
+        assert_eq!(
+            std::fs::read(&a).unwrap(),
+            std::fs::read(&b).unwrap(),
+            "seed {seed}, {passes} passes"
+        );
+        if seed == 11 {
+            assert!(passes > 4, "{passes} passes");
+        }
+        // A pass file given twice, and the files under another κ choice, are refused.
+        let mut doubled = files.clone();
+        doubled.push(files[count].clone());
+        let e = learn_from_stats(info, c, &doubled, &cfg)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("give each once"), "{e}");
+        let other = LearnConfig {
+            kappa: Some(KappaChoice::Cubic),
+            ..cfg.clone()
+        };
+        let e = learn_from_stats(info, c, &files, &other)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("made after other"), "{e}");
     }
 }
 

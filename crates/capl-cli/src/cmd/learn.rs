@@ -11,7 +11,9 @@ use capl::pipeline::{self, KappaChoice, LearnConfig, Progress, StreamOptions, Ta
 use capl::policy::PolicySpec;
 use serde_json::json;
 
-use crate::args::{KappaArg, LearnArgs, OutliersArg, RecordingArgs, RobustArg, TaskArg, TimeArg};
+use crate::args::{
+    KappaArg, LearnArgs, OutliersArg, PlanarArgs, RecordingArgs, RobustArg, TaskArg, TimeArg,
+};
 use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 use crate::robot;
@@ -26,6 +28,28 @@ fn tool_axis(s: &str) -> Result<[f64; 3]> {
             "--tool-axis {s}: give three numbers X,Y,Z, not all zero (the tool's pressing axis in the base frame)"
         ))),
     }
+}
+
+/// The planar-task options (`κ`, `η`, tool axis) of `learn` and `stats` on a default
+/// configuration.
+pub(crate) fn planar_config(a: &PlanarArgs, n: usize) -> Result<LearnConfig> {
+    Ok(LearnConfig {
+        kappa: a.kappa.map(|k| match k {
+            KappaArg::Auto => KappaChoice::Auto,
+            KappaArg::Circle => KappaChoice::Circle,
+            KappaArg::Cubic => KappaChoice::Cubic,
+            KappaArg::Linear => KappaChoice::Linear,
+        }),
+        tool_axis: match &a.tool_axis {
+            Some(t) => Some(tool_axis(t)?),
+            None => None,
+        },
+        eta: match &a.eta {
+            Some(e) => eta_joints(e, n)?,
+            None => Vec::new(),
+        },
+        ..LearnConfig::default()
+    })
 }
 
 pub(crate) fn eta_joints(s: &str, n: usize) -> Result<Vec<usize>> {
@@ -188,26 +212,12 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         with_task: a.with_task,
         local_models: a.local_models.unwrap_or(0),
         constraint_local_models: a.constraint_local_models.unwrap_or(0),
-        kappa: a.kappa.map(|k| match k {
-            KappaArg::Auto => KappaChoice::Auto,
-            KappaArg::Circle => KappaChoice::Circle,
-            KappaArg::Cubic => KappaChoice::Cubic,
-            KappaArg::Linear => KappaChoice::Linear,
-        }),
         robust: a.robust.map(|r| match r {
             RobustArg::Tukey => RobustLoss::Tukey,
             RobustArg::Huber => RobustLoss::Huber,
         }),
-        tool_axis: match &a.tool_axis {
-            Some(t) => Some(tool_axis(t)?),
-            None => None,
-        },
-        eta: match &a.eta {
-            Some(e) => eta_joints(e, chain.dof())?,
-            None => Vec::new(),
-        },
         seed: a.seed,
-        ..LearnConfig::default()
+        ..planar_config(&a.planar, chain.dof())?
     };
     if a.constraints == Some(0) || a.constraints.is_some_and(|s| s >= chain.dof()) {
         return Err(CliError::input(format!(
@@ -408,11 +418,11 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         "with_task": cfg.with_task,
         "settings": {
             "constraints": {"value": cfg.constraints, "defaulted": a.constraints.is_none()},
-            "eta": {"value": cfg.eta.iter().map(|j| j + 1).collect::<Vec<_>>(), "defaulted": a.eta.is_none()},
-            "tool_axis": {"value": cfg.tool_axis, "defaulted": a.tool_axis.is_none()},
+            "eta": {"value": cfg.eta.iter().map(|j| j + 1).collect::<Vec<_>>(), "defaulted": a.planar.eta.is_none()},
+            "tool_axis": {"value": cfg.tool_axis, "defaulted": a.planar.tool_axis.is_none()},
             "local_models": {"value": cfg.local_models, "defaulted": a.local_models.is_none()},
             "constraint_local_models": {"value": cfg.constraint_local_models, "defaulted": a.constraint_local_models.is_none()},
-            "kappa": {"value": kappa_used, "defaulted": a.kappa.is_none()},
+            "kappa": {"value": kappa_used, "defaulted": a.planar.kappa.is_none()},
             "robust": {"value": cfg.robust.map(|r| format!("{r:?}").to_lowercase()), "defaulted": a.robust.is_none()},
         },
         "constraint_normal_spread_deg": spread,

@@ -6,7 +6,7 @@ use capl::pipeline::{self, LearnConfig, Progress, TaskKind};
 use serde_json::json;
 
 use crate::args::{StatsArgs, TaskArg};
-use crate::cmd::learn::{expand, robot_of_recordings, stream_options, warn_reads};
+use crate::cmd::learn::{expand, planar_config, robot_of_recordings, stream_options, warn_reads};
 use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 
@@ -38,7 +38,7 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
         local_models: a.local_models,
         seed: a.seed,
         constraints: a.constraints,
-        ..LearnConfig::default()
+        ..planar_config(&a.planar, robot.chain.dof())?
     };
     let after = a
         .after
@@ -70,7 +70,7 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
     let samples: usize = held.iter().map(|(_, t)| t).sum();
     out.text(&format!(
         "round {}: {} recording(s), {samples} samples, task {} ({:.2} s); wrote {}\n",
-        stats.round.number(),
+        stats.round_number(),
         held.len(),
         cfg.task.name(),
         seconds,
@@ -79,7 +79,7 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
     out.document(&json!({
         "statistics": a.output.display().to_string(),
         "task": cfg.task.name(),
-        "round": stats.round.number(),
+        "round": stats.round_number(),
         "seconds": seconds,
         "recordings": held.iter().map(|(name, samples)| json!({
             "name": name,

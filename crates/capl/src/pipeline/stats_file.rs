@@ -19,9 +19,10 @@ use serde::{Deserialize, Serialize};
 use super::learn::{LearnConfig, Learned, TaskKind};
 use super::stream::{
     ConstraintSums, JointPlan, PolicyPart, PolicySums, Progress, Reservoir, StreamOptions,
-    constraint_pass, costs_of_parts, fit_joint_policy, joint_cost_part, joint_plan, model_of,
-    name_of, one_round_model, policy_part, recording_import,
+    ToolSums, constraint_pass, costs_of_parts, fit_joint_policy, joint_cost_part, joint_plan,
+    model_of, name_of, one_round_model, policy_part, recording_import,
 };
+use super::stream_planar::{PassSums, planar_first_pass, planar_from_sums};
 use crate::error::{PipelineError, Result};
 
 /// The `format` of a statistics file.
@@ -60,15 +61,19 @@ pub enum Round {
     Policy,
     /// Round 3: each recording's costs (eqs 11, 13, 14) under the learnt policy.
     Costs,
+    /// A pass of the planar-surface task after its first (the file's [`StatsFile::pass`]
+    /// says which).
+    Pass,
 }
 
 impl Round {
-    /// 1, 2 or 3.
-    pub fn number(self) -> usize {
+    /// 1 to 3 (0 for a planar-surface pass, whose number is in its file's pass).
+    fn number(self) -> usize {
         match self {
             Self::Constraint => 1,
             Self::Policy => 2,
             Self::Costs => 3,
+            Self::Pass => 0,
         }
     }
 }
@@ -109,12 +114,60 @@ pub struct StatsFile {
     /// Round 3: each recording's costs.
     #[serde(default)]
     pub costs: Vec<DemoCosts>,
+    /// A planar-surface pass after the first: its sums of each recording it needs.
+    #[serde(default)]
+    pub pass: Option<StoredPass>,
+}
+
+/// One pass of the planar-surface task after its first (moments of the plane coordinates, the
+/// κ equations with the loop checks and the wander, further wander lags, the γ equations or
+/// the costs), as the pass's key names it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StoredPass {
+    /// Which pass (`moments`, `kappa:circle`, `kappa:cubic`, `kappa:linear`, `wander:K`,
+    /// `gamma`, `costs`).
+    pub key: String,
+    /// What it accumulates.
+    pub what: String,
+    /// Its number among the task's passes (the first is 1).
+    pub number: usize,
+    /// Its sums of each recording it needs that this job read (none when the pass does not
+    /// need this job's recordings).
+    pub recordings: Vec<PassRecording>,
+}
+
+/// One recording's sums of a [`StoredPass`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PassRecording {
+    /// The demonstration's name (the file stem).
+    pub name: String,
+    /// Samples (as its first round read).
+    pub samples: usize,
+    /// The pass's sums.
+    pub sums: serde_json::Value,
 }
 
 impl StatsFile {
+    /// The round's number: 1 to 3 for [`Round`]'s first three, the pass's for a
+    /// planar-surface pass.
+    pub fn round_number(&self) -> usize {
+        match self.round {
+            Round::Constraint => 1,
+            Round::Policy => 2,
+            Round::Costs => 3,
+            Round::Pass => self.pass.as_ref().map_or(0, |p| p.number),
+        }
+    }
+
     /// The recordings (name, samples) whose sums the file holds.
     pub fn summaries(&self) -> Vec<(&str, usize)> {
         match self.round {
+            Round::Pass => self
+                .pass
+                .iter()
+                .flat_map(|p| &p.recordings)
+                .map(|r| (r.name.as_str(), r.samples))
+                .collect(),
             Round::Constraint => self
                 .recordings
                 .iter()
@@ -156,6 +209,9 @@ pub struct RecordingSums {
     /// `Σ φ φᵀ`, `Σ u φᵀ`, `Σ u uᵀ` when the policy follows from them (state-independent
     /// constraint, one global model).
     pub linear: Option<[Vec<f64>; 3]>,
+    /// `Σ p_T` and `Σ z_T` (the planar-surface task's plane frame and origin).
+    #[serde(default)]
+    pub tool: Option<[[f64; 3]; 2]>,
 }
 
 /// One recording's second-round sums.
@@ -288,17 +344,6 @@ fn state_independent(task: TaskKind) -> bool {
     task == TaskKind::Constant
 }
 
-/// Refuses the task whose rounds after the first are not in files.
-fn refuse_planar(cfg: &LearnConfig) -> Result<()> {
-    if cfg.task == TaskKind::PlanarSurface {
-        return Err(PipelineError::Invalid(
-            "statistics files do not hold the planar-surface task's rounds (its policy takes              four or five passes over each recording): learn from the recordings              (`capl learn BAGS...`), or use --task generic or constant"
-                .into(),
-        ));
-    }
-    Ok(())
-}
-
 /// A round's pass over each recording (as [`super::learn_recordings`] makes it), as a
 /// statistics file: with no `after` files, the first round (the constraint statistics); after
 /// the first round's files (every recording's, in the order the final learn will be given
@@ -324,12 +369,13 @@ pub fn recording_stats(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(StatsFile, Vec<(PathBuf, StreamReport)>)> {
     super::stream::check_supported(cfg)?;
-    refuse_planar(cfg)?;
     if !after.is_empty() {
-        return Ok((
-            later_round(robot, chain, paths, cfg, opts, after, progress)?,
-            Vec::new(),
-        ));
+        let file = if cfg.task == TaskKind::PlanarSurface {
+            planar_pass(robot, chain, paths, cfg, opts, after, progress)?
+        } else {
+            later_round(robot, chain, paths, cfg, opts, after, progress)?
+        };
+        return Ok((file, Vec::new()));
     }
     let n = chain.dof();
     let import = recording_import(chain, &opts.import);
@@ -345,20 +391,24 @@ pub fn recording_stats(
     });
     for (i, p) in paths.iter().enumerate() {
         let file = u32::try_from(i).unwrap_or(u32::MAX);
-        let (sums, report) = with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, _spec| {
-            constraint_pass(
-                &reg,
-                p,
-                file,
-                n,
-                settings.reservoir,
-                linear,
-                cfg.seed,
-                &import,
-                None,
-                progress,
-            )?
-        });
+        let (sums, report) = if cfg.task == TaskKind::PlanarSurface {
+            planar_first_pass(chain, p, i, cfg, opts, &import, progress)?
+        } else {
+            with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, _spec| {
+                constraint_pass(
+                    &reg,
+                    p,
+                    file,
+                    n,
+                    settings.reservoir,
+                    linear,
+                    cfg.seed,
+                    &import,
+                    None,
+                    progress,
+                )?
+            })
+        };
         let (ids, states) = sums.reservoir.parts();
         recordings.push(RecordingSums {
             name: name_of(p),
@@ -373,6 +423,7 @@ pub fn recording_stats(
                 let (zz, uz, uu) = l.sums();
                 [zz.to_vec(), uz.to_vec(), uu.to_vec()]
             }),
+            tool: sums.tool.map(|t| [t.position, t.axis]),
         });
         reports.push((p.clone(), report));
     }
@@ -386,6 +437,7 @@ pub fn recording_stats(
         recordings,
         policy: Vec::new(),
         costs: Vec::new(),
+        pass: None,
     };
     Ok((file, reports))
 }
@@ -480,6 +532,7 @@ fn later_round(
         recordings: Vec::new(),
         policy,
         costs,
+        pass: None,
     })
 }
 
@@ -666,17 +719,28 @@ fn gather(
                 first_path.display()
             )));
         }
+        let others = usize::from(f.pass.is_some() != (f.round == Round::Pass));
         let held = match f.round {
-            Round::Constraint => (f.policy.len() + f.costs.len(), f.after.is_some()),
-            Round::Policy => (f.recordings.len() + f.costs.len(), f.after.is_none()),
-            Round::Costs => (f.recordings.len() + f.policy.len(), f.after.is_none()),
+            Round::Constraint => (f.policy.len() + f.costs.len() + others, f.after.is_some()),
+            Round::Policy => (
+                f.recordings.len() + f.costs.len() + others,
+                f.after.is_none(),
+            ),
+            Round::Costs => (
+                f.recordings.len() + f.policy.len() + others,
+                f.after.is_none(),
+            ),
+            Round::Pass => (
+                f.recordings.len() + f.policy.len() + f.costs.len() + others,
+                f.after.is_none(),
+            ),
         };
         if held != (0, false) {
             return Err(PipelineError::Invalid(format!(
                 "'{}': a round-{} file holding other rounds' sums (damaged): make it again \
                  with `capl stats`",
                 p.display(),
-                f.round.number()
+                f.round_number()
             )));
         }
     }
@@ -728,7 +792,7 @@ fn gather(
                     first: r.first.clone(),
                     reservoir,
                     linear,
-                    tool: None,
+                    tool: r.tool.map(|[position, axis]| ToolSums { position, axis }),
                 },
             ));
             stored.push(r);
@@ -741,7 +805,7 @@ fn gather(
                 .into(),
         ));
     }
-    let digest1 = digest_of(&(&want, cfg.constraints, cfg.ridge, &stored))?;
+    let digest1 = digest_of(&(&want, later_options(cfg), &stored))?;
     let names: Vec<&str> = sums.iter().map(|(n, _)| n.as_str()).collect();
     let later = |round: Round, expected: &str| -> Result<Option<Vec<(usize, &Path)>>> {
         let mut at: Vec<Option<(usize, &Path)>> = vec![None; names.len()];
@@ -875,8 +939,35 @@ pub fn learn_from_stats(
     cfg: &LearnConfig,
 ) -> Result<Learned> {
     super::stream::check_supported(cfg)?;
-    refuse_planar(cfg)?;
     let g = gather(robot, chain, files, cfg)?;
+    if cfg.task == TaskKind::PlanarSurface {
+        let mut rounds = FileRounds::new(files, &g, Vec::new(), &|_| {});
+        let learned = planar_from_sums(
+            robot,
+            chain,
+            &g.first,
+            cfg,
+            &capl_dataset::Ros2Import::default(),
+            StreamOptions::default().wander_lags,
+            &|_| None,
+            &mut rounds,
+            &|_| {},
+        )?;
+        rounds.check_all_used()?;
+        return match (learned, rounds.missing) {
+            (Some(l), _) => Ok(l),
+            (None, Some(m)) => Err(PipelineError::RoundNeeded(format!(
+                "the planar-surface task's pass {} ({}) of {} is not in the files given: map \
+                 each recording again with `capl stats FILE --after` these files (in this \
+                 order, with the same options), then learn from all passes' files \
+                 (`capl learn --from-stats`)",
+                m.number,
+                m.what,
+                names_list(&m.names)
+            ))),
+            (None, None) => Err(PipelineError::Invalid("a pass gave no sums".into())),
+        };
+    }
     with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, spec| {
         reduce(reg, spec, robot, chain, g, cfg)
     })
@@ -901,7 +992,7 @@ fn reduce<R: ConstraintRegressor + Clone>(
         )));
     }
     if held < plan.passes {
-        return Err(PipelineError::Invalid(format!(
+        return Err(PipelineError::RoundNeeded(format!(
             "{} takes {} rounds (its policy needs each recording's constraint first{}), and \
              the files given hold {held}: map each recording again with `capl stats FILE \
              --after` these files (in this order, with the same options), then learn from \
@@ -924,4 +1015,296 @@ fn reduce<R: ConstraintRegressor + Clone>(
         None => costs_of_parts(&policy, &g.first, &parts)?,
     };
     model_of(robot, plan, spec, policy, table, &g.first, cfg)
+}
+
+/// The learn options later rounds depend on besides the settings: the constraint count, the
+/// ridge and, for the planar-surface task, the κ basis, η joints and tool axis.
+fn later_options(cfg: &LearnConfig) -> serde_json::Value {
+    let mut v = serde_json::json!({"constraints": cfg.constraints, "ridge": cfg.ridge});
+    if cfg.task == TaskKind::PlanarSurface {
+        v["kappa"] = format!("{:?}", cfg.kappa_choice()).into();
+        v["eta"] = cfg.eta.clone().into();
+        v["tool_axis"] = serde_json::json!(cfg.tool_axis);
+    }
+    v
+}
+
+/// "'a', 'b' and 3 more", as messages name recordings.
+fn names_list(names: &[String]) -> String {
+    let shown: Vec<String> = names.iter().take(5).map(|n| format!("'{n}'")).collect();
+    match names.len() {
+        0 => "no recording".into(),
+        k if k > 5 => format!("{} and {} more", shown.join(", "), k - 5),
+        _ => shown.join(", "),
+    }
+}
+
+/// A pass the files lack: its number, what it accumulates and the recordings it needs.
+struct MissingPass {
+    number: usize,
+    what: &'static str,
+    names: Vec<String>,
+}
+
+/// The planar-surface passes after the first, from statistics files: each pass the files
+/// hold (checked against the running digest of the passes before it), and, at the first they
+/// do not, this job's recordings read (`mine`) or, for a merge, what is missing.
+struct FileRounds<'a> {
+    files: &'a [(PathBuf, StatsFile)],
+    names: Vec<String>,
+    samples: Vec<usize>,
+    digest: String,
+    number: usize,
+    mine: Vec<usize>,
+    progress: &'a (dyn Fn(Progress) + Sync),
+    /// Which of `files` a pass took its sums from.
+    used: Vec<bool>,
+    wrote: Option<(StoredPass, String)>,
+    missing: Option<MissingPass>,
+}
+
+impl<'a> FileRounds<'a> {
+    fn new(
+        files: &'a [(PathBuf, StatsFile)],
+        g: &Gathered,
+        mine: Vec<usize>,
+        progress: &'a (dyn Fn(Progress) + Sync),
+    ) -> Self {
+        Self {
+            files,
+            names: g.first.iter().map(|(n, _)| n.clone()).collect(),
+            samples: g.first.iter().map(|(_, d)| d.samples).collect(),
+            digest: g.digest1.clone(),
+            number: 1,
+            mine,
+            progress,
+            used: vec![false; files.len()],
+            wrote: None,
+            missing: None,
+        }
+    }
+
+    /// Refuses pass files no pass took sums from: made under other options (another κ basis,
+    /// η joints), or after other files.
+    fn check_all_used(&self) -> Result<()> {
+        for ((p, f), used) in self.files.iter().zip(&self.used) {
+            if let (Some(pass), false) = (&f.pass, used) {
+                return Err(PipelineError::Invalid(format!(
+                    "'{}' holds pass {} ({}) sums that these files and options do not lead \
+                     to: made after other files or options (--kappa, --eta, --tool-axis, \
+                     --constraints); make it again with `capl stats FILE --after` the files \
+                     given here",
+                    p.display(),
+                    pass.number,
+                    pass.what
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The stored sums of pass `key` for `which`, in order, checked.
+    fn held(&mut self, key: &str, which: &[usize]) -> Result<Option<Vec<&'a serde_json::Value>>> {
+        let mut at: Vec<Option<(&'a serde_json::Value, &'a Path)>> = vec![None; which.len()];
+        let mut any = false;
+        for (k, (p, f)) in self.files.iter().enumerate() {
+            let Some(pass) = f.pass.as_ref().filter(|s| s.key == key) else {
+                continue;
+            };
+            any = true;
+            self.used[k] = true;
+            if f.after.as_ref().map(|a| a.digest.as_str()) != Some(self.digest.as_str()) {
+                return Err(PipelineError::Invalid(format!(
+                    "'{}' holds pass {} ({}) sums made after other earlier files or options \
+                     than these: make it again with `capl stats FILE --after` the earlier \
+                     passes' files given here, in this order, and the same options",
+                    p.display(),
+                    pass.number,
+                    pass.what
+                )));
+            }
+            for r in &pass.recordings {
+                let k = which
+                    .iter()
+                    .position(|&i| self.names[i] == r.name)
+                    .ok_or_else(|| {
+                        PipelineError::Invalid(format!(
+                            "'{}': pass {} sums of '{}', which that pass does not need \
+                             (damaged, or made after other files)",
+                            p.display(),
+                            pass.number,
+                            r.name
+                        ))
+                    })?;
+                if r.samples != self.samples[which[k]] {
+                    return Err(PipelineError::Invalid(format!(
+                        "'{}', recording '{}': {} samples, its first pass {}: the recording \
+                         changed between passes",
+                        p.display(),
+                        r.name,
+                        r.samples,
+                        self.samples[which[k]]
+                    )));
+                }
+                if let Some((_, earlier)) = at[k] {
+                    return Err(PipelineError::Invalid(format!(
+                        "pass {} sums of '{}' in both '{}' and '{}': give each once",
+                        pass.number,
+                        r.name,
+                        earlier.display(),
+                        p.display()
+                    )));
+                }
+                at[k] = Some((&r.sums, p.as_path()));
+            }
+        }
+        if !any {
+            return Ok(None);
+        }
+        let missing: Vec<String> = which
+            .iter()
+            .zip(&at)
+            .filter(|(_, a)| a.is_none())
+            .map(|(&i, _)| self.names[i].clone())
+            .collect();
+        if !missing.is_empty() {
+            return Err(PipelineError::Invalid(format!(
+                "pass {} ({key}) sums of {} missing: give every recording's",
+                self.number,
+                names_list(&missing)
+            )));
+        }
+        Ok(Some(at.into_iter().flatten().map(|(v, _)| v).collect()))
+    }
+}
+
+impl PassSums for FileRounds<'_> {
+    fn pass<T: Serialize + serde::de::DeserializeOwned>(
+        &mut self,
+        key: &str,
+        what: &'static str,
+        which: &[usize],
+        pass: &dyn Fn(usize) -> Result<T>,
+    ) -> Result<Option<Vec<T>>> {
+        self.number += 1;
+        if let Some(values) = self.held(key, which)? {
+            let decoded = values
+                .iter()
+                .zip(which)
+                .map(|(v, &i)| {
+                    T::deserialize(*v).map_err(|e| {
+                        PipelineError::Invalid(format!(
+                            "pass {} sums of '{}' damaged ({e})",
+                            self.number, self.names[i]
+                        ))
+                    })
+                })
+                .collect::<Result<Vec<T>>>()?;
+            self.digest = digest_of(&(&self.digest, key, &values))?;
+            return Ok(Some(decoded));
+        }
+        if self.mine.is_empty() {
+            self.missing = Some(MissingPass {
+                number: self.number,
+                what,
+                names: which.iter().map(|&i| self.names[i].clone()).collect(),
+            });
+            return Ok(None);
+        }
+        (self.progress)(Progress::Pass {
+            pass: self.number,
+            passes: self.number,
+            what,
+            samples: None,
+        });
+        let mut recordings = Vec::new();
+        for &i in which.iter().filter(|i| self.mine.contains(i)) {
+            let sums = serde_json::to_value(pass(i)?)
+                .map_err(|e| PipelineError::Invalid(e.to_string()))?;
+            recordings.push(PassRecording {
+                name: self.names[i].clone(),
+                samples: self.samples[i],
+                sums,
+            });
+        }
+        self.wrote = Some((
+            StoredPass {
+                key: key.to_owned(),
+                what: what.to_owned(),
+                number: self.number,
+                recordings,
+            },
+            self.digest.clone(),
+        ));
+        Ok(None)
+    }
+
+    fn plan(&mut self, _more: usize) {}
+}
+
+/// The next planar-surface pass over `paths`, after the earlier passes' files.
+fn planar_pass(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    paths: &[PathBuf],
+    cfg: &LearnConfig,
+    opts: &StreamOptions,
+    after: &[(PathBuf, StatsFile)],
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<StatsFile> {
+    let g = gather(robot, chain, after, cfg)?;
+    let import = recording_import(chain, &opts.import);
+    let mut mine = Vec::with_capacity(paths.len());
+    for p in paths {
+        let name = name_of(p);
+        let i = g
+            .first
+            .iter()
+            .position(|(n, _)| *n == name)
+            .ok_or_else(|| {
+                PipelineError::Invalid(format!(
+                    "'{}' (recording '{name}') is not among the first pass's recordings of the \
+                 files given: make its first-pass sums with `capl stats`, and give every \
+                 recording's",
+                    p.display()
+                ))
+            })?;
+        mine.push((i, p.as_path()));
+    }
+    let indices: Vec<usize> = mine.iter().map(|(i, _)| *i).collect();
+    let mut rounds = FileRounds::new(after, &g, indices, progress);
+    let path_of = |i: usize| mine.iter().find(|(k, _)| *k == i).map(|(_, p)| *p);
+    let learned = planar_from_sums(
+        robot,
+        chain,
+        &g.first,
+        cfg,
+        &import,
+        opts.wander_lags,
+        &path_of,
+        &mut rounds,
+        progress,
+    )?;
+    rounds.check_all_used()?;
+    let Some((pass, digest)) = rounds.wrote.filter(|_| learned.is_none()) else {
+        return Err(PipelineError::Invalid(
+            "the files given hold every pass: learn from them (`capl learn --from-stats`)".into(),
+        ));
+    };
+    Ok(StatsFile {
+        format: STATS_FORMAT.to_owned(),
+        version: STATS_VERSION,
+        robot: robot.clone(),
+        settings: g.settings,
+        round: Round::Pass,
+        after: Some(AfterRounds {
+            digest,
+            constraints: cfg.constraints,
+            ridge: cfg.ridge,
+        }),
+        recordings: Vec::new(),
+        policy: Vec::new(),
+        costs: Vec::new(),
+        pass: Some(pass),
+    })
 }
