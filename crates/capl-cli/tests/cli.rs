@@ -1000,3 +1000,101 @@ fn learn_streams_recordings_to_the_model_of_their_dataset() {
     assert_eq!(code, 2, "{msg}");
     assert!(msg.contains("1 of the 4 files are capl datasets"), "{msg}");
 }
+
+/// The planar-surface task from statistics files, pass after pass as a batch script runs it:
+/// each pass one `capl stats --after` job per recording, until `capl learn --from-stats` stops
+/// exiting with 4 (another pass needed, named in its message); the model is the one `capl
+/// learn` writes from the recordings, to the byte. On the shipped tracker recordings, with the
+/// circle (4 passes) and with local models (linear κ, 3 passes).
+#[test]
+fn planar_statistics_passes_until_the_merge_stops_asking() {
+    let dir = scratch("planar-passes");
+    let recordings = [
+        data("recordings/tracker_wiping.mcap"),
+        data("recordings/tracker_curved.mcap"),
+    ];
+    let urdf = data("robots/tracker_xyz.urdf");
+    let robot = ["--urdf", &urdf, "--base", "world", "--tip", "fingertip"];
+    for (label, extra, passes) in [
+        ("one", vec![], 4),
+        ("local", vec!["--local-models", "3"], 3),
+    ] {
+        let with = |mut args: Vec<String>| {
+            args.extend(robot.iter().map(|s| s.to_string()));
+            args.extend(extra.iter().map(|s| s.to_string()));
+            args
+        };
+        let direct = dir
+            .join(format!("{label}-direct.json"))
+            .display()
+            .to_string();
+        let mut args: Vec<String> = vec!["learn".into()];
+        args.extend(recordings.iter().cloned());
+        args.extend(["-o".into(), direct.clone()]);
+        ok(&with(args).iter().map(String::as_str).collect::<Vec<_>>());
+
+        let merged = dir
+            .join(format!("{label}-merged.json"))
+            .display()
+            .to_string();
+        let mut files: Vec<String> = Vec::new();
+        let mut pass = 0;
+        loop {
+            pass += 1;
+            assert!(pass <= passes, "{label}: pass {pass}");
+            let mut made = Vec::new();
+            for r in &recordings {
+                let stem = Path::new(r).file_stem().unwrap().to_string_lossy();
+                let out = dir.join(format!("{label}-{pass}-{stem}.capl-stats"));
+                let mut args: Vec<String> = vec![
+                    "stats".into(),
+                    r.clone(),
+                    "--task".into(),
+                    "planar-surface".into(),
+                ];
+                if !files.is_empty() {
+                    args.push("--after".into());
+                    args.extend(files.iter().cloned());
+                }
+                args.extend(["-o".into(), out.display().to_string()]);
+                let v = json(&with(args).iter().map(String::as_str).collect::<Vec<_>>());
+                assert_eq!(v["round"], pass, "{label}");
+                made.push(out.display().to_string());
+            }
+            files.extend(made);
+            let mut args: Vec<String> = vec!["learn".into(), "-o".into(), merged.clone()];
+            args.push("--from-stats".into());
+            args.extend(files.iter().cloned());
+            let args = with(args);
+            let out = capl(&args.iter().map(String::as_str).collect::<Vec<_>>());
+            match out.status.code() {
+                Some(0) => break,
+                Some(4) => {
+                    let msg = String::from_utf8_lossy(&out.stderr);
+                    assert!(msg.contains(&format!("pass {} (", pass + 1)), "{msg}");
+                }
+                code => panic!(
+                    "{label}: exit {code:?}: {}",
+                    String::from_utf8_lossy(&out.stderr)
+                ),
+            }
+        }
+        assert_eq!(pass, passes, "{label}");
+        assert_eq!(
+            std::fs::read(&direct).unwrap(),
+            std::fs::read(&merged).unwrap(),
+            "{label}"
+        );
+        // Every pass held, a further job is refused, saying so.
+        let mut args: Vec<String> = vec!["stats".into(), recordings[0].clone()];
+        args.extend(["--task".into(), "planar-surface".into(), "--after".into()]);
+        args.extend(files.iter().cloned());
+        args.extend([
+            "-o".into(),
+            dir.join("extra.capl-stats").display().to_string(),
+        ]);
+        let (code, msg) = fails(&with(args).iter().map(String::as_str).collect::<Vec<_>>());
+        assert_eq!(code, 2, "{msg}");
+        assert!(msg.contains("hold every pass"), "{msg}");
+    }
+}

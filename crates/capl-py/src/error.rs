@@ -17,6 +17,8 @@ pub(crate) enum Kind {
     Data,
     /// `capl.FitError`: the data do not determine the model.
     Fit,
+    /// `capl.RoundNeeded` (an `InputError`): statistics files lack a round the task takes.
+    RoundNeeded,
     /// `capl.Error`: anything else.
     Other,
 }
@@ -27,6 +29,7 @@ impl Kind {
             Self::Input => "InputError",
             Self::Data => "DataError",
             Self::Fit => "FitError",
+            Self::RoundNeeded => "RoundNeeded",
             Self::Other => "Error",
         }
     }
@@ -99,9 +102,8 @@ fn policy_kind(e: &PolicyError) -> Kind {
 pub(crate) fn kind(e: &PipelineError) -> Kind {
     match e {
         PipelineError::Step { source, .. } => kind(source),
-        PipelineError::JointMismatch { .. }
-        | PipelineError::Invalid(_)
-        | PipelineError::RoundNeeded(_) => Kind::Input,
+        PipelineError::JointMismatch { .. } | PipelineError::Invalid(_) => Kind::Input,
+        PipelineError::RoundNeeded(_) => Kind::RoundNeeded,
         PipelineError::Kinematics(k) => match k {
             capl::kinematics::KinematicsError::UrdfFile { .. } => Kind::Data,
             _ => Kind::Input,

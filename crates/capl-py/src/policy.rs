@@ -619,11 +619,11 @@ fn reports_of<'py>(
 
 /// One round's sums of ROS 2 recordings written to the statistics file `output` (atomic):
 /// with no `after` files the first round (constraint statistics), after the earlier rounds'
-/// files the next (the policy's sums under each recording's constraint, then the costs), as
-/// `capl stats` writes them; one call per recording is one job of a map over a fleet's files.
+/// files the next (the policy's sums under each recording's constraint, then the costs; the
+/// planar-surface task's passes one by one), as `capl stats` writes them; one call per recording is one job of a map over a fleet's files.
 /// Returns the round, the recordings written (`name`, `samples`) and the first round's reads.
 #[pyfunction]
-#[pyo3(signature = (chain, paths, output, task="constant", constraints=None, with_task=false, local_models=0, seed=1, after=None, joint_topic="/joint_states", time="header", outliers="drop", skip_damaged_chunks=false))]
+#[pyo3(signature = (chain, paths, output, task="constant", constraints=None, with_task=false, local_models=0, kappa=None, eta=None, tool_axis=None, seed=1, after=None, joint_topic="/joint_states", time="header", outliers="drop", skip_damaged_chunks=false))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn recording_stats<'py>(
     py: Python<'py>,
@@ -634,6 +634,9 @@ pub(crate) fn recording_stats<'py>(
     constraints: Option<usize>,
     with_task: bool,
     local_models: usize,
+    kappa: Option<&str>,
+    eta: Option<Vec<usize>>,
+    tool_axis: Option<[f64; 3]>,
     seed: u64,
     after: Option<Vec<PathBuf>>,
     joint_topic: &str,
@@ -647,6 +650,9 @@ pub(crate) fn recording_stats<'py>(
         constraints,
         with_task,
         local_models,
+        kappa: kappa_of(kappa)?,
+        eta: eta.unwrap_or_default(),
+        tool_axis,
         seed,
         ..LearnConfig::default()
     };
@@ -685,9 +691,10 @@ pub(crate) fn recording_stats<'py>(
 }
 
 /// Merges statistics files (every round the task takes, from [`recording_stats`]) and learns
-/// the model `learn_recordings` learns from the recordings they summarise, to the byte.
+/// the model `learn_recordings` learns from the recordings they summarise, to the byte; raises
+/// `capl.RoundNeeded` naming the next round when the files lack one.
 #[pyfunction]
-#[pyo3(signature = (chain, files, task="constant", constraints=None, with_task=false, local_models=0, ridge=1e-9, seed=1))]
+#[pyo3(signature = (chain, files, task="constant", constraints=None, with_task=false, local_models=0, kappa=None, eta=None, tool_axis=None, ridge=1e-9, seed=1))]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn learn_from_stats(
     py: Python<'_>,
@@ -697,6 +704,9 @@ pub(crate) fn learn_from_stats(
     constraints: Option<usize>,
     with_task: bool,
     local_models: usize,
+    kappa: Option<&str>,
+    eta: Option<Vec<usize>>,
+    tool_axis: Option<[f64; 3]>,
     ridge: f64,
     seed: u64,
 ) -> PyRes<Model> {
@@ -705,6 +715,9 @@ pub(crate) fn learn_from_stats(
         constraints,
         with_task,
         local_models,
+        kappa: kappa_of(kappa)?,
+        eta: eta.unwrap_or_default(),
+        tool_axis,
         ridge,
         seed,
         ..LearnConfig::default()

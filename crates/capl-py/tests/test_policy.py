@@ -177,7 +177,7 @@ def test_statistics_rounds_merge_to_the_streamed_model(tmp_path, task, local_mod
             assert len(got["reports"]) == (1 if r == 1 else 0)
             files.append(out)
         if r < rounds:
-            with pytest.raises(capl.InputError, match=f"takes {rounds} rounds"):
+            with pytest.raises(capl.RoundNeeded, match=f"takes {rounds} rounds"):
                 capl.learn_from_stats(chain, files, **opts)
     merged = capl.learn_from_stats(chain, files, **opts)
     direct.save(str(tmp_path / "direct.json"))
@@ -187,3 +187,34 @@ def test_statistics_rounds_merge_to_the_streamed_model(tmp_path, task, local_mod
     if rounds > 1:
         with pytest.raises(capl.InputError, match="made after other"):
             capl.learn_from_stats(chain, files, **dict(opts, constraints=2))
+
+
+@pytest.mark.parametrize("kappa, passes", [(None, 4), ("cubic", 3)])
+def test_planar_passes_until_the_merge_stops_asking(tmp_path, kappa, passes):
+    """The planar-surface task from statistics files: map every recording after the files so
+    far until `learn_from_stats` stops raising `RoundNeeded`; the model `learn_recordings`
+    learns, to the byte, in as many passes."""
+    from pathlib import Path
+
+    chain = load_chain("tracker")
+    paths = [str(RECORDINGS / r) for r in ("tracker_wiping.mcap", "tracker_curved.mcap")]
+    opts = dict(task="planar_surface", kappa=kappa)
+    direct, reports = capl.learn_recordings(chain, paths, **opts)
+    assert reports[0]["passes"] == passes
+    files, k = [], 0
+    while True:
+        k += 1
+        assert k <= passes
+        files += [
+            capl.recording_stats(chain, [p], str(tmp_path / f"{k}_{Path(p).stem}.capl-stats"), after=files or None, **opts)["path"]
+            for p in paths
+        ]
+        try:
+            merged = capl.learn_from_stats(chain, files, **opts)
+            break
+        except capl.RoundNeeded as e:
+            assert f"pass {k + 1} (" in str(e)
+    assert k == passes
+    direct.save(str(tmp_path / "direct.json"))
+    merged.save(str(tmp_path / "merged.json"))
+    assert (tmp_path / "direct.json").read_bytes() == (tmp_path / "merged.json").read_bytes()

@@ -40,7 +40,7 @@ from ._capl import (
     simulate,
     write_dataset,
 )
-from ._errors import DataError, Error, FitError, InputError
+from ._errors import DataError, Error, FitError, InputError, RoundNeeded
 
 __all__ = [
     "Chain",
@@ -54,6 +54,7 @@ __all__ = [
     "InputError",
     "Model",
     "Policy",
+    "RoundNeeded",
     "Surface",
     "World",
     "__version__",

@@ -248,6 +248,9 @@ def recording_stats(
     constraints: Optional[int] = None,
     with_task: bool = False,
     local_models: int = 0,
+    kappa: Optional[str] = None,
+    eta: Optional[Sequence[int]] = None,
+    tool_axis: Optional[Tuple[float, float, float]] = None,
     seed: int = 1,
     after: Optional[Sequence[Path]] = None,
     joint_topic: str = "/joint_states",
@@ -269,11 +272,15 @@ def learn_from_stats(
     constraints: Optional[int] = None,
     with_task: bool = False,
     local_models: int = 0,
+    kappa: Optional[str] = None,
+    eta: Optional[Sequence[int]] = None,
+    tool_axis: Optional[Tuple[float, float, float]] = None,
     ridge: float = 1e-9,
     seed: int = 1,
 ) -> Model:
     """Merges statistics files (every round the task takes) and learns the model
-    `learn_recordings` learns from the recordings they summarise, to the byte."""
+    `learn_recordings` learns from the recordings they summarise, to the byte; raises
+    `RoundNeeded` (naming the next round) when the files lack one."""
     ...
 
 def load_model(path: Path) -> Model: ...

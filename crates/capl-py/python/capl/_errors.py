@@ -18,3 +18,8 @@ class DataError(Error):
 class FitError(Error):
     """The data do not determine the model (too few samples, no excitation, no clear
     eigenvalue gap, rank-deficient normal equations)."""
+
+
+class RoundNeeded(InputError):
+    """Statistics files lack a round (a pass over the recordings) the task takes: map each
+    recording again with `recording_stats(..., after=files)`, then merge all rounds' files."""
