@@ -68,8 +68,12 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
         .map_err(ctx("cannot write the statistics file"))?;
     let held = stats.summaries();
     let samples: usize = held.iter().map(|(_, t)| t).sum();
+    let what = stats
+        .pass
+        .as_ref()
+        .map_or(String::new(), |p| format!(" ({})", p.what));
     out.text(&format!(
-        "round {}: {} recording(s), {samples} samples, task {} ({:.2} s); wrote {}\n",
+        "round {}{what}: {} recording(s), {samples} samples, task {} ({:.2} s); wrote {}\n",
         stats.round_number(),
         held.len(),
         cfg.task.name(),
@@ -80,6 +84,7 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
         "statistics": a.output.display().to_string(),
         "task": cfg.task.name(),
         "round": stats.round_number(),
+        "pass": stats.pass.as_ref().map(|p| &p.key),
         "seconds": seconds,
         "recordings": held.iter().map(|(name, samples)| json!({
             "name": name,
