@@ -57,7 +57,8 @@ pub(crate) enum Command {
     #[command(after_help = "Examples:\n  \
         capl stats bag_017.mcap --urdf robot.urdf --base base_link --tip tool0 --task constant -o bag_017.capl-stats\n  \
         ls bags/*.mcap | xargs -P 2 -I{} capl stats {} --urdf robot.urdf --base base_link --tip tool0 --task constant -o {}.capl-stats\n  \
-        capl stats bag_017.mcap --urdf robot.urdf --base base_link --tip tool0 --task generic --after round1/*.capl-stats -o round2/bag_017.capl-stats")]
+        capl stats bag_017.mcap --urdf robot.urdf --base base_link --tip tool0 --task generic --after round1/*.capl-stats -o round2/bag_017.capl-stats\n  \
+        capl stats --merge round1/*.capl-stats -o round1.capl-stats")]
     Stats(StatsArgs),
     /// Costs (J, J1, J2) and NCPE (NUPE/NPPE against a reference) on held-out demonstrations.
     #[command(after_help = "Examples:\n  \
@@ -316,8 +317,13 @@ pub(crate) struct RecordingArgs {
 #[derive(Debug, Args)]
 pub(crate) struct StatsArgs {
     /// ROS 2 recordings (files or directories of .mcap files), one demonstration each.
-    #[arg(required = true)]
+    #[arg(required_unless_present = "merge")]
     pub(crate) inputs: Vec<PathBuf>,
+    /// Merge first-round statistics files into one instead (each recording's sample of
+    /// states for local models cut to what the merged sample keeps), for later rounds' jobs to
+    /// read one file.
+    #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with_all = ["inputs", "after"])]
+    pub(crate) merge: Vec<PathBuf>,
     #[command(flatten)]
     pub(crate) robot: RobotArgs,
     /// The task whose constraint regressors make the statistics.

@@ -34,6 +34,7 @@ fn _capl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(policy::learn_recordings, m)?)?;
     m.add_function(wrap_pyfunction!(policy::recording_stats, m)?)?;
     m.add_function(wrap_pyfunction!(policy::learn_from_stats, m)?)?;
+    m.add_function(wrap_pyfunction!(policy::merge_stats, m)?)?;
     m.add_function(wrap_pyfunction!(policy::load_model, m)?)?;
     m.add_function(wrap_pyfunction!(policy::nupe, m)?)?;
     m.add_function(wrap_pyfunction!(policy::nppe, m)?)?;

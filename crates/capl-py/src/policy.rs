@@ -690,6 +690,33 @@ pub(crate) fn recording_stats<'py>(
     Ok(d)
 }
 
+/// First-round statistics files merged into one written to `output` (as `capl stats
+/// --merge`), for later rounds' jobs to read one file; returns the recordings (`name`,
+/// `samples`) it holds.
+#[pyfunction]
+pub(crate) fn merge_stats(
+    py: Python<'_>,
+    files: Vec<PathBuf>,
+    output: PathBuf,
+) -> PyRes<Vec<(String, usize)>> {
+    py.detach(|| {
+        let loaded = files
+            .iter()
+            .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
+            .collect::<capl::Result<Vec<_>>>()?;
+        let merged = pipeline::merge_stats(&loaded)?;
+        merged.save(&output)?;
+        Ok::<_, capl::PipelineError>(
+            merged
+                .recordings
+                .iter()
+                .map(|r| (r.name.clone(), r.samples))
+                .collect(),
+        )
+    })
+    .or_raise()
+}
+
 /// Merges statistics files (every round the task takes, from [`recording_stats`]) and learns
 /// the model `learn_recordings` learns from the recordings they summarise, to the byte; raises
 /// `capl.RoundNeeded` naming the next round when the files lack one.

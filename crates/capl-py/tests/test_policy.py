@@ -183,6 +183,18 @@ def test_statistics_rounds_merge_to_the_streamed_model(tmp_path, task, local_mod
     direct.save(str(tmp_path / "direct.json"))
     merged.save(str(tmp_path / "merged.json"))
     assert (tmp_path / "direct.json").read_bytes() == (tmp_path / "merged.json").read_bytes()
+    # The first round's files merged into one, the later rounds made after it: the same model.
+    one = str(tmp_path / "round1.capl-stats")
+    assert capl.merge_stats(files[:3], one) == [(Path(p).stem, r["samples"]) for p, r in zip(paths, reports)]
+    compact = [one]
+    for r in range(2, rounds + 1):
+        earlier = list(compact)
+        compact += [
+            capl.recording_stats(chain, [p], str(tmp_path / f"c{r}_{Path(p).stem}.capl-stats"), after=earlier, **opts)["path"]
+            for p in paths
+        ]
+    capl.learn_from_stats(chain, compact, **opts).save(str(tmp_path / "compact.json"))
+    assert (tmp_path / "compact.json").read_bytes() == (tmp_path / "direct.json").read_bytes()
     # Later rounds made after other options do not merge.
     if rounds > 1:
         with pytest.raises(capl.InputError, match="made after other"):

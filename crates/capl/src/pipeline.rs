@@ -71,8 +71,8 @@ pub use segment::{
     segment_stream,
 };
 pub use stats_file::{
-    AfterRounds, RecordingPolicySums, RecordingSums, Round, STATS_FORMAT, STATS_SIZE_LIMIT,
-    STATS_VERSION, StatsFile, StatsSettings, StoredEquations, StoredStatistics, learn_from_stats,
-    recording_stats,
+    AfterRounds, PassRecording, RecordingPolicySums, RecordingSums, Round, STATS_FORMAT,
+    STATS_SIZE_LIMIT, STATS_VERSION, StatsFile, StatsSettings, StoredEquations, StoredPass,
+    StoredStatistics, learn_from_stats, merge_stats, recording_stats,
 };
 pub use stream::{Progress, StreamLearned, StreamOptions, learn_recordings, recording_import};

@@ -866,6 +866,85 @@ fn wander_windows_continue_over_further_passes() {
     }
 }
 
+/// First-round files merged into one (each recording's sample of states cut to what the merged
+/// sample keeps), then later rounds after the merged file: the model learnt from the
+/// recordings directly, to the byte; the merged file holds no more states than the cap, the
+/// parts more; round-2 files made after the merged file do not merge with the parts.
+#[test]
+fn merged_first_round_files_give_the_same_model() {
+    use capl::pipeline::{learn_from_stats, merge_stats};
+    let (c, info) = chain("ur5_like.urdf", "base_link", "wiping_tool_tip");
+    let q0s = [
+        [0.3, -1.2, 1.4, -1.7, -1.5, 0.2],
+        [-0.4, -1.0, 1.2, -1.9, -1.4, -0.3],
+        [0.1, -1.4, 1.5, -1.4, -1.6, 0.5],
+    ];
+    for (seed, reservoir) in [(21u64, 300usize), (22, 517)] {
+        let mut rng = Rng::seeded(seed);
+        let paths: Vec<PathBuf> = q0s
+            .iter()
+            .enumerate()
+            .map(|(k, q0)| {
+                let d = demo(&c, q0, &q0s[0], &Rows::Table, 90.0, 600 + 50 * k, &mut rng);
+                let p = scratch(&format!("merge-{seed}-{k}.mcap"));
+                write_ros2_recording(&p, &d, &RecordingTopics::default()).unwrap();
+                p
+            })
+            .collect();
+        let cfg = LearnConfig {
+            task: TaskKind::Generic,
+            local_models: 4,
+            seed,
+            ..LearnConfig::default()
+        };
+        let opts = StreamOptions {
+            reservoir,
+            ..StreamOptions::default()
+        };
+        let direct = learn_recordings(&info, &c, &paths, &cfg, &opts, &|_| {}).unwrap();
+        let parts = stats_jobs_with(&info, &c, &paths, &cfg, &opts, &[], "m1.capl-stats");
+        let kept = |f: &pipeline::StatsFile| -> usize {
+            f.recordings.iter().map(|r| r.reservoir.len()).sum()
+        };
+        assert!(parts.iter().map(|(_, f)| kept(f)).sum::<usize>() > reservoir);
+        let merged = merge_stats(&parts).unwrap();
+        assert_eq!(kept(&merged), reservoir);
+        let m = scratch(&format!("merge-{seed}.capl-stats"));
+        merged.save(&m).unwrap();
+        let mut files = vec![(m.clone(), pipeline::StatsFile::load(&m).unwrap())];
+        files.extend(stats_jobs_with(
+            &info,
+            &c,
+            &paths,
+            &cfg,
+            &opts,
+            &files,
+            "m2.capl-stats",
+        ));
+        let r3 = stats_jobs_with(&info, &c, &paths, &cfg, &opts, &files, "m3.capl-stats");
+        files.extend(r3);
+        let model = learn_from_stats(&info, &c, &files, &cfg).unwrap();
+        let (a, b) = (scratch("merge-direct.json"), scratch("merge-files.json"));
+        direct.learned.model.save(&a).unwrap();
+        model.model.save(&b).unwrap();
+        assert_eq!(
+            std::fs::read(&a).unwrap(),
+            std::fs::read(&b).unwrap(),
+            "seed {seed}"
+        );
+        // Round-2 files made after the merged file do not merge with the parts.
+        let mut mixed = parts.clone();
+        mixed.extend(files[1..].iter().cloned());
+        let e = learn_from_stats(&info, &c, &mixed, &cfg)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("made after other"), "{e}");
+        // Only first-round files merge.
+        let e = merge_stats(&files[1..]).unwrap_err().to_string();
+        assert!(e.contains("only first-round files merge"), "{e}");
+    }
+}
+
 /// The planar-surface task's passes in statistics files, one job per recording and pass, each
 /// after the earlier passes' files, until the merge stops asking for another: the model learnt
 /// from the recordings directly, to the byte, in as many passes. On simulated wiping at 500 Hz

@@ -11,6 +11,9 @@ use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 
 pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
+    if !a.merge.is_empty() {
+        return merge(a, out);
+    }
     let files = expand(&a.inputs)?;
     let inputs: Vec<&std::path::Path> = files
         .iter()
@@ -90,6 +93,39 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
             "name": name,
             "samples": samples,
         })).collect::<Vec<_>>(),
+    }));
+    Ok(())
+}
+
+/// `capl stats --merge FILES -o OUT`.
+fn merge(a: &StatsArgs, out: &Output) -> Result<()> {
+    let inputs: Vec<&std::path::Path> = a.merge.iter().map(std::path::PathBuf::as_path).collect();
+    let target = crate::paths::output("-o", &a.output, &inputs)?;
+    let loaded = a
+        .merge
+        .iter()
+        .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
+        .collect::<std::result::Result<Vec<_>, capl::PipelineError>>()
+        .map_err(ctx("cannot read the statistics"))?;
+    let merged = pipeline::merge_stats(&loaded).map_err(ctx("merging the statistics"))?;
+    merged
+        .save(&target)
+        .map_err(ctx("cannot write the statistics file"))?;
+    let states: usize = merged.recordings.iter().map(|r| r.reservoir.len()).sum();
+    out.text(&format!(
+        "merged {} file(s): {} recording(s), {states} state(s) kept for local models; wrote {}\n",
+        loaded.len(),
+        merged.recordings.len(),
+        a.output.display()
+    ));
+    out.document(&json!({
+        "statistics": a.output.display().to_string(),
+        "merged": loaded.len(),
+        "recordings": merged.recordings.iter().map(|r| json!({
+            "name": r.name,
+            "samples": r.samples,
+        })).collect::<Vec<_>>(),
+        "states": states,
     }));
     Ok(())
 }

@@ -265,6 +265,12 @@ def recording_stats(
     (`(name, samples)`) and the first round's `reports`."""
     ...
 
+def merge_stats(files: Sequence[Path], output: Path) -> list[Tuple[str, int]]:
+    """First-round statistics files merged into one written to `output` (as `capl stats
+    --merge`), for later rounds' jobs to read one file; returns its recordings' `(name,
+    samples)`."""
+    ...
+
 def learn_from_stats(
     chain: Chain,
     files: Sequence[Path],

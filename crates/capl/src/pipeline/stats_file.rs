@@ -1308,3 +1308,68 @@ fn planar_pass(
         pass: Some(pass),
     })
 }
+
+/// First-round statistics files merged into one: every recording's sums in the order given,
+/// each recording's sample of states (for local models) cut to the states the merged sample
+/// keeps. Later rounds' jobs then read one file whose size does not grow with the samples
+/// kept per recording; learning from it gives the model of learning from the files merged.
+///
+/// # Errors
+/// [`PipelineError::Invalid`] naming the file for one of another robot, settings or round
+/// than the first's, or with a damaged sample of states.
+pub fn merge_stats(files: &[(PathBuf, StatsFile)]) -> Result<StatsFile> {
+    let Some((first_path, first)) = files.first() else {
+        return Err(PipelineError::Invalid(
+            "no statistics files to merge".into(),
+        ));
+    };
+    let n = first.robot.joint_names.len();
+    let cap = first.settings.reservoir;
+    let mut recordings: Vec<RecordingSums> = Vec::new();
+    let mut parts = Vec::new();
+    for (p, f) in files {
+        if f.round != Round::Constraint {
+            return Err(PipelineError::Invalid(format!(
+                "'{}' holds round-{} sums: only first-round files merge (give later rounds' \
+                 files as they are)",
+                p.display(),
+                f.round_number()
+            )));
+        }
+        if f.robot.urdf_sha256 != first.robot.urdf_sha256
+            || f.robot.joint_names != first.robot.joint_names
+            || f.settings != first.settings
+        {
+            return Err(PipelineError::Invalid(format!(
+                "'{}' was made on another robot or with other settings than '{}': merge files \
+                 of one chain made with the same options",
+                p.display(),
+                first_path.display()
+            )));
+        }
+        for r in &f.recordings {
+            let file = u32::try_from(parts.len()).unwrap_or(u32::MAX);
+            let part = Reservoir::from_parts(
+                cap,
+                n,
+                file,
+                r.reservoir.clone(),
+                r.reservoir_states.clone(),
+            )
+            .map_err(|why| {
+                PipelineError::Invalid(format!("'{}', recording '{}': {why}", p.display(), r.name))
+            })?;
+            parts.push(part);
+            recordings.push(r.clone());
+        }
+    }
+    for (r, part) in recordings.iter_mut().zip(Reservoir::cut(&parts)) {
+        let (ids, states) = part.parts();
+        r.reservoir = ids;
+        r.reservoir_states = states;
+    }
+    Ok(StatsFile {
+        recordings,
+        ..first.clone()
+    })
+}

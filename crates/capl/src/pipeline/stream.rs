@@ -347,6 +347,34 @@ impl Reservoir {
             .collect();
     }
 
+    /// Each of `parts` cut to the states their merge keeps: merged again in any grouping, the
+    /// cut parts keep the same states as the whole ones.
+    pub(super) fn cut(parts: &[Reservoir]) -> Vec<Reservoir> {
+        let (Some(first), true) = (parts.first(), parts.len() > 1) else {
+            return parts.to_vec();
+        };
+        let mut all = Reservoir::new(first.cap, first.n);
+        for p in parts {
+            all.merge(p.clone());
+        }
+        let kept: std::collections::HashSet<(u32, u64)> =
+            all.ids.iter().map(|&(_, f, i)| (f, i)).collect();
+        parts
+            .iter()
+            .map(|p| {
+                let mut out = Reservoir::new(p.cap, p.n);
+                for (k, &(key, f, i)) in p.ids.iter().enumerate() {
+                    if kept.contains(&(f, i)) {
+                        out.ids.push((key, f, i));
+                        out.states
+                            .extend_from_slice(&p.states[k * p.n..(k + 1) * p.n]);
+                    }
+                }
+                out
+            })
+            .collect()
+    }
+
     /// The kept states in recording and sample order, one per column.
     pub(super) fn states(mut parts: Vec<Reservoir>) -> Mat<f64> {
         let n = parts.first().map_or(0, |r| r.n);
