@@ -965,6 +965,31 @@ fn learn_streams_recordings_to_the_model_of_their_dataset() {
     let args = learn_from(&all);
     ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(std::fs::read(&mg1).unwrap(), std::fs::read(&mg2).unwrap());
+    // The first round merged into one file (`capl stats --merge`), round 2 after it: the same
+    // model.
+    let one = dir.join("g1_all.capl-stats").display().to_string();
+    let mut args = vec!["stats", "--merge"];
+    args.extend(round1.iter().map(String::as_str));
+    args.extend(["-o", &one]);
+    let v = json(&args);
+    assert_eq!(v["merged"], 3);
+    assert_eq!(v["recordings"].as_array().unwrap().len(), 3);
+    let mut compact = vec![one.clone()];
+    for k in 0..3 {
+        let bag = bags.join(format!("table_{k}.mcap")).display().to_string();
+        let part = dir
+            .join(format!("g2m_{k}.capl-stats"))
+            .display()
+            .to_string();
+        let mut args = vec!["stats", bag.as_str(), "--task", "generic", "--after", &one];
+        args.extend(["-o", &part]);
+        args.extend(lwr_args(&urdf));
+        ok(&args);
+        compact.push(part);
+    }
+    let args = learn_from(&compact);
+    ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(std::fs::read(&mg1).unwrap(), std::fs::read(&mg2).unwrap());
 
     // Recordings name no robot; position-dependent constraints are the in-memory path's; a
     // capl dataset does not mix with recordings.
