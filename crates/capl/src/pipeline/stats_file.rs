@@ -442,6 +442,41 @@ pub fn recording_stats(
     Ok((file, reports))
 }
 
+/// The earlier rounds' files gathered, this round's import and each of `paths`' index among
+/// the first round's recordings.
+fn round_inputs(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    paths: &[PathBuf],
+    cfg: &LearnConfig,
+    opts: &StreamOptions,
+    after: &[(PathBuf, StatsFile)],
+) -> Result<(Gathered, capl_dataset::Ros2Import, Vec<usize>)> {
+    let g = gather(robot, chain, after, cfg)?;
+    let import = recording_import(chain, &opts.import);
+    if import.joint_topic != g.settings.joint_topic {
+        return Err(PipelineError::Invalid(format!(
+            "the first round read topic '{}', this round '{}': give the same --joint-topic",
+            g.settings.joint_topic, import.joint_topic
+        )));
+    }
+    let indices = paths
+        .iter()
+        .map(|p| {
+            let name = name_of(p);
+            g.first.iter().position(|(n, _)| *n == name).ok_or_else(|| {
+                PipelineError::Invalid(format!(
+                    "'{}' (recording '{name}') is not among the first round's recordings of \
+                     the files given: make its first-round sums with `capl stats`, and give \
+                     every recording's",
+                    p.display()
+                ))
+            })
+        })
+        .collect::<Result<_>>()?;
+    Ok((g, import, indices))
+}
+
 /// Round 2 or 3 over `paths`, after the earlier rounds' files.
 fn later_round(
     robot: &RobotInfo,
@@ -452,14 +487,7 @@ fn later_round(
     after: &[(PathBuf, StatsFile)],
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StatsFile> {
-    let g = gather(robot, chain, after, cfg)?;
-    let import = recording_import(chain, &opts.import);
-    if import.joint_topic != g.settings.joint_topic {
-        return Err(PipelineError::Invalid(format!(
-            "the first round read topic '{}', this round '{}': give the same --joint-topic",
-            g.settings.joint_topic, import.joint_topic
-        )));
-    }
+    let (g, import, indices) = round_inputs(robot, chain, paths, cfg, opts, after)?;
     let (next, digest) = match (&g.policy, &g.costs) {
         (None, _) => (Round::Policy, g.digest1.clone()),
         (Some(_), None) => (Round::Costs, g.digest2.clone().unwrap_or_default()),
@@ -476,7 +504,8 @@ fn later_round(
         let plan = joint_plan(&reg, chain, &g.first, cfg)?;
         if next.number() > plan.passes {
             return Err(PipelineError::Invalid(format!(
-                "{} takes {} round(s), and the files given hold them: learn from them                  (`capl learn --from-stats`)",
+                "{} takes {} round(s), and the files given hold them: learn from them \
+                 (`capl learn --from-stats`)",
                 task_label(cfg),
                 plan.passes
             )));
@@ -495,14 +524,8 @@ fn later_round(
             },
             samples: None,
         });
-        for p in paths {
-            let name = name_of(p);
-            let i = g.first.iter().position(|(n, _)| *n == name).ok_or_else(|| {
-                PipelineError::Invalid(format!(
-                    "'{}' (recording '{name}') is not among the first round's recordings of                      the files given: make its first-round sums with `capl stats`, and give                      every recording's",
-                    p.display()
-                ))
-            })?;
+        for (p, &i) in paths.iter().zip(&indices) {
+            let name = g.first[i].0.clone();
             let expected = g.first[i].1.samples;
             match &fitted {
                 None => policy.push(policy_sums_of(
@@ -1252,26 +1275,12 @@ fn planar_pass(
     after: &[(PathBuf, StatsFile)],
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StatsFile> {
-    let g = gather(robot, chain, after, cfg)?;
-    let import = recording_import(chain, &opts.import);
-    let mut mine = Vec::with_capacity(paths.len());
-    for p in paths {
-        let name = name_of(p);
-        let i = g
-            .first
-            .iter()
-            .position(|(n, _)| *n == name)
-            .ok_or_else(|| {
-                PipelineError::Invalid(format!(
-                    "'{}' (recording '{name}') is not among the first pass's recordings of the \
-                 files given: make its first-pass sums with `capl stats`, and give every \
-                 recording's",
-                    p.display()
-                ))
-            })?;
-        mine.push((i, p.as_path()));
-    }
-    let indices: Vec<usize> = mine.iter().map(|(i, _)| *i).collect();
+    let (g, import, indices) = round_inputs(robot, chain, paths, cfg, opts, after)?;
+    let mine: Vec<(usize, &Path)> = indices
+        .iter()
+        .zip(paths)
+        .map(|(&i, p)| (i, p.as_path()))
+        .collect();
     let mut rounds = FileRounds::new(after, &g, indices, progress);
     let path_of = |i: usize| mine.iter().find(|(k, _)| *k == i).map(|(_, p)| *p);
     let learned = planar_from_sums(
