@@ -319,9 +319,9 @@ pub(crate) struct StatsArgs {
     /// ROS 2 recordings (files or directories of .mcap files), one demonstration each.
     #[arg(required_unless_present = "merge")]
     pub(crate) inputs: Vec<PathBuf>,
-    /// Merge first-round statistics files into one instead (each recording's sample of
-    /// states for local models cut to what the merged sample keeps), for later rounds' jobs to
-    /// read one file.
+    /// Merge statistics files of one round into one instead (for the first round each
+    /// recording's sample of states for local models cut to what the merged sample keeps), for
+    /// later rounds' jobs to read few files.
     #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with_all = ["inputs", "after"])]
     pub(crate) merge: Vec<PathBuf>,
     #[command(flatten)]

@@ -690,9 +690,9 @@ pub(crate) fn recording_stats<'py>(
     Ok(d)
 }
 
-/// First-round statistics files merged into one written to `output` (as `capl stats
-/// --merge`), for later rounds' jobs to read one file; returns the recordings (`name`,
-/// `samples`) it holds.
+/// Statistics files of one round merged into one written to `output` (as `capl stats
+/// --merge`), for later rounds' jobs to read few files; returns the first round's recordings
+/// (`name`, `samples`) it holds (none for a later round).
 #[pyfunction]
 pub(crate) fn merge_stats(
     py: Python<'_>,

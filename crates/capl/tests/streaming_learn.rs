@@ -939,9 +939,26 @@ fn merged_first_round_files_give_the_same_model() {
             .unwrap_err()
             .to_string();
         assert!(e.contains("made after other"), "{e}");
-        // Only first-round files merge.
-        let e = merge_stats(&files[1..]).unwrap_err().to_string();
-        assert!(e.contains("only first-round files merge"), "{e}");
+        // Round-2 and round-3 files merge per round too, and the merged files give the model.
+        let (r2, r3) = (
+            merge_stats(&files[1..4]).unwrap(),
+            merge_stats(&files[4..]).unwrap(),
+        );
+        assert_eq!((r2.policy.len(), r3.costs.len()), (3, 3));
+        let few = [files[0].clone(), (m.clone(), r2), (m.clone(), r3)];
+        learn_from_stats(&info, &c, &few, &cfg)
+            .unwrap()
+            .model
+            .save(&b)
+            .unwrap();
+        assert_eq!(
+            std::fs::read(&a).unwrap(),
+            std::fs::read(&b).unwrap(),
+            "seed {seed}"
+        );
+        // Files of two rounds do not merge.
+        let e = merge_stats(&files[..2]).unwrap_err().to_string();
+        assert!(e.contains("merge files of one round"), "{e}");
     }
 }
 

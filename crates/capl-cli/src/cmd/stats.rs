@@ -113,17 +113,24 @@ fn merge(a: &StatsArgs, out: &Output) -> Result<()> {
         .map_err(ctx("cannot write the statistics file"))?;
     let states: usize = merged.recordings.iter().map(|r| r.reservoir.len()).sum();
     out.text(&format!(
-        "merged {} file(s): {} recording(s), {states} state(s) kept for local models; wrote {}\n",
+        "merged {} file(s) of round {}: {} recording(s){}; wrote {}\n",
         loaded.len(),
-        merged.recordings.len(),
+        merged.round_number(),
+        merged.summaries().len(),
+        if merged.round_number() == 1 {
+            format!(", {states} state(s) kept for local models")
+        } else {
+            String::new()
+        },
         a.output.display()
     ));
     out.document(&json!({
         "statistics": a.output.display().to_string(),
         "merged": loaded.len(),
-        "recordings": merged.recordings.iter().map(|r| json!({
-            "name": r.name,
-            "samples": r.samples,
+        "round": merged.round_number(),
+        "recordings": merged.summaries().iter().map(|(name, samples)| json!({
+            "name": name,
+            "samples": samples,
         })).collect::<Vec<_>>(),
         "states": states,
     }));

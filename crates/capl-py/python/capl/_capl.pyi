@@ -266,9 +266,9 @@ def recording_stats(
     ...
 
 def merge_stats(files: Sequence[Path], output: Path) -> list[Tuple[str, int]]:
-    """First-round statistics files merged into one written to `output` (as `capl stats
-    --merge`), for later rounds' jobs to read one file; returns its recordings' `(name,
-    samples)`."""
+    """Statistics files of one round merged into one written to `output` (as `capl stats
+    --merge`), for later rounds' jobs to read few files; returns the first round's recordings'
+    `(name, samples)` it holds (none for a later round)."""
     ...
 
 def learn_from_stats(

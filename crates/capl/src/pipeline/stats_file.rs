@@ -830,8 +830,9 @@ fn gather(
     }
     let digest1 = digest_of(&(&want, later_options(cfg), &stored))?;
     let names: Vec<&str> = sums.iter().map(|(n, _)| n.as_str()).collect();
-    let later = |round: Round, expected: &str| -> Result<Option<Vec<(usize, &Path)>>> {
-        let mut at: Vec<Option<(usize, &Path)>> = vec![None; names.len()];
+    // Per recording (first-round order): its entry in the round's file, and that file.
+    let later = |round: Round, expected: &str| -> Result<Option<Vec<(usize, &StatsFile)>>> {
+        let mut at: Vec<Option<(usize, &Path, &StatsFile)>> = vec![None; names.len()];
         let mut any = false;
         for (p, f) in files.iter().filter(|(_, f)| f.round == round) {
             any = true;
@@ -869,7 +870,7 @@ fn gather(
                         sums[i].1.samples
                     )));
                 }
-                if let Some((_, earlier)) = at[i] {
+                if let Some((_, earlier, _)) = at[i] {
                     return Err(PipelineError::Invalid(format!(
                         "round-{} sums of '{name}' in both '{}' and '{}': give each once",
                         round.number(),
@@ -877,7 +878,7 @@ fn gather(
                         p.display()
                     )));
                 }
-                at[i] = Some((k, p.as_path()));
+                at[i] = Some((k, p.as_path(), f));
             }
         }
         if !any {
@@ -898,16 +899,15 @@ fn gather(
                 if missing.len() > 5 { ", ..." } else { "" }
             )));
         }
-        Ok(Some(at.into_iter().flatten().collect()))
+        Ok(Some(
+            at.into_iter().flatten().map(|(k, _, f)| (k, f)).collect(),
+        ))
     };
-    let file_of = |p: &Path| files.iter().find(|(q, _)| q == p).map(|(_, f)| f);
     let (policy, digest2) = match later(Round::Policy, &digest1)? {
         None => (None, None),
         Some(at) => {
-            let stored: Vec<&RecordingPolicySums> = at
-                .iter()
-                .filter_map(|&(k, p)| file_of(p).map(|f| &f.policy[k]))
-                .collect();
+            let stored: Vec<&RecordingPolicySums> =
+                at.iter().filter_map(|&(k, f)| f.policy.get(k)).collect();
             let parts = stored
                 .iter()
                 .map(|r| {
@@ -930,7 +930,7 @@ fn gather(
         }
         Some(d2) => later(Round::Costs, d2)?.map(|at| {
             at.iter()
-                .filter_map(|&(k, p)| file_of(p).map(|f| f.costs[k].clone()))
+                .filter_map(|&(k, f)| f.costs.get(k).cloned())
                 .collect()
         }),
     };
@@ -1318,14 +1318,16 @@ fn planar_pass(
     })
 }
 
-/// First-round statistics files merged into one: every recording's sums in the order given,
-/// each recording's sample of states (for local models) cut to the states the merged sample
-/// keeps. Later rounds' jobs then read one file whose size does not grow with the samples
-/// kept per recording; learning from it gives the model of learning from the files merged.
+/// Statistics files of one round merged into one, so that later rounds' jobs read few files:
+/// first-round files with every recording's sums in the order given, each recording's sample
+/// of states (for local models) cut to the states the merged sample keeps; files of a later
+/// round (or planar-surface pass) made after the same files, with their recordings' sums
+/// together. Learning from the merged file gives the model of learning from the files merged,
+/// and files made after either merge with both.
 ///
 /// # Errors
 /// [`PipelineError::Invalid`] naming the file for one of another robot, settings or round
-/// than the first's, or with a damaged sample of states.
+/// than the first's (or made after other files), or with a damaged sample of states.
 pub fn merge_stats(files: &[(PathBuf, StatsFile)]) -> Result<StatsFile> {
     let Some((first_path, first)) = files.first() else {
         return Err(PipelineError::Invalid(
@@ -1336,13 +1338,37 @@ pub fn merge_stats(files: &[(PathBuf, StatsFile)]) -> Result<StatsFile> {
     let cap = first.settings.reservoir;
     let mut recordings: Vec<RecordingSums> = Vec::new();
     let mut parts = Vec::new();
+    let key = |f: &StatsFile| (f.round, f.pass.as_ref().map(|p| p.key.clone()));
+    if first.round != Round::Constraint {
+        let mut merged = first.clone();
+        for (p, f) in &files[1..] {
+            if key(f) != key(first)
+                || f.after != first.after
+                || f.robot != first.robot
+                || f.settings != first.settings
+            {
+                return Err(PipelineError::Invalid(format!(
+                    "'{}' holds other sums than '{}' (another round or pass, made after other \
+                     files or options, or on another robot): merge files of one round",
+                    p.display(),
+                    first_path.display()
+                )));
+            }
+            merged.policy.extend(f.policy.iter().cloned());
+            merged.costs.extend(f.costs.iter().cloned());
+            if let (Some(m), Some(x)) = (merged.pass.as_mut(), f.pass.as_ref()) {
+                m.recordings.extend(x.recordings.iter().cloned());
+            }
+        }
+        return Ok(merged);
+    }
     for (p, f) in files {
         if f.round != Round::Constraint {
             return Err(PipelineError::Invalid(format!(
-                "'{}' holds round-{} sums: only first-round files merge (give later rounds' \
-                 files as they are)",
+                "'{}' holds round-{} sums, '{}' the first round's: merge files of one round",
                 p.display(),
-                f.round_number()
+                f.round_number(),
+                first_path.display()
             )));
         }
         if f.robot.urdf_sha256 != first.robot.urdf_sha256

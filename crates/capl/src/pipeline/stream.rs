@@ -1004,6 +1004,13 @@ pub(super) fn merge_all(
     ne: Vec<NormalEquations>,
 ) -> Result<()> {
     match acc {
+        Some(a) if a.len() != ne.len() => {
+            return Err(PipelineError::Invalid(format!(
+                "normal equations of {} models do not merge with those of {}",
+                ne.len(),
+                a.len()
+            )));
+        }
         Some(a) => {
             for (x, y) in a.iter_mut().zip(&ne) {
                 x.merge(y)?;
