@@ -685,6 +685,13 @@ fn later_rounds_in_files_give_the_streaming_model() {
             .unwrap_err()
             .to_string();
         assert!(e.contains("is not among the first round"), "{e}");
+        // A first round that holds one recording twice: later rounds could not tell them apart.
+        let mut twice = first.clone();
+        twice.push(first[0].clone());
+        let e = recording_stats(&info, &c, &paths[..1], &cfg, &opts, &twice, &|_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("two recordings named"), "{e}");
         assert!(files.iter().any(|(_, f)| f.round == Round::Policy));
     }
 }

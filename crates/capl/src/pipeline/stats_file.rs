@@ -453,6 +453,7 @@ fn round_inputs(
     after: &[(PathBuf, StatsFile)],
 ) -> Result<(Gathered, capl_dataset::Ros2Import, Vec<usize>)> {
     let g = gather(robot, chain, after, cfg)?;
+    unique_names(&g)?;
     let import = recording_import(chain, &opts.import);
     if import.joint_topic != g.settings.joint_topic {
         return Err(PipelineError::Invalid(format!(
@@ -964,6 +965,7 @@ pub fn learn_from_stats(
     super::stream::check_supported(cfg)?;
     let g = gather(robot, chain, files, cfg)?;
     if cfg.task == TaskKind::PlanarSurface {
+        unique_names(&g)?;
         let mut rounds = FileRounds::new(files, &g, Vec::new(), &|_| {});
         let learned = planar_from_sums(
             robot,
@@ -1050,6 +1052,20 @@ fn later_options(cfg: &LearnConfig) -> serde_json::Value {
         v["tool_axis"] = serde_json::json!(cfg.tool_axis);
     }
     v
+}
+
+/// Refuses first-round recordings of one name: later rounds find their recordings by name.
+fn unique_names(g: &Gathered) -> Result<()> {
+    let mut seen = std::collections::HashSet::new();
+    for (name, _) in &g.first {
+        if !seen.insert(name.as_str()) {
+            return Err(PipelineError::Invalid(format!(
+                "two recordings named '{name}' in the first round's files: later rounds find \
+                 recordings by name (the file stem), so rename one and make its sums again"
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// "'a', 'b' and 3 more", as messages name recordings.
