@@ -95,14 +95,14 @@ pub fn recording_import(chain: &SerialChain, base: &Ros2Import) -> Ros2Import {
 /// Learns one constraint per recording and one policy common to all, as
 /// [`learn`](super::learn()) does on the imported recordings, in passes over the files that keep
 /// only sums: the constraint statistics (and action moments, first poses, a bounded sample of
-/// states for local models), then the policy's normal equations, then the costs. The
-/// [`TaskKind::Constant`] and [`TaskKind::Generic`] tasks, with one global or locally
-/// weighted policy.
+/// states for local models), then the policy's normal equations, then the costs. Every task
+/// ([`TaskKind::Constant`], [`TaskKind::Generic`], and [`TaskKind::PlanarSurface`] in the
+/// passes of its own module), with one global or locally weighted policy.
 ///
 /// # Errors
-/// [`PipelineError::Invalid`] for what only the in-memory path does (the planar-surface
-/// task, robust estimation, position-dependent constraints); the reading errors of each file
-/// (naming the file, chunk and message), then [`learn`](super::learn())'s.
+/// [`PipelineError::Invalid`] for what only the in-memory path does (robust estimation,
+/// position-dependent constraints); the reading errors of each file (naming the file, chunk and
+/// message), then [`learn`](super::learn())'s.
 pub fn learn_recordings(
     robot: &RobotInfo,
     chain: &SerialChain,
