@@ -659,10 +659,7 @@ pub(crate) fn recording_stats<'py>(
     let after = after.unwrap_or_default();
     let (file, reports) = py
         .detach(|| {
-            let after = after
-                .iter()
-                .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
-                .collect::<capl::Result<Vec<_>>>()?;
+            let after = pipeline::StatsFile::load_all(&after)?;
             let (file, reports) = pipeline::recording_stats(
                 &chain.robot,
                 &chain.chain,
@@ -700,10 +697,7 @@ pub(crate) fn merge_stats(
     output: PathBuf,
 ) -> PyRes<Vec<(String, usize)>> {
     py.detach(|| {
-        let loaded = files
-            .iter()
-            .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
-            .collect::<capl::Result<Vec<_>>>()?;
+        let loaded = pipeline::StatsFile::load_all(&files)?;
         let merged = pipeline::merge_stats(&loaded)?;
         merged.save(&output)?;
         Ok::<_, capl::PipelineError>(
@@ -751,10 +745,7 @@ pub(crate) fn learn_from_stats(
     };
     let learned = py
         .detach(|| {
-            let loaded = files
-                .iter()
-                .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
-                .collect::<capl::Result<Vec<_>>>()?;
+            let loaded = pipeline::StatsFile::load_all(&files)?;
             pipeline::learn_from_stats(&chain.robot, &chain.chain, &loaded, &cfg)
         })
         .or_raise()?;

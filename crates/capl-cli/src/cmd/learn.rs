@@ -272,11 +272,8 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             (learned.learned.clone(), None, Some((learned, seconds)))
         }
         Inputs::Stats(files) => {
-            let loaded = files
-                .iter()
-                .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
-                .collect::<std::result::Result<Vec<_>, capl::PipelineError>>()
-                .map_err(ctx("cannot read the statistics"))?;
+            let loaded =
+                pipeline::StatsFile::load_all(files).map_err(ctx("cannot read the statistics"))?;
             out.stage(&format!("merging {label}"));
             let learned = pipeline::learn_from_stats(&robot.info, chain, &loaded, &cfg)
                 .map_err(ctx(format!("learning from {label}")))?;

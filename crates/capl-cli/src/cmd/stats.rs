@@ -43,11 +43,7 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
         constraints: a.constraints,
         ..planar_config(&a.planar, robot.chain.dof())?
     };
-    let after = a
-        .after
-        .iter()
-        .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
-        .collect::<std::result::Result<Vec<_>, capl::PipelineError>>()
+    let after = pipeline::StatsFile::load_all(&a.after)
         .map_err(ctx("cannot read the earlier rounds' statistics"))?;
     let opts = stream_options(&a.recording);
     let started = std::time::Instant::now();
@@ -101,12 +97,8 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
 fn merge(a: &StatsArgs, out: &Output) -> Result<()> {
     let inputs: Vec<&std::path::Path> = a.merge.iter().map(std::path::PathBuf::as_path).collect();
     let target = crate::paths::output("-o", &a.output, &inputs)?;
-    let loaded = a
-        .merge
-        .iter()
-        .map(|p| Ok((p.clone(), pipeline::StatsFile::load(p)?)))
-        .collect::<std::result::Result<Vec<_>, capl::PipelineError>>()
-        .map_err(ctx("cannot read the statistics"))?;
+    let loaded =
+        pipeline::StatsFile::load_all(&a.merge).map_err(ctx("cannot read the statistics"))?;
     let merged = pipeline::merge_stats(&loaded).map_err(ctx("merging the statistics"))?;
     merged
         .save(&target)

@@ -649,6 +649,18 @@ impl StatsFile {
             .map_err(|e| PipelineError::Invalid(e.to_string()))
     }
 
+    /// Reads statistics files, each with its path (as [`learn_from_stats`] and
+    /// [`recording_stats`] take them).
+    ///
+    /// # Errors
+    /// [`load`](Self::load)'s, for the first file that fails.
+    pub fn load_all(paths: &[PathBuf]) -> Result<Vec<(PathBuf, StatsFile)>> {
+        paths
+            .iter()
+            .map(|p| Ok((p.clone(), Self::load(p)?)))
+            .collect()
+    }
+
     /// Reads a statistics file, refusing other formats, versions and oversized files by name.
     ///
     /// # Errors
