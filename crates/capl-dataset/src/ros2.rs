@@ -2,7 +2,6 @@
 //! rosbag2 writes them), and CDR encoding through the `cdr` crate.
 
 use cdr_encoding::CdrDeserializer;
-use serde::de::{self, DeserializeSeed, Deserializer, SeqAccess, Visitor};
 use serde::{Deserialize, Serialize};
 
 /// `builtin_interfaces/msg/Time`.
@@ -148,13 +147,6 @@ pub fn encode<T: Serialize>(msg: &T) -> Result<Vec<u8>, String> {
 /// A message for a short payload, an unsupported encapsulation (parameter lists, XCDR2) or a
 /// malformed body.
 pub fn decode<T: for<'de> Deserialize<'de>>(payload: &[u8]) -> Result<T, String> {
-    decode_seed(payload, std::marker::PhantomData::<T>)
-}
-
-fn decode_seed<'de, S: DeserializeSeed<'de>>(
-    payload: &'de [u8],
-    seed: S,
-) -> Result<S::Value, String> {
     let (header, body) = payload.split_first_chunk::<4>().ok_or_else(|| {
         format!(
             "{} bytes: shorter than the CDR encapsulation header",
@@ -162,8 +154,8 @@ fn decode_seed<'de, S: DeserializeSeed<'de>>(
         )
     })?;
     let result = match (header[0], header[1]) {
-        (0, 1) => seed.deserialize(&mut CdrDeserializer::<byteorder::LittleEndian>::new(body)),
-        (0, 0) => seed.deserialize(&mut CdrDeserializer::<byteorder::BigEndian>::new(body)),
+        (0, 1) => T::deserialize(&mut CdrDeserializer::<byteorder::LittleEndian>::new(body)),
+        (0, 0) => T::deserialize(&mut CdrDeserializer::<byteorder::BigEndian>::new(body)),
         (a, b) => {
             return Err(format!(
                 "encapsulation {a:02x} {b:02x} is not plain CDR (00 00 or 00 01)"
@@ -174,10 +166,11 @@ fn decode_seed<'de, S: DeserializeSeed<'de>>(
 }
 
 /// Reusable decoding target for `sensor_msgs/msg/JointState`: the import's fast path. Joint
-/// names are compared with the previous message's in place (allocating only when they change)
-/// and the arrays are decoded into reused buffers, so a steady stream allocates nothing per
-/// message. Decoding goes through serde (`DeserializeSeed`) and the same CDR decoder as
-/// [`decode`].
+/// names are compared byte for byte with the previous message's in place (validated as UTF-8
+/// and copied only when they change) and the arrays are decoded into reused buffers, so a
+/// steady stream allocates nothing per message. The payload is read by a CDR reader written
+/// for this one message type; it accepts and refuses what [`decode`] does (both byte orders,
+/// every length checked against the bytes present, trailing bytes ignored).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct JointStateBuffers {
     /// Header stamp of the last message.
@@ -201,207 +194,133 @@ impl JointStateBuffers {
     /// As [`decode`]; the buffers' contents are then unspecified (but valid).
     pub fn decode(&mut self, payload: &[u8]) -> Result<(), String> {
         self.names_changed = false;
-        let mut n_names = 0usize;
-        decode_seed(
-            payload,
-            JointStateSeed {
-                buf: self,
-                n_names: &mut n_names,
-            },
-        )?;
-        if n_names != self.names.len() {
-            self.names.truncate(n_names);
-            self.names_changed = true;
-        }
-        Ok(())
-    }
-}
-
-struct JointStateSeed<'b> {
-    buf: &'b mut JointStateBuffers,
-    n_names: &'b mut usize,
-}
-
-impl<'de> DeserializeSeed<'de> for JointStateSeed<'_> {
-    type Value = ();
-    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
-        d.deserialize_struct(
-            "JointState",
-            &["header", "name", "position", "velocity", "effort"],
-            self,
-        )
-    }
-}
-
-impl<'de> Visitor<'de> for JointStateSeed<'_> {
-    type Value = ();
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a sensor_msgs/msg/JointState")
-    }
-    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
-        let missing = |what| de::Error::custom(format!("JointState ends before {what}"));
-        let (stamp, ()) = seq
-            .next_element_seed(HeaderSeed)?
-            .ok_or_else(|| missing("header"))?;
-        self.buf.stamp = stamp;
-        let names = NamesSeed {
-            names: &mut self.buf.names,
-            changed: &mut self.buf.names_changed,
-            count: self.n_names,
+        let (header, body) = payload.split_first_chunk::<4>().ok_or_else(|| {
+            format!(
+                "{} bytes: shorter than the CDR encapsulation header",
+                payload.len()
+            )
+        })?;
+        let big_endian = match (header[0], header[1]) {
+            (0, 1) => false,
+            (0, 0) => true,
+            (a, b) => {
+                return Err(format!(
+                    "encapsulation {a:02x} {b:02x} is not plain CDR (00 00 or 00 01)"
+                ));
+            }
         };
-        seq.next_element_seed(names)?
-            .ok_or_else(|| missing("name"))?;
-        for (what, dst) in [
-            ("position", &mut self.buf.position),
-            ("velocity", &mut self.buf.velocity),
-        ] {
-            dst.clear();
-            seq.next_element_seed(F64s(dst))?
-                .ok_or_else(|| missing(what))?;
-        }
-        let mut effort = Vec::new();
-        seq.next_element_seed(F64s(&mut effort))?
-            .ok_or_else(|| missing("effort"))?;
-        self.buf.effort_len = effort.len();
-        Ok(())
-    }
-}
-
-/// `std_msgs/Header` keeping the stamp and skipping the frame id without allocating.
-struct HeaderSeed;
-
-impl<'de> DeserializeSeed<'de> for HeaderSeed {
-    type Value = (Time, ());
-    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
-        d.deserialize_struct("Header", &["stamp", "frame_id"], self)
-    }
-}
-
-impl<'de> Visitor<'de> for HeaderSeed {
-    type Value = (Time, ());
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a std_msgs/msg/Header")
-    }
-    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
-        let stamp: Time = seq
-            .next_element()?
-            .ok_or_else(|| de::Error::custom("Header ends before stamp"))?;
-        seq.next_element_seed(SkipStr)?
-            .ok_or_else(|| de::Error::custom("Header ends before frame_id"))?;
-        Ok((stamp, ()))
-    }
-}
-
-/// A string read and dropped without allocating.
-struct SkipStr;
-
-impl<'de> DeserializeSeed<'de> for SkipStr {
-    type Value = ();
-    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
-        d.deserialize_str(self)
-    }
-}
-
-impl Visitor<'_> for SkipStr {
-    type Value = ();
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a string")
-    }
-    fn visit_str<E: de::Error>(self, _: &str) -> Result<(), E> {
-        Ok(())
-    }
-}
-
-/// `string[] name`, compared in place with the previous names.
-struct NamesSeed<'b> {
-    names: &'b mut Vec<String>,
-    changed: &'b mut bool,
-    count: &'b mut usize,
-}
-
-impl<'de> DeserializeSeed<'de> for NamesSeed<'_> {
-    type Value = ();
-    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
-        d.deserialize_seq(self)
-    }
-}
-
-impl<'de> Visitor<'de> for NamesSeed<'_> {
-    type Value = ();
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a sequence of joint names")
-    }
-    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
-        let mut k = 0;
-        loop {
-            let slot = NameSlot {
-                names: &mut *self.names,
-                index: k,
-                changed: &mut *self.changed,
-            };
-            if seq.next_element_seed(slot)?.is_none() {
-                break;
+        let mut r = CdrReader {
+            body,
+            at: 0,
+            big_endian,
+        };
+        let sec = r.u32()?;
+        let nanosec = r.u32()?;
+        self.stamp = Time {
+            sec: i32::from_ne_bytes(sec.to_ne_bytes()),
+            nanosec,
+        };
+        // The frame id is checked as the generic decoder checks it, and dropped.
+        std::str::from_utf8(r.string()?).map_err(utf8_error)?;
+        let count = r.u32()?;
+        let mut k = 0usize;
+        while k < count as usize {
+            let s = r.string()?;
+            match self.names.get_mut(k) {
+                Some(old) if old.as_bytes() == s => {}
+                slot => {
+                    let s = std::str::from_utf8(s).map_err(utf8_error)?;
+                    match slot {
+                        Some(old) => s.clone_into(old),
+                        None => self.names.push(s.to_owned()),
+                    }
+                    self.names_changed = true;
+                }
             }
             k += 1;
         }
-        *self.count = k;
-        Ok(())
-    }
-}
-
-struct NameSlot<'b> {
-    names: &'b mut Vec<String>,
-    index: usize,
-    changed: &'b mut bool,
-}
-
-impl<'de> DeserializeSeed<'de> for NameSlot<'_> {
-    type Value = ();
-    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
-        d.deserialize_str(self)
-    }
-}
-
-impl Visitor<'_> for NameSlot<'_> {
-    type Value = ();
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a joint name")
-    }
-    fn visit_str<E: de::Error>(self, s: &str) -> Result<(), E> {
-        match self.names.get_mut(self.index) {
-            Some(old) if old == s => {}
-            Some(old) => {
-                s.clone_into(old);
-                *self.changed = true;
-            }
-            None => {
-                self.names.push(s.to_owned());
-                *self.changed = true;
-            }
+        if k != self.names.len() {
+            self.names.truncate(k);
+            self.names_changed = true;
         }
+        self.position.clear();
+        r.f64s(Some(&mut self.position))?;
+        self.velocity.clear();
+        r.f64s(Some(&mut self.velocity))?;
+        self.effort_len = r.f64s(None)?;
         Ok(())
     }
 }
 
-/// `float64[]` appended to a reused buffer.
-struct F64s<'b>(&'b mut Vec<f64>);
+/// The generic decoder's message for a payload that ends too soon.
+const END_OF_INPUT: &str = "unexpected end of input";
 
-impl<'de> DeserializeSeed<'de> for F64s<'_> {
-    type Value = ();
-    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
-        d.deserialize_seq(self)
-    }
+fn utf8_error(e: std::str::Utf8Error) -> String {
+    format!("UTF-8 error: {e}")
 }
 
-impl<'de> Visitor<'de> for F64s<'_> {
-    type Value = ();
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str("a sequence of float64")
+/// Plain CDR (XCDR1) as ROS 2 writes it: every primitive aligned to its size, counted from the
+/// start of the body (after the encapsulation header); strings and sequences prefixed with a
+/// `u32` length, strings' including their terminating NUL.
+struct CdrReader<'a> {
+    body: &'a [u8],
+    at: usize,
+    big_endian: bool,
+}
+
+impl<'a> CdrReader<'a> {
+    fn bytes(&mut self, n: usize) -> Result<&'a [u8], String> {
+        let b = self
+            .body
+            .get(self.at..)
+            .and_then(|rest| rest.get(..n))
+            .ok_or(END_OF_INPUT)?;
+        self.at += n;
+        Ok(b)
     }
-    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
-        while let Some(v) = seq.next_element::<f64>()? {
-            self.0.push(v);
+
+    fn align(&mut self, size: usize) -> Result<(), String> {
+        let pad = (size - self.at % size) % size;
+        self.bytes(pad).map(|_| ())
+    }
+
+    fn u32(&mut self) -> Result<u32, String> {
+        self.align(4)?;
+        let b: [u8; 4] = self.bytes(4)?.try_into().map_err(|_| END_OF_INPUT)?;
+        Ok(if self.big_endian {
+            u32::from_be_bytes(b)
+        } else {
+            u32::from_le_bytes(b)
+        })
+    }
+
+    /// A string's bytes without its terminator (a missing terminator tolerated, as the generic
+    /// decoder does).
+    fn string(&mut self) -> Result<&'a [u8], String> {
+        let len = self.u32()? as usize;
+        let b = self.bytes(len)?;
+        Ok(b.split_last().map_or(b, |(_, contents)| contents))
+    }
+
+    /// A `float64[]`, appended to `dst` when given; returns its length.
+    fn f64s(&mut self, dst: Option<&mut Vec<f64>>) -> Result<usize, String> {
+        let n = self.u32()? as usize;
+        if n == 0 {
+            return Ok(0);
         }
-        Ok(())
+        self.align(8)?;
+        let b = self.bytes(n.checked_mul(8).ok_or(END_OF_INPUT)?)?;
+        if let Some(dst) = dst {
+            let big = self.big_endian;
+            dst.extend(b.chunks_exact(8).map(|x| {
+                let x: [u8; 8] = x.try_into().unwrap_or_default();
+                if big {
+                    f64::from_be_bytes(x)
+                } else {
+                    f64::from_le_bytes(x)
+                }
+            }));
+        }
+        Ok(n)
     }
 }

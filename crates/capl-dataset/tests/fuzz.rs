@@ -98,18 +98,28 @@ proptest! {
             name: (1..=7).map(|j| format!("iiwa_joint_{j}")).collect(),
             position: (0..7).map(|j| 0.1 * j as f64).collect(),
             velocity: (0..7).map(|j| -0.2 * j as f64).collect(),
-            effort: vec![],
+            effort: (0..7).map(|j| 1.5 * j as f64).collect(),
         };
-        let bytes = mutate(&ros2::encode(&js).unwrap(), seed);
+        let mut big_endian = vec![0u8, 0, 0, 0];
+        big_endian.extend(cdr_encoding::to_vec::<_, byteorder::BigEndian>(&js).unwrap());
+        for clean in [ros2::encode(&js).unwrap(), big_endian] {
+        let bytes = mutate(&clean, seed);
         let plain: Result<JointState, _> = ros2::decode(&bytes);
         let mut buffers = JointStateBuffers::default();
         let buffered = buffers.decode(&bytes);
+        // The hand-written reader accepts exactly what the generic decoder accepts.
+        prop_assert_eq!(plain.is_ok(), buffered.is_ok(), "{:?} vs {:?}", plain.as_ref().err(), buffered);
         if let (Ok(p), Ok(())) = (&plain, &buffered) {
             prop_assert_eq!(&p.name, &buffers.names);
-            prop_assert_eq!(
-                p.position.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-                buffers.position.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
-            );
+            prop_assert_eq!(p.header.stamp, buffers.stamp);
+            prop_assert_eq!(p.effort.len(), buffers.effort_len);
+            for (a, b) in [(&p.position, &buffers.position), (&p.velocity, &buffers.velocity)] {
+                prop_assert_eq!(
+                    a.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                    b.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+                );
+            }
+        }
         }
         let ws = WrenchStamped::default();
         let _: Result<WrenchStamped, _> = ros2::decode(&mutate(&ros2::encode(&ws).unwrap(), seed));
