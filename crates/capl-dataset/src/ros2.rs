@@ -1,5 +1,6 @@
 //! ROS 2 messages as serde structs in `.msg` field order, their `ros2msg` schema texts (as
-//! rosbag2 writes them), and CDR encoding through the `cdr` crate.
+//! rosbag2 writes them), and CDR encoding through the `cdr-encoding` crate; JointState, read
+//! by the million, also has a reader of its own ([`JointStateBuffers`]).
 
 use cdr_encoding::CdrDeserializer;
 use serde::{Deserialize, Serialize};
