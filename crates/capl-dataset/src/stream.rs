@@ -290,23 +290,37 @@ pub(crate) fn chunk_header_len(h: &mcap::records::ChunkHeader) -> u64 {
     8 + 8 + 8 + 4 + 4 + h.compression.len() as u64 + 8
 }
 
-/// Reads the records of whole chunk records: a sans-io reader without magic, fed one chunk at
-/// a time, that checks the chunk's CRC before yielding its records. Kept across chunks, so its
-/// buffers and decompressors are reused.
+/// Reads the records of whole chunk records. Uncompressed and zstd chunks are read directly:
+/// decompressed in one call into a buffer kept by the thread, the CRC checked, the record
+/// framing checked, then the records delivered. Anything else (lz4 chunks, and any chunk the
+/// direct read finds wrong before delivering a record) goes through the MCAP crate's sans-io
+/// reader, so a damaged chunk is judged, and reported, exactly as that reader judges it.
 pub(crate) struct ChunkReader {
-    reader: LinearReader,
+    limit: usize,
+    /// The sans-io reader, made when first needed and kept (its buffers and decompressors
+    /// are reused).
+    linear: Option<LinearReader>,
 }
+
+/// A thread's zstd context and decompression buffer, reused from chunk to chunk.
+#[derive(Default)]
+struct Scratch {
+    zstd: Option<zstd::bulk::Decompressor<'static>>,
+    out: Vec<u8>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+}
+
+/// Length of a record's opcode and length prefix.
+const RECORD_PREFIX: usize = 9;
 
 impl ChunkReader {
     pub(crate) fn new(limit: usize) -> Self {
         Self {
-            reader: LinearReader::new_with_options(
-                LinearReaderOptions::default()
-                    .with_skip_start_magic(true)
-                    .with_skip_end_magic(true)
-                    .with_prevalidate_chunk_crcs(true)
-                    .with_record_length_limit(limit),
-            ),
+            limit,
+            linear: None,
         }
     }
 
@@ -318,10 +332,73 @@ impl ChunkReader {
         records: &mut usize,
         f: &mut impl FnMut(Item<'_>) -> Result<()>,
     ) -> std::result::Result<(), ChunkError> {
+        let direct = SCRATCH.with(|scratch| {
+            let Ok(mut scratch) = scratch.try_borrow_mut() else {
+                return None;
+            };
+            let bytes = match header.compression.as_str() {
+                "" => data,
+                "zstd" => {
+                    let size = usize::try_from(header.uncompressed_size)
+                        .ok()
+                        .filter(|&n| n <= self.limit)?;
+                    let Scratch { zstd, out } = &mut *scratch;
+                    if zstd.is_none() {
+                        *zstd = zstd::bulk::Decompressor::new().ok();
+                    }
+                    out.clear();
+                    out.reserve(size);
+                    let wrote = zstd.as_mut()?.decompress_to_buffer(data, out).ok()?;
+                    if wrote != size {
+                        return None;
+                    }
+                    // The whole buffer, taken so that records can borrow it while `f` runs.
+                    let out = std::mem::take(out);
+                    return Some(deliver(header, &out, records, f).map(|()| out));
+                }
+                _ => return None,
+            };
+            Some(deliver(header, bytes, records, f).map(|()| Vec::new()))
+        });
+        match direct {
+            Some(Ok(out)) => {
+                // The zstd buffer back to the thread (an uncompressed chunk used none).
+                if out.capacity() > 0 {
+                    SCRATCH.with(|scratch| {
+                        if let Ok(mut scratch) = scratch.try_borrow_mut() {
+                            scratch.out = out;
+                        }
+                    });
+                }
+                Ok(())
+            }
+            Some(Err(Delivery::Failed(e))) => Err(e),
+            Some(Err(Delivery::NotDirect)) | None => self.read_linear(header, data, records, f),
+        }
+    }
+
+    /// [`Self::read`] through the sans-io reader.
+    fn read_linear(
+        &mut self,
+        header: &mcap::records::ChunkHeader,
+        data: &[u8],
+        records: &mut usize,
+        f: &mut impl FnMut(Item<'_>) -> Result<()>,
+    ) -> std::result::Result<(), ChunkError> {
+        let limit = self.limit;
+        let reader = self.linear.get_or_insert_with(|| {
+            LinearReader::new_with_options(
+                LinearReaderOptions::default()
+                    .with_skip_start_magic(true)
+                    .with_skip_end_magic(true)
+                    .with_prevalidate_chunk_crcs(true)
+                    .with_record_length_limit(limit),
+            )
+        });
         // The chunk record as it was in the file: opcode, length, header fields, data.
         let body = chunk_header_len(header) + data.len() as u64;
         let total = 9 + body as usize;
-        let buf = self.reader.insert(total);
+        let buf = reader.insert(total);
         let mut at = 0;
         let mut put = |bytes: &[u8]| {
             buf[at..at + bytes.len()].copy_from_slice(bytes);
@@ -337,24 +414,74 @@ impl ChunkReader {
         put(header.compression.as_bytes());
         put(&header.compressed_size.to_le_bytes());
         put(data);
-        self.reader.notify_read(total);
-        loop {
-            match self.reader.next_event() {
+        reader.notify_read(total);
+        let result = loop {
+            match reader.next_event() {
                 // Everything given was read: the chunk is done.
-                None | Some(Ok(LinearReadEvent::ReadRequest(_))) => return Ok(()),
+                None | Some(Ok(LinearReadEvent::ReadRequest(_))) => break Ok(()),
                 Some(Ok(LinearReadEvent::Record { data, opcode })) => {
-                    let rec = mcap::parse_record(opcode, data)
-                        .map_err(|e| ChunkError::Mcap(e.to_string()))?;
+                    let rec = match mcap::parse_record(opcode, data) {
+                        Ok(rec) => rec,
+                        Err(e) => break Err(ChunkError::Mcap(e.to_string())),
+                    };
                     *records += 1;
-                    f(Item::Record(rec)).map_err(ChunkError::Callback)?;
+                    if let Err(e) = f(Item::Record(rec)) {
+                        break Err(ChunkError::Callback(e));
+                    }
                 }
                 Some(Err(McapError::BadChunkCrc { saved, calculated })) => {
-                    return Err(ChunkError::Crc { saved, calculated });
+                    break Err(ChunkError::Crc { saved, calculated });
                 }
-                Some(Err(e)) => return Err(ChunkError::Mcap(e.to_string())),
+                Some(Err(e)) => break Err(ChunkError::Mcap(e.to_string())),
             }
+        };
+        if result.is_err() {
+            // A reader left inside a chunk would take the next chunk for the rest of this one.
+            self.linear = None;
         }
+        result
     }
+}
+
+/// How a direct chunk read ended, when it did not.
+enum Delivery {
+    /// Not read directly (a CRC or framing problem found before any record was delivered):
+    /// the sans-io reader reads the chunk instead.
+    NotDirect,
+    /// Records were delivered, then this went wrong.
+    Failed(ChunkError),
+}
+
+/// Checks the decompressed records `bytes` of a chunk (CRC, when stored; every record's
+/// framing) and delivers them.
+fn deliver(
+    header: &mcap::records::ChunkHeader,
+    bytes: &[u8],
+    records: &mut usize,
+    f: &mut impl FnMut(Item<'_>) -> Result<()>,
+) -> std::result::Result<(), Delivery> {
+    if header.uncompressed_crc != 0 && crc32fast::hash(bytes) != header.uncompressed_crc {
+        return Err(Delivery::NotDirect);
+    }
+    let framed = |at: usize| -> Option<(u8, usize, usize)> {
+        let prefix = bytes.get(at..at.checked_add(RECORD_PREFIX)?)?;
+        let len = usize::try_from(u64::from_le_bytes(prefix[1..].try_into().ok()?)).ok()?;
+        let end = (at + RECORD_PREFIX).checked_add(len)?;
+        (end <= bytes.len()).then_some((prefix[0], at + RECORD_PREFIX, end))
+    };
+    let mut at = 0;
+    while at < bytes.len() {
+        at = framed(at).ok_or(Delivery::NotDirect)?.2;
+    }
+    let mut at = 0;
+    while let Some((opcode, start, end)) = (at < bytes.len()).then(|| framed(at)).flatten() {
+        let rec = mcap::parse_record(opcode, &bytes[start..end])
+            .map_err(|e| Delivery::Failed(ChunkError::Mcap(e.to_string())))?;
+        *records += 1;
+        f(Item::Record(rec)).map_err(|e| Delivery::Failed(ChunkError::Callback(e)))?;
+        at = end;
+    }
+    Ok(())
 }
 
 /// A structural error: corruption when the file was written to its end (it ends with the
