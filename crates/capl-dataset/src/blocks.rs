@@ -17,7 +17,7 @@ use crate::import::{
 };
 use crate::ros2::{JOINT_STATE, JointStateBuffers};
 use crate::stream::{
-    CHUNK_LIMIT, ChunkError, ChunkReader, Item, RawChunk, SkippedChunk, Truncation, for_each_item,
+    CHUNK_LIMIT, ChunkError, ChunkReader, Item, SkippedChunk, Streamed, Truncation, for_each_item,
 };
 
 /// Samples per block handed to the fold. Fixed, so the blocks (and the sums folded from them)
@@ -152,9 +152,7 @@ where
         channels: Channels::default(),
         kinds: Vec::new(),
         report: StreamReport::default(),
-        pending: Vec::new(),
-        chunks_pending: 0,
-        next_chunk: 0,
+        loose: Raw::default(),
         buf: Raw::default(),
         left: 0,
         buf_index: 0,
@@ -162,33 +160,19 @@ where
         last_stamp: None,
         repeats: 0,
         acc: identity(),
-        failure: None,
+        fold_error: std::marker::PhantomData,
     };
     let folds = Folds {
         identity: &identity,
         fold: &fold,
         merge: &merge,
     };
-    let streamed = for_each_item(path, |item| {
-        let r = match item {
-            Item::Chunk(c) => st.chunk(&c, &folds),
-            Item::Record(rec) => st.loose(&rec).map_err(Failure::Dataset),
-            Item::Skipped => Ok(()),
-        };
-        st.stop(r)
-    });
-    if let Some(e) = st.failure.take() {
-        return Err(e);
-    }
-    let streamed = streamed?;
-    let r = st
-        .decode_pending(&folds)
-        .and_then(|()| st.filter(true, &folds));
-    let stopped = st.stop(r);
-    if let Some(e) = st.failure.take() {
-        return Err(e);
-    }
-    stopped?;
+    let read = st.read(&folds);
+    let streamed = match read {
+        Ok(streamed) => streamed,
+        Err(Failure::Dataset(e)) => return Err(e.into()),
+        Err(Failure::Fold(e)) => return Err(e),
+    };
     if let (Some((saved, calculated)), true) = (
         streamed.data_crc_mismatch,
         st.report.skipped_chunks.is_empty(),
@@ -273,12 +257,15 @@ struct OwnedChunk {
     length: u64,
 }
 
-/// What waits to be decoded, in file order.
-enum Pending {
+/// What the file walk hands on, in file order: chunks whole, and the records outside chunks
+/// the read uses (schemas, channels, messages).
+enum Walked {
     Chunk(OwnedChunk),
-    /// Samples of messages outside chunks (an unchunked file), already decoded.
-    Loose(Raw),
+    Record(Record<'static>),
 }
+
+/// Chunks with their parallel decodes, in file order.
+type Batch = Vec<(OwnedChunk, std::result::Result<Decoded, ChunkError>)>;
 
 /// Raw samples (before glitch filtering), sample-major, with the chunk each came from.
 #[derive(Debug, Default)]
@@ -494,6 +481,46 @@ fn decode_chunk(
     })
 }
 
+/// Decodes a batch of chunks in parallel with the channels defined before it (`channels`,
+/// then updated with the batch's definitions); a chunk that met a channel defined earlier in
+/// its own batch is decoded again (in parallel) with the definitions before it. The data of
+/// a chunk decoded cleanly is dropped.
+fn decode_batch(cx: &ChunkContext<'_>, channels: &mut Channels, chunks: Vec<OwnedChunk>) -> Batch {
+    let mut decoded: Vec<_> = chunks
+        .par_iter()
+        .map(|c| decode_chunk(cx, channels, &[], c, 0))
+        .collect();
+    let mut again = Vec::new();
+    let mut defined = false;
+    for (k, d) in decoded.iter().enumerate() {
+        if let Ok(d) = d {
+            if d.unresolved && defined {
+                again.push((k, channels.clone()));
+            }
+            for rec in &d.defs {
+                defined |= channels.note(rec);
+            }
+        }
+    }
+    let redone: Vec<_> = again
+        .par_iter()
+        .map(|(k, known)| (*k, decode_chunk(cx, known, &[], &chunks[*k], 0)))
+        .collect();
+    for (k, d) in redone {
+        decoded[k] = d;
+    }
+    chunks
+        .into_iter()
+        .zip(decoded)
+        .map(|(mut c, d)| {
+            if matches!(&d, Ok(d) if !d.unresolved) {
+                c.data = Vec::new();
+            }
+            (c, d)
+        })
+        .collect()
+}
+
 /// The streaming read's state between chunks.
 struct State<'a, A, E> {
     path: &'a Path,
@@ -506,9 +533,8 @@ struct State<'a, A, E> {
     channels: Channels,
     kinds: Vec<Kind>,
     report: StreamReport,
-    pending: Vec<Pending>,
-    chunks_pending: usize,
-    next_chunk: usize,
+    /// Decoded samples of messages outside chunks, not yet appended.
+    loose: Raw,
     /// Decoded samples: `left` already filtered (context), then those not yet filtered.
     buf: Raw,
     left: usize,
@@ -518,33 +544,92 @@ struct State<'a, A, E> {
     last_stamp: Option<u64>,
     repeats: usize,
     acc: A,
-    failure: Option<E>,
+    fold_error: std::marker::PhantomData<E>,
+}
+
+/// A stage's placeholder error once the stage after it has stopped (that stage's own error
+/// is the one returned).
+fn stopped() -> DatasetError {
+    DatasetError::InvalidOption {
+        name: "read",
+        value: String::new(),
+        hint: "the read stopped",
+    }
 }
 
 impl<A: Send, E: Send> State<'_, A, E> {
-    /// Keeps a fold's error (returned as it is) and stops the file walk with a placeholder.
-    fn stop(&mut self, r: std::result::Result<(), Failure<E>>) -> Result<()> {
-        match r {
-            Ok(()) => Ok(()),
-            Err(Failure::Dataset(e)) => Err(e),
-            Err(Failure::Fold(e)) => {
-                self.failure = Some(e);
-                Err(DatasetError::InvalidOption {
-                    name: "fold",
-                    value: String::new(),
-                    hint: "the caller stopped the read",
-                })
-            }
-        }
-    }
-
     fn what(&self) -> String {
         format!("{}: {}", self.path.display(), self.opts.joint_topic)
     }
 
-    fn chunk<I, F, M>(
+    /// The read as stages running at once: the file walk (a thread of its own, copying chunk
+    /// records out of the file, a few chunks ahead through a bounded channel), the parallel
+    /// decode of a batch of chunks, and, meanwhile, the sequencing of the batch before it
+    /// (in file order: checks, glitch filtering, the fold), both on the current rayon pool.
+    /// When this stops, the channel closes and the walk stops too.
+    fn read<I, F, M>(
         &mut self,
-        c: &RawChunk<'_>,
+        folds: &Folds<'_, I, F, M>,
+    ) -> std::result::Result<Streamed, Failure<E>>
+    where
+        I: Fn() -> A + Sync,
+        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
+        M: Fn(&mut A, A),
+    {
+        let names = self.names.clone();
+        let cx = ChunkContext {
+            path: self.path,
+            opts: self.opts,
+            names: &names,
+            limit: self.limit,
+        };
+        let (walked_tx, walked_rx) = std::sync::mpsc::sync_channel::<Walked>(4);
+        let (walked, sequenced) = std::thread::scope(|s| {
+            let walker = s.spawn(move || {
+                let mut next = 0usize;
+                for_each_item(cx.path, |item| {
+                    let walked = match item {
+                        Item::Chunk(c) => {
+                            next += 1;
+                            Walked::Chunk(OwnedChunk {
+                                index: next - 1,
+                                header: c.header,
+                                data: c.data.to_vec(),
+                                offset: c.offset,
+                                length: c.length,
+                            })
+                        }
+                        Item::Record(
+                            rec @ (Record::Schema { .. }
+                            | Record::Channel(_)
+                            | Record::Message { .. }),
+                        ) => Walked::Record(rec.into_owned()),
+                        Item::Record(_) | Item::Skipped => return Ok(()),
+                    };
+                    walked_tx.send(walked).map_err(|_| stopped())
+                })
+            });
+            let sequenced = self.pipeline(&cx, &walked_rx, folds);
+            // Closed before the walk is joined: a walk still sending then stops.
+            drop(walked_rx);
+            let walked = walker
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            (walked, sequenced)
+        });
+        sequenced?;
+        let streamed = walked?;
+        self.flush_loose(folds)?;
+        self.filter(true, folds)?;
+        Ok(streamed)
+    }
+
+    /// Batches of up to [`BATCH_CHUNKS`] chunks (a record outside chunks ends a batch):
+    /// each decoded while the one before it is sequenced; the records in their place.
+    fn pipeline<I, F, M>(
+        &mut self,
+        cx: &ChunkContext<'_>,
+        walked: &std::sync::mpsc::Receiver<Walked>,
         folds: &Folds<'_, I, F, M>,
     ) -> std::result::Result<(), Failure<E>>
     where
@@ -552,19 +637,51 @@ impl<A: Send, E: Send> State<'_, A, E> {
         F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
         M: Fn(&mut A, A),
     {
-        self.pending.push(Pending::Chunk(OwnedChunk {
-            index: self.next_chunk,
-            header: c.header.clone(),
-            data: c.data.to_vec(),
-            offset: c.offset,
-            length: c.length,
-        }));
-        self.next_chunk += 1;
-        self.chunks_pending += 1;
-        if self.chunks_pending >= BATCH_CHUNKS {
-            self.decode_pending(folds)?;
+        // The channels as the decode knows them (the sequencing keeps its own).
+        let mut channels = Channels::default();
+        let mut ready: Option<Batch> = None;
+        loop {
+            let mut chunks = Vec::with_capacity(BATCH_CHUNKS);
+            let (mut record, mut end) = (None, false);
+            while chunks.len() < BATCH_CHUNKS {
+                match walked.recv() {
+                    Ok(Walked::Chunk(c)) => chunks.push(c),
+                    Ok(Walked::Record(rec)) => {
+                        record = Some(rec);
+                        break;
+                    }
+                    Err(_) => {
+                        end = true;
+                        break;
+                    }
+                }
+            }
+            let mut decoded = None;
+            let previous = ready.take();
+            rayon::in_place_scope(|s| {
+                if !chunks.is_empty() {
+                    let (decoded, channels) = (&mut decoded, &mut channels);
+                    s.spawn(move |_| *decoded = Some(decode_batch(cx, channels, chunks)));
+                }
+                previous.map_or(Ok(()), |b| self.sequence(b, folds))
+            })?;
+            ready = decoded;
+            if record.is_some() || end {
+                if let Some(b) = ready.take() {
+                    self.sequence(b, folds)?;
+                }
+            }
+            if let Some(rec) = record {
+                channels.note(&rec);
+                self.loose(&rec)?;
+                if self.loose.len() >= BLOCK_SAMPLES {
+                    self.flush_loose(folds)?;
+                }
+            }
+            if end {
+                return Ok(());
+            }
         }
-        Ok(())
     }
 
     /// A record outside any chunk.
@@ -588,29 +705,18 @@ impl<A: Send, E: Send> State<'_, A, E> {
                 return Ok(());
             }
         }
-        let queued: usize = self
-            .pending
-            .iter()
-            .map(|p| match p {
-                Pending::Loose(r) => r.len(),
-                Pending::Chunk(_) => 0,
-            })
-            .sum();
-        // Loose messages come only from unchunked files, where no chunk waits before them.
-        let base = self.report.joint_messages + queued;
+        // Every chunk before this record has been appended (a record ends a batch).
+        let base = self.report.joint_messages + self.loose.len();
         let mut dec = Decoder::new(&self.names);
         dec.message(self.path, self.opts, base, header.log_time, data)?;
         self.report.stamp_fallbacks += dec.fallbacks;
         let raw = dec.finish(self.path, self.opts, base, None)?;
-        match self.pending.last_mut() {
-            Some(Pending::Loose(r)) => r.append(&raw),
-            _ => self.pending.push(Pending::Loose(raw)),
-        }
+        self.loose.append(&raw);
         Ok(())
     }
 
-    /// Decodes the waiting chunks in parallel and hands their samples on in file order.
-    fn decode_pending<I, F, M>(
+    /// Appends the loose samples decoded so far.
+    fn flush_loose<I, F, M>(
         &mut self,
         folds: &Folds<'_, I, F, M>,
     ) -> std::result::Result<(), Failure<E>>
@@ -619,35 +725,31 @@ impl<A: Send, E: Send> State<'_, A, E> {
         F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
         M: Fn(&mut A, A),
     {
-        let pending = std::mem::take(&mut self.pending);
-        self.chunks_pending = 0;
-        let cx = ChunkContext {
-            path: self.path,
-            opts: self.opts,
-            names: &self.names,
-            limit: self.limit,
-        };
-        let (channels, kinds) = (&self.channels, &self.kinds);
-        let decoded: Vec<Option<std::result::Result<Decoded, ChunkError>>> = pending
-            .par_iter()
-            .map(|p| match p {
-                Pending::Chunk(c) => Some(decode_chunk(&cx, channels, kinds, c, 0)),
-                Pending::Loose(_) => None,
-            })
-            .collect();
-        for (p, d) in pending.into_iter().zip(decoded) {
-            let c = match p {
-                Pending::Loose(raw) => {
-                    self.push_raw(&raw, folds)?;
-                    continue;
-                }
-                Pending::Chunk(c) => c,
-            };
+        if self.loose.len() == 0 {
+            return Ok(());
+        }
+        let raw = std::mem::take(&mut self.loose);
+        self.push_raw(&raw, folds)
+    }
+
+    /// Takes a batch's decodes in file order: a chunk whose parallel decode lacked a channel
+    /// definition or failed is decoded again here, in order (so that an error names the
+    /// right message), then its samples are appended.
+    fn sequence<I, F, M>(
+        &mut self,
+        batch: Batch,
+        folds: &Folds<'_, I, F, M>,
+    ) -> std::result::Result<(), Failure<E>>
+    where
+        I: Fn() -> A + Sync,
+        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
+        M: Fn(&mut A, A),
+    {
+        self.flush_loose(folds)?;
+        for (c, d) in batch {
             let base = self.report.joint_messages;
-            // Decoded again in order when the parallel decode lacked a definition or failed
-            // (so that an error names the right message).
             let d = match d {
-                Some(Ok(d)) if !d.unresolved => Ok(d),
+                Ok(d) if !d.unresolved => Ok(d),
                 _ => {
                     let cx = ChunkContext {
                         path: self.path,
