@@ -35,7 +35,10 @@ pub const STRETCH_SAMPLES: usize = 1 << 15;
 const PIECE_SAMPLES: usize = 1 << 13;
 
 /// Chunks read before they are decoded together, in parallel.
-const BATCH_CHUNKS: usize = 16;
+const BATCH_CHUNKS: usize = 8;
+
+/// Batches decoding ahead of the one being sequenced.
+const BATCHES_AHEAD: usize = 2;
 
 /// Consecutive joint samples of one recording, in chain order, after glitch filtering.
 #[derive(Debug, Clone, Copy)]
@@ -481,34 +484,13 @@ fn decode_chunk(
     })
 }
 
-/// Decodes a batch of chunks in parallel with the channels defined before it (`channels`,
-/// then updated with the batch's definitions); a chunk that met a channel defined earlier in
-/// its own batch is decoded again (in parallel) with the definitions before it. The data of
-/// a chunk decoded cleanly is dropped.
-fn decode_batch(cx: &ChunkContext<'_>, channels: &mut Channels, chunks: Vec<OwnedChunk>) -> Batch {
-    let mut decoded: Vec<_> = chunks
+/// Decodes a batch of chunks in parallel with the channels known before it. The data of a
+/// chunk decoded cleanly is dropped.
+fn decode_batch(cx: &ChunkContext<'_>, channels: &Channels, chunks: Vec<OwnedChunk>) -> Batch {
+    let decoded: Vec<_> = chunks
         .par_iter()
         .map(|c| decode_chunk(cx, channels, &[], c, 0))
         .collect();
-    let mut again = Vec::new();
-    let mut defined = false;
-    for (k, d) in decoded.iter().enumerate() {
-        if let Ok(d) = d {
-            if d.unresolved && defined {
-                again.push((k, channels.clone()));
-            }
-            for rec in &d.defs {
-                defined |= channels.note(rec);
-            }
-        }
-    }
-    let redone: Vec<_> = again
-        .par_iter()
-        .map(|(k, known)| (*k, decode_chunk(cx, known, &[], &chunks[*k], 0)))
-        .collect();
-    for (k, d) in redone {
-        decoded[k] = d;
-    }
     chunks
         .into_iter()
         .zip(decoded)
@@ -519,6 +501,30 @@ fn decode_batch(cx: &ChunkContext<'_>, channels: &mut Channels, chunks: Vec<Owne
             (c, d)
         })
         .collect()
+}
+
+/// The next decode from the tasks: waited for, running the pool's other tasks meanwhile when
+/// this is one of the pool's threads (the task awaited may be queued behind this one).
+fn next_result<T>(rx: &std::sync::mpsc::Receiver<T>) -> Option<T> {
+    use std::sync::mpsc::{RecvTimeoutError, TryRecvError};
+    loop {
+        match rx.try_recv() {
+            Ok(v) => return Some(v),
+            Err(TryRecvError::Disconnected) => return None,
+            Err(TryRecvError::Empty) => {}
+        }
+        match rayon::yield_now() {
+            Some(rayon::Yield::Executed) => {}
+            None => return rx.recv().ok(),
+            Some(rayon::Yield::Idle) => {
+                match rx.recv_timeout(std::time::Duration::from_micros(50)) {
+                    Ok(v) => return Some(v),
+                    Err(RecvTimeoutError::Timeout) => {}
+                    Err(RecvTimeoutError::Disconnected) => return None,
+                }
+            }
+        }
+    }
 }
 
 /// The streaming read's state between chunks.
@@ -583,7 +589,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
             names: &names,
             limit: self.limit,
         };
-        let (walked_tx, walked_rx) = std::sync::mpsc::sync_channel::<Walked>(4);
+        let (walked_tx, walked_rx) = std::sync::mpsc::sync_channel::<Walked>(2);
         let (walked, sequenced) = std::thread::scope(|s| {
             let walker = s.spawn(move || {
                 let mut next = 0usize;
@@ -624,8 +630,10 @@ impl<A: Send, E: Send> State<'_, A, E> {
         Ok(streamed)
     }
 
-    /// Batches of up to [`BATCH_CHUNKS`] chunks (a record outside chunks ends a batch):
-    /// each decoded while the one before it is sequenced; the records in their place.
+    /// Batches of up to [`BATCH_CHUNKS`] chunks (a record outside chunks ends a batch),
+    /// each decoded by a task of its own on the current rayon pool, up to
+    /// [`BATCHES_AHEAD`] of them ahead of the sequencing (one, until the first batch's
+    /// channel definitions are known); batches and records are sequenced in file order.
     fn pipeline<I, F, M>(
         &mut self,
         cx: &ChunkContext<'_>,
@@ -637,51 +645,83 @@ impl<A: Send, E: Send> State<'_, A, E> {
         F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
         M: Fn(&mut A, A),
     {
-        // The channels as the decode knows them (the sequencing keeps its own).
-        let mut channels = Channels::default();
-        let mut ready: Option<Batch> = None;
-        loop {
-            let mut chunks = Vec::with_capacity(BATCH_CHUNKS);
-            let (mut record, mut end) = (None, false);
-            while chunks.len() < BATCH_CHUNKS {
-                match walked.recv() {
-                    Ok(Walked::Chunk(c)) => chunks.push(c),
-                    Ok(Walked::Record(rec)) => {
-                        record = Some(rec);
-                        break;
+        type Decodes = std::thread::Result<Batch>;
+        let (done_tx, done_rx) = std::sync::mpsc::channel::<(usize, Decodes)>();
+        rayon::in_place_scope(|s| {
+            // The channels as the decode knows them: from the records outside chunks and the
+            // batches sequenced so far (the sequencing keeps its own).
+            let mut channels = Channels::default();
+            let mut queue: std::collections::VecDeque<Option<Record<'static>>> =
+                std::collections::VecDeque::new();
+            let mut done: std::collections::BTreeMap<usize, Decodes> = Default::default();
+            let (mut spawned, mut sequenced, mut walk_ended) = (0usize, 0usize, false);
+            loop {
+                let ahead = if sequenced == 0 { 1 } else { BATCHES_AHEAD };
+                while !walk_ended && spawned - sequenced < ahead {
+                    let mut chunks = Vec::with_capacity(BATCH_CHUNKS);
+                    let mut record = None;
+                    while chunks.len() < BATCH_CHUNKS {
+                        match walked.recv() {
+                            Ok(Walked::Chunk(c)) => chunks.push(c),
+                            Ok(Walked::Record(rec)) => {
+                                record = Some(rec);
+                                break;
+                            }
+                            Err(_) => {
+                                walk_ended = true;
+                                break;
+                            }
+                        }
                     }
-                    Err(_) => {
-                        end = true;
-                        break;
+                    if !chunks.is_empty() {
+                        let (known, tx, id) = (channels.clone(), done_tx.clone(), spawned);
+                        s.spawn(move |_| {
+                            let decoded =
+                                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                                    decode_batch(cx, &known, chunks)
+                                }));
+                            let _ = tx.send((id, decoded));
+                        });
+                        spawned += 1;
+                        queue.push_back(None);
+                    }
+                    if let Some(rec) = record {
+                        channels.note(&rec);
+                        queue.push_back(Some(rec));
+                    }
+                }
+                match queue.pop_front() {
+                    None => return Ok(()),
+                    Some(Some(rec)) => {
+                        self.loose(&rec)?;
+                        if self.loose.len() >= BLOCK_SAMPLES {
+                            self.flush_loose(folds)?;
+                        }
+                    }
+                    Some(None) => {
+                        let batch = loop {
+                            if let Some(b) = done.remove(&sequenced) {
+                                break b;
+                            }
+                            let Some((id, b)) = next_result(&done_rx) else {
+                                unreachable!("a sender is held here");
+                            };
+                            done.insert(id, b);
+                        };
+                        let batch = batch.unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+                        for (_, d) in &batch {
+                            if let Ok(d) = d {
+                                for rec in &d.defs {
+                                    channels.note(rec);
+                                }
+                            }
+                        }
+                        sequenced += 1;
+                        self.sequence(batch, cx, folds)?;
                     }
                 }
             }
-            let mut decoded = None;
-            let previous = ready.take();
-            rayon::in_place_scope(|s| {
-                if !chunks.is_empty() {
-                    let (decoded, channels) = (&mut decoded, &mut channels);
-                    s.spawn(move |_| *decoded = Some(decode_batch(cx, channels, chunks)));
-                }
-                previous.map_or(Ok(()), |b| self.sequence(b, folds))
-            })?;
-            ready = decoded;
-            if record.is_some() || end {
-                if let Some(b) = ready.take() {
-                    self.sequence(b, folds)?;
-                }
-            }
-            if let Some(rec) = record {
-                channels.note(&rec);
-                self.loose(&rec)?;
-                if self.loose.len() >= BLOCK_SAMPLES {
-                    self.flush_loose(folds)?;
-                }
-            }
-            if end {
-                return Ok(());
-            }
-        }
+        })
     }
 
     /// A record outside any chunk.
@@ -738,6 +778,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
     fn sequence<I, F, M>(
         &mut self,
         batch: Batch,
+        cx: &ChunkContext<'_>,
         folds: &Folds<'_, I, F, M>,
     ) -> std::result::Result<(), Failure<E>>
     where
@@ -746,6 +787,29 @@ impl<A: Send, E: Send> State<'_, A, E> {
         M: Fn(&mut A, A),
     {
         self.flush_loose(folds)?;
+        // Chunks that met a channel their decode did not know yet (defined earlier in the
+        // file than the decode saw): decoded again in parallel, each with the definitions
+        // before it.
+        let mut again = Vec::new();
+        let mut known = self.channels.clone();
+        for (k, (_, d)) in batch.iter().enumerate() {
+            if let Ok(d) = d {
+                if d.unresolved {
+                    again.push((k, known.clone()));
+                }
+                for rec in &d.defs {
+                    known.note(rec);
+                }
+            }
+        }
+        let mut batch = batch;
+        let redone: Vec<_> = again
+            .par_iter()
+            .map(|(k, known)| (*k, decode_chunk(cx, known, &self.kinds, &batch[*k].0, 0)))
+            .collect();
+        for (k, d) in redone {
+            batch[k].1 = d;
+        }
         for (c, d) in batch {
             let base = self.report.joint_messages;
             let d = match d {

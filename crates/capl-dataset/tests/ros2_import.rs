@@ -897,6 +897,95 @@ fn a_streaming_read_gives_the_import_samples_in_every_layout() {
     assert!(err.to_string().contains("differentiat"), "{err}");
 }
 
+/// A joint topic whose channel is first defined many chunks into the file (after another
+/// topic's messages), in chunks the parallel decode meets before the definition: the
+/// streaming read still gives the import's samples, on one thread and on several.
+#[test]
+fn a_streaming_read_finds_a_channel_defined_late_in_the_file() {
+    for (k, compression) in [Some(mcap::Compression::Zstd), None]
+        .into_iter()
+        .enumerate()
+    {
+        let path = scratch(&format!("stream-late-channel{k}.mcap"));
+        let file = std::fs::File::create(&path).unwrap();
+        let mut w = mcap::WriteOptions::new()
+            .profile("ros2")
+            .compression(compression)
+            .chunk_size(Some(2048))
+            .create(BufWriter::new(file))
+            .unwrap();
+        let qos = BTreeMap::new();
+        let other = w
+            .add_schema("std_msgs/msg/String", "ros2msg", b"string data\n")
+            .unwrap();
+        let oc = w.add_channel(other, "/rosout_like", "cdr", &qos).unwrap();
+        let t0 = stamp(0);
+        for k in 0..2000u32 {
+            let h = MessageHeader {
+                channel_id: oc,
+                sequence: k,
+                log_time: t0 + u64::from(k) * 1_000_000,
+                publish_time: t0,
+            };
+            w.write_to_known_channel(&h, &[0, 1, 0, 0, 4, 0, 0, 0, b'l', b'o', b'g', 0])
+                .unwrap();
+        }
+        let js = w
+            .add_schema(
+                "sensor_msgs/msg/JointState",
+                "ros2msg",
+                joint_state_schema().as_bytes(),
+            )
+            .unwrap();
+        let jc = w.add_channel(js, "/joint_states", "cdr", &qos).unwrap();
+        let names = joint_order();
+        for k in 0..2500usize {
+            let ts = stamp(k) + 3_000_000_000;
+            let t = k as f64 * 0.01;
+            let msg = JointState {
+                header: Header {
+                    stamp: Time::from_ns(ts),
+                    frame_id: String::new(),
+                },
+                name: names.clone(),
+                position: (0..names.len()).map(|j| q_of(j, t)).collect(),
+                velocity: (0..names.len())
+                    .map(|j| 0.5 * (0.5 * t + j as f64).cos())
+                    .collect(),
+                effort: Vec::new(),
+            };
+            let h = MessageHeader {
+                channel_id: jc,
+                sequence: k as u32,
+                log_time: ts,
+                publish_time: ts,
+            };
+            w.write_to_known_channel(&h, &ros2::encode(&msg).unwrap())
+                .unwrap();
+        }
+        w.finish().unwrap();
+        drop(w);
+        let opts = || Ros2Import {
+            wrench_topic: None,
+            ..opts()
+        };
+        let (demo, report) = import_ros2(&path, &opts()).unwrap();
+        assert_eq!(demo.len(), 2500);
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let (streamed, sr) = pool.install(|| read_joint_states(&path, &opts()).unwrap());
+            assert_eq!(streamed.stamps_ns(), demo.stamps_ns(), "{threads} threads");
+            assert_eq!(streamed.q(), demo.q());
+            assert_eq!(streamed.u(), demo.u());
+            assert_eq!(sr.other_messages, report.other_messages);
+            assert!(sr.chunks > 40, "{} chunks", sr.chunks);
+        }
+    }
+}
+
 /// Damaged chunks: refused naming the chunk, or skipped on request; order and clock errors
 /// name the message (and the chunk it is in).
 #[test]

@@ -193,22 +193,31 @@ fn a_fold_error_is_returned_as_it_is() {
             Self::Data(e)
         }
     }
-    let r = fold_joint_states(
-        &path,
-        &opts(2),
-        || (),
-        |_, b: &JointBlock<'_>| {
-            if b.first > 0 {
-                Err(Mine::Refused(b.first))
-            } else {
-                Ok(())
-            }
-        },
-        |_, ()| {},
-    );
-    match r {
-        Err(Mine::Refused(first)) => assert_eq!(first % BLOCK_SAMPLES, 0),
-        other => panic!("{other:?}"),
+    // Also on a pool of one thread, where the read waits for decodes queued on that thread.
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let r = pool.install(|| {
+            fold_joint_states(
+                &path,
+                &opts(2),
+                || (),
+                |_, b: &JointBlock<'_>| {
+                    if b.first > 0 {
+                        Err(Mine::Refused(b.first))
+                    } else {
+                        Ok(())
+                    }
+                },
+                |_, ()| {},
+            )
+        });
+        match r {
+            Err(Mine::Refused(first)) => assert_eq!(first % BLOCK_SAMPLES, 0),
+            other => panic!("{other:?}"),
+        }
     }
     // Without joint names a streaming read cannot put joints in chain order.
     let no_names = Ros2Import {
