@@ -1008,22 +1008,43 @@ impl<A: Send, E: Send> State<'_, A, E> {
             ranges.extend(r);
             keep.extend(flags.iter().map(|&f| !f || keep_all));
         }
-        // The kept samples, compacted, in blocks to the fold.
         let kept = keep.iter().filter(|&&k| k).count();
-        let mut stamps = Vec::with_capacity(kept);
-        let mut q = Vec::with_capacity(kept * n);
-        let mut v = Vec::with_capacity(kept * n);
-        let mut chunk = Vec::with_capacity(kept);
-        for k in (0..core).filter(|&k| keep[k]).map(|k| l + k) {
-            stamps.push(b.stamps[k]);
-            q.extend_from_slice(&b.q[k * n..(k + 1) * n]);
-            v.extend_from_slice(&b.v[k * n..(k + 1) * n]);
-            chunk.push(b.chunk[k]);
-        }
         for r in ranges {
             self.note_glitch(r)?;
         }
         self.report.glitches.dropped += core - kept;
+        // The kept samples in blocks to the fold: compacted when some were dropped, else
+        // straight from the buffer.
+        let b = &self.buf;
+        let compacted;
+        let (stamps, q, v, chunk) = if kept == core {
+            (
+                &b.stamps[l..l + core],
+                &b.q[l * n..(l + core) * n],
+                &b.v[l * n..(l + core) * n],
+                &b.chunk[l..l + core],
+            )
+        } else {
+            let mut c = Raw {
+                stamps: Vec::with_capacity(kept),
+                q: Vec::with_capacity(kept * n),
+                v: Vec::with_capacity(kept * n),
+                chunk: Vec::with_capacity(kept),
+            };
+            for k in (0..core).filter(|&k| keep[k]).map(|k| l + k) {
+                c.stamps.push(b.stamps[k]);
+                c.q.extend_from_slice(&b.q[k * n..(k + 1) * n]);
+                c.v.extend_from_slice(&b.v[k * n..(k + 1) * n]);
+                c.chunk.push(b.chunk[k]);
+            }
+            compacted = c;
+            (
+                &compacted.stamps[..],
+                &compacted.q[..],
+                &compacted.v[..],
+                &compacted.chunk[..],
+            )
+        };
         let first = self.report.samples;
         let starts: Vec<usize> = (0..stamps.len()).step_by(BLOCK_SAMPLES).collect();
         let parts: Vec<std::result::Result<A, E>> = starts

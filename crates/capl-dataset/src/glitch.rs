@@ -3,6 +3,8 @@
 //! images, spikes). Thresholds come from the data (the local median step) and the chain (its
 //! speed limits), never from fixed constants in the recording's units.
 
+use rayon::prelude::*;
+
 use crate::error::{DatasetError, Result};
 
 /// What the import does with flagged samples.
@@ -173,7 +175,9 @@ impl GlitchScales {
                 *d = median_dt;
             }
         }
+        // One median per joint, the joints in parallel (each on its own).
         let floor = (0..n)
+            .into_par_iter()
             .map(|j| {
                 let mut all: Vec<f64> = (1..t)
                     .map(|k| ((q[k * n + j] - q[(k - 1) * n + j]) / dts[k - 1]).abs())
