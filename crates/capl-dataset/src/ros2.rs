@@ -280,14 +280,22 @@ impl<'a> CdrReader<'a> {
         Ok(b)
     }
 
+    /// Skips the padding before a primitive of `size` (a power of two) bytes.
     fn align(&mut self, size: usize) -> Result<(), String> {
-        let pad = (size - self.at % size) % size;
-        self.bytes(pad).map(|_| ())
+        let at = self.at.next_multiple_of(size);
+        if at > self.body.len() {
+            return Err(END_OF_INPUT.into());
+        }
+        self.at = at;
+        Ok(())
     }
 
     fn u32(&mut self) -> Result<u32, String> {
-        self.align(4)?;
-        let b: [u8; 4] = self.bytes(4)?.try_into().map_err(|_| END_OF_INPUT)?;
+        let at = self.at.next_multiple_of(4);
+        let Some(&b) = self.body.get(at..).and_then(|rest| rest.first_chunk::<4>()) else {
+            return Err(END_OF_INPUT.into());
+        };
+        self.at = at + 4;
         Ok(if self.big_endian {
             u32::from_be_bytes(b)
         } else {

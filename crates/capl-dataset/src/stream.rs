@@ -452,6 +452,31 @@ enum Delivery {
     Failed(ChunkError),
 }
 
+/// A Message record (opcode 5) read field by field, as [`mcap::parse_record`] reads it
+/// (channel id, sequence, log and publish times, little-endian; the rest is the payload);
+/// `None` for other records and for one too short, which the parser then judges.
+fn message(opcode: u8, body: &[u8]) -> Option<Record<'_>> {
+    const MESSAGE: u8 = 0x05;
+    if opcode != MESSAGE {
+        return None;
+    }
+    let (head, data) = body.split_first_chunk::<22>()?;
+    let u64_at = |at: usize| {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(&head[at..at + 8]);
+        u64::from_le_bytes(b)
+    };
+    Some(Record::Message {
+        header: mcap::records::MessageHeader {
+            channel_id: u16::from_le_bytes([head[0], head[1]]),
+            sequence: u32::from_le_bytes([head[2], head[3], head[4], head[5]]),
+            log_time: u64_at(6),
+            publish_time: u64_at(14),
+        },
+        data: std::borrow::Cow::Borrowed(data),
+    })
+}
+
 /// Checks the decompressed records `bytes` of a chunk (CRC, when stored; every record's
 /// framing) and delivers them.
 fn deliver(
@@ -475,8 +500,12 @@ fn deliver(
     }
     let mut at = 0;
     while let Some((opcode, start, end)) = (at < bytes.len()).then(|| framed(at)).flatten() {
-        let rec = mcap::parse_record(opcode, &bytes[start..end])
-            .map_err(|e| Delivery::Failed(ChunkError::Mcap(e.to_string())))?;
+        let body = &bytes[start..end];
+        let rec = match message(opcode, body) {
+            Some(rec) => rec,
+            None => mcap::parse_record(opcode, body)
+                .map_err(|e| Delivery::Failed(ChunkError::Mcap(e.to_string())))?,
+        };
         *records += 1;
         f(Item::Record(rec)).map_err(|e| Delivery::Failed(ChunkError::Callback(e)))?;
         at = end;
@@ -550,4 +579,26 @@ fn read_full(file: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
         }
     }
     Ok(done)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The Message record read field by field is the MCAP parser's, for any body.
+        #[test]
+        fn messages_read_as_the_parser_reads_them(
+            body in prop::collection::vec(any::<u8>(), 0..64)
+        ) {
+            if let Some(ours) = message(0x05, &body) {
+                let theirs = mcap::parse_record(0x05, &body).unwrap();
+                prop_assert_eq!(format!("{ours:?}"), format!("{theirs:?}"));
+            } else {
+                prop_assert!(body.len() < 22);
+            }
+            prop_assert!(message(0x03, &body).is_none());
+        }
+    }
 }
