@@ -186,6 +186,9 @@ pub struct JointStateBuffers {
     pub velocity: Vec<f64>,
     /// Number of efforts in the last message (their values are not kept).
     pub effort_len: usize,
+    /// The encoded name sequence of the last message (count, strings, padding): a message
+    /// that repeats it byte for byte repeats the names.
+    names_cdr: Vec<u8>,
 }
 
 impl JointStateBuffers {
@@ -223,6 +226,28 @@ impl JointStateBuffers {
         };
         // The frame id is checked as the generic decoder checks it, and dropped.
         std::str::from_utf8(r.string()?).map_err(utf8_error)?;
+        let start = r.at.next_multiple_of(4);
+        let same = (!self.names_cdr.is_empty())
+            .then(|| body.get(start..start + self.names_cdr.len()))
+            .flatten()
+            .is_some_and(|b| b == self.names_cdr.as_slice());
+        if same {
+            r.at = start + self.names_cdr.len();
+        } else {
+            self.names_cdr.clear();
+            self.read_names(&mut r)?;
+            self.names_cdr.extend_from_slice(&body[start..r.at]);
+        }
+        self.position.clear();
+        r.f64s(Some(&mut self.position))?;
+        self.velocity.clear();
+        r.f64s(Some(&mut self.velocity))?;
+        self.effort_len = r.f64s(None)?;
+        Ok(())
+    }
+
+    /// The name sequence, compared name by name with the previous names.
+    fn read_names(&mut self, r: &mut CdrReader<'_>) -> Result<(), String> {
         let count = r.u32()?;
         let mut k = 0usize;
         while k < count as usize {
@@ -244,11 +269,6 @@ impl JointStateBuffers {
             self.names.truncate(k);
             self.names_changed = true;
         }
-        self.position.clear();
-        r.f64s(Some(&mut self.position))?;
-        self.velocity.clear();
-        r.f64s(Some(&mut self.velocity))?;
-        self.effort_len = r.f64s(None)?;
         Ok(())
     }
 }

@@ -105,7 +105,13 @@ proptest! {
         for clean in [ros2::encode(&js).unwrap(), big_endian] {
         let bytes = mutate(&clean, seed);
         let plain: Result<JointState, _> = ros2::decode(&bytes);
+        // Fresh buffers, and buffers that have just read the clean message (whose names a
+        // mutated message may repeat byte for byte, or not).
+        for primed in [false, true] {
         let mut buffers = JointStateBuffers::default();
+        if primed {
+            buffers.decode(&clean).unwrap();
+        }
         let buffered = buffers.decode(&bytes);
         // The hand-written reader accepts exactly what the generic decoder accepts.
         prop_assert_eq!(plain.is_ok(), buffered.is_ok(), "{:?} vs {:?}", plain.as_ref().err(), buffered);
@@ -119,6 +125,7 @@ proptest! {
                     b.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
                 );
             }
+        }
         }
         }
         let ws = WrenchStamped::default();
