@@ -129,6 +129,52 @@ impl LinearMoments {
         Ok(())
     }
 
+    /// Adds the samples of a block: states `xs` and actions `us`, one sample after the other
+    /// (`state_dim` and `n` values each). The same sums as [`Self::push`] on each sample in
+    /// turn, bit for bit: `Σ φ φᵀ` and `Σ u uᵀ` are accumulated on and above the diagonal
+    /// only and mirrored once at the end (each product `a b` equals `b a` exactly).
+    ///
+    /// # Errors
+    /// [`PolicyError::DimensionMismatch`] when the lengths do not make whole samples of the
+    /// same count.
+    pub fn push_block(&mut self, xs: &[f64], us: &[f64]) -> Result<()> {
+        let (n, m) = (self.n, self.m);
+        let d = m - 1;
+        let samples = xs.len().checked_div(d).unwrap_or(us.len() / n.max(1));
+        if xs.len() != samples * d || us.len() != samples * n {
+            return Err(PolicyError::DimensionMismatch {
+                what: "block of (state, action) samples against the moments",
+                expected: samples * (d + n),
+                found: xs.len() + us.len(),
+            });
+        }
+        for k in 0..samples {
+            self.phi[..d].copy_from_slice(&xs[k * d..(k + 1) * d]);
+            self.phi[d] = 1.0;
+            let u = &us[k * n..(k + 1) * n];
+            let phi = &self.phi;
+            for a in 0..m {
+                let za = phi[a];
+                for (g, &zb) in self.zz[a * m + a..(a + 1) * m].iter_mut().zip(&phi[a..]) {
+                    *g += za * zb;
+                }
+            }
+            for i in 0..n {
+                let ui = u[i];
+                for (g, &zb) in self.uz[i * m..(i + 1) * m].iter_mut().zip(phi) {
+                    *g += ui * zb;
+                }
+                for (g, &uj) in self.uu[i * n + i..(i + 1) * n].iter_mut().zip(&u[i..]) {
+                    *g += ui * uj;
+                }
+            }
+        }
+        mirror_upper(&mut self.zz, m);
+        mirror_upper(&mut self.uu, n);
+        self.count += samples;
+        Ok(())
+    }
+
     /// Adds `other`'s sums.
     ///
     /// # Errors
@@ -271,10 +317,60 @@ impl LinearMoments {
     }
 }
 
+/// Copies the part above the diagonal of the `m x m` row-major `g` below it.
+fn mirror_upper(g: &mut [f64], m: usize) {
+    for a in 0..m {
+        for b in a + 1..m {
+            g[b * m + a] = g[a * m + b];
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::FitOptions;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// A block's sums are those of its samples pushed one by one, bit for bit, on top of
+        /// sums already held.
+        #[test]
+        fn a_block_pushes_as_its_samples_do(
+            d in 0usize..8,
+            n in 1usize..8,
+            before in 0usize..5,
+            len in 0usize..40,
+            seed in any::<u64>(),
+        ) {
+            let mut state = seed | 1;
+            let mut rnd = move || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64 * 4.0 - 2.0
+            };
+            let xs: Vec<f64> = (0..(before + len) * d).map(|_| rnd()).collect();
+            let us: Vec<f64> = (0..(before + len) * n).map(|_| rnd()).collect();
+            let (mut one, mut block) = (LinearMoments::new(d, n), LinearMoments::new(d, n));
+            for k in 0..before + len {
+                one.push(&xs[k * d..(k + 1) * d], &us[k * n..(k + 1) * n]).unwrap();
+                if k < before {
+                    block.push(&xs[k * d..(k + 1) * d], &us[k * n..(k + 1) * n]).unwrap();
+                }
+            }
+            block.push_block(&xs[before * d..], &us[before * n..]).unwrap();
+            prop_assert_eq!(one.count(), block.count());
+            let bits = |m: &LinearMoments| {
+                let (zz, uz, uu) = m.sums();
+                [zz, uz, uu].map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            };
+            prop_assert_eq!(bits(&one), bits(&block));
+            // Lengths that do not make whole samples of one count are refused.
+            let x = vec![0.5; d + 1];
+            prop_assert!(block.push_block(&x, &vec![0.5; n]).is_err());
+        }
+    }
     use crate::metrics::costs;
     use crate::projected::ProjectedSamples;
     use capl_constraint::{Constant, ConstraintModel, EstimationOptions, Samples};

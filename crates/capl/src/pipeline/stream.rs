@@ -423,11 +423,18 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
             let samples = samples_of(b)?;
             let st = SampleStatistics::from_samples(reg, &samples)?;
             acc.stats.merge(&st)?;
+            // Σ u uᵀ on and above the diagonal, mirrored once per block (bit for bit the
+            // full per-sample update: u_i u_j = u_j u_i).
             for u in b.u.chunks_exact(n) {
                 for i in 0..n {
-                    for j in 0..n {
+                    for j in i..n {
                         acc.moments[i * n + j] += u[i] * u[j];
                     }
+                }
+            }
+            for i in 0..n {
+                for j in i + 1..n {
+                    acc.moments[j * n + i] = acc.moments[i * n + j];
                 }
             }
             acc.samples += b.len();
@@ -436,9 +443,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
             }
             acc.reservoir.offer(seed, tag, file, b.first, b.q);
             if let Some(lm) = acc.linear.as_mut() {
-                for (q, u) in b.q.chunks_exact(n).zip(b.u.chunks_exact(n)) {
-                    lm.push(q, u)?;
-                }
+                lm.push_block(b.q, b.u)?;
             }
             if let (Some(chain), Some(sums)) = (tool, acc.tool.as_mut()) {
                 let mut data = chain.data();
