@@ -314,6 +314,8 @@ struct Decoded {
 
 /// Decodes JointState messages into chain order.
 struct Decoder {
+    /// Joints in chain order.
+    n: usize,
     joints: JointAccumulator,
     buffers: JointStateBuffers,
     fallbacks: usize,
@@ -322,9 +324,20 @@ struct Decoder {
 impl Decoder {
     fn new(names: &[String]) -> Self {
         Self {
+            n: names.len(),
             joints: JointAccumulator::new(Some(names.to_vec())),
             buffers: JointStateBuffers::default(),
             fallbacks: 0,
+        }
+    }
+
+    /// Room for `samples` more samples.
+    fn reserve(&mut self, samples: usize) {
+        let n = self.n;
+        self.joints.stamps.reserve(samples);
+        self.joints.q.reserve(samples * n);
+        if let Some(v) = self.joints.v.as_mut() {
+            v.reserve(samples * n);
         }
     }
 
@@ -430,6 +443,8 @@ struct ChunkContext<'a> {
     opts: &'a Ros2Import,
     names: &'a [String],
     limit: usize,
+    /// The most joint messages a chunk has held so far: the room a decode makes at once.
+    per_chunk: std::sync::atomic::AtomicUsize,
 }
 
 /// Decodes one chunk with the channels known before it (`channels`, `kinds`), the chunk's own
@@ -445,6 +460,8 @@ fn decode_chunk(
     let mut own: Option<Channels> = None;
     let mut kinds = kinds.to_vec();
     let mut dec = Decoder::new(cx.names);
+    let room = cx.per_chunk.load(std::sync::atomic::Ordering::Relaxed);
+    dec.reserve(room + room / 16);
     let (mut other, mut unresolved, mut messages) = (0usize, false, 0usize);
     let mut defs = Vec::new();
     let mut records = 0usize;
@@ -471,6 +488,8 @@ fn decode_chunk(
         }
         Ok(())
     })?;
+    cx.per_chunk
+        .fetch_max(messages, std::sync::atomic::Ordering::Relaxed);
     let fallbacks = dec.fallbacks;
     let raw = dec
         .finish(cx.path, cx.opts, base, Some(chunk.index))
@@ -588,6 +607,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
             opts: self.opts,
             names: &names,
             limit: self.limit,
+            per_chunk: std::sync::atomic::AtomicUsize::new(0),
         };
         let (walked_tx, walked_rx) = std::sync::mpsc::sync_channel::<Walked>(2);
         let (walked, sequenced) = std::thread::scope(|s| {
@@ -820,6 +840,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
                         opts: self.opts,
                         names: &self.names,
                         limit: self.limit,
+                        per_chunk: std::sync::atomic::AtomicUsize::new(0),
                     };
                     decode_chunk(&cx, &self.channels, &self.kinds, &c, base)
                 }

@@ -203,6 +203,11 @@ fn walk(
                 )?;
                 return Ok(out);
             }
+            // Message indexes (one after every chunk) are not used: counted, not parsed.
+            LinearReadEvent::Record {
+                opcode: MESSAGE_INDEX,
+                ..
+            } => records += 1,
             LinearReadEvent::Record { data, opcode } => match mcap::parse_record(opcode, data) {
                 Ok(Record::Chunk { header, data }) => {
                     let length = 9 + chunk_header_len(&header) + data.len() as u64;
@@ -312,6 +317,9 @@ struct Scratch {
 thread_local! {
     static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
 }
+
+/// The opcode of a Message Index record.
+const MESSAGE_INDEX: u8 = 0x07;
 
 /// Length of a record's opcode and length prefix.
 const RECORD_PREFIX: usize = 9;
