@@ -130,48 +130,64 @@ impl LinearMoments {
     }
 
     /// Adds the samples of a block: states `xs` and actions `us`, one sample after the other
-    /// (`state_dim` and `n` values each). The same sums as [`Self::push`] on each sample in
-    /// turn, bit for bit: `Σ φ φᵀ` and `Σ u uᵀ` are accumulated on and above the diagonal
-    /// only and mirrored once at the end (each product `a b` equals `b a` exactly).
+    /// (`state_dim` and `n` values each): the sums of [`Self::push`] on each sample in turn,
+    /// to rounding, from three matrix products over the block (`Σ x xᵀ`, `Σ u xᵀ`, `Σ u uᵀ`,
+    /// their symmetric ones taken on and above the diagonal).
     ///
     /// # Errors
     /// [`PolicyError::DimensionMismatch`] when the lengths do not make whole samples of the
     /// same count.
     pub fn push_block(&mut self, xs: &[f64], us: &[f64]) -> Result<()> {
+        use capl_linalg::faer::linalg::matmul::matmul;
+        use capl_linalg::faer::{Accum, Mat, MatRef, Par};
         let (n, m) = (self.n, self.m);
         let d = m - 1;
-        let samples = xs.len().checked_div(d).unwrap_or(us.len() / n.max(1));
-        if xs.len() != samples * d || us.len() != samples * n {
+        let len = xs.len().checked_div(d).unwrap_or(us.len() / n.max(1));
+        if xs.len() != len * d || us.len() != len * n {
             return Err(PolicyError::DimensionMismatch {
                 what: "block of (state, action) samples against the moments",
-                expected: samples * (d + n),
+                expected: len * (d + n),
                 found: xs.len() + us.len(),
             });
         }
-        for k in 0..samples {
-            self.phi[..d].copy_from_slice(&xs[k * d..(k + 1) * d]);
-            self.phi[d] = 1.0;
-            let u = &us[k * n..(k + 1) * n];
-            let phi = &self.phi;
-            for a in 0..m {
-                let za = phi[a];
-                for (g, &zb) in self.zz[a * m + a..(a + 1) * m].iter_mut().zip(&phi[a..]) {
-                    *g += za * zb;
-                }
+        if len == 0 {
+            return Ok(());
+        }
+        let x = MatRef::from_column_major_slice(xs, d, len);
+        let u = MatRef::from_column_major_slice(us, n, len);
+        let (mut xx, mut ux, mut uu) = (Mat::zeros(d, d), Mat::zeros(n, d), Mat::zeros(n, n));
+        matmul(xx.as_mut(), Accum::Replace, x, x.transpose(), 1.0, Par::Seq);
+        matmul(ux.as_mut(), Accum::Replace, u, x.transpose(), 1.0, Par::Seq);
+        matmul(uu.as_mut(), Accum::Replace, u, u.transpose(), 1.0, Par::Seq);
+        capl_linalg::clear_upper_simd_state();
+        let (mut sx, mut su) = (vec![0.0; d], vec![0.0; n]);
+        for k in 0..len {
+            for (s, &v) in sx.iter_mut().zip(&xs[k * d..(k + 1) * d]) {
+                *s += v;
             }
-            for i in 0..n {
-                let ui = u[i];
-                for (g, &zb) in self.uz[i * m..(i + 1) * m].iter_mut().zip(phi) {
-                    *g += ui * zb;
-                }
-                for (g, &uj) in self.uu[i * n + i..(i + 1) * n].iter_mut().zip(&u[i..]) {
-                    *g += ui * uj;
-                }
+            for (s, &v) in su.iter_mut().zip(&us[k * n..(k + 1) * n]) {
+                *s += v;
+            }
+        }
+        for a in 0..d {
+            for b in a..d {
+                self.zz[a * m + b] += xx[(a, b)];
+            }
+            self.zz[a * m + d] += sx[a];
+        }
+        self.zz[d * m + d] += len as f64;
+        for i in 0..n {
+            for b in 0..d {
+                self.uz[i * m + b] += ux[(i, b)];
+            }
+            self.uz[i * m + d] += su[i];
+            for j in i..n {
+                self.uu[i * n + j] += uu[(i, j)];
             }
         }
         mirror_upper(&mut self.zz, m);
         mirror_upper(&mut self.uu, n);
-        self.count += samples;
+        self.count += len;
         Ok(())
     }
 
@@ -333,8 +349,8 @@ mod tests {
     use proptest::prelude::*;
 
     proptest! {
-        /// A block's sums are those of its samples pushed one by one, bit for bit, on top of
-        /// sums already held.
+        /// A block's sums are those of its samples pushed one by one (to rounding), on top of
+        /// sums already held, and stay symmetric.
         #[test]
         fn a_block_pushes_as_its_samples_do(
             d in 0usize..8,
@@ -361,11 +377,18 @@ mod tests {
             }
             block.push_block(&xs[before * d..], &us[before * n..]).unwrap();
             prop_assert_eq!(one.count(), block.count());
-            let bits = |m: &LinearMoments| {
-                let (zz, uz, uu) = m.sums();
-                [zz, uz, uu].map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
-            };
-            prop_assert_eq!(bits(&one), bits(&block));
+            let (a, b) = (one.sums(), block.sums());
+            for (p, q) in [(a.0, b.0), (a.1, b.1), (a.2, b.2)] {
+                for (x, y) in p.iter().zip(q) {
+                    prop_assert!((x - y).abs() <= 1e-12 * (before + len + 1) as f64 * 4.0, "{} vs {}", x, y);
+                }
+            }
+            let m = d + 1;
+            for i in 0..m {
+                for j in 0..m {
+                    prop_assert_eq!(b.0[i * m + j].to_bits(), b.0[j * m + i].to_bits());
+                }
+            }
             // Lengths that do not make whole samples of one count are refused.
             let x = vec![0.5; d + 1];
             prop_assert!(block.push_block(&x, &vec![0.5; n]).is_err());
