@@ -277,7 +277,18 @@ pub(crate) fn find_glitches_scaled(
     // The recording split at every jump into pieces of continuous motion; the longest piece
     // is good, and a neighbouring piece is good when it continues the good track (each joint
     // within `jump_factor` local steps per sample of the last good sample), else displaced.
-    let jumps: Vec<usize> = (1..t).filter(|&k| is_jump(k).is_some()).collect();
+    // The floors' test first, in one plain loop over the steps (the same products as
+    // `is_jump`'s first filter): almost every sample stops there.
+    let thresholds: Vec<f64> = floors.iter().map(|f| opts.jump_factor * f).collect();
+    let jumps: Vec<usize> = (1..t)
+        .filter(|&k| {
+            steps[k * n..(k + 1) * n]
+                .iter()
+                .zip(&thresholds)
+                .any(|(s, &th)| s.abs() > th)
+                && is_jump(k).is_some()
+        })
+        .collect();
     let mut bounds = Vec::with_capacity(jumps.len() + 2);
     bounds.push(0);
     bounds.extend(&jumps);
