@@ -32,6 +32,14 @@ impl<'a> Samples<'a> {
         }
         for (what, m) in [("x", x), ("u", u)] {
             for t in 0..m.ncols() {
+                // A contiguous column is checked as a slice first (the common case).
+                let col = m.col(t);
+                if col
+                    .try_as_col_major()
+                    .is_some_and(|c| c.as_slice().iter().all(|v| v.is_finite()))
+                {
+                    continue;
+                }
                 for i in 0..m.nrows() {
                     let value = m[(i, t)];
                     if !value.is_finite() {
