@@ -1,6 +1,6 @@
 //! A ROS 2 recording read as blocks of joint samples for streaming learning: chunks
 //! decompressed and decoded in parallel, samples validated and glitch-filtered as
-//! [`crate::import_ros2`] does, handed to a fold block by block. Memory holds a batch of
+//! [`crate::import_ros2`] does, handed to a fold block by block. Memory holds a few batches of
 //! chunks and one stretch of samples, whatever the recording's length.
 
 use std::path::Path;
@@ -105,6 +105,10 @@ pub struct StreamReport {
 /// `opts.glitches` says. Velocities must be in the messages (a streaming read does not
 /// differentiate); `opts.wrench_topic` and `opts.name` are not used. A chunk that fails its
 /// checksum or cannot be decoded is an error unless `opts.skip_damaged_chunks`.
+///
+/// The parallel work (chunk decoding, glitch detection, the folds) runs on the current rayon
+/// pool (the caller's, inside `ThreadPool::install`, else the global one); the file is read
+/// on a thread of its own.
 ///
 /// # Errors
 /// The errors of [`crate::import_ros2`], those found inside a chunk wrapped in
