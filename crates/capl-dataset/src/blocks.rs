@@ -681,7 +681,8 @@ impl<A: Send, E: Send> State<'_, A, E> {
             let (mut spawned, mut sequenced, mut walk_ended) = (0usize, 0usize, false);
             loop {
                 let ahead = if sequenced == 0 { 1 } else { BATCHES_AHEAD };
-                while !walk_ended && spawned - sequenced < ahead {
+                // The queue too is bounded: an unchunked file is all records.
+                while !walk_ended && spawned - sequenced < ahead && queue.len() <= ahead {
                     let mut chunks = Vec::with_capacity(BATCH_CHUNKS);
                     let mut record = None;
                     while chunks.len() < BATCH_CHUNKS {
@@ -714,6 +715,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
                         queue.push_back(Some(rec));
                     }
                 }
+                debug_assert!(queue.len() <= BATCHES_AHEAD + 1, "{} queued", queue.len());
                 match queue.pop_front() {
                     None => return Ok(()),
                     Some(Some(rec)) => {
