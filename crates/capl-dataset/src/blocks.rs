@@ -729,8 +729,9 @@ impl<A: Send, E: Send> State<'_, A, E> {
                             if let Some(b) = done.remove(&sequenced) {
                                 break b;
                             }
+                            // A sender is held here, so the channel cannot close.
                             let Some((id, b)) = next_result(&done_rx) else {
-                                unreachable!("a sender is held here");
+                                return Err(Failure::Dataset(stopped()));
                             };
                             done.insert(id, b);
                         };
