@@ -804,7 +804,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
     /// right message), then its samples are appended.
     fn sequence<I, F, M>(
         &mut self,
-        batch: Batch,
+        mut batch: Batch,
         cx: &ChunkContext<'_>,
         folds: &Folds<'_, I, F, M>,
     ) -> std::result::Result<(), Failure<E>>
@@ -829,7 +829,6 @@ impl<A: Send, E: Send> State<'_, A, E> {
                 }
             }
         }
-        let mut batch = batch;
         let redone: Vec<_> = again
             .par_iter()
             .map(|(k, known)| (*k, decode_chunk(cx, known, &self.kinds, &batch[*k].0, 0)))

@@ -140,6 +140,24 @@ pub fn encode<T: Serialize>(msg: &T) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
+/// The byte order a payload's encapsulation header names (`true`: big-endian) and the body
+/// after it; only plain CDR is accepted.
+fn encapsulation(payload: &[u8]) -> Result<(bool, &[u8]), String> {
+    let (header, body) = payload.split_first_chunk::<4>().ok_or_else(|| {
+        format!(
+            "{} bytes: shorter than the CDR encapsulation header",
+            payload.len()
+        )
+    })?;
+    match (header[0], header[1]) {
+        (0, 1) => Ok((false, body)),
+        (0, 0) => Ok((true, body)),
+        (a, b) => Err(format!(
+            "encapsulation {a:02x} {b:02x} is not plain CDR (00 00 or 00 01)"
+        )),
+    }
+}
+
 /// Decodes a CDR payload, little- or big-endian according to its encapsulation header. The
 /// decoder works on the payload slice: every length is checked against the bytes present
 /// before anything is read or allocated.
@@ -148,20 +166,11 @@ pub fn encode<T: Serialize>(msg: &T) -> Result<Vec<u8>, String> {
 /// A message for a short payload, an unsupported encapsulation (parameter lists, XCDR2) or a
 /// malformed body.
 pub fn decode<T: for<'de> Deserialize<'de>>(payload: &[u8]) -> Result<T, String> {
-    let (header, body) = payload.split_first_chunk::<4>().ok_or_else(|| {
-        format!(
-            "{} bytes: shorter than the CDR encapsulation header",
-            payload.len()
-        )
-    })?;
-    let result = match (header[0], header[1]) {
-        (0, 1) => T::deserialize(&mut CdrDeserializer::<byteorder::LittleEndian>::new(body)),
-        (0, 0) => T::deserialize(&mut CdrDeserializer::<byteorder::BigEndian>::new(body)),
-        (a, b) => {
-            return Err(format!(
-                "encapsulation {a:02x} {b:02x} is not plain CDR (00 00 or 00 01)"
-            ));
-        }
+    let (big_endian, body) = encapsulation(payload)?;
+    let result = if big_endian {
+        T::deserialize(&mut CdrDeserializer::<byteorder::BigEndian>::new(body))
+    } else {
+        T::deserialize(&mut CdrDeserializer::<byteorder::LittleEndian>::new(body))
     };
     result.map_err(|e| e.to_string())
 }
@@ -198,21 +207,7 @@ impl JointStateBuffers {
     /// As [`decode`]; the buffers' contents are then unspecified (but valid).
     pub fn decode(&mut self, payload: &[u8]) -> Result<(), String> {
         self.names_changed = false;
-        let (header, body) = payload.split_first_chunk::<4>().ok_or_else(|| {
-            format!(
-                "{} bytes: shorter than the CDR encapsulation header",
-                payload.len()
-            )
-        })?;
-        let big_endian = match (header[0], header[1]) {
-            (0, 1) => false,
-            (0, 0) => true,
-            (a, b) => {
-                return Err(format!(
-                    "encapsulation {a:02x} {b:02x} is not plain CDR (00 00 or 00 01)"
-                ));
-            }
-        };
+        let (big_endian, body) = encapsulation(payload)?;
         let mut r = CdrReader {
             body,
             at: 0,
