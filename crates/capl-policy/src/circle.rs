@@ -260,15 +260,16 @@ impl DemoWander {
         f.iter_mut().for_each(|x| *x -= mean);
         let var: f64 = f.iter().map(|x| x * x).sum();
         let mut lags = Vec::new();
-        for l in 0..f.len() / 2 {
-            let c: f64 = f[..f.len() - l]
-                .iter()
-                .zip(&f[l..])
-                .map(|(a, b)| a * b)
-                .sum();
-            lags.push((c, var * (f.len() - l) as f64 / f.len() as f64));
-            if decorrelated(c, var) {
-                break;
+        let mut c = [0.0; LANES];
+        'lags: for l0 in (0..f.len() / 2).step_by(LANES) {
+            let w = LANES.min(f.len() / 2 - l0);
+            lag_sums(f, l0, &mut c[..w]);
+            for (i, &c) in c[..w].iter().enumerate() {
+                let l = l0 + i;
+                lags.push((c, var * (f.len() - l) as f64 / f.len() as f64));
+                if decorrelated(c, var) {
+                    break 'lags;
+                }
             }
         }
         Self {
@@ -316,6 +317,82 @@ impl DemoWander {
             .max(1);
         let theta_c = decorrelation as f64 * phase / steps as f64;
         (theta_c.is_finite() && theta_c > 0.0).then_some(theta_c)
+    }
+}
+
+/// Lags summed together by [`lag_sums`] and [`cross_lag_sums`]: independent accumulators, so
+/// the sums vectorise and pipeline while each lag is still added in sample order (the same
+/// bits as one lag at a time).
+const LANES: usize = 8;
+
+/// `out[i] = Σ_k f[k] f[k + l]` with `l = from + i` over the pairs inside `f` (0 for a lag as
+/// long as `f`), each lag summed in the order of `k`.
+fn lag_sums(f: &[f64], from: usize, out: &mut [f64]) {
+    let n = f.len();
+    for (g, out) in out.chunks_mut(LANES).enumerate() {
+        let l0 = from + g * LANES;
+        if out.len() < LANES || l0 + LANES > n {
+            for (i, o) in out.iter_mut().enumerate() {
+                let l = l0 + i;
+                *o = 0.0;
+                for k in 0..n.saturating_sub(l) {
+                    *o += f[k] * f[k + l];
+                }
+            }
+            continue;
+        }
+        // Every lane has the pairs k < m; lane i also k in m..n - l0 - i.
+        let m = n - (l0 + LANES - 1);
+        let mut acc = [0.0; LANES];
+        for (a, g) in f[..m].iter().zip(f[l0..].windows(LANES)) {
+            for i in 0..LANES {
+                acc[i] += a * g[i];
+            }
+        }
+        for (i, o) in out.iter_mut().enumerate() {
+            for k in m..n - l0 - i {
+                acc[i] += f[k] * f[k + l0 + i];
+            }
+            *o = acc[i];
+        }
+    }
+}
+
+/// Adds to `s[i]` the pairs of lag `l = from + i` across a boundary:
+/// `Σ_{j=1..l} tail[T - j] head[l - j]` over the indices inside `tail` (its last `T` values
+/// before the boundary) and `head` (the first values after it), in the order of `j`.
+fn cross_lag_sums(tail: &[f64], head: &[f64], from: usize, s: &mut [f64]) {
+    let t = tail.len();
+    for (g, s) in s.chunks_mut(LANES).enumerate() {
+        let l0 = from + g * LANES;
+        if s.len() < LANES || head.len() + 1 < l0 + LANES {
+            for (i, s) in s.iter_mut().enumerate() {
+                let l = l0 + i;
+                for j in 1..=l.min(t) {
+                    if l - j < head.len() {
+                        *s += tail[t - j] * head[l - j];
+                    }
+                }
+            }
+            continue;
+        }
+        // Every lane has j ≤ min(l0, T) (head indices l0 + i - j < head.len()); lane i also
+        // j in l0 + 1..=min(l0 + i, T).
+        let mut acc = [0.0; LANES];
+        acc.copy_from_slice(s);
+        for j in 1..=l0.min(t) {
+            let a = tail[t - j];
+            let h = &head[l0 - j..l0 - j + LANES];
+            for i in 0..LANES {
+                acc[i] += a * h[i];
+            }
+        }
+        for (i, s) in s.iter_mut().enumerate() {
+            for j in l0 + 1..=(l0 + i).min(t) {
+                acc[i] += tail[t - j] * head[l0 + i - j];
+            }
+            *s = acc[i];
+        }
     }
 }
 
@@ -415,16 +492,7 @@ impl CircleWander {
         }
         out.sum = f.iter().sum();
         out.sum_sq = f.iter().map(|x| x * x).sum();
-        for (i, s) in out.s.iter_mut().enumerate() {
-            let l = out.from + i;
-            if l < f.len() {
-                *s = f[..f.len() - l]
-                    .iter()
-                    .zip(&f[l..])
-                    .map(|(a, b)| a * b)
-                    .sum();
-            }
-        }
+        lag_sums(&f, out.from, &mut out.s);
         let h = out.from + out.width;
         out.head = f[..f.len().min(h)].to_vec();
         out.tail = f[f.len().saturating_sub(h)..].to_vec();
@@ -446,15 +514,9 @@ impl CircleWander {
             self.gap = true;
         }
         // Pairs (k, k + l) with k here and k + l in `next`.
-        for (i, s) in self.s.iter_mut().enumerate() {
-            let l = self.from + i;
-            for j in 1..=l.min(self.tail.len()) {
-                let r = l - j;
-                if r < next.head.len() {
-                    *s += self.tail[self.tail.len() - j] * next.head[r];
-                }
-            }
-            *s += next.s[i];
+        cross_lag_sums(&self.tail, &next.head, self.from, &mut self.s);
+        for (s, n) in self.s.iter_mut().zip(&next.s) {
+            *s += n;
         }
         self.phase += next.phase + wrapped(next.first_theta - self.last_theta).abs();
         self.steps += next.steps + 1;
@@ -621,6 +683,43 @@ mod tests {
             for (a, b) in got.lags.iter().zip(&whole.lags) {
                 prop_assert!((a.0 - b.0).abs() < 1e-9 * scale, "{:?} {:?}", a, b);
                 prop_assert!((a.1 - b.1).abs() < 1e-9 * scale);
+            }
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+
+        /// The lag kernels give the bits of one lag at a time, on the vector and the edge paths.
+        #[test]
+        fn lag_kernels_are_the_plain_sums(
+            seed in any::<u64>(), n in 0usize..90, from in 0usize..40, width in 0usize..30,
+            t in 0usize..60, h in 0usize..60,
+        ) {
+            let f: Vec<f64> = path(seed, n.max(t).max(h)).iter().map(|p| p[0] - 0.3).collect();
+            let mut got = vec![f64::NAN; width];
+            lag_sums(&f[..n], from, &mut got);
+            for (i, g) in got.iter().enumerate() {
+                let l = from + i;
+                let mut want = 0.0;
+                for k in 0..n.saturating_sub(l) {
+                    want += f[k] * f[k + l];
+                }
+                prop_assert_eq!(g.to_bits(), want.to_bits(), "lag {}", l);
+            }
+            let (tail, head) = (&f[..t], &f[f.len() - h..]);
+            let start: Vec<f64> = (0..width).map(|i| i as f64 * 0.1).collect();
+            let mut got = start.clone();
+            cross_lag_sums(tail, head, from, &mut got);
+            for (i, g) in got.iter().enumerate() {
+                let l = from + i;
+                let mut want = start[i];
+                for j in 1..=l.min(t) {
+                    if l - j < h {
+                        want += tail[t - j] * head[l - j];
+                    }
+                }
+                prop_assert_eq!(g.to_bits(), want.to_bits(), "lag {}", l);
             }
         }
     }
