@@ -35,6 +35,9 @@ pub(crate) struct Measurement {
     pub(crate) samples_per_s_per_core: f64,
     /// Peak resident memory of the process (VmHWM).
     pub(crate) peak_bytes: Option<u64>,
+    /// Wall time of each pass (what it accumulates, seconds), for the learning runs.
+    #[serde(default)]
+    pub(crate) pass_seconds: Vec<(String, f64)>,
 }
 
 /// The recording's path for these options, written if missing.
@@ -134,6 +137,7 @@ pub(crate) fn measure(what: &str, file: &Path) -> Result<Measurement, String> {
     let robot = pipeline::robots::lwr4().map_err(|e| e.to_string())?;
     let threads = rayon::current_num_threads();
     let start = Instant::now();
+    let starts = std::sync::Mutex::new(Vec::<(&'static str, Instant)>::new());
     let (samples, passes) = match what {
         "read" => {
             let import = pipeline::recording_import(&robot.chain, &Ros2Import::default());
@@ -166,7 +170,13 @@ pub(crate) fn measure(what: &str, file: &Path) -> Result<Measurement, String> {
                 &[file.to_owned()],
                 &cfg,
                 &StreamOptions::default(),
-                &|_| {},
+                &|p| {
+                    if let pipeline::Progress::Pass { what, .. } = p
+                        && let Ok(mut s) = starts.lock()
+                    {
+                        s.push((what, Instant::now()));
+                    }
+                },
             )
             .map_err(|e| e.to_string())?;
             let model = file.with_extension(format!("{what}.json"));
@@ -181,6 +191,16 @@ pub(crate) fn measure(what: &str, file: &Path) -> Result<Measurement, String> {
         other => return Err(format!("unknown measurement '{other}'")),
     };
     let seconds = start.elapsed().as_secs_f64();
+    let end = Instant::now();
+    let starts = starts.into_inner().unwrap_or_default();
+    let pass_seconds = starts
+        .iter()
+        .enumerate()
+        .map(|(i, (what, t))| {
+            let next = starts.get(i + 1).map_or(end, |n| n.1);
+            ((*what).to_owned(), (next - *t).as_secs_f64())
+        })
+        .collect();
     Ok(Measurement {
         what: what.to_owned(),
         samples,
@@ -189,6 +209,7 @@ pub(crate) fn measure(what: &str, file: &Path) -> Result<Measurement, String> {
         threads,
         samples_per_s_per_core: samples as f64 / seconds / threads as f64,
         peak_bytes: peak_bytes(),
+        pass_seconds,
     })
 }
 

@@ -295,12 +295,75 @@ impl Raw {
         self.chunk.extend_from_slice(&other.chunk);
     }
 
+    fn clear(&mut self) {
+        self.stamps.clear();
+        self.q.clear();
+        self.v.clear();
+        self.chunk.clear();
+    }
+
     /// Removes the first `k` samples.
     fn drain_front(&mut self, k: usize, n: usize) {
         self.stamps.drain(..k);
         self.q.drain(..k * n);
         self.v.drain(..k * n);
         self.chunk.drain(..k);
+    }
+}
+
+/// Buffers handed back once used (chunk bodies copied out by the walk, decoded samples), so
+/// that the next chunk is written into memory already mapped: fresh buffers of a few
+/// megabytes each cost page faults and zeroing by the kernel on every chunk.
+#[derive(Default)]
+struct Recycled {
+    bodies: std::sync::Mutex<Vec<Vec<u8>>>,
+    raws: std::sync::Mutex<Vec<Raw>>,
+}
+
+/// Buffers of each kind [`Recycled`] keeps: about as many as are in use at once.
+const RECYCLED: usize = BATCH_CHUNKS * (BATCHES_AHEAD + 2);
+
+impl Recycled {
+    /// An empty buffer for a chunk body.
+    fn body(&self) -> Vec<u8> {
+        let mut v = self
+            .bodies
+            .lock()
+            .ok()
+            .and_then(|mut b| b.pop())
+            .unwrap_or_default();
+        v.clear();
+        v
+    }
+
+    fn put_body(&self, v: Vec<u8>) {
+        if v.capacity() > 0
+            && let Ok(mut b) = self.bodies.lock()
+            && b.len() < RECYCLED
+        {
+            b.push(v);
+        }
+    }
+
+    /// Empty sample buffers.
+    fn raw(&self) -> Raw {
+        let mut r = self
+            .raws
+            .lock()
+            .ok()
+            .and_then(|mut r| r.pop())
+            .unwrap_or_default();
+        r.clear();
+        r
+    }
+
+    fn put_raw(&self, r: Raw) {
+        if r.stamps.capacity() > 0
+            && let Ok(mut b) = self.raws.lock()
+            && b.len() < RECYCLED
+        {
+            b.push(r);
+        }
     }
 }
 
@@ -323,15 +386,21 @@ struct Decoder {
     joints: JointAccumulator,
     buffers: JointStateBuffers,
     fallbacks: usize,
+    /// The chunk index per sample, filled by [`finish`](Self::finish) (kept for its room).
+    chunk: Vec<Option<usize>>,
 }
 
 impl Decoder {
-    fn new(names: &[String]) -> Self {
+    /// A decoder writing into the (empty) buffers of `into`.
+    fn new(names: &[String], into: Raw) -> Self {
+        let mut joints = JointAccumulator::new(Some(names.to_vec()));
+        (joints.stamps, joints.q, joints.v) = (into.stamps, into.q, Some(into.v));
         Self {
             n: names.len(),
-            joints: JointAccumulator::new(Some(names.to_vec())),
+            joints,
             buffers: JointStateBuffers::default(),
             fallbacks: 0,
+            chunk: into.chunk,
         }
     }
 
@@ -394,12 +463,14 @@ impl Decoder {
                     .into(),
             });
         };
-        let len = stamps.len();
+        let mut chunks = self.chunk;
+        chunks.clear();
+        chunks.resize(stamps.len(), chunk);
         Ok(Raw {
             stamps,
             q,
             v,
-            chunk: vec![chunk; len],
+            chunk: chunks,
         })
     }
 }
@@ -449,6 +520,7 @@ struct ChunkContext<'a> {
     limit: usize,
     /// The most joint messages a chunk has held so far: the room a decode makes at once.
     per_chunk: std::sync::atomic::AtomicUsize,
+    recycled: Recycled,
 }
 
 /// Decodes one chunk with the channels known before it (`channels`, `kinds`), the chunk's own
@@ -463,7 +535,7 @@ fn decode_chunk(
     let mut reader = ChunkReader::new(cx.limit);
     let mut own: Option<Channels> = None;
     let mut kinds = kinds.to_vec();
-    let mut dec = Decoder::new(cx.names);
+    let mut dec = Decoder::new(cx.names, cx.recycled.raw());
     let room = cx.per_chunk.load(std::sync::atomic::Ordering::Relaxed);
     dec.reserve(room + room / 16);
     let (mut other, mut unresolved, mut messages) = (0usize, false, 0usize);
@@ -519,7 +591,7 @@ fn decode_batch(cx: &ChunkContext<'_>, channels: &Channels, chunks: Vec<OwnedChu
         .zip(decoded)
         .map(|(mut c, d)| {
             if matches!(&d, Ok(d) if !d.unresolved) {
-                c.data = Vec::new();
+                cx.recycled.put_body(std::mem::take(&mut c.data));
             }
             (c, d)
         })
@@ -612,7 +684,9 @@ impl<A: Send, E: Send> State<'_, A, E> {
             names: &names,
             limit: self.limit,
             per_chunk: std::sync::atomic::AtomicUsize::new(0),
+            recycled: Recycled::default(),
         };
+        let recycled = &cx.recycled;
         let (walked_tx, walked_rx) = std::sync::mpsc::sync_channel::<Walked>(2);
         let (walked, sequenced) = std::thread::scope(|s| {
             let walker = s.spawn(move || {
@@ -621,10 +695,12 @@ impl<A: Send, E: Send> State<'_, A, E> {
                     let walked = match item {
                         Item::Chunk(c) => {
                             next += 1;
+                            let mut data = recycled.body();
+                            data.extend_from_slice(c.data);
                             Walked::Chunk(OwnedChunk {
                                 index: next - 1,
                                 header: c.header,
-                                data: c.data.to_vec(),
+                                data,
                                 offset: c.offset,
                                 length: c.length,
                             })
@@ -774,7 +850,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
         }
         // Every chunk before this record has been appended (a record ends a batch).
         let base = self.report.joint_messages + self.loose.len();
-        let mut dec = Decoder::new(&self.names);
+        let mut dec = Decoder::new(&self.names, Raw::default());
         dec.message(self.path, self.opts, base, header.log_time, data)?;
         self.report.stamp_fallbacks += dec.fallbacks;
         let raw = dec.finish(self.path, self.opts, base, None)?;
@@ -847,6 +923,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
                         names: &self.names,
                         limit: self.limit,
                         per_chunk: std::sync::atomic::AtomicUsize::new(0),
+                        recycled: Recycled::default(),
                     };
                     decode_chunk(&cx, &self.channels, &self.kinds, &c, base)
                 }
@@ -896,6 +973,8 @@ impl<A: Send, E: Send> State<'_, A, E> {
             self.report.other_messages += d.other;
             self.report.stamp_fallbacks += d.fallbacks;
             self.push_raw(&d.raw, folds)?;
+            cx.recycled.put_raw(d.raw);
+            cx.recycled.put_body(c.data);
         }
         Ok(())
     }
