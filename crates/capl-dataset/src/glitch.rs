@@ -127,12 +127,16 @@ impl GlitchReport {
     }
 }
 
-fn median(v: &mut [f64]) -> f64 {
+/// The upper middle of `v`, the bit patterns of values with the sign bit clear (magnitudes,
+/// intervals): those order as `f64::total_cmp` orders the values, and integers are selected
+/// faster.
+fn median(v: &mut [u64]) -> f64 {
     if v.is_empty() {
         return 0.0;
     }
+    debug_assert!(v.iter().all(|b| b >> 63 == 0), "a negative value");
     let mid = v.len() / 2;
-    *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    f64::from_bits(*v.select_nth_unstable(mid).1)
 }
 
 /// Flags glitches in `T` samples of `n` joints (`q`, and `v` when measured, sample-major;
@@ -169,7 +173,7 @@ impl GlitchScales {
             .windows(2)
             .map(|w| (w[1] - w[0]) as f64 * 1e-9)
             .collect();
-        let median_dt = median(&mut dts.clone()).max(1e-12);
+        let median_dt = median(&mut dts.iter().map(|d| d.to_bits()).collect::<Vec<_>>()).max(1e-12);
         for d in &mut dts {
             if *d <= 0.0 {
                 *d = median_dt;
@@ -179,8 +183,12 @@ impl GlitchScales {
         let floor = (0..n)
             .into_par_iter()
             .map(|j| {
-                let mut all: Vec<f64> = (1..t)
-                    .map(|k| ((q[k * n + j] - q[(k - 1) * n + j]) / dts[k - 1]).abs())
+                let mut all: Vec<u64> = (1..t)
+                    .map(|k| {
+                        ((q[k * n + j] - q[(k - 1) * n + j]) / dts[k - 1])
+                            .abs()
+                            .to_bits()
+                    })
                     .collect();
                 let global = median(&mut all);
                 let range = (0..t)
@@ -261,7 +269,9 @@ pub(crate) fn find_glitches_scaled(
     let scale = |k: usize, j: usize| -> f64 {
         let lo = k.saturating_sub(opts.window).max(1);
         let hi = (k + opts.window).min(t - 1);
-        let mut buf: Vec<f64> = (lo..=hi).map(|i| steps[i * n + j].abs()).collect();
+        let mut buf: Vec<u64> = (lo..=hi)
+            .map(|i| steps[i * n + j].abs().to_bits())
+            .collect();
         median(&mut buf).max(floors[j])
     };
     let is_jump = |k: usize| -> Option<(usize, f64)> {

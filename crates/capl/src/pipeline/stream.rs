@@ -14,7 +14,8 @@ use capl_constraint::{
 };
 use capl_dataset::{JointBlock, Ros2Import, StreamReport, fold_joint_states};
 use capl_kinematics::SerialChain;
-use capl_linalg::faer::{Mat, MatRef};
+use capl_linalg::faer::linalg::matmul::matmul;
+use capl_linalg::faer::{Accum, Mat, MatRef, Par};
 use capl_policy::{
     DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearMoments, LinearPolicy,
     LocallyWeightedFeatures, NormalEquations, Policy, PolicySpec, ProjectedSamples, RegressorSpec,
@@ -423,13 +424,15 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
             let samples = samples_of(b)?;
             let st = SampleStatistics::from_samples(reg, &samples)?;
             acc.stats.merge(&st)?;
-            // Σ u uᵀ on and above the diagonal, mirrored once per block (bit for bit the
-            // full per-sample update: u_i u_j = u_j u_i).
-            for u in b.u.chunks_exact(n) {
-                for i in 0..n {
-                    for j in i..n {
-                        acc.moments[i * n + j] += u[i] * u[j];
-                    }
+            // Σ u uᵀ: one matrix product per block, added on and above the diagonal and
+            // mirrored.
+            let u = MatRef::from_column_major_slice(b.u, n, b.len());
+            let mut uu = Mat::zeros(n, n);
+            matmul(uu.as_mut(), Accum::Replace, u, u.transpose(), 1.0, Par::Seq);
+            capl_linalg::clear_upper_simd_state();
+            for i in 0..n {
+                for j in i..n {
+                    acc.moments[i * n + j] += uu[(i, j)];
                 }
             }
             for i in 0..n {
