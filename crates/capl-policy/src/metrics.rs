@@ -1,7 +1,7 @@
 //! Costs of the paper (eqs 11, 13, 14) and the normalised errors the field reports (Towell et
 //! al. 2010, Lin et al. 2015).
 
-use capl_constraint::{ConstraintModel, ConstraintRegressor, Samples};
+use capl_constraint::{ConstraintModel, ConstraintRegressor, ConstraintWorkspace, Samples};
 
 use crate::error::{PolicyError, Result};
 use crate::policy::Policy;
@@ -34,42 +34,81 @@ pub fn costs<R: ConstraintRegressor, P: Policy>(
     }
     let mut cws = constraint.workspace();
     let mut pws = policy.workspace();
-    let (mut x, mut u, mut pi, mut task, mut np) = (
-        vec![0.0; d],
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n * n],
-    );
-    let (mut j, mut j1, mut j2) = (0.0, 0.0, 0.0);
+    let mut acc = CostSums::new(d, n);
     for k in 0..t {
-        for i in 0..d {
-            x[i] = samples.x()[(i, k)];
+        acc.load(samples, k);
+        constraint.evaluate(&mut cws, &acc.x)?;
+        policy.evaluate(&mut pws, &acc.x, &mut acc.pi)?;
+        acc.add(&cws);
+    }
+    Ok(acc.costs(t))
+}
+
+/// The sums behind [`costs`], sample by sample, with the per-sample buffers: a policy that
+/// evaluates the constraint itself on the way (the planar-task policy) adds its samples with
+/// the constraint's buffers it already has.
+pub(crate) struct CostSums {
+    pub(crate) x: Vec<f64>,
+    pub(crate) u: Vec<f64>,
+    pub(crate) pi: Vec<f64>,
+    task: Vec<f64>,
+    np: Vec<f64>,
+    j: f64,
+    j1: f64,
+    j2: f64,
+}
+
+impl CostSums {
+    pub(crate) fn new(d: usize, n: usize) -> Self {
+        Self {
+            x: vec![0.0; d],
+            u: vec![0.0; n],
+            pi: vec![0.0; n],
+            task: vec![0.0; n],
+            np: vec![0.0; n * n],
+            j: 0.0,
+            j1: 0.0,
+            j2: 0.0,
         }
-        for i in 0..n {
-            u[i] = samples.u()[(i, k)];
+    }
+
+    /// Sample `k`'s state and action into `x` and `u`.
+    pub(crate) fn load(&mut self, samples: &Samples<'_>, k: usize) {
+        for (i, x) in self.x.iter_mut().enumerate() {
+            *x = samples.x()[(i, k)];
         }
-        constraint.evaluate(&mut cws, &x)?;
-        policy.evaluate(&mut pws, &x, &mut pi)?;
-        cws.null_space_projector(&mut np);
-        cws.task_action(&mut task);
-        j1 += cws.residual_sq(&u);
+        for (i, u) in self.u.iter_mut().enumerate() {
+            *u = samples.u()[(i, k)];
+        }
+    }
+
+    /// Adds the loaded sample, `pi` holding `π(x)` and `cws` the constraint at `x`.
+    pub(crate) fn add<W>(&mut self, cws: &ConstraintWorkspace<W>) {
+        let n = self.u.len();
+        let (u, pi, np, task) = (&self.u, &self.pi, &mut self.np, &mut self.task);
+        cws.null_space_projector(np);
+        cws.task_action(task);
+        self.j1 += cws.residual_sq(u);
         for i in 0..n {
             let (mut npi, mut ndiff) = (0.0, 0.0);
             for c in 0..n {
                 npi += np[i * n + c] * pi[c];
                 ndiff += np[i * n + c] * (u[c] - pi[c]);
             }
-            j += (u[i] - task[i] - npi).powi(2);
-            j2 += ndiff * ndiff;
+            self.j += (u[i] - task[i] - npi).powi(2);
+            self.j2 += ndiff * ndiff;
         }
     }
-    let tf = t as f64;
-    Ok(Costs {
-        j: j / tf,
-        j1: j1 / tf,
-        j2: j2 / tf,
-    })
+
+    /// The means over `t` samples.
+    pub(crate) fn costs(&self, t: usize) -> Costs {
+        let tf = t as f64;
+        Costs {
+            j: self.j / tf,
+            j1: self.j1 / tf,
+            j2: self.j2 / tf,
+        }
+    }
 }
 
 /// Sum over components of the variance of `v` (`n x T`, sample-major).

@@ -20,6 +20,7 @@ use rayon::prelude::*;
 
 use crate::circle::{CircleCoverage, CircleMoments, DemoWander};
 use crate::error::{PolicyError, Result};
+use crate::metrics::{CostSums, Costs};
 use crate::policy::{FitOptions, Normal, NormalEquations, Policy, solve};
 
 /// The reference frame `(ξ_x(n), ξ_y(n))` on a plane with unit normal `n` (eqs 32-33).
@@ -971,6 +972,32 @@ impl PlanarTaskPolicy {
         d: &Samples<'_>,
         local: bool,
     ) -> Result<Vec<NormalEquations>> {
+        Self::lemma3_equations_inner(features, constraint, d, local, None)
+    }
+
+    /// [`lemma3_equations`](Self::lemma3_equations), appending each sample's plane
+    /// coordinates to `path` on the way: what [`PlanarTaskFeatures::plane_path`] gives,
+    /// without evaluating the kinematics again.
+    ///
+    /// # Errors
+    /// As [`lemma3_equations`](Self::lemma3_equations).
+    pub fn lemma3_equations_along<R: ConstraintRegressor>(
+        features: &PlanarTaskFeatures,
+        constraint: &ConstraintModel<R>,
+        d: &Samples<'_>,
+        local: bool,
+        path: &mut Vec<[f64; 2]>,
+    ) -> Result<Vec<NormalEquations>> {
+        Self::lemma3_equations_inner(features, constraint, d, local, Some(path))
+    }
+
+    fn lemma3_equations_inner<R: ConstraintRegressor>(
+        features: &PlanarTaskFeatures,
+        constraint: &ConstraintModel<R>,
+        d: &Samples<'_>,
+        local: bool,
+        path: Option<&mut Vec<[f64; 2]>>,
+    ) -> Result<Vec<NormalEquations>> {
         check_constraint(features, constraint)?;
         let n = features.dof();
         check_samples(n, d)?;
@@ -988,7 +1015,7 @@ impl PlanarTaskPolicy {
             ranks: Vec::new(),
         };
         shell
-            .accumulate(constraint, d, local)?
+            .accumulate(constraint, d, local, path)?
             .into_iter()
             .map(|(g, r)| NormalEquations::from_parts(p, g, r, d.len() * n))
             .collect()
@@ -1126,6 +1153,7 @@ impl PlanarTaskPolicy {
         constraint: &ConstraintModel<R>,
         d: &Samples<'_>,
         local: bool,
+        mut path: Option<&mut Vec<[f64; 2]>>,
     ) -> Result<Vec<(Vec<f64>, Vec<f64>)>> {
         let (n, m) = (self.features.dof(), self.features.secondary_dim());
         let p = if local {
@@ -1157,6 +1185,9 @@ impl PlanarTaskPolicy {
             }
             self.prepare_with(constraint, &mut ws, &q, !local)
                 .map_err(|e| e.at_sample(k))?;
+            if let Some(p) = path.as_deref_mut() {
+                p.push(ws.features.v);
+            }
             // y = N u + E_s J_s Âᵀ Â u = u - ÂᵀÂu + E_s J_s (ÂᵀÂ u).
             let r = ws.constraint.rank();
             let a = &ws.constraint.a_orthonormal()[..r * n];
@@ -1421,6 +1452,29 @@ impl PlanarTaskPolicy {
 pub struct Constrained<'a, R> {
     policy: &'a PlanarTaskPolicy,
     constraint: &'a ConstraintModel<R>,
+}
+
+impl<R: ConstraintRegressor> Constrained<'_, R> {
+    /// [`costs`](crate::costs) of this policy under its constraint, to the bit, evaluating the
+    /// constraint once per sample (the policy's evaluation already holds it) instead of twice.
+    ///
+    /// # Errors
+    /// As [`costs`](crate::costs).
+    pub fn costs(&self, samples: &Samples<'_>) -> Result<Costs> {
+        let (d, n, t) = (samples.state_dim(), samples.action_dim(), samples.len());
+        if t == 0 {
+            return Err(PolicyError::Empty { what: "costs" });
+        }
+        let mut ws = self.workspace();
+        let mut acc = CostSums::new(d, n);
+        for k in 0..t {
+            acc.load(samples, k);
+            let CostSums { x, pi, .. } = &mut acc;
+            self.policy.evaluate(self.constraint, &mut ws, x, pi)?;
+            acc.add(&ws.constraint);
+        }
+        Ok(acc.costs(t))
+    }
 }
 
 impl<R: ConstraintRegressor> Policy for Constrained<'_, R> {

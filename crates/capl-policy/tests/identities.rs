@@ -119,5 +119,8 @@ proptest! {
         let k = costs(&c, &p.under(&c).unwrap(), &s).unwrap();
         prop_assert!(k.j1 >= 0.0 && k.j2 >= 0.0);
         prop_assert!((k.j - (k.j1 + k.j2)).abs() <= 1e-9 * (1.0 + k.j), "J {} J1 {} J2 {}", k.j, k.j1, k.j2);
+        // The bound policy's own costs (one constraint evaluation per sample): the same bits.
+        let own = p.under(&c).unwrap().costs(&s).unwrap();
+        prop_assert_eq!([own.j, own.j1, own.j2].map(f64::to_bits), [k.j, k.j1, k.j2].map(f64::to_bits));
     }
 }

@@ -618,3 +618,31 @@ fn prioritised_fit_keeps_kappa_from_the_tool_motion() {
         "joint fit κ error {ej:e} vs prioritised {ep:e}"
     );
 }
+
+/// Lemma 3's equations along the path: the same equations, and the plane path the features
+/// give, on the global and the local fit.
+#[test]
+fn equations_along_the_path_are_the_equations_and_the_plane_path() {
+    use capl_constraint::{KMeansOptions, ReceptiveFields};
+    let s = setup(&[0, 6], 120);
+    let demos = samples(&s.data);
+    for (k, d) in demos.iter().enumerate() {
+        let model = learnt_constraint(&s, d);
+        let fields = ReceptiveFields::from_kmeans(d.x(), 3, KMeansOptions::default()).unwrap();
+        let local_features = s.features.clone().with_fields(fields).unwrap();
+        for (features, local) in [(&s.features, false), (&local_features, true)] {
+            let mut path = vec![[f64::NAN; 2]];
+            let along =
+                PlanarTaskPolicy::lemma3_equations_along(features, &model, d, local, &mut path)
+                    .unwrap();
+            let plain = PlanarTaskPolicy::lemma3_equations(features, &model, d, local).unwrap();
+            assert_eq!(along, plain, "demonstration {k}, local {local}");
+            let mut want = vec![[f64::NAN; 2]];
+            features
+                .plane_path(&mut features.workspace(), d, &mut want)
+                .unwrap();
+            assert_eq!(path.len(), d.len() + 1);
+            assert_eq!(path[1..], want[1..], "demonstration {k}, local {local}");
+        }
+    }
+}

@@ -875,7 +875,16 @@ pub fn cost_table<R: ConstraintRegressor>(
     demos
         .par_iter()
         .zip(constraints)
-        .map(|(d, c)| demo_costs(d, c, &policy.under(c)?))
+        .map(|(d, c)| {
+            let cst = policy.under(c)?.costs(&d.samples())?;
+            Ok(DemoCosts {
+                name: d.name.clone(),
+                samples: d.q().ncols(),
+                j: cst.j,
+                j1: cst.j1,
+                j2: cst.j2,
+            })
+        })
         .collect()
 }
 

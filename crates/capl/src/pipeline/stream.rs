@@ -17,8 +17,8 @@ use capl_kinematics::SerialChain;
 use capl_linalg::faer::linalg::matmul::matmul;
 use capl_linalg::faer::{Accum, Mat, MatRef, Par};
 use capl_policy::{
-    DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearMoments, LinearPolicy,
-    LocallyWeightedFeatures, NormalEquations, Policy, PolicySpec, ProjectedSamples, RegressorSpec,
+    Costs, DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearMoments, LinearPolicy,
+    LocallyWeightedFeatures, NormalEquations, PolicySpec, ProjectedSamples, RegressorSpec,
     RobotInfo, TrainingSummary, constraint_spec, costs,
 };
 
@@ -840,10 +840,12 @@ pub(super) fn joint_cost_part<R: ConstraintRegressor>(
 ) -> Result<DemoCosts> {
     let c = &plan.constraints[i];
     match policy {
-        JointPolicy::Global(pol) => cost_pass(path, import, name, expected, c, pol, progress),
-        JointPolicy::Local(pol) => {
-            cost_pass(path, import, name, expected, c, pol.as_ref(), progress)
-        }
+        JointPolicy::Global(pol) => cost_pass(path, import, name, expected, progress, &|d| {
+            Ok(costs(c, pol, d)?)
+        }),
+        JointPolicy::Local(pol) => cost_pass(path, import, name, expected, progress, &|d| {
+            Ok(costs(c, pol.as_ref(), d)?)
+        }),
     }
 }
 
@@ -1058,15 +1060,15 @@ pub(super) fn equations_pass(
     Ok(ne)
 }
 
-/// `J`, `J1`, `J2` (means over the samples) of `policy` on the recording `name` under `c`.
-pub(super) fn cost_pass<R: ConstraintRegressor, P: Policy>(
+/// `J`, `J1`, `J2` (means over the samples) on the recording `name`, `costs_of` giving those
+/// of a block (a policy under the recording's constraint).
+pub(super) fn cost_pass(
     path: &Path,
     import: &Ros2Import,
     name: &str,
     expected: usize,
-    c: &ConstraintModel<R>,
-    policy: &P,
     progress: &(dyn Fn(Progress) + Sync),
+    costs_of: &(dyn Fn(&Samples<'_>) -> Result<Costs> + Sync),
 ) -> Result<DemoCosts> {
     let (sums, _) = read(
         path,
@@ -1074,7 +1076,7 @@ pub(super) fn cost_pass<R: ConstraintRegressor, P: Policy>(
         Some(expected),
         || [0.0; 3],
         |acc: &mut [f64; 3], b| {
-            let k = costs(c, policy, &samples_of(b)?)?;
+            let k = costs_of(&samples_of(b)?)?;
             let t = b.len() as f64;
             acc[0] += k.j * t;
             acc[1] += k.j1 * t;

@@ -403,12 +403,21 @@ pub(super) fn planar_from_sums<'p, S: PassSums>(
                 || empty.clone(),
                 |acc: &mut KappaSums, b| {
                     let samples = samples_of(b)?;
+                    // The plane path comes with the equations' kinematics where there are
+                    // equations (the same frame and origin).
+                    let mut vs = Vec::with_capacity(if circle { b.len() } else { 0 });
                     if let Some(f) = equations_of {
-                        acc.equations =
-                            Some(PlanarTaskPolicy::lemma3_equations(f, c, &samples, local)?);
+                        acc.equations = Some(if circle {
+                            PlanarTaskPolicy::lemma3_equations_along(
+                                f, c, &samples, local, &mut vs,
+                            )?
+                        } else {
+                            PlanarTaskPolicy::lemma3_equations(f, c, &samples, local)?
+                        });
+                    } else if circle {
+                        vs = plane_path(b)?;
                     }
                     if circle {
-                        let vs = plane_path(b)?;
                         for v in &vs {
                             if let Some(cov) = acc.common.as_mut() {
                                 cov.push(*v);
@@ -577,16 +586,10 @@ pub(super) fn planar_from_sums<'p, S: PassSums>(
     // Pass 5: J, J1, J2 of each recording under its own constraint.
     let costs_of = |i: usize| -> Result<DemoCosts> {
         let (name, d) = &sums[i];
-        let c = &constraints[i];
-        cost_pass(
-            path(i)?,
-            import,
-            name,
-            d.samples,
-            c,
-            &policy.under(c)?,
-            progress,
-        )
+        let under = policy.under(&constraints[i])?;
+        cost_pass(path(i)?, import, name, d.samples, progress, &|b| {
+            Ok(under.costs(b)?)
+        })
     };
     let Some(table) = rounds.pass("costs", "costs", &all, &costs_of)? else {
         return Ok(None);
