@@ -742,25 +742,36 @@ fn interrupted_writes_leave_no_temporary_files() {
             .filter(|e| e.file_name().to_string_lossy().contains(".tmp-") && e.path() != stale)
             .count()
     };
-    // Signals sent at times spread over an import of 12 recordings (about 0.5 s: decoding, then
-    // writing the dataset), until 100 imports were interrupted.
+    // Signals sent at times spread over an import of 12 recordings (decoding, then writing the
+    // dataset; its duration measured first, so that the spread fits this build and machine),
+    // until 100 imports were interrupted.
+    let import = |out: &str| -> Vec<String> {
+        let mut args: Vec<String> = vec!["import".into()];
+        args.extend(std::iter::repeat_n(rec.clone(), 12));
+        args.extend(["-o".into(), out.to_owned()]);
+        args.extend(lwr_args(&urdf).iter().map(|s| s.to_string()));
+        args
+    };
+    let started = std::time::Instant::now();
+    let whole_out = dir.join("whole.mcap").display().to_string();
+    ok(&import(&whole_out)
+        .iter()
+        .map(String::as_str)
+        .collect::<Vec<_>>());
+    let whole = started.elapsed();
+    let args = import(&out_s);
     let (mut interrupted, mut runs) = (0, 0);
     let signals = ["-INT", "-TERM", "-HUP"];
     while interrupted < 100 && runs < 300 {
         let signal = signals[runs % 3];
-        let mut args: Vec<String> = vec!["import".into()];
-        args.extend(std::iter::repeat_n(rec.clone(), 12));
-        args.extend(["-o".into(), out_s.clone()]);
-        args.extend(lwr_args(&urdf).iter().map(|s| s.to_string()));
         let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_capl"))
             .args(&args)
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(
-            20 + 19 * (runs % 29) as u64,
-        ));
+        // From a few milliseconds in to the end of an import, in 29 steps.
+        std::thread::sleep(std::time::Duration::from_millis(5) + whole * (runs % 29) as u32 / 29);
         let _ = std::process::Command::new("kill")
             .args([signal.to_string(), child.id().to_string()])
             .status();
