@@ -15,7 +15,7 @@
 //! | one pass under a state-independent constraint: the fit and costs from moments | eqs 11, 14, 24 | [`LinearMoments`] |
 //! | `J`, `J1`, `J2`; NUPE, NPPE, NCPE | eqs 11, 13, 14 | [`costs`], [`nupe`], [`nppe`], [`ncpe`] |
 //! | planar-task policy: plane frame, `J^z`, `κ`, `γ`, `T⁻¹`, Lemma 3, eq 37 | §4.2, eqs 32-39 | [`PlanarTaskPolicy`], [`PlanarTaskFeatures`], [`PlaneFrame`], [`KappaBasis`] |
-//! | the planar-task policy from sums: the circle's moments, coverage and wander, Lemma 3's equations | eqs 36, 39 | [`CircleMoments`], [`CircleCoverage`], [`CircleWander`], [`PlanarTaskPolicy::lemma3_equations`], [`PlanarTaskPolicy::from_lemma3_equations`] |
+//! | the planar-task policy from sums: the circle's moments, coverage and wander, Lemma 3's equations | eqs 36, 39 | [`CircleMoments`], [`CircleCoverage`], [`CircleWander`], [`PlanarTaskPolicy::lemma3_equations`] (and [`lemma3_equations_along`](PlanarTaskPolicy::lemma3_equations_along) with the plane path), [`PlanarTaskPolicy::from_lemma3_equations`] |
 //! | model files: versioned JSON, atomic, robot checks | — | [`LearnedPolicy`] |
 
 mod circle;
