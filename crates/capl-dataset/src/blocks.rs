@@ -316,53 +316,65 @@ impl Raw {
 /// megabytes each cost page faults and zeroing by the kernel on every chunk.
 #[derive(Default)]
 struct Recycled {
-    bodies: std::sync::Mutex<Vec<Vec<u8>>>,
-    raws: std::sync::Mutex<Vec<Raw>>,
+    bodies: Shelf<Vec<u8>>,
+    raws: Shelf<Raw>,
 }
 
 /// Buffers of each kind [`Recycled`] keeps: about as many as are in use at once.
 const RECYCLED: usize = BATCH_CHUNKS * (BATCHES_AHEAD + 2);
 
-impl Recycled {
-    /// An empty buffer for a chunk body.
-    fn body(&self) -> Vec<u8> {
-        let mut v = self
-            .bodies
+/// Up to [`RECYCLED`] buffers of one kind, shared by the walk and the decoding tasks.
+struct Shelf<T>(std::sync::Mutex<Vec<T>>);
+
+impl<T> Default for Shelf<T> {
+    fn default() -> Self {
+        Self(std::sync::Mutex::new(Vec::new()))
+    }
+}
+
+impl<T: Default> Shelf<T> {
+    /// A buffer put back earlier, or a new one.
+    fn take(&self) -> T {
+        self.0
             .lock()
             .ok()
             .and_then(|mut b| b.pop())
-            .unwrap_or_default();
-        v.clear();
-        v
+            .unwrap_or_default()
     }
 
-    fn put_body(&self, v: Vec<u8>) {
-        if v.capacity() > 0
-            && let Ok(mut b) = self.bodies.lock()
+    fn put(&self, v: T) {
+        if let Ok(mut b) = self.0.lock()
             && b.len() < RECYCLED
         {
             b.push(v);
         }
     }
+}
+
+impl Recycled {
+    /// An empty buffer for a chunk body.
+    fn body(&self) -> Vec<u8> {
+        let mut v = self.bodies.take();
+        v.clear();
+        v
+    }
+
+    fn put_body(&self, v: Vec<u8>) {
+        if v.capacity() > 0 {
+            self.bodies.put(v);
+        }
+    }
 
     /// Empty sample buffers.
     fn raw(&self) -> Raw {
-        let mut r = self
-            .raws
-            .lock()
-            .ok()
-            .and_then(|mut r| r.pop())
-            .unwrap_or_default();
+        let mut r = self.raws.take();
         r.clear();
         r
     }
 
     fn put_raw(&self, r: Raw) {
-        if r.stamps.capacity() > 0
-            && let Ok(mut b) = self.raws.lock()
-            && b.len() < RECYCLED
-        {
-            b.push(r);
+        if r.stamps.capacity() > 0 {
+            self.raws.put(r);
         }
     }
 }

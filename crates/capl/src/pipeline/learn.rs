@@ -7,9 +7,9 @@ use capl_constraint::{
 };
 use capl_kinematics::SerialChain;
 use capl_policy::{
-    DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearPolicy, LocallyWeightedFeatures,
-    Policy, PolicySpec, ProjectedSamples, RegressorSpec, RobotInfo, TrainingSummary,
-    constraint_spec, costs, local_constraint_spec,
+    Costs, DemoCosts, FitOptions, LearnedPolicy, LinearFeatures, LinearPolicy,
+    LocallyWeightedFeatures, Policy, PolicySpec, ProjectedSamples, RegressorSpec, RobotInfo,
+    TrainingSummary, constraint_spec, costs, local_constraint_spec,
 };
 use rayon::prelude::*;
 
@@ -682,14 +682,18 @@ pub(super) fn demo_costs<R: ConstraintRegressor, P: Policy>(
     c: &ConstraintModel<R>,
     policy: &P,
 ) -> Result<DemoCosts> {
-    let cst = costs(c, policy, &d.samples())?;
-    Ok(DemoCosts {
+    Ok(costs_row(d, costs(c, policy, &d.samples())?))
+}
+
+/// The model file's costs row of demonstration `d`.
+fn costs_row(d: &DemoMats<'_>, cst: Costs) -> DemoCosts {
+    DemoCosts {
         name: d.name.clone(),
         samples: d.q().ncols(),
         j: cst.j,
         j1: cst.j1,
         j2: cst.j2,
-    })
+    }
 }
 
 /// One planar-surface constraint per demonstration (§4.1, eq 29 regressors, `s` constraints,
@@ -875,16 +879,7 @@ pub fn cost_table<R: ConstraintRegressor>(
     demos
         .par_iter()
         .zip(constraints)
-        .map(|(d, c)| {
-            let cst = policy.under(c)?.costs(&d.samples())?;
-            Ok(DemoCosts {
-                name: d.name.clone(),
-                samples: d.q().ncols(),
-                j: cst.j,
-                j1: cst.j1,
-                j2: cst.j2,
-            })
-        })
+        .map(|(d, c)| Ok(costs_row(d, policy.under(c)?.costs(&d.samples())?)))
         .collect()
 }
 
