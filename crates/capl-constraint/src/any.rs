@@ -83,6 +83,18 @@ impl ConstraintRegressor for AnyRegressor {
             Self::LocallyWeighted(r) => r.form(),
         }
     }
+    fn kinematics<'w>(
+        &'w self,
+        ws: &'w AnyRegressorWorkspace,
+    ) -> Option<(
+        &'w capl_kinematics::SerialChain,
+        &'w capl_kinematics::ChainData,
+    )> {
+        match (self, ws) {
+            (Self::PlanarSurface(r), AnyRegressorWorkspace::PlanarSurface(d)) => r.kinematics(d),
+            _ => None,
+        }
+    }
     fn evaluate(
         &self,
         ws: &mut AnyRegressorWorkspace,

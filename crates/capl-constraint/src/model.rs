@@ -417,6 +417,19 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
         self.finish(ws)
     }
 
+    /// The chain and its tool features at the state of the last successful
+    /// [`evaluate`](Self::evaluate) into `ws`, when the regressor computes them
+    /// ([`ConstraintRegressor::kinematics`]).
+    pub fn kinematics<'w>(
+        &'w self,
+        ws: &'w ConstraintWorkspace<R::Workspace>,
+    ) -> Option<(
+        &'w capl_kinematics::SerialChain,
+        &'w capl_kinematics::ChainData,
+    )> {
+        self.regressor.kinematics(&ws.ev.ws)
+    }
+
     /// `A = w_A Φ_A`, `b = w_b Φ_b`, then Note 1, from the regressors already in `ws.ev`.
     fn finish(&self, ws: &mut ConstraintWorkspace<R::Workspace>) -> Result<()> {
         let (s, n) = (ws.s, ws.n);

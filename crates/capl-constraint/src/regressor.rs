@@ -59,6 +59,18 @@ pub trait ConstraintRegressor: Send + Sync {
         phi_a: MatMut<'_, f64>,
         phi_b: &mut [f64],
     ) -> Result<()>;
+
+    /// The chain and its tool features at the state of the last successful
+    /// [`evaluate`](Self::evaluate) into `ws`, for a regressor built on a chain's tool features
+    /// ([`PlanarSurface`]): a caller that needs the same chain's features at the same state
+    /// reads them here instead of computing them again. Default `None`.
+    fn kinematics<'w>(
+        &'w self,
+        ws: &'w Self::Workspace,
+    ) -> Option<(&'w SerialChain, &'w ChainData)> {
+        let _ = ws;
+        None
+    }
 }
 
 /// The form of `Φ_A(x)` and `Φ_b(x)` a [`ConstraintRegressor`] states, from which the estimators
@@ -261,6 +273,10 @@ impl ConstraintRegressor for PlanarSurface {
             phi_b.copy_from_slice(ws.phi_b().as_slice());
         }
         Ok(())
+    }
+
+    fn kinematics<'w>(&'w self, ws: &'w ChainData) -> Option<(&'w SerialChain, &'w ChainData)> {
+        Some((&self.chain, ws))
     }
 }
 

@@ -168,6 +168,8 @@ pub struct SerialChain {
     /// `tip_offset * tool` in the last joint's axis frame (`C_nᵀ R_end`, `C_nᵀ p_end`).
     pub(crate) end_r: Matrix3<f64>,
     pub(crate) end_p: Vector3<f64>,
+    /// [`kinematics_digest`](Self::kinematics_digest), kept with every change of the above.
+    digest: u64,
 }
 
 fn iso(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
@@ -208,6 +210,7 @@ impl SerialChain {
             fk: Vec::new(),
             end_r: Matrix3::identity(),
             end_p: Vector3::zeros(),
+            digest: 0,
         };
         let mut prev_t = Matrix3::identity();
         for j in &chain.joints {
@@ -480,6 +483,37 @@ impl SerialChain {
             .map_or_else(Matrix3::identity, |j| j.axis_frame.transpose());
         self.end_r = c_t * end.rotation.to_rotation_matrix().into_inner();
         self.end_p = c_t * end.translation.vector;
+        self.digest = self.digest_of_kinematics();
+    }
+
+    /// A digest of everything the kinematics are computed from (each joint's step and kind,
+    /// the tip and tool transforms): two chains with the same digest give the same poses and
+    /// Jacobians, bit for bit, at every state (up to a 64-bit hash collision). Lets a caller
+    /// that holds another's evaluation at the same state reuse it instead of computing it again.
+    pub fn kinematics_digest(&self) -> u64 {
+        self.digest
+    }
+
+    fn digest_of_kinematics(&self) -> u64 {
+        use std::hash::{DefaultHasher, Hash, Hasher};
+        let mut h = DefaultHasher::new();
+        let mut put = |m: &[f64]| m.iter().for_each(|v| v.to_bits().hash(&mut h));
+        for (step, joint) in self.fk.iter().zip(&self.joints) {
+            put(step.d.as_slice());
+            put(step.p0.as_slice());
+            match &step.c_t {
+                Some(c) => put(c.as_slice()),
+                None => put(&[f64::NAN]),
+            }
+            put(&[
+                f64::from(u8::from(step.rotational)),
+                joint.kind as u8 as f64,
+            ]);
+        }
+        put(self.end_r.as_slice());
+        put(self.end_p.as_slice());
+        put(&[self.fk.len() as f64]);
+        h.finish()
     }
 
     /// The tool transform after the tip (identity unless set).

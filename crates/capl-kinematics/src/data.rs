@@ -65,6 +65,35 @@ impl ChainData {
         self.dof
     }
 
+    /// Copies `other`'s evaluation into this workspace without allocating (`clone_from` would
+    /// allocate every buffer again).
+    ///
+    /// # Errors
+    /// [`KinematicsError::DofMismatch`] when the two were sized for chains of different
+    /// numbers of joints.
+    pub fn copy_from(&mut self, other: &ChainData) -> Result<()> {
+        if other.dof != self.dof || other.sin.len() != self.sin.len() {
+            return Err(KinematicsError::DofMismatch {
+                what: "the workspace copied from",
+                expected: self.dof,
+                found: other.dof,
+                joints: String::new(),
+            });
+        }
+        self.link_r.copy_from_slice(&other.link_r);
+        self.link_p.copy_from_slice(&other.link_p);
+        self.axis.copy_from_slice(&other.axis);
+        self.origin.copy_from_slice(&other.origin);
+        self.sin.copy_from_slice(&other.sin);
+        self.cos.copy_from_slice(&other.cos);
+        self.tool_r = other.tool_r;
+        self.tool_p = other.tool_p;
+        self.jacobian.copy_from(&other.jacobian);
+        self.tool_jacobian.copy_from(&other.tool_jacobian);
+        self.phi_b = other.phi_b;
+        Ok(())
+    }
+
     /// Tool position `p_T` in the base frame.
     pub fn tool_position(&self) -> &Vector3<f64> {
         &self.tool_p

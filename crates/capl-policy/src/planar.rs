@@ -573,8 +573,25 @@ impl PlanarTaskFeatures {
 
     /// `J_s`, `v`, monomials and field weights.
     fn secondary_tasks(&self, ws: &mut PlanarTaskScratch, q: &[f64]) -> Result<()> {
-        let n = self.dof();
         self.chain.tool_features(q, &mut ws.chain)?;
+        self.secondary_tasks_after_fk(ws, q)
+    }
+
+    /// [`secondary_tasks`](Self::secondary_tasks) with the tool features at `q` evaluated
+    /// already (`data`, of a chain of the same [`kinematics_digest`]
+    /// (SerialChain::kinematics_digest)).
+    fn secondary_tasks_from(
+        &self,
+        ws: &mut PlanarTaskScratch,
+        q: &[f64],
+        data: &ChainData,
+    ) -> Result<()> {
+        ws.chain.copy_from(data)?;
+        self.secondary_tasks_after_fk(ws, q)
+    }
+
+    fn secondary_tasks_after_fk(&self, ws: &mut PlanarTaskScratch, q: &[f64]) -> Result<()> {
+        let n = self.dof();
         let z = ws.chain.z_t();
         let (xi_x, xi_y) = self.frame.axes(&z)?;
         let p = ws.chain.tool_position() - self.origin;
@@ -1331,7 +1348,15 @@ impl PlanarTaskPolicy {
             });
         }
         constraint.evaluate(&mut ws.constraint, q)?;
-        self.features.secondary_tasks(&mut ws.features, q)?;
+        // A constraint on the same chain's tool features has just evaluated them at `q`.
+        let digest = self.features.chain.kinematics_digest();
+        match constraint.kinematics(&ws.constraint) {
+            Some((chain, data)) if chain.kinematics_digest() == digest => {
+                self.features
+                    .secondary_tasks_from(&mut ws.features, q, data)?;
+            }
+            _ => self.features.secondary_tasks(&mut ws.features, q)?,
+        }
         if blended {
             self.features.regressors(&mut ws.features, q);
         } else {

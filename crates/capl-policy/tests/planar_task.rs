@@ -646,3 +646,58 @@ fn equations_along_the_path_are_the_equations_and_the_plane_path() {
         }
     }
 }
+
+/// The policy reads the tool features its constraint evaluated when the constraint's chain has
+/// the same kinematics (a clone: the same bits as a constraint on a chain it cannot share
+/// with), and evaluates its own otherwise (a constraint on the chain with another tool).
+#[test]
+fn the_constraint_kinematics_are_shared_only_with_the_same_chain() {
+    use capl_kinematics::nalgebra::{Isometry3, Vector3};
+    let s = setup(&[0, 6], 10);
+    let truth = &s.truth;
+    let n = tilted_normal(&s.chain, &Q0, 0.2);
+    let shared = table(&s.chain.clone(), n);
+    let tooled = s
+        .chain
+        .clone()
+        .with_tool(Isometry3::translation(0.0, 0.0, 0.05))
+        .unwrap();
+    assert_eq!(
+        s.chain.kinematics_digest(),
+        s.chain.clone().kinematics_digest()
+    );
+    assert_ne!(s.chain.kinematics_digest(), tooled.kinematics_digest());
+    let back = tooled.with_tool(Isometry3::identity()).unwrap();
+    assert_eq!(back.kinematics_digest(), s.chain.kinematics_digest());
+    let other = table(
+        &s.chain
+            .clone()
+            .with_tool(Isometry3::translation(0.0, 0.0, 0.05))
+            .unwrap(),
+        n,
+    );
+    let q: Vec<f64> = Q0.iter().map(|v| v + 0.01).collect();
+    let (mut a, mut b) = (vec![0.0; 7], vec![0.0; 7]);
+    let mut ws = truth.workspace(&shared);
+    truth.evaluate(&shared, &mut ws, &q, &mut a).unwrap();
+    let v_shared = ws.features().plane_coordinates();
+    let mut ws2 = truth.workspace(&other);
+    truth.evaluate(&other, &mut ws2, &q, &mut b).unwrap();
+    let v_other = ws2.features().plane_coordinates();
+    // Both read the features' own tool point: the plane coordinates agree to the bit.
+    let f = truth.features();
+    let own = f.plane_coordinates(&mut f.workspace(), &q).unwrap();
+    assert_eq!(v_shared, own);
+    assert_eq!(v_other, own);
+    // The other constraint is another surface point's: the policies differ, and the shared
+    // evaluation is the features' own evaluation of the tool features (same bits).
+    assert_ne!(a, b);
+    let mut d = s.chain.data();
+    s.chain.tool_features(&q, &mut d).unwrap();
+    let z: Vector3<f64> = d.z_t();
+    assert_eq!(ws.features().chain_data().z_t(), z);
+    assert_eq!(
+        ws.features().chain_data().tool_jacobian(),
+        d.tool_jacobian()
+    );
+}
