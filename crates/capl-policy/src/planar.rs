@@ -578,8 +578,7 @@ impl PlanarTaskFeatures {
     }
 
     /// [`secondary_tasks`](Self::secondary_tasks) with the tool features at `q` evaluated
-    /// already (`data`, of a chain of the same [`kinematics_digest`]
-    /// (SerialChain::kinematics_digest)).
+    /// already (`data`, of a chain with the same [`SerialChain::kinematics_digest`]).
     fn secondary_tasks_from(
         &self,
         ws: &mut PlanarTaskScratch,
