@@ -83,6 +83,10 @@ pub struct StreamReport {
     pub samples: usize,
     /// MCAP chunks read.
     pub chunks: usize,
+    /// MCAP chunks passed over undecompressed: the file's index says they hold no message
+    /// on the joint topic (their messages, counted from the index, are in
+    /// `other_messages`).
+    pub chunks_passed: usize,
     /// Stamps of the first and last kept sample (ns).
     pub span_ns: Option<(u64, u64)>,
     /// Set when the file is damaged (e.g. cut off by a crash): everything before `offset` was
@@ -148,7 +152,10 @@ where
         .map(|m| usize::try_from(m.len()).unwrap_or(usize::MAX))
         .unwrap_or(0)
         .max(CHUNK_LIMIT);
-    let reach = opts.glitches.window + opts.glitches.max_stretch + 1;
+    let reach = match opts.glitches.policy {
+        OutlierPolicy::Off => 0,
+        _ => opts.glitches.window + opts.glitches.max_stretch + 1,
+    };
     let mut st = State {
         path,
         opts,
@@ -269,6 +276,15 @@ struct OwnedChunk {
 enum Walked {
     Chunk(OwnedChunk),
     Record(Record<'static>),
+}
+
+/// What [`State::passable`] found.
+#[derive(Default)]
+struct Passable {
+    /// The joint topic's channels.
+    joint: Vec<u16>,
+    /// Start offsets of the chunks to pass over.
+    chunks: std::collections::HashSet<u64>,
 }
 
 /// Chunks with their parallel decodes, in file order.
@@ -675,6 +691,38 @@ impl<A: Send, E: Send> State<'_, A, E> {
         format!("{}: {}", self.path.display(), self.opts.joint_topic)
     }
 
+    /// The chunks this read can pass over undecompressed, from the file's summary (when it
+    /// has a sound one): those whose index lists messages, none on the joint topic's
+    /// channels. The summary's schemas and channels are noted first, so a passed chunk's
+    /// definitions are known all the same. A file written one topic after another (a capl
+    /// dataset: one demonstration after another) is then read in about the time of its own
+    /// topic's chunks.
+    fn passable(&mut self) -> Passable {
+        let Some(summary) = crate::stream::read_summary(self.path) else {
+            return Passable::default();
+        };
+        for rec in &summary.defs {
+            self.channels.note(rec);
+        }
+        let joint: Vec<u16> = self
+            .channels
+            .channels
+            .iter()
+            .filter(|(_, c)| c.topic == self.opts.joint_topic)
+            .map(|(&id, _)| id)
+            .collect();
+        if joint.is_empty() {
+            return Passable::default();
+        }
+        let chunks = summary
+            .chunks
+            .into_iter()
+            .filter(|(_, ids)| !ids.is_empty() && !ids.iter().any(|id| joint.contains(id)))
+            .map(|(offset, _)| offset)
+            .collect();
+        Passable { joint, chunks }
+    }
+
     /// The read as stages running at once: the file walk (a thread of its own, copying chunk
     /// records out of the file, a few chunks ahead through a bounded channel), the parallel
     /// decode of a batch of chunks, and, meanwhile, the sequencing of the batch before it
@@ -699,13 +747,46 @@ impl<A: Send, E: Send> State<'_, A, E> {
             recycled: Recycled::default(),
         };
         let recycled = &cx.recycled;
+        let passable = &self.passable();
         let (walked_tx, walked_rx) = std::sync::mpsc::sync_channel::<Walked>(2);
         let (walked, sequenced) = std::thread::scope(|s| {
             let walker = s.spawn(move || {
                 let mut next = 0usize;
-                for_each_item(cx.path, |item| {
+                // Chunks passed over, and the messages their indexes list.
+                let (mut passed, mut passed_messages) = (0usize, 0usize);
+                // The last chunk was passed over: its message indexes follow.
+                let mut passing: Option<u64> = None;
+                let streamed = for_each_item(cx.path, |item| {
                     let walked = match item {
+                        Item::Chunk(c) if passable.chunks.contains(&c.offset) => {
+                            next += 1;
+                            passed += 1;
+                            passing = Some(c.offset);
+                            return Ok(());
+                        }
+                        Item::MessageIndex {
+                            channel_id,
+                            messages,
+                        } => {
+                            if let Some(offset) = passing {
+                                if messages > 0 && passable.joint.contains(&channel_id) {
+                                    return Err(DatasetError::NotMcap {
+                                        path: cx.path.to_owned(),
+                                        message: format!(
+                                            "the summary's index says the chunk at byte \
+                                             {offset} holds no message on {}, but the chunk's \
+                                             own message index lists {messages}: the file \
+                                             contradicts itself; recopy it from its source",
+                                            cx.opts.joint_topic
+                                        ),
+                                    });
+                                }
+                                passed_messages += messages;
+                            }
+                            return Ok(());
+                        }
                         Item::Chunk(c) => {
+                            passing = None;
                             next += 1;
                             let mut data = recycled.body();
                             data.extend_from_slice(c.data);
@@ -721,11 +802,18 @@ impl<A: Send, E: Send> State<'_, A, E> {
                             rec @ (Record::Schema { .. }
                             | Record::Channel(_)
                             | Record::Message { .. }),
-                        ) => Walked::Record(rec.into_owned()),
-                        Item::Record(_) | Item::Skipped => return Ok(()),
+                        ) => {
+                            passing = None;
+                            Walked::Record(rec.into_owned())
+                        }
+                        Item::Record(_) | Item::Skipped => {
+                            passing = None;
+                            return Ok(());
+                        }
                     };
                     walked_tx.send(walked).map_err(|_| stopped())
-                })
+                })?;
+                Ok::<_, DatasetError>((streamed, passed, passed_messages))
             });
             let sequenced = self.pipeline(&cx, &walked_rx, folds);
             // Closed before the walk is joined: a walk still sending then stops.
@@ -736,7 +824,9 @@ impl<A: Send, E: Send> State<'_, A, E> {
             (walked, sequenced)
         });
         sequenced?;
-        let streamed = walked?;
+        let (streamed, passed, passed_messages) = walked?;
+        self.report.chunks_passed += passed;
+        self.report.other_messages += passed_messages;
         self.flush_loose(folds)?;
         self.filter(true, folds)?;
         Ok(streamed)
@@ -762,7 +852,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
         rayon::in_place_scope(|s| {
             // The channels as the decode knows them: from the records outside chunks and the
             // batches sequenced so far (the sequencing keeps its own).
-            let mut channels = Channels::default();
+            let mut channels = self.channels.clone();
             let mut queue: std::collections::VecDeque<Option<Record<'static>>> =
                 std::collections::VecDeque::new();
             let mut done: std::collections::BTreeMap<usize, Decodes> = Default::default();
@@ -1077,6 +1167,9 @@ impl<A: Send, E: Send> State<'_, A, E> {
         }
         let b = &self.buf;
         let g = &self.opts.glitches;
+        if g.policy == OutlierPolicy::Off {
+            return self.fold_kept(l, core, None, folds);
+        }
         let scales = GlitchScales::of(&b.stamps, &b.q, n);
         let t0 = self.first_stamp.unwrap_or(0);
         let buf_index = self.buf_index;
@@ -1131,18 +1224,29 @@ impl<A: Send, E: Send> State<'_, A, E> {
             self.note_glitch(r)?;
         }
         self.report.glitches.dropped += core - kept;
-        // The kept samples in blocks to the fold: compacted when some were dropped, else
-        // straight from the buffer.
+        self.fold_kept(l, core, Some(keep.as_slice()), folds)
+    }
+
+    /// The samples `l..l + core` of `buf` that `keep` keeps (all without it) in blocks to the
+    /// fold, then all but the last `reach` of the buffer dropped.
+    fn fold_kept<I, F, M>(
+        &mut self,
+        l: usize,
+        core: usize,
+        keep: Option<&[bool]>,
+        folds: &Folds<'_, I, F, M>,
+    ) -> std::result::Result<(), Failure<E>>
+    where
+        I: Fn() -> A + Sync,
+        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
+        M: Fn(&mut A, A),
+    {
+        let (n, reach) = (self.n, self.reach);
+        // Compacted when some were dropped, else straight from the buffer.
         let b = &self.buf;
         let compacted;
-        let (stamps, q, v, chunk) = if kept == core {
-            (
-                &b.stamps[l..l + core],
-                &b.q[l * n..(l + core) * n],
-                &b.v[l * n..(l + core) * n],
-                &b.chunk[l..l + core],
-            )
-        } else {
+        let (stamps, q, v, chunk) = if let Some(keep) = keep.filter(|k| k.contains(&false)) {
+            let kept = keep.iter().filter(|&&k| k).count();
             let mut c = Raw {
                 stamps: Vec::with_capacity(kept),
                 q: Vec::with_capacity(kept * n),
@@ -1161,6 +1265,13 @@ impl<A: Send, E: Send> State<'_, A, E> {
                 &compacted.q[..],
                 &compacted.v[..],
                 &compacted.chunk[..],
+            )
+        } else {
+            (
+                &b.stamps[l..l + core],
+                &b.q[l * n..(l + core) * n],
+                &b.v[l * n..(l + core) * n],
+                &b.chunk[l..l + core],
             )
         };
         let first = self.report.samples;

@@ -629,6 +629,122 @@ pub fn read_dataset(path: impl AsRef<Path>) -> Result<Dataset> {
             t.offset, t.file_size, t.error
         )));
     }
+    let header = header_of(path, &meta)?;
+    let mut demonstrations = Vec::new();
+    for (i, h) in header.demonstrations.into_iter().enumerate() {
+        let name = h.name;
+        let joint_names = h.joint_names;
+        let p = parts.remove(&i).unwrap_or_default();
+        if p.names_vary || p.names.as_ref().is_some_and(|m| *m != joint_names) {
+            return Err(invalid(format!(
+                "the JointState names of '{name}' do not match its recorded joint names {joint_names:?}"
+            )));
+        }
+        let mut d = Demonstration::new(
+            name.clone(),
+            joint_names,
+            p.stamps,
+            p.q,
+            p.u,
+            h.velocity_source,
+        )?;
+        if let Some(frame) = h.wrench_frame {
+            if p.wrench_stamps != d.stamps_ns() {
+                return Err(invalid(format!(
+                    "wrench of '{name}' is not sampled at the joint-state times"
+                )));
+            }
+            d = d.with_wrench(WrenchSeries {
+                frame,
+                data: p.wrench,
+            })?;
+        }
+        for a in p.annotations {
+            d = d.with_annotation(a)?;
+        }
+        for (k, v) in h.metadata {
+            d = d.with_metadata(k, v);
+        }
+        demonstrations.push(d);
+    }
+    if let Some((&i, _)) = parts.iter().next() {
+        return Err(invalid(format!(
+            "messages for demonstration {i} without its capl.demonstration.{i:03} record"
+        )));
+    }
+    Ok(Dataset {
+        metadata: header.metadata,
+        demonstrations,
+    })
+}
+
+/// What a capl dataset says of itself in its metadata records, read without its messages:
+/// the dataset's metadata and, per demonstration, what it is and where its samples are.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DatasetHeader {
+    /// The `capl.dataset` record.
+    pub metadata: DatasetMetadata,
+    /// The `capl.demonstration.{i}` records, in order.
+    pub demonstrations: Vec<DemonstrationHeader>,
+}
+
+/// One demonstration of a [`DatasetHeader`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct DemonstrationHeader {
+    /// Its name.
+    pub name: String,
+    /// Its joints, in the order of its samples.
+    pub joint_names: Vec<String>,
+    /// Where its velocities came from.
+    pub velocity_source: VelocitySource,
+    /// Its JointState topic (`/capl/demo_{i}/joint_states`).
+    pub joint_topic: String,
+    /// Its free-form metadata.
+    pub metadata: BTreeMap<String, String>,
+    /// The wrench's frame, when a wrench was recorded.
+    pub wrench_frame: Option<String>,
+}
+
+/// Reads the metadata records of the capl dataset at `path` (written before any message, so
+/// this reads only the start of the file): enough to stream each demonstration by its topic
+/// (e.g. with [`crate::fold_joint_states`]) without reading the dataset whole.
+///
+/// # Errors
+/// [`DatasetError::Io`], [`DatasetError::EmptyFile`], [`DatasetError::NotMcap`], or
+/// [`DatasetError::InvalidDataset`] when the file is no capl dataset or a record is malformed.
+pub fn read_dataset_header(path: impl AsRef<Path>) -> Result<DatasetHeader> {
+    let path = path.as_ref();
+    let mut meta: HashMap<String, BTreeMap<String, String>> = HashMap::new();
+    let mut reached = false;
+    let r = crate::stream::for_each_item(path, |item| match item {
+        Item::Record(Record::Metadata(m)) => {
+            meta.insert(m.name, m.metadata);
+            Ok(())
+        }
+        Item::Record(Record::Message { .. }) | Item::Chunk(_) => {
+            reached = true;
+            // Stops the walk: the metadata records are all before the first message.
+            Err(DatasetError::EmptyFile {
+                path: path.to_owned(),
+            })
+        }
+        _ => Ok(()),
+    });
+    if !reached {
+        r?;
+    }
+    header_of(path, &meta)
+}
+
+/// The header of a dataset from its metadata records.
+fn header_of(
+    path: &Path,
+    meta: &HashMap<String, BTreeMap<String, String>>,
+) -> Result<DatasetHeader> {
+    let invalid = |problem: String| DatasetError::InvalidDataset {
+        path: path.to_owned(),
+        problem,
+    };
     let ds = meta
         .get("capl.dataset")
         .ok_or_else(|| invalid("no capl.dataset metadata record".into()))?;
@@ -668,42 +784,20 @@ pub fn read_dataset(path: impl AsRef<Path>) -> Result<Dataset> {
         let name = field("name")?.clone();
         let joint_names: Vec<String> = serde_json::from_str(field("joint_names")?)
             .map_err(|e| invalid(format!("joint names of '{name}': {e}")))?;
-        let source = VelocitySource::from_text(field("velocity_source")?)
+        let velocity_source = VelocitySource::from_text(field("velocity_source")?)
             .ok_or_else(|| invalid(format!("velocity source of '{name}'")))?;
-        let extra: BTreeMap<String, String> = serde_json::from_str(field("metadata")?)
+        let metadata: BTreeMap<String, String> = serde_json::from_str(field("metadata")?)
             .map_err(|e| invalid(format!("metadata of '{name}': {e}")))?;
-        let p = parts.remove(&i).unwrap_or_default();
-        if p.names_vary || p.names.as_ref().is_some_and(|m| *m != joint_names) {
-            return Err(invalid(format!(
-                "the JointState names of '{name}' do not match its recorded joint names {joint_names:?}"
-            )));
-        }
-        let mut d = Demonstration::new(name.clone(), joint_names, p.stamps, p.q, p.u, source)?;
-        if let Some(frame) = rec.get("wrench_frame") {
-            if p.wrench_stamps != d.stamps_ns() {
-                return Err(invalid(format!(
-                    "wrench of '{name}' is not sampled at the joint-state times"
-                )));
-            }
-            d = d.with_wrench(WrenchSeries {
-                frame: frame.clone(),
-                data: p.wrench,
-            })?;
-        }
-        for a in p.annotations {
-            d = d.with_annotation(a)?;
-        }
-        for (k, v) in extra {
-            d = d.with_metadata(k, v);
-        }
-        demonstrations.push(d);
+        demonstrations.push(DemonstrationHeader {
+            name,
+            joint_names,
+            velocity_source,
+            joint_topic: joint_topic(i),
+            metadata,
+            wrench_frame: rec.get("wrench_frame").cloned(),
+        });
     }
-    if let Some((&i, _)) = parts.iter().next() {
-        return Err(invalid(format!(
-            "messages for demonstration {i} without its capl.demonstration.{i:03} record"
-        )));
-    }
-    Ok(Dataset {
+    Ok(DatasetHeader {
         metadata,
         demonstrations,
     })

@@ -18,15 +18,19 @@ pub enum OutlierPolicy {
     Keep,
     /// Refuse the recording, naming the first glitch.
     Error,
+    /// Do not look for glitches: every sample kept, none examined (for data filtered before,
+    /// such as a capl dataset's demonstrations, which were filtered when imported).
+    Off,
 }
 
 impl OutlierPolicy {
-    /// `"drop"`, `"keep"` or `"error"`.
+    /// `"drop"`, `"keep"`, `"error"` or `"off"`.
     pub fn name(self) -> &'static str {
         match self {
             Self::Drop => "drop",
             Self::Keep => "keep",
             Self::Error => "error",
+            Self::Off => "off",
         }
     }
 }
@@ -141,7 +145,7 @@ fn median(v: &mut [u64]) -> f64 {
 
 /// Flags glitches in `T` samples of `n` joints (`q`, and `v` when measured, sample-major;
 /// `stamps` in ns, non-decreasing). Returns the per-sample flags and the report (without
-/// `dropped`).
+/// `dropped`); with [`OutlierPolicy::Off`], no flags and an empty report.
 ///
 /// # Errors
 /// [`DatasetError::InvalidOption`] for a speed-limit list of the wrong length or bad options.
@@ -152,6 +156,9 @@ pub fn find_glitches(
     n: usize,
     opts: &GlitchOptions,
 ) -> Result<(Vec<bool>, GlitchReport)> {
+    if opts.policy == OutlierPolicy::Off {
+        return Ok((vec![false; stamps.len()], GlitchReport::default()));
+    }
     let scales = GlitchScales::of(stamps, q, n);
     find_glitches_scaled(stamps, q, v, n, opts, &scales)
 }

@@ -215,7 +215,7 @@ pub fn import_ros2(
                 return Ok(());
             }
             // Not handed over by `for_each_record`.
-            Item::Chunk(_) => return Ok(()),
+            Item::Chunk(_) | Item::MessageIndex { .. } => return Ok(()),
         };
         if channels.note(&rec) {
             return Ok(());
@@ -387,7 +387,7 @@ pub fn import_ros2(
         });
     }
     // Contiguous runs of kept samples (one run with `keep`).
-    let keep = |k: usize| opts.glitches.policy == OutlierPolicy::Keep || !flags[k];
+    let keep = |k: usize| !flags[k] || opts.glitches.policy == OutlierPolicy::Keep;
     let mut runs: Vec<(usize, usize)> = Vec::new();
     let mut k = 0;
     while k < stamps.len() {
@@ -402,7 +402,10 @@ pub fn import_ros2(
             k += 1;
         }
     }
-    if opts.glitches.policy == OutlierPolicy::Keep {
+    if matches!(
+        opts.glitches.policy,
+        OutlierPolicy::Keep | OutlierPolicy::Off
+    ) {
         check_monotonic(&what, &stamps)?;
     }
     let pick = |x: &[f64], runs: &[(usize, usize)]| -> Vec<f64> {

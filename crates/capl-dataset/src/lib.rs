@@ -7,7 +7,7 @@
 //! | the data model: joint states `q`, actions `u`, wrench, annotations | [`Demonstration`], [`Dataset`], [`DatasetMetadata`], [`Annotation`] |
 //! | a ROS 2 recording (JointState, optional WrenchStamped) to a demonstration | [`import_ros2`], [`Ros2Import`] |
 //! | velocities from positions (paper Note 3), irregular timestamps | [`differentiate`], [`Differentiator`] |
-//! | capl datasets on disk (atomic writes) | [`write_dataset`], [`read_dataset`], [`is_capl_dataset`] |
+//! | capl datasets on disk (atomic writes) | [`write_dataset`], [`read_dataset`], [`is_capl_dataset`]; what they hold, without their samples: [`read_dataset_header`] |
 //! | a demonstration as a plain ROS 2 recording (what a robot would publish) | [`write_ros2_recording`], [`RecordingTopics`]; sample by sample: [`RecordingWriter`] |
 //! | a long recording folded block by block, in parallel, in bounded memory | [`fold_joint_states`], [`JointBlock`] |
 //! | what is in a file | [`inspect`] |
@@ -57,8 +57,9 @@ pub use demo::{
 pub use derive::{Differentiator, differentiate};
 pub use error::{DatasetError, Result};
 pub use file::{
-    ANNOTATION_TOPIC, FORMAT, FORMAT_VERSION, RecordingTopics, RecordingWriter, is_capl_dataset,
-    read_dataset, write_dataset, write_ros2_recording,
+    ANNOTATION_TOPIC, DatasetHeader, DemonstrationHeader, FORMAT, FORMAT_VERSION, RecordingTopics,
+    RecordingWriter, is_capl_dataset, read_dataset, read_dataset_header, write_dataset,
+    write_ros2_recording,
 };
 pub use glitch::{
     GlitchKind, GlitchOptions, GlitchRange, GlitchReport, OutlierPolicy, find_glitches,

@@ -59,6 +59,14 @@ pub(crate) enum Item<'a> {
     Skipped,
     /// A whole chunk record, not yet decompressed or checked ([`for_each_item`] only).
     Chunk(RawChunk<'a>),
+    /// A Message Index record (they follow the chunk they index): its channel and how many
+    /// messages of it the chunk holds ([`for_each_item`] only).
+    MessageIndex {
+        /// The channel.
+        channel_id: u16,
+        /// Its messages in the chunk.
+        messages: usize,
+    },
 }
 
 /// A chunk record as stored: header, compressed records, and where it is in the file.
@@ -203,11 +211,24 @@ fn walk(
                 )?;
                 return Ok(out);
             }
-            // Message indexes (one after every chunk) are not used: counted, not parsed.
+            // Message indexes (one per channel after every chunk): handed on with the chunks,
+            // else counted, not parsed. Body: channel id (u16), then the byte length (u32) of
+            // 16-byte entries (log time, offset).
             LinearReadEvent::Record {
                 opcode: MESSAGE_INDEX,
-                ..
-            } => records += 1,
+                data,
+            } => {
+                records += 1;
+                if emit_chunks && let Some((id, rest)) = data.split_first_chunk::<2>() {
+                    let len = rest
+                        .first_chunk::<4>()
+                        .map_or(0, |b| u32::from_le_bytes(*b) as usize);
+                    f(Item::MessageIndex {
+                        channel_id: u16::from_le_bytes(*id),
+                        messages: len / 16,
+                    })?;
+                }
+            }
             LinearReadEvent::Record { data, opcode } => match mcap::parse_record(opcode, data) {
                 Ok(Record::Chunk { header, data }) => {
                     let length = 9 + chunk_header_len(&header) + data.len() as u64;
@@ -266,6 +287,85 @@ fn walk(
             },
         }
     }
+}
+
+/// What a file's summary section says of its channels and chunks, read before the file is:
+/// which chunks a reader of some topics can pass over undecompressed.
+#[derive(Debug, Default)]
+pub(crate) struct SummaryIndex {
+    /// The summary's Schema and Channel records, in order.
+    pub(crate) defs: Vec<Record<'static>>,
+    /// Start offset of every indexed chunk, with the channels it has messages of.
+    pub(crate) chunks: std::collections::HashMap<u64, Vec<u16>>,
+}
+
+/// Longest summary section read (a summary indexes chunks of about a megabyte each in
+/// about 60 bytes: this is some terabytes of chunks).
+const SUMMARY_LIMIT: u64 = 256 << 20;
+
+/// The summary section of the MCAP file at `path`, when the file ends with a footer that
+/// points to one, its CRC (when stored) matches, and every record of it parses; `None`
+/// otherwise (a file cut off, written without a summary, or damaged there), which a reader
+/// takes as "no index" and reads every chunk.
+pub(crate) fn read_summary(path: &Path) -> Option<SummaryIndex> {
+    use std::io::{Seek, SeekFrom};
+    const FOOTER: u64 = 1 + 8 + 8 + 8 + 4;
+    let mut file = File::open(path).ok()?;
+    let size = file.metadata().ok()?.len();
+    let tail = FOOTER + 8;
+    if size < 8 + tail {
+        return None;
+    }
+    file.seek(SeekFrom::Start(size - tail)).ok()?;
+    let mut footer = [0u8; FOOTER as usize + 8];
+    file.read_exact(&mut footer).ok()?;
+    let (head, magic) = footer.split_at(FOOTER as usize);
+    if magic != mcap::MAGIC || head[0] != 0x02 || head[1..9] != 20u64.to_le_bytes() {
+        return None;
+    }
+    let u64_at = |at: usize| {
+        let mut b = [0u8; 8];
+        b.copy_from_slice(&head[at..at + 8]);
+        u64::from_le_bytes(b)
+    };
+    let (start, crc) = (
+        u64_at(9),
+        u32::from_le_bytes([head[25], head[26], head[27], head[28]]),
+    );
+    let footer_at = size - tail;
+    if start == 0 || start < 8 || start > footer_at || footer_at - start > SUMMARY_LIMIT {
+        return None;
+    }
+    file.seek(SeekFrom::Start(start)).ok()?;
+    let mut summary = vec![0u8; usize::try_from(footer_at - start).ok()?];
+    file.read_exact(&mut summary).ok()?;
+    if crc != 0 {
+        let mut h = crc32fast::Hasher::new();
+        h.update(&summary);
+        h.update(&head[..25]);
+        if h.finalize() != crc {
+            return None;
+        }
+    }
+    let mut index = SummaryIndex::default();
+    let mut at = 0usize;
+    while at < summary.len() {
+        let prefix = summary.get(at..at + RECORD_PREFIX)?;
+        let len = usize::try_from(u64::from_le_bytes(prefix[1..].try_into().ok()?)).ok()?;
+        let body = summary.get(at + RECORD_PREFIX..(at + RECORD_PREFIX).checked_add(len)?)?;
+        match mcap::parse_record(prefix[0], body).ok()? {
+            rec @ (Record::Schema { .. } | Record::Channel(_)) => {
+                index.defs.push(rec.into_owned());
+            }
+            Record::ChunkIndex(c) => {
+                let channels = c.message_index_offsets.keys().copied().collect();
+                index.chunks.insert(c.chunk_start_offset, channels);
+            }
+            _ => {}
+        }
+        at += RECORD_PREFIX + len;
+    }
+    Some(index)
 }
 
 /// Why a chunk could not be read.

@@ -233,3 +233,105 @@ fn a_fold_error_is_returned_as_it_is() {
     );
     assert!(matches!(r, Err(Mine::Data(_))), "{r:?}");
 }
+
+/// A capl dataset streams demonstration by demonstration (its topic, glitch detection off):
+/// every sample as the dataset holds it, the other demonstrations' chunks passed over by the
+/// file's index and their messages still counted; without a sound summary every chunk is read.
+#[test]
+fn a_capl_dataset_streams_one_demonstration_at_a_time() {
+    use capl_dataset::{
+        Dataset, DatasetMetadata, OutlierPolicy, read_dataset, read_dataset_header, write_dataset,
+    };
+    for seed in [5u64, 40] {
+        let mut rng = Rng::seeded(seed);
+        let lengths = [20_000, 9_000 + seed as usize, 30_000];
+        let demonstrations: Vec<Demonstration> = lengths
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| {
+                let d = recording(7, 1000.0, t, &mut rng);
+                // Spikes an import would have dropped: a dataset's samples are kept as they are.
+                let d = if i == 1 {
+                    with_spikes(&d, &[100, 5000])
+                } else {
+                    d
+                };
+                Demonstration::new(
+                    format!("wipe {i}"),
+                    d.joint_names().to_vec(),
+                    d.stamps_ns().to_vec(),
+                    d.q().to_vec(),
+                    d.u().to_vec(),
+                    VelocitySource::Measured,
+                )
+                .unwrap()
+            })
+            .collect();
+        let ds = Dataset {
+            metadata: DatasetMetadata::new("seven"),
+            demonstrations,
+        };
+        let path = scratch(&format!("dataset-{seed}.mcap"));
+        write_dataset(&path, &ds).unwrap();
+        assert_eq!(read_dataset(&path).unwrap(), ds);
+        let header = read_dataset_header(&path).unwrap();
+        assert_eq!(header.metadata, ds.metadata);
+        assert_eq!(header.demonstrations.len(), 3);
+        let total: usize = lengths.iter().sum();
+        let mut chunks = None;
+        for (h, d) in header.demonstrations.iter().zip(&ds.demonstrations) {
+            assert_eq!(h.name, d.name());
+            assert_eq!(h.joint_names, d.joint_names());
+            let o = Ros2Import {
+                joint_topic: h.joint_topic.clone(),
+                joint_names: Some(h.joint_names.clone()),
+                glitches: GlitchOptions {
+                    policy: OutlierPolicy::Off,
+                    ..GlitchOptions::default()
+                },
+                ..Ros2Import::default()
+            };
+            let (read, report) = read_joint_states(&path, &o).unwrap();
+            assert_eq!(read.stamps_ns(), d.stamps_ns(), "{}", h.name);
+            assert_eq!(read.q(), d.q());
+            assert_eq!(read.u(), d.u());
+            assert_eq!(report.glitches.dropped, 0);
+            assert!(report.glitches.ranges.is_empty());
+            assert_eq!(report.joint_messages, d.len());
+            assert_eq!(report.other_messages, total - d.len(), "{}", h.name);
+            assert!(report.chunks_passed > 0, "{}: {report:?}", h.name);
+            let all = report.chunks + report.chunks_passed;
+            assert_eq!(*chunks.get_or_insert(all), all);
+        }
+        let all = chunks.unwrap();
+
+        // Cut off (no footer, no summary): every chunk before the cut is read, none passed.
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = scratch(&format!("dataset-{seed}-cut.mcap"));
+        std::fs::write(&cut, &bytes[..bytes.len() * 9 / 10]).unwrap();
+        let h = &header.demonstrations[0];
+        let o = Ros2Import {
+            joint_topic: h.joint_topic.clone(),
+            joint_names: Some(h.joint_names.clone()),
+            glitches: GlitchOptions {
+                policy: OutlierPolicy::Off,
+                ..GlitchOptions::default()
+            },
+            ..Ros2Import::default()
+        };
+        let (read, report) = read_joint_states(&cut, &o).unwrap();
+        assert!(report.truncation.is_some());
+        assert_eq!(report.chunks_passed, 0);
+        assert_eq!(read.q(), ds.demonstrations[0].q());
+        assert!(report.chunks < all && report.chunks > 1, "{report:?}");
+
+        // A summary whose CRC fails is not used for passing over, and the file is refused.
+        let mut bad = bytes.clone();
+        let at = bytes.len() - 200;
+        bad[at] ^= 0x20;
+        let damaged = scratch(&format!("dataset-{seed}-summary.mcap"));
+        std::fs::write(&damaged, &bad).unwrap();
+        let err = read_joint_states(&damaged, &o).unwrap_err();
+        assert!(err.to_string().contains("summary"), "{err}");
+    }
+}

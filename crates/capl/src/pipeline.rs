@@ -6,7 +6,7 @@
 //! | `samples` | demonstrations as borrowed `n x T` views ([`DemoMats`]) and tool-path quantities |
 //! | `learn` | demonstrations to constraints, a policy and a model file ([`learn()`], [`learn_constraints`], [`learn_planar_policy`]) |
 //! | `evaluate` | a model file against held-out data ([`evaluate()`]); what a constraint stands for ([`surface_normal`]) |
-//! | `stream` | ROS 2 recordings of any length to a model in passes that keep only sums ([`learn_recordings`]; `stream_planar` the planar-surface task's passes) |
+//! | `stream` | ROS 2 recordings and capl datasets of any length to a model in passes that keep only sums ([`learn_recordings`], [`learn_streamed`]; `stream_planar` the planar-surface task's passes) |
 //! | `stats_file` | those sums in files, one job per recording, merged by another ([`recording_stats`], [`learn_from_stats`], [`StatsFile`]) |
 //! | `segment` | window similarity and segmentation of a recording ([`segment_stream`]) |
 //! | `execute` | a closed-loop run in capl-sim and what it measured ([`execute()`], [`RunLog`], [`fit_loop`]) |
@@ -75,4 +75,7 @@ pub use stats_file::{
     STATS_SIZE_LIMIT, STATS_VERSION, StatsFile, StatsSettings, StoredEquations, StoredPass,
     StoredStatistics, learn_from_stats, merge_stats, recording_stats,
 };
-pub use stream::{Progress, StreamLearned, StreamOptions, learn_recordings, recording_import};
+pub use stream::{
+    Progress, Recording, StreamLearned, StreamOptions, learn_recordings, learn_streamed,
+    recording_import,
+};

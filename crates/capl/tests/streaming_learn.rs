@@ -14,8 +14,8 @@ use capl::kinematics::SerialChain;
 use capl::kinematics::nalgebra::{DMatrix, DVector};
 use capl::linalg::faer::MatRef;
 use capl::pipeline::{
-    self, DemoMats, LearnConfig, Progress, StreamOptions, TaskKind, learn_recordings,
-    recording_import,
+    self, DemoMats, LearnConfig, Progress, Recording, StreamOptions, TaskKind, learn_recordings,
+    learn_streamed, recording_import,
 };
 use capl::policy::{LearnedPolicy, Policy, RobotInfo};
 use capl_test_support::Rng;
@@ -126,7 +126,13 @@ fn same_model(
 ) -> f64 {
     // The files' numbers to 1e-8; the constrained actions to `tol`.
     let file_tol = 1e-8;
-    let (pa, pb) = (scratch("a.json"), scratch("b.json"));
+    // The tests of this file run at once in one process: each comparison its own files.
+    static CALLS: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let (pa, pb) = (
+        scratch(&format!("same-model-{call}-a.json")),
+        scratch(&format!("same-model-{call}-b.json")),
+    );
     a.save(&pa).unwrap();
     b.save(&pb).unwrap();
     let mut va: serde_json::Value = serde_json::from_slice(&std::fs::read(&pa).unwrap()).unwrap();
@@ -1166,4 +1172,167 @@ fn the_planar_task_does_not_depend_on_the_thread_count() {
     assert_eq!(passes, 5);
     let (_, three) = run(3);
     assert_eq!(one, three);
+}
+
+/// `ds` written as a capl dataset, learnt in memory from what `read_dataset` gives and
+/// streamed demonstration by demonstration from the file.
+fn dataset_both(
+    chain: &SerialChain,
+    info: &RobotInfo,
+    ds: &capl::dataset::Dataset,
+    cfg: &LearnConfig,
+    label: &str,
+) -> (pipeline::Learned, pipeline::StreamLearned) {
+    let path = scratch(&format!("{label}.capl.mcap"));
+    capl::dataset::write_dataset(&path, ds).unwrap();
+    let read = capl::dataset::read_dataset(&path).unwrap();
+    let mats = pipeline::demo_mats(&read, chain).unwrap();
+    let memory = pipeline::learn(info, chain, &mats, cfg).unwrap();
+    let recs = Recording::of_dataset(&path, chain).unwrap();
+    assert_eq!(recs.len(), ds.demonstrations.len());
+    for (r, d) in recs.iter().zip(&ds.demonstrations) {
+        assert_eq!(r.name, d.name());
+    }
+    let streamed =
+        learn_streamed(info, chain, &recs, cfg, &StreamOptions::default(), &|_| {}).unwrap();
+    for ((_, r), d) in streamed.reports.iter().zip(&ds.demonstrations) {
+        assert_eq!(r.samples, d.len(), "{label}: {}", d.name());
+    }
+    (memory, streamed)
+}
+
+/// `d` renamed, with position spikes at `at` (which an import's glitch detection drops).
+fn named(d: &Demonstration, name: &str, at: &[usize]) -> Demonstration {
+    let n = d.joint_names().len();
+    let mut q = d.q().to_vec();
+    for &t in at {
+        q[t * n] += 0.7;
+    }
+    Demonstration::new(
+        name,
+        d.joint_names().to_vec(),
+        d.stamps_ns().to_vec(),
+        q,
+        d.u().to_vec(),
+        VelocitySource::Measured,
+    )
+    .unwrap()
+}
+
+#[test]
+fn a_capl_dataset_streams_to_the_model_of_its_demonstrations() {
+    use capl::dataset::{Dataset, DatasetMetadata};
+    // A 7-joint arm at 1 kHz under constant constraints, one demonstration with spikes that
+    // a dataset keeps as they are; a 6-joint arm at 50 Hz (jittered) under tables.
+    let (lwr, lwr_info) = chain("kuka_lwr4plus.urdf", "lwr_link_0", "wiping_tool_tip");
+    let (ur5, ur5_info) = chain("ur5_like.urdf", "base_link", "wiping_tool_tip");
+    for seed in [6u64, 21] {
+        let mut rng = Rng::seeded(seed);
+        let q0 = [0.1, 0.5, 0.0, -1.2, 0.1, 0.6, 0.0];
+        let demonstrations = (0..3)
+            .map(|i| {
+                let a = DMatrix::from_fn(2, 7, |_, _| rng.symmetric());
+                let d = demo(&lwr, &q0, &q0, &Rows::Constant(a), 1000.0, 6_000, &mut rng);
+                let spikes: &[usize] = if i == 1 { &[700, 4100] } else { &[] };
+                named(&d, &format!("arm {i}"), spikes)
+            })
+            .collect();
+        let ds = Dataset {
+            metadata: DatasetMetadata::new("lwr"),
+            demonstrations,
+        };
+        for local_models in [0, 3] {
+            let cfg = LearnConfig {
+                task: TaskKind::Constant,
+                constraints: Some(2),
+                local_models,
+                ..LearnConfig::default()
+            };
+            let label = format!("ds-lwr-{seed}-{local_models}");
+            let (memory, streamed) = dataset_both(&lwr, &lwr_info, &ds, &cfg, &label);
+            let worst = same_model(
+                &lwr,
+                &memory.model,
+                &streamed.learned.model,
+                &ds.demonstrations,
+                1e-6,
+            );
+            eprintln!("dataset seed {seed}, {local_models} local: actions agree to {worst:.1e}");
+            assert_eq!(memory.warnings, streamed.learned.warnings);
+        }
+
+        let q0s = [
+            [0.3, -1.2, 1.4, -1.7, -1.5, 0.2],
+            [-0.4, -1.0, 1.2, -1.9, -1.4, -0.3],
+        ];
+        let demonstrations = q0s
+            .iter()
+            .enumerate()
+            .map(|(i, q0)| {
+                let d = demo(&ur5, q0, &q0s[0], &Rows::Table, 50.0, 900, &mut rng);
+                named(&d, &format!("table {i}"), &[])
+            })
+            .collect();
+        let ds = Dataset {
+            metadata: DatasetMetadata::new("ur5"),
+            demonstrations,
+        };
+        let cfg = LearnConfig {
+            task: TaskKind::Generic,
+            constraints: Some(3),
+            ..LearnConfig::default()
+        };
+        let (memory, streamed) =
+            dataset_both(&ur5, &ur5_info, &ds, &cfg, &format!("ds-ur5-{seed}"));
+        same_model(
+            &ur5,
+            &memory.model,
+            &streamed.learned.model,
+            &ds.demonstrations,
+            1e-6,
+        );
+    }
+
+    // The planar-surface task on simulated wiping, with its wrench series in the file.
+    let robot = pipeline::robots::lwr4().unwrap();
+    for seed in [2u64, 9] {
+        let ds = capl::sim::HumanDemos71 {
+            seed,
+            count: 3,
+            samples: 2000,
+            rate_hz: 500.0,
+            ..capl::sim::HumanDemos71::default()
+        }
+        .generate(&robot.chain)
+        .unwrap();
+        let cfg = LearnConfig::default();
+        let label = format!("ds-wipe-{seed}");
+        let (memory, streamed) = dataset_both(&robot.chain, &robot.info, &ds, &cfg, &label);
+        let worst = same_model(
+            &robot.chain,
+            &memory.model,
+            &streamed.learned.model,
+            &ds.demonstrations,
+            1e-6,
+        );
+        eprintln!("dataset wiping seed {seed}: actions agree to {worst:.1e}");
+        assert_eq!(memory.warnings, streamed.learned.warnings);
+    }
+}
+
+#[test]
+fn a_dataset_of_another_chain_is_refused_by_name() {
+    let (lwr, _) = chain("kuka_lwr4plus.urdf", "lwr_link_0", "wiping_tool_tip");
+    let (ur5, _) = chain("ur5_like.urdf", "base_link", "wiping_tool_tip");
+    let mut rng = Rng::seeded(1);
+    let q0 = [0.3, -1.2, 1.4, -1.7, -1.5, 0.2];
+    let d = demo(&ur5, &q0, &q0, &Rows::Table, 100.0, 50, &mut rng);
+    let ds = capl::dataset::Dataset {
+        metadata: capl::dataset::DatasetMetadata::new("ur5"),
+        demonstrations: vec![named(&d, "the ur5's", &[])],
+    };
+    let path = scratch("other-chain.capl.mcap");
+    capl::dataset::write_dataset(&path, &ds).unwrap();
+    let e = Recording::of_dataset(&path, &lwr).unwrap_err().to_string();
+    assert!(e.contains("the ur5's"), "{e}");
 }

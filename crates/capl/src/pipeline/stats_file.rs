@@ -18,9 +18,9 @@ use serde::{Deserialize, Serialize};
 
 use super::learn::{LearnConfig, Learned, TaskKind};
 use super::stream::{
-    ConstraintSums, JointPlan, PolicyPart, PolicySums, Progress, Reservoir, StreamOptions,
-    ToolSums, constraint_pass, costs_of_parts, fit_joint_policy, joint_cost_part, joint_plan,
-    model_of, name_of, one_round_model, policy_part, recording_import,
+    ConstraintSums, JointPlan, PolicyPart, PolicySums, Progress, Recording, Reservoir,
+    StreamOptions, ToolSums, constraint_pass, costs_of_parts, fit_joint_policy, joint_cost_part,
+    joint_plan, model_of, name_of, one_round_model, policy_part, recording_import,
 };
 use super::stream_planar::{PassSums, planar_first_pass, planar_from_sums};
 use crate::error::{PipelineError, Result};
@@ -378,7 +378,10 @@ pub fn recording_stats(
         return Ok((file, Vec::new()));
     }
     let n = chain.dof();
-    let import = recording_import(chain, &opts.import);
+    let recs: Vec<Recording> = paths
+        .iter()
+        .map(|p| Recording::ros2(p, &recording_import(chain, &opts.import)))
+        .collect();
     let settings = settings_of(cfg, opts);
     let linear = cfg.local_models == 0 && state_independent(cfg.task);
     let mut recordings = Vec::with_capacity(paths.len());
@@ -389,21 +392,20 @@ pub fn recording_stats(
         what: "constraint statistics",
         samples: None,
     });
-    for (i, p) in paths.iter().enumerate() {
+    for (i, (p, rec)) in paths.iter().zip(&recs).enumerate() {
         let file = u32::try_from(i).unwrap_or(u32::MAX);
         let (sums, report) = if cfg.task == TaskKind::PlanarSurface {
-            planar_first_pass(chain, p, i, cfg, opts, &import, progress)?
+            planar_first_pass(chain, rec, i, cfg, opts, progress)?
         } else {
             with_task_regressor!(cfg.task, cfg.with_task, chain, |reg, _spec| {
                 constraint_pass(
                     &reg,
-                    p,
+                    rec,
                     file,
                     n,
                     settings.reservoir,
                     linear,
                     cfg.seed,
-                    &import,
                     None,
                     progress,
                 )?
@@ -411,7 +413,7 @@ pub fn recording_stats(
         };
         let (ids, states) = sums.reservoir.parts();
         recordings.push(RecordingSums {
-            name: name_of(p),
+            name: rec.name.clone(),
             file: p.display().to_string(),
             samples: sums.samples,
             first: sums.first.clone(),
@@ -528,15 +530,16 @@ fn later_round(
         for (p, &i) in paths.iter().zip(&indices) {
             let name = g.first[i].0.clone();
             let expected = g.first[i].1.samples;
+            let rec = Recording::ros2(p, &import);
             match &fitted {
                 None => policy.push(policy_sums_of(
                     &name,
                     p,
                     expected,
-                    &policy_part(&plan, i, p, &import, expected, progress)?,
+                    &policy_part(&plan, i, &rec, expected, progress)?,
                 )),
                 Some(pol) => costs.push(joint_cost_part(
-                    &plan, pol, i, &name, p, &import, expected, progress,
+                    &plan, pol, i, &name, &rec, expected, progress,
                 )?),
             }
         }
@@ -984,7 +987,6 @@ pub fn learn_from_stats(
             chain,
             &g.first,
             cfg,
-            &capl_dataset::Ros2Import::default(),
             StreamOptions::default().wander_lags,
             &|_| None,
             &mut rounds,
@@ -1304,21 +1306,20 @@ fn planar_pass(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StatsFile> {
     let (g, import, indices) = round_inputs(robot, chain, paths, cfg, opts, after)?;
-    let mine: Vec<(usize, &Path)> = indices
+    let mine: Vec<(usize, Recording)> = indices
         .iter()
         .zip(paths)
-        .map(|(&i, p)| (i, p.as_path()))
+        .map(|(&i, p)| (i, Recording::ros2(p, &import)))
         .collect();
     let mut rounds = FileRounds::new(after, &g, indices, progress);
-    let path_of = |i: usize| mine.iter().find(|(k, _)| *k == i).map(|(_, p)| *p);
+    let rec_of = |i: usize| mine.iter().find(|(k, _)| *k == i).map(|(_, r)| r);
     let learned = planar_from_sums(
         robot,
         chain,
         &g.first,
         cfg,
-        &import,
         opts.wander_lags,
-        &path_of,
+        &rec_of,
         &mut rounds,
         progress,
     )?;

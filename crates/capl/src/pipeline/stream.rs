@@ -93,6 +93,83 @@ pub fn recording_import(chain: &SerialChain, base: &Ros2Import) -> Ros2Import {
     o
 }
 
+/// One demonstration to learn from streaming: a ROS 2 recording, or one demonstration of a
+/// capl dataset (a topic of its file), with how it is read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    /// The MCAP file.
+    pub path: PathBuf,
+    /// The demonstration's name: a recording's file stem (as an import names it), a dataset
+    /// demonstration's own.
+    pub name: String,
+    /// How it is read: its JointState topic, clock, glitches, damaged chunks. Learning sets
+    /// the chain's joint names and speed limits ([`recording_import`]).
+    pub import: Ros2Import,
+}
+
+impl Recording {
+    /// The ROS 2 recording at `path`, read with `import`, named by its file stem.
+    pub fn ros2(path: impl Into<PathBuf>, import: &Ros2Import) -> Self {
+        let path = path.into();
+        Self {
+            name: name_of(&path),
+            path,
+            import: import.clone(),
+        }
+    }
+
+    /// Every demonstration of the capl dataset at `path`, each read from its own topic with
+    /// the dataset's stamps and glitch detection off (a dataset's samples were filtered when
+    /// they were imported): what [`learn`](super::learn()) learns from after
+    /// [`demo_mats`](super::demo_mats), streamed. Reads only the start of the file.
+    ///
+    /// # Errors
+    /// The dataset's reading errors; [`PipelineError::JointMismatch`] for a demonstration
+    /// whose joints are not the chain's, in chain order.
+    pub fn of_dataset(path: impl Into<PathBuf>, chain: &SerialChain) -> Result<Vec<Self>> {
+        let path = path.into();
+        let header = capl_dataset::read_dataset_header(&path)?;
+        let names: Vec<&str> = chain.joint_names().collect();
+        header
+            .demonstrations
+            .into_iter()
+            .map(|d| {
+                if d.joint_names != names {
+                    return Err(PipelineError::JointMismatch {
+                        demonstration: d.name,
+                        expected: names.join(","),
+                        found: d.joint_names.join(","),
+                    });
+                }
+                Ok(Self {
+                    path: path.clone(),
+                    name: d.name,
+                    import: Ros2Import {
+                        joint_topic: d.joint_topic,
+                        time_source: capl_dataset::TimeSource::HeaderStamp,
+                        velocity: capl_dataset::VelocityChoice::FromMessage,
+                        glitches: capl_dataset::GlitchOptions {
+                            policy: capl_dataset::OutlierPolicy::Off,
+                            ..capl_dataset::GlitchOptions::default()
+                        },
+                        ..Ros2Import::default()
+                    },
+                })
+            })
+            .collect()
+    }
+
+    /// `'file'`, and the demonstration's name when it is not the file's stem (one of a
+    /// dataset's).
+    pub fn label(&self) -> String {
+        if self.name == name_of(&self.path) {
+            format!("'{}'", self.path.display())
+        } else {
+            format!("'{}' ({})", self.path.display(), self.name)
+        }
+    }
+}
+
 /// Learns one constraint per recording and one policy common to all, as
 /// [`learn`](super::learn()) does on the imported recordings, in passes over the files that keep
 /// only sums: the constraint statistics (and action moments, first poses, a bounded sample of
@@ -112,19 +189,51 @@ pub fn learn_recordings(
     opts: &StreamOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StreamLearned> {
-    if paths.is_empty() {
+    let recordings: Vec<Recording> = paths
+        .iter()
+        .map(|p| Recording::ros2(p, &opts.import))
+        .collect();
+    learn_streamed(robot, chain, &recordings, cfg, opts, progress)
+}
+
+/// [`learn_recordings`] on any demonstrations read streaming: ROS 2 recordings and capl
+/// datasets' demonstrations ([`Recording::of_dataset`]), each read as its own
+/// [`Recording::import`] says (`opts.import` is not used).
+///
+/// # Errors
+/// As [`learn_recordings`].
+pub fn learn_streamed(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    recordings: &[Recording],
+    cfg: &LearnConfig,
+    opts: &StreamOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<StreamLearned> {
+    if recordings.is_empty() {
         return Err(PipelineError::Invalid("no recordings to learn from".into()));
     }
     check_supported(cfg)?;
-    let import = recording_import(chain, &opts.import);
+    let recs = for_chain(chain, recordings);
     match cfg.task {
         TaskKind::PlanarSurface => {
-            super::stream_planar::learn_planar(robot, chain, paths, cfg, &import, opts, progress)
+            super::stream_planar::learn_planar(robot, chain, &recs, cfg, opts, progress)
         }
         task => with_task_regressor!(task, cfg.with_task, chain, |reg, spec| {
-            joint_space(reg, spec, robot, chain, paths, cfg, &import, opts, progress)
+            joint_space(reg, spec, robot, chain, &recs, cfg, opts, progress)
         }),
     }
+}
+
+/// The recordings with the chain's joint names and speed limits ([`recording_import`]).
+pub(super) fn for_chain(chain: &SerialChain, recordings: &[Recording]) -> Vec<Recording> {
+    recordings
+        .iter()
+        .map(|r| Recording {
+            import: recording_import(chain, &r.import),
+            ..r.clone()
+        })
+        .collect()
 }
 
 /// Refuses what only the in-memory path does.
@@ -162,26 +271,26 @@ pub(super) fn samples_of<'a>(b: &JointBlock<'a>) -> Result<Samples<'a>> {
 /// `expected`, the samples of the first: a recording that changed between passes (still being
 /// written, or replaced) would mix sums of two recordings, and is refused.
 pub(super) fn read<A: Send>(
-    path: &Path,
-    import: &Ros2Import,
+    rec: &Recording,
     expected: Option<usize>,
     identity: impl Fn() -> A + Sync,
     fold: impl Fn(&mut A, &JointBlock<'_>) -> Result<()> + Sync,
     merge: impl Fn(&mut A, A),
 ) -> Result<(A, StreamReport)> {
-    let (a, report) = fold_joint_states(path, import, identity, fold, merge).map_err(|e| {
-        PipelineError::Step {
-            step: format!("reading '{}'", path.display()),
-            source: Box::new(e),
-        }
-    })?;
+    let (a, report) =
+        fold_joint_states(&rec.path, &rec.import, identity, fold, merge).map_err(|e| {
+            PipelineError::Step {
+                step: format!("reading {}", rec.label()),
+                source: Box::new(e),
+            }
+        })?;
     if let Some(first) = expected
         && first != report.samples
     {
         return Err(PipelineError::Invalid(format!(
-            "'{}' changed between passes over it ({first} samples, then {}): learn from \
+            "{} changed between passes over it ({first} samples, then {}): learn from \
              recordings that are no longer being written",
-            path.display(),
+            rec.label(),
             report.samples
         )));
     }
@@ -395,17 +504,16 @@ impl Reservoir {
 #[allow(clippy::too_many_arguments)] // the pass's inputs, passed through once
 pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
     reg: &R,
-    path: &Path,
+    rec: &Recording,
     file: u32,
     n: usize,
     reservoir: usize,
     linear: bool,
     seed: u64,
-    import: &Ros2Import,
     tool: Option<&SerialChain>,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(ConstraintSums, StreamReport)> {
-    let tag = Reservoir::tag(&name_of(path));
+    let tag = Reservoir::tag(&rec.name);
     let empty = ConstraintSums {
         stats: SampleStatistics::new(reg)?,
         moments: vec![0.0; n * n],
@@ -416,8 +524,7 @@ pub(super) fn constraint_pass<R: ConstraintRegressor + Sync>(
         tool: tool.map(|_| ToolSums::default()),
     };
     let (sums, report) = read(
-        path,
-        import,
+        rec,
         None,
         || empty.clone(),
         |acc: &mut ConstraintSums, b| {
@@ -493,9 +600,8 @@ fn joint_space<R: ConstraintRegressor + Clone + Sync>(
     spec: RegressorSpec,
     robot: &RobotInfo,
     chain: &SerialChain,
-    paths: &[PathBuf],
+    recs: &[Recording],
     cfg: &LearnConfig,
-    import: &Ros2Import,
     opts: &StreamOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StreamLearned> {
@@ -516,19 +622,17 @@ fn joint_space<R: ConstraintRegressor + Clone + Sync>(
     } else {
         0
     };
-    let mut firsts = Vec::with_capacity(paths.len());
-    let mut reports = Vec::with_capacity(paths.len());
-    for (i, p) in paths.iter().enumerate() {
+    let mut firsts = Vec::with_capacity(recs.len());
+    let mut reports = Vec::with_capacity(recs.len());
+    for (i, r) in recs.iter().enumerate() {
         let file = u32::try_from(i).unwrap_or(u32::MAX);
         let (sums, report) = constraint_pass(
-            &reg, p, file, n, reservoir, one_pass, cfg.seed, import, None, progress,
+            &reg, r, file, n, reservoir, one_pass, cfg.seed, None, progress,
         )?;
-        firsts.push((name_of(p), sums));
-        reports.push((p.clone(), report));
+        firsts.push((r.name.clone(), sums));
+        reports.push((r.path.clone(), report));
     }
-    let learned = fit_from_sums(
-        reg, spec, robot, chain, paths, firsts, cfg, import, progress,
-    )?;
+    let learned = fit_from_sums(reg, spec, robot, chain, recs, firsts, cfg, progress)?;
     Ok(StreamLearned {
         learned,
         reports,
@@ -684,18 +788,17 @@ pub(super) fn joint_plan<R: ConstraintRegressor + Clone>(
     })
 }
 
-/// The second round over recording `i` of the plan (at `path`, `expected` samples).
+/// The second round over recording `i` of the plan (`rec`, `expected` samples).
 pub(super) fn policy_part<R: ConstraintRegressor + Sync>(
     plan: &JointPlan<R>,
     i: usize,
-    path: &Path,
-    import: &Ros2Import,
+    rec: &Recording,
     expected: usize,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<PolicyPart> {
     let c = &plan.constraints[i];
     if let Some(features) = &plan.local {
-        let ne = equations_pass(path, import, expected, progress, |samples| {
+        let ne = equations_pass(rec, expected, progress, |samples| {
             let proj = ProjectedSamples::from_constraint(c, samples)?;
             Ok(LinearPolicy::local_normal_equations(features, &[proj])?)
         })?;
@@ -710,8 +813,7 @@ pub(super) fn policy_part<R: ConstraintRegressor + Sync>(
         pu_sq: 0.0,
     };
     let (ps, _) = read(
-        path,
-        import,
+        rec,
         Some(expected),
         empty,
         |acc: &mut PolicySums, b| {
@@ -833,17 +935,16 @@ pub(super) fn joint_cost_part<R: ConstraintRegressor>(
     policy: &JointPolicy,
     i: usize,
     name: &str,
-    path: &Path,
-    import: &Ros2Import,
+    rec: &Recording,
     expected: usize,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<DemoCosts> {
     let c = &plan.constraints[i];
     match policy {
-        JointPolicy::Global(pol) => cost_pass(path, import, name, expected, progress, &|d| {
-            Ok(costs(c, pol, d)?)
-        }),
-        JointPolicy::Local(pol) => cost_pass(path, import, name, expected, progress, &|d| {
+        JointPolicy::Global(pol) => {
+            cost_pass(rec, name, expected, progress, &|d| Ok(costs(c, pol, d)?))
+        }
+        JointPolicy::Local(pol) => cost_pass(rec, name, expected, progress, &|d| {
             Ok(costs(c, pol.as_ref(), d)?)
         }),
     }
@@ -909,17 +1010,16 @@ pub(super) fn one_round_model<R: ConstraintRegressor>(
 }
 
 /// From the first round's sums of each recording (named): the constraints, then rounds 2
-/// and 3 over `paths` for the policy and the costs.
+/// and 3 over `recs` for the policy and the costs.
 #[allow(clippy::too_many_arguments)] // the learn call's pieces, passed through once
 fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
     reg: R,
     spec: RegressorSpec,
     robot: &RobotInfo,
     chain: &SerialChain,
-    paths: &[PathBuf],
+    recs: &[Recording],
     sums: Vec<(String, ConstraintSums)>,
     cfg: &LearnConfig,
-    import: &Ros2Import,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Learned> {
     let total: usize = sums.iter().map(|(_, s)| s.samples).sum();
@@ -927,7 +1027,7 @@ fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
     if plan.passes == 1 {
         return one_round_model(plan, spec, robot, &sums, cfg);
     }
-    if paths.len() != sums.len() {
+    if recs.len() != sums.len() {
         return Err(PipelineError::Invalid(
             "this policy needs a pass over the recordings under the learnt constraints: \
              learn from the recordings"
@@ -940,11 +1040,11 @@ fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
         what: "policy normal equations",
         samples: Some(total),
     });
-    let parts = paths
+    let parts = recs
         .iter()
         .zip(&sums)
         .enumerate()
-        .map(|(i, (p, (_, d)))| policy_part(&plan, i, p, import, d.samples, progress))
+        .map(|(i, (r, (_, d)))| policy_part(&plan, i, r, d.samples, progress))
         .collect::<Result<Vec<_>>>()?;
     let policy = fit_joint_policy(&plan, &parts, cfg)?;
     let table = if plan.passes == 2 {
@@ -956,12 +1056,11 @@ fn fit_from_sums<R: ConstraintRegressor + Clone + Sync>(
             what: "costs",
             samples: Some(total),
         });
-        paths
-            .iter()
+        recs.iter()
             .zip(&sums)
             .enumerate()
-            .map(|(i, (p, (name, d)))| {
-                joint_cost_part(&plan, &policy, i, name, p, import, d.samples, progress)
+            .map(|(i, (r, (name, d)))| {
+                joint_cost_part(&plan, &policy, i, name, r, d.samples, progress)
             })
             .collect::<Result<Vec<_>>>()?
     };
@@ -1034,15 +1133,13 @@ pub(super) fn merge_all(
 /// One recording's normal equations (one set per model), `of` each block merged in file
 /// order; `None` without samples.
 pub(super) fn equations_pass(
-    path: &Path,
-    import: &Ros2Import,
+    rec: &Recording,
     expected: usize,
     progress: &(dyn Fn(Progress) + Sync),
     of: impl Fn(&Samples<'_>) -> Result<Vec<NormalEquations>> + Sync,
 ) -> Result<Option<Vec<NormalEquations>>> {
     let (ne, _) = read(
-        path,
-        import,
+        rec,
         Some(expected),
         || None,
         |acc: &mut Option<Vec<NormalEquations>>, b| {
@@ -1063,16 +1160,14 @@ pub(super) fn equations_pass(
 /// `J`, `J1`, `J2` (means over the samples) on the recording `name`, `costs_of` giving those
 /// of a block (a policy under the recording's constraint).
 pub(super) fn cost_pass(
-    path: &Path,
-    import: &Ros2Import,
+    rec: &Recording,
     name: &str,
     expected: usize,
     progress: &(dyn Fn(Progress) + Sync),
     costs_of: &(dyn Fn(&Samples<'_>) -> Result<Costs> + Sync),
 ) -> Result<DemoCosts> {
     let (sums, _) = read(
-        path,
-        import,
+        rec,
         Some(expected),
         || [0.0; 3],
         |acc: &mut [f64; 3], b| {

@@ -13,12 +13,9 @@
 //!
 //! The result is [`learn`](super::learn())'s on the imported recordings, to rounding.
 
-use std::path::{Path, PathBuf};
-
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 use capl_constraint::{ConstraintModel, PlanarSurface, ReceptiveFields};
-use capl_dataset::Ros2Import;
 use capl_kinematics::SerialChain;
 use capl_policy::{
     CircleCoverage, CircleMoments, CircleWander, DemoCosts, DemoWander, FitOptions, KappaBasis,
@@ -32,8 +29,8 @@ use super::learn::{
 };
 use super::samples::tool_axis_of_sum;
 use super::stream::{
-    ConstraintSums, Progress, Reservoir, StreamLearned, StreamOptions, constraint_pass,
-    constraints_of, cost_pass, equations_pass, merge_all, name_of, read, samples_of,
+    ConstraintSums, Progress, Recording, Reservoir, StreamLearned, StreamOptions, constraint_pass,
+    constraints_of, cost_pass, equations_pass, merge_all, read, samples_of,
 };
 use crate::error::{PipelineError, Result};
 
@@ -167,9 +164,8 @@ fn planned_passes(cfg: &LearnConfig) -> usize {
 pub(super) fn learn_planar(
     robot: &RobotInfo,
     chain: &SerialChain,
-    paths: &[PathBuf],
+    recs: &[Recording],
     cfg: &LearnConfig,
-    import: &Ros2Import,
     opts: &StreamOptions,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StreamLearned> {
@@ -183,23 +179,22 @@ pub(super) fn learn_planar(
     };
     // Pass 1: constraint statistics and tool sums.
     here.passes.start("constraint statistics");
-    let mut sums: Vec<(String, ConstraintSums)> = Vec::with_capacity(paths.len());
-    let mut reports = Vec::with_capacity(paths.len());
-    for (i, p) in paths.iter().enumerate() {
-        let (s, report) = planar_first_pass(chain, p, i, cfg, opts, import, progress)?;
-        sums.push((name_of(p), s));
-        reports.push((p.clone(), report));
+    let mut sums: Vec<(String, ConstraintSums)> = Vec::with_capacity(recs.len());
+    let mut reports = Vec::with_capacity(recs.len());
+    for (i, r) in recs.iter().enumerate() {
+        let (s, report) = planar_first_pass(chain, r, i, cfg, opts, progress)?;
+        sums.push((r.name.clone(), s));
+        reports.push((r.path.clone(), report));
     }
     here.passes.total = sums.iter().map(|(_, s)| s.samples).sum();
-    let path_of = |i: usize| paths.get(i).map(PathBuf::as_path);
+    let rec_of = |i: usize| recs.get(i);
     let learned = planar_from_sums(
         robot,
         chain,
         &sums,
         cfg,
-        import,
         opts.wander_lags,
-        &path_of,
+        &rec_of,
         &mut here,
         progress,
     )?
@@ -211,15 +206,14 @@ pub(super) fn learn_planar(
     })
 }
 
-/// Pass 1 over recording `i` (at `path`): constraint statistics (eq 29 regressors), action
+/// Pass 1 over recording `i` (`rec`): constraint statistics (eq 29 regressors), action
 /// moments, first pose, tool sums, states for local models.
 pub(super) fn planar_first_pass(
     chain: &SerialChain,
-    path: &Path,
+    rec: &Recording,
     i: usize,
     cfg: &LearnConfig,
     opts: &StreamOptions,
-    import: &Ros2Import,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(ConstraintSums, capl_dataset::StreamReport)> {
     let reg = surface_regressor(chain, cfg.with_task);
@@ -230,20 +224,19 @@ pub(super) fn planar_first_pass(
     };
     constraint_pass(
         &reg,
-        path,
+        rec,
         u32::try_from(i).unwrap_or(u32::MAX),
         chain.dof(),
         reservoir,
         false,
         cfg.seed,
-        import,
         Some(chain),
         progress,
     )
 }
 
 /// Passes 2 to 5 from the first pass's sums of each recording (named, in order), their sums
-/// from `rounds`; `path_of(i)` is recording `i`'s file where it is read. `None` when `rounds`
+/// from `rounds`; `rec_of(i)` is recording `i` where it is read. `None` when `rounds`
 /// lacks a pass.
 #[allow(clippy::too_many_arguments)] // the learn call's pieces, passed through once
 pub(super) fn planar_from_sums<'p, S: PassSums>(
@@ -251,9 +244,8 @@ pub(super) fn planar_from_sums<'p, S: PassSums>(
     chain: &SerialChain,
     sums: &[(String, ConstraintSums)],
     cfg: &LearnConfig,
-    import: &Ros2Import,
     wander_lags: usize,
-    path_of: &dyn Fn(usize) -> Option<&'p Path>,
+    rec_of: &dyn Fn(usize) -> Option<&'p Recording>,
     rounds: &mut S,
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Option<Learned>> {
@@ -263,8 +255,8 @@ pub(super) fn planar_from_sums<'p, S: PassSums>(
     let circle_wanted = matches!(choice, KappaChoice::Circle | KappaChoice::Auto);
     let total: usize = sums.iter().map(|(_, s)| s.samples).sum();
     let all: Vec<usize> = (0..sums.len()).collect();
-    let path = |i: usize| {
-        path_of(i).ok_or_else(|| {
+    let rec = |i: usize| {
+        rec_of(i).ok_or_else(|| {
             PipelineError::Invalid(format!("recording {i} has no file to read here"))
         })
     };
@@ -320,8 +312,7 @@ pub(super) fn planar_from_sums<'p, S: PassSums>(
     if circle_wanted {
         let moments_of = |i: usize| -> Result<CircleMoments> {
             let (m, _) = read(
-                path(i)?,
-                import,
+                rec(i)?,
                 Some(sums[i].1.samples),
                 CircleMoments::new,
                 |acc: &mut CircleMoments, b| {
@@ -397,8 +388,7 @@ pub(super) fn planar_from_sums<'p, S: PassSums>(
             };
             let c = &constraints[i];
             let (s, _) = read(
-                path(i)?,
-                import,
+                rec(i)?,
                 Some(sums[i].1.samples),
                 || empty.clone(),
                 |acc: &mut KappaSums, b| {
@@ -511,8 +501,7 @@ pub(super) fn planar_from_sums<'p, S: PassSums>(
             let from = wanders[i].lags();
             let empty = CircleWander::new(*basis, from, from.max(wander_lags));
             let (w, _) = read(
-                path(i)?,
-                import,
+                rec(i)?,
                 Some(sums[i].1.samples),
                 || empty.clone(),
                 |acc: &mut CircleWander, b| {
@@ -558,7 +547,7 @@ pub(super) fn planar_from_sums<'p, S: PassSums>(
     } else {
         let gamma_of = |i: usize| -> Result<Option<Vec<NormalEquations>>> {
             let c = &constraints[i];
-            equations_pass(path(i)?, import, sums[i].1.samples, progress, |samples| {
+            equations_pass(rec(i)?, sums[i].1.samples, progress, |samples| {
                 Ok(PlanarTaskPolicy::lemma3_equations(
                     &full, c, samples, local,
                 )?)
@@ -587,9 +576,7 @@ pub(super) fn planar_from_sums<'p, S: PassSums>(
     let costs_of = |i: usize| -> Result<DemoCosts> {
         let (name, d) = &sums[i];
         let under = policy.under(&constraints[i])?;
-        cost_pass(path(i)?, import, name, d.samples, progress, &|b| {
-            Ok(under.costs(b)?)
-        })
+        cost_pass(rec(i)?, name, d.samples, progress, &|b| Ok(under.costs(b)?))
     };
     let Some(table) = rounds.pass("costs", "costs", &all, &costs_of)? else {
         return Ok(None);
