@@ -227,10 +227,10 @@ pub(crate) enum TaskArg {
 /// `capl learn`.
 #[derive(Debug, Args)]
 pub(crate) struct LearnArgs {
-    /// A capl dataset, or ROS 2 recordings (files or directories of .mcap files, one
-    /// demonstration each), which are learnt from streaming: read chunk by chunk in passes that
-    /// keep only sums, in memory independent of their length (recordings need --urdf, --base
-    /// and --tip).
+    /// A capl dataset (read into memory; --stream reads it as recordings are), or ROS 2
+    /// recordings (files or directories of .mcap files, one demonstration each), which are
+    /// learnt from streaming: read chunk by chunk in passes that keep only sums, in memory
+    /// independent of their length (recordings need --urdf, --base and --tip).
     #[arg(required_unless_present = "from_stats")]
     pub(crate) inputs: Vec<PathBuf>,
     /// Learn from statistics files (`capl stats`) instead: their sums merged (every round
@@ -270,6 +270,11 @@ pub(crate) struct LearnArgs {
     /// Learn from the `segment` annotations (`capl segment -o`), one demonstration each.
     #[arg(long)]
     pub(crate) segments: bool,
+    /// Learn from a capl dataset streaming, as from recordings: one demonstration at a time,
+    /// chunk by chunk, in memory independent of the dataset's length (the same model to
+    /// rounding; not with --segments, --robust or --constraint-local-models).
+    #[arg(long)]
+    pub(crate) stream: bool,
     /// k-means seed.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,

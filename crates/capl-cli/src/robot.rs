@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use capl::dataset::{Dataset, read_dataset, sha256_hex};
+use capl::dataset::{Dataset, DatasetMetadata, read_dataset, sha256_hex};
 use capl::kinematics::SerialChain;
 use capl::pipeline::robots;
 use capl::policy::{LearnedPolicy, RobotInfo};
@@ -91,12 +91,22 @@ pub(crate) fn read(path: &Path) -> Result<Dataset> {
 
 /// The robot of a dataset.
 pub(crate) fn for_dataset(args: &RobotArgs, ds: &Dataset, path: &Path) -> Result<Robot> {
+    for_metadata(args, &ds.metadata, path)
+}
+
+/// The robot of a dataset from its metadata alone (as [`capl::dataset::read_dataset_header`]
+/// gives it, without reading the samples).
+pub(crate) fn for_metadata(
+    args: &RobotArgs,
+    metadata: &DatasetMetadata,
+    path: &Path,
+) -> Result<Robot> {
     resolve(
         args,
         &Hint {
             what: format!("dataset '{}'", path.display()),
-            urdf_file: ds.metadata.urdf_file.as_deref(),
-            urdf_sha256: ds.metadata.urdf_sha256.as_deref(),
+            urdf_file: metadata.urdf_file.as_deref(),
+            urdf_sha256: metadata.urdf_sha256.as_deref(),
             links: None,
         },
     )

@@ -178,7 +178,36 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     } else {
         Inputs::Stats(files.clone())
     };
+    if a.stream {
+        let refused = [
+            (a.segments, "--segments"),
+            (a.robust.is_some(), "--robust"),
+            (
+                a.constraint_local_models.is_some_and(|k| k > 0),
+                "--constraint-local-models",
+            ),
+            (
+                !matches!(kind, Inputs::Dataset(_)),
+                "inputs other than a capl dataset",
+            ),
+        ];
+        if let Some((_, what)) = refused.iter().find(|(on, _)| *on) {
+            return Err(CliError::input(format!(
+                "--stream learns from a capl dataset one demonstration at a time, and does not \
+                 take {what}: leave out --stream (recordings are always learnt streaming)"
+            )));
+        }
+    }
     let (robot, label, dataset) = match &kind {
+        Inputs::Dataset(p) if a.stream => {
+            let header = capl::dataset::read_dataset_header(p)
+                .map_err(ctx(format!("cannot read the dataset '{}'", p.display())))?;
+            (
+                robot::for_metadata(&a.robot, &header.metadata, p)?,
+                p.display().to_string(),
+                None,
+            )
+        }
         Inputs::Dataset(p) => {
             let ds = robot::read(p)?;
             (
@@ -227,6 +256,27 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         )));
     }
     let (learned, fixed, streamed) = match &kind {
+        Inputs::Dataset(path) if a.stream => {
+            let recs = pipeline::Recording::of_dataset(path, chain)
+                .map_err(ctx(format!("'{}'", path.display())))?;
+            out.stage(&format!(
+                "learning {} constraint(s) and the policy from {} demonstration(s), streaming",
+                recs.len(),
+                recs.len()
+            ));
+            let names: Vec<String> = recs.iter().map(|r| r.name.clone()).collect();
+            let l = streamed_learn(out, &label, |progress| {
+                pipeline::learn_streamed(
+                    &robot.info,
+                    chain,
+                    &recs,
+                    &cfg,
+                    &StreamOptions::default(),
+                    progress,
+                )
+            })?;
+            (l.0.learned.clone(), None, Some((l.0, l.1, names)))
+        }
         Inputs::Dataset(path) => {
             let Some(ds) = &dataset else {
                 return Err(CliError::input("no dataset was read"));
@@ -261,15 +311,14 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
                 ));
             }
             let opts = stream_options(&a.recording);
-            let started = std::time::Instant::now();
-            let counter = out.counter();
-            let progress = |p: Progress| counter.report(p);
-            let learned =
-                pipeline::learn_recordings(&robot.info, chain, files, &cfg, &opts, &progress)
-                    .map_err(ctx(format!("learning from {label}")))?;
-            counter.finish();
-            let seconds = started.elapsed().as_secs_f64();
-            (learned.learned.clone(), None, Some((learned, seconds)))
+            let names: Vec<String> = files
+                .iter()
+                .map(|p| pipeline::Recording::ros2(p, &opts.import).name)
+                .collect();
+            let l = streamed_learn(out, &label, |progress| {
+                pipeline::learn_recordings(&robot.info, chain, files, &cfg, &opts, progress)
+            })?;
+            (l.0.learned.clone(), None, Some((l.0, l.1, names)))
         }
         Inputs::Stats(files) => {
             let loaded =
@@ -360,7 +409,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             cfg.constraint_local_models
         );
     }
-    if let Some((l, seconds)) = &streamed {
+    if let Some((l, seconds, _)) = &streamed {
         let samples: usize = l.reports.iter().map(|(_, r)| r.samples).sum();
         let _ = writeln!(
             s,
@@ -390,14 +439,15 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     for w in &learned.warnings {
         out.warn(w);
     }
-    warn_reads(out, streamed.iter().flat_map(|(l, _)| &l.reports));
-    let recordings = streamed.as_ref().map(|(l, seconds)| {
+    warn_reads(out, streamed.iter().flat_map(|(l, _, _)| &l.reports));
+    let recordings = streamed.as_ref().map(|(l, seconds, names)| {
         json!({
             "passes": l.passes,
             "seconds": seconds,
             "samples": l.reports.iter().map(|(_, r)| r.samples).sum::<usize>(),
-            "files": l.reports.iter().map(|(p, r)| json!({
+            "files": l.reports.iter().zip(names).map(|((p, r), name)| json!({
                 "file": p.display().to_string(),
+                "demonstration": name,
                 "samples": r.samples,
                 "joint_messages": r.joint_messages,
                 "chunks": r.chunks,
@@ -440,6 +490,20 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         "model": a.output.display().to_string(),
     }));
     Ok(())
+}
+
+/// Runs a streaming learn with a progress counter: what it learnt and its wall time.
+fn streamed_learn(
+    out: &Output,
+    label: &str,
+    learn: impl FnOnce(&(dyn Fn(Progress) + Sync)) -> capl::Result<pipeline::StreamLearned>,
+) -> Result<(pipeline::StreamLearned, f64)> {
+    let started = std::time::Instant::now();
+    let counter = out.counter();
+    let progress = |p: Progress| counter.report(p);
+    let learned = learn(&progress).map_err(ctx(format!("learning from {label}")))?;
+    counter.finish();
+    Ok((learned, started.elapsed().as_secs_f64()))
 }
 
 /// Warns of what reading each recording left out (glitches, damaged chunks, a damaged tail).
