@@ -1134,3 +1134,53 @@ fn planar_statistics_passes_until_the_merge_stops_asking() {
         assert!(msg.contains("hold every pass"), "{msg}");
     }
 }
+
+#[test]
+fn learn_stream_reads_a_dataset_as_recordings_to_the_same_model() {
+    let dir = scratch("learn-dataset-stream");
+    let ds_path = data("demos/lwr4_wiping_3_tables.mcap");
+    let ds = read_dataset(&ds_path).unwrap();
+    let (m1, m2) = (dir.join("m1.json"), dir.join("m2.json"));
+    let (m1s, m2s) = (m1.display().to_string(), m2.display().to_string());
+    for task in ["generic", "planar-surface"] {
+        let streamed = json(&["learn", &ds_path, "--stream", "--task", task, "-o", &m1s]);
+        let memory = json(&["learn", &ds_path, "--task", task, "-o", &m2s]);
+        let files = streamed["recordings"]["files"].as_array().unwrap();
+        assert_eq!(files.len(), ds.demonstrations.len(), "{task}");
+        for (f, d) in files.iter().zip(&ds.demonstrations) {
+            assert_eq!(f["demonstration"], d.name(), "{task}");
+            assert_eq!(f["samples"].as_u64().unwrap() as usize, d.len(), "{task}");
+            assert_eq!(f["glitches_dropped"], 0, "{task}");
+        }
+        let (a, b) = (
+            streamed["demonstrations"].as_array().unwrap(),
+            memory["demonstrations"].as_array().unwrap(),
+        );
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(b) {
+            assert_eq!(x["name"], y["name"], "{task}");
+            assert_eq!(x["samples"], y["samples"], "{task}");
+            assert_eq!(x["s"], y["s"], "{task}");
+            for key in ["j", "j1", "j2"] {
+                let (p, q) = (x[key].as_f64().unwrap(), y[key].as_f64().unwrap());
+                assert!(
+                    (p - q).abs() <= 1e-8 * p.abs().max(1e-12),
+                    "{task} {key}: {p} vs {q}"
+                );
+            }
+        }
+        let (pa, pb) = (
+            LearnedPolicy::load(&m1).unwrap(),
+            LearnedPolicy::load(&m2).unwrap(),
+        );
+        assert_eq!(pa.robot, pb.robot, "{task}");
+    }
+    // What streaming does not do is refused, naming the option.
+    for extra in [&["--segments"][..], &["--robust", "tukey"]] {
+        let mut args = vec!["learn", ds_path.as_str(), "--stream", "-o", &m1s];
+        args.extend_from_slice(extra);
+        let (code, err) = fails(&args);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains(extra[0]), "{err}");
+    }
+}
