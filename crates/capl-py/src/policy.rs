@@ -516,8 +516,10 @@ fn kappa_of(kappa: Option<&str>) -> PyRes<Option<pipeline::KappaChoice>> {
 
 /// Learns from ROS 2 recordings (MCAP files, one demonstration each, with velocities in the
 /// messages) without holding them: `capl learn BAGS...`, the same model as importing them and
-/// calling [`learn`], in passes that keep only sums (memory independent of their length).
-/// Returns the model and, per recording, a dict of what was read (`path`, `samples`,
+/// calling [`learn`], in passes that keep only sums (memory independent of their length). A
+/// capl dataset among `paths` is read the same way, one demonstration at a time (`capl learn
+/// DATASET --stream`: its own stamps, no glitch detection).
+/// Returns the model and, per demonstration, a dict of what was read (`path`, `name`, `samples`,
 /// `chunks`, `dropped` glitch samples, `skipped_chunks` offsets, `passes`). `joint_topic`, `time` (`"header"` or
 /// `"log"`), `outliers` (`"drop"`, `"keep"`, `"error"`) and `skip_damaged_chunks` are the
 /// import's; the other options [`learn`]'s.
@@ -559,10 +561,24 @@ pub(crate) fn learn_recordings<'py>(
     };
     let streamed = py
         .detach(|| {
-            pipeline::learn_recordings(&chain.robot, &chain.chain, &paths, &cfg, &opts, &|_| {})
+            let mut recs = Vec::new();
+            for p in &paths {
+                if capl::dataset::is_capl_dataset(p)? {
+                    recs.extend(pipeline::Recording::of_dataset(p, &chain.chain)?);
+                } else {
+                    recs.push(pipeline::Recording::ros2(p, &opts.import));
+                }
+            }
+            let learned =
+                pipeline::learn_streamed(&chain.robot, &chain.chain, &recs, &cfg, &opts, &|_| {})?;
+            Ok::<_, capl::PipelineError>((learned, recs))
         })
         .or_raise()?;
+    let (streamed, recs) = streamed;
     let reports = reports_of(py, &streamed.reports, streamed.passes)?;
+    for (d, r) in reports.iter().zip(&recs) {
+        d.set_item("name", &r.name)?;
+    }
     Ok((Model::of(streamed.learned), reports))
 }
 

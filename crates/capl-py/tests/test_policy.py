@@ -140,6 +140,7 @@ def test_learn_recordings_streams_to_the_imported_model(tmp_path, chain_name, re
         assert a["J"] == pytest.approx(b["J"], rel=1e-8)
     streamed.save(str(tmp_path / "streamed.json"))
     assert capl.load_model(str(tmp_path / "streamed.json")).training == streamed.training
+    assert reports[0]["name"] == path.stem
     with pytest.raises(capl.InputError, match="no recordings"):
         capl.learn_recordings(chain, [])
     with pytest.raises(capl.InputError, match="outliers"):
@@ -230,3 +231,21 @@ def test_planar_passes_until_the_merge_stops_asking(tmp_path, kappa, passes):
     direct.save(str(tmp_path / "direct.json"))
     merged.save(str(tmp_path / "merged.json"))
     assert (tmp_path / "direct.json").read_bytes() == (tmp_path / "merged.json").read_bytes()
+
+
+@pytest.mark.parametrize("task", ["generic", "planar_surface"])
+def test_learn_recordings_streams_a_dataset_to_its_in_memory_model(task):
+    """A capl dataset among the paths is streamed one demonstration at a time: the model
+    `learn` gives on the demonstrations `read_dataset` returns."""
+    chain = load_chain("lwr4")
+    path = DEMOS / "lwr4_wiping_3_tables.mcap"
+    ds = capl.read_dataset(str(path))
+    streamed, reports = capl.learn_recordings(chain, [str(path)], task=task)
+    memory = capl.learn(chain, ds.demonstrations, task=task)
+    assert [r["name"] for r in reports] == [d.name for d in ds.demonstrations]
+    assert [r["samples"] for r in reports] == [len(d.t) for d in ds.demonstrations]
+    assert all(r["dropped"] == 0 for r in reports)
+    for a, b in zip(streamed.training, memory.training):
+        assert a["samples"] == b["samples"]
+        for key in ("J", "J1", "J2"):
+            assert a[key] == pytest.approx(b[key], rel=1e-8)

@@ -236,8 +236,10 @@ def learn_recordings(
     skip_damaged_chunks: bool = False,
 ) -> Tuple[Model, list[dict[str, Any]]]:
     """Learns from ROS 2 recordings (one demonstration each) without holding them, in passes
-    that keep only sums: the model `learn` gives on the imported recordings, and per recording
-    what was read (`path`, `samples`, `chunks`, `dropped`, `skipped_chunks`, `passes`)."""
+    that keep only sums: the model `learn` gives on the imported recordings, and per
+    demonstration what was read (`path`, `name`, `samples`, `chunks`, `dropped`,
+    `skipped_chunks`, `passes`). A capl dataset among `paths` is read the same way, one
+    demonstration at a time."""
     ...
 
 def recording_stats(
