@@ -333,5 +333,65 @@ fn a_capl_dataset_streams_one_demonstration_at_a_time() {
         std::fs::write(&damaged, &bad).unwrap();
         let err = read_joint_states(&damaged, &o).unwrap_err();
         assert!(err.to_string().contains("summary"), "{err}");
+
+        // A summary whose chunk index contradicts the chunks' own message indexes (a chunk of
+        // the first demonstration indexed as the second's, the summary's CRC cleared) is
+        // refused when the chunk would be passed over, not read as fewer samples.
+        let lied = scratch(&format!("dataset-{seed}-lied.mcap"));
+        std::fs::write(
+            &lied,
+            relabel_one_chunk(
+                &bytes,
+                &header.demonstrations[0].joint_topic,
+                &header.demonstrations[1].joint_topic,
+            ),
+        )
+        .unwrap();
+        let err = read_joint_states(&lied, &o).unwrap_err().to_string();
+        assert!(err.contains("contradicts itself"), "{err}");
+        assert!(err.contains(&h.joint_topic), "{err}");
     }
+}
+
+/// `bytes` (an MCAP file with a summary) with the first summary chunk index that lists only
+/// topic `from`'s channel relabelled as `to`'s, and the summary CRC set to 0 (not checked).
+fn relabel_one_chunk(bytes: &[u8], from: &str, to: &str) -> Vec<u8> {
+    let u64_at = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+    let u32_at = |b: &[u8], at: usize| u32::from_le_bytes(b[at..at + 4].try_into().unwrap());
+    let mut out = bytes.to_vec();
+    // Footer: opcode, length, summary start, summary offset start, summary CRC; then magic.
+    let footer = bytes.len() - 8 - 29;
+    assert_eq!(bytes[footer], 0x02);
+    let start = u64_at(bytes, footer + 9) as usize;
+    out[footer + 25..footer + 29].copy_from_slice(&[0; 4]);
+    let (mut ids, mut at) = (std::collections::HashMap::new(), start);
+    let mut chunk_indexes = Vec::new();
+    while at < footer {
+        let (op, len) = (bytes[at], u64_at(bytes, at + 1) as usize);
+        let body = at + 9;
+        match op {
+            // Channel: id u16, schema id u16, topic (u32 length, bytes), ...
+            0x04 => {
+                let id = u16::from_le_bytes([bytes[body], bytes[body + 1]]);
+                let n = u32_at(bytes, body + 4) as usize;
+                let topic = std::str::from_utf8(&bytes[body + 8..body + 8 + n]).unwrap();
+                ids.insert(topic.to_owned(), id);
+            }
+            // Chunk index: 4 u64s, then the message index offsets (u32 byte length,
+            // entries of u16 channel id and u64 offset).
+            0x08 => chunk_indexes.push(body),
+            _ => {}
+        }
+        at = body + len;
+    }
+    let (from, to) = (ids[from], ids[to]);
+    for body in chunk_indexes {
+        let map_len = u32_at(bytes, body + 32) as usize;
+        let key = body + 36;
+        if map_len == 10 && u16::from_le_bytes([bytes[key], bytes[key + 1]]) == from {
+            out[key..key + 2].copy_from_slice(&to.to_le_bytes());
+            return out;
+        }
+    }
+    panic!("no chunk index lists only '{from}'");
 }
