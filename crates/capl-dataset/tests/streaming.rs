@@ -240,7 +240,7 @@ fn a_fold_error_is_returned_as_it_is() {
 #[test]
 fn a_capl_dataset_streams_one_demonstration_at_a_time() {
     use capl_dataset::{
-        Dataset, DatasetMetadata, OutlierPolicy, read_dataset, read_dataset_header, write_dataset,
+        Dataset, DatasetMetadata, read_dataset, read_dataset_header, write_dataset,
     };
     for seed in [5u64, 40] {
         let mut rng = Rng::seeded(seed);
@@ -282,15 +282,7 @@ fn a_capl_dataset_streams_one_demonstration_at_a_time() {
         for (h, d) in header.demonstrations.iter().zip(&ds.demonstrations) {
             assert_eq!(h.name, d.name());
             assert_eq!(h.joint_names, d.joint_names());
-            let o = Ros2Import {
-                joint_topic: h.joint_topic.clone(),
-                joint_names: Some(h.joint_names.clone()),
-                glitches: GlitchOptions {
-                    policy: OutlierPolicy::Off,
-                    ..GlitchOptions::default()
-                },
-                ..Ros2Import::default()
-            };
+            let o = dataset_import(h);
             let (read, report) = read_joint_states(&path, &o).unwrap();
             assert_eq!(read.stamps_ns(), d.stamps_ns(), "{}", h.name);
             assert_eq!(read.q(), d.q());
@@ -310,15 +302,7 @@ fn a_capl_dataset_streams_one_demonstration_at_a_time() {
         let cut = scratch(&format!("dataset-{seed}-cut.mcap"));
         std::fs::write(&cut, &bytes[..bytes.len() * 9 / 10]).unwrap();
         let h = &header.demonstrations[0];
-        let o = Ros2Import {
-            joint_topic: h.joint_topic.clone(),
-            joint_names: Some(h.joint_names.clone()),
-            glitches: GlitchOptions {
-                policy: OutlierPolicy::Off,
-                ..GlitchOptions::default()
-            },
-            ..Ros2Import::default()
-        };
+        let o = dataset_import(h);
         let (read, report) = read_joint_states(&cut, &o).unwrap();
         assert!(report.truncation.is_some());
         assert_eq!(report.chunks_passed, 0);
@@ -350,6 +334,19 @@ fn a_capl_dataset_streams_one_demonstration_at_a_time() {
         let err = read_joint_states(&lied, &o).unwrap_err().to_string();
         assert!(err.contains("contradicts itself"), "{err}");
         assert!(err.contains(&h.joint_topic), "{err}");
+    }
+}
+
+/// How a dataset demonstration is read as a recording: its topic and joints, every sample kept.
+fn dataset_import(h: &capl_dataset::DemonstrationHeader) -> Ros2Import {
+    Ros2Import {
+        joint_topic: h.joint_topic.clone(),
+        joint_names: Some(h.joint_names.clone()),
+        glitches: GlitchOptions {
+            policy: capl_dataset::OutlierPolicy::Off,
+            ..GlitchOptions::default()
+        },
+        ..Ros2Import::default()
     }
 }
 
