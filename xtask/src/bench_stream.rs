@@ -3,8 +3,9 @@
 //! at bench time into `target/bench-stream/`, never committed: a joint-space motion under a
 //! tilted table (`u = N(q) π(q)` plus noise, capl-dataset's [`RecordingWriter`]) for the read,
 //! constant and generic runs, and capl-sim's wiping demonstrator going round a circle on a
-//! tilted table for the planar-surface run. Each measurement runs in a fresh process so that
-//! its peak resident memory (VmHWM) is the learning's alone.
+//! tilted table for the planar-surface run; the first is also imported into a capl dataset,
+//! learnt (constant task) streaming and read whole. Each measurement runs in a fresh process so
+//! that its peak resident memory (VmHWM) is the learning's alone.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -124,6 +125,27 @@ fn wiping_recording(o: &Options) -> Result<PathBuf, String> {
     Ok(path)
 }
 
+/// The table recording as a capl dataset (imported, then written), written if missing: for
+/// learning a dataset streaming against reading it whole.
+fn dataset(o: &Options, recording: &Path) -> Result<PathBuf, String> {
+    let path = o.out.join(format!(
+        "lwr4-{}min-{}hz.capl.mcap",
+        o.minutes, o.rate_hz as u64
+    ));
+    if path.is_file() {
+        return Ok(path);
+    }
+    let robot = pipeline::robots::lwr4().map_err(|e| e.to_string())?;
+    let import = pipeline::recording_import(&robot.chain, &Ros2Import::default());
+    let (demo, _) = capl::dataset::import_ros2(recording, &import).map_err(|e| e.to_string())?;
+    let ds = capl::dataset::Dataset {
+        metadata: capl::dataset::DatasetMetadata::new(&robot.info.name),
+        demonstrations: vec![demo],
+    };
+    capl::dataset::write_dataset(&path, &ds).map_err(|e| e.to_string())?;
+    Ok(path)
+}
+
 /// VmHWM of this process, from `/proc/self/status` (Linux).
 pub(crate) fn peak_bytes() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
@@ -132,7 +154,9 @@ pub(crate) fn peak_bytes() -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// One measurement in this process (`what`: `read`, `constant` or `generic`), printed as JSON.
+/// One measurement in this process (`what`: `read`, `constant`, `generic`, `planar`, or of a
+/// capl dataset with the constant task `dataset` streaming and `dataset-in-memory` read
+/// whole), printed as JSON.
 pub(crate) fn measure(what: &str, file: &Path) -> Result<Measurement, String> {
     let robot = pipeline::robots::lwr4().map_err(|e| e.to_string())?;
     let threads = rayon::current_num_threads();
@@ -188,6 +212,43 @@ pub(crate) fn measure(what: &str, file: &Path) -> Result<Measurement, String> {
             let samples = learned.reports.iter().map(|(_, r)| r.samples).sum();
             (samples, learned.passes)
         }
+        "dataset" | "dataset-in-memory" => {
+            let cfg = LearnConfig {
+                task: TaskKind::Constant,
+                constraints: Some(3),
+                ..LearnConfig::default()
+            };
+            let (learned, passes) = if what == "dataset" {
+                let recs = pipeline::Recording::of_dataset(file, &robot.chain)
+                    .map_err(|e| e.to_string())?;
+                let l = pipeline::learn_streamed(
+                    &robot.info,
+                    &robot.chain,
+                    &recs,
+                    &cfg,
+                    &StreamOptions::default(),
+                    &|_| {},
+                )
+                .map_err(|e| e.to_string())?;
+                (l.learned, l.passes)
+            } else {
+                let ds = capl::dataset::read_dataset(file).map_err(|e| e.to_string())?;
+                let mats = pipeline::demo_mats(&ds, &robot.chain).map_err(|e| e.to_string())?;
+                let l = pipeline::learn(&robot.info, &robot.chain, &mats, &cfg)
+                    .map_err(|e| e.to_string())?;
+                (l, 1)
+            };
+            let model = file.with_extension(format!("{what}.json"));
+            learned.model.save(&model).map_err(|e| e.to_string())?;
+            let samples = learned
+                .model
+                .training
+                .demonstrations
+                .iter()
+                .map(|d| d.samples)
+                .sum();
+            (samples, passes)
+        }
         other => return Err(format!("unknown measurement '{other}'")),
     };
     let seconds = start.elapsed().as_secs_f64();
@@ -232,9 +293,27 @@ pub(crate) fn run(o: &Options) -> Result<Vec<Measurement>, String> {
         std::fs::metadata(&wiping).map_or(0.0, |m| m.len() as f64 / 1e6),
         started.elapsed().as_secs_f64()
     );
+    let dataset = dataset(o, &file)?;
+    println!(
+        "dataset {} ({:.1} MB, written or reused in {:.1} s)",
+        dataset.display(),
+        std::fs::metadata(&dataset).map_or(0.0, |m| m.len() as f64 / 1e6),
+        started.elapsed().as_secs_f64()
+    );
     let mut all = Vec::new();
-    for what in ["read", "constant", "generic", "planar"] {
-        let input = if what == "planar" { &wiping } else { &file };
+    for what in [
+        "read",
+        "constant",
+        "generic",
+        "planar",
+        "dataset",
+        "dataset-in-memory",
+    ] {
+        let input = match what {
+            "planar" => &wiping,
+            "dataset" | "dataset-in-memory" => &dataset,
+            _ => &file,
+        };
         let out = Command::new(&exe)
             .args(["bench-stream-run", what])
             .arg(input)
@@ -249,7 +328,7 @@ pub(crate) fn run(o: &Options) -> Result<Vec<Measurement>, String> {
         let m: Measurement = serde_json::from_slice(&out.stdout)
             .map_err(|e| format!("{what}: unreadable measurement: {e}"))?;
         println!(
-            "{:<9} {:>9} samples  {:>2} pass(es)  {:>7.2} s  {:>6.2} M samples/s/core ({} threads)  peak {}",
+            "{:<17} {:>9} samples  {:>2} pass(es)  {:>7.2} s  {:>6.2} M samples/s/core ({} threads)  peak {}",
             m.what,
             m.samples,
             m.passes,
