@@ -49,6 +49,7 @@ pub(crate) enum Command {
         capl learn datasets/demos/lwr4_wiping_3_tables.mcap -o policy.json\n  \
         capl learn segmented.mcap --segments --task planar-surface --constraints 3 --local-models 9 -o policy.json\n  \
         capl learn demos.mcap --urdf robot.urdf --base base_link --tip tool0 --task generic --local-models 16 -o policy.json\n  \
+        capl learn long_session.mcap --stream --task constant -o policy.json\n  \
         capl learn bags/ --urdf robot.urdf --base base_link --tip tool0 --task constant -o policy.json")]
     Learn(LearnArgs),
     /// A round's sums of ROS 2 recordings as a statistics file, for learning from many
