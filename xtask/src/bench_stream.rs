@@ -274,6 +274,34 @@ pub(crate) fn measure(what: &str, file: &Path) -> Result<Measurement, String> {
     })
 }
 
+/// The binary the measurements run in: this one when it is optimised, else the release build
+/// of xtask (built here), as users run `capl`: the dev profile compiles the workspace's crates at
+/// opt-level 1, which leaves the dependencies' generic kernels un-inlined in their loops.
+fn measuring_exe() -> Result<PathBuf, String> {
+    let me = std::env::current_exe().map_err(|e| e.to_string())?;
+    if !cfg!(debug_assertions) {
+        return Ok(me);
+    }
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    let status = Command::new(&cargo)
+        .args(["build", "--release", "--quiet", "--package", "xtask"])
+        .current_dir(crate::workspace_root())
+        .status()
+        .map_err(|e| format!("cannot run cargo to build the release xtask: {e}"))?;
+    if !status.success() {
+        return Err(format!("building the release xtask failed ({status})"));
+    }
+    let release = me
+        .parent()
+        .and_then(Path::parent)
+        .zip(me.file_name())
+        .map(|(target, name)| target.join("release").join(name))
+        .filter(|p| p.is_file())
+        .ok_or_else(|| format!("no release xtask beside {}", me.display()))?;
+    println!("measuring with {}", release.display());
+    Ok(release)
+}
+
 /// Writes the recording if needed, measures each case in its own process, prints a table and
 /// writes `bench-stream.json` beside the recording.
 pub(crate) fn run(o: &Options) -> Result<Vec<Measurement>, String> {
@@ -285,7 +313,7 @@ pub(crate) fn run(o: &Options) -> Result<Vec<Measurement>, String> {
         std::fs::metadata(&file).map_or(0.0, |m| m.len() as f64 / 1e6),
         started.elapsed().as_secs_f64()
     );
-    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let exe = measuring_exe()?;
     let wiping = wiping_recording(o)?;
     println!(
         "recording {} ({:.1} MB, written or reused in {:.1} s)",

@@ -67,7 +67,8 @@ enum Task {
     /// Learning straight from long recordings (7 joints, written at bench time into
     /// target/bench-stream/): one read pass, the constant and the generic task, and the
     /// planar-surface task on a wiping recording, each timed from the file to the written
-    /// model with its peak memory, in its own process.
+    /// model with its peak memory, in its own process of the release build (built when this
+    /// one is not).
     BenchStream {
         /// Length of the recording, in minutes.
         #[arg(long, default_value_t = 60.0)]
