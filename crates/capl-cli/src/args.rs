@@ -228,10 +228,10 @@ pub(crate) enum TaskArg {
 /// `capl learn`.
 #[derive(Debug, Args)]
 pub(crate) struct LearnArgs {
-    /// A capl dataset (read into memory; --stream reads it as recordings are), or ROS 2
-    /// recordings (files or directories of .mcap files, one demonstration each), which are
-    /// learnt from streaming: read chunk by chunk in passes that keep only sums, in memory
-    /// independent of their length (recordings need --urdf, --base and --tip).
+    /// A capl dataset (read into memory), or ROS 2 recordings (files or directories of .mcap
+    /// files, one demonstration each), which are learnt from streaming: read chunk by chunk in
+    /// passes that keep only sums, in memory independent of their length (recordings need
+    /// --urdf, --base and --tip). With --stream, capl datasets and recordings in any mix.
     #[arg(required_unless_present = "from_stats")]
     pub(crate) inputs: Vec<PathBuf>,
     /// Learn from statistics files (`capl stats`) instead: their sums merged (every round
@@ -271,9 +271,10 @@ pub(crate) struct LearnArgs {
     /// Learn from the `segment` annotations (`capl segment -o`), one demonstration each.
     #[arg(long)]
     pub(crate) segments: bool,
-    /// Learn from a capl dataset streaming, as from recordings: one demonstration at a time,
-    /// chunk by chunk, in memory independent of the dataset's length (the same model to
-    /// rounding; not with --segments, --robust or --constraint-local-models).
+    /// Learn from capl datasets streaming, as from recordings: one demonstration at a time,
+    /// chunk by chunk, in memory independent of their length (the model of the dataset read
+    /// whole, to rounding); several datasets, and recordings beside them, of one robot. Not
+    /// with --segments, --robust or --constraint-local-models.
     #[arg(long)]
     pub(crate) stream: bool,
     /// k-means seed.

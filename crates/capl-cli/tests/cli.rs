@@ -1175,6 +1175,70 @@ fn learn_stream_reads_a_dataset_as_recordings_to_the_same_model() {
         );
         assert_eq!(pa.robot, pb.robot, "{task}");
     }
+    // Datasets and recordings in one streaming learn: the first two demonstrations as a
+    // dataset, the third as a ROS 2 recording, give the whole dataset's model.
+    let part = dir.join("part.mcap");
+    capl::dataset::write_dataset(
+        &part,
+        &capl::dataset::Dataset {
+            metadata: ds.metadata.clone(),
+            demonstrations: ds.demonstrations[..2].to_vec(),
+        },
+    )
+    .unwrap();
+    let third = dir.join("third.mcap");
+    capl::dataset::write_ros2_recording(
+        &third,
+        &ds.demonstrations[2],
+        &capl::dataset::RecordingTopics::default(),
+    )
+    .unwrap();
+    let (part_s, third_s) = (part.display().to_string(), third.display().to_string());
+    let mixed = json(&[
+        "learn", &part_s, &third_s, "--stream", "--task", "generic", "-o", &m1s,
+    ]);
+    let memory = json(&["learn", &ds_path, "--task", "generic", "-o", &m2s]);
+    let names: Vec<&str> = mixed["recordings"]["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["demonstration"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        [
+            ds.demonstrations[0].name(),
+            ds.demonstrations[1].name(),
+            "third"
+        ]
+    );
+    let (a, b) = (
+        mixed["demonstrations"].as_array().unwrap(),
+        memory["demonstrations"].as_array().unwrap(),
+    );
+    for (x, y) in a.iter().zip(b) {
+        assert_eq!(x["samples"], y["samples"]);
+        for key in ["j", "j1", "j2"] {
+            let (p, q) = (x[key].as_f64().unwrap(), y[key].as_f64().unwrap());
+            assert!(
+                (p - q).abs() <= 1e-8 * p.abs().max(1e-12),
+                "mixed {key}: {p} vs {q}"
+            );
+        }
+    }
+    // Datasets of two robots are refused, naming both files.
+    let other = data("demos/iiwa7_wiping.mcap");
+    let (code, err) = fails(&["learn", &ds_path, &other, "--stream", "-o", &m1s]);
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("iiwa7_wiping.mcap") && err.contains("another URDF"),
+        "{err}"
+    );
+    // Without --stream, several datasets are refused with the hint.
+    let (code, err) = fails(&["learn", &ds_path, &part_s, "-o", &m1s]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--stream"), "{err}");
+
     // What streaming does not do is refused, naming the option.
     for extra in [&["--segments"][..], &["--robust", "tukey"]] {
         let mut args = vec!["learn", ds_path.as_str(), "--stream", "-o", &m1s];

@@ -128,11 +128,57 @@ pub(crate) fn robot_of_recordings(args: &crate::args::RobotArgs) -> Result<robot
     robot::from_urdf(urdf, base, tip)
 }
 
-/// What the inputs are: one capl dataset, ROS 2 recordings, or statistics files.
+/// What the inputs are: one capl dataset, ROS 2 recordings, statistics files, or (--stream)
+/// capl datasets and recordings in any mix, each file with whether it is a dataset.
 enum Inputs {
     Dataset(PathBuf),
     Recordings(Vec<PathBuf>),
     Stats(Vec<PathBuf>),
+    Streamed(Vec<(PathBuf, bool)>),
+}
+
+/// Each file with whether it is a capl dataset.
+fn datasets_among(files: &[PathBuf]) -> Result<Vec<(PathBuf, bool)>> {
+    files
+        .iter()
+        .map(|f| {
+            let is =
+                capl::dataset::is_capl_dataset(f).map_err(ctx(format!("'{}'", f.display())))?;
+            Ok((f.clone(), is))
+        })
+        .collect()
+}
+
+/// The robot of streamed inputs: the datasets' (one robot for all, `--urdf` overriding as for
+/// one dataset), or --urdf, --base and --tip for recordings alone.
+fn robot_of_streamed(
+    args: &crate::args::RobotArgs,
+    files: &[(PathBuf, bool)],
+) -> Result<robot::Robot> {
+    let mut found: Option<(robot::Robot, &PathBuf)> = None;
+    for (p, _) in files.iter().filter(|(_, is)| *is) {
+        let header = capl::dataset::read_dataset_header(p)
+            .map_err(ctx(format!("cannot read the dataset '{}'", p.display())))?;
+        let r = robot::for_metadata(args, &header.metadata, p)?;
+        match &found {
+            None => found = Some((r, p)),
+            Some((first, at)) if first.info.urdf_sha256 != r.info.urdf_sha256 => {
+                return Err(CliError::input(format!(
+                    "'{}' was recorded on robot '{}' and '{}' on '{}' (another URDF): learn \
+                     from one robot's demonstrations",
+                    at.display(),
+                    first.info.name,
+                    p.display(),
+                    r.info.name
+                )));
+            }
+            Some(_) => {}
+        }
+    }
+    match found {
+        Some((r, _)) => Ok(r),
+        None => robot_of_recordings(args),
+    }
 }
 
 fn classify(files: Vec<PathBuf>) -> Result<Inputs> {
@@ -149,7 +195,7 @@ fn classify(files: Vec<PathBuf>) -> Result<Inputs> {
         )),
         _ => Err(CliError::input(format!(
             "give one capl dataset or ROS 2 recordings: {} of the {} files are capl datasets \
-             ({}); merge datasets with `capl import`, or learn from the recordings",
+             ({}); learn from them all streaming (`--stream`), or from the recordings alone",
             datasets.len(),
             files.len(),
             datasets
@@ -173,10 +219,12 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         .chain(a.robot.urdf.as_deref())
         .collect();
     let target = crate::paths::output("-o", &a.output, &inputs)?;
-    let kind = if a.from_stats.is_empty() {
-        classify(files.clone())?
-    } else {
+    let kind = if !a.from_stats.is_empty() {
         Inputs::Stats(files.clone())
+    } else if a.stream {
+        Inputs::Streamed(datasets_among(&files)?)
+    } else {
+        classify(files.clone())?
     };
     if a.stream {
         let refused = [
@@ -186,27 +234,21 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
                 a.constraint_local_models.is_some_and(|k| k > 0),
                 "--constraint-local-models",
             ),
-            (
-                !matches!(kind, Inputs::Dataset(_)),
-                "inputs other than a capl dataset",
-            ),
         ];
         if let Some((_, what)) = refused.iter().find(|(on, _)| *on) {
             return Err(CliError::input(format!(
-                "--stream learns from a capl dataset one demonstration at a time, and does not \
-                 take {what}: leave out --stream (recordings are always learnt streaming)"
+                "--stream learns from capl datasets one demonstration at a time, and does not \
+                 take {what}: leave out --stream to learn from one dataset in memory"
             )));
         }
     }
     let (robot, label, dataset) = match &kind {
-        Inputs::Dataset(p) if a.stream => {
-            let header = capl::dataset::read_dataset_header(p)
-                .map_err(ctx(format!("cannot read the dataset '{}'", p.display())))?;
-            (
-                robot::for_metadata(&a.robot, &header.metadata, p)?,
-                p.display().to_string(),
-                None,
-            )
+        Inputs::Streamed(files) => {
+            let label = match files.as_slice() {
+                [(p, _)] => p.display().to_string(),
+                _ => format!("{} files", files.len()),
+            };
+            (robot_of_streamed(&a.robot, files)?, label, None)
         }
         Inputs::Dataset(p) => {
             let ds = robot::read(p)?;
@@ -256,9 +298,19 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
         )));
     }
     let (learned, fixed, streamed) = match &kind {
-        Inputs::Dataset(path) if a.stream => {
-            let recs = pipeline::Recording::of_dataset(path, chain)
-                .map_err(ctx(format!("'{}'", path.display())))?;
+        Inputs::Streamed(files) => {
+            let opts = stream_options(&a.recording);
+            let mut recs = Vec::new();
+            for (p, is_dataset) in files {
+                if *is_dataset {
+                    recs.extend(
+                        pipeline::Recording::of_dataset(p, chain)
+                            .map_err(ctx(format!("'{}'", p.display())))?,
+                    );
+                } else {
+                    recs.push(pipeline::Recording::ros2(p, &opts.import));
+                }
+            }
             out.stage(&format!(
                 "learning {} constraint(s) and the policy from {} demonstration(s), streaming",
                 recs.len(),
@@ -266,14 +318,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             ));
             let names: Vec<String> = recs.iter().map(|r| r.name.clone()).collect();
             let l = streamed_learn(out, &label, |progress| {
-                pipeline::learn_streamed(
-                    &robot.info,
-                    chain,
-                    &recs,
-                    &cfg,
-                    &StreamOptions::default(),
-                    progress,
-                )
+                pipeline::learn_streamed(&robot.info, chain, &recs, &cfg, &opts, progress)
             })?;
             (l.0.learned.clone(), None, Some((l.0, l.1, names)))
         }
