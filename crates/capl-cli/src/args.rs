@@ -323,7 +323,8 @@ pub(crate) struct RecordingArgs {
 /// `capl stats`.
 #[derive(Debug, Args)]
 pub(crate) struct StatsArgs {
-    /// ROS 2 recordings (files or directories of .mcap files), one demonstration each.
+    /// ROS 2 recordings (files or directories of .mcap files), one demonstration each, and
+    /// capl datasets, each demonstration read as `capl learn --stream` reads it.
     #[arg(required_unless_present = "merge")]
     pub(crate) inputs: Vec<PathBuf>,
     /// Merge statistics files of one round into one instead (for the first round each

@@ -1226,6 +1226,43 @@ fn learn_stream_reads_a_dataset_as_recordings_to_the_same_model() {
             );
         }
     }
+    // Statistics of a dataset, round by round, merge to the model its streaming learn writes.
+    let urdf = data("robots/kuka_lwr4plus.urdf");
+    let (d1, d2) = (
+        dir.join("d1.capl-stats").display().to_string(),
+        dir.join("d2.capl-stats").display().to_string(),
+    );
+    let v = json(&["stats", &ds_path, "--task", "generic", "-o", &d1]);
+    assert_eq!(v["round"], 1);
+    let names: Vec<&str> = v["recordings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["name"].as_str().unwrap())
+        .collect();
+    let expected: Vec<&str> = ds.demonstrations.iter().map(|d| d.name()).collect();
+    assert_eq!(names, expected);
+    let v = json(&[
+        "stats", &ds_path, "--task", "generic", "--after", &d1, "-o", &d2,
+    ]);
+    assert_eq!(v["round"], 2);
+    let mut args = vec![
+        "learn",
+        "--from-stats",
+        &d1,
+        &d2,
+        "--task",
+        "generic",
+        "-o",
+        &m2s,
+    ];
+    args.extend(lwr_args(&urdf));
+    ok(&args);
+    ok(&[
+        "learn", &ds_path, "--stream", "--task", "generic", "-o", &m1s,
+    ]);
+    assert_eq!(std::fs::read(&m1).unwrap(), std::fs::read(&m2).unwrap());
+
     // Datasets of two robots are refused, naming both files.
     let other = data("demos/iiwa7_wiping.mcap");
     let (code, err) = fails(&["learn", &ds_path, &other, "--stream", "-o", &m1s]);

@@ -7,7 +7,7 @@
 //! | `learn` | demonstrations to constraints, a policy and a model file ([`learn()`], [`learn_constraints`], [`learn_planar_policy`]) |
 //! | `evaluate` | a model file against held-out data ([`evaluate()`]); what a constraint stands for ([`surface_normal`]) |
 //! | `stream` | ROS 2 recordings and capl datasets of any length to a model in passes that keep only sums ([`learn_recordings`], [`learn_streamed`]; `stream_planar` the planar-surface task's passes) |
-//! | `stats_file` | those sums in files, one job per recording, merged by another ([`recording_stats`], [`learn_from_stats`], [`StatsFile`]) |
+//! | `stats_file` | those sums in files, one job per recording, merged by another ([`recording_stats`], [`streamed_stats`] of datasets too, [`learn_from_stats`], [`StatsFile`]) |
 //! | `segment` | window similarity and segmentation of a recording ([`segment_stream`]) |
 //! | `execute` | a closed-loop run in capl-sim and what it measured ([`execute()`], [`RunLog`], [`fit_loop`]) |
 //!
@@ -73,7 +73,7 @@ pub use segment::{
 pub use stats_file::{
     AfterRounds, PassRecording, RecordingPolicySums, RecordingSums, Round, STATS_FORMAT,
     STATS_SIZE_LIMIT, STATS_VERSION, StatsFile, StatsSettings, StoredEquations, StoredPass,
-    StoredStatistics, learn_from_stats, merge_stats, recording_stats,
+    StoredStatistics, learn_from_stats, merge_stats, recording_stats, streamed_stats,
 };
 pub use stream::{
     Progress, Recording, StreamLearned, StreamOptions, learn_recordings, learn_streamed,

@@ -138,7 +138,7 @@ enum Inputs {
 }
 
 /// Each file with whether it is a capl dataset.
-fn datasets_among(files: &[PathBuf]) -> Result<Vec<(PathBuf, bool)>> {
+pub(crate) fn datasets_among(files: &[PathBuf]) -> Result<Vec<(PathBuf, bool)>> {
     files
         .iter()
         .map(|f| {
@@ -151,7 +151,7 @@ fn datasets_among(files: &[PathBuf]) -> Result<Vec<(PathBuf, bool)>> {
 
 /// The robot of streamed inputs: the datasets' (one robot for all, `--urdf` overriding as for
 /// one dataset), or --urdf, --base and --tip for recordings alone.
-fn robot_of_streamed(
+pub(crate) fn robot_of_streamed(
     args: &crate::args::RobotArgs,
     files: &[(PathBuf, bool)],
 ) -> Result<robot::Robot> {

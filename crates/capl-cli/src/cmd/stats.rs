@@ -1,13 +1,16 @@
 //! `capl stats BAG.mcap|DIR... --urdf R --base B --tip T [--task constant|generic]
-//! [--after EARLIER.capl-stats...] -o part.capl-stats`: a round's sums of recordings, to merge
-//! with `capl learn --from-stats`.
+//! [--after EARLIER.capl-stats...] -o part.capl-stats`: a round's sums of recordings (and of
+//! capl datasets' demonstrations, read as `capl learn --stream` reads them), to merge with
+//! `capl learn --from-stats`.
 
 use capl::pipeline::{self, LearnConfig, Progress, TaskKind};
 use serde_json::json;
 
 use crate::args::{StatsArgs, TaskArg};
-use crate::cmd::learn::{expand, planar_config, robot_of_recordings, stream_options, warn_reads};
-use crate::error::{CliError, Result, ctx};
+use crate::cmd::learn::{
+    datasets_among, expand, planar_config, robot_of_streamed, stream_options, warn_reads,
+};
+use crate::error::{Result, ctx};
 use crate::output::Output;
 
 pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
@@ -21,16 +24,8 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
         .chain(a.robot.urdf.as_deref())
         .collect();
     let target = crate::paths::output("-o", &a.output, &inputs)?;
-    for f in &files {
-        if capl::dataset::is_capl_dataset(f).map_err(ctx(format!("'{}'", f.display())))? {
-            return Err(CliError::input(format!(
-                "'{}' is a capl dataset: `capl stats` reads ROS 2 recordings (learn from a \
-                 dataset with `capl learn`)",
-                f.display()
-            )));
-        }
-    }
-    let robot = robot_of_recordings(&a.robot)?;
+    let kinds = datasets_among(&files)?;
+    let robot = robot_of_streamed(&a.robot, &kinds)?;
     let cfg = LearnConfig {
         task: match a.task {
             TaskArg::PlanarSurface => TaskKind::PlanarSurface,
@@ -46,13 +41,24 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
     let after = pipeline::StatsFile::load_all(&a.after)
         .map_err(ctx("cannot read the earlier rounds' statistics"))?;
     let opts = stream_options(&a.recording);
+    let mut recs = Vec::new();
+    for (p, is_dataset) in &kinds {
+        if *is_dataset {
+            recs.extend(
+                pipeline::Recording::of_dataset(p, &robot.chain)
+                    .map_err(ctx(format!("'{}'", p.display())))?,
+            );
+        } else {
+            recs.push(pipeline::Recording::ros2(p, &opts.import));
+        }
+    }
     let started = std::time::Instant::now();
     let counter = out.counter();
     let progress = |p: Progress| counter.report(p);
-    let (stats, reports) = pipeline::recording_stats(
+    let (stats, reports) = pipeline::streamed_stats(
         &robot.info,
         &robot.chain,
-        &files,
+        &recs,
         &cfg,
         &opts,
         &after,

@@ -19,8 +19,8 @@ use serde::{Deserialize, Serialize};
 use super::learn::{LearnConfig, Learned, TaskKind};
 use super::stream::{
     ConstraintSums, JointPlan, PolicyPart, PolicySums, Progress, Recording, Reservoir,
-    StreamOptions, ToolSums, constraint_pass, costs_of_parts, fit_joint_policy, joint_cost_part,
-    joint_plan, model_of, name_of, one_round_model, policy_part, recording_import,
+    StreamOptions, ToolSums, constraint_pass, costs_of_parts, fit_joint_policy, for_chain,
+    joint_cost_part, joint_plan, model_of, one_round_model, policy_part,
 };
 use super::stream_planar::{PassSums, planar_first_pass, planar_from_sums};
 use crate::error::{PipelineError, Result};
@@ -368,31 +368,55 @@ pub fn recording_stats(
     after: &[(PathBuf, StatsFile)],
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<(StatsFile, Vec<(PathBuf, StreamReport)>)> {
+    let recs: Vec<Recording> = paths
+        .iter()
+        .map(|p| Recording::ros2(p, &opts.import))
+        .collect();
+    streamed_stats(robot, chain, &recs, cfg, opts, after, progress)
+}
+
+/// [`recording_stats`] of any demonstrations read streaming: ROS 2 recordings and capl
+/// datasets' demonstrations ([`Recording::of_dataset`]), each read as its own
+/// [`Recording::import`] says; a later round matches them to the earlier rounds' by name.
+///
+/// # Errors
+/// As [`recording_stats`].
+pub fn streamed_stats(
+    robot: &RobotInfo,
+    chain: &SerialChain,
+    recordings: &[Recording],
+    cfg: &LearnConfig,
+    opts: &StreamOptions,
+    after: &[(PathBuf, StatsFile)],
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<(StatsFile, Vec<(PathBuf, StreamReport)>)> {
     super::stream::check_supported(cfg)?;
+    if recordings.is_empty() {
+        return Err(PipelineError::Invalid(
+            "no recordings to make statistics of".into(),
+        ));
+    }
+    let recs = for_chain(chain, recordings);
     if !after.is_empty() {
         let file = if cfg.task == TaskKind::PlanarSurface {
-            planar_pass(robot, chain, paths, cfg, opts, after, progress)?
+            planar_pass(robot, chain, &recs, cfg, opts, after, progress)?
         } else {
-            later_round(robot, chain, paths, cfg, opts, after, progress)?
+            later_round(robot, chain, &recs, cfg, opts, after, progress)?
         };
         return Ok((file, Vec::new()));
     }
     let n = chain.dof();
-    let recs: Vec<Recording> = paths
-        .iter()
-        .map(|p| Recording::ros2(p, &recording_import(chain, &opts.import)))
-        .collect();
     let settings = settings_of(cfg, opts);
     let linear = cfg.local_models == 0 && state_independent(cfg.task);
-    let mut recordings = Vec::with_capacity(paths.len());
-    let mut reports = Vec::with_capacity(paths.len());
+    let mut recordings = Vec::with_capacity(recs.len());
+    let mut reports = Vec::with_capacity(recs.len());
     progress(Progress::Pass {
         pass: 1,
         passes: 1,
         what: "constraint statistics",
         samples: None,
     });
-    for (i, (p, rec)) in paths.iter().zip(&recs).enumerate() {
+    for (i, rec) in recs.iter().enumerate() {
         let file = u32::try_from(i).unwrap_or(u32::MAX);
         let (sums, report) = if cfg.task == TaskKind::PlanarSurface {
             planar_first_pass(chain, rec, i, cfg, opts, progress)?
@@ -414,7 +438,7 @@ pub fn recording_stats(
         let (ids, states) = sums.reservoir.parts();
         recordings.push(RecordingSums {
             name: rec.name.clone(),
-            file: p.display().to_string(),
+            file: rec.path.display().to_string(),
             samples: sums.samples,
             first: sums.first.clone(),
             action_moments: sums.moments.clone(),
@@ -427,7 +451,7 @@ pub fn recording_stats(
             }),
             tool: sums.tool.map(|t| [t.position, t.axis]),
         });
-        reports.push((p.clone(), report));
+        reports.push((rec.path.clone(), report));
     }
     let file = StatsFile {
         format: STATS_FORMAT.to_owned(),
@@ -444,53 +468,53 @@ pub fn recording_stats(
     Ok((file, reports))
 }
 
-/// The earlier rounds' files gathered, this round's import and each of `paths`' index among
-/// the first round's recordings.
+/// The earlier rounds' files gathered and each of `recs`' index among the first round's
+/// recordings.
 fn round_inputs(
     robot: &RobotInfo,
     chain: &SerialChain,
-    paths: &[PathBuf],
+    recs: &[Recording],
     cfg: &LearnConfig,
     opts: &StreamOptions,
     after: &[(PathBuf, StatsFile)],
-) -> Result<(Gathered, capl_dataset::Ros2Import, Vec<usize>)> {
+) -> Result<(Gathered, Vec<usize>)> {
     let g = gather(robot, chain, after, cfg)?;
     unique_names(&g)?;
-    let import = recording_import(chain, &opts.import);
+    let import = &opts.import;
     if import.joint_topic != g.settings.joint_topic {
         return Err(PipelineError::Invalid(format!(
             "the first round read topic '{}', this round '{}': give the same --joint-topic",
             g.settings.joint_topic, import.joint_topic
         )));
     }
-    let indices = paths
+    let indices = recs
         .iter()
-        .map(|p| {
-            let name = name_of(p);
-            g.first.iter().position(|(n, _)| *n == name).ok_or_else(|| {
+        .map(|r| {
+            let name = &r.name;
+            g.first.iter().position(|(n, _)| n == name).ok_or_else(|| {
                 PipelineError::Invalid(format!(
                     "'{}' (recording '{name}') is not among the first round's recordings of \
                      the files given: make its first-round sums with `capl stats`, and give \
                      every recording's",
-                    p.display()
+                    r.path.display()
                 ))
             })
         })
         .collect::<Result<_>>()?;
-    Ok((g, import, indices))
+    Ok((g, indices))
 }
 
 /// Round 2 or 3 over `paths`, after the earlier rounds' files.
 fn later_round(
     robot: &RobotInfo,
     chain: &SerialChain,
-    paths: &[PathBuf],
+    recs: &[Recording],
     cfg: &LearnConfig,
     opts: &StreamOptions,
     after: &[(PathBuf, StatsFile)],
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StatsFile> {
-    let (g, import, indices) = round_inputs(robot, chain, paths, cfg, opts, after)?;
+    let (g, indices) = round_inputs(robot, chain, recs, cfg, opts, after)?;
     let (next, digest) = match (&g.policy, &g.costs) {
         (None, _) => (Round::Policy, g.digest1.clone()),
         (Some(_), None) => (Round::Costs, g.digest2.clone().unwrap_or_default()),
@@ -527,19 +551,18 @@ fn later_round(
             },
             samples: None,
         });
-        for (p, &i) in paths.iter().zip(&indices) {
+        for (rec, &i) in recs.iter().zip(&indices) {
             let name = g.first[i].0.clone();
             let expected = g.first[i].1.samples;
-            let rec = Recording::ros2(p, &import);
             match &fitted {
                 None => policy.push(policy_sums_of(
                     &name,
-                    p,
+                    &rec.path,
                     expected,
-                    &policy_part(&plan, i, &rec, expected, progress)?,
+                    &policy_part(&plan, i, rec, expected, progress)?,
                 )),
                 Some(pol) => costs.push(joint_cost_part(
-                    &plan, pol, i, &name, &rec, expected, progress,
+                    &plan, pol, i, &name, rec, expected, progress,
                 )?),
             }
         }
@@ -1299,20 +1322,16 @@ impl PassSums for FileRounds<'_> {
 fn planar_pass(
     robot: &RobotInfo,
     chain: &SerialChain,
-    paths: &[PathBuf],
+    recs: &[Recording],
     cfg: &LearnConfig,
     opts: &StreamOptions,
     after: &[(PathBuf, StatsFile)],
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<StatsFile> {
-    let (g, import, indices) = round_inputs(robot, chain, paths, cfg, opts, after)?;
-    let mine: Vec<(usize, Recording)> = indices
-        .iter()
-        .zip(paths)
-        .map(|(&i, p)| (i, Recording::ros2(p, &import)))
-        .collect();
+    let (g, indices) = round_inputs(robot, chain, recs, cfg, opts, after)?;
+    let mine: Vec<(usize, &Recording)> = indices.iter().copied().zip(recs).collect();
     let mut rounds = FileRounds::new(after, &g, indices, progress);
-    let rec_of = |i: usize| mine.iter().find(|(k, _)| *k == i).map(|(_, r)| r);
+    let rec_of = |i: usize| mine.iter().find(|(k, _)| *k == i).map(|(_, r)| *r);
     let learned = planar_from_sums(
         robot,
         chain,
