@@ -561,14 +561,7 @@ pub(crate) fn learn_recordings<'py>(
     };
     let streamed = py
         .detach(|| {
-            let mut recs = Vec::new();
-            for p in &paths {
-                if capl::dataset::is_capl_dataset(p)? {
-                    recs.extend(pipeline::Recording::of_dataset(p, &chain.chain)?);
-                } else {
-                    recs.push(pipeline::Recording::ros2(p, &opts.import));
-                }
-            }
+            let recs = recordings_of(&paths, chain, &opts)?;
             let learned =
                 pipeline::learn_streamed(&chain.robot, &chain.chain, &recs, &cfg, &opts, &|_| {})?;
             Ok::<_, capl::PipelineError>((learned, recs))
@@ -580,6 +573,24 @@ pub(crate) fn learn_recordings<'py>(
         d.set_item("name", &r.name)?;
     }
     Ok((Model::of(streamed.learned), reports))
+}
+
+/// The demonstrations of `paths` read streaming: a ROS 2 recording each, every demonstration of
+/// a capl dataset.
+fn recordings_of(
+    paths: &[PathBuf],
+    chain: &Chain,
+    opts: &pipeline::StreamOptions,
+) -> capl::Result<Vec<pipeline::Recording>> {
+    let mut recs = Vec::new();
+    for p in paths {
+        if capl::dataset::is_capl_dataset(p)? {
+            recs.extend(pipeline::Recording::of_dataset(p, &chain.chain)?);
+        } else {
+            recs.push(pipeline::Recording::ros2(p, &opts.import));
+        }
+    }
+    Ok(recs)
 }
 
 /// How recordings are read streaming: the import options of [`learn_recordings`].
@@ -633,7 +644,8 @@ fn reports_of<'py>(
         .collect()
 }
 
-/// One round's sums of ROS 2 recordings written to the statistics file `output` (atomic):
+/// One round's sums of ROS 2 recordings (and capl datasets' demonstrations, read as
+/// [`learn_recordings`] reads them) written to the statistics file `output` (atomic):
 /// with no `after` files the first round (constraint statistics), after the earlier rounds'
 /// files the next (the policy's sums under each recording's constraint, then the costs; the
 /// planar-surface task's passes one by one), as `capl stats` writes them; one call per recording is one job of a map over a fleet's files.
@@ -676,10 +688,11 @@ pub(crate) fn recording_stats<'py>(
     let (file, reports) = py
         .detach(|| {
             let after = pipeline::StatsFile::load_all(&after)?;
-            let (file, reports) = pipeline::recording_stats(
+            let recs = recordings_of(&paths, chain, &opts)?;
+            let (file, reports) = pipeline::streamed_stats(
                 &chain.robot,
                 &chain.chain,
-                &paths,
+                &recs,
                 &cfg,
                 &opts,
                 &after,

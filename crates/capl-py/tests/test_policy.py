@@ -249,3 +249,22 @@ def test_learn_recordings_streams_a_dataset_to_its_in_memory_model(task):
         assert a["samples"] == b["samples"]
         for key in ("J", "J1", "J2"):
             assert a[key] == pytest.approx(b[key], rel=1e-8)
+
+
+def test_statistics_of_a_dataset_merge_to_its_streamed_model(tmp_path):
+    """A capl dataset's statistics, round by round: the model `learn_recordings` streams from
+    it, to the byte, each demonstration named as in the dataset."""
+    chain = load_chain("lwr4")
+    path = str(DEMOS / "lwr4_wiping_3_tables.mcap")
+    names = [d.name for d in capl.read_dataset(path).demonstrations]
+    opts = dict(task="generic")
+    direct, _ = capl.learn_recordings(chain, [path], **opts)
+    files = []
+    for r in (1, 2):
+        out = str(tmp_path / f"r{r}.capl-stats")
+        got = capl.recording_stats(chain, [path], out, after=list(files) or None, **opts)
+        assert got["round"] == r and [n for n, _ in got["recordings"]] == names
+        files.append(out)
+    capl.learn_from_stats(chain, files, **opts).save(str(tmp_path / "merged.json"))
+    direct.save(str(tmp_path / "direct.json"))
+    assert (tmp_path / "direct.json").read_bytes() == (tmp_path / "merged.json").read_bytes()

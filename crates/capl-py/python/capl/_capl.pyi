@@ -263,7 +263,8 @@ def recording_stats(
     """One round's sums of ROS 2 recordings written to the statistics file `output`: the
     constraint statistics, or, `after` the earlier rounds' files (every recording's, in the
     order `learn_from_stats` gets them), the next round's (as `capl stats`). One call per
-    recording is one job of a map over a fleet's files. Returns `round`, `path`, `recordings`
+    recording is one job of a map over a fleet's files; a capl dataset among `paths` gives the
+    sums of each of its demonstrations. Returns `round`, `path`, `recordings`
     (`(name, samples)`) and the first round's `reports`."""
     ...
 
