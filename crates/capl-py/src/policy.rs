@@ -561,7 +561,7 @@ pub(crate) fn learn_recordings<'py>(
     };
     let streamed = py
         .detach(|| {
-            let recs = recordings_of(&paths, chain, &opts)?;
+            let recs = pipeline::Recording::of_paths(&paths, &chain.chain, &opts.import)?;
             let learned =
                 pipeline::learn_streamed(&chain.robot, &chain.chain, &recs, &cfg, &opts, &|_| {})?;
             Ok::<_, capl::PipelineError>((learned, recs))
@@ -573,24 +573,6 @@ pub(crate) fn learn_recordings<'py>(
         d.set_item("name", &r.name)?;
     }
     Ok((Model::of(streamed.learned), reports))
-}
-
-/// The demonstrations of `paths` read streaming: a ROS 2 recording each, every demonstration of
-/// a capl dataset.
-fn recordings_of(
-    paths: &[PathBuf],
-    chain: &Chain,
-    opts: &pipeline::StreamOptions,
-) -> capl::Result<Vec<pipeline::Recording>> {
-    let mut recs = Vec::new();
-    for p in paths {
-        if capl::dataset::is_capl_dataset(p)? {
-            recs.extend(pipeline::Recording::of_dataset(p, &chain.chain)?);
-        } else {
-            recs.push(pipeline::Recording::ros2(p, &opts.import));
-        }
-    }
-    Ok(recs)
 }
 
 /// How recordings are read streaming: the import options of [`learn_recordings`].
@@ -688,7 +670,7 @@ pub(crate) fn recording_stats<'py>(
     let (file, reports) = py
         .detach(|| {
             let after = pipeline::StatsFile::load_all(&after)?;
-            let recs = recordings_of(&paths, chain, &opts)?;
+            let recs = pipeline::Recording::of_paths(&paths, &chain.chain, &opts.import)?;
             let (file, reports) = pipeline::streamed_stats(
                 &chain.robot,
                 &chain.chain,

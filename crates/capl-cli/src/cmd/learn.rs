@@ -300,17 +300,9 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     let (learned, fixed, streamed) = match &kind {
         Inputs::Streamed(files) => {
             let opts = stream_options(&a.recording);
-            let mut recs = Vec::new();
-            for (p, is_dataset) in files {
-                if *is_dataset {
-                    recs.extend(
-                        pipeline::Recording::of_dataset(p, chain)
-                            .map_err(ctx(format!("'{}'", p.display())))?,
-                    );
-                } else {
-                    recs.push(pipeline::Recording::ros2(p, &opts.import));
-                }
-            }
+            let paths: Vec<PathBuf> = files.iter().map(|(p, _)| p.clone()).collect();
+            let recs = pipeline::Recording::of_paths(&paths, chain, &opts.import)
+                .map_err(ctx(format!("reading {label}")))?;
             out.stage(&format!(
                 "learning {} constraint(s) and the policy from {} demonstration(s), streaming",
                 recs.len(),

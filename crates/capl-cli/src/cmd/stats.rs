@@ -41,17 +41,8 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
     let after = pipeline::StatsFile::load_all(&a.after)
         .map_err(ctx("cannot read the earlier rounds' statistics"))?;
     let opts = stream_options(&a.recording);
-    let mut recs = Vec::new();
-    for (p, is_dataset) in &kinds {
-        if *is_dataset {
-            recs.extend(
-                pipeline::Recording::of_dataset(p, &robot.chain)
-                    .map_err(ctx(format!("'{}'", p.display())))?,
-            );
-        } else {
-            recs.push(pipeline::Recording::ros2(p, &opts.import));
-        }
-    }
+    let recs = pipeline::Recording::of_paths(&files, &robot.chain, &opts.import)
+        .map_err(ctx("reading the inputs"))?;
     let started = std::time::Instant::now();
     let counter = out.counter();
     let progress = |p: Progress| counter.report(p);

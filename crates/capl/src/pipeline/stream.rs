@@ -118,6 +118,27 @@ impl Recording {
         }
     }
 
+    /// The demonstrations of `paths` in order: each ROS 2 recording read with `import`, and
+    /// every demonstration of each capl dataset ([`Recording::of_dataset`]).
+    ///
+    /// # Errors
+    /// As [`Recording::of_dataset`]; a file that cannot be opened.
+    pub fn of_paths(
+        paths: &[PathBuf],
+        chain: &SerialChain,
+        import: &Ros2Import,
+    ) -> Result<Vec<Self>> {
+        let mut recs = Vec::with_capacity(paths.len());
+        for p in paths {
+            if capl_dataset::is_capl_dataset(p)? {
+                recs.extend(Self::of_dataset(p, chain)?);
+            } else {
+                recs.push(Self::ros2(p, import));
+            }
+        }
+        Ok(recs)
+    }
+
     /// Every demonstration of the capl dataset at `path`, each read from its own topic with
     /// the dataset's stamps and glitch detection off (a dataset's samples were filtered when
     /// they were imported): what [`learn`](super::learn()) learns from after
