@@ -236,7 +236,8 @@ pub(crate) struct LearnArgs {
     pub(crate) inputs: Vec<PathBuf>,
     /// Learn from statistics files (`capl stats`) instead: their sums merged (every round
     /// the task takes: the first for the constant task with one global model, two or three
-    /// otherwise; needs --urdf, --base, --tip).
+    /// otherwise), on the robot the files were made on (a shipped URDF's from the files;
+    /// another's needs --urdf).
     #[arg(long, value_name = "FILE", num_args = 1.., conflicts_with = "inputs")]
     pub(crate) from_stats: Vec<PathBuf>,
     #[command(flatten)]

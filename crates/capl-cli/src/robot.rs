@@ -112,6 +112,20 @@ pub(crate) fn for_metadata(
     )
 }
 
+/// The robot a statistics file was made on: its URDF (a shipped one) and links, unless
+/// --urdf says otherwise.
+pub(crate) fn for_stats(args: &RobotArgs, robot: &RobotInfo, path: &Path) -> Result<Robot> {
+    resolve(
+        args,
+        &Hint {
+            what: format!("statistics file '{}'", path.display()),
+            urdf_file: Some(&robot.urdf_file),
+            urdf_sha256: Some(&robot.urdf_sha256),
+            links: Some((&robot.base_link, &robot.tip_link)),
+        },
+    )
+}
+
 /// Loads a model file and its robot (refusing a URDF other than the model's).
 pub(crate) fn for_model(args: &RobotArgs, path: &Path) -> Result<(LearnedPolicy, Robot)> {
     let model = LearnedPolicy::load(path).map_err(ctx("cannot load the model file"))?;

@@ -1226,8 +1226,8 @@ fn learn_stream_reads_a_dataset_as_recordings_to_the_same_model() {
             );
         }
     }
-    // Statistics of a dataset, round by round, merge to the model its streaming learn writes.
-    let urdf = data("robots/kuka_lwr4plus.urdf");
+    // Statistics of a dataset, round by round, merge to the model its streaming learn writes
+    // (on the shipped robot the files name: no --urdf needed).
     let (d1, d2) = (
         dir.join("d1.capl-stats").display().to_string(),
         dir.join("d2.capl-stats").display().to_string(),
@@ -1246,7 +1246,7 @@ fn learn_stream_reads_a_dataset_as_recordings_to_the_same_model() {
         "stats", &ds_path, "--task", "generic", "--after", &d1, "-o", &d2,
     ]);
     assert_eq!(v["round"], 2);
-    let mut args = vec![
+    let args = vec![
         "learn",
         "--from-stats",
         &d1,
@@ -1256,7 +1256,6 @@ fn learn_stream_reads_a_dataset_as_recordings_to_the_same_model() {
         "-o",
         &m2s,
     ];
-    args.extend(lwr_args(&urdf));
     ok(&args);
     ok(&[
         "learn", &ds_path, "--stream", "--task", "generic", "-o", &m1s,

@@ -259,7 +259,8 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             )
         }
         Inputs::Recordings(files) | Inputs::Stats(files) => {
-            let what = if matches!(kind, Inputs::Stats(_)) {
+            let stats = matches!(kind, Inputs::Stats(_));
+            let what = if stats {
                 "statistics files"
             } else {
                 "recordings"
@@ -269,7 +270,16 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             } else {
                 format!("{} {what}", files.len())
             };
-            (robot_of_recordings(&a.robot)?, label, None)
+            let robot = match files.first() {
+                // The robot the sums were made on (every file's is checked when they merge).
+                Some(first) if stats => {
+                    let f = pipeline::StatsFile::load(first)
+                        .map_err(ctx("cannot read the statistics"))?;
+                    robot::for_stats(&a.robot, &f.robot, first)?
+                }
+                _ => robot_of_recordings(&a.robot)?,
+            };
+            (robot, label, None)
         }
     };
     let chain = &robot.chain;
