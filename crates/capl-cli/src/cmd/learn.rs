@@ -129,34 +129,25 @@ pub(crate) fn robot_of_recordings(args: &crate::args::RobotArgs) -> Result<robot
 }
 
 /// What the inputs are: one capl dataset, ROS 2 recordings, statistics files, or (--stream)
-/// capl datasets and recordings in any mix, each file with whether it is a dataset.
+/// capl datasets and recordings in any mix.
 enum Inputs {
     Dataset(PathBuf),
     Recordings(Vec<PathBuf>),
     Stats(Vec<PathBuf>),
-    Streamed(Vec<(PathBuf, bool)>),
-}
-
-/// Each file with whether it is a capl dataset.
-pub(crate) fn datasets_among(files: &[PathBuf]) -> Result<Vec<(PathBuf, bool)>> {
-    files
-        .iter()
-        .map(|f| {
-            let is =
-                capl::dataset::is_capl_dataset(f).map_err(ctx(format!("'{}'", f.display())))?;
-            Ok((f.clone(), is))
-        })
-        .collect()
+    Streamed(Vec<PathBuf>),
 }
 
 /// The robot of streamed inputs: the datasets' (one robot for all, `--urdf` overriding as for
 /// one dataset), or --urdf, --base and --tip for recordings alone.
 pub(crate) fn robot_of_streamed(
     args: &crate::args::RobotArgs,
-    files: &[(PathBuf, bool)],
+    files: &[PathBuf],
 ) -> Result<robot::Robot> {
     let mut found: Option<(robot::Robot, &PathBuf)> = None;
-    for (p, _) in files.iter().filter(|(_, is)| *is) {
+    for p in files {
+        if !capl::dataset::is_capl_dataset(p).map_err(ctx(format!("'{}'", p.display())))? {
+            continue;
+        }
         let header = capl::dataset::read_dataset_header(p)
             .map_err(ctx(format!("cannot read the dataset '{}'", p.display())))?;
         let r = robot::for_metadata(args, &header.metadata, p)?;
@@ -222,7 +213,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     let kind = if !a.from_stats.is_empty() {
         Inputs::Stats(files.clone())
     } else if a.stream {
-        Inputs::Streamed(datasets_among(&files)?)
+        Inputs::Streamed(files.clone())
     } else {
         classify(files.clone())?
     };
@@ -245,7 +236,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     let (robot, label, dataset) = match &kind {
         Inputs::Streamed(files) => {
             let label = match files.as_slice() {
-                [(p, _)] => p.display().to_string(),
+                [p] => p.display().to_string(),
                 _ => format!("{} files", files.len()),
             };
             (robot_of_streamed(&a.robot, files)?, label, None)
@@ -310,8 +301,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     let (learned, fixed, streamed) = match &kind {
         Inputs::Streamed(files) => {
             let opts = stream_options(&a.recording);
-            let paths: Vec<PathBuf> = files.iter().map(|(p, _)| p.clone()).collect();
-            let recs = pipeline::Recording::of_paths(&paths, chain, &opts.import)
+            let recs = pipeline::Recording::of_paths(files, chain, &opts.import)
                 .map_err(ctx(format!("reading {label}")))?;
             out.stage(&format!(
                 "learning {} constraint(s) and the policy from {} demonstration(s), streaming",

@@ -7,9 +7,7 @@ use capl::pipeline::{self, LearnConfig, Progress, TaskKind};
 use serde_json::json;
 
 use crate::args::{StatsArgs, TaskArg};
-use crate::cmd::learn::{
-    datasets_among, expand, planar_config, robot_of_streamed, stream_options, warn_reads,
-};
+use crate::cmd::learn::{expand, planar_config, robot_of_streamed, stream_options, warn_reads};
 use crate::error::{Result, ctx};
 use crate::output::Output;
 
@@ -24,8 +22,7 @@ pub(crate) fn run(a: &StatsArgs, out: &Output) -> Result<()> {
         .chain(a.robot.urdf.as_deref())
         .collect();
     let target = crate::paths::output("-o", &a.output, &inputs)?;
-    let kinds = datasets_among(&files)?;
-    let robot = robot_of_streamed(&a.robot, &kinds)?;
+    let robot = robot_of_streamed(&a.robot, &files)?;
     let cfg = LearnConfig {
         task: match a.task {
             TaskArg::PlanarSurface => TaskKind::PlanarSurface,
