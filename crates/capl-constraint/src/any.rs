@@ -76,6 +76,9 @@ impl ConstraintRegressor for AnyRegressor {
             }
         }
     }
+    fn is_planar_surface(&self) -> bool {
+        matches!(self, Self::PlanarSurface(_))
+    }
     fn form(&self) -> RegressorForm {
         match self {
             Self::Constant(r) => r.form(),

@@ -19,7 +19,7 @@ use capl_linalg::{LinalgError, RankTolerance};
 use rayon::prelude::*;
 
 use crate::error::{ConstraintError, Result};
-use crate::model::{ConstraintModel, EstimationOptions};
+use crate::model::{ConstraintModel, EstimationOptions, Spectrum};
 use crate::regressor::{ConstraintRegressor, RegressorForm};
 use crate::samples::Samples;
 use crate::statistics::check_dims;
@@ -291,7 +291,18 @@ fn finish<const N: usize, R: ConstraintRegressor>(
         vectors,
         mean,
     } = m.solve(task)?;
-    ConstraintModel::from_eigen(regressor, eigenvalues, 0, m.t, opts, |s| {
+    // Φ_A = I: Q_a = I (tr n), unit eigenvectors, tr R_A = mean ‖u‖².
+    let spectrum = Spectrum {
+        w_norm_sq: vec![1.0; eigenvalues.len()],
+        eigenvalues,
+        tr_q: N as f64,
+        tr_r: m.outer.trace() / m.t as f64,
+        dropped_rank: 0,
+        identities: 0,
+        identity_response: Vec::new(),
+        samples: m.t,
+    };
+    ConstraintModel::from_eigen(regressor, spectrum, opts, |s| {
         (
             Mat::from_fn(s, N, |r, j| vectors[(j, r)]),
             Mat::from_fn(s, usize::from(task), |r, _| vectors.column(r).dot(&mean)),

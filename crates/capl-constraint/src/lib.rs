@@ -16,7 +16,8 @@
 //! | locally weighted regressors, receptive fields | §3.4, eq 25 | [`LocallyWeighted`], [`ReceptiveFields`] |
 //! | streaming, mergeable statistics | eqs 18, 20, 21 | [`SampleStatistics`] |
 //! | the estimate, `N(x)`, split, `J1` | eqs 13, 22-23, Note 1 | [`ConstraintModel`], [`ConstraintWorkspace`] |
-//! | constraint count and diagnosis | §3.2, §4.1 | [`ConstraintDiagnosis`] |
+//! | constraint count and diagnosis, each row's strength | §3.2, §4.1 | [`ConstraintDiagnosis`], [`RowStrength`] |
+//! | the surface normals of a planar constraint | eq 29 | [`PlanarNormals`] |
 //! | similarity `J_{1,k,l}` | eq 46 | [`similarity_matrix`] (or [`similarity_from_statistics`]), [`window_similarity`] |
 //! | automatic segmentation (beyond the paper) | §7.2 | [`segment`], [`merge_segments`], [`segment_and_merge`], [`boundary_score`] |
 //!
@@ -52,6 +53,7 @@ mod fields;
 mod fit;
 mod local;
 mod model;
+mod normals;
 mod regressor;
 mod robust;
 mod samples;
@@ -63,7 +65,10 @@ pub use any::{AnyRegressor, AnyRegressorWorkspace};
 pub use error::{ConstraintError, Result};
 pub use fields::{KMeansOptions, ReceptiveFields};
 pub use local::{LocalFit, LocallyWeighted, LocallyWeightedWorkspace, fit_local};
-pub use model::{ConstraintDiagnosis, ConstraintModel, ConstraintWorkspace, EstimationOptions};
+pub use model::{
+    ConstraintDiagnosis, ConstraintModel, ConstraintWorkspace, EstimationOptions, RowStrength,
+};
+pub use normals::{PLANAR_ROW_TOLERANCE, PlanarNormals};
 pub use regressor::{
     Constant, ConstraintRegressor, FnRegressor, PlanarSurface, RegressorFn, RegressorForm,
 };

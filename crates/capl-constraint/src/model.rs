@@ -6,9 +6,12 @@ use std::borrow::Cow;
 use std::fmt;
 
 use capl_linalg::faer::Mat;
-use capl_linalg::{EigenGap, OrthonormalRows, RankTolerance, eigen_gap, orthonormalise_constraint};
+use capl_linalg::{
+    EigenGap, OrthonormalRows, RankTolerance, eigen_gap, gap_ratios, orthonormalise_constraint,
+};
 
 use crate::error::{ConstraintError, Result};
+use crate::normals::{PLANAR_ROW_TOLERANCE, PlanarNormals};
 use crate::regressor::ConstraintRegressor;
 use crate::samples::Samples;
 use crate::statistics::{Evaluator, SampleStatistics, check_dims};
@@ -16,10 +19,17 @@ use crate::statistics::{Evaluator, SampleStatistics, check_dims};
 /// How the constraint is estimated.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EstimationOptions {
-    /// The constraint count `s` (rows of `A`). `None`: chosen from the eigenvalue gap, which
-    /// then must reach [`min_gap_ratio`](Self::min_gap_ratio). With `Some(s)` the gap is still
-    /// analysed, and the diagnosis says whether the data agree (§3.2, §4.1).
+    /// The constraint count `s` (rows of `A`). `None`: chosen from the data — the number of
+    /// rows they support ([`ConstraintDiagnosis::supported`]) when
+    /// [`max_constraints`](Self::max_constraints) is given, otherwise the largest eigenvalue
+    /// gap, which then must reach [`min_gap_ratio`](Self::min_gap_ratio). With `Some(s)` the
+    /// gap is still analysed, and the diagnosis says whether the data agree (§3.2, §4.1).
     pub constraints: Option<usize>,
+    /// The most constraints the task can have (e.g. 3 for a tool on a flat surface, §4.1),
+    /// used when [`constraints`](Self::constraints) is `None`: `s` is then the number of rows
+    /// the data support up to this maximum, or the maximum itself when no clear gap separates
+    /// any rows (the diagnosis says so).
+    pub max_constraints: Option<usize>,
     /// Ratio `λ_{s+1} / λ_s` that counts as a clear gap (default 10: an order of magnitude).
     pub min_gap_ratio: f64,
     /// Excitation tolerance of the normalisation `Q_a = mean Φ_A Φ_Aᵀ` (eq 20): regressor
@@ -40,6 +50,7 @@ impl Default for EstimationOptions {
     fn default() -> Self {
         Self {
             constraints: None,
+            max_constraints: None,
             min_gap_ratio: 10.0,
             excitation: RankTolerance::Relative(1e-6),
             tolerance: RankTolerance::Default,
@@ -58,6 +69,59 @@ impl EstimationOptions {
     }
 }
 
+/// How well the data hold one candidate constraint row `θ = [w_A w_b]` (a generalised
+/// eigenvector), against how much arbitrary motion violates it.
+///
+/// Both responses are relative, so rows of any scale compare: `data` is the RMS residual
+/// `w_A Φ_A u - w_b Φ_b` over the samples divided by `‖w_A‖ · RMS ‖Φ_A u‖`; `random` is the
+/// RMS of `w_A Φ_A v` for arbitrary (isotropic) joint motion `v` divided by
+/// `‖w_A‖ · RMS ‖Φ_A v‖`, i.e. `√(w_A Q_a w_Aᵀ / (‖w_A‖² tr Q_a))` (eq 20's `Q_a`). A row
+/// with a tiny `random` responds to no motion: the data cannot show it to be a constraint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RowStrength {
+    /// Relative RMS residual of the row on the data.
+    pub data: f64,
+    /// Relative RMS response of the row to arbitrary motion.
+    pub random: f64,
+    /// `data / random`: the fraction of arbitrary motion's violation that the data show (0:
+    /// held exactly; near 1: no constraint at all). It is `√(λ tr Q_a / tr R_A)` for the
+    /// row's eigenvalue `λ`, with `R_A = mean Φ_A u uᵀ Φ_Aᵀ`.
+    pub ratio: f64,
+}
+
+impl RowStrength {
+    /// The strength of an eigenpair with eigenvalue `lambda` whose `w_A` part has squared
+    /// norm `w_norm_sq` and `w_A Q_a w_Aᵀ = 1` (the GEVP's normalisation), given `tr Q_a` and
+    /// `tr R_A`.
+    pub(crate) fn of(lambda: f64, w_norm_sq: f64, tr_q: f64, tr_r: f64) -> Self {
+        let lambda = lambda.max(0.0);
+        let (w, q, r) = (
+            w_norm_sq.max(f64::MIN_POSITIVE),
+            tr_q.max(f64::MIN_POSITIVE),
+            tr_r.max(f64::MIN_POSITIVE),
+        );
+        Self {
+            data: (lambda / (w * r)).sqrt(),
+            random: (1.0 / (w * q)).sqrt().min(1.0),
+            ratio: (lambda * q / r).sqrt(),
+        }
+    }
+}
+
+/// The data of an estimate, for the diagnosis: the finite eigenvalues (ascending), the squared
+/// norms of their eigenvectors' `w_A` parts, `tr Q_a`, `tr R_A` and what was left out.
+#[derive(Debug, Clone)]
+pub(crate) struct Spectrum {
+    pub(crate) eigenvalues: Vec<f64>,
+    pub(crate) w_norm_sq: Vec<f64>,
+    pub(crate) tr_q: f64,
+    pub(crate) tr_r: f64,
+    pub(crate) dropped_rank: usize,
+    pub(crate) identities: usize,
+    pub(crate) identity_response: Vec<f64>,
+    pub(crate) samples: usize,
+}
+
 /// What the eigenvalues say about the estimate (§3.2 last paragraph, §4.1).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConstraintDiagnosis {
@@ -67,8 +131,9 @@ pub struct ConstraintDiagnosis {
     pub s: usize,
     /// Whether `s` was given (`true`) or chosen from the gap.
     pub s_given: bool,
-    /// Whether a given `s` was the caller's default rather than the user's choice (reports
-    /// only; set by callers, `false` from the estimation).
+    /// Whether `s` was the caller's default rather than the user's choice, e.g. what the
+    /// data support up to a task's maximum (reports only; set by callers, `false` from the
+    /// estimation).
     pub s_defaulted: bool,
     /// All finite generalised eigenvalues, ascending: each is the mean squared residual
     /// `(1/T) Σ (θᵀ h)²` of its eigenvector under the normalisation `θᵀ Q θ = 1`.
@@ -77,6 +142,29 @@ pub struct ConstraintDiagnosis {
     pub gap: EigenGap,
     /// Regressor directions never excited by the data (`w_A - rank Q_a`).
     pub dropped_rank: usize,
+    /// Identities of the regressors at these states left out before the fit: combinations
+    /// of `Φ_A`'s rows that respond to (almost) no motion, such as `x_Tᵀ ẋ_T = 0` of the
+    /// planar regressors (eq 29). A candidate is a direction of `Q_a` among the regressors'
+    /// structural identities (the left null space of `Φ_A(x)`) below a clear gap of `Q_a`'s
+    /// spectrum. The candidates are left out when a row the fit would return responds to
+    /// arbitrary motion no more than they do (within `√min_gap_ratio`): such a row is an
+    /// identity, not a constraint. They are not counted as constraints (nor as missing ones).
+    pub identities: usize,
+    /// The relative response to arbitrary motion ([`RowStrength::random`]) of each identity
+    /// left out.
+    pub identity_response: Vec<f64>,
+    /// The strength of every eigenpair, in the order of [`eigenvalues`](Self::eigenvalues):
+    /// the first `s` are the learnt rows'.
+    pub strengths: Vec<RowStrength>,
+    /// The number of rows the data support: the largest `k` (up to the task's maximum, or to
+    /// a given `s`) after which the next eigenvalue is at least `min_gap_ratio` times larger,
+    /// i.e. the `k` rows are held clearly better than any other combination; 0 when no such
+    /// gap exists.
+    pub supported: usize,
+    /// For eq 29's planar-surface regressors: the surface normals the learnt rows imply
+    /// (from the height row and from the tilt rows) and how far the rows of one flat surface
+    /// lie from them; `None` for other regressors.
+    pub planar: Option<PlanarNormals>,
     /// Samples used.
     pub samples: usize,
     /// `true` for `b = 0` (scaled SVD), `false` for the GEVP with a task.
@@ -98,8 +186,10 @@ impl fmt::Display for ConstraintDiagnosis {
             self.s,
             match (self.s_given, self.s_defaulted) {
                 (true, false) => "given",
-                (true, true) => "the task's default for this chain",
-                (false, _) => "from the eigenvalue gap",
+                (_, true) if self.supported == 0 || self.s_given =>
+                    "the task's maximum for this chain: no clear eigenvalue gap below it",
+                (_, true) => "what the data support, up to the task's maximum for this chain",
+                (false, false) => "from the eigenvalue gap",
             }
         )?;
         let shown: Vec<String> = self
@@ -118,7 +208,104 @@ impl fmt::Display for ConstraintDiagnosis {
                 ""
             }
         )?;
-        write!(f, "{}", self.gap)?;
+        if self.identities > 0 {
+            let resp: Vec<String> = self
+                .identity_response
+                .iter()
+                .map(|r| format!("{r:.1e}"))
+                .collect();
+            writeln!(
+                f,
+                "{} identities of the regressors at these states left out (they respond to almost \
+                 no motion: relative response {}), not counted as constraints",
+                self.identities,
+                resp.join(", ")
+            )?;
+        }
+        if !self.strengths.is_empty() {
+            let rows: Vec<String> = self
+                .strengths
+                .iter()
+                .take(self.s)
+                .map(|r| format!("{:.1} %", 100.0 * r.ratio))
+                .collect();
+            let next = self
+                .strengths
+                .get(self.s)
+                .map(|r| format!("; the next candidate {:.1} %", 100.0 * r.ratio))
+                .unwrap_or_default();
+            writeln!(
+                f,
+                "row strength (the data's violation as a share of arbitrary motion's): {}{}",
+                rows.join(", "),
+                next
+            )?;
+            if self.supported < self.s {
+                writeln!(
+                    f,
+                    "the data support {} of the {} rows: row(s) {}..={} are held no clearly better \
+                     than other combinations, so they are not identifiable from these \
+                     demonstrations",
+                    self.supported,
+                    self.s,
+                    self.supported + 1,
+                    self.s
+                )?;
+            }
+        }
+        if let Some(p) = &self.planar {
+            let v = |n: &[f64; 3]| format!("[{:.4}, {:.4}, {:.4}]", n[0], n[1], n[2]);
+            write!(f, "surface normal from the height row {}", v(&p.position))?;
+            if let (Some(t), Some(a)) = (&p.tilt, p.angle) {
+                write!(
+                    f,
+                    ", from the tilt rows {} ({:.2}° apart)",
+                    v(t),
+                    a.to_degrees()
+                )?;
+            }
+            writeln!(f)?;
+            if self.s >= 2 && !p.tilt_identified() {
+                let [d1, d2] = p.structured_tilt_distance;
+                writeln!(
+                    f,
+                    "the orientation constraints are not identifiable from these data: the tilt \
+                     rows of the height row's normal lie {d1:.2} and {d2:.2} (of a unit row; \
+                     within {PLANAR_ROW_TOLERANCE} counts as held) outside the learnt rows, \
+                     which hold other rotations the demonstration also kept; demonstrate with \
+                     the tool turning about its axis (by some ±30°) while wiping"
+                )?;
+            }
+        }
+        let fewer = self.gap.suggested.is_some_and(|k| k < self.s);
+        if !self.strengths.is_empty() && (self.supported < self.s || fewer) {
+            // The gap reading's advice (more regressors) does not apply to rows the data
+            // cannot identify, nor when a clear gap follows the s-th row as well: say only
+            // what the eigenvalues show.
+            let g = self.gap;
+            match g.suggested {
+                Some(k) if self.supported >= self.s => write!(
+                    f,
+                    "the largest eigenvalue gap follows row {k} (ratio {:.3e}); the gap after \
+                     row {} is clear too (ratio {:.3e})",
+                    g.largest_ratio,
+                    self.s,
+                    g.ratio_at_expected.unwrap_or(f64::NAN)
+                )?,
+                Some(k) => write!(
+                    f,
+                    "{k} significantly small eigenvalue(s) (largest gap ratio {:.3e})",
+                    g.largest_ratio
+                )?,
+                None => write!(
+                    f,
+                    "no clear eigen-gap (largest ratio {:.3e})",
+                    g.largest_ratio
+                )?,
+            }
+        } else {
+            write!(f, "{}", self.gap)?;
+        }
         if self.dropped_rank > 0 {
             write!(
                 f,
@@ -171,17 +358,67 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             });
         }
         stats.ensure_informative()?;
-        let eig = stats
+        let q_a = stats.gevp().q_a_mean()?;
+        let r = stats.gevp().r_mean()?;
+        let tr_q: f64 = (0..q_a.nrows()).map(|i| q_a[(i, i)]).sum();
+        let tr_r: f64 = (0..q_a.nrows()).map(|i| r[(i, i)]).sum();
+        let candidates = identities_of(&q_a, stats.identities().unwrap_or(0), opts.min_gap_ratio)?;
+        let mut eig = stats
             .gevp()
-            .solve_with_excitation(opts.excitation, opts.tolerance)?;
-        Self::from_eigen(
-            regressor,
-            eig.eigenvalues.clone(),
-            eig.dropped_rank,
-            stats.samples(),
-            opts,
-            |s| (eig.w_a_matrix(s), eig.w_b_matrix(s)),
-        )
+            .solve_excluding(opts.excitation, opts.tolerance, 0)?;
+        // The candidates are left out when they would be taken as constraints: when one of
+        // the rows a fit could return responds to arbitrary motion no more than the candidates
+        // do (within √min_gap_ratio). Otherwise the data resolve them and they stay in: a true
+        // row keeps its small components along them.
+        let mut identities = 0;
+        let unexcited = eig.dropped_rank;
+        if let Some(level) = candidates
+            .iter()
+            .copied()
+            .reduce(f64::max)
+            .map(|r| r * opts.min_gap_ratio.sqrt())
+        {
+            let rows = opts
+                .constraints
+                .or(opts.max_constraints)
+                .unwrap_or(regressor.action_dim())
+                .min(eig.eigenvalues.len());
+            let identity_like = (0..rows).any(|k| {
+                let w: f64 = (0..eig.w_a).map(|j| eig.eigenvectors[(j, k)].powi(2)).sum();
+                RowStrength::of(eig.eigenvalues[k], w, tr_q, tr_r).random <= level
+            });
+            if identity_like {
+                identities = candidates.len();
+                eig = stats
+                    .gevp()
+                    .solve_excluding(opts.excitation, opts.tolerance, identities)?;
+            }
+        }
+        // Candidates below the excitation tolerance have no eigenpair either way: they are
+        // identities too, not directions the data failed to excite.
+        if identities == 0 {
+            identities = candidates.len().min(unexcited);
+        }
+        let identity_response: Vec<f64> = candidates.iter().take(identities).copied().collect();
+        let w_a = eig.w_a;
+        let w_norm_sq = (0..eig.eigenvalues.len())
+            .map(|k| (0..w_a).map(|j| eig.eigenvectors[(j, k)].powi(2)).sum())
+            .collect();
+        let excited = eig.w_a - eig.dropped_rank;
+        let spectrum = Spectrum {
+            eigenvalues: eig.eigenvalues.clone(),
+            w_norm_sq,
+            tr_q,
+            tr_r,
+            // Directions below the excitation tolerance, apart from the identities.
+            dropped_rank: (w_a - excited).saturating_sub(identities),
+            identities: identities.min(w_a - excited),
+            identity_response,
+            samples: stats.samples(),
+        };
+        Self::from_eigen(regressor, spectrum, opts, |s| {
+            (eig.w_a_matrix(s), eig.w_b_matrix(s))
+        })
     }
 
     /// Errors unless `opts.min_gap_ratio` is a usable eigen-gap ratio.
@@ -203,18 +440,47 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
     /// entry is positive, and the diagnosis.
     pub(crate) fn from_eigen(
         regressor: R,
-        eigenvalues: Vec<f64>,
-        dropped_rank: usize,
-        samples: usize,
+        spectrum: Spectrum,
         opts: EstimationOptions,
         take: impl FnOnce(usize) -> (Mat<f64>, Mat<f64>),
     ) -> Result<Self> {
-        let gap = eigen_gap(&eigenvalues, opts.constraints, opts.min_gap_ratio)?;
+        let Spectrum {
+            eigenvalues,
+            w_norm_sq,
+            tr_q,
+            tr_r,
+            dropped_rank,
+            identities,
+            identity_response,
+            samples,
+        } = spectrum;
         let n = regressor.action_dim();
-        let s = match (opts.constraints, gap.suggested) {
-            (Some(s), _) => s,
-            (None, Some(k)) => k,
-            (None, None) => {
+        let strengths: Vec<RowStrength> = eigenvalues
+            .iter()
+            .zip(&w_norm_sq)
+            .map(|(&l, &w)| RowStrength::of(l, w, tr_q, tr_r))
+            .collect();
+        let cap = opts
+            .constraints
+            .or(opts.max_constraints)
+            .unwrap_or(eigenvalues.len())
+            .min(n);
+        let supported = supported_rows(&eigenvalues, cap, opts.min_gap_ratio);
+        let expected = opts.constraints.or(opts
+            .max_constraints
+            .map(|m| if supported > 0 { supported } else { m }));
+        let gap = eigen_gap(&eigenvalues, expected, opts.min_gap_ratio)?;
+        let s = match (opts.constraints, opts.max_constraints, gap.suggested) {
+            (Some(s), _, _) => s,
+            (None, Some(m), _) => {
+                if supported > 0 {
+                    supported
+                } else {
+                    m
+                }
+            }
+            (None, None, Some(k)) => k,
+            (None, None, None) => {
                 return Err(ConstraintError::NoClearGap {
                     eigenvalues,
                     largest_ratio: gap.largest_ratio,
@@ -254,6 +520,15 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             eigenvalues,
             gap,
             dropped_rank,
+            identities,
+            identity_response,
+            strengths,
+            supported,
+            planar: if regressor.is_planar_surface() {
+                PlanarNormals::of(&w_a).ok()
+            } else {
+                None
+            },
             samples,
             task_free: regressor.w_b() == 0,
         };
@@ -321,6 +596,11 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             eigenvalues: Vec::new(),
             gap: eigen_gap(&[], Some(s), 1.0)?,
             dropped_rank: 0,
+            identities: 0,
+            identity_response: Vec::new(),
+            strengths: Vec::new(),
+            supported: 0,
+            planar: None,
             samples: 0,
             task_free: regressor.w_b() == 0,
         };
@@ -616,4 +896,52 @@ impl<W> ConstraintWorkspace<W> {
 #[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// The number of rows the data support among the `cap` smallest eigenvalues: the largest
+/// `k ≤ cap` with `λ_{k+1} / λ_k ≥ min_gap_ratio` (0 when there is none, or no eigenvalue
+/// after the `cap`-th to compare with).
+pub(crate) fn supported_rows(eigenvalues: &[f64], cap: usize, min_gap_ratio: f64) -> usize {
+    let ratios = gap_ratios(eigenvalues);
+    (1..=cap.min(ratios.len()))
+        .rev()
+        .find(|&k| ratios[k - 1] >= min_gap_ratio)
+        .unwrap_or(0)
+}
+
+/// The candidate identities of a fit, least excited first, as their relative responses
+/// `√(μ / tr Q_a)` to arbitrary motion: among the `structural` least excited directions of
+/// `Q_a` (at most the left null space's dimension at the observed states), those below the
+/// largest clear gap of `Q_a`'s spectrum there (a ratio of at least `min_gap_ratio` to the next
+/// direction's excitation). Exactly unexcited directions count too.
+///
+/// The per-state count alone would be too many when the regressors change with the state
+/// (what is an identity at one pose is excited at another); the gap alone could take a
+/// direction that is merely scaled small for one. Both together take what every state
+/// leaves (nearly) unexcited; the caller leaves them out only when they would be taken as
+/// constraints.
+fn identities_of(q_a: &Mat<f64>, structural: usize, min_gap_ratio: f64) -> Result<Vec<f64>> {
+    let w_a = q_a.nrows();
+    let structural = structural.min(w_a.saturating_sub(1));
+    if structural == 0 {
+        return Ok(Vec::new());
+    }
+    let sym = Mat::from_fn(w_a, w_a, |i, j| 0.5 * (q_a[(i, j)] + q_a[(j, i)]));
+    let mu = sym
+        .self_adjoint_eigenvalues(capl_linalg::faer::Side::Lower)
+        .map_err(|_| capl_linalg::LinalgError::NoConvergence {
+            what: "eigenvalues of Q_a (identities of the regressors)",
+        })?;
+    let mut mu: Vec<f64> = mu.into_iter().map(|v| v.max(0.0)).collect();
+    mu.sort_by(f64::total_cmp);
+    let tr: f64 = mu.iter().sum();
+    let ratios = gap_ratios(&mu);
+    let k = (1..=structural)
+        .rev()
+        .find(|&k| ratios[k - 1] >= min_gap_ratio)
+        .unwrap_or(0);
+    Ok(mu[..k]
+        .iter()
+        .map(|&m| (m / tr.max(f64::MIN_POSITIVE)).sqrt())
+        .collect())
 }

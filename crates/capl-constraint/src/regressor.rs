@@ -45,6 +45,13 @@ pub trait ConstraintRegressor: Send + Sync {
         RegressorForm::StateDependent
     }
 
+    /// Whether `Φ_A` is eq 29's `J_T = [J_p; J_x; J_y]` of a tool on a flat surface (9 rows),
+    /// so that the learnt rows imply surface normals ([`PlanarNormals`](crate::PlanarNormals),
+    /// reported in the diagnosis). Default `false`.
+    fn is_planar_surface(&self) -> bool {
+        false
+    }
+
     /// Writes `Φ_A(x)` into `phi_a` (`w_A x n`) and `Φ_b(x)` into `phi_b` (`w_b`).
     ///
     /// Callers guarantee the buffer sizes and, when [`state_dim`](Self::state_dim) is `Some`,
@@ -215,6 +222,10 @@ impl PlanarSurface {
 
 impl ConstraintRegressor for PlanarSurface {
     type Workspace = ChainData;
+
+    fn is_planar_surface(&self) -> bool {
+        true
+    }
 
     fn name(&self) -> Cow<'static, str> {
         Cow::Borrowed(if self.task {

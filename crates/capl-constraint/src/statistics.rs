@@ -20,6 +20,7 @@ const CHUNK: usize = 8192;
 pub struct SampleStatistics {
     h: ConstraintStatistics,
     actions: ActionSummary,
+    identities: Option<usize>,
 }
 
 /// What no constraint can be learnt from: the action energy `Σ ‖u‖²`, and whether every action
@@ -133,6 +134,9 @@ pub struct SampleStatisticsParts {
     pub first_action: Vec<f64>,
     /// Whether every action equals the first.
     pub all_equal: bool,
+    /// The regressor's identities at the probed states ([`SampleStatistics::identities`]);
+    /// `None` when no state was probed (statistics files written before it was kept).
+    pub identities: Option<usize>,
 }
 
 impl SampleStatistics {
@@ -143,6 +147,7 @@ impl SampleStatistics {
             action_sq_sum: self.actions.sq_sum,
             first_action: self.actions.first.clone(),
             all_equal: self.actions.all_equal,
+            identities: self.identities,
         }
     }
 
@@ -165,6 +170,7 @@ impl SampleStatistics {
                 first: p.first_action,
                 all_equal: p.all_equal,
             },
+            identities: p.identities,
         })
     }
 
@@ -176,6 +182,7 @@ impl SampleStatistics {
         Ok(Self {
             h: ConstraintStatistics::new(reg.w_a(), reg.w_b())?,
             actions: ActionSummary::new(),
+            identities: None,
         })
     }
 
@@ -234,6 +241,7 @@ impl SampleStatistics {
         if reg.form().is_state_independent() {
             if start < end {
                 ev.load(reg, samples, start)?;
+                self.note_identities(ev.phi_a.as_ref());
                 let before = self.h.samples() as usize;
                 self.h
                     .push_samples_fixed_phi(
@@ -264,6 +272,7 @@ impl SampleStatistics {
         if !block.fits(w_a, w_b, n) {
             block = BlockWorkspace::new(w_a, w_b, n);
         }
+        let mut probe = None;
         let result = (|| {
             let mut push = self.h.block_push(&mut block)?;
             if ev.x.len() != samples.state_dim() {
@@ -281,6 +290,9 @@ impl SampleStatistics {
                 // x and u read in place when the samples' columns are contiguous (no copy).
                 let x = col_slice(samples.x_at(t), x_buf);
                 reg.evaluate(ws, x, phi_a.as_mut(), phi_b)?;
+                if t == start {
+                    probe = Some(left_null_dim(phi_a.as_ref()));
+                }
                 let u = col_slice(samples.u_at(t), u_buf);
                 push.push_sample(phi_a.as_ref(), u, phi_b)
                     .map_err(|e| map_err(e, t))?;
@@ -289,7 +301,27 @@ impl SampleStatistics {
             Ok(())
         })();
         ev.block = block;
+        if let Some(k) = probe {
+            self.identities = Some(self.identities.map_or(k, |m| m.min(k)));
+        }
         result
+    }
+
+    /// Notes the identities of `Φ_A` at one state (see [`identities`](Self::identities)).
+    fn note_identities(&mut self, phi_a: capl_linalg::faer::MatRef<'_, f64>) {
+        let k = left_null_dim(phi_a);
+        self.identities = Some(self.identities.map_or(k, |m| m.min(k)));
+    }
+
+    /// The regressor's identities at the observed states: the dimension of the left null
+    /// space of `Φ_A(x)` (combinations `w` with `w Φ_A(x) = 0`, which every motion satisfies),
+    /// the smallest over the states probed (the first of every block of samples pushed, so
+    /// the generic count, not a singular pose's). `None` before any sample.
+    ///
+    /// For the planar regressors `J_T` (eq 29) of an arm with a wrist this is 3 (`x_Tᵀ ẋ_T`,
+    /// `y_Tᵀ ẏ_T` and `x_Tᵀ ẏ_T + y_Tᵀ ẋ_T` vanish for every motion); for `Φ_A = I` it is 0.
+    pub fn identities(&self) -> Option<usize> {
+        self.identities
     }
 
     /// Adds the statistics of disjoint data (another demonstration, window or chunk).
@@ -299,6 +331,10 @@ impl SampleStatistics {
     pub fn merge(&mut self, other: &Self) -> Result<()> {
         self.h.merge(&other.h)?;
         self.actions.merge(&other.actions);
+        self.identities = match (self.identities, other.identities) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
         Ok(())
     }
 
@@ -346,4 +382,30 @@ impl SampleStatistics {
         }
         Ok(())
     }
+}
+
+/// Relative singular-value tolerance below which a direction of `Φ_A(x)` counts as exactly
+/// unexcited at that state: well above the rounding of a regressor's evaluation (about
+/// `1e-16` of its largest singular value), far below any physical response.
+const IDENTITY_TOLERANCE: f64 = 1e-9;
+
+/// `w_A - rank Φ_A(x)`: the dimension of the combinations of the regressor's rows that no
+/// motion excites at this state.
+pub(crate) fn left_null_dim(phi_a: capl_linalg::faer::MatRef<'_, f64>) -> usize {
+    let (w_a, n) = (phi_a.nrows(), phi_a.ncols());
+    if w_a == 0 {
+        return 0;
+    }
+    let Ok(sv) = phi_a.singular_values() else {
+        return 0;
+    };
+    let largest = sv.iter().copied().fold(0.0f64, f64::max);
+    if largest <= 0.0 {
+        return w_a;
+    }
+    let rank = sv
+        .iter()
+        .filter(|&&v| v > IDENTITY_TOLERANCE * largest)
+        .count();
+    w_a - rank.min(w_a.min(n))
 }

@@ -151,10 +151,26 @@ fn planar_surface_with_task_recovers_b() {
         // With a task the data identify the row space less sharply: the alignment error
         // e = W Φ_b decays to zero, so late samples nearly satisfy extra relations (the 4th
         // eigenvalue is ~1e-8 against ~1e-14 for the true three). The fit itself is exact (J1
-        // below), the row space is right to 1.2e-4 and 1.1e-3 on these two demonstrations.
+        // below), the row space is right to 4.7e-5 and 9.0e-4 on these two demonstrations.
+        // Q_a's two least excited directions (the tool spins about its axis) are not
+        // identities here: the noise-free data resolve them far above their violation floor,
+        // and leaving them out would cost the rows their small components along them.
+        assert_eq!(model.diagnosis().identities, 0, "{}", model.diagnosis());
         let err = angle_error(&model, demo);
         println!("task case: principal angle sine {err:.3e}");
         assert!(err < 5e-3, "principal angle sine {err:e}");
+        let mut ws = model.workspace();
+        let mut worst_a = 0.0f64;
+        for t in (0..800).step_by(53) {
+            let q: Vec<f64> = (0..7).map(|i| demo.q[(i, t)]).collect();
+            model.evaluate(&mut ws, &q).unwrap();
+            let r = ws.rank();
+            let learnt = DMatrix::from_row_slice(r, 7, &ws.a_orthonormal()[..r * 7]);
+            let (a, _) = truth(&chain, &q, &demo.normal, &demo.point);
+            worst_a = worst_a.max(max_principal_sin(&learnt, &a));
+        }
+        println!("task case: A(x) principal angle sine {worst_a:.3e}");
+        assert!(worst_a < 1e-4, "A(x) principal angle sine {worst_a:e}");
         // The task-space action A⁺b does not depend on how the rows are mixed: compare it with
         // the ground truth at training states and at unseen states.
         let mut ws = model.workspace();

@@ -33,8 +33,9 @@ pub struct ConstraintEigen {
     pub w_a: usize,
     /// Length of `Φ_b`.
     pub w_b: usize,
-    /// `w_A - rank(Q_a)`: regressor directions never excited by the data. Non-zero means the
-    /// regressors are redundant or the data lacks variety; those directions get no eigenpair.
+    /// Regressor directions given no eigenpair: those of `Q_a` at or below the excitation
+    /// tolerance (never excited by the data: redundant regressors or data without variety),
+    /// and any identities left out by [`constraint_gevp_excluding`].
     pub dropped_rank: usize,
 }
 
@@ -61,14 +62,19 @@ struct QaBasis {
     f: Mat<f64>,
 }
 
-fn qa_basis(q_a: MatRef<'_, f64>, tol: RankTolerance) -> Result<QaBasis> {
+fn qa_basis(q_a: MatRef<'_, f64>, tol: RankTolerance, excluded: usize) -> Result<QaBasis> {
     let w_a = q_a.nrows();
     let max_diag = (0..w_a).map(|i| q_a[(i, i)]).fold(0.0f64, f64::max);
     if max_diag <= 0.0 {
         return Err(LinalgError::NoPositiveDirection { largest: max_diag });
     }
-    // 1. Cholesky when Q_a is clearly definite: c = L⁻ᵀ.
-    if let Ok(llt) = q_a.llt(Side::Lower) {
+    // 1. Cholesky when Q_a is clearly definite and nothing is excluded: c = L⁻ᵀ.
+    let llt = if excluded == 0 {
+        q_a.llt(Side::Lower).ok()
+    } else {
+        None
+    };
+    if let Some(llt) = llt {
         let l = llt.L();
         let min_piv = (0..w_a)
             .map(|i| l[(i, i)] * l[(i, i)])
@@ -97,7 +103,11 @@ fn qa_basis(q_a: MatRef<'_, f64>, tol: RankTolerance) -> Result<QaBasis> {
             largest,
         });
     }
-    let first = lambda.iter().position(|&l| l > thr).unwrap_or(w_a);
+    let first = lambda
+        .iter()
+        .position(|&l| l > thr)
+        .unwrap_or(w_a)
+        .max(excluded.min(w_a - 1));
     let c = Mat::from_fn(w_a, w_a - first, |i, k| {
         v[(i, first + k)] / lambda[first + k].sqrt()
     });
@@ -203,7 +213,7 @@ pub fn constraint_gevp(
     q_a: MatRef<'_, f64>,
     tol: RankTolerance,
 ) -> Result<ConstraintEigen> {
-    gevp_impl(r, q_a, tol, tol, true)
+    gevp_impl(r, q_a, tol, tol, true, 0)
 }
 
 /// [`constraint_gevp`] with a separate tolerance `excitation` for the range of `Q_a` (step 1):
@@ -229,7 +239,30 @@ pub fn constraint_gevp_with_excitation(
     excitation: RankTolerance,
     tol: RankTolerance,
 ) -> Result<ConstraintEigen> {
-    gevp_impl(r, q_a, excitation, tol, false)
+    gevp_impl(r, q_a, excitation, tol, false, 0)
+}
+
+/// [`constraint_gevp_with_excitation`] that also leaves out the `identities` least excited
+/// directions of `Q_a` (its eigenvectors of the smallest eigenvalues; the count includes those
+/// already below the excitation tolerance, and at least one direction is always kept).
+///
+/// These are the regressor combinations that respond to (almost) no motion at the observed
+/// states, such as `x_Tᵀ ẋ_T = 0` among the planar regressors `J_T` (eq 29): every motion
+/// satisfies them, so the data cannot show them to be constraints, yet their `0/0`
+/// eigenvalues can be the smallest. The constraints are then the smallest eigenvectors in the
+/// complement, with no component along the excluded directions: left free, those would let
+/// every eigenvector lean on them (they are held by any data) and turn identities again.
+///
+/// # Errors
+/// As [`constraint_gevp`].
+pub fn constraint_gevp_excluding(
+    r: MatRef<'_, f64>,
+    q_a: MatRef<'_, f64>,
+    excitation: RankTolerance,
+    tol: RankTolerance,
+    identities: usize,
+) -> Result<ConstraintEigen> {
+    gevp_impl(r, q_a, excitation, tol, false, identities)
 }
 
 fn gevp_impl(
@@ -238,6 +271,7 @@ fn gevp_impl(
     excitation: RankTolerance,
     tol: RankTolerance,
     free_null: bool,
+    excluded: usize,
 ) -> Result<ConstraintEigen> {
     let _simd = crate::simd::ClearOnDrop;
     tol.validate()?;
@@ -265,7 +299,7 @@ fn gevp_impl(
     let r_scaled = Mat::from_fn(d, d, |i, j| r[(i, j)] / rho);
     let q_scaled = Mat::from_fn(w_a, w_a, |i, j| q_a[(i, j)] / kappa);
     let r = r_scaled.as_ref();
-    let mut basis = qa_basis(q_scaled.as_ref(), excitation)?;
+    let mut basis = qa_basis(q_scaled.as_ref(), excitation, excluded)?;
     if !free_null {
         basis.f = Mat::zeros(w_a, 0);
     }
@@ -350,7 +384,7 @@ pub fn scaled_svd(
             unknowns: w_a,
         });
     }
-    let basis = qa_basis(q_a, tol)?;
+    let basis = qa_basis(q_a, tol, 0)?;
     let rank = basis.c.ncols();
     let inv_sqrt_n = 1.0 / (n as f64).sqrt();
     let mut m_c = basis.c.transpose() * h;
@@ -432,6 +466,20 @@ impl ConstraintStatistics {
         excitation: RankTolerance,
         tol: RankTolerance,
     ) -> Result<ConstraintEigen> {
+        self.solve_excluding(excitation, tol, 0)
+    }
+
+    /// [`solve_with_excitation`](Self::solve_with_excitation) leaving out the `identities`
+    /// least excited directions of `Q_a`, as [`constraint_gevp_excluding`].
+    ///
+    /// # Errors
+    /// As [`solve`](Self::solve).
+    pub fn solve_excluding(
+        &self,
+        excitation: RankTolerance,
+        tol: RankTolerance,
+        identities: usize,
+    ) -> Result<ConstraintEigen> {
         if (self.samples() as usize) < self.dim() {
             return Err(LinalgError::TooFewSamples {
                 what: "constraint GEVP from statistics",
@@ -439,11 +487,12 @@ impl ConstraintStatistics {
                 unknowns: self.dim(),
             });
         }
-        constraint_gevp_with_excitation(
+        constraint_gevp_excluding(
             self.r_mean()?.as_ref(),
             self.q_a_mean()?.as_ref(),
             excitation,
             tol,
+            identities,
         )
     }
 }

@@ -57,7 +57,10 @@ mod stats;
 pub use check::RankTolerance;
 pub use error::{LinalgError, Result};
 pub use gap::{EigenGap, Parametrisation, eigen_gap, gap_ratios};
-pub use gevp::{ConstraintEigen, constraint_gevp, constraint_gevp_with_excitation, scaled_svd};
+pub use gevp::{
+    ConstraintEigen, constraint_gevp, constraint_gevp_excluding, constraint_gevp_with_excitation,
+    scaled_svd,
+};
 pub use lstsq::{LeastSquaresOptions, LeastSquaresSolution, least_squares};
 pub use pfaffian::{OrthonormalRows, orthonormalise_constraint};
 pub use priority::{DampingSchedule, PriorityInverse};

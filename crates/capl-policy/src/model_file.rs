@@ -283,6 +283,14 @@ pub struct DemoCosts {
     pub j1: f64,
     /// `J2` (eq 14).
     pub j2: f64,
+    /// The strength of each learnt constraint row: the data's violation as a share of
+    /// arbitrary motion's (`RowStrength::ratio` of `capl-constraint`; small is well held).
+    /// Optional: files without it load.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub row_strengths: Vec<f64>,
+    /// The number of constraint rows the data support (the eigenvalue gap). Optional.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub supported_constraints: Option<usize>,
 }
 
 /// What the training run measured.

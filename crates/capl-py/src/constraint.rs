@@ -11,7 +11,7 @@ use capl::constraint::{
 use capl::linalg::faer::{Mat, MatMut};
 use capl::policy::AnyRegressor;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList};
 
 use crate::arrays::{Arg, one_or_many, rows_of};
 use crate::error::{OrRaise, PyRes, input};
@@ -414,6 +414,15 @@ pub(crate) fn learn_constraint(
             v.dim()
         )));
     }
+    if let Some(s) = s {
+        // s = n constraints leave no null space (N = 0): nothing would be left to a policy.
+        if s == 0 || s >= n {
+            return Err(input(format!(
+                "s = {s}: give 1 ≤ s < n = {n} (the action's length); s = n constraints would \
+                 fix every motion and leave no null space to learn a policy in"
+            )));
+        }
+    }
     if let Some(phi_a) = phi_a {
         if x.is_some() || us.len() != 1 {
             return Err(input(
@@ -588,6 +597,35 @@ impl ConstraintModel {
             },
         )?;
         d.set_item("dropped_rank", diag.dropped_rank)?;
+        d.set_item("identities", diag.identities)?;
+        d.set_item("identity_response", diag.identity_response.clone())?;
+        d.set_item("supported", diag.supported)?;
+        let strengths = PyList::empty(py);
+        for r in &diag.strengths {
+            let e = PyDict::new(py);
+            e.set_item("data", r.data)?;
+            e.set_item("random", r.random)?;
+            e.set_item("ratio", r.ratio)?;
+            strengths.append(e)?;
+        }
+        d.set_item("strengths", strengths)?;
+        match &diag.planar {
+            Some(p) => {
+                let e = PyDict::new(py);
+                e.set_item("position_normal", p.position.to_vec())?;
+                e.set_item("position_distance", p.position_distance)?;
+                e.set_item("tilt_normal", p.tilt.map(|t| t.to_vec()))?;
+                e.set_item("tilt_distance", p.tilt_distance.map(|t| t.to_vec()))?;
+                e.set_item("angle", p.angle)?;
+                e.set_item(
+                    "structured_tilt_distance",
+                    p.structured_tilt_distance.to_vec(),
+                )?;
+                e.set_item("tilt_identified", p.tilt_identified())?;
+                d.set_item("planar", e)?;
+            }
+            None => d.set_item("planar", py.None())?,
+        }
         d.set_item("samples", diag.samples)?;
         d.set_item("task_free", diag.task_free)?;
         d.set_item("text", diag.to_string())?;

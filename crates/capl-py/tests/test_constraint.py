@@ -151,6 +151,42 @@ def test_planar_surface_identities_on_the_shipped_demonstrations(name):
         assert c.j1(d.q, d.u) < 1e-2 * np.mean(np.sum(d.u**2, axis=1))
 
 
+def test_planar_diagnosis_reports_identities_strengths_and_normals():
+    ds = capl.read_dataset(str(DEMOS / "lwr4_wiping_3_tables.mcap"))
+    chain = load_chain("lwr4")
+    for d in ds.demonstrations:
+        c = capl.learn_constraint(d.q, d.u, regressor="planar_surface", chain=chain, s=3)
+        diag = c.diagnosis
+        # The tool barely turns about its axis: two combinations of J_T respond to almost no
+        # motion and are left out, not counted as constraints.
+        assert diag["identities"] == 2 and len(diag["identity_response"]) == 2
+        assert max(diag["identity_response"]) < 0.01
+        strengths = diag["strengths"]
+        assert len(strengths) >= 3
+        for r in strengths[:3]:
+            # No returned row is an identity: arbitrary motion violates each of them clearly.
+            assert r["random"] > 0.05 and 0 <= r["ratio"] < 0.5
+        planar = diag["planar"]
+        normal = np.array(planar["position_normal"])
+        assert abs(np.linalg.norm(normal) - 1) < 1e-9
+        assert planar["position_distance"] < 0.02
+        assert isinstance(planar["tilt_identified"], bool)
+        assert "identities of the regressors" in diag["text"]
+    # Other regressors have no surface normals.
+    rng = np.random.default_rng(3)
+    x, u, _, _ = constant_data(rng, 4, 1)
+    assert capl.learn_constraint(x, u, s=1).diagnosis["planar"] is None
+
+
+def test_s_must_leave_a_null_space():
+    rng = np.random.default_rng(1)
+    x, u, _, _ = constant_data(rng, 3, 1)
+    for s in (0, 3, 4):
+        with pytest.raises(capl.InputError, match="null space"):
+            capl.learn_constraint(x, u, s=s)
+    assert capl.learn_constraint(x, u, s=2).s == 2
+
+
 def test_bad_inputs_raise():
     rng = np.random.default_rng(0)
     x, u, _, _ = constant_data(rng, 3, 1)

@@ -130,6 +130,21 @@ fn prioritised_action(
     v: &Vector3<f64>,
     z: &DVector<f64>,
 ) -> DVector<f64> {
+    prioritised_action_turning(d, a, b, e, v, None, z)
+}
+
+/// [`prioritised_action`] with an optional third task between the in-plane velocity and the
+/// posture: the tool's rotation rate `ω` about the axis `k` (`kᵀ J_rot q̇ = ω`), the
+/// demonstrator turning the tool about its own axis.
+fn prioritised_action_turning(
+    d: &ChainData,
+    a: &DMatrix<f64>,
+    b: &DVector<f64>,
+    e: [&Vector3<f64>; 2],
+    v: &Vector3<f64>,
+    turn: Option<(&Vector3<f64>, f64)>,
+    z: &DVector<f64>,
+) -> DVector<f64> {
     let j = d.jacobian();
     let dof = j.ncols();
     let jt = DMatrix::from_fn(2, dof, |i, c| {
@@ -149,7 +164,18 @@ fn prioritised_action(
     let u1 = &a_pinv * b;
     let u2 = &m_pinv * (vt - &jt * &u1);
     let n2 = &n1 * (&eye - &m_pinv * &m);
-    u1 + u2 + n2 * z
+    let Some((k, omega)) = turn else {
+        return u1 + u2 + n2 * z;
+    };
+    let jk = DMatrix::from_fn(1, dof, |_, c| {
+        (0..3).map(|i| k[i] * j[(i + 3, c)]).sum::<f64>()
+    });
+    let m3 = &jk * &n2;
+    let m3_pinv = pinv(m3.clone());
+    let u12 = u1 + u2;
+    let u3 = &n2 * (&m3_pinv * (DVector::from_element(1, omega) - &jk * &u12));
+    let n3 = &n2 * (&eye - &m3_pinv * &m3);
+    u12 + u3 + n3 * z
 }
 
 /// The tool's positional Jacobian pseudo-inverse applied to a Cartesian velocity.
@@ -449,6 +475,14 @@ pub struct HumanDemos71 {
     pub q_noise: f64,
     /// Joint velocity noise σ (rad/s).
     pub u_noise: f64,
+    /// Amplitude (rad) of the demonstrator turning the tool about its own axis while wiping
+    /// (a sine of period [`tool_turn_period`](Self::tool_turn_period), as a third task below
+    /// the in-plane motion). Default 0: the tool's yaw only follows the posture, and the tilt
+    /// constraints are then not identifiable from the data (nothing separates them from the
+    /// yaw the data also keep); about 30° at the default period makes them so.
+    pub tool_turn: f64,
+    /// Period (s) of the tool's turning.
+    pub tool_turn_period: f64,
 }
 
 impl Default for HumanDemos71 {
@@ -472,6 +506,8 @@ impl Default for HumanDemos71 {
             posture_drift: 0.35,
             q_noise: 1e-5,
             u_noise: 5e-4,
+            tool_turn: 0.0,
+            tool_turn_period: 3.0,
         }
     }
 }
@@ -649,6 +685,14 @@ impl HumanDemos71 {
         let e1 = e1.normalize();
         let e2 = n.cross(&e1);
         let start_point = centre + e1 * radius0;
+        // The turn starts where the tool is (yaw 0 from e1 at the start of the log): the sine
+        // is shifted so that its value at t = 0 is the start.
+        let turn_phase = if self.tool_turn > 0.0 {
+            rng.random_range(0.0..std::f64::consts::TAU)
+        } else {
+            0.0
+        };
+        let turn_offset = self.tool_turn * turn_phase.sin();
         let step =
             |q: &mut DVector<f64>, d: &mut ChainData, t: f64, delta: f64| -> Result<DVector<f64>> {
                 chain.tool_features(q.as_slice(), d)?;
@@ -662,12 +706,25 @@ impl HumanDemos71 {
                 let radius = radius0 + delta;
                 let w_t = w_t0 * (1.0 + drift);
                 let v = circle_velocity(d.tool_position(), &centre, &n, radius, w_t, 10.0);
-                Ok(prioritised_action(
+                // The tool's turn about its axis: the angle of x_T in the plane from e1,
+                // tracked towards the sine (feed-forward rate plus a 2 1/s correction).
+                let turn = (self.tool_turn > 0.0).then(|| {
+                    let xt = d.x_t();
+                    let yaw = e2.dot(&xt).atan2(e1.dot(&xt));
+                    let w = std::f64::consts::TAU / self.tool_turn_period;
+                    let target = self.tool_turn * (w * t + turn_phase).sin() - turn_offset;
+                    let err = (target - yaw + std::f64::consts::PI)
+                        .rem_euclid(std::f64::consts::TAU)
+                        - std::f64::consts::PI;
+                    self.tool_turn * w * (w * t + turn_phase).cos() + 2.0 * err
+                });
+                Ok(prioritised_action_turning(
                     d,
                     &a,
                     &b,
                     [&e1, &e2],
                     &v,
+                    turn.map(|omega| (&n, omega)),
                     &(0.5 * (posture(t) - &*q)),
                 ))
             };

@@ -50,6 +50,21 @@ pub(crate) fn gen_datasets(root: &Path) -> Res<Vec<PathBuf>> {
     ds.metadata.urdf_sha256 = Some(lwr.info.urdf_sha256.clone());
     put("lwr4_wiping_3_tables.mcap", &ds)?;
 
+    // Three other tables wiped with the tool turning about its axis by ±30°: the data in
+    // which the tilt constraints are identifiable.
+    let mut turning = HumanDemos71 {
+        seed: 0x7a11,
+        count: 3,
+        samples: 1000,
+        tool_turn: 30f64.to_radians(),
+        ..HumanDemos71::default()
+    }
+    .generate(&lwr.chain)
+    .map_err(err("turning data"))?;
+    turning.metadata.urdf_file = Some(lwr.info.urdf_file.clone());
+    turning.metadata.urdf_sha256 = Some(lwr.info.urdf_sha256.clone());
+    put("lwr4_wiping_turning.mcap", &turning)?;
+
     // A wiping session on three other tables, recorded in one go: what `capl import` and
     // `capl segment` start from in the tutorial.
     let session = HumanDemos71 {

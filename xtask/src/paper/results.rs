@@ -21,6 +21,7 @@ pub(crate) struct Results {
     pub(crate) wiping_sim: WipingSim,
     /// §7.1, Table 1.
     pub(crate) human: Table1,
+    pub(crate) constraint_rows: ConstraintRows,
     /// §7.1: the common policy run on every training table.
     pub(crate) training_planes: TrainingPlanes,
     /// The same on other seeds.
@@ -91,6 +92,30 @@ pub(crate) struct Table1 {
     pub(crate) j1_over_j2_max: f64,
     pub(crate) kappa: String,
     pub(crate) model_file: String,
+}
+
+/// One table's learnt constraint rows against the true table (eq 29).
+#[derive(Debug, Default, Serialize)]
+pub(crate) struct RowDistances {
+    pub(crate) demo: String,
+    /// Distances of the unit true rows `[n 0 0]`, `[0 n 0]`, `[0 0 n]` from the learnt span.
+    pub(crate) height: f64,
+    pub(crate) tilt: [f64; 2],
+    /// Angle (degrees) of the height row's normal from the true normal.
+    pub(crate) height_normal_deg: f64,
+    /// Identities of the regressors left out.
+    pub(crate) identities: usize,
+    /// Whether the learnt rows hold the tilt rows of the height row's normal.
+    pub(crate) tilt_identified: bool,
+}
+
+/// The §7.1 tables' constraint rows, as demonstrated (the tool's yaw nearly fixed) and with
+/// the tool turning about its axis.
+#[derive(Debug, Default, Serialize)]
+pub(crate) struct ConstraintRows {
+    pub(crate) fixed_yaw: Vec<RowDistances>,
+    pub(crate) tool_turning_deg: f64,
+    pub(crate) turning: Vec<RowDistances>,
 }
 
 /// One table's closed-loop run against its demonstration.

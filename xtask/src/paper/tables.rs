@@ -117,6 +117,66 @@ pub(super) fn human_experiment(
         if j1_below_j2 { "yes" } else { "no" }
     );
 
+    // What the learnt rows constrain: each table's true rows against the learnt span, on these
+    // demonstrations and on the same tables with the tool turning about its axis.
+    st.begin("§7.1 constraint rows");
+    let turn_deg = 30.0;
+    let turning = HumanDemos71 {
+        tool_turn: f64::to_radians(turn_deg),
+        ..generator
+    }
+    .generate(&chain)
+    .map_err(err("§7.1 turning data"))?;
+    let turning_mats = pipeline::demo_mats(&turning, &chain).map_err(err("§7.1 turning"))?;
+    let turning_constraints = pipeline::learn_constraints(&chain, &turning_mats, 3, false)
+        .map_err(err("§7.1 turning constraints"))?;
+    results.constraint_rows = ConstraintRows {
+        fixed_yaw: row_distances(&ds, &mats, &constraints)?,
+        tool_turning_deg: turn_deg,
+        turning: row_distances(&turning, &turning_mats, &turning_constraints)?,
+    };
+    let _ = writeln!(
+        report,
+        "What the learnt rows constrain (eq 29): each table's true rows [n 0 0], [0 n 0], [0 0 n] against the \
+         learnt row space (distance of the unit row; 0 = held exactly), with the regressors' identities at these \
+         states left out. As demonstrated, the tool's yaw only follows the posture drift, so nothing in the data \
+         separates the tilt rows from the yaw the demonstrator also kept; with the tool turning about its axis by \
+         ±{turn_deg}° (period {:.0} s) they are identified.\n\n\
+         | table | height row | tilt rows (fixed yaw) | tilt identified | tilt rows (turning) | tilt identified |\n|---|---|---|---|---|---|",
+        generator.tool_turn_period
+    );
+    for (a, b) in results
+        .constraint_rows
+        .fixed_yaw
+        .iter()
+        .zip(&results.constraint_rows.turning)
+    {
+        let _ = writeln!(
+            report,
+            "| {} | {:.3} ({:.2}°) | {:.3}, {:.3} | {} | {:.3}, {:.3} | {} |",
+            a.demo,
+            a.height,
+            a.height_normal_deg,
+            a.tilt[0],
+            a.tilt[1],
+            if a.tilt_identified { "yes" } else { "no" },
+            b.tilt[0],
+            b.tilt[1],
+            if b.tilt_identified { "yes" } else { "no" },
+        );
+    }
+    let worst = |v: &[RowDistances]| {
+        v.iter()
+            .flat_map(|r| [r.height, r.tilt[0], r.tilt[1]])
+            .fold(0.0f64, f64::max)
+    };
+    let _ = writeln!(
+        report,
+        "\nLargest true-row distance: {:.3} as demonstrated, {:.3} with the tool turning.\n",
+        worst(&results.constraint_rows.fixed_yaw),
+        worst(&results.constraint_rows.turning)
+    );
+
     // Fig 10: the geometric task on every training table.
     st.begin("§7.1 Fig 10 closed loop");
     let seconds = if opts.quick { 6.0 } else { 12.0 };
@@ -381,4 +441,43 @@ pub(crate) fn save_and_reload(
     let loaded = LearnedPolicy::load(path)?;
     loaded.check_robot(chain, Some(&model.robot.urdf_sha256))?;
     Ok(loaded.policy(chain)?)
+}
+
+/// Each demonstration's learnt rows against its true table (annotation `plane_normal`).
+fn row_distances(
+    ds: &Dataset,
+    mats: &[pipeline::DemoMats<'_>],
+    constraints: &[capl::constraint::ConstraintModel<capl::constraint::PlanarSurface>],
+) -> Res<Vec<RowDistances>> {
+    use capl::constraint::PlanarNormals;
+    mats.iter()
+        .zip(constraints)
+        .zip(&ds.demonstrations)
+        .map(|((m, c), d)| {
+            let n = d
+                .annotations()
+                .iter()
+                .find_map(|a| a.truth.get("plane_normal"))
+                .filter(|n| n.len() == 3)
+                .ok_or_else(|| format!("'{}': no plane_normal annotation", m.name))?;
+            let n = [n[0], n[1], n[2]];
+            let [height, t1, t2] =
+                PlanarNormals::distance_to(c.w_a(), n).map_err(err("row distances"))?;
+            let diag = c.diagnosis();
+            let p = diag.planar.as_ref();
+            let angle = p.map_or(f64::NAN, |p| {
+                let dot: f64 = (0..3).map(|i| p.position[i] * n[i]).sum();
+                let nn = n.iter().map(|v| v * v).sum::<f64>().sqrt();
+                (dot.abs() / nn).min(1.0).acos().to_degrees()
+            });
+            Ok(RowDistances {
+                demo: m.name.clone(),
+                height,
+                tilt: [t1, t2],
+                height_normal_deg: angle,
+                identities: diag.identities,
+                tilt_identified: p.is_some_and(PlanarNormals::tilt_identified),
+            })
+        })
+        .collect()
 }

@@ -150,17 +150,25 @@ pub fn learn(
         });
     }
     let n = chain.dof();
-    let s = match (cfg.constraints, cfg.task) {
-        (Some(s), _) => Some(s),
-        (None, TaskKind::Constant) => None,
-        (None, _) => Some(surface_constraints(chain, demos)?),
+    let (s, max) = match (cfg.constraints, cfg.task) {
+        (Some(s), _) => (Some(s), None),
+        (None, TaskKind::Constant) => (None, None),
+        (None, _) => (None, Some(surface_constraints(chain, demos)?)),
     };
-    if let Some(s) = s {
+    if let Some(s) = s.or(max) {
         refuse_unexcited(demos, s)?;
     }
+    // By default each demonstration's s is what its data support, up to what the surface
+    // fixes of this tool (§4.1).
     let opts = EstimationOptions {
         constraints: s,
+        max_constraints: max,
         ..EstimationOptions::default()
+    };
+    // Position-dependent constraints keep one count across their fields.
+    let local_opts = EstimationOptions {
+        constraints: s.or(max),
+        ..opts
     };
     let mut warnings = Vec::new();
     if cfg.constraint_local_models > 0 && cfg.task != TaskKind::PlanarSurface {
@@ -218,8 +226,13 @@ pub fn learn(
                             .into(),
                     ));
                 }
-                let fits =
-                    fit_local_each(&reg, demos, opts, cfg.constraint_local_models, cfg.seed)?;
+                let fits = fit_local_each(
+                    &reg,
+                    demos,
+                    local_opts,
+                    cfg.constraint_local_models,
+                    cfg.seed,
+                )?;
                 for (d, f) in demos.iter().zip(&fits) {
                     if !f.fallback_fields.is_empty() {
                         warnings.push(format!(
@@ -235,7 +248,7 @@ pub fn learn(
                 let globals: Vec<_> = fits.into_iter().map(|f| f.global).collect();
                 let (policy, table) =
                     planar_policy(chain, demos, &constraints, &pcfg, &mut warnings)?;
-                let sim = similarity(&reg, demos, &globals, opts)?;
+                let sim = similarity(&reg, demos, &globals, local_opts)?;
                 warn_variety(&sim, &mut warnings);
                 let mut model =
                     super::planar_model_file(robot, &globals[0], &policy, Vec::new(), Vec::new());
@@ -283,12 +296,22 @@ pub(super) fn finish(
 ) -> Result<Learned> {
     let mut model = model;
     let mut diagnoses = diagnoses;
-    if cfg.constraints.is_none() {
+    if cfg.constraints.is_none() && cfg.task != TaskKind::Constant {
         for (_, d) in &mut diagnoses {
-            d.s_defaulted = d.s_given;
+            d.s_defaulted = true;
+        }
+    }
+    for (row, (name, d)) in model.training.demonstrations.iter_mut().zip(&diagnoses) {
+        if row.name == *name {
+            row.row_strengths = d.strengths.iter().take(d.s).map(|r| r.ratio).collect();
+            row.supported_constraints = (!d.strengths.is_empty()).then_some(d.supported);
         }
     }
     for (name, d) in &diagnoses {
+        for w in support_warnings(name, d) {
+            model.training.notes.push(w.clone());
+            warnings.push(w);
+        }
         if d.dropped_rank > 0 {
             let w = format!(
                 "'{name}': {} regressor direction(s) never excited; the constraint there is a guess",
@@ -305,6 +328,53 @@ pub(super) fn finish(
         similarity,
         warnings,
     })
+}
+
+/// What a diagnosis says the data do not support: rows of a given `s` held no better than
+/// the rest, and orientation constraints of a planar surface that the learnt rows do not hold.
+pub(super) fn support_warnings(name: &str, d: &ConstraintDiagnosis) -> Vec<String> {
+    let mut out = Vec::new();
+    let pct = |r: &capl_constraint::RowStrength| format!("{:.1} %", 100.0 * r.ratio);
+    let rows: Vec<String> = d.strengths.iter().take(d.s).map(pct).collect();
+    let next = d
+        .strengths
+        .get(d.s)
+        .map(|r| format!(", the next candidate {}", pct(r)))
+        .unwrap_or_default();
+    if !d.strengths.is_empty() && d.supported < d.s {
+        let held = if d.supported == 0 {
+            "no row clearly (by an eigenvalue gap) better than the rest".to_owned()
+        } else {
+            format!("only {} row(s) clearly better than the rest", d.supported)
+        };
+        out.push(format!(
+            "'{name}': s = {}{}, but the data hold {held} (row strengths {}{next}: the \
+             data's violation as a share of arbitrary motion's); the other rows are not \
+             identifiable from this demonstration",
+            d.s,
+            if d.s_given {
+                " given"
+            } else {
+                " (the task's maximum)"
+            },
+            rows.join(", "),
+        ));
+    }
+    if let Some(p) = &d.planar {
+        if d.s >= 2 && !p.tilt_identified() {
+            let [d1, d2] = p.structured_tilt_distance;
+            out.push(format!(
+                "'{name}': the orientation constraints are not identifiable: the tilt rows of the \
+                 height row's normal lie {d1:.2} and {d2:.2} outside the learnt rows (within \
+                 {} counts as held), so rows 2-{} hold other rotations the demonstration also \
+                 kept; demonstrate with the tool turning about its axis (by some ±30°) while \
+                 wiping",
+                capl_constraint::PLANAR_ROW_TOLERANCE,
+                d.s
+            ));
+        }
+    }
+    out
 }
 
 /// A learnt constraint that leaves less than this fraction of a demonstration's motion to
@@ -693,6 +763,8 @@ fn costs_row(d: &DemoMats<'_>, cst: Costs) -> DemoCosts {
         j: cst.j,
         j1: cst.j1,
         j2: cst.j2,
+        row_strengths: Vec::new(),
+        supported_constraints: None,
     }
 }
 

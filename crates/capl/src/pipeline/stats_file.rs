@@ -288,6 +288,10 @@ pub struct StoredStatistics {
     pub first_action: Vec<f64>,
     /// Whether every action equals the first.
     pub all_equal: bool,
+    /// The regressor's identities at the probed states (absent in files written before it was
+    /// kept: no identity is then excluded).
+    #[serde(default)]
+    pub identities: Option<usize>,
 }
 
 impl StoredStatistics {
@@ -303,6 +307,7 @@ impl StoredStatistics {
             action_sq_sum: p.action_sq_sum,
             first_action: p.first_action,
             all_equal: p.all_equal,
+            identities: p.identities,
         }
     }
 
@@ -319,6 +324,7 @@ impl StoredStatistics {
             action_sq_sum: self.action_sq_sum,
             first_action: self.first_action,
             all_equal: self.all_equal,
+            identities: self.identities,
         })?)
     }
 }

@@ -704,21 +704,22 @@ pub(super) fn constraints_of<R: ConstraintRegressor + Clone>(
     cfg: &LearnConfig,
 ) -> Result<(Vec<ConstraintModel<R>>, Similarity)> {
     let n = chain.dof();
-    let s = match (cfg.constraints, cfg.task) {
-        (Some(s), _) => Some(s),
-        (None, TaskKind::Constant) => None,
+    let (s, max) = match (cfg.constraints, cfg.task) {
+        (Some(s), _) => (Some(s), None),
+        (None, TaskKind::Constant) => (None, None),
         (None, _) => {
             let first: Vec<Vec<f64>> = sums.iter().filter_map(|(_, s)| s.first.clone()).collect();
-            Some(surface_constraints_at(chain, &first)?)
+            (None, Some(surface_constraints_at(chain, &first)?))
         }
     };
-    if let Some(s) = s {
+    if let Some(s) = s.or(max) {
         for (name, d) in sums {
             refuse_unexcited_by(name, n, &d.moments, s)?;
         }
     }
     let est = EstimationOptions {
         constraints: s,
+        max_constraints: max,
         ..EstimationOptions::default()
     };
     let constraints: Vec<ConstraintModel<R>> = sums
@@ -944,6 +945,8 @@ pub(super) fn costs_of_parts(
                 j: (ps.pu_sq + j2) / t,
                 j1: ps.pu_sq / t,
                 j2: j2 / t,
+                row_strengths: Vec::new(),
+                supported_constraints: None,
             })
         })
         .collect()
@@ -1016,6 +1019,8 @@ pub(super) fn one_round_model<R: ConstraintRegressor>(
                 j: k.j,
                 j1: k.j1,
                 j2: k.j2,
+                row_strengths: Vec::new(),
+                supported_constraints: None,
             })
         })
         .collect::<Result<Vec<_>>>()?;
@@ -1213,5 +1218,7 @@ pub(super) fn cost_pass(
         j: sums[0] / t,
         j1: sums[1] / t,
         j2: sums[2] / t,
+        row_strengths: Vec::new(),
+        supported_constraints: None,
     })
 }
