@@ -335,3 +335,62 @@ fn human_demos_wipe_one_spot_per_table_and_correct_the_radius() {
         assert_ne!(periodic.demonstrations[0].q(), ds.demonstrations[0].q());
     }
 }
+
+/// The tool's yaw (angle of `x_T` about the table normal) over a demonstration, unwrapped.
+fn yaw_range(chain: &SerialChain, demo: &capl_dataset::Demonstration) -> f64 {
+    let n = Vector3::from_column_slice(&demo.annotations()[0].truth["plane_normal"]);
+    let mut d = chain.data();
+    chain.tool_features(&demo.q()[..7], &mut d).unwrap();
+    let e1 = (d.x_t() - n * n.dot(&d.x_t())).normalize();
+    let e2 = n.cross(&e1);
+    let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    for t in 0..demo.len() {
+        chain
+            .tool_features(&demo.q()[7 * t..7 * t + 7], &mut d)
+            .unwrap();
+        let x = d.x_t();
+        let yaw = e2.dot(&x).atan2(e1.dot(&x));
+        lo = lo.min(yaw);
+        hi = hi.max(yaw);
+    }
+    hi - lo
+}
+
+#[test]
+fn a_turning_tool_turns_about_its_axis_and_stays_on_the_table() {
+    let chain = lwr();
+    for seed in [2u64, 9] {
+        let base = HumanDemos71 {
+            seed,
+            count: 2,
+            samples: 600,
+            ..HumanDemos71::default()
+        };
+        let turning = HumanDemos71 {
+            tool_turn: 30f64.to_radians(),
+            ..base
+        };
+        let still = base.generate(&chain).unwrap();
+        let ds = turning.noiseless().generate(&chain).unwrap();
+        for (demo, fixed) in ds.demonstrations.iter().zip(&still.demonstrations) {
+            // Peak to peak about twice the amplitude (6 s = two periods of 3 s), where the
+            // demonstrator who does not turn the tool only follows the posture drift.
+            let range = yaw_range(&chain, demo).to_degrees();
+            let fixed_range = yaw_range(&chain, fixed).to_degrees();
+            assert!(
+                range > 45.0 && range < 75.0,
+                "seed {seed}: yaw range {range}°"
+            );
+            assert!(fixed_range < 0.5 * range, "{fixed_range}° vs {range}°");
+            // The turn is a task below the surface constraint: the table still holds.
+            let truth = &demo.annotations()[0].truth;
+            let n = Vector3::from_column_slice(&truth["plane_normal"]);
+            let c = Vector3::from_column_slice(&truth["plane_point"]);
+            for t in 0..demo.len() {
+                let (q, u) = (&demo.q()[7 * t..7 * t + 7], &demo.u()[7 * t..7 * t + 7]);
+                let (r, _) = table_residual(&chain, q, u, &n, &c, turning.press_depth, turning.k_p);
+                assert!(r < 1e-9, "seed {seed}, sample {t}: ‖A u - b‖ = {r:e}");
+            }
+        }
+    }
+}

@@ -216,6 +216,37 @@ fn the_shipped_tables_have_no_identity_rows() {
     }
 }
 
+#[test]
+fn the_shipped_turning_tables_identify_their_three_rows() {
+    let robot = pipeline::robots::lwr4().unwrap();
+    let path = format!(
+        "{}/../../datasets/demos/lwr4_wiping_turning.mcap",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let ds = capl::dataset::read_dataset(&path).unwrap();
+    let demos = demo_mats(&ds, &robot.chain).unwrap();
+    let learned =
+        pipeline::learn(&robot.info, &robot.chain, &demos, &LearnConfig::default()).unwrap();
+    let reg = PlanarSurface::without_task(robot.chain.clone());
+    for (k, (d, (name, diag))) in demos.iter().zip(&learned.diagnoses).enumerate() {
+        let n = normal_of(&ds, k);
+        assert_eq!(diag.s, 3, "{name}: {diag}");
+        let p = diag.planar.as_ref().unwrap();
+        assert!(p.tilt_identified(), "{name}: {diag}");
+        assert!(angle_deg(&p.position, &n) < 1.0, "{name}: {diag}");
+        let model = ConstraintModel::fit(
+            reg.clone(),
+            &[d.samples()],
+            EstimationOptions::with_constraints(3),
+        )
+        .unwrap();
+        let dist = PlanarNormals::distance_to(model.w_a(), [n[0], n[1], n[2]]).unwrap();
+        assert!(dist.iter().all(|&v| v < 0.1), "{name}: {dist:?}");
+        let stats = SampleStatistics::from_samples(&reg, &d.samples()).unwrap();
+        assert_no_identity(name, &model, &stats, &n);
+    }
+}
+
 /// Data under a surface through the start pose's tool axis `n`: `u = (I - A⁺A) v` for smooth
 /// joint velocities `v`, with the surface rows and, when `hold_yaw`, the tool's rotation about
 /// `n` held too (a demonstrator who never turns the tool).
@@ -327,5 +358,46 @@ proptest! {
             let dist = PlanarNormals::distance_to(model.w_a(), [n.x, n.y, n.z]).unwrap();
             prop_assert!(dist.iter().all(|&v| v < 0.05), "{dist:?}: {}", model.diagnosis());
         }
+    }
+}
+
+/// J2 (and J) of a table learnt alone change continuously with the data: two recordings of one
+/// table that differ only in measurement noise give J2 within 20 % of each other. (An identity
+/// row, normalised at each state, would turn its noise into an arbitrary constrained direction.)
+#[test]
+fn j2_is_stable_between_recordings_of_one_table() {
+    let robot = pipeline::robots::lwr4().unwrap();
+    for (seed, turn) in [(21u64, 0.0), (22, 30.0)] {
+        let ds = HumanDemos71 {
+            seed,
+            count: 1,
+            samples: 1000,
+            tool_turn: f64::to_radians(turn),
+            ..HumanDemos71::default()
+        }
+        .generate(&robot.chain)
+        .unwrap();
+        let mats = demo_mats(&ds, &robot.chain).unwrap();
+        let (q, u) = (mats[0].q().to_owned(), mats[0].u().to_owned());
+        let mut j2 = Vec::new();
+        for copy in 0..3u64 {
+            let mut rng = (seed << 8) ^ ((copy + 1) * 0x9e37_79b9);
+            let mut noise = || {
+                rng ^= rng << 13;
+                rng ^= rng >> 7;
+                rng ^= rng << 17;
+                (rng >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            };
+            let u = Mat::from_fn(u.nrows(), u.ncols(), |i, t| u[(i, t)] + 1e-3 * noise());
+            let demo = DemoMats::new("copy", Samples::new(q.as_ref(), u.as_ref()).unwrap());
+            let learned =
+                pipeline::learn(&robot.info, &robot.chain, &[demo], &LearnConfig::default())
+                    .unwrap();
+            j2.push(learned.model.training.demonstrations[0].j2);
+        }
+        let (lo, hi) = j2
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+        assert!(hi / lo < 1.2, "seed {seed}, turn {turn}°: J2 {j2:?}");
     }
 }
