@@ -162,7 +162,7 @@ mod tables;
 pub(crate) use datasets::gen_datasets;
 use iiwa_wiping::wiping_sim_experiment;
 use particle::particle_experiment;
-use results::Results;
+use results::{Results, RowDistances};
 use similarity::similarity_experiment;
 use tables::human_experiment;
 
@@ -209,6 +209,21 @@ pub(crate) fn summary(r: &Results) -> String {
         s,
         "{:<44} {:>14} {:>14.3}",
         "§7.1 largest J1 / J2 of the 12 demonstrations", "≈ 1e-4", r.human.j1_over_j2_max
+    );
+    let worst = |v: &[RowDistances]| v.iter().flat_map(|r| r.tilt).fold(0.0f64, f64::max);
+    let _ = writeln!(
+        s,
+        "{:<44} {:>14} {:>14.3}",
+        "§7.1 tilt rows' distance to truth (worst)",
+        "-",
+        worst(&r.constraint_rows.fixed_yaw)
+    );
+    let _ = writeln!(
+        s,
+        "{:<44} {:>14} {:>14.3}",
+        "§7.1 the same, the tool turning ±30°",
+        "-",
+        worst(&r.constraint_rows.turning)
     );
     let _ = writeln!(
         s,
@@ -395,7 +410,7 @@ mod tests {
     fn committed_datasets_regenerate_byte_identical() {
         let dir = scratch("datasets");
         let files = gen_datasets(&dir).unwrap();
-        assert_eq!(files.len(), 7);
+        assert_eq!(files.len(), 8);
         let committed = workspace_root().join("datasets");
         for f in files {
             let name = f.strip_prefix(&dir).unwrap();

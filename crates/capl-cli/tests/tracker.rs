@@ -132,7 +132,7 @@ fn defaults_come_from_the_chain_and_degenerate_models_are_refused() {
         );
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(
-            text.contains("s = 1 (the task's default for this chain)"),
+            text.contains("s = 1 (what the data support, up to the task's maximum for this chain)"),
             "{text}"
         );
         let by_default = LearnedPolicy::load(model).unwrap();
