@@ -828,6 +828,8 @@ impl Model {
                 d.set_item("J", c.j)?;
                 d.set_item("J1", c.j1)?;
                 d.set_item("J2", c.j2)?;
+                d.set_item("row_strengths", c.row_strengths.clone())?;
+                d.set_item("supported_constraints", c.supported_constraints)?;
                 Ok(d)
             })
             .collect()
