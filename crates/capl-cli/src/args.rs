@@ -437,6 +437,12 @@ pub(crate) struct SimulateArgs {
     /// Desired contact force f_c (N).
     #[arg(long, value_name = "N")]
     pub(crate) force: Option<f64>,
+    /// A controller parameter, NAME=VALUE (repeatable): f_c, k_force, k_torque, kd_force,
+    /// kd_torque, wrench_cutoff_hz, d_s, contact_force, lost_force, lost_time, force_limit,
+    /// approach_speed, retreat_speed, retreat_time, max_wrench_hold, velocity_margin,
+    /// position_margin, singular_pivot, max_damping.
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    pub(crate) settings: Vec<String>,
     /// Sensor-noise seed.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,

@@ -424,6 +424,67 @@ fn position_dependent_constraints_reach_the_model_file_evaluate_and_simulate() {
 }
 
 #[test]
+fn simulate_takes_controller_settings_by_name() {
+    let dir = scratch("settings");
+    let demos = data("demos/lwr4_wiping_3_tables.mcap");
+    let model = dir.join("m.json").display().to_string();
+    json(&["learn", &demos, "-o", &model]);
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "simulate",
+            model.as_str(),
+            "--surface",
+            "panel",
+            "--duration",
+            "5",
+        ];
+        args.extend(extra);
+        json(&args)
+    };
+    let default = run(&[]);
+    assert_eq!(default["controller"]["k_torque"], 20.0, "{default}");
+    let set = run(&[
+        "--set",
+        "k_torque=2",
+        "--set",
+        "kd_torque=0.02",
+        "--set",
+        "f_c=8",
+    ]);
+    assert_eq!(set["controller"]["k_torque"], 2.0);
+    assert_eq!(set["controller"]["kd_torque"], 0.02);
+    assert_eq!(set["f_c"], 8.0);
+    // The gains act: another run, not the default's.
+    assert_ne!(set["force_rmse_n"], default["force_rmse_n"]);
+    assert!(set["peak_force_logged_n"].as_f64().unwrap() > 0.0, "{set}");
+    assert_eq!(
+        set["loop_centre"].as_array().map(Vec::len),
+        Some(3),
+        "{set}"
+    );
+    for (bad, says) in [
+        ("k_tourque=2", "not a controller parameter"),
+        ("k_torque", "NAME=VALUE"),
+        ("k_torque=fast", "not a number"),
+        ("f_c=-1", "f_c"),
+    ] {
+        let (code, msg) = fails(&[
+            "simulate",
+            &model,
+            "--surface",
+            "panel",
+            "--duration",
+            "1",
+            "--set",
+            bad,
+        ]);
+        assert_eq!(code, 2, "{bad}: {msg}");
+        assert!(msg.contains(says), "{bad}: {msg}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_failed_simulated_run_exits_3_with_its_report() {
     let dir = scratch("failed-run");
     let model = dir.join("m.json").display().to_string();

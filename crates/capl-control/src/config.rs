@@ -99,6 +99,89 @@ impl Default for ControllerConfig {
     }
 }
 
+impl ControllerConfig {
+    /// The names of the parameters [`set`](Self::set) takes: the fields, in declaration order.
+    pub const NAMES: [&'static str; 19] = [
+        "f_c",
+        "k_force",
+        "k_torque",
+        "kd_force",
+        "kd_torque",
+        "wrench_cutoff_hz",
+        "d_s",
+        "contact_force",
+        "lost_force",
+        "lost_time",
+        "force_limit",
+        "approach_speed",
+        "retreat_speed",
+        "retreat_time",
+        "max_wrench_hold",
+        "velocity_margin",
+        "position_margin",
+        "singular_pivot",
+        "max_damping",
+    ];
+
+    /// Sets the parameter `name` (a field's name, [`NAMES`](Self::NAMES)) to `value`, for front
+    /// ends that take settings by name (`capl simulate --set k_torque=2`, Python keywords).
+    /// The whole configuration is checked when a controller is built from it.
+    ///
+    /// # Errors
+    /// [`ControlError::UnknownSetting`] for a name that is not a parameter.
+    pub fn set(&mut self, name: &str, value: f64) -> Result<()> {
+        match self.field_mut(name) {
+            Some(field) => {
+                *field = value;
+                Ok(())
+            }
+            None => Err(ControlError::UnknownSetting {
+                name: name.to_owned(),
+                known: Self::NAMES.join(", "),
+            }),
+        }
+    }
+
+    /// Checks every parameter (what building a controller checks).
+    ///
+    /// # Errors
+    /// [`ControlError::Config`] naming the first parameter out of range and what is allowed.
+    pub fn validate(&self) -> Result<()> {
+        check_config(self)
+    }
+
+    /// The parameter `name`'s value, or `None` for a name that is not a parameter.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        let mut copy = *self;
+        copy.field_mut(name).map(|v| *v)
+    }
+
+    fn field_mut(&mut self, name: &str) -> Option<&mut f64> {
+        Some(match name {
+            "f_c" => &mut self.f_c,
+            "k_force" => &mut self.k_force,
+            "k_torque" => &mut self.k_torque,
+            "kd_force" => &mut self.kd_force,
+            "kd_torque" => &mut self.kd_torque,
+            "wrench_cutoff_hz" => &mut self.wrench_cutoff_hz,
+            "d_s" => &mut self.d_s,
+            "contact_force" => &mut self.contact_force,
+            "lost_force" => &mut self.lost_force,
+            "lost_time" => &mut self.lost_time,
+            "force_limit" => &mut self.force_limit,
+            "approach_speed" => &mut self.approach_speed,
+            "retreat_speed" => &mut self.retreat_speed,
+            "retreat_time" => &mut self.retreat_time,
+            "max_wrench_hold" => &mut self.max_wrench_hold,
+            "velocity_margin" => &mut self.velocity_margin,
+            "position_margin" => &mut self.position_margin,
+            "singular_pivot" => &mut self.singular_pivot,
+            "max_damping" => &mut self.max_damping,
+            _ => return None,
+        })
+    }
+}
+
 pub(crate) fn check_config(c: &ControllerConfig) -> Result<()> {
     let positive = [
         ("f_c", c.f_c),
@@ -156,4 +239,32 @@ pub(crate) fn check_config(c: &ControllerConfig) -> Result<()> {
         });
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_named_parameter_sets_its_own_field() {
+        for (k, name) in ControllerConfig::NAMES.iter().enumerate() {
+            let mut c = ControllerConfig::default();
+            let value = 1000.0 + k as f64;
+            c.set(name, value).unwrap();
+            assert_eq!(c.get(name), Some(value), "{name}");
+            // No other parameter changed.
+            for other in ControllerConfig::NAMES.iter().filter(|o| *o != name) {
+                assert_eq!(
+                    c.get(other),
+                    ControllerConfig::default().get(other),
+                    "{other}"
+                );
+            }
+        }
+        let mut c = ControllerConfig::default();
+        let e = c.set("k_tourque", 1.0).unwrap_err().to_string();
+        assert!(e.contains("k_tourque") && e.contains("k_torque"), "{e}");
+        assert_eq!(c, ControllerConfig::default());
+        assert_eq!(c.get("nope"), None);
+    }
 }

@@ -19,6 +19,15 @@ pub enum ControlError {
         hint: &'static str,
     },
 
+    /// A setting name that is not a controller parameter.
+    #[error("'{name}' is not a controller parameter; the parameters are {known}")]
+    UnknownSetting {
+        /// The name given.
+        name: String,
+        /// The parameters' names, comma-separated.
+        known: String,
+    },
+
     /// An input has the wrong length.
     #[error("{what}: expected {expected} entries, found {found}")]
     Shape {

@@ -47,7 +47,7 @@ fn vector(name: &'static str, obj: &Bound<'_, PyAny>, len: usize) -> PyRes<Vec<f
 }
 
 /// Controller parameters from keyword arguments (`f_c`, `k_force`, …: the fields of capl's
-/// `ControllerConfig`).
+/// `ControllerConfig`, [`ControllerConfig::NAMES`]).
 fn config(kwargs: Option<&Bound<'_, PyDict>>) -> PyRes<ControllerConfig> {
     let mut cfg = ControllerConfig::default();
     let Some(kw) = kwargs else { return Ok(cfg) };
@@ -56,33 +56,7 @@ fn config(kwargs: Option<&Bound<'_, PyDict>>) -> PyRes<ControllerConfig> {
         let value: f64 = v
             .extract()
             .map_err(|_| input(format!("{key}: expected a number")))?;
-        let field = match key.as_str() {
-            "f_c" => &mut cfg.f_c,
-            "k_force" => &mut cfg.k_force,
-            "k_torque" => &mut cfg.k_torque,
-            "kd_force" => &mut cfg.kd_force,
-            "kd_torque" => &mut cfg.kd_torque,
-            "wrench_cutoff_hz" => &mut cfg.wrench_cutoff_hz,
-            "d_s" => &mut cfg.d_s,
-            "contact_force" => &mut cfg.contact_force,
-            "lost_force" => &mut cfg.lost_force,
-            "lost_time" => &mut cfg.lost_time,
-            "force_limit" => &mut cfg.force_limit,
-            "approach_speed" => &mut cfg.approach_speed,
-            "retreat_speed" => &mut cfg.retreat_speed,
-            "retreat_time" => &mut cfg.retreat_time,
-            "max_wrench_hold" => &mut cfg.max_wrench_hold,
-            "velocity_margin" => &mut cfg.velocity_margin,
-            "position_margin" => &mut cfg.position_margin,
-            "singular_pivot" => &mut cfg.singular_pivot,
-            "max_damping" => &mut cfg.max_damping,
-            other => {
-                return Err(input(format!(
-                    "{other}: not a controller parameter (f_c, k_force, k_torque, kd_force, kd_torque, wrench_cutoff_hz, d_s, contact_force, lost_force, lost_time, force_limit, approach_speed, retreat_speed, retreat_time, max_wrench_hold, velocity_margin, position_margin, singular_pivot, max_damping)"
-                )));
-            }
-        };
-        *field = value;
+        cfg.set(&key, value).map_err(|e| input(e.to_string()))?;
     }
     Ok(cfg)
 }
@@ -412,9 +386,11 @@ impl World {
 /// 100 Hz (`t`, `tool` `(K, 3)`, `q`, `u` `(K, n)`, `wrench` `(K, 6)`, `force`,
 /// `misalignment_deg`, `mode`), the run's measures (`approach_s`, `force_rmse`,
 /// `misalignment_rms_deg`, `contact_fraction`, `robot_clamps`) and `loop`: the wiped circle
-/// (`centre`, `normal`, `radius`, `roundness`, `radius_variation`) or `None`.
+/// (`centre`, `normal`, `radius`, `roundness`, `radius_variation`) or `None`. Keyword
+/// arguments set the controller's parameters (`f_c=10`, `k_torque=2`, …), as for `Controller`.
 #[pyfunction]
-#[pyo3(signature = (model, chain, surface, q0=None, seconds=10.0, seed=1))]
+#[pyo3(signature = (model, chain, surface, q0=None, seconds=10.0, seed=1, **settings))]
+#[allow(clippy::too_many_arguments)] // Python's keyword arguments, one each
 pub(crate) fn simulate<'py>(
     py: Python<'py>,
     model: &Model,
@@ -423,7 +399,9 @@ pub(crate) fn simulate<'py>(
     q0: Option<&Bound<'py, PyAny>>,
     seconds: f64,
     seed: u64,
+    settings: Option<&Bound<'py, PyDict>>,
 ) -> PyRes<Bound<'py, PyDict>> {
+    let controller = config(settings)?;
     let n = chain.chain.dof();
     let q0 = match (q0, &model.m.training.start_pose) {
         (Some(q), _) => vector("q0", q, n)?,
@@ -443,6 +421,7 @@ pub(crate) fn simulate<'py>(
             let policy = model.m.policy(&chain.chain)?;
             let mut cl = ClosedLoop::new(surf, &q0, seconds, PrimaryTask::Force);
             cl.seed = seed;
+            cl.controller = controller;
             pipeline::execute(&chain.chain, policy, cl)
         })
         .or_raise()?;

@@ -45,6 +45,25 @@ def test_the_learnt_policy_wipes_a_loop_on_a_new_surface(wiping):
     assert run["tool"].shape == (len(run["t"]), 3)
 
 
+def test_simulate_takes_controller_settings_as_keywords(wiping):
+    chain, model = wiping
+    q0 = np.array(model.start_pose)
+    surface = capl.Surface.panel_below(chain, q0)
+    default = capl.simulate(model, chain, surface, seconds=2.0, seed=3)
+    soft = capl.simulate(model, chain, surface, seconds=2.0, seed=3, k_torque=2.0, kd_torque=0.02)
+    # The same run as stepping a Controller built with those settings.
+    world = capl.World(chain, surface, q0, seed=3)
+    ctl = capl.Controller(model, chain, k_torque=2.0, kd_torque=0.02)
+    for k in range(2000):
+        cmd = ctl.step(world.q, world.reading, 1e-3)
+        world.step(cmd["u"], 1e-3)
+        if k % 10 == 0:
+            np.testing.assert_array_equal(world.q, soft["q"][k // 10])
+    assert not np.array_equal(default["q"], soft["q"])
+    with pytest.raises(capl.InputError, match="not a controller parameter"):
+        capl.simulate(model, chain, surface, seconds=1.0, k_tourque=2.0)
+
+
 def test_controller_inputs_are_checked(wiping):
     chain, model = wiping
     ctl = capl.Controller(model, chain, f_c=5.0)

@@ -1,5 +1,5 @@
 //! `capl simulate policy.json --surface plane:NX,NY,NZ,D | sphere:CX,CY,CZ,R | panel
-//! [--duration S] -o run.mcap [--plot run.png]`.
+//! [--duration S] [--set NAME=VALUE ...] -o run.mcap [--plot run.png]`.
 
 use std::fmt::Write;
 
@@ -104,7 +104,27 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
         }
         cl.controller.f_c = f;
     }
+    for setting in &a.settings {
+        let (name, value) = setting.split_once('=').ok_or_else(|| {
+            CliError::input(format!(
+                "--set {setting}: give NAME=VALUE, e.g. --set k_torque=2"
+            ))
+        })?;
+        let value: f64 = value
+            .trim()
+            .parse()
+            .map_err(|_| CliError::input(format!("--set {setting}: '{value}' is not a number")))?;
+        cl.controller
+            .set(name.trim(), value)
+            .map_err(|e| CliError::input(format!("--set {setting}: {e}")))?;
+    }
+    if !a.settings.is_empty() {
+        cl.controller
+            .validate()
+            .map_err(|e| CliError::input(format!("--set: {e}")))?;
+    }
     let (f_c, force_limit) = (cl.controller.f_c, cl.controller.force_limit);
+    let cl_settings = cl.controller;
     out.stage(&format!("simulating {} s on {desc}", a.duration));
     let log = pipeline::execute(chain, policy, cl).map_err(ctx("the closed-loop run"))?;
     let modes = |m: Mode| log.mode.iter().filter(|x| **x == m).count();
@@ -240,6 +260,18 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
         "force_rmse_n": log.force_rmse,
         "misalignment_rms_deg": log.misalignment_rms_deg,
         "contact_fraction": log.contact_fraction,
+        "loop_centre": wiped.map(|l| l.centre),
+        "peak_force_logged_n": log
+            .t
+            .iter()
+            .zip(&log.force)
+            .filter(|(t, _)| contact && **t >= log.approach_s)
+            .map(|(_, f)| *f)
+            .fold(None, |m: Option<f64>, f| Some(m.map_or(f, |m| m.max(f)))),
+        "controller": capl::control::ControllerConfig::NAMES
+            .iter()
+            .map(|n| ((*n).to_owned(), json!(cl_settings.get(n))))
+            .collect::<serde_json::Map<_, _>>(),
         "loop_radius_m": wiped.map(|l| l.radius),
         "loop_radius_variation": wiped.map(|l| l.radius_variation),
         "loop_roundness": wiped.map(|l| l.roundness),

@@ -347,4 +347,5 @@ def simulate(
     q0: Optional[ArrayLike] = None,
     seconds: float = 10.0,
     seed: int = 1,
+    **settings: float,
 ) -> dict[str, Any]: ...
