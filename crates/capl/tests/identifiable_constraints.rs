@@ -76,14 +76,16 @@ fn angle_deg(a: &[f64; 3], b: &[f64]) -> f64 {
     (dot.abs() / nb).min(1.0).acos().to_degrees()
 }
 
-/// §7.1 demonstrations on three tables, the tool turned about its axis by `turn_deg`.
-fn tables(seed: u64, turn_deg: f64) -> capl::dataset::Dataset {
+/// §7.1 demonstrations on three tables, `samples` at 100 Hz each, the tool turned about its
+/// axis by `turn_deg`, the demonstrator's tilt wandering by `wander_deg`.
+fn tables(seed: u64, turn_deg: f64, wander_deg: f64, samples: usize) -> capl::dataset::Dataset {
     let robot = pipeline::robots::lwr4().unwrap();
     HumanDemos71 {
         seed,
         count: 3,
-        samples: 1000,
+        samples,
         tool_turn: turn_deg.to_radians(),
+        alignment_error: wander_deg.to_radians(),
         ..HumanDemos71::default()
     }
     .generate(&robot.chain)
@@ -93,8 +95,10 @@ fn tables(seed: u64, turn_deg: f64) -> capl::dataset::Dataset {
 #[test]
 fn turning_the_tool_identifies_all_three_rows() {
     let robot = pipeline::robots::lwr4().unwrap();
-    for seed in [3u64, 11] {
-        let ds = tables(seed, 30.0);
+    // The more the tilt wanders, the longer the turning must go on for the tilt rows to stand
+    // out of the wander.
+    for (seed, wander, samples) in [(3u64, 0.5, 1000), (11, 1.0, 1000), (13, 2.0, 2000)] {
+        let ds = tables(seed, 30.0, wander, samples);
         let demos = demo_mats(&ds, &robot.chain).unwrap();
         let learned =
             pipeline::learn(&robot.info, &robot.chain, &demos, &LearnConfig::default()).unwrap();
@@ -140,8 +144,8 @@ fn turning_the_tool_identifies_all_three_rows() {
 #[test]
 fn a_fixed_yaw_gives_the_height_row_and_says_the_tilt_is_not_identifiable() {
     let robot = pipeline::robots::lwr4().unwrap();
-    for seed in [5u64, 17] {
-        let ds = tables(seed, 0.0);
+    for (seed, wander) in [(5u64, 0.5), (17, 1.0), (19, 2.0)] {
+        let ds = tables(seed, 0.0, wander, 1000);
         let demos = demo_mats(&ds, &robot.chain).unwrap();
         let learned =
             pipeline::learn(&robot.info, &robot.chain, &demos, &LearnConfig::default()).unwrap();
