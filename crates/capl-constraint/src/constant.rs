@@ -300,6 +300,7 @@ fn finish<const N: usize, R: ConstraintRegressor>(
         dropped_rank: 0,
         identities: 0,
         identity_response: Vec::new(),
+        identities_unknown: false,
         samples: m.t,
     };
     ConstraintModel::from_eigen(regressor, spectrum, opts, |s| {

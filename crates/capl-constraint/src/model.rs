@@ -119,6 +119,7 @@ pub(crate) struct Spectrum {
     pub(crate) dropped_rank: usize,
     pub(crate) identities: usize,
     pub(crate) identity_response: Vec<f64>,
+    pub(crate) identities_unknown: bool,
     pub(crate) samples: usize,
 }
 
@@ -153,6 +154,9 @@ pub struct ConstraintDiagnosis {
     /// The relative response to arbitrary motion ([`RowStrength::random`]) of each identity
     /// left out.
     pub identity_response: Vec<f64>,
+    /// The statistics carry no count of the regressors' identities (statistics files written
+    /// before it was kept), so none were left out: the learnt rows may include identities.
+    pub identities_unknown: bool,
     /// The strength of every eigenpair, in the order of [`eigenvalues`](Self::eigenvalues):
     /// the first `s` are the learnt rows'.
     pub strengths: Vec<RowStrength>,
@@ -220,6 +224,14 @@ impl fmt::Display for ConstraintDiagnosis {
                  no motion: relative response {}), not counted as constraints",
                 self.identities,
                 resp.join(", ")
+            )?;
+        }
+        if self.identities_unknown {
+            writeln!(
+                f,
+                "the statistics carry no count of the regressors' identities (written by an \
+                 earlier capl): none were left out, so a learnt row may be one; compute the \
+                 statistics again"
             )?;
         }
         if !self.strengths.is_empty() {
@@ -414,6 +426,8 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             dropped_rank: (w_a - excited).saturating_sub(identities),
             identities: identities.min(w_a - excited),
             identity_response,
+            identities_unknown: stats.identities().is_none()
+                && !regressor.form().is_state_independent(),
             samples: stats.samples(),
         };
         Self::from_eigen(regressor, spectrum, opts, |s| {
@@ -452,6 +466,7 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             dropped_rank,
             identities,
             identity_response,
+            identities_unknown,
             samples,
         } = spectrum;
         let n = regressor.action_dim();
@@ -522,6 +537,7 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             dropped_rank,
             identities,
             identity_response,
+            identities_unknown,
             strengths,
             supported,
             planar: if regressor.is_planar_surface() {
@@ -598,6 +614,7 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             dropped_rank: 0,
             identities: 0,
             identity_response: Vec::new(),
+            identities_unknown: false,
             strengths: Vec::new(),
             supported: 0,
             planar: None,

@@ -599,6 +599,7 @@ impl ConstraintModel {
         d.set_item("dropped_rank", diag.dropped_rank)?;
         d.set_item("identities", diag.identities)?;
         d.set_item("identity_response", diag.identity_response.clone())?;
+        d.set_item("identities_unknown", diag.identities_unknown)?;
         d.set_item("supported", diag.supported)?;
         let strengths = PyList::empty(py);
         for r in &diag.strengths {

@@ -405,3 +405,40 @@ fn j2_is_stable_between_recordings_of_one_table() {
         assert!(hi / lo < 1.2, "seed {seed}, turn {turn}°: J2 {j2:?}");
     }
 }
+
+/// Statistics without the identity count (files written before it was kept) still learn, and
+/// the diagnosis says that nothing was left out: here the identity rows come back.
+#[test]
+fn statistics_without_an_identity_count_say_so() {
+    let robot = pipeline::robots::lwr4().unwrap();
+    let path = format!(
+        "{}/../../datasets/demos/lwr4_wiping_3_tables.mcap",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let ds = capl::dataset::read_dataset(&path).unwrap();
+    let demos = demo_mats(&ds, &robot.chain).unwrap();
+    let reg = PlanarSurface::without_task(robot.chain.clone());
+    let stats = SampleStatistics::from_samples(&reg, &demos[0].samples()).unwrap();
+    let opts = EstimationOptions::with_constraints(3);
+    let probed = ConstraintModel::from_statistics(reg.clone(), &stats, opts).unwrap();
+    assert!(!probed.diagnosis().identities_unknown);
+    assert_eq!(probed.diagnosis().identities, 2);
+    let mut parts = stats.to_parts();
+    parts.identities = None;
+    let old = SampleStatistics::from_parts(parts).unwrap();
+    let model = ConstraintModel::from_statistics(reg, &old, opts).unwrap();
+    let diag = model.diagnosis();
+    assert!(diag.identities_unknown && diag.identities == 0, "{diag}");
+    assert!(
+        diag.to_string()
+            .contains("no count of the regressors' identities"),
+        "{diag}"
+    );
+    // Without the count the identity rows return: one responds to arbitrary motion far less
+    // than any true row does (0.17 or more).
+    let weakest = diag.strengths[..3]
+        .iter()
+        .map(|r| r.random)
+        .fold(f64::INFINITY, f64::min);
+    assert!(weakest < 0.05, "{diag}");
+}

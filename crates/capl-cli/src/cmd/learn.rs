@@ -523,6 +523,7 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
             "supported": d.supported,
             "identities": d.identities,
             "identity_response": d.identity_response,
+            "identities_unknown": d.identities_unknown,
             "row_strengths": d.strengths.iter().take(d.s + 1).map(|r| json!({
                 "data": r.data, "random": r.random, "ratio": r.ratio,
             })).collect::<Vec<_>>(),

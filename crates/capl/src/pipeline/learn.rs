@@ -360,6 +360,13 @@ pub(super) fn support_warnings(name: &str, d: &ConstraintDiagnosis) -> Vec<Strin
             rows.join(", "),
         ));
     }
+    if d.identities_unknown {
+        out.push(format!(
+            "'{name}': its statistics carry no count of the regressors' identities (written by \
+             an earlier capl), so none were left out and a learnt row may be one: compute the \
+             statistics again (`capl stats`)"
+        ));
+    }
     if let Some(p) = &d.planar {
         if d.s >= 2 && !p.tilt_identified() {
             let [d1, d2] = p.structured_tilt_distance;
