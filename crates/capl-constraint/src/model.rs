@@ -481,21 +481,19 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
             .unwrap_or(eigenvalues.len())
             .min(n);
         let supported = supported_rows(&eigenvalues, cap, opts.min_gap_ratio);
-        let expected = opts.constraints.or(opts
+        // With a task's maximum, what the data support (the maximum when nothing is clear).
+        let up_to_max = opts
             .max_constraints
-            .map(|m| if supported > 0 { supported } else { m }));
-        let gap = eigen_gap(&eigenvalues, expected, opts.min_gap_ratio)?;
-        let s = match (opts.constraints, opts.max_constraints, gap.suggested) {
-            (Some(s), _, _) => s,
-            (None, Some(m), _) => {
-                if supported > 0 {
-                    supported
-                } else {
-                    m
-                }
-            }
-            (None, None, Some(k)) => k,
-            (None, None, None) => {
+            .map(|m| if supported > 0 { supported } else { m });
+        let gap = eigen_gap(
+            &eigenvalues,
+            opts.constraints.or(up_to_max),
+            opts.min_gap_ratio,
+        )?;
+        let s = match (opts.constraints.or(up_to_max), gap.suggested) {
+            (Some(s), _) => s,
+            (None, Some(k)) => k,
+            (None, None) => {
                 return Err(ConstraintError::NoClearGap {
                     eigenvalues,
                     largest_ratio: gap.largest_ratio,

@@ -70,6 +70,9 @@ pub(crate) struct Evaluator<W> {
     pub(crate) phi_b: Vec<f64>,
     /// Block buffers of the statistics, sized on first use (evaluation alone never needs them).
     block: BlockWorkspace,
+    /// The regressor's identities ([`left_null_dim`]) at the first state this evaluator
+    /// pushed: probed once per evaluator, so the per-sample loop never decomposes `Φ_A`.
+    identities: Option<usize>,
 }
 
 impl<W> Evaluator<W> {
@@ -81,6 +84,7 @@ impl<W> Evaluator<W> {
             phi_a: Mat::zeros(reg.w_a(), reg.action_dim()),
             phi_b: vec![0.0; reg.w_b()],
             block: BlockWorkspace::default(),
+            identities: None,
         }
     }
 
@@ -241,7 +245,10 @@ impl SampleStatistics {
         if reg.form().is_state_independent() {
             if start < end {
                 ev.load(reg, samples, start)?;
-                self.note_identities(ev.phi_a.as_ref());
+                let k = *ev
+                    .identities
+                    .get_or_insert_with(|| left_null_dim(ev.phi_a.as_ref()));
+                self.note_identities(k);
                 let before = self.h.samples() as usize;
                 self.h
                     .push_samples_fixed_phi(
@@ -272,7 +279,6 @@ impl SampleStatistics {
         if !block.fits(w_a, w_b, n) {
             block = BlockWorkspace::new(w_a, w_b, n);
         }
-        let mut probe = None;
         let result = (|| {
             let mut push = self.h.block_push(&mut block)?;
             if ev.x.len() != samples.state_dim() {
@@ -284,14 +290,15 @@ impl SampleStatistics {
                 u: u_buf,
                 phi_a,
                 phi_b,
+                identities,
                 ..
             } = &mut *ev;
             for t in start..end {
                 // x and u read in place when the samples' columns are contiguous (no copy).
                 let x = col_slice(samples.x_at(t), x_buf);
                 reg.evaluate(ws, x, phi_a.as_mut(), phi_b)?;
-                if t == start {
-                    probe = Some(left_null_dim(phi_a.as_ref()));
+                if identities.is_none() {
+                    *identities = Some(left_null_dim(phi_a.as_ref()));
                 }
                 let u = col_slice(samples.u_at(t), u_buf);
                 push.push_sample(phi_a.as_ref(), u, phi_b)
@@ -301,22 +308,25 @@ impl SampleStatistics {
             Ok(())
         })();
         ev.block = block;
-        if let Some(k) = probe {
-            self.identities = Some(self.identities.map_or(k, |m| m.min(k)));
+        if start < end {
+            if let Some(k) = ev.identities {
+                self.note_identities(k);
+            }
         }
         result
     }
 
-    /// Notes the identities of `Φ_A` at one state (see [`identities`](Self::identities)).
-    fn note_identities(&mut self, phi_a: capl_linalg::faer::MatRef<'_, f64>) {
-        let k = left_null_dim(phi_a);
+    /// Notes a probed count of the regressor's identities (see
+    /// [`identities`](Self::identities)): the smallest count seen is kept.
+    fn note_identities(&mut self, k: usize) {
         self.identities = Some(self.identities.map_or(k, |m| m.min(k)));
     }
 
     /// The regressor's identities at the observed states: the dimension of the left null
     /// space of `Φ_A(x)` (combinations `w` with `w Φ_A(x) = 0`, which every motion satisfies),
-    /// the smallest over the states probed (the first of every block of samples pushed, so
-    /// the generic count, not a singular pose's). `None` before any sample.
+    /// the smallest over the states probed (the first state of each pass over samples, and
+    /// merged statistics keep the smallest: the generic count, not a singular pose's). `None`
+    /// before any sample.
     ///
     /// For the planar regressors `J_T` (eq 29) of an arm with a wrist this is 3 (`x_Tᵀ ẋ_T`,
     /// `y_Tᵀ ẏ_T` and `x_Tᵀ ẏ_T + y_Tᵀ ẋ_T` vanish for every motion); for `Φ_A = I` it is 0.

@@ -61,6 +61,12 @@ fn assert_no_identity(
     }
 }
 
+/// A dataset of `datasets/demos/`.
+fn shipped(name: &str) -> capl::dataset::Dataset {
+    let path = format!("{}/../../datasets/demos/{name}", env!("CARGO_MANIFEST_DIR"));
+    capl::dataset::read_dataset(&path).unwrap()
+}
+
 fn normal_of(ds: &capl::dataset::Dataset, k: usize) -> Vec<f64> {
     ds.demonstrations[k]
         .annotations()
@@ -196,11 +202,7 @@ fn a_fixed_yaw_gives_the_height_row_and_says_the_tilt_is_not_identifiable() {
 #[test]
 fn the_shipped_tables_have_no_identity_rows() {
     let robot = pipeline::robots::lwr4().unwrap();
-    let path = format!(
-        "{}/../../datasets/demos/lwr4_wiping_3_tables.mcap",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let ds = capl::dataset::read_dataset(&path).unwrap();
+    let ds = shipped("lwr4_wiping_3_tables.mcap");
     let demos = demo_mats(&ds, &robot.chain).unwrap();
     let reg = PlanarSurface::without_task(robot.chain.clone());
     for (k, d) in demos.iter().enumerate() {
@@ -223,11 +225,7 @@ fn the_shipped_tables_have_no_identity_rows() {
 #[test]
 fn the_shipped_turning_tables_identify_their_three_rows() {
     let robot = pipeline::robots::lwr4().unwrap();
-    let path = format!(
-        "{}/../../datasets/demos/lwr4_wiping_turning.mcap",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let ds = capl::dataset::read_dataset(&path).unwrap();
+    let ds = shipped("lwr4_wiping_turning.mcap");
     let demos = demo_mats(&ds, &robot.chain).unwrap();
     let learned =
         pipeline::learn(&robot.info, &robot.chain, &demos, &LearnConfig::default()).unwrap();
@@ -411,11 +409,7 @@ fn j2_is_stable_between_recordings_of_one_table() {
 #[test]
 fn statistics_without_an_identity_count_say_so() {
     let robot = pipeline::robots::lwr4().unwrap();
-    let path = format!(
-        "{}/../../datasets/demos/lwr4_wiping_3_tables.mcap",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let ds = capl::dataset::read_dataset(&path).unwrap();
+    let ds = shipped("lwr4_wiping_3_tables.mcap");
     let demos = demo_mats(&ds, &robot.chain).unwrap();
     let reg = PlanarSurface::without_task(robot.chain.clone());
     let stats = SampleStatistics::from_samples(&reg, &demos[0].samples()).unwrap();
