@@ -437,12 +437,22 @@ pub(crate) struct SimulateArgs {
     /// Desired contact force f_c (N).
     #[arg(long, value_name = "N")]
     pub(crate) force: Option<f64>,
-    /// A controller parameter, NAME=VALUE (repeatable): f_c, k_force, k_torque, kd_force,
-    /// kd_torque, wrench_cutoff_hz, d_s, contact_force, lost_force, lost_time, force_limit,
-    /// approach_speed, retreat_speed, retreat_time, max_wrench_hold, velocity_margin,
-    /// position_margin, singular_pivot, max_damping.
+    /// A controller parameter, NAME=VALUE (repeatable), e.g. k_torque=2 or
+    /// phase_margin_deg=60; the names are listed in the report's "controller". Gains not
+    /// given are chosen for the simulated robot.
     #[arg(long = "set", value_name = "NAME=VALUE")]
     pub(crate) settings: Vec<String>,
+    /// The simulated arm's servo: position (a PD position interface, the default), velocity
+    /// (a velocity interface with lag) or ideal (follows every command at once).
+    #[arg(long, value_name = "KIND", value_parser = ["position", "velocity", "ideal"])]
+    pub(crate) servo: Option<String>,
+    /// A setting of the simulated robot, NAME=VALUE (repeatable): kp, kv (position servo,
+    /// per unit inertia), time_constant (velocity servo, s), latency (s), max_acceleration,
+    /// max_torque_rate, tool_mass (kg), tool_com (m), sensor_lowpass_hz,
+    /// sensor_force_noise, sensor_torque_noise, sensor_bias_fx ... sensor_bias_mz,
+    /// contact_stiffness (N/m), contact_damping (N s/m).
+    #[arg(long = "robot-set", value_name = "NAME=VALUE")]
+    pub(crate) robot_settings: Vec<String>,
     /// Sensor-noise seed.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,

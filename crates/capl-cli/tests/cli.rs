@@ -442,7 +442,39 @@ fn simulate_takes_controller_settings_by_name() {
         json(&args)
     };
     let default = run(&[]);
-    assert_eq!(default["controller"]["k_torque"], 20.0, "{default}");
+    // Gains chosen for the simulated robot: an ideal arm gets loops at least as fast as the
+    // default position interface's, a robot with more latency lower gains and slower loops.
+    let k_torque = |r: &Value| r["controller"]["k_torque"].as_f64().unwrap();
+    let crossover = |r: &Value| r["stability"]["torque"]["crossover_hz"].as_f64().unwrap();
+    let ideal = run(&["--servo", "ideal"]);
+    let late = run(&["--robot-set", "latency=0.03"]);
+    assert!(k_torque(&late) < k_torque(&default), "{late}");
+    assert!(crossover(&late) < crossover(&default), "{late}");
+    assert!(crossover(&ideal) >= crossover(&default) - 1e-9, "{ideal}");
+    assert_eq!(ideal["robot"]["servo"]["kind"], "ideal");
+    assert!(
+        default["stability"]["torque"]["phase_margin_deg"]
+            .as_f64()
+            .unwrap()
+            >= 50.0 - 1e-6
+    );
+    assert!(default["max_command_step"].as_f64().unwrap() > 0.0);
+    // Gains too high for the robot are refused, naming the gain to lower.
+    let (code, msg) = fails(&[
+        "simulate",
+        &model,
+        "--surface",
+        "panel",
+        "--robot-set",
+        "latency=0.05",
+        "--set",
+        "k_torque=200",
+    ]);
+    assert_eq!(code, 2, "{msg}");
+    assert!(
+        msg.contains("k_torque") && msg.contains("phase margin"),
+        "{msg}"
+    );
     let set = run(&[
         "--set",
         "k_torque=2",
@@ -456,7 +488,7 @@ fn simulate_takes_controller_settings_by_name() {
     assert_eq!(set["f_c"], 8.0);
     // The gains act: another run, not the default's.
     assert_ne!(set["force_rmse_n"], default["force_rmse_n"]);
-    assert!(set["peak_force_logged_n"].as_f64().unwrap() > 0.0, "{set}");
+    assert!(set["peak_force_n"].as_f64().unwrap() > 0.0, "{set}");
     assert_eq!(
         set["loop_centre"].as_array().map(Vec::len),
         Some(3),

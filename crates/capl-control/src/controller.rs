@@ -59,6 +59,12 @@ pub struct Command {
     pub velocity_scale: f64,
     /// Damping `λ` used in `T_o⁻¹` (0 = none).
     pub damping: f64,
+    /// Factor the policy ran at (ramp-in after contact times the slow-down above
+    /// [`ControllerConfig::slow_force`]; 1 = full speed, 0 outside [`Mode::Wipe`]).
+    pub policy_scale: f64,
+    /// Factor applied to this step's change of command to keep the joints' acceleration and
+    /// jerk limits (1 = none).
+    pub rate_scale: f64,
     /// Joints stopped at a position limit this step (bit `j` for joint `j`).
     pub position_held: u32,
     /// Whether the wrench of this step was invalid and the last good one was used.
@@ -90,6 +96,8 @@ pub struct Controller<P: ControlPolicy = Box<dyn ControlPolicy>> {
     lower: Vec<f64>,
     upper: Vec<f64>,
     vmax: Vec<f64>,
+    amax: Vec<f64>,
+    jmax: Vec<f64>,
     // Buffers.
     a: Vec<f64>,
     b: Vec<f64>,
@@ -112,6 +120,11 @@ pub struct Controller<P: ControlPolicy = Box<dyn ControlPolicy>> {
     retreat_for: f64,
     prev_e: [f64; 3],
     de_f: [f64; 3],
+    wipe_for: f64,
+    u_prev: Vec<f64>,
+    a_prev: Vec<f64>,
+    u_pol: Vec<f64>,
+    u_pol_prev: Vec<f64>,
 }
 
 impl<P: ControlPolicy> std::fmt::Debug for Controller<P> {
@@ -174,6 +187,8 @@ impl<P: ControlPolicy> Controller<P> {
             upper.push(l.upper);
             vmax.push(l.velocity);
         }
+        let amax: Vec<f64> = vmax.iter().map(|v| v / cfg.acceleration_time).collect();
+        let jmax: Vec<f64> = amax.iter().map(|a| a / cfg.jerk_time).collect();
         let data = chain.data();
         Ok(Self {
             data,
@@ -184,6 +199,8 @@ impl<P: ControlPolicy> Controller<P> {
             lower,
             upper,
             vmax,
+            amax,
+            jmax,
             a: vec![0.0; 3 * n],
             b: vec![0.0; 3],
             a_raw: vec![0.0; 3 * n],
@@ -201,6 +218,8 @@ impl<P: ControlPolicy> Controller<P> {
                 contact: Wrench::default(),
                 velocity_scale: 1.0,
                 damping: 0.0,
+                policy_scale: 0.0,
+                rate_scale: 1.0,
                 position_held: 0,
                 wrench_held: false,
             },
@@ -214,6 +233,11 @@ impl<P: ControlPolicy> Controller<P> {
             retreat_for: 0.0,
             prev_e: [0.0; 3],
             de_f: [0.0; 3],
+            wipe_for: 0.0,
+            u_prev: vec![0.0; n],
+            a_prev: vec![0.0; n],
+            u_pol: vec![0.0; n],
+            u_pol_prev: vec![0.0; n],
             chain,
         })
     }
@@ -234,8 +258,11 @@ impl<P: ControlPolicy> Controller<P> {
     }
 
     /// Back to [`Mode::Approach`] with cleared filters (after a fault or a stop, once the cause
-    /// is dealt with).
+    /// is dealt with and the arm is at rest: the rate limits start again from zero).
     pub fn reset(&mut self) {
+        self.u_prev.fill(0.0);
+        self.a_prev.fill(0.0);
+        self.wipe_for = 0.0;
         self.mode = Mode::Approach;
         self.cmd.fault = None;
         self.have_wrench = false;
@@ -247,7 +274,12 @@ impl<P: ControlPolicy> Controller<P> {
         self.de_f = [0.0; 3];
     }
 
+    /// A fault stops at once (zero command): the robot's own safety decelerates the arm.
     fn fault(&mut self, kind: FaultKind) -> &Command {
+        self.u_prev.fill(0.0);
+        self.a_prev.fill(0.0);
+        self.cmd.policy_scale = 0.0;
+        self.cmd.rate_scale = 1.0;
         self.mode = Mode::Fault;
         self.cmd.mode = Mode::Fault;
         self.cmd.fault = Some(kind);
@@ -258,10 +290,19 @@ impl<P: ControlPolicy> Controller<P> {
         &self.cmd
     }
 
-    fn zero(&mut self) -> &Command {
+    /// The command of a halted controller: zero in [`Mode::Fault`]; in [`Mode::Stopped`] the
+    /// last command brought to zero within the acceleration and jerk limits.
+    fn zero(&mut self, dt: f64) -> &Command {
         self.cmd.mode = self.mode;
         self.cmd.u.fill(0.0);
         self.cmd.e_f = [0.0; 3];
+        self.cmd.policy_scale = 0.0;
+        if self.mode == Mode::Stopped {
+            self.rate_limit(dt);
+        } else {
+            self.u_prev.fill(0.0);
+            self.a_prev.fill(0.0);
+        }
         &self.cmd
     }
 
@@ -292,19 +333,14 @@ impl<P: ControlPolicy> Controller<P> {
         self.cmd.wrench_held = false;
         self.cmd.damping = 0.0;
         self.cmd.velocity_scale = 1.0;
+        self.cmd.rate_scale = 1.0;
+        self.cmd.policy_scale = 0.0;
         if matches!(self.mode, Mode::Fault | Mode::Stopped) {
-            return Ok(self.zero());
+            return Ok(self.zero(dt));
         }
         if q.iter().any(|v| !v.is_finite()) {
             return Ok(self.fault(FaultKind::JointState));
         }
-        if !self.filter_wrench(wrench, dt) {
-            return Ok(self.fault(FaultKind::Wrench));
-        }
-        // Alignment-frame quantities.
-        let f_z = -self.filtered.force.z;
-        let m_x = self.filtered.torque.x;
-        let m_y = -self.filtered.torque.y;
         // Kinematics once per step: inside the policy's features for planar-task policies
         // (which evaluate [κ; γ] with them), in the controller's own buffers otherwise.
         let kin_ok = self.run.prepare(q).is_ok()
@@ -313,6 +349,13 @@ impl<P: ControlPolicy> Controller<P> {
         if !kin_ok {
             return Ok(self.fault(FaultKind::Evaluation));
         }
+        if !self.filter_wrench(wrench, dt) {
+            return Ok(self.fault(FaultKind::Wrench));
+        }
+        // Alignment-frame quantities.
+        let f_z = -self.filtered.force.z;
+        let m_x = self.filtered.torque.x;
+        let m_y = -self.filtered.torque.y;
         // State transitions.
         match self.mode {
             Mode::Approach => {
@@ -323,6 +366,8 @@ impl<P: ControlPolicy> Controller<P> {
                 };
                 if self.contact_for >= 0.005 {
                     self.mode = Mode::Wipe;
+                    self.wipe_for = 0.0;
+                    self.u_pol_prev.fill(0.0);
                     self.lost_for = 0.0;
                     self.prev_e = [self.cfg.f_c - f_z, -m_x, -m_y];
                     self.de_f = [0.0; 3];
@@ -343,7 +388,7 @@ impl<P: ControlPolicy> Controller<P> {
                 self.retreat_for += dt;
                 if self.retreat_for >= self.cfg.retreat_time {
                     self.mode = Mode::Stopped;
-                    return Ok(self.zero());
+                    return Ok(self.zero(dt));
                 }
             }
             Mode::Stopped | Mode::Fault => {}
@@ -367,6 +412,8 @@ impl<P: ControlPolicy> Controller<P> {
         if self.cmd.u.iter().any(|v| !v.is_finite()) {
             return Ok(self.fault(FaultKind::Evaluation));
         }
+        self.rate_limit(dt);
+        self.hard_limits(q, dt);
         Ok(&self.cmd)
     }
 }

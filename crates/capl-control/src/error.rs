@@ -19,6 +19,36 @@ pub enum ControlError {
         hint: &'static str,
     },
 
+    /// Gains too high for the robot: the loop they close has too little phase margin with
+    /// the configured servo bandwidth and latency.
+    #[error(
+        "{gain} = {value} is too high for this robot: with servo_bandwidth_hz = {bandwidth_hz} \
+         and latency = {latency} s the {row} loop has {margin_deg:.1}° of phase margin (at \
+         least {min_deg}° needed); lower {gain} to at most {safe:.4} (the gain chosen for \
+         phase_margin_deg = {target_deg}), leave the gains unset to have them chosen, or \
+         reduce the latency"
+    )]
+    Unstable {
+        /// The gain to change (`k_force` or `k_torque`).
+        gain: &'static str,
+        /// Its value.
+        value: f64,
+        /// Which loop (`force` or `torque`).
+        row: &'static str,
+        /// The loop's phase margin (deg).
+        margin_deg: f64,
+        /// The least accepted margin (deg).
+        min_deg: f64,
+        /// The gain tuned for the target margin.
+        safe: f64,
+        /// The target margin (deg).
+        target_deg: f64,
+        /// Configured servo bandwidth (Hz).
+        bandwidth_hz: f64,
+        /// Configured latency (s).
+        latency: f64,
+    },
+
     /// A setting name that is not a controller parameter.
     #[error("'{name}' is not a controller parameter; the parameters are {known}")]
     UnknownSetting {

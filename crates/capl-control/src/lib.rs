@@ -6,6 +6,7 @@
 //! | force task `e_F`, `J_F` (eqs 40-41), PD against sponge vibration | [`PrimaryTask::Force`], [`ControllerConfig`] |
 //! | geometric alignment task on a known plane (eq 27, Fig 10) | [`PrimaryTask::Geometric`] |
 //! | `u = T_o⁻¹ [b_o; κ; γ]` (eqs 42-43); `u = A_o⁺ b_o + N_o π` | [`Controller::step`] |
+//! | gains from the servo bandwidth, latency and contact; stability margins | [`ControllerConfig::retune`], [`ControllerConfig::margins`], [`tuning`] |
 //! | approach / wipe / retreat / stop / fault | [`Mode`], [`Command`] |
 //! | any policy, a user's own included | [`ControlPolicy`], [`JointSpace`], [`PlanarTask`], [`Controller::with_policy`] |
 //!
@@ -24,8 +25,9 @@ mod config;
 mod controller;
 pub mod error;
 mod policy;
+pub mod tuning;
 
-pub use config::{ControllerConfig, PrimaryTask};
+pub use config::{ControllerConfig, Margins, PrimaryTask, TUNING_INPUTS};
 pub use controller::{Command, Controller, FaultKind, Mode};
 pub use error::{ControlError, Result};
 pub use policy::{ControlPolicy, JointSpace, PlanarTask, from_model};

@@ -131,8 +131,19 @@ fn force_above_the_limit_retreats_then_stops() {
     }
     assert!(saw_retreat);
     assert_eq!(ctl.mode(), Mode::Stopped);
-    let cmd = ctl.step(&q, &reading(0.0, [0.0; 3]), 1e-3).unwrap();
-    assert!(cmd.u.iter().all(|&v| v == 0.0));
+    // Stopped: the command comes to zero within the acceleration and jerk limits (never
+    // growing), then stays zero.
+    let mut last = f64::INFINITY;
+    for _ in 0..500 {
+        let cmd = ctl.step(&q, &reading(0.0, [0.0; 3]), 1e-3).unwrap();
+        let size = cmd.u.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        assert!(
+            size <= last + 1e-12 && cmd.mode == Mode::Stopped,
+            "{size} after {last}"
+        );
+        last = size;
+    }
+    assert_eq!(last, 0.0);
     ctl.reset();
     assert_eq!(ctl.mode(), Mode::Approach);
 }
@@ -147,6 +158,10 @@ fn lost_contact_reapproaches_at_a_bounded_speed() {
         ctl.step(&q, &reading(0.0, [0.0; 3]), 1e-3).unwrap();
     }
     assert_eq!(ctl.mode(), Mode::Approach);
+    // The wiping motion is brought down to the approach within the rate limits.
+    for _ in 0..500 {
+        ctl.step(&q, &reading(0.0, [0.0; 3]), 1e-3).unwrap();
+    }
     let cmd = ctl.step(&q, &reading(0.0, [0.0; 3]), 1e-3).unwrap().clone();
     let chain = lwr();
     let mut d = chain.data();

@@ -46,19 +46,27 @@ fn vector(name: &'static str, obj: &Bound<'_, PyAny>, len: usize) -> PyRes<Vec<f
     Ok(a.c_order().into_owned())
 }
 
+/// Name-value pairs from keyword arguments (or a dict).
+fn pairs(kwargs: Option<&Bound<'_, PyDict>>) -> PyRes<Vec<(String, f64)>> {
+    let Some(kw) = kwargs else {
+        return Ok(Vec::new());
+    };
+    kw.iter()
+        .map(|(k, v)| {
+            let key: String = k.extract()?;
+            let value: f64 = v
+                .extract()
+                .map_err(|_| input(format!("{key}: expected a number")))?;
+            Ok((key, value))
+        })
+        .collect()
+}
+
 /// Controller parameters from keyword arguments (`f_c`, `k_force`, …: the fields of capl's
-/// `ControllerConfig`, [`ControllerConfig::NAMES`]).
+/// `ControllerConfig`, [`ControllerConfig::NAMES`]); gains not given are chosen for the
+/// robot settings given (`servo_bandwidth_hz`, `latency`, …).
 fn config(kwargs: Option<&Bound<'_, PyDict>>) -> PyRes<ControllerConfig> {
-    let mut cfg = ControllerConfig::default();
-    let Some(kw) = kwargs else { return Ok(cfg) };
-    for (k, v) in kw.iter() {
-        let key: String = k.extract()?;
-        let value: f64 = v
-            .extract()
-            .map_err(|_| input(format!("{key}: expected a number")))?;
-        cfg.set(&key, value).map_err(|e| input(e.to_string()))?;
-    }
-    Ok(cfg)
+    ControllerConfig::from_settings(&pairs(kwargs)?).map_err(|e| input(e.to_string()))
 }
 
 fn primary_task(
@@ -385,11 +393,15 @@ impl World {
 /// model's start pose) for `seconds` (`capl simulate`). Returns a dict of arrays logged at
 /// 100 Hz (`t`, `tool` `(K, 3)`, `q`, `u` `(K, n)`, `wrench` `(K, 6)`, `force`,
 /// `misalignment_deg`, `mode`), the run's measures (`approach_s`, `force_rmse`,
-/// `misalignment_rms_deg`, `contact_fraction`, `robot_clamps`) and `loop`: the wiped circle
-/// (`centre`, `normal`, `radius`, `roundness`, `radius_variation`) or `None`. Keyword
-/// arguments set the controller's parameters (`f_c=10`, `k_torque=2`, …), as for `Controller`.
+/// `misalignment_rms_deg`, `contact_fraction`, `robot_clamps`, `peak_force`,
+/// `max_command_step`, `final_mode`, `margins`, `controller`) and `loop`: the wiped circle
+/// (`centre`, `normal`, `radius`, `roundness`, `radius_variation`) or `None`. `servo`
+/// ('position', the default; 'velocity'; 'ideal') and `robot` (a dict: `kp`, `kv`,
+/// `time_constant`, `latency`, `max_acceleration`, `tool_mass`, …, as `capl simulate
+/// --robot-set`) describe the simulated arm; keyword arguments set the controller's
+/// parameters (`f_c=10`, `k_torque=2`, …), its gains otherwise chosen for that arm.
 #[pyfunction]
-#[pyo3(signature = (model, chain, surface, q0=None, seconds=10.0, seed=1, **settings))]
+#[pyo3(signature = (model, chain, surface, q0=None, seconds=10.0, seed=1, servo=None, robot=None, **settings))]
 #[allow(clippy::too_many_arguments)] // Python's keyword arguments, one each
 pub(crate) fn simulate<'py>(
     py: Python<'py>,
@@ -399,9 +411,12 @@ pub(crate) fn simulate<'py>(
     q0: Option<&Bound<'py, PyAny>>,
     seconds: f64,
     seed: u64,
+    servo: Option<&str>,
+    robot: Option<&Bound<'py, PyDict>>,
     settings: Option<&Bound<'py, PyDict>>,
 ) -> PyRes<Bound<'py, PyDict>> {
-    let controller = config(settings)?;
+    let controller = pairs(settings)?;
+    let robot = pairs(robot)?;
     let n = chain.chain.dof();
     let q0 = match (q0, &model.m.training.start_pose) {
         (Some(q), _) => vector("q0", q, n)?,
@@ -416,12 +431,13 @@ pub(crate) fn simulate<'py>(
         .check_robot(&chain.chain, Some(&chain.robot.urdf_sha256))
         .or_raise()?;
     let surf = surface.build()?;
+    let mut cl = ClosedLoop::new(surf, &q0, seconds, PrimaryTask::Force);
+    cl.seed = seed;
+    cl.configure(servo, &robot, &controller).or_raise()?;
+    let used = cl.controller;
     let log = py
         .detach(|| -> Result<pipeline::RunLog, capl::PipelineError> {
             let policy = model.m.policy(&chain.chain)?;
-            let mut cl = ClosedLoop::new(surf, &q0, seconds, PrimaryTask::Force);
-            cl.seed = seed;
-            cl.controller = controller;
             pipeline::execute(&chain.chain, policy, cl)
         })
         .or_raise()?;
@@ -452,6 +468,24 @@ pub(crate) fn simulate<'py>(
     d.set_item("misalignment_rms_deg", log.misalignment_rms_deg)?;
     d.set_item("contact_fraction", log.contact_fraction)?;
     d.set_item("robot_clamps", log.robot_clamps)?;
+    d.set_item("peak_force", log.peak_force)?;
+    d.set_item("max_command_step", log.max_command_step)?;
+    d.set_item("final_mode", log.final_mode.map(mode_name))?;
+    let margins = used.margins();
+    let m = PyDict::new(py);
+    for (name, l) in [("force", margins.force), ("torque", margins.torque)] {
+        let e = PyDict::new(py);
+        e.set_item("crossover_hz", l.crossover_hz)?;
+        e.set_item("phase_margin_deg", l.phase_margin_deg)?;
+        e.set_item("delay_margin_s", l.delay_margin_s)?;
+        m.set_item(name, e)?;
+    }
+    d.set_item("margins", m)?;
+    let c = PyDict::new(py);
+    for name in ControllerConfig::NAMES {
+        c.set_item(*name, used.get(name))?;
+    }
+    d.set_item("controller", c)?;
     match log.wiped_loop() {
         Some(l) => {
             let lp = PyDict::new(py);

@@ -1,18 +1,22 @@
-"""Constraints learnt from wiping demonstrations recorded in MuJoCo, a simulator capl does not
-know: no learnt row is an identity of the regressors, the height row's normal is the table's,
-the tilt rows are recovered where the tool turns about its axis and reported as not
+"""Wiping in MuJoCo, a simulator capl does not know (examples/python/mujoco_wiping.py).
+Learning: no learnt row is an identity of the regressors, the height row's normal is the
+table's, the tilt rows are recovered where the tool turns about its axis and reported as not
 identifiable where it does not, and J2 does not jump between recordings of one table that
-differ only in the contact's damping. CI installs the `mujoco` package."""
+differ only in the contact's damping. Closed loop: the learnt policy runs on MuJoCo's
+position-servo arm with capl's controller at the gains it chooses for that robot, on a training
+tilt, an unseen tilt and a sphere, without a stop. CI installs the `mujoco` package."""
 
 import math
+import sys
 
 import numpy as np
 import pytest
 
 import capl
-from conftest import ROBOTS, load_chain
+from conftest import ROBOTS, ROOT, load_chain
 
-import mujoco_wiping as mw
+sys.path.insert(0, str(ROOT / "examples" / "python"))
+import mujoco_wiping as mw  # noqa: E402
 
 URDF = str(ROBOTS / "kuka_lwr4plus.urdf")
 Q0 = [0.0, 0.0, 0.0, math.pi / 2, 0.0, -math.pi / 2, 0.0]
@@ -92,3 +96,50 @@ def test_j2_does_not_jump_with_the_contact_damping(tilt, seed):
         assert len(model.training[0]["row_strengths"]) >= 1
         assert model.training[0]["supported_constraints"] is not None
     assert max(j2) / min(j2) < 1.2, j2
+
+
+@pytest.fixture(scope="module")
+def mujoco_model():
+    """A model learnt from three MuJoCo tables wiped with the tool turning."""
+    chain = load_chain("lwr4")
+    demos = []
+    for i, (tilt, seed) in enumerate(TABLES + [((0.1, 0.25), 3)]):
+        q, u, _, _ = record(tilt, seed, turn_deg=30.0)
+        demos.append(capl.Demonstration(f"table {i}", chain.joint_names, np.arange(len(q)) * 0.01, q, u))
+    return chain, capl.learn(chain, demos)
+
+
+@pytest.mark.parametrize(
+    "surface",
+    [("plane", TABLES[0][0]), ("plane", (0.0, 0.3)), ("sphere", 0.65)],
+    ids=["training-tilt", "unseen-tilt", "sphere"],
+)
+def test_the_policy_wipes_in_mujoco_with_the_gains_chosen_for_its_servos(mujoco_model, surface):
+    chain, model = mujoco_model
+    stiffness = mw.contact_stiffness(URDF, "lwr_link_0", "wiping_tool_tip", Q0)
+    # What a user measures of the pad: 4 mm of give at 10 N.
+    assert 2000.0 < stiffness < 3000.0, stiffness
+    f_c = 10.0
+    for seed in (1, 2, 3):
+        r = mw.run_policy(
+            model, chain, URDF, "lwr_link_0", "wiping_tool_tip", Q0, surface,
+            seconds=20.0, f_c=f_c, seed=seed, stiffness=stiffness,
+        )
+        summary = {k: v for k, v in r.items() if k not in ("t", "force", "misalignment", "mode")}
+        assert r["modes"] <= {"wipe", "approach"} and r["final_mode"] == "wipe", summary
+        assert r["contact_fraction"] >= 0.97, summary
+        assert r["peak_force"] <= 2 * f_c, summary
+        assert r["misalignment_rms_deg"] <= 2.5, summary
+        assert r["force_rmse"] <= 2.5, summary
+        # The demonstrated circles are 4 cm.
+        assert abs(r["loop_radius"] - 0.04) <= 0.2 * 0.04, summary
+        # No command jumps: within what the acceleration limits allow in one period.
+        assert r["max_command_step"] <= 0.05, summary
+
+
+def test_gains_too_high_for_the_servos_are_refused(mujoco_model):
+    chain, model = mujoco_model
+    with pytest.raises(capl.InputError, match="k_torque"):
+        capl.Controller(model, chain, task="force", servo_bandwidth_hz=1.6, latency=0.05, k_torque=200.0)
+    # The same gains are accepted for an arm that follows at once.
+    capl.Controller(model, chain, task="force", servo_bandwidth_hz=float("inf"), latency=0.0, k_torque=200.0)

@@ -188,9 +188,12 @@ impl Sponge {
 /// flange, §7.1), with the tool's axes, and reports the wrench the environment exerts on the
 /// tool, moments about its own origin — so a user recovers the contact wrench with
 /// [`Wrench::sensor_to_contact`]`(d_S)`. Readings are refreshed at `rate_hz` (held between
-/// refreshes), with a constant bias and white Gaussian noise per component. Defaults: an ATI
-/// Gamma-like sensor, d_S = 0.06 m (the datasets/robots wiping tool), 0.05 N / 0.002 N m
-/// noise, no bias, 1 kHz.
+/// refreshes), with a constant bias, white Gaussian noise per component and an optional
+/// first-order low-pass (the sensor's own filter). Read with the tool's rotation
+/// ([`FtSensor::read_oriented`]) it also carries the tool's weight: a mass `tool_mass` whose
+/// centre sits `tool_com` along the tool axis from the sensor origin, under gravity along the
+/// base's `-z`. Defaults: an ATI Gamma-like sensor, d_S = 0.06 m (the datasets/robots wiping
+/// tool), 0.05 N / 0.002 N m noise, no bias, no filter, no tool mass, 1 kHz.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorParams {
     /// Distance `d_S` from the sensor origin to the contact point along the tool axis (m).
@@ -203,6 +206,12 @@ pub struct SensorParams {
     pub bias: [f64; 6],
     /// Refresh rate (Hz).
     pub rate_hz: f64,
+    /// Cut-off of the sensor's first-order low-pass (Hz; infinite for none).
+    pub lowpass_hz: f64,
+    /// Mass of the tool beyond the sensor (kg).
+    pub tool_mass: f64,
+    /// Distance of the tool's centre of mass from the sensor origin along the tool axis (m).
+    pub tool_com: f64,
 }
 
 impl Default for SensorParams {
@@ -213,6 +222,9 @@ impl Default for SensorParams {
             torque_noise: 0.002,
             bias: [0.0; 6],
             rate_hz: 1000.0,
+            lowpass_hz: f64::INFINITY,
+            tool_mass: 0.0,
+            tool_com: 0.0,
         }
     }
 }
@@ -223,6 +235,7 @@ pub struct FtSensor {
     params: SensorParams,
     rng: Pcg64Mcg,
     held: Wrench,
+    filtered: Option<[f64; 6]>,
     next_sample: f64,
 }
 
@@ -237,6 +250,7 @@ impl FtSensor {
             ("sensor force noise", params.force_noise),
             ("sensor torque noise", params.torque_noise),
             ("sensor distance d_S", params.d_s),
+            ("sensor tool mass", params.tool_mass),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(SimError::InvalidParameter {
@@ -253,6 +267,20 @@ impl FtSensor {
                 hint: "must be finite and positive (Hz)",
             });
         }
+        if params.lowpass_hz.is_nan() || params.lowpass_hz <= 0.0 {
+            return Err(SimError::InvalidParameter {
+                name: "sensor low-pass",
+                value: params.lowpass_hz,
+                hint: "must be positive (Hz; inf for none)",
+            });
+        }
+        if !params.tool_com.is_finite() {
+            return Err(SimError::InvalidParameter {
+                name: "sensor tool centre of mass",
+                value: params.tool_com,
+                hint: "must be finite (m)",
+            });
+        }
         if let Some(b) = params.bias.iter().find(|b| !b.is_finite()) {
             return Err(SimError::InvalidParameter {
                 name: "sensor bias",
@@ -264,6 +292,7 @@ impl FtSensor {
             params,
             rng: Pcg64Mcg::seed_from_u64(seed),
             held: Wrench::default(),
+            filtered: None,
             next_sample: 0.0,
         })
     }
@@ -274,12 +303,28 @@ impl FtSensor {
     }
 
     /// The reading at time `t` for the contact wrench `contact` (tool axes, moments about the
-    /// contact point): moved to the sensor origin, plus bias and noise, refreshed at the
-    /// sensor rate. No allocation.
+    /// contact point), without the tool's weight: moved to the sensor origin, plus bias and
+    /// noise, low-passed, refreshed at the sensor rate. No allocation.
     pub fn read(&mut self, t: f64, contact: &Wrench) -> Wrench {
+        self.sample(t, contact, None)
+    }
+
+    /// As [`read`](Self::read), with the tool's weight for the tool rotation `r` (columns
+    /// `x_T`, `y_T`, `z_T` in the base frame).
+    pub fn read_oriented(&mut self, t: f64, contact: &Wrench, r: &Matrix3<f64>) -> Wrench {
+        self.sample(t, contact, Some(r))
+    }
+
+    fn sample(&mut self, t: f64, contact: &Wrench, r: Option<&Matrix3<f64>>) -> Wrench {
         if t + 1e-12 >= self.next_sample {
             // Moments about the sensor origin, which is at -d_S z from the contact point.
-            let at_sensor = contact.shifted(&Vector3::new(0.0, 0.0, -self.params.d_s));
+            let mut at_sensor = contact.shifted(&Vector3::new(0.0, 0.0, -self.params.d_s));
+            if let (Some(r), true) = (r, self.params.tool_mass > 0.0) {
+                let weight = r.transpose()
+                    * Vector3::new(0.0, 0.0, -STANDARD_GRAVITY * self.params.tool_mass);
+                at_sensor.force += weight;
+                at_sensor.torque += Vector3::new(0.0, 0.0, self.params.tool_com).cross(&weight);
+            }
             let b = self.params.bias;
             let mut noisy = [0.0; 6];
             for (i, v) in at_sensor.to_array().iter().enumerate() {
@@ -291,8 +336,17 @@ impl FtSensor {
                 let e: f64 = StandardNormal.sample(&mut self.rng);
                 noisy[i] = v + b[i] + sd * e;
             }
-            self.held = Wrench::from_array(noisy);
             let period = 1.0 / self.params.rate_hz;
+            if self.params.lowpass_hz.is_finite() {
+                let tau = 1.0 / (std::f64::consts::TAU * self.params.lowpass_hz);
+                let alpha = period / (tau + period);
+                let f = self.filtered.get_or_insert(noisy);
+                for (fi, ni) in f.iter_mut().zip(noisy) {
+                    *fi += (ni - *fi) * alpha;
+                }
+                noisy = *f;
+            }
+            self.held = Wrench::from_array(noisy);
             self.next_sample = if self.next_sample + period > t {
                 self.next_sample + period
             } else {
@@ -302,3 +356,6 @@ impl FtSensor {
         self.held
     }
 }
+
+/// Standard gravity (m/s²), along the base's `-z`.
+pub const STANDARD_GRAVITY: f64 = 9.80665;

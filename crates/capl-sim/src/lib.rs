@@ -5,7 +5,7 @@
 //!
 //! | part | item |
 //! |---|---|
-//! | velocity-controlled arm at a fixed step, joint limits, clamp reports | [`KinematicRobot`] |
+//! | arm at a fixed step: servo (ideal, velocity lag, position PD), latency, drive limits, joint limits, clamp reports | [`KinematicRobot`], [`RobotParams`], [`Servo`] |
 //! | plane, sphere, cylinder, curved panel: signed distance, closest point, analytic normal | [`Surface`], [`Plane`], [`Sphere`], [`Cylinder`], [`CurvedPanel`] |
 //! | compliant sponge: normal force, misalignment torques, Coulomb friction | [`Sponge`], [`SpongeParams`], [`Contact`] |
 //! | force/torque sensor at `d_S` behind the contact (§7.1), noise, bias, rate | [`FtSensor`], [`SensorParams`] |
@@ -26,10 +26,10 @@ mod surface;
 mod tracker;
 mod world;
 
-pub use contact::{Contact, FtSensor, SensorParams, Sponge, SpongeParams};
+pub use contact::{Contact, FtSensor, STANDARD_GRAVITY, SensorParams, Sponge, SpongeParams};
 pub use error::{Result, SimError};
 pub use generators::{HumanDemos71, Iiwa62, LWR_Q0, RadiusDrift, particle, unsegmented_stream};
-pub use robot::{ClampCounts, ClampReport, KinematicRobot};
+pub use robot::{ClampCounts, ClampReport, KinematicRobot, RobotParams, Servo};
 pub use surface::{CurvedPanel, Cylinder, Plane, Sphere, Surface, SurfacePoint};
 pub use tracker::{FingertipTracker, tracker_session};
 pub use world::World;

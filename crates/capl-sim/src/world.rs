@@ -51,9 +51,11 @@ impl World {
             &v,
             &w,
         );
-        self.reading = self
-            .sensor
-            .read(self.robot.time(), &self.contact.wrench_tool);
+        self.reading = self.sensor.read_oriented(
+            self.robot.time(),
+            &self.contact.wrench_tool,
+            d.tool_rotation(),
+        );
     }
 
     /// One control period: apply `u` for `dt`, then contact and sensor. No allocation.

@@ -59,7 +59,10 @@ mod stream;
 mod stream_planar;
 
 pub use evaluate::{ConstraintSource, Evaluation, evaluate, ncpe_under, surface_normal};
-pub use execute::{ClosedLoop, LOOP_SETTLE_S, LoopFit, RunLog, execute, fit_loop, panel_below};
+pub use execute::{
+    ClosedLoop, DEFAULT_TOOL, LOOP_SETTLE_S, LoopFit, ROBOT_SETTINGS, RunLog, SERVOS, execute,
+    fit_loop, panel_below,
+};
 pub use learn::{
     ACTION_RANK_TOLERANCE, DEGENERATE_J2_FRACTION, KappaChoice, LearnConfig, Learned,
     PlanarPolicyConfig, TaskKind, cost_table, learn, learn_constraints, learn_planar_policy,

@@ -54,6 +54,24 @@ fn surface(spec: &str, chain: &SerialChain, q0: &[f64]) -> Result<Box<dyn Surfac
     }
 }
 
+/// `NAME=VALUE` arguments of `flag` as pairs.
+fn name_values(flag: &str, given: &[String], example: &str) -> Result<Vec<(String, f64)>> {
+    given
+        .iter()
+        .map(|setting| {
+            let (name, value) = setting.split_once('=').ok_or_else(|| {
+                CliError::input(format!(
+                    "{flag} {setting}: give NAME=VALUE, e.g. {flag} {example}"
+                ))
+            })?;
+            let value: f64 = value.trim().parse().map_err(|_| {
+                CliError::input(format!("{flag} {setting}: '{value}' is not a number"))
+            })?;
+            Ok((name.trim().to_owned(), value))
+        })
+        .collect()
+}
+
 pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
     if !(a.duration > 0.0 && a.duration <= 3600.0) {
         return Err(CliError::input(format!(
@@ -95,6 +113,7 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
         .map_err(ctx(format!("the policy of '{}'", a.model.display())))?;
     let mut cl = ClosedLoop::new(surface, &q0, a.duration, PrimaryTask::Force);
     cl.seed = a.seed;
+    let mut settings = Vec::new();
     if let Some(f) = a.force {
         if !(f > 0.0 && f < cl.controller.force_limit) {
             return Err(CliError::input(format!(
@@ -102,29 +121,16 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
                 cl.controller.force_limit
             )));
         }
-        cl.controller.f_c = f;
+        settings.push(("f_c".to_owned(), f));
     }
-    for setting in &a.settings {
-        let (name, value) = setting.split_once('=').ok_or_else(|| {
-            CliError::input(format!(
-                "--set {setting}: give NAME=VALUE, e.g. --set k_torque=2"
-            ))
-        })?;
-        let value: f64 = value
-            .trim()
-            .parse()
-            .map_err(|_| CliError::input(format!("--set {setting}: '{value}' is not a number")))?;
-        cl.controller
-            .set(name.trim(), value)
-            .map_err(|e| CliError::input(format!("--set {setting}: {e}")))?;
-    }
-    if !a.settings.is_empty() {
-        cl.controller
-            .validate()
-            .map_err(|e| CliError::input(format!("--set: {e}")))?;
-    }
+    settings.extend(name_values("--set", &a.settings, "k_torque=2")?);
+    let robot_settings = name_values("--robot-set", &a.robot_settings, "latency=0.004")?;
+    cl.configure(a.servo.as_deref(), &robot_settings, &settings)
+        .map_err(|e| CliError::input(format!("--servo/--robot-set/--set: {e}")))?;
     let (f_c, force_limit) = (cl.controller.f_c, cl.controller.force_limit);
     let cl_settings = cl.controller;
+    let robot_params = cl.robot;
+    let margins = cl.controller.margins();
     out.stage(&format!("simulating {} s on {desc}", a.duration));
     let log = pipeline::execute(chain, policy, cl).map_err(ctx("the closed-loop run"))?;
     let modes = |m: Mode| log.mode.iter().filter(|x| **x == m).count();
@@ -199,6 +205,26 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
             pipeline::LOOP_SETTLE_S
         );
     }
+    if contact {
+        let _ = writeln!(
+            s,
+            "  peak force           {:.2} N after the first contact",
+            log.peak_force
+        );
+    }
+    let _ = writeln!(
+        s,
+        "  largest command step {:.4} rad/s between control periods",
+        log.max_command_step
+    );
+    let _ = writeln!(
+        s,
+        "  stability margins    force loop {:.0}° at {:.2} Hz, torque loop {:.0}° at {:.2} Hz",
+        margins.force.phase_margin_deg,
+        margins.force.crossover_hz,
+        margins.torque.phase_margin_deg,
+        margins.torque.crossover_hz
+    );
     let _ = writeln!(
         s,
         "  final mode           {last_mode:?}; robot-side limit clamps: {}",
@@ -261,16 +287,26 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
         "misalignment_rms_deg": log.misalignment_rms_deg,
         "contact_fraction": log.contact_fraction,
         "loop_centre": wiped.map(|l| l.centre),
-        "peak_force_logged_n": log
-            .t
-            .iter()
-            .zip(&log.force)
-            .filter(|(t, _)| contact && **t >= log.approach_s)
-            .map(|(_, f)| *f)
-            .fold(None, |m: Option<f64>, f| Some(m.map_or(f, |m| m.max(f)))),
+        "peak_force_n": if contact { json!(log.peak_force) } else { json!(null) },
+        "max_command_step": log.max_command_step,
+        "stability": {
+            "force": margin_json(&margins.force),
+            "torque": margin_json(&margins.torque),
+        },
+        "robot": {
+            "servo": match robot_params.servo {
+                capl::sim::Servo::Ideal => json!({"kind": "ideal"}),
+                capl::sim::Servo::Velocity { time_constant } => json!({"kind": "velocity", "time_constant": time_constant}),
+                capl::sim::Servo::Position { kp, kv } => json!({"kind": "position", "kp": kp, "kv": kv}),
+            },
+            "bandwidth_hz": finite_or_null(robot_params.bandwidth_hz()),
+            "latency_s": robot_params.latency,
+            "max_acceleration": finite_or_null(robot_params.max_acceleration),
+            "max_torque_rate": finite_or_null(robot_params.max_torque_rate),
+        },
         "controller": capl::control::ControllerConfig::NAMES
             .iter()
-            .map(|n| ((*n).to_owned(), json!(cl_settings.get(n))))
+            .map(|n| ((*n).to_owned(), json!(cl_settings.get(n).map(finite_or_null))))
             .collect::<serde_json::Map<_, _>>(),
         "loop_radius_m": wiped.map(|l| l.radius),
         "loop_radius_variation": wiped.map(|l| l.radius_variation),
@@ -295,4 +331,17 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
             }
         )))
     }
+}
+
+/// A number, or `null` when it is infinite (JSON has no infinity).
+fn finite_or_null(v: f64) -> serde_json::Value {
+    if v.is_finite() { json!(v) } else { json!(null) }
+}
+
+fn margin_json(m: &capl::control::tuning::LoopMargin) -> serde_json::Value {
+    json!({
+        "crossover_hz": m.crossover_hz,
+        "phase_margin_deg": finite_or_null(m.phase_margin_deg),
+        "delay_margin_s": finite_or_null(m.delay_margin_s),
+    })
 }

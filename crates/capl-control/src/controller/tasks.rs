@@ -98,9 +98,26 @@ impl<P: ControlPolicy> Controller<P> {
         if !self.primary(f_z, m_x, m_y, dt) {
             return false;
         }
+        // The policy is ramped in over `ramp_time` after contact (a smooth step) and slowed
+        // down above the slow force, to a halt at the force limit.
+        self.wipe_for += dt;
+        let ramp = if self.cfg.ramp_time > 0.0 {
+            let x = (self.wipe_for / self.cfg.ramp_time).min(1.0);
+            x * x * (3.0 - 2.0 * x)
+        } else {
+            1.0
+        };
+        let slow_from = self.cfg.slow_force();
+        let slow = if matches!(self.task, PrimaryTask::Force) && f_z > slow_from {
+            ((self.cfg.force_limit - f_z) / (self.cfg.force_limit - slow_from)).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let scale = ramp * slow;
+        self.cmd.policy_scale = scale;
         let mut mask = 0u32;
         for _ in 0..3 {
-            if !self.solve_masked(q, mask) {
+            if !self.solve_masked(q, mask, scale) {
                 return false;
             }
             let more = self.limited(q, dt) & !mask;
@@ -110,11 +127,19 @@ impl<P: ControlPolicy> Controller<P> {
             mask |= more;
         }
         self.cmd.position_held = mask;
+        // The servo's lag fed forward on the policy's motion: u += τ_s d(u_policy)/dt, so
+        // the arm moves as the policy asks instead of τ_s late (a late circle is a wider one).
+        let lead = self.cfg.servo_lead * self.cfg.servo_lag();
+        for c in 0..self.n {
+            self.cmd.u[c] += lead * (self.u_pol[c] - self.u_pol_prev[c]) / dt;
+        }
+        self.u_pol_prev.copy_from_slice(&self.u_pol);
         true
     }
 
-    /// `u` from the primary task and the policy with the joints in `mask` frozen.
-    pub(super) fn solve_masked(&mut self, q: &[f64], mask: u32) -> bool {
+    /// `u` from the primary task and the policy (its part scaled by `scale`) with the joints
+    /// in `mask` frozen.
+    pub(super) fn solve_masked(&mut self, q: &[f64], mask: u32, scale: f64) -> bool {
         let n = self.n;
         let frozen = |c: usize| c < 32 && mask & (1 << c) != 0;
         for r in 0..3 {
@@ -145,6 +170,7 @@ impl<P: ControlPolicy> Controller<P> {
             pi,
             js,
             cfg,
+            u_pol,
             ..
         } = self;
         if run.secondary_dim() > 0 {
@@ -172,6 +198,8 @@ impl<P: ControlPolicy> Controller<P> {
             cmd.damping = lambda;
             // u = E_b b̂ + E_s [κ; γ] (eq 43).
             inverse.apply_secondary(secondary, &mut cmd.u);
+            cmd.u.iter_mut().for_each(|v| *v *= scale);
+            u_pol.copy_from_slice(&cmd.u);
             let eb = inverse.e_b();
             for c in 0..n {
                 for k in 0..rank {
@@ -182,12 +210,21 @@ impl<P: ControlPolicy> Controller<P> {
             if run.pi(q, pi).is_err() {
                 return false;
             }
+            pi.iter_mut().for_each(|v| *v *= scale);
             // u = Âᵀ b̂ + (I - ÂᵀÂ) π (eq 2 with `A_o`, `b_o`).
             OrthonormalRows::new(a, &b[..rank], n).constrained_action(pi, &mut cmd.u);
+            // The policy's part (I - ÂᵀÂ) π = u - Âᵀ b̂.
+            u_pol.copy_from_slice(&cmd.u);
+            for k in 0..rank {
+                for c in 0..n {
+                    u_pol[c] -= a[k * n + c] * b[k];
+                }
+            }
         }
         for c in 0..n {
             if frozen(c) {
                 cmd.u[c] = 0.0;
+                u_pol[c] = 0.0;
             }
         }
         true

@@ -347,5 +347,7 @@ def simulate(
     q0: Optional[ArrayLike] = None,
     seconds: float = 10.0,
     seed: int = 1,
+    servo: Optional[str] = None,
+    robot: Optional[dict[str, float]] = None,
     **settings: float,
 ) -> dict[str, Any]: ...

@@ -6,9 +6,12 @@ use capl_dataset::{Demonstration, VelocitySource, WrenchSeries};
 use capl_kinematics::SerialChain;
 use capl_kinematics::nalgebra::{Matrix3, Vector3};
 use capl_policy::LoadedPolicy;
-use capl_sim::{FtSensor, KinematicRobot, SensorParams, Sponge, SpongeParams, Surface, World};
+use capl_sim::{
+    FtSensor, KinematicRobot, RobotParams, SensorParams, Servo, Sponge, SpongeParams, Surface,
+    World,
+};
 
-use crate::error::Result;
+use crate::error::{PipelineError, Result};
 
 /// A curved panel (radius 0.35 m about an axis along world y, 0.6 m wide) whose crown is 1 cm
 /// below the tool tip at `q0`, facing the tool: an unknown, curved surface the robot reaches
@@ -44,6 +47,8 @@ pub struct ClosedLoop {
     pub task: PrimaryTask,
     /// Controller parameters.
     pub controller: ControllerConfig,
+    /// The arm's servo, latency and drive limits.
+    pub robot: RobotParams,
     /// Sponge parameters.
     pub sponge: SpongeParams,
     /// Sensor parameters.
@@ -56,23 +61,172 @@ pub struct ClosedLoop {
     pub settle: f64,
 }
 
+/// The names [`ClosedLoop::configure`] takes for the simulated robot, besides the servo kind:
+/// the servo's gains (`kp`, `kv` of a position servo, 1/s² and 1/s per unit inertia;
+/// `time_constant` of a velocity servo, s), `latency` (s), the drives' `max_acceleration`
+/// (rad/s²) and `max_torque_rate` (rad/s³), the tool (`tool_mass` kg, `tool_com` m from the
+/// sensor along the tool axis), the sensor (`sensor_lowpass_hz`, `sensor_force_noise` N,
+/// `sensor_torque_noise` N m, `sensor_bias_fx` … `sensor_bias_mz`) and the contact
+/// (`contact_stiffness` N/m, `contact_damping` N s/m, `contact_radius` m).
+pub const ROBOT_SETTINGS: [&str; 19] = [
+    "kp",
+    "kv",
+    "time_constant",
+    "latency",
+    "max_acceleration",
+    "max_torque_rate",
+    "tool_mass",
+    "tool_com",
+    "sensor_lowpass_hz",
+    "sensor_force_noise",
+    "sensor_torque_noise",
+    "sensor_bias_fx",
+    "sensor_bias_fy",
+    "sensor_bias_fz",
+    "sensor_bias_mx",
+    "sensor_bias_my",
+    "sensor_bias_mz",
+    "contact_stiffness",
+    "contact_damping",
+];
+
+/// The servo kinds [`ClosedLoop::configure`] takes.
+pub const SERVOS: [&str; 3] = ["position", "velocity", "ideal"];
+
+/// The wiping tool of the default simulated robot: its mass (kg) and the distance of its
+/// centre of mass from the sensor along the tool axis (m).
+pub const DEFAULT_TOOL: (f64, f64) = (0.3, 0.03);
+
 impl ClosedLoop {
-    /// Defaults: 1 kHz, default controller, sponge and sensor, logging at 100 Hz, metrics
-    /// from 1 s after the first contact.
+    /// Defaults: 1 kHz on the default robot ([`RobotParams::default`]: a position interface
+    /// with 4 ms from reading to acting) carrying a 0.3 kg tool ([`DEFAULT_TOOL`]), the
+    /// default sponge and sensor, the controller configured for that robot and tool (as
+    /// [`configure`](Self::configure) without settings), logging at 100 Hz, metrics from 1 s
+    /// after the first contact.
     pub fn new(surface: Box<dyn Surface>, q0: &[f64], seconds: f64, task: PrimaryTask) -> Self {
-        Self {
+        let mut cl = Self {
             surface,
             q0: q0.to_vec(),
             seconds,
             dt: 1e-3,
             task,
             controller: ControllerConfig::default(),
+            robot: RobotParams::default(),
             sponge: SpongeParams::default(),
-            sensor: SensorParams::default(),
+            sensor: SensorParams {
+                tool_mass: DEFAULT_TOOL.0,
+                tool_com: DEFAULT_TOOL.1,
+                ..SensorParams::default()
+            },
             seed: 1,
             log_every: 10,
             settle: 1.0,
+        };
+        let mut c = ControllerConfig::default();
+        for (name, value) in cl.robot_facts() {
+            // Every fact is a parameter of the controller.
+            let _ = c.set(name, value);
         }
+        c.retune();
+        cl.controller = c;
+        cl
+    }
+
+    /// What a user configures the controller with on this robot: the servo's bandwidth, the
+    /// latency from reading to acting (the robot's plus one control period), the contact's
+    /// stiffness and radius, the tool's mass and centre of mass.
+    pub fn robot_facts(&self) -> [(&'static str, f64); 6] {
+        [
+            ("servo_bandwidth_hz", self.robot.bandwidth_hz()),
+            ("latency", self.robot.latency + self.dt),
+            ("contact_stiffness", self.sponge.stiffness),
+            ("contact_radius", self.sponge.radius),
+            ("tool_mass", self.sensor.tool_mass),
+            ("tool_com", self.sensor.tool_com),
+        ]
+    }
+
+    /// Sets up the simulated robot and the controller from named settings, as the front ends
+    /// take them: `servo` (one of [`SERVOS`], with its default gains [`Servo::POSITION`],
+    /// [`Servo::VELOCITY`]), then the `robot` settings
+    /// ([`ROBOT_SETTINGS`]), then the controller: its robot facts
+    /// ([`robot_facts`](Self::robot_facts)) from the robot, gains chosen for them, and the
+    /// `controller` settings ([`ControllerConfig::NAMES`]) last, so what a user gives wins.
+    ///
+    /// # Errors
+    /// [`PipelineError::Input`] naming an unknown servo or setting, a setting of another servo
+    /// kind, or a value out of range; the controller's refusal of unstable gains.
+    pub fn configure<S: AsRef<str>>(
+        &mut self,
+        servo: Option<&str>,
+        robot: &[(S, f64)],
+        controller: &[(S, f64)],
+    ) -> Result<()> {
+        let bad = |msg: String| PipelineError::Invalid(msg);
+        match servo {
+            None => {}
+            Some("position") => self.robot.servo = Servo::POSITION,
+            Some("velocity") => self.robot.servo = Servo::VELOCITY,
+            Some("ideal") => self.robot = RobotParams::ideal(),
+            Some(other) => {
+                return Err(bad(format!(
+                    "servo '{other}' is not one of {}",
+                    SERVOS.join(", ")
+                )));
+            }
+        }
+        for (name, value) in robot {
+            let (name, v) = (name.as_ref(), *value);
+            let b = &mut self.sensor.bias;
+            match (name, &mut self.robot.servo) {
+                ("kp", Servo::Position { kp, .. }) => *kp = v,
+                ("kv", Servo::Position { kv, .. }) => *kv = v,
+                ("time_constant", Servo::Velocity { time_constant }) => *time_constant = v,
+                ("kp" | "kv" | "time_constant", s) => {
+                    return Err(bad(format!(
+                        "robot setting {name} does not apply to the {} servo (kp and kv are a \
+                         position servo's, time_constant a velocity servo's)",
+                        match s {
+                            Servo::Ideal => "ideal",
+                            Servo::Velocity { .. } => "velocity",
+                            Servo::Position { .. } => "position",
+                        }
+                    )));
+                }
+                ("latency", _) => self.robot.latency = v,
+                ("max_acceleration", _) => self.robot.max_acceleration = v,
+                ("max_torque_rate", _) => self.robot.max_torque_rate = v,
+                ("tool_mass", _) => self.sensor.tool_mass = v,
+                ("tool_com", _) => self.sensor.tool_com = v,
+                ("sensor_lowpass_hz", _) => self.sensor.lowpass_hz = v,
+                ("sensor_force_noise", _) => self.sensor.force_noise = v,
+                ("sensor_torque_noise", _) => self.sensor.torque_noise = v,
+                ("sensor_bias_fx", _) => b[0] = v,
+                ("sensor_bias_fy", _) => b[1] = v,
+                ("sensor_bias_fz", _) => b[2] = v,
+                ("sensor_bias_mx", _) => b[3] = v,
+                ("sensor_bias_my", _) => b[4] = v,
+                ("sensor_bias_mz", _) => b[5] = v,
+                ("contact_stiffness", _) => self.sponge.stiffness = v,
+                ("contact_damping", _) => self.sponge.damping = v,
+                _ => {
+                    return Err(bad(format!(
+                        "'{name}' is not a robot setting; the robot settings are {}",
+                        ROBOT_SETTINGS.join(", ")
+                    )));
+                }
+            }
+        }
+        self.robot
+            .validate()
+            .map_err(|e| bad(format!("robot: {e}")))?;
+        Sponge::new(self.sponge).map_err(|e| bad(format!("robot: {e}")))?;
+        FtSensor::new(self.sensor, 0).map_err(|e| bad(format!("robot: {e}")))?;
+        let mut all: Vec<(&str, f64)> = self.robot_facts().to_vec();
+        all.extend(controller.iter().map(|(n, v)| (n.as_ref(), *v)));
+        self.controller =
+            ControllerConfig::from_settings(&all).map_err(|e| bad(format!("controller: {e}")))?;
+        Ok(())
     }
 }
 
@@ -105,6 +259,13 @@ pub struct RunLog {
     pub contact_fraction: f64,
     /// Steps with a robot-side clamp (a limit the controller should have kept).
     pub robot_clamps: usize,
+    /// Largest true normal force from the first contact on (N; 0 without contact).
+    pub peak_force: f64,
+    /// Largest change of one joint's command from one control period to the next (rad/s or
+    /// m/s): what a position interface sees as a jump.
+    pub max_command_step: f64,
+    /// Mode after the last step.
+    pub final_mode: Option<Mode>,
 }
 
 /// Runs `policy` with `cfg`'s controller on `chain` in capl-sim.
@@ -113,7 +274,7 @@ pub struct RunLog {
 /// Construction errors (bad start pose, bad parameters); a wrong-length command.
 pub fn execute(chain: &SerialChain, policy: LoadedPolicy, cfg: ClosedLoop) -> Result<RunLog> {
     let n = chain.dof();
-    let robot = KinematicRobot::new(chain.clone(), &cfg.q0)?;
+    let robot = KinematicRobot::with_params(chain.clone(), &cfg.q0, cfg.robot)?;
     let mut world = World::new(
         robot,
         cfg.surface,
@@ -129,12 +290,18 @@ pub fn execute(chain: &SerialChain, policy: LoadedPolicy, cfg: ClosedLoop) -> Re
     let (mut sq_f, mut sq_a, mut measured, mut touching) = (0.0, 0.0, 0usize, 0usize);
     let mut q = vec![0.0; n];
     let mut u = vec![0.0; n];
+    let mut u_last = vec![0.0; n];
     for k in 0..steps {
         q.copy_from_slice(world.robot().q());
         let reading = *world.reading();
         let cmd: &Command = ctl.step(&q, &reading, cfg.dt)?;
         u.copy_from_slice(&cmd.u);
         let mode = cmd.mode;
+        log.final_mode = Some(mode);
+        for (a, b) in u.iter().zip(&mut u_last) {
+            log.max_command_step = log.max_command_step.max((a - *b).abs());
+            *b = *a;
+        }
         world.step(&u, cfg.dt)?;
         if !world.robot().last_clamps().is_empty() {
             log.robot_clamps += 1;
@@ -152,6 +319,9 @@ pub fn execute(chain: &SerialChain, policy: LoadedPolicy, cfg: ClosedLoop) -> Re
             .acos()
             .to_degrees();
         let force = -contact.wrench_tool.force.z;
+        if !log.approach_s.is_nan() {
+            log.peak_force = log.peak_force.max(force);
+        }
         if !log.approach_s.is_nan() && time > log.approach_s + cfg.settle {
             measured += 1;
             touching += usize::from(contact.in_contact);
