@@ -43,16 +43,23 @@ def _floats(text, default):
 
 #: The servos' gains (N m/rad, N m s/rad): a tracking lag of KV / KP seconds.
 KP, KV = 2000.0, 200.0
-#: The pad: half side (m), mass (kg), stiffness (N/m: 4 mm of give at 10 N) and damping
-#: (N s/m); the whole tool's mass (kg); the sensor sits SENSOR_OFFSET (m) behind the tool point.
-PAD_HALF, PAD_MASS, PAD_K, PAD_C = 0.022, 0.05, 2500.0, 20.0
+#: The pad: half spacing of its contact balls and their radius (m), mass (kg), stiffness (N/m:
+#: 4 mm of give at 10 N) and damping (N s/m); the whole tool's mass (kg); the sensor sits
+#: SENSOR_OFFSET (m) behind the tool point.
+PAD_HALF, PAD_BALL, PAD_MASS, PAD_K, PAD_C = 0.018, 0.004, 0.05, 2500.0, 20.0
+PAD_GRID = [(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)]
+#: The disc of the grid's second moment (6 of 9 balls at ±PAD_HALF per axis): r²/4 = (2/3) a².
+PAD_RADIUS = math.sqrt(8.0 / 3.0) * PAD_HALF
+#: The control period (s) and MuJoCo steps per period (a 1 ms step is too coarse for the
+#: pad's stiff contact: it biases the mean force).
+CONTROL_DT, SUBSTEPS = 0.001, 4
 TOOL_MASS, SENSOR_OFFSET = 0.25, 0.06
 #: The tool's centre of mass from the sensor along the tool axis (m).
-TOOL_COM = ((TOOL_MASS - PAD_MASS) * 0.02 + PAD_MASS * (SENSOR_OFFSET - 0.006)) / TOOL_MASS
+TOOL_COM = ((TOOL_MASS - PAD_MASS) * 0.02 + PAD_MASS * (SENSOR_OFFSET - PAD_BALL)) / TOOL_MASS
 
 
 def arm_mjcf(
-    urdf_path, base, tip, table_normal, table_point, damping_ratio=1.0, time_const=0.005, sphere=None
+    urdf_path, base, tip, table_normal, table_point, damping_ratio=1.0, time_const=0.01, sphere=None
 ):
     """MJCF of the URDF chain `base -> tip` on a table through `table_point` with unit normal
     `table_normal` (towards the arm), or with `sphere=radius` on a sphere of that radius
@@ -98,11 +105,11 @@ def arm_mjcf(
             )
         closing = "</body>" + closing
     # The tool: a rigid holder on the F/T sensor SENSOR_OFFSET behind the tool point, and a
-    # square sponge pad (half side PAD_HALF) whose face is the tool point at rest, on springs:
-    # PAD_K N/m along the tool axis, PAD_K·r²/4 N m/rad about the face's axes (r = 2a/√3, the
-    # disc of the same second moment). No gravity compensation on the tool: the sensor reads
-    # its weight.
-    r2 = (2 * PAD_HALF / math.sqrt(3)) ** 2
+    # sponge pad whose face is the tool point at rest, on springs: PAD_K N/m along the tool
+    # axis, PAD_K·r²/4 N m/rad about the face's axes (r = PAD_RADIUS). The face touches through
+    # a 3 x 3 grid of small balls PAD_HALF apart (steadier contacts than a box's corners). No
+    # gravity compensation on the tool: the sensor reads its weight.
+    r2 = PAD_RADIUS**2
     c = PAD_C * damping_ratio
     pad = (
         '<site name="tool" pos="0 0 0" size="0.005"/>'
@@ -114,9 +121,13 @@ def arm_mjcf(
         f'<joint name="pad_z" type="slide" axis="0 0 1" stiffness="{PAD_K}" damping="{c}"/>'
         f'<joint name="pad_rx" type="hinge" axis="1 0 0" stiffness="{PAD_K * r2 / 4}" damping="{c * r2 / 4}"/>'
         f'<joint name="pad_ry" type="hinge" axis="0 1 0" stiffness="{PAD_K * r2 / 4}" damping="{c * r2 / 4}"/>'
-        f'<geom name="pad" type="box" size="{PAD_HALF} {PAD_HALF} 0.006" pos="0 0 -0.006" mass="{PAD_MASS}" '
-        f'friction="0.3 0.005 0.0001" solref="{time_const} 1" contype="1" conaffinity="1"/>'
-        "</body></body>"
+        + "".join(
+            f'<geom name="pad{k}" type="sphere" size="{PAD_BALL}" '
+            f'pos="{x * PAD_HALF} {y * PAD_HALF} {-PAD_BALL}" mass="{PAD_MASS / 9}" '
+            f'friction="0.3 0.005 0.0001" solref="{time_const} 1" contype="1" conaffinity="1"/>'
+            for k, (x, y) in enumerate(PAD_GRID)
+        )
+        + "</body></body>"
     )
     arm = body_xml + pad + closing
     n = np.asarray(table_normal, float)
@@ -146,7 +157,7 @@ def arm_mjcf(
         )
     return f"""<mujoco>
   <compiler angle="radian"/>
-  <option timestep="0.001" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <option timestep="{CONTROL_DT / SUBSTEPS}" integrator="implicitfast" gravity="0 0 -9.81"/>
   <worldbody>
     {surface}
     <body name="{base}">{arm}</body>
@@ -201,7 +212,7 @@ def record_wiping(
     data.qpos[:dof] = q0
     data.ctrl[:] = q0
     mujoco.mj_forward(model, data)
-    dt = model.opt.timestep
+    dt = CONTROL_DT
     e1 = np.cross(n, [1.0, 0.0, 0.0])
     if np.linalg.norm(e1) < 1e-6:
         e1 = np.cross(n, [0.0, 1.0, 0.0])
@@ -218,20 +229,13 @@ def record_wiping(
     qs, us, fs = [], [], []
     phase = rng.uniform(0, 2 * math.pi)
     yaw0 = None
-    pad = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad")
     f_filt = 0.0
     for k in range(steps):
         t = k * dt
         p, r = _tool_frame(model, data, site)
         x_t, z_t = r[:, 0], r[:, 2]
         # The normal force on the pad from the contacts.
-        f_n = 0.0
-        for c in range(data.ncon):
-            con = data.contact[c]
-            if pad in (con.geom1, con.geom2):
-                f6 = np.zeros(6)
-                mujoco.mj_contactForce(model, data, c, f6)
-                f_n += f6[0]
+        f_n = _pad_force(model, data)
         # A person's hand: press to the force along the normal, keep the pad flat on the table,
         # move round the circle (after settling), optionally turn the tool about its axis.
         f_filt += (f_n - f_filt) * dt / 0.02
@@ -265,7 +269,7 @@ def record_wiping(
         qd += (np.eye(dof) - j_pinv @ j) @ (0.5 * (q_rest - data.qpos[:dof]))
         q_target = q_target + qd * dt
         data.ctrl[:] = q_target
-        mujoco.mj_step(model, data)
+        mujoco.mj_step(model, data, SUBSTEPS)
         if t >= settle and k % every == 0:
             qs.append(data.qpos[:dof].copy())
             us.append(data.qvel[:dof].copy())
@@ -325,9 +329,9 @@ def contact_stiffness(urdf_path, base, tip, q0, steps=(5.0, 15.0)):
             mujoco.mj_jacSite(model, data, jacp, None, site)
             force = _pad_force(model, data)
             v = 0.005 * (f - force) / f * (-n)
-            q_target = q_target + np.linalg.pinv(jacp[:, :dof]) @ v * model.opt.timestep
+            q_target = q_target + np.linalg.pinv(jacp[:, :dof]) @ v * CONTROL_DT
             data.ctrl[:] = q_target
-            mujoco.mj_step(model, data)
+            mujoco.mj_step(model, data, SUBSTEPS)
         depth.append((float(n @ (point - data.site_xpos[site])), _pad_force(model, data)))
     (d1, f1), (d2, f2) = depth
     return (f2 - f1) / (d2 - d1)
@@ -335,12 +339,12 @@ def contact_stiffness(urdf_path, base, tip, q0, steps=(5.0, 15.0)):
 
 def _pad_force(model, data):
     """The normal force on the pad from its contacts (N)."""
-    pad = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "pad")
+    pads = {mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"pad{k}") for k in range(len(PAD_GRID))}
     total = 0.0
     f6 = np.zeros(6)
     for c in range(data.ncon):
         con = data.contact[c]
-        if pad in (con.geom1, con.geom2):
+        if con.geom1 in pads or con.geom2 in pads:
             mujoco.mj_contactForce(model, data, c, f6)
             total += f6[0]
     return total
@@ -385,7 +389,8 @@ def run_policy(
     period), the pad's stiffness (`stiffness`, measured by `contact_stiffness` when not given)
     and size, the tool's mass and centre of mass; `settings` override any controller
     parameter. Returns the run's measures: `contact_fraction` (from 1 s after the first
-    contact), `force_rmse` (N, the true pad force against f_c, same window), `misalignment_rms_deg`,
+    contact), `force_rmse` (N, the true pad force against f_c, same window; `force_rmse_20ms` of
+    its 20 ms mean), `misalignment_rms_deg`,
     `peak_force` (N, after the first contact), `loop_centre`, `loop_radius` (m, the tool path
     from 2 s after the first contact), `modes` (the set of modes after the approach), `final_mode`,
     `max_command_step` (rad/s) and `settings` (what the controller was given)."""
@@ -399,7 +404,7 @@ def run_policy(
     data.qpos[:dof] = q0
     data.ctrl[:] = q0
     mujoco.mj_forward(mj, data)
-    dt = mj.opt.timestep
+    dt = CONTROL_DT
     if stiffness is None:
         stiffness = contact_stiffness(urdf_path, base, tip, q0)
     config = dict(
@@ -408,7 +413,7 @@ def run_policy(
         latency=(latency_steps + 1) * dt,
         contact_stiffness=stiffness,
         # A square of half side a presses like a disc of radius 2a/√3 (the same second moment).
-        contact_radius=2 * PAD_HALF / math.sqrt(3),
+        contact_radius=PAD_RADIUS,
         tool_mass=TOOL_MASS,
         tool_com=TOOL_COM,
         d_s=SENSOR_OFFSET,
@@ -420,7 +425,7 @@ def run_policy(
     q_target = np.array(q0, float)
     pending = [np.zeros(len(q0))] * latency_steps
     first = None
-    forces, mis, tool, modes = [], [], [], []
+    forces, mis, tool, modes, sensed = [], [], [], [], []
     last_u = np.zeros(len(q0))
     max_step = 0.0
     steps = int(round(seconds / dt))
@@ -438,7 +443,7 @@ def run_policy(
         pending.append(u)
         q_target = q_target + pending.pop(0) * dt
         data.ctrl[:] = q_target
-        mujoco.mj_step(mj, data)
+        mujoco.mj_step(mj, data, SUBSTEPS)
         force = _pad_force(mj, data)
         if first is None and force > 0.0:
             first = t
@@ -449,18 +454,22 @@ def run_policy(
         mis.append(angle)
         tool.append(p)
         modes.append(cmd["mode"])
+        sensed.append(f_c - cmd["e_f"][0] if cmd["mode"] == "wipe" else float("nan"))
     t = np.arange(steps) * dt
     forces, mis, tool = np.array(forces), np.array(mis), np.array(tool)
-    out = dict(settings=config, final_mode=modes[-1], max_command_step=max_step, t=t, force=forces, misalignment=mis, mode=modes)
+    out = dict(settings=config, final_mode=modes[-1], max_command_step=max_step, t=t, force=forces, misalignment=mis, mode=modes, sensed=np.array(sensed))
     if first is None:
         out.update(contact_fraction=0.0, modes=set(modes))
         return out
     window = t > first + 1.0
     wiping = (t > first + 2.0) & np.array([m == "wipe" for m in modes])
     centre, radius = fit_circle(tool[wiping], n) if wiping.sum() > 10 else (None, float("nan"))
+    # The force over 20 ms (what the loop acts on; MuJoCo's stiff contacts chatter above 50 Hz).
+    smooth = np.convolve(forces, np.ones(20) / 20, mode="same")
     out.update(
         contact_fraction=float((forces[window] > 0).mean()),
         force_rmse=float(np.sqrt(((forces[window] - f_c) ** 2).mean())),
+        force_rmse_20ms=float(np.sqrt(((smooth[window][:-20] - f_c) ** 2).mean())),
         misalignment_rms_deg=float(np.sqrt((mis[window] ** 2).mean())),
         peak_force=float(forces[t >= first].max()),
         loop_centre=centre,
@@ -472,33 +481,64 @@ def run_policy(
 
 
 def main():
-    """Record three tables on the shipped LWR 4+, learn, run the policy on a training tilt, an
-    unseen tilt and a sphere, and print what happened."""
+    """On both shipped arms: record three tables, learn, run the policy on a training tilt, an
+    unseen tilt and a sphere, and print what happened next to capl-sim's prediction."""
     import pathlib
 
     import capl
 
     root = pathlib.Path(__file__).resolve().parents[2]
-    urdf = str(root / "datasets" / "robots" / "kuka_lwr4plus.urdf")
-    base, tip = "lwr_link_0", "wiping_tool_tip"
-    chain = capl.Chain.from_urdf(urdf, base, tip)
     q0 = [0.0, 0.0, 0.0, math.pi / 2, 0.0, -math.pi / 2, 0.0]
     tables = [(0.2, -0.15), (-0.25, 0.1), (0.1, 0.25)]
-    demos = []
-    for i, tilt in enumerate(tables):
-        q, u, _, _ = record_wiping(urdf, base, tip, q0, tilt, seconds=12.0, seed=i, turn_deg=30.0)
-        demos.append(capl.Demonstration(f"table {i}", chain.joint_names, np.arange(len(q)) * 0.01, q, u))
-    model = capl.learn(chain, demos)
-    stiffness = contact_stiffness(urdf, base, tip, q0)
-    print(f"pad stiffness {stiffness:.0f} N/m")
-    for surface in [("plane", tables[0]), ("plane", (0.0, 0.3)), ("sphere", 0.65)]:
-        r = run_policy(model, chain, urdf, base, tip, q0, surface, stiffness=stiffness)
-        print(
-            f"{surface}: contact {r['contact_fraction']:.3f}, force RMSE {r['force_rmse']:.2f} N, "
-            f"peak {r['peak_force']:.1f} N, misalignment {r['misalignment_rms_deg']:.2f}°, "
-            f"loop radius {r['loop_radius'] * 100:.2f} cm, final mode {r['final_mode']}"
-        )
+    for urdf_name, base in [("kuka_lwr4plus.urdf", "lwr_link_0"), ("kuka_iiwa7_r800.urdf", "iiwa_link_0")]:
+        urdf = str(root / "datasets" / "robots" / urdf_name)
+        tip = "wiping_tool_tip"
+        chain = capl.Chain.from_urdf(urdf, base, tip)
+        demos, radii = [], []
+        for i, tilt in enumerate(tables):
+            q, u, n, _ = record_wiping(urdf, base, tip, q0, tilt, seconds=12.0, seed=i + 1, turn_deg=30.0)
+            radii.append(fit_circle(chain.fk(q)[:, :3, 3], n)[1])
+            demos.append(capl.Demonstration(f"table {i}", chain.joint_names, np.arange(len(q)) * 0.01, q, u))
+        model = capl.learn(chain, demos)
+        stiffness = contact_stiffness(urdf, base, tip, q0)
+        print(f"{urdf_name}: pad stiffness {stiffness:.0f} N/m, demonstrated circles {np.mean(radii) * 100:.2f} cm")
+        for surface in [("plane", tables[0]), ("plane", (0.0, 0.3)), ("sphere", 0.65)]:
+            r = run_policy(model, chain, urdf, base, tip, q0, surface, stiffness=stiffness)
+            s = predict_in_capl(model, chain, urdf, base, tip, q0, surface, stiffness=stiffness)
+            print(
+                f"  {surface[0]} {surface[1]}: contact {r['contact_fraction']:.3f}, force RMSE "
+                f"{r['force_rmse']:.2f} N ({r['force_rmse_20ms']:.2f} N over 20 ms; capl-sim "
+                f"{s['force_rmse']:.2f}), peak {r['peak_force']:.1f} N, misalignment "
+                f"{r['misalignment_rms_deg']:.2f}° (capl-sim {s['misalignment_rms_deg']:.2f}°), loop "
+                f"radius {r['loop_radius'] * 100:.2f} cm (capl-sim {s['loop']['radius'] * 100:.2f}), "
+                f"final mode {r['final_mode']}"
+            )
 
 
 if __name__ == "__main__":
     main()
+
+
+def predict_in_capl(model, chain, urdf_path, base, tip, q0, surface, seconds=20.0, f_c=10.0, seed=0,
+                    latency_steps=3, stiffness=PAD_K, **settings):
+    """The same run in capl-sim (`capl.simulate`) with this robot's settings: a velocity
+    servo with the position servos' lag `KV / KP`, the latency, the pad's stiffness, damping
+    and size, the tool. Returns `capl.simulate`'s report."""
+    import capl
+
+    _, n, point = scene(urdf_path, base, tip, q0, surface)
+    if surface[0] == "plane":
+        surf = capl.Surface.plane(point, n)
+    else:
+        surf = capl.Surface.sphere(point - surface[1] * n, surface[1])
+    robot = dict(
+        time_constant=KV / KP,
+        latency=latency_steps * CONTROL_DT,
+        contact_stiffness=stiffness,
+        contact_damping=PAD_C,
+        contact_radius=PAD_RADIUS,
+        tool_mass=TOOL_MASS,
+        tool_com=TOOL_COM,
+    )
+    return capl.simulate(model, chain, surf, q0=q0, seconds=seconds, seed=seed + 1, servo="velocity",
+                         robot=robot, f_c=f_c, d_s=SENSOR_OFFSET, **settings)

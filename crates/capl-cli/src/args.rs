@@ -450,7 +450,7 @@ pub(crate) struct SimulateArgs {
     /// per unit inertia), time_constant (velocity servo, s), latency (s), max_acceleration,
     /// max_torque_rate, tool_mass (kg), tool_com (m), sensor_lowpass_hz,
     /// sensor_force_noise, sensor_torque_noise, sensor_bias_fx ... sensor_bias_mz,
-    /// contact_stiffness (N/m), contact_damping (N s/m).
+    /// contact_stiffness (N/m), contact_damping (N s/m), contact_radius (m).
     #[arg(long = "robot-set", value_name = "NAME=VALUE")]
     pub(crate) robot_settings: Vec<String>,
     /// Sensor-noise seed.

@@ -70,7 +70,8 @@ controller_config! {
     kd_torque = 0.0;
     /// Cut-off of the first-order low-pass filter on the wrench (Hz). Default 40.
     wrench_cutoff_hz = 40.0;
-    /// Distance `d_S` from the sensor origin to the contact point (m). Default 0.06.
+    /// Distance `d_S` from the sensor origin to the tool point, the pad's uncompressed face (m);
+    /// the contact is taken `f_z / contact_stiffness` closer. Default 0.06.
     d_s = 0.06;
     /// Contact is declared above this force (N). Default 1.
     contact_force = 1.0;
@@ -91,7 +92,9 @@ controller_config! {
     approach_speed = 0.02;
     /// Retreat speed away from the surface (m/s). Default 0.05.
     retreat_speed = 0.05;
-    /// Retreat duration before stopping (s). Default 0.4.
+    /// Shortest retreat before stopping (s): the retreat goes on until the force is also below
+    /// [`lost_force`](Self::lost_force) (a lagging arm still presses after its command turned),
+    /// for at most ten times this long. Default 0.4.
     retreat_time = 0.4;
     /// Longest run of invalid (NaN) wrench readings bridged by holding the last good one (s);
     /// beyond it the controller faults. Default 0.02.

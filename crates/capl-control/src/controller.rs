@@ -21,7 +21,8 @@ pub enum Mode {
     Approach,
     /// In contact: primary task plus the learnt policy.
     Wipe,
-    /// The force limit was exceeded: moving away along the tool axis, then [`Mode::Stopped`].
+    /// The force limit was exceeded: moving away along the tool axis until out of contact,
+    /// then [`Mode::Stopped`].
     Retreat,
     /// Stopped after a retreat: zero command until [`Controller::reset`].
     Stopped,
@@ -386,7 +387,10 @@ impl<P: ControlPolicy> Controller<P> {
             }
             Mode::Retreat => {
                 self.retreat_for += dt;
-                if self.retreat_for >= self.cfg.retreat_time {
+                let clear = f_z < self.cfg.lost_force;
+                if (self.retreat_for >= self.cfg.retreat_time && clear)
+                    || self.retreat_for >= 10.0 * self.cfg.retreat_time
+                {
                     self.mode = Mode::Stopped;
                     return Ok(self.zero(dt));
                 }

@@ -72,7 +72,13 @@ def test_mujoco_demonstrations_give_constraints_that_constrain(tilt, seed, turn)
         assert r >= 0.1 * truth, f"row {i} responds {r:.2e} to arbitrary motion, the true rows {truth:.2e}: {diag['text']}"
         assert abs(diag["strengths"][i]["random"] - r) <= 1e-6 + 1e-3 * r
     planar = diag["planar"]
-    assert angle_deg(planar["position_normal"], n) < 1.0, diag["text"]
+    if turn > 0 or diag["supported"] >= 1:
+        assert angle_deg(planar["position_normal"], n) < 1.0, diag["text"]
+    else:
+        # Without the tool turning, a soft pad's changing give blurs the height row into the
+        # rotations the demonstration kept: the fit says so rather than passing it off.
+        assert "not identifiable" in diag["text"], diag["text"]
+        assert angle_deg(planar["position_normal"], n) < 5.0, diag["text"]
     dist = span_distance(c.w_a, surface_rows(n))
     if turn > 0:
         assert planar["tilt_identified"], diag["text"]
@@ -98,15 +104,22 @@ def test_j2_does_not_jump_with_the_contact_damping(tilt, seed):
     assert max(j2) / min(j2) < 1.2, j2
 
 
-@pytest.fixture(scope="module")
-def mujoco_model():
-    """A model learnt from three MuJoCo tables wiped with the tool turning."""
-    chain = load_chain("lwr4")
-    demos = []
+ARMS = {"lwr4": ("kuka_lwr4plus.urdf", "lwr_link_0"), "iiwa7": ("kuka_iiwa7_r800.urdf", "iiwa_link_0")}
+
+
+@pytest.fixture(scope="module", params=sorted(ARMS))
+def mujoco_model(request):
+    """A model learnt from three MuJoCo tables wiped with the tool turning, on each shipped
+    arm, and the demonstrated circles' mean radius."""
+    name = request.param
+    urdf, base = str(ROBOTS / ARMS[name][0]), ARMS[name][1]
+    chain = load_chain(name)
+    demos, radii = [], []
     for i, (tilt, seed) in enumerate(TABLES + [((0.1, 0.25), 3)]):
-        q, u, _, _ = record(tilt, seed, turn_deg=30.0)
+        q, u, n, _ = mw.record_wiping(urdf, base, "wiping_tool_tip", Q0, tilt, seconds=12.0, turn_deg=30.0, seed=seed)
+        radii.append(mw.fit_circle(chain.fk(q)[:, :3, 3], n)[1])
         demos.append(capl.Demonstration(f"table {i}", chain.joint_names, np.arange(len(q)) * 0.01, q, u))
-    return chain, capl.learn(chain, demos)
+    return name, urdf, base, chain, capl.learn(chain, demos), float(np.mean(radii))
 
 
 @pytest.mark.parametrize(
@@ -115,30 +128,40 @@ def mujoco_model():
     ids=["training-tilt", "unseen-tilt", "sphere"],
 )
 def test_the_policy_wipes_in_mujoco_with_the_gains_chosen_for_its_servos(mujoco_model, surface):
-    chain, model = mujoco_model
-    stiffness = mw.contact_stiffness(URDF, "lwr_link_0", "wiping_tool_tip", Q0)
+    name, urdf, base, chain, model, demonstrated = mujoco_model
+    stiffness = mw.contact_stiffness(urdf, base, "wiping_tool_tip", Q0)
     # What a user measures of the pad: 4 mm of give at 10 N.
     assert 2000.0 < stiffness < 3000.0, stiffness
     f_c = 10.0
+    flat = surface[0] == "plane"
     for seed in (1, 2, 3):
         r = mw.run_policy(
-            model, chain, URDF, "lwr_link_0", "wiping_tool_tip", Q0, surface,
+            model, chain, urdf, base, "wiping_tool_tip", Q0, surface,
             seconds=20.0, f_c=f_c, seed=seed, stiffness=stiffness,
         )
-        summary = {k: v for k, v in r.items() if k not in ("t", "force", "misalignment", "mode")}
+        summary = {k: v for k, v in r.items() if k not in ("t", "force", "misalignment", "mode", "sensed")}
         assert r["modes"] <= {"wipe", "approach"} and r["final_mode"] == "wipe", summary
-        assert r["contact_fraction"] >= 0.97, summary
+        assert r["contact_fraction"] >= 0.98, summary
+        assert r["force_rmse"] <= (0.5 if flat else 1.0), summary
         assert r["peak_force"] <= 2 * f_c, summary
-        assert r["misalignment_rms_deg"] <= 2.5, summary
-        assert r["force_rmse"] <= 2.5, summary
-        # The demonstrated circles are 4 cm.
-        assert abs(r["loop_radius"] - 0.04) <= 0.2 * 0.04, summary
+        assert r["misalignment_rms_deg"] <= 2.0, summary
+        assert abs(r["loop_radius"] - demonstrated) <= 0.1 * demonstrated, (demonstrated, summary)
         # No command jumps: within what the acceleration limits allow in one period.
         assert r["max_command_step"] <= 0.05, summary
+        # capl-sim, given the same robot settings, predicts the run: the loop, and the force
+        # at the loop's bandwidth (MuJoCo's stiff contacts add chatter above 50 Hz that
+        # capl-sim's sponge does not have).
+        s = mw.predict_in_capl(
+            model, chain, urdf, base, "wiping_tool_tip", Q0, surface,
+            seconds=20.0, f_c=f_c, seed=seed, stiffness=stiffness,
+        )
+        assert s["final_mode"] == "wipe", s["final_mode"]
+        assert abs(s["force_rmse"] - r["force_rmse_20ms"]) <= 0.3, (s["force_rmse"], summary)
+        assert abs(s["loop"]["radius"] - r["loop_radius"]) <= 0.05 * r["loop_radius"], (s["loop"], summary)
 
 
 def test_gains_too_high_for_the_servos_are_refused(mujoco_model):
-    chain, model = mujoco_model
+    _, _, _, chain, model, _ = mujoco_model
     with pytest.raises(capl.InputError, match="k_torque"):
         capl.Controller(model, chain, task="force", servo_bandwidth_hz=1.6, latency=0.05, k_torque=200.0)
     # The same gains are accepted for an arm that follows at once.

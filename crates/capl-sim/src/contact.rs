@@ -24,7 +24,9 @@ use crate::surface::Surface;
 /// ```
 ///
 /// The wrench on the tool is the sum of `f_n,i n_i + f_t,i` with its moment about the tool
-/// point. A tool tilted relative to the surface presses one side of the disc harder, which
+/// point, each acting at its point's closest surface point (a pressed sponge meets the
+/// surface `δ_i` closer to the flange than its uncompressed face, so friction has a moment
+/// about the tool point). A tool tilted relative to the surface presses one side of the disc harder, which
 /// gives the misalignment torques `m_x`, `m_y` of §5 with the sign that turns the face back
 /// onto the surface; sliding gives friction against the motion; a lifted tool gives zero.
 ///
@@ -168,7 +170,9 @@ impl Sponge {
                 -vt * (prm.friction * fn_mag / (vt.norm_squared() + prm.slip_speed.powi(2)).sqrt());
             let fi = sp.normal * fn_mag + ft;
             force += fi;
-            torque += offset.cross(&fi);
+            // Acting where the sponge meets the surface: for a pressed sponge that is the
+            // penetration closer to the flange than the uncompressed face.
+            torque += (sp.point - p).cross(&fi);
         }
         let world = Wrench::new(force, torque);
         let tool = Wrench::new(r.transpose() * force, r.transpose() * torque);

@@ -1,5 +1,6 @@
 //! The wrench the controller acts on: validated, held over short dropouts, the tool's weight
-//! taken out, moved from the sensor to the contact point and low-pass filtered.
+//! taken out, moved from the sensor to the contact point (the pad's face less its
+//! compression) and low-pass filtered.
 
 use capl_kinematics::Wrench;
 use capl_kinematics::nalgebra::Vector3;
@@ -36,7 +37,10 @@ impl<P: ControlPolicy> Controller<P> {
         } else {
             w
         };
-        let at_contact = w.sensor_to_contact(self.cfg.d_s);
+        // The pad meets the surface its compression f_z / k closer to the sensor than the
+        // uncompressed face (at most half of d_S).
+        let compression = (-w.force.z / self.cfg.contact_stiffness).clamp(0.0, 0.5 * self.cfg.d_s);
+        let at_contact = w.sensor_to_contact(self.cfg.d_s - compression);
         if self.have_wrench {
             let tau = 1.0 / (std::f64::consts::TAU * self.cfg.wrench_cutoff_hz);
             let alpha = dt / (tau + dt);

@@ -68,7 +68,7 @@ pub struct ClosedLoop {
 /// sensor along the tool axis), the sensor (`sensor_lowpass_hz`, `sensor_force_noise` N,
 /// `sensor_torque_noise` N m, `sensor_bias_fx` … `sensor_bias_mz`) and the contact
 /// (`contact_stiffness` N/m, `contact_damping` N s/m, `contact_radius` m).
-pub const ROBOT_SETTINGS: [&str; 19] = [
+pub const ROBOT_SETTINGS: [&str; 20] = [
     "kp",
     "kv",
     "time_constant",
@@ -88,6 +88,7 @@ pub const ROBOT_SETTINGS: [&str; 19] = [
     "sensor_bias_mz",
     "contact_stiffness",
     "contact_damping",
+    "contact_radius",
 ];
 
 /// The servo kinds [`ClosedLoop::configure`] takes.
@@ -209,6 +210,7 @@ impl ClosedLoop {
                 ("sensor_bias_mz", _) => b[5] = v,
                 ("contact_stiffness", _) => self.sponge.stiffness = v,
                 ("contact_damping", _) => self.sponge.damping = v,
+                ("contact_radius", _) => self.sponge.radius = v,
                 _ => {
                     return Err(bad(format!(
                         "'{name}' is not a robot setting; the robot settings are {}",
