@@ -515,8 +515,6 @@ def main():
             )
 
 
-if __name__ == "__main__":
-    main()
 
 
 def predict_in_capl(model, chain, urdf_path, base, tip, q0, surface, seconds=20.0, f_c=10.0, seed=0,
@@ -542,3 +540,7 @@ def predict_in_capl(model, chain, urdf_path, base, tip, q0, surface, seconds=20.
     )
     return capl.simulate(model, chain, surf, q0=q0, seconds=seconds, seed=seed + 1, servo="velocity",
                          robot=robot, f_c=f_c, d_s=SENSOR_OFFSET, **settings)
+
+
+if __name__ == "__main__":
+    main()

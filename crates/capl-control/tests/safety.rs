@@ -303,3 +303,125 @@ fn fault_injection_in_closed_loop() {
         );
     }
 }
+
+#[test]
+fn commands_change_within_the_acceleration_and_jerk_limits() {
+    let chain = lwr();
+    let vmax: Vec<f64> = chain.limits().map(|l| l.velocity).collect();
+    let cfg = ControllerConfig::default();
+    let amax: Vec<f64> = vmax.iter().map(|v| v / cfg.acceleration_time).collect();
+    // A posture pull from far away: the policy asks for a large jump at once.
+    let mut q = LWR_Q0;
+    q[0] += 0.8;
+    q[6] -= 0.8;
+    let mut ctl = controller(posture_policy(3.0), cfg);
+    let mut last = vec![0.0; 7];
+    let mut last_a = [0.0; 7];
+    let mut limited = 0;
+    for k in 0..1500 {
+        let cmd = ctl.step(&q, &reading(6.0, [0.0; 3]), 1e-3).unwrap();
+        for j in 0..7 {
+            let a = (cmd.u[j] - last[j]) / 1e-3;
+            assert!(
+                a.abs() <= amax[j] * (1.0 + 1e-9),
+                "step {k} joint {j}: {a} > {}",
+                amax[j]
+            );
+            let jerk = (a - last_a[j]) / 1e-3;
+            assert!(
+                jerk.abs() <= amax[j] / cfg.jerk_time * (1.0 + 1e-9),
+                "step {k} joint {j}: jerk {jerk}"
+            );
+            last_a[j] = a;
+        }
+        limited += usize::from(cmd.rate_scale < 1.0);
+        last.clone_from(&cmd.u);
+    }
+    assert!(limited > 10, "the limits acted in {limited} steps");
+}
+
+#[test]
+fn the_policy_ramps_in_after_contact_and_slows_above_the_slow_force() {
+    let cfg = ControllerConfig::default();
+    let mut ctl = controller(posture_policy(1.0), cfg);
+    let q = LWR_Q0;
+    let mut scales = Vec::new();
+    for _ in 0..800 {
+        let cmd = ctl.step(&q, &reading(6.0, [0.0; 3]), 1e-3).unwrap();
+        if cmd.mode == Mode::Wipe {
+            scales.push(cmd.policy_scale);
+        }
+    }
+    assert!(scales[0] < 0.01, "{}", scales[0]);
+    assert!(scales.windows(2).all(|w| w[1] >= w[0]));
+    let at_ramp = (cfg.ramp_time / 1e-3) as usize;
+    assert!(scales[at_ramp / 2] > 0.3 && scales[at_ramp / 2] < 0.7);
+    assert_eq!(*scales.last().unwrap(), 1.0);
+    // Between the slow force and the limit the policy runs proportionally slower (the
+    // filter settles first).
+    let f = 0.5 * (cfg.slow_force() + cfg.force_limit);
+    let mut cmd_scale = 1.0;
+    for _ in 0..100 {
+        cmd_scale = ctl
+            .step(&q, &reading(f, [0.0; 3]), 1e-3)
+            .unwrap()
+            .policy_scale;
+    }
+    assert!((cmd_scale - 0.5).abs() < 0.02, "{cmd_scale}");
+    assert_eq!(ctl.mode(), Mode::Wipe);
+}
+
+#[test]
+fn gains_too_high_for_the_robot_are_refused_and_chosen_ones_are_not() {
+    let mut cfg =
+        ControllerConfig::from_settings(&[("servo_bandwidth_hz", 1.0), ("latency", 0.05)]).unwrap();
+    let m = cfg.margins();
+    assert!(
+        m.force.phase_margin_deg >= cfg.phase_margin_deg - 1e-6,
+        "{m:?}"
+    );
+    assert!(m.torque.delay_margin_s > 0.0);
+    let tuned = cfg.k_torque;
+    cfg.k_torque = 50.0 * tuned;
+    let err = Controller::new(lwr(), posture_policy(1.0), PrimaryTask::Force, cfg)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("k_torque") && err.contains("phase margin"),
+        "{err}"
+    );
+    // The message names the safe gain.
+    assert!(err.contains(&format!("{tuned:.4}")), "{err}");
+    // Explicit gains win over the chosen ones when they are safe.
+    let c =
+        ControllerConfig::from_settings(&[("servo_bandwidth_hz", 1.0), ("k_torque", 0.5 * tuned)])
+            .unwrap();
+    assert_eq!(c.k_torque, 0.5 * tuned);
+    assert!(ControllerConfig::from_settings(&[("latency", -1.0)]).is_err());
+}
+
+#[test]
+fn the_tools_weight_is_taken_out_of_the_reading() {
+    let chain = lwr();
+    let mut d = chain.data();
+    chain.tool_features(&LWR_Q0, &mut d).unwrap();
+    let (mass, com) = (0.5, 0.04);
+    let weight = d.tool_rotation().transpose() * Vector3::new(0.0, 0.0, -9.80665 * mass);
+    let free_air = Wrench::new(weight, Vector3::new(0.0, 0.0, com).cross(&weight));
+    let cfg = ControllerConfig {
+        tool_mass: mass,
+        tool_com: com,
+        ..ControllerConfig::default()
+    };
+    let mut ctl = controller(posture_policy(1.0), cfg);
+    let cmd = ctl.step(&LWR_Q0, &free_air, 1e-3).unwrap();
+    assert!(
+        cmd.contact.force.norm() < 1e-9 && cmd.contact.torque.norm() < 1e-9,
+        "{:?}",
+        cmd.contact
+    );
+    // Without the tool's mass the weight reads as a force.
+    let mut plain = controller(posture_policy(1.0), ControllerConfig::default());
+    let cmd = plain.step(&LWR_Q0, &free_air, 1e-3).unwrap();
+    assert!(cmd.contact.force.norm() > 4.0);
+}

@@ -11,8 +11,7 @@ use capl::kinematics::Wrench;
 use capl::pipeline::{self, ClosedLoop};
 use capl::policy::PolicyError;
 use capl::sim::{
-    FtSensor, KinematicRobot, Plane, SensorParams, Sphere, Sponge, SpongeParams,
-    Surface as RsSurface, World as RsWorld,
+    FtSensor, KinematicRobot, Plane, Sphere, Sponge, Surface as RsSurface, World as RsWorld,
 };
 use numpy::ndarray::Array1;
 use numpy::{IntoPyArray, PyArray1};
@@ -324,8 +323,9 @@ impl Surface {
     }
 }
 
-/// capl-sim's world: a kinematic arm (velocity-controlled, limits enforced), a surface, the
-/// sponge contact and a noisy force/torque sensor.
+/// capl-sim's world: an arm (by default capl-sim's default robot: a position-interface arm
+/// with servo lag, latency and drive limits, carrying a 0.3 kg tool), a surface, the sponge
+/// contact and a noisy force/torque sensor.
 #[pyclass(module = "capl", name = "World")]
 pub(crate) struct World {
     w: RsWorld,
@@ -334,18 +334,31 @@ pub(crate) struct World {
 
 #[pymethods]
 impl World {
-    /// A world with `chain` at `q0` above `surface`; `seed` seeds the sensor noise.
+    /// A world with `chain` at `q0` above `surface`; `seed` seeds the sensor noise. `servo`
+    /// ('position', the default; 'velocity'; 'ideal') and `robot` (a dict of the robot
+    /// settings, as `simulate`'s) describe the arm.
     #[new]
-    #[pyo3(signature = (chain, surface, q0, seed=1))]
-    fn new(chain: &Chain, surface: &Surface, q0: &Bound<'_, PyAny>, seed: u64) -> PyRes<Self> {
+    #[pyo3(signature = (chain, surface, q0, seed=1, servo=None, robot=None))]
+    fn new(
+        chain: &Chain,
+        surface: &Surface,
+        q0: &Bound<'_, PyAny>,
+        seed: u64,
+        servo: Option<&str>,
+        robot: Option<&Bound<'_, PyDict>>,
+    ) -> PyRes<Self> {
         let n = chain.chain.dof();
         let q0 = vector("q0", q0, n)?;
-        let robot = KinematicRobot::new(chain.chain.clone(), &q0).or_raise()?;
+        // The robot settings are the closed-loop runs' (one parser for both).
+        let mut cl = ClosedLoop::new(surface.build()?, &q0, 1.0, PrimaryTask::Force);
+        cl.configure::<String>(servo, &pairs(robot)?, &[])
+            .or_raise()?;
+        let arm = KinematicRobot::with_params(chain.chain.clone(), &q0, cl.robot).or_raise()?;
         let w = RsWorld::new(
-            robot,
+            arm,
             surface.build()?,
-            Sponge::new(SpongeParams::default()).or_raise()?,
-            FtSensor::new(SensorParams::default(), seed).or_raise()?,
+            Sponge::new(cl.sponge).or_raise()?,
+            FtSensor::new(cl.sensor, seed).or_raise()?,
         );
         Ok(Self { w, n })
     }

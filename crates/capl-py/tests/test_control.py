@@ -24,7 +24,8 @@ def test_stepping_in_python_equals_simulate(wiping):
     run = capl.simulate(model, chain, surface, seconds=seconds, seed=3)
 
     world = capl.World(chain, surface, q0, seed=3)
-    ctl = capl.Controller(model, chain)
+    # The controller as simulate configured it for its robot (the report says how).
+    ctl = capl.Controller(model, chain, **run["controller"])
     modes = []
     for k in range(int(round(seconds / 1e-3))):
         cmd = ctl.step(world.q, world.reading, 1e-3)
@@ -53,7 +54,7 @@ def test_simulate_takes_controller_settings_as_keywords(wiping):
     soft = capl.simulate(model, chain, surface, seconds=2.0, seed=3, k_torque=2.0, kd_torque=0.02)
     # The same run as stepping a Controller built with those settings.
     world = capl.World(chain, surface, q0, seed=3)
-    ctl = capl.Controller(model, chain, k_torque=2.0, kd_torque=0.02)
+    ctl = capl.Controller(model, chain, **dict(soft["controller"], k_torque=2.0, kd_torque=0.02))
     for k in range(2000):
         cmd = ctl.step(world.q, world.reading, 1e-3)
         world.step(cmd["u"], 1e-3)
@@ -117,3 +118,26 @@ def test_a_python_policy_runs_as_its_model_twin():
             world.step(bad.step(world.q, world.reading, 1e-3)["u"], 1e-3)
     with pytest.raises(capl.InputError, match="model"):
         capl.Controller(None, chain)
+
+
+def test_simulate_takes_the_robot_and_reports_margins(wiping):
+    chain, model = wiping
+    q0 = np.array(model.start_pose)
+    surface = capl.Surface.panel_below(chain, q0)
+    default = capl.simulate(model, chain, surface, seconds=2.0, seed=3)
+    late = capl.simulate(model, chain, surface, seconds=2.0, seed=3, robot={"latency": 0.03})
+    ideal = capl.simulate(model, chain, surface, seconds=2.0, seed=3, servo="ideal")
+    # Gains follow the robot: more latency, lower gains and a slower loop, the margin kept.
+    assert late["controller"]["k_torque"] < default["controller"]["k_torque"]
+    assert late["margins"]["torque"]["crossover_hz"] < default["margins"]["torque"]["crossover_hz"]
+    for run in (default, late, ideal):
+        assert run["margins"]["force"]["phase_margin_deg"] >= 50.0 - 1e-6
+        assert run["final_mode"] == "wipe" and run["max_command_step"] > 0
+        assert run["peak_force"] < 2 * run["controller"]["f_c"]
+    assert ideal["controller"]["latency"] == pytest.approx(1e-3)
+    with pytest.raises(capl.InputError, match="not a robot setting"):
+        capl.simulate(model, chain, surface, seconds=1.0, robot={"latencee": 0.01})
+    with pytest.raises(capl.InputError, match="does not apply"):
+        capl.simulate(model, chain, surface, seconds=1.0, servo="velocity", robot={"kp": 10.0})
+    with pytest.raises(capl.InputError, match="k_torque"):
+        capl.simulate(model, chain, surface, seconds=1.0, robot={"latency": 0.05}, k_torque=200.0)

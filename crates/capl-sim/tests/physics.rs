@@ -3,8 +3,8 @@
 use capl_kinematics::nalgebra::{Matrix3, Rotation3, Vector3};
 use capl_kinematics::{SerialChain, Wrench};
 use capl_sim::{
-    CurvedPanel, Cylinder, FtSensor, KinematicRobot, Plane, SensorParams, Sphere, Sponge,
-    SpongeParams, Surface, World,
+    CurvedPanel, Cylinder, FtSensor, KinematicRobot, Plane, RobotParams, STANDARD_GRAVITY,
+    SensorParams, Servo, Sphere, Sponge, SpongeParams, Surface, World,
 };
 
 /// The tool pointing straight down (z_T = -e_z) at height `h` above the table z = 0.
@@ -290,4 +290,185 @@ fn the_world_presses_the_sponge_when_the_arm_moves_down() {
         .reading()
         .sensor_to_contact(world.sensor().params().d_s);
     assert!((back.force - world.contact().wrench_tool.force).norm() < 0.5);
+}
+
+/// Joint 4's velocity over `steps` periods of 1 ms under a constant command `v` on joint 4.
+fn response(params: RobotParams, v: f64, steps: usize) -> Vec<f64> {
+    let mut robot = KinematicRobot::with_params(lwr(), &capl_sim::LWR_Q0, params).unwrap();
+    let mut u = [0.0; 7];
+    u[3] = v;
+    (0..steps)
+        .map(|_| {
+            robot.step(&u, 1e-3).unwrap();
+            robot.applied_velocity()[3]
+        })
+        .collect()
+}
+
+#[test]
+fn servos_lag_delay_and_limit_the_command_as_configured() {
+    let free = RobotParams {
+        latency: 0.0,
+        max_acceleration: f64::INFINITY,
+        max_torque_rate: f64::INFINITY,
+        ..RobotParams::default()
+    };
+    // A velocity servo: 63 % of a step after one time constant.
+    for tau in [0.02, 0.1] {
+        let r = response(
+            RobotParams {
+                servo: Servo::Velocity { time_constant: tau },
+                ..free
+            },
+            0.1,
+            400,
+        );
+        let k = (tau / 1e-3).round() as usize - 1;
+        assert!(
+            (r[k] / 0.1 - (1.0 - (-1.0f64).exp())).abs() < 0.02,
+            "{tau}: {}",
+            r[k]
+        );
+    }
+    // A position servo follows a ramp `kv / kp` late: after settling, the velocity is the
+    // command and the position trails the integrated command by v kv/kp.
+    for (kp, kv) in [(2500.0, 100.0), (13333.0, 1333.0)] {
+        let params = RobotParams {
+            servo: Servo::Position { kp, kv },
+            ..free
+        };
+        let mut robot = KinematicRobot::with_params(lwr(), &capl_sim::LWR_Q0, params).unwrap();
+        let mut u = [0.0; 7];
+        u[3] = 0.1;
+        for _ in 0..1500 {
+            robot.step(&u, 1e-3).unwrap();
+        }
+        let lag = capl_sim::LWR_Q0[3] + 0.1 * 1.5 - robot.q()[3];
+        assert!(
+            (lag - 0.1 * kv / kp).abs() < 0.05 * 0.1 * kv / kp,
+            "{kp} {kv}: lag {lag}"
+        );
+        assert!((robot.applied_velocity()[3] - 0.1).abs() < 1e-3);
+        assert!((params.bandwidth_hz() - kp / (std::f64::consts::TAU * kv)).abs() < 1e-12);
+    }
+    // Latency: nothing moves before the command arrives, then it acts.
+    let late = RobotParams {
+        servo: Servo::Ideal,
+        latency: 0.005,
+        ..free
+    };
+    let r = response(late, 0.1, 10);
+    assert!(r[..5].iter().all(|v| *v == 0.0), "{r:?}");
+    assert!(r[5..].iter().all(|v| *v == 0.1), "{r:?}");
+    // Drive limits: a large step is taken at the acceleration limit, reported.
+    let limited = RobotParams {
+        servo: Servo::Velocity {
+            time_constant: 1e-3,
+        },
+        max_acceleration: 5.0,
+        ..free
+    };
+    let mut robot = KinematicRobot::with_params(lwr(), &capl_sim::LWR_Q0, limited).unwrap();
+    let mut u = [0.0; 7];
+    u[3] = 1.0;
+    let mut last = 0.0;
+    for k in 0..100 {
+        let rep = robot.step(&u, 1e-3).unwrap().clone();
+        let v = robot.applied_velocity()[3];
+        assert!(
+            (v - last).abs() <= 5.0 * 1e-3 + 1e-12,
+            "step {k}: {v} after {last}"
+        );
+        if k < 50 {
+            assert!(rep.acceleration.contains(&3), "step {k}: {rep:?}");
+        }
+        last = v;
+    }
+    assert!(robot.clamp_counts().acceleration >= 100);
+    // Bad settings are refused, naming them.
+    for bad in [
+        RobotParams {
+            servo: Servo::Position { kp: -1.0, kv: 1.0 },
+            ..free
+        },
+        RobotParams {
+            latency: 0.5,
+            ..free
+        },
+        RobotParams {
+            max_acceleration: f64::NAN,
+            ..free
+        },
+    ] {
+        assert!(KinematicRobot::with_params(lwr(), &capl_sim::LWR_Q0, bad).is_err());
+    }
+}
+
+#[test]
+fn the_sensor_reads_the_tools_weight_and_filters_when_asked() {
+    let params = SensorParams {
+        force_noise: 0.0,
+        torque_noise: 0.0,
+        tool_mass: 0.4,
+        tool_com: 0.03,
+        ..SensorParams::default()
+    };
+    let mut s = FtSensor::new(params, 1).unwrap();
+    // Tool pointing down, no contact: the weight along +z_T, no moment (on the axis).
+    let r = s.read_oriented(0.0, &Wrench::default(), &down());
+    assert!((r.force.z - 0.4 * STANDARD_GRAVITY).abs() < 1e-12 && r.torque.norm() < 1e-12);
+    // Tool horizontal (z_T along +x): the weight across the axis, a moment m g c.
+    let side =
+        *Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2).matrix();
+    let r = s.read_oriented(1e-3, &Wrench::default(), &side);
+    assert!((r.force.norm() - 0.4 * STANDARD_GRAVITY).abs() < 1e-12);
+    assert!((r.torque.norm() - 0.4 * STANDARD_GRAVITY * 0.03).abs() < 1e-12);
+    // `read` leaves the weight out.
+    assert_eq!(s.read(2e-3, &Wrench::default()).force.norm(), 0.0);
+    // A low-pass: a step of contact force rises over the filter's time constant.
+    let mut f = FtSensor::new(
+        SensorParams {
+            lowpass_hz: 10.0,
+            ..params
+        },
+        1,
+    )
+    .unwrap();
+    let step = Wrench::new(Vector3::new(0.0, 0.0, -10.0), Vector3::zeros());
+    f.read(0.0, &Wrench::default());
+    let tau_steps = (1.0 / (std::f64::consts::TAU * 10.0) / 1e-3).round() as usize;
+    let mut last = Wrench::default();
+    for k in 1..=tau_steps {
+        last = f.read(k as f64 * 1e-3, &step);
+    }
+    let share = last.force.z / -10.0;
+    assert!((share - (1.0 - (-1.0f64).exp())).abs() < 0.03, "{share}");
+    assert!(
+        FtSensor::new(
+            SensorParams {
+                lowpass_hz: 0.0,
+                ..params
+            },
+            1
+        )
+        .is_err()
+    );
+}
+
+#[test]
+fn a_pressed_sponges_friction_acts_at_the_surface() {
+    let sponge = Sponge::new(SpongeParams::default()).unwrap();
+    // 2 mm into the table, sliding along x: friction along -x at the surface, 2 mm towards
+    // the flange from the tool point, so a moment about the tool point.
+    let p = Vector3::new(0.3, 0.1, -0.002);
+    let v = Vector3::new(0.05, 0.0, 0.0);
+    let c = sponge.contact(&table(), &p, &down(), &v, &Vector3::zeros());
+    let f = c.wrench_world.force;
+    assert!(f.x < 0.0);
+    let expected = Vector3::new(0.0, 0.0, 0.002).cross(&Vector3::new(f.x, 0.0, 0.0));
+    assert!(
+        (c.wrench_world.torque - expected).norm() < 1e-9,
+        "{:?}",
+        c.wrench_world.torque
+    );
 }

@@ -327,7 +327,15 @@ class Surface:
 class World:
     """capl-sim's world: kinematic arm, surface, sponge contact, force/torque sensor."""
 
-    def __init__(self, chain: Chain, surface: Surface, q0: ArrayLike, seed: int = 1) -> None: ...
+    def __init__(
+        self,
+        chain: Chain,
+        surface: Surface,
+        q0: ArrayLike,
+        seed: int = 1,
+        servo: Optional[str] = None,
+        robot: Optional[dict[str, float]] = None,
+    ) -> None: ...
     def step(self, u: ArrayLike, dt: float) -> None: ...
     @property
     def q(self) -> Array: ...
