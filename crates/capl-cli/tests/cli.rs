@@ -459,6 +459,11 @@ fn simulate_takes_controller_settings_by_name() {
             >= 50.0 - 1e-6
     );
     assert!(default["max_command_step"].as_f64().unwrap() > 0.0);
+    // A stiff contact: the approach slows down so that touching does not overshoot the
+    // force limit, and the run wipes.
+    let stiff = run(&["--robot-set", "contact_stiffness=30000"]);
+    assert_eq!(stiff["final_mode"], "Wipe", "{stiff}");
+    assert!(stiff["peak_force_n"].as_f64().unwrap() < 20.0, "{stiff}");
     // Gains too high for the robot are refused, naming the gain to lower.
     let (code, msg) = fails(&[
         "simulate",

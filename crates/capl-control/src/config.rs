@@ -88,7 +88,8 @@ controller_config! {
     /// Time over which the policy is ramped in after contact (s), while the force settles.
     /// Default 0.5.
     ramp_time = 0.5;
-    /// Approach speed along the tool axis (m/s). Default 0.02.
+    /// Highest approach speed along the tool axis (m/s); the approach is slower when the
+    /// contact is stiff (see [`safe_approach_speed`](Self::safe_approach_speed)). Default 0.02.
     approach_speed = 0.02;
     /// Retreat speed away from the surface (m/s). Default 0.05.
     retreat_speed = 0.05;
@@ -144,6 +145,9 @@ controller_config! {
     /// Default 0.
     tool_com = 0.0;
 }
+
+/// How long the force must stay above the contact threshold before the controller wipes (s).
+pub const CONTACT_CHECK_TIME: f64 = 0.005;
 
 /// What the loop gains are chosen from: setting one of these re-chooses the gains unless the
 /// gains are given too (see [`ControllerConfig::from_settings`]).
@@ -264,6 +268,18 @@ impl ControllerConfig {
     /// margin, naming the gain and the largest safe value.
     pub fn validate(&self) -> Result<()> {
         check_config(self)
+    }
+
+    /// The approach speed used: [`approach_speed`](Self::approach_speed), or slower where the
+    /// contact is stiff, so that what the arm still travels after touching (the servo's lag,
+    /// the latency and the 5 ms contact check, at that speed) presses no more than half the
+    /// way from the contact threshold to the force limit:
+    /// `v ≤ (force_limit - contact_force) / (2 k (τ_s + latency + 0.005 s))`.
+    pub fn safe_approach_speed(&self) -> f64 {
+        let travel_time = self.servo_lag() + self.latency + CONTACT_CHECK_TIME;
+        let safe =
+            0.5 * (self.force_limit - self.contact_force) / (self.contact_stiffness * travel_time);
+        self.approach_speed.min(safe)
     }
 
     /// The servo's lag as a first-order time constant `1/(2π servo_bandwidth_hz)` (s; 0 for
@@ -436,6 +452,19 @@ pub(crate) fn check_config(c: &ControllerConfig) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_approach_slows_down_on_stiff_contacts() {
+        let soft = ControllerConfig::default();
+        assert_eq!(soft.safe_approach_speed(), soft.approach_speed);
+        let stiff = ControllerConfig::from_settings(&[("contact_stiffness", 30000.0)]).unwrap();
+        let v = stiff.safe_approach_speed();
+        assert!(v < soft.approach_speed, "{v}");
+        // What the arm travels after touching presses half the margin to the limit.
+        let travel = v * (stiff.servo_lag() + stiff.latency + CONTACT_CHECK_TIME);
+        let pressed = stiff.contact_stiffness * travel;
+        assert!((pressed - 0.5 * (stiff.force_limit - stiff.contact_force)).abs() < 1e-9);
+    }
 
     #[test]
     fn every_named_parameter_sets_its_own_field() {

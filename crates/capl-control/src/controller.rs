@@ -365,7 +365,7 @@ impl<P: ControlPolicy> Controller<P> {
                 } else {
                     0.0
                 };
-                if self.contact_for >= 0.005 {
+                if self.contact_for >= crate::config::CONTACT_CHECK_TIME {
                     self.mode = Mode::Wipe;
                     self.wipe_for = 0.0;
                     self.u_pol_prev.fill(0.0);
@@ -404,7 +404,7 @@ impl<P: ControlPolicy> Controller<P> {
         self.cmd.mode = self.mode;
         self.cmd.e_f = [0.0; 3];
         let ok = match self.mode {
-            Mode::Approach => self.along_axis(self.cfg.approach_speed),
+            Mode::Approach => self.along_axis(self.cfg.safe_approach_speed()),
             Mode::Retreat => self.along_axis(-self.cfg.retreat_speed),
             Mode::Wipe => self.wipe(q, f_z, m_x, m_y, dt),
             Mode::Stopped | Mode::Fault => unreachable!("handled above"),

@@ -27,7 +27,7 @@ pub mod error;
 mod policy;
 pub mod tuning;
 
-pub use config::{ControllerConfig, Margins, PrimaryTask, TUNING_INPUTS};
+pub use config::{CONTACT_CHECK_TIME, ControllerConfig, Margins, PrimaryTask, TUNING_INPUTS};
 pub use controller::{Command, Controller, FaultKind, Mode};
 pub use error::{ControlError, Result};
 pub use policy::{ControlPolicy, JointSpace, PlanarTask, from_model};
