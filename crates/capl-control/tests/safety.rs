@@ -70,6 +70,8 @@ fn velocity_limits_scale_the_whole_command() {
             posture_policy(1.0),
             ControllerConfig {
                 approach_speed: 50.0,
+                // A contact soft enough that the approach is not slowed for it.
+                contact_stiffness: 1.0,
                 ..ControllerConfig::default()
             },
         );
