@@ -374,21 +374,23 @@ impl<R: ConstraintRegressor> ConstraintModel<R> {
         let r = stats.gevp().r_mean()?;
         let tr_q: f64 = (0..q_a.nrows()).map(|i| q_a[(i, i)]).sum();
         let tr_r: f64 = (0..q_a.nrows()).map(|i| r[(i, i)]).sum();
-        let candidates = identities_of(&q_a, stats.identities().unwrap_or(0), opts.min_gap_ratio)?;
+        let (candidates, beyond) =
+            identities_of(&q_a, stats.identities().unwrap_or(0), opts.min_gap_ratio)?;
         let mut eig = stats
             .gevp()
             .solve_excluding(opts.excitation, opts.tolerance, 0)?;
         // The candidates are left out when they would be taken as constraints: when one of
         // the rows a fit could return responds to arbitrary motion no more than the candidates
-        // do (within √min_gap_ratio). Otherwise the data resolve them and they stay in: a true
-        // row keeps its small components along them.
+        // do (within √min_gap_ratio), or is nearer their response than the next direction's
+        // (below the geometric mean of the two, across the gap). Otherwise the data resolve
+        // them and they stay in: a true row keeps its small components along them.
         let mut identities = 0;
         let unexcited = eig.dropped_rank;
         if let Some(level) = candidates
             .iter()
             .copied()
             .reduce(f64::max)
-            .map(|r| r * opts.min_gap_ratio.sqrt())
+            .map(|r| (r * opts.min_gap_ratio.sqrt()).max((r * beyond).sqrt()))
         {
             let rows = opts
                 .constraints
@@ -928,18 +930,19 @@ pub(crate) fn supported_rows(eigenvalues: &[f64], cap: usize, min_gap_ratio: f64
 /// `√(μ / tr Q_a)` to arbitrary motion: among the `structural` least excited directions of
 /// `Q_a` (at most the left null space's dimension at the observed states), those below the
 /// largest clear gap of `Q_a`'s spectrum there (a ratio of at least `min_gap_ratio` to the next
-/// direction's excitation). Exactly unexcited directions count too.
+/// direction's excitation), and the response of the next direction, beyond the gap. Exactly
+/// unexcited directions count too.
 ///
 /// The per-state count alone would be too many when the regressors change with the state
 /// (what is an identity at one pose is excited at another); the gap alone could take a
 /// direction that is merely scaled small for one. Both together take what every state
 /// leaves (nearly) unexcited; the caller leaves them out only when they would be taken as
 /// constraints.
-fn identities_of(q_a: &Mat<f64>, structural: usize, min_gap_ratio: f64) -> Result<Vec<f64>> {
+fn identities_of(q_a: &Mat<f64>, structural: usize, min_gap_ratio: f64) -> Result<(Vec<f64>, f64)> {
     let w_a = q_a.nrows();
     let structural = structural.min(w_a.saturating_sub(1));
     if structural == 0 {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), 0.0));
     }
     let sym = Mat::from_fn(w_a, w_a, |i, j| 0.5 * (q_a[(i, j)] + q_a[(j, i)]));
     let mu = sym
@@ -955,8 +958,9 @@ fn identities_of(q_a: &Mat<f64>, structural: usize, min_gap_ratio: f64) -> Resul
         .rev()
         .find(|&k| ratios[k - 1] >= min_gap_ratio)
         .unwrap_or(0);
-    Ok(mu[..k]
-        .iter()
-        .map(|&m| (m / tr.max(f64::MIN_POSITIVE)).sqrt())
-        .collect())
+    let response = |m: f64| (m / tr.max(f64::MIN_POSITIVE)).sqrt();
+    Ok((
+        mu[..k].iter().map(|&m| response(m)).collect(),
+        response(mu[k]),
+    ))
 }
