@@ -5,7 +5,7 @@
 //
 //   c++ -std=c++17 -O2 -Wall -Wextra -Werror -Icrates/capl-ffi/include examples/cpp/loop.cpp
 //       target/debug/libcapl_ffi.a -lpthread -ldl -o loop
-//   ./loop MODEL.json REFERENCE.bin [--realtime]
+//   ./loop MODEL.json REFERENCE.bin [--realtime | --spin]
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -59,10 +59,17 @@ private:
 
 int main(int argc, char** argv) {
     if (argc < 3) {
-        std::fprintf(stderr, "usage: %s MODEL.json REFERENCE.bin [--realtime]\n", argv[0]);
+        std::fprintf(stderr, "usage: %s MODEL.json REFERENCE.bin [--realtime | --spin]\n", argv[0]);
         return 2;
     }
-    const bool realtime = argc > 3 && std::string(argv[3]) == "--realtime";
+    // --realtime: sleep until the next 1 ms period; --spin: wait for it busily, as a loop on a core
+    // of its own does (the thread never leaves the core, its caches stay warm).
+    const std::string pacing = argc > 3 ? argv[3] : "";
+    const bool realtime = pacing == "--realtime", spin = pacing == "--spin";
+    if (!pacing.empty() && !realtime && !spin) {
+        std::fprintf(stderr, "unknown pacing '%s': give --realtime or --spin\n", pacing.c_str());
+        return 2;
+    }
     std::ifstream in(argv[2], std::ios::binary);
     char magic[8];
     uint64_t n = 0, steps = 0;
@@ -102,9 +109,12 @@ int main(int argc, char** argv) {
                 std::memcmp(ctl.target().data(), row + 2 * n + 6, n * sizeof(double)) != 0) {
                 mismatched++;
             }
+            next += std::chrono::microseconds(1000);
             if (realtime) {
-                next += std::chrono::microseconds(1000);
                 std::this_thread::sleep_until(next);
+            } else if (spin) {
+                while (std::chrono::steady_clock::now() < next) {
+                }
             }
         }
         std::sort(latency_us.begin(), latency_us.end());

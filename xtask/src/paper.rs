@@ -5,11 +5,10 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::time::Instant;
 
 use capl::dataset::{Dataset, read_dataset, write_dataset};
-
-use indicatif::{ProgressBar, ProgressStyle};
 
 /// Options of a run.
 #[derive(Debug, Clone)]
@@ -28,38 +27,65 @@ pub(crate) fn err<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> String 
     move |e| format!("{what}: {e}")
 }
 
-struct Stage {
-    bar: ProgressBar,
-    timings: BTreeMap<String, f64>,
+/// The run's progress: a line on stderr as each stage ends (its time and the run's so far), and
+/// every stage's time for the report. Shared by the experiments that run in parallel.
+pub(crate) struct Progress {
     start: Instant,
-    current: Option<(String, Instant)>,
+    timings: Mutex<BTreeMap<String, f64>>,
 }
 
-impl Stage {
-    fn new(total: u64) -> Self {
-        let bar = ProgressBar::new(total);
-        bar.set_style(
-            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
+impl Progress {
+    fn new() -> Self {
         Self {
-            bar,
-            timings: BTreeMap::new(),
             start: Instant::now(),
+            timings: Mutex::new(BTreeMap::new()),
+        }
+    }
+
+    /// A sequence of stages (one experiment's), timed one after the other.
+    fn stages(&self) -> Stage<'_> {
+        Stage {
+            progress: self,
             current: None,
         }
     }
+
+    fn finished(&self, name: &str, ms: f64) {
+        let mut t = self
+            .timings
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        t.insert(name.to_owned(), ms);
+        eprintln!(
+            "{:>7.1} s  {name} ({:.1} s)",
+            self.start.elapsed().as_secs_f64(),
+            ms / 1e3
+        );
+    }
+}
+
+/// One experiment's stages: `begin` ends the previous one; dropping ends the last.
+pub(crate) struct Stage<'a> {
+    progress: &'a Progress,
+    current: Option<(String, Instant)>,
+}
+
+impl Stage<'_> {
     fn begin(&mut self, name: &str) {
         self.end();
-        self.bar.set_message(name.to_owned());
         self.current = Some((name.to_owned(), Instant::now()));
     }
     fn end(&mut self) {
         if let Some((name, t)) = self.current.take() {
-            self.timings.insert(name, t.elapsed().as_secs_f64() * 1e3);
-            self.bar.inc(1);
+            self.progress
+                .finished(&name, t.elapsed().as_secs_f64() * 1e3);
         }
+    }
+}
+
+impl Drop for Stage<'_> {
+    fn drop(&mut self) {
+        self.end();
     }
 }
 
@@ -83,7 +109,7 @@ pub(crate) fn run(opts: &Options) -> Res<Results> {
     for d in [&figs, &data_dir, &model_dir] {
         std::fs::create_dir_all(d).map_err(err("creating the output directories"))?;
     }
-    let mut st = Stage::new(12);
+    let progress = Progress::new();
     let mut report = String::new();
     let mut results = Results {
         seed: opts.seed,
@@ -105,33 +131,37 @@ pub(crate) fn run(opts: &Options) -> Res<Results> {
         opts.seed
     );
 
-    particle_experiment(opts, &mut st, &figs, &data_dir, &mut report, &mut results)?;
-    wiping_sim_experiment(opts, &mut st, &figs, &data_dir, &mut report, &mut results)?;
-    let human = human_experiment(
-        opts,
-        &mut st,
-        &figs,
-        &data_dir,
-        &model_dir,
-        &mut report,
-        &mut results,
-    )?;
-    similarity_experiment(
-        opts,
-        &mut st,
-        &figs,
-        &data_dir,
-        &human,
-        &mut report,
-        &mut results,
-    )?;
-    st.end();
-    st.bar.finish_and_clear();
-    let total = st.start.elapsed().as_secs_f64() * 1e3;
-    let mut timings: BTreeMap<String, f64> = st
+    // The experiments are independent but for §7.2, which segments §7.1's demonstrations:
+    // §6 and §7 run in parallel, each part writing its own section of the report and its own
+    // results, put together in the paper's order.
+    let dirs = (figs.as_path(), data_dir.as_path(), model_dir.as_path());
+    let (six, seven) = rayon::join(
+        || section_6(opts, &progress, dirs),
+        || section_7(opts, &progress, dirs),
+    );
+    let (six, seven) = (six?, seven?);
+    report.push_str(&six.report);
+    report.push_str(&seven.report);
+    let (s6, s7) = (six.results, seven.results);
+    results.particle = s6.particle;
+    results.wiping_sim = s6.wiping_sim;
+    results.human = s7.human;
+    results.constraint_rows = s7.constraint_rows;
+    results.training_planes = s7.training_planes;
+    results.training_planes_other_seeds = s7.training_planes_other_seeds;
+    results.stress_cases = s7.stress_cases;
+    results.leave_tables_out = s7.leave_tables_out;
+    results.curved = s7.curved;
+    results.similarity = s7.similarity;
+    results.similarity_other_seeds = s7.similarity_other_seeds;
+
+    let total = progress.start.elapsed().as_secs_f64() * 1e3;
+    let mut timings: BTreeMap<String, f64> = progress
         .timings
-        .iter()
-        .map(|(k, v)| (k.clone(), v.round()))
+        .into_inner()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+        .into_iter()
+        .map(|(k, v)| (k, v.round()))
         .collect();
     timings.insert("total".into(), total.round());
     let _ = writeln!(report, "## Timings\n\n| stage | ms |\n|---|---:|");
@@ -143,6 +173,74 @@ pub(crate) fn run(opts: &Options) -> Res<Results> {
     atomic_write(&out.join("results.json"), text.as_bytes())?;
     atomic_write(&out.join("report.md"), report.as_bytes())?;
     Ok(results)
+}
+
+/// A part of the run: its section of the report and the results it measured.
+struct Part {
+    report: String,
+    results: Results,
+}
+
+/// §6: the particle (§6.1) and the simulated iiwa wiping (§6.2).
+fn section_6(
+    opts: &Options,
+    progress: &Progress,
+    (figs, data, _): (&Path, &Path, &Path),
+) -> Res<Part> {
+    let mut part = Part {
+        report: String::new(),
+        results: Results::default(),
+    };
+    let mut st = progress.stages();
+    particle_experiment(
+        opts,
+        &mut st,
+        figs,
+        data,
+        &mut part.report,
+        &mut part.results,
+    )?;
+    wiping_sim_experiment(
+        opts,
+        &mut st,
+        figs,
+        data,
+        &mut part.report,
+        &mut part.results,
+    )?;
+    Ok(part)
+}
+
+/// §7: the human demonstrations on twelve tables (§7.1), then their segmentation (§7.2).
+fn section_7(
+    opts: &Options,
+    progress: &Progress,
+    (figs, data, models): (&Path, &Path, &Path),
+) -> Res<Part> {
+    let mut part = Part {
+        report: String::new(),
+        results: Results::default(),
+    };
+    let human = human_experiment(
+        opts,
+        progress,
+        figs,
+        data,
+        models,
+        &mut part.report,
+        &mut part.results,
+    )?;
+    let mut st = progress.stages();
+    similarity_experiment(
+        opts,
+        &mut st,
+        figs,
+        data,
+        &human,
+        &mut part.report,
+        &mut part.results,
+    )?;
+    Ok(part)
 }
 
 fn atomic_write(path: &Path, bytes: &[u8]) -> Res<()> {

@@ -1,6 +1,7 @@
 //! The "may depend on" column of docs/ARCHITECTURE.md's crate table is the workspace's
 //! dependency graph: checked against `cargo metadata` both ways (every dependency is allowed by
-//! the map, and every dependency the map names exists), so the map cannot drift.
+//! the map, and every dependency the map names exists), so the map cannot drift; and the
+//! packages built on their own resolve their dependencies as the test build does.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
@@ -125,6 +126,71 @@ fn the_architecture_map_is_the_dependency_graph() {
     assert!(
         problems.is_empty(),
         "docs/ARCHITECTURE.md is out of date:\n{}",
+        problems.join("\n")
+    );
+}
+
+/// Package "name version" -> the features `cargo tree` resolves for it, host and target units
+/// merged, for the given selection of packages. Workspace members are left out.
+fn features(selection: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .args(["tree", "--offline", "--prefix", "none", "-f", "{p}|{f}"])
+        .args(selection)
+        .current_dir(root())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut map: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        let Some((package, feats)) = line.split_once('|') else {
+            continue;
+        };
+        // "name vX.Y.Z", then "(/path)" for members, "(proc-macro)"; "(*)" after features.
+        let mut words = package.split_whitespace();
+        let (Some(name), Some(version)) = (words.next(), words.next()) else {
+            continue;
+        };
+        if words.any(|w| w.starts_with("(/")) {
+            continue;
+        }
+        let feats = feats.trim_end_matches("(*)").trim();
+        map.entry(format!("{name} {version}")).or_default().extend(
+            feats
+                .split(',')
+                .filter(|f| !f.is_empty())
+                .map(str::to_owned),
+        );
+    }
+    map
+}
+
+/// `cargo xtask` (xtask alone) and maturin's build of capl-py resolve every shared dependency
+/// with the features `cargo test --workspace` does, so that neither compiles the dependencies a
+/// second time: what `capl-workspace-hack` is for. A failure names the features to add there.
+#[test]
+fn packages_built_alone_share_the_test_builds_dependencies() {
+    let workspace = features(&["--workspace"]);
+    let mut problems = Vec::new();
+    for package in ["xtask", "capl-py"] {
+        for (dep, feats) in features(&["-p", package, "-e", "normal,build"]) {
+            let all = &workspace[&dep];
+            if *all != feats {
+                problems.push(format!(
+                    "{package}: {dep} without {:?} (extra {:?})",
+                    all.difference(&feats).collect::<Vec<_>>(),
+                    feats.difference(all).collect::<Vec<_>>()
+                ));
+            }
+        }
+    }
+    assert!(
+        problems.is_empty(),
+        "add these features to crates/capl-workspace-hack/Cargo.toml:\n{}",
         problems.join("\n")
     );
 }

@@ -2,7 +2,7 @@
 //! particle, a 7-DoF arm on a tilted table with and without a task, noise, and locally weighted
 //! regressors for a curved constraint.
 
-mod support;
+use crate::support;
 
 use capl_constraint::{
     Constant, ConstraintModel, ConstraintRegressor, EstimationOptions, FnRegressor, KMeansOptions,

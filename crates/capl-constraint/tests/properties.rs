@@ -2,7 +2,7 @@
 //! merging), `J1 ≥ 0`, and the paper's identities on a learnt model at random states
 //! (`N² = N`, `A N = 0`, `N A⁺ = 0`, `ts_u ⟂ ns_u`, Lemma 1's `J = J1 + J2`).
 
-mod support;
+use crate::support;
 
 use std::sync::OnceLock;
 

@@ -1,7 +1,7 @@
 //! Similarity (eq 46) and automatic segmentation on a simulated stream with known boundaries:
 //! wiping on three tables and back on the first, separated by free motion and standstill.
 
-mod support;
+use crate::support;
 
 use capl_constraint::{
     ConstraintError, EstimationOptions, PlanarSurface, Samples, Segment, SegmentOptions,

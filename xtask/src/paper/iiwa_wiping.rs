@@ -12,7 +12,7 @@ use super::{Options, Res, Stage, err, through_mcap};
 
 pub(super) fn wiping_sim_experiment(
     opts: &Options,
-    st: &mut Stage,
+    st: &mut Stage<'_>,
     figs: &Path,
     data_dir: &Path,
     report: &mut String,

@@ -21,7 +21,7 @@ use capl::Result as PipelineResult;
 
 pub(super) fn particle_experiment(
     opts: &Options,
-    st: &mut Stage,
+    st: &mut Stage<'_>,
     figs: &Path,
     data_dir: &Path,
     report: &mut String,

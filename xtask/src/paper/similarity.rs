@@ -17,7 +17,7 @@ use super::{Options, Res, Stage, err, through_mcap};
 #[allow(clippy::too_many_arguments)]
 pub(super) fn similarity_experiment(
     opts: &Options,
-    st: &mut Stage,
+    st: &mut Stage<'_>,
     figs: &Path,
     data_dir: &Path,
     human: &Human,

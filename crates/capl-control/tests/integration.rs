@@ -1,0 +1,7 @@
+//! capl-control's integration tests, gathered in one test binary so that the workspace is linked once
+//! for them (the allocation-counting tests keep their own process: they install a global
+//! allocator).
+
+mod closed_loop;
+mod own_policy;
+mod safety;
