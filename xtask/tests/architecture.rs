@@ -131,7 +131,7 @@ fn the_architecture_map_is_the_dependency_graph() {
 }
 
 /// Package "name version" -> the features `cargo tree` resolves for it, host and target units
-/// merged, for the given selection of packages. Workspace members are left out.
+/// merged, for the given selection of packages (workspace members too, whatever their path).
 fn features(selection: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
@@ -150,14 +150,11 @@ fn features(selection: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
         let Some((package, feats)) = line.split_once('|') else {
             continue;
         };
-        // "name vX.Y.Z", then "(/path)" for members, "(proc-macro)"; "(*)" after features.
+        // "name vX.Y.Z", then "(/path)" for members or "(proc-macro)"; "(*)" after features.
         let mut words = package.split_whitespace();
         let (Some(name), Some(version)) = (words.next(), words.next()) else {
             continue;
         };
-        if words.any(|w| w.starts_with("(/")) {
-            continue;
-        }
         let feats = feats.trim_end_matches("(*)").trim();
         map.entry(format!("{name} {version}")).or_default().extend(
             feats
@@ -179,6 +176,11 @@ fn packages_built_alone_share_the_test_builds_dependencies() {
     for package in ["xtask", "capl-py"] {
         for (dep, feats) in features(&["-p", package, "-e", "normal,build"]) {
             let all = &workspace[&dep];
+            // The Python module leaves the figures out (no plotters in it): capl alone is
+            // compiled again for it.
+            if package == "capl-py" && dep.starts_with("capl v") {
+                continue;
+            }
             if *all != feats {
                 problems.push(format!(
                     "{package}: {dep} without {:?} (extra {:?})",
@@ -190,7 +192,8 @@ fn packages_built_alone_share_the_test_builds_dependencies() {
     }
     assert!(
         problems.is_empty(),
-        "add these features to crates/capl-workspace-hack/Cargo.toml:\n{}",
+        "add these features to crates/capl-workspace-hack/Cargo.toml (or, for a workspace \
+         crate, to the package's dependency on it):\n{}",
         problems.join("\n")
     );
 }
