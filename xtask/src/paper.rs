@@ -176,6 +176,7 @@ pub(crate) fn run(opts: &Options) -> Res<Results> {
 }
 
 /// A part of the run: its section of the report and the results it measured.
+#[derive(Default)]
 struct Part {
     report: String,
     results: Results,
@@ -187,10 +188,7 @@ fn section_6(
     progress: &Progress,
     (figs, data, _): (&Path, &Path, &Path),
 ) -> Res<Part> {
-    let mut part = Part {
-        report: String::new(),
-        results: Results::default(),
-    };
+    let mut part = Part::default();
     let mut st = progress.stages();
     particle_experiment(
         opts,
@@ -217,10 +215,7 @@ fn section_7(
     progress: &Progress,
     (figs, data, models): (&Path, &Path, &Path),
 ) -> Res<Part> {
-    let mut part = Part {
-        report: String::new(),
-        results: Results::default(),
-    };
+    let mut part = Part::default();
     let human = human_experiment(
         opts,
         progress,

@@ -61,26 +61,32 @@ fn map() -> Vec<(String, BTreeSet<String>)> {
     rows
 }
 
-/// Workspace package -> its normal (non-dev, non-build) dependencies' package names.
-fn metadata() -> BTreeMap<String, BTreeSet<String>> {
+/// What cargo prints for `args`, run in the workspace (a failure's own message on failure).
+fn cargo(args: &[&str]) -> String {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
-        .args([
-            "metadata",
-            "--format-version",
-            "1",
-            "--no-deps",
-            "--offline",
-        ])
+        .args(args)
         .current_dir(root())
         .output()
         .unwrap();
     assert!(
         out.status.success(),
-        "{}",
+        "cargo {args:?}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Workspace package -> its normal (non-dev, non-build) dependencies' package names.
+fn metadata() -> BTreeMap<String, BTreeSet<String>> {
+    let out = cargo(&[
+        "metadata",
+        "--format-version",
+        "1",
+        "--no-deps",
+        "--offline",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
     v["packages"]
         .as_array()
         .unwrap()
@@ -133,20 +139,10 @@ fn the_architecture_map_is_the_dependency_graph() {
 /// Package "name version" -> the features `cargo tree` resolves for it, host and target units
 /// merged, for the given selection of packages (workspace members too, whatever their path).
 fn features(selection: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let out = Command::new(cargo)
-        .args(["tree", "--offline", "--prefix", "none", "-f", "{p}|{f}"])
-        .args(selection)
-        .current_dir(root())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let mut args = vec!["tree", "--offline", "--prefix", "none", "-f", "{p}|{f}"];
+    args.extend_from_slice(selection);
     let mut map: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
-    for line in String::from_utf8_lossy(&out.stdout).lines() {
+    for line in cargo(&args).lines() {
         let Some((package, feats)) = line.split_once('|') else {
             continue;
         };
