@@ -8,7 +8,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use capl::dataset::{Dataset, read_dataset, write_dataset};
+use capl::dataset::{Dataset, read_dataset, write_dataset, write_dataset_with_scene};
+use capl::pipeline::robots;
+use capl::scene::RobotScene;
 
 /// Options of a run.
 #[derive(Debug, Clone)]
@@ -89,11 +91,29 @@ impl Drop for Stage<'_> {
     }
 }
 
+/// Writes `ds` to `path`, with the robot, its frames and the annotated planes for a 3D
+/// viewer when its robot is a shipped one (by the recorded URDF hash).
+pub(crate) fn write_with_scene(path: &Path, ds: &Dataset) -> Res<()> {
+    let sha = ds.metadata.urdf_sha256.as_deref();
+    let robot = [robots::iiwa7, robots::lwr4]
+        .into_iter()
+        .filter_map(|load| load().ok())
+        .find(|r| sha == Some(r.info.urdf_sha256.as_str()));
+    match robot {
+        Some(r) => {
+            let mut scene = RobotScene::for_dataset(&r.urdf, &r.chain, ds)
+                .map_err(err("the dataset's scene"))?;
+            write_dataset_with_scene(path, ds, &mut scene).map_err(err("writing the dataset"))
+        }
+        None => write_dataset(path, ds).map_err(err("writing the dataset")),
+    }
+}
+
 /// Writes `ds` to `dir/name.mcap` and reads it back: the experiments learn from what a user
 /// would load.
 fn through_mcap(ds: &Dataset, dir: &Path, name: &str) -> Res<Dataset> {
     let path = dir.join(format!("{name}.mcap"));
-    write_dataset(&path, ds).map_err(err("writing the dataset"))?;
+    write_with_scene(&path, ds)?;
     read_dataset(&path).map_err(err("reading the dataset back"))
 }
 

@@ -6,16 +6,11 @@ use std::path::Path;
 use capl::dataset::{Dataset, DatasetMetadata, read_dataset, sha256_hex};
 use capl::kinematics::SerialChain;
 use capl::pipeline::robots;
+pub(crate) use capl::pipeline::robots::Robot;
 use capl::policy::{LearnedPolicy, RobotInfo};
 
 use crate::args::RobotArgs;
 use crate::error::{CliError, Result, ctx};
-
-/// A chain and its description for model files.
-pub(crate) struct Robot {
-    pub(crate) chain: SerialChain,
-    pub(crate) info: RobotInfo,
-}
 
 /// What the data says about its robot.
 pub(crate) struct Hint<'a> {
@@ -33,7 +28,8 @@ pub(crate) fn from_urdf(urdf: &Path, base: &str, tip: &str) -> Result<Robot> {
         .map_err(ctx(format!("loading the chain from '{}'", urdf.display())))?;
     let info = RobotInfo::from_chain(&chain, urdf)
         .map_err(ctx(format!("reading '{}'", urdf.display())))?;
-    Ok(Robot { chain, info })
+    let urdf = capl::kinematics::read_urdf_file(urdf).map_err(ctx("reading the URDF"))?;
+    Ok(Robot { chain, info, urdf })
 }
 
 const SHIPPED: [(&str, &str, &str); 2] = [
@@ -81,7 +77,11 @@ pub(crate) fn resolve(args: &RobotArgs, hint: &Hint<'_>) -> Result<Robot> {
         "the shipped '{file}' between '{base}' and '{tip}'"
     )))?;
     let info = RobotInfo::from_chain_bytes(&chain, file, text.as_bytes());
-    Ok(Robot { chain, info })
+    Ok(Robot {
+        chain,
+        info,
+        urdf: (*text).to_owned(),
+    })
 }
 
 /// Reads a capl dataset, with the error naming the file.

@@ -267,6 +267,23 @@ pub enum DatasetError {
         /// What the writer reported.
         message: String,
     },
+
+    /// The scene written beside the samples (transforms, markers) could not be computed.
+    #[error(
+        "{}: demonstration {demonstration}{}: cannot compute the scene: {message}",
+        path.display(),
+        sample.map(|t| format!(", sample {t}")).unwrap_or_default()
+    )]
+    Scene {
+        /// The file being written.
+        path: PathBuf,
+        /// The demonstration's index.
+        demonstration: usize,
+        /// The sample, for a per-sample failure.
+        sample: Option<usize>,
+        /// What the scene reported.
+        message: String,
+    },
 }
 
 /// `Result` with [`DatasetError`].

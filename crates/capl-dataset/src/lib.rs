@@ -10,6 +10,7 @@
 //! | capl datasets on disk (atomic writes) | [`write_dataset`], [`read_dataset`], [`is_capl_dataset`]; what they hold, without their samples: [`read_dataset_header`] |
 //! | a demonstration as a plain ROS 2 recording (what a robot would publish) | [`write_ros2_recording`], [`RecordingTopics`]; sample by sample: [`RecordingWriter`] |
 //! | a long recording folded block by block, in parallel, in bounded memory | [`fold_joint_states`], [`JointBlock`] |
+//! | with the robot, its frames and markers for a 3D viewer (Foxglove) | [`write_dataset_with_scene`], [`Scene`], topics in [`scene`] |
 //! | what is in a file | [`inspect`] |
 //! | the ROS 2 messages, schemas and CDR | [`ros2`] |
 //!
@@ -45,6 +46,7 @@ mod glitch;
 mod import;
 mod inspect;
 pub mod ros2;
+pub mod scene;
 mod stream;
 
 pub use blocks::{
@@ -59,7 +61,7 @@ pub use error::{DatasetError, Result};
 pub use file::{
     ANNOTATION_TOPIC, DatasetHeader, DemonstrationHeader, FORMAT, FORMAT_VERSION, RecordingTopics,
     RecordingWriter, is_capl_dataset, read_dataset, read_dataset_header, write_dataset,
-    write_ros2_recording,
+    write_dataset_with_scene, write_ros2_recording,
 };
 pub use glitch::{
     GlitchKind, GlitchOptions, GlitchRange, GlitchReport, OutlierPolicy, find_glitches,
@@ -68,4 +70,5 @@ pub use import::{
     ImportReport, Ros2Import, STUCK_CLOCK_MESSAGES, TimeSource, VelocityChoice, import_ros2,
 };
 pub use inspect::{Inspection, TopicInfo, inspect};
+pub use scene::Scene;
 pub use stream::{SkippedChunk, Truncation};

@@ -123,6 +123,253 @@ pub fn wrench_stamped_schema() -> String {
     )
 }
 
+/// `std_msgs/msg/String`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct StringMsg {
+    /// The text.
+    pub data: String,
+}
+
+/// `geometry_msgs/msg/Quaternion` (`w` last, as in the message).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Quaternion {
+    /// x.
+    pub x: f64,
+    /// y.
+    pub y: f64,
+    /// z.
+    pub z: f64,
+    /// w.
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    fn default() -> Self {
+        Self {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
+    }
+}
+
+/// `geometry_msgs/msg/Transform`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Transform {
+    /// Translation (m).
+    pub translation: Vector3,
+    /// Rotation.
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/TransformStamped`: the pose of `child_frame_id` in `header.frame_id`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TransformStamped {
+    /// Header (the parent frame).
+    pub header: Header,
+    /// The child frame.
+    pub child_frame_id: String,
+    /// The child's pose in the parent frame.
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/msg/TFMessage`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TfMessage {
+    /// The transforms.
+    pub transforms: Vec<TransformStamped>,
+}
+
+/// `geometry_msgs/msg/Pose` (positions as `Vector3`: `geometry_msgs/Point` has the same fields).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose {
+    /// Position (m).
+    pub position: Vector3,
+    /// Orientation.
+    pub orientation: Quaternion,
+}
+
+/// `std_msgs/msg/ColorRGBA`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ColorRgba {
+    /// Red, 0..1.
+    pub r: f32,
+    /// Green, 0..1.
+    pub g: f32,
+    /// Blue, 0..1.
+    pub b: f32,
+    /// Opacity, 0..1.
+    pub a: f32,
+}
+
+/// `builtin_interfaces/msg/Duration`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Duration {
+    /// Seconds.
+    pub sec: i32,
+    /// Nanoseconds.
+    pub nanosec: u32,
+}
+
+/// `sensor_msgs/msg/CompressedImage` (a marker's texture; capl leaves it empty).
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct CompressedImage {
+    /// Header.
+    pub header: Header,
+    /// Image format.
+    pub format: String,
+    /// Image bytes.
+    pub data: Vec<u8>,
+}
+
+/// `visualization_msgs/msg/UVCoordinate`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct UvCoordinate {
+    /// u.
+    pub u: f32,
+    /// v.
+    pub v: f32,
+}
+
+/// `visualization_msgs/msg/MeshFile`.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct MeshFile {
+    /// File name.
+    pub filename: String,
+    /// File bytes.
+    pub data: Vec<u8>,
+}
+
+/// `visualization_msgs/msg/Marker` as ROS 2 Humble and later define it.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct Marker {
+    /// Header: the frame the pose and points are in.
+    pub header: Header,
+    /// Namespace; with `id` it names the marker.
+    pub ns: String,
+    /// Id within the namespace: a marker with the same `ns` and `id` replaces this one.
+    pub id: i32,
+    /// Shape: one of the `marker::*` constants.
+    #[serde(rename = "type")]
+    pub kind: i32,
+    /// `marker::ADD` or `marker::DELETE`.
+    pub action: i32,
+    /// Pose of the shape in the header's frame.
+    pub pose: Pose,
+    /// Size (per shape: arrow shaft and head diameters, line width, ...).
+    pub scale: Vector3,
+    /// Colour.
+    pub color: ColorRgba,
+    /// How long the marker lasts (zero: until replaced or deleted).
+    pub lifetime: Duration,
+    /// Whether the marker moves with its frame after it was published.
+    pub frame_locked: bool,
+    /// Points of lines, triangle lists and point arrows.
+    pub points: Vec<Vector3>,
+    /// Per-point colours (may be empty).
+    pub colors: Vec<ColorRgba>,
+    /// Texture resource (empty).
+    pub texture_resource: String,
+    /// Texture (empty).
+    pub texture: CompressedImage,
+    /// Texture coordinates (empty).
+    pub uv_coordinates: Vec<UvCoordinate>,
+    /// Text of a text marker.
+    pub text: String,
+    /// Mesh resource (empty).
+    pub mesh_resource: String,
+    /// Mesh file (empty).
+    pub mesh_file: MeshFile,
+    /// Whether a mesh uses its own materials.
+    pub mesh_use_embedded_materials: bool,
+}
+
+/// `visualization_msgs/msg/Marker`'s shape and action constants.
+pub mod marker {
+    /// An arrow: from `points[0]` to `points[1]` when two points are given.
+    pub const ARROW: i32 = 0;
+    /// A box.
+    pub const CUBE: i32 = 1;
+    /// An ellipsoid.
+    pub const SPHERE: i32 = 2;
+    /// A cylinder along z.
+    pub const CYLINDER: i32 = 3;
+    /// A polyline through `points`.
+    pub const LINE_STRIP: i32 = 4;
+    /// Segments between consecutive pairs of `points`.
+    pub const LINE_LIST: i32 = 5;
+    /// Triangles from consecutive triples of `points`.
+    pub const TRIANGLE_LIST: i32 = 11;
+    /// Text facing the viewer.
+    pub const TEXT_VIEW_FACING: i32 = 9;
+    /// Adds or replaces.
+    pub const ADD: i32 = 0;
+    /// Deletes the marker of this `ns` and `id`.
+    pub const DELETE: i32 = 2;
+}
+
+/// `visualization_msgs/msg/MarkerArray`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct MarkerArray {
+    /// The markers.
+    pub markers: Vec<Marker>,
+}
+
+/// Schema name of String.
+pub const STRING: &str = "std_msgs/msg/String";
+/// Schema name of TFMessage.
+pub const TF_MESSAGE: &str = "tf2_msgs/msg/TFMessage";
+/// Schema name of MarkerArray.
+pub const MARKER_ARRAY: &str = "visualization_msgs/msg/MarkerArray";
+
+/// The `ros2msg` schema text of `std_msgs/msg/String`.
+pub fn string_schema() -> String {
+    "string data\n".into()
+}
+
+const VECTOR3_MSG: &str = "float64 x\nfloat64 y\nfloat64 z\n";
+const QUATERNION_MSG: &str = "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n";
+
+/// The `ros2msg` schema text of `tf2_msgs/msg/TFMessage` with its dependencies.
+pub fn tf_message_schema() -> String {
+    format!(
+        "geometry_msgs/TransformStamped[] transforms\n\n{SEP}\n\
+         MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\n\
+         Transform transform\n\n{SEP}\nMSG: std_msgs/Header\n{HEADER_MSG}\n{SEP}\n\
+         MSG: builtin_interfaces/Time\n{TIME_MSG}\n{SEP}\nMSG: geometry_msgs/Transform\n\
+         Vector3 translation\nQuaternion rotation\n\n{SEP}\nMSG: geometry_msgs/Vector3\n\
+         {VECTOR3_MSG}\n{SEP}\nMSG: geometry_msgs/Quaternion\n{QUATERNION_MSG}"
+    )
+}
+
+/// The `ros2msg` schema text of `visualization_msgs/msg/MarkerArray` with its dependencies
+/// (the Marker of ROS 2 Humble and later).
+pub fn marker_array_schema() -> String {
+    format!(
+        "Marker[] markers\n\n{SEP}\nMSG: visualization_msgs/Marker\n\
+         int32 ARROW=0\nint32 CUBE=1\nint32 SPHERE=2\nint32 CYLINDER=3\nint32 LINE_STRIP=4\n\
+         int32 LINE_LIST=5\nint32 CUBE_LIST=6\nint32 SPHERE_LIST=7\nint32 POINTS=8\n\
+         int32 TEXT_VIEW_FACING=9\nint32 MESH_RESOURCE=10\nint32 TRIANGLE_LIST=11\n\
+         int32 ADD=0\nint32 MODIFY=0\nint32 DELETE=2\nint32 DELETEALL=3\n\
+         std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\n\
+         geometry_msgs/Pose pose\ngeometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\n\
+         builtin_interfaces/Duration lifetime\nbool frame_locked\ngeometry_msgs/Point[] points\n\
+         std_msgs/ColorRGBA[] colors\nstring texture_resource\nsensor_msgs/CompressedImage texture\n\
+         UVCoordinate[] uv_coordinates\nstring text\nstring mesh_resource\nMeshFile mesh_file\n\
+         bool mesh_use_embedded_materials\n\n\
+         {SEP}\nMSG: std_msgs/Header\n{HEADER_MSG}\n{SEP}\nMSG: builtin_interfaces/Time\n{TIME_MSG}\n\
+         {SEP}\nMSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation\n\n\
+         {SEP}\nMSG: geometry_msgs/Point\n{VECTOR3_MSG}\n{SEP}\nMSG: geometry_msgs/Quaternion\n\
+         {QUATERNION_MSG}\n{SEP}\nMSG: geometry_msgs/Vector3\n{VECTOR3_MSG}\n\
+         {SEP}\nMSG: std_msgs/ColorRGBA\nfloat32 r\nfloat32 g\nfloat32 b\nfloat32 a\n\n\
+         {SEP}\nMSG: builtin_interfaces/Duration\nint32 sec\nuint32 nanosec\n\n\
+         {SEP}\nMSG: sensor_msgs/CompressedImage\nstd_msgs/Header header\nstring format\n\
+         uint8[] data\n\n{SEP}\nMSG: visualization_msgs/UVCoordinate\nfloat32 u\nfloat32 v\n\n\
+         {SEP}\nMSG: visualization_msgs/MeshFile\nstring filename\nuint8[] data\n"
+    )
+}
+
 /// The CDR encapsulation header ROS 2 puts before every payload: plain CDR, little-endian.
 pub const CDR_LE_HEADER: [u8; 4] = [0, 1, 0, 0];
 

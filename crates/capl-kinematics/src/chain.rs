@@ -172,7 +172,7 @@ pub struct SerialChain {
     digest: u64,
 }
 
-fn iso(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
+pub(crate) fn iso(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
     Isometry3::from_parts(
         Translation3::new(xyz[0], xyz[1], xyz[2]),
         UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
@@ -234,35 +234,12 @@ impl SerialChain {
     /// [`KinematicsError::UrdfFile`] when the file cannot be read or parsed, otherwise as
     /// [`SerialChain::from_robot`].
     pub fn from_urdf_file(path: impl AsRef<Path>, base: &str, tip: &str) -> Result<Self> {
-        use std::io::Read;
         let path = path.as_ref();
-        let fail = |message: String| KinematicsError::UrdfFile {
+        let text = read_urdf_file(path)?;
+        let robot = urdf_rs::read_from_string(&text).map_err(|e| KinematicsError::UrdfFile {
             path: path.to_path_buf(),
-            message,
-        };
-        // Checked before opening: opening a named pipe blocks until something writes to it.
-        let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
-        if !meta.is_file() {
-            return Err(fail(
-                "not a regular file (a directory, pipe or device)".into(),
-            ));
-        }
-        // Refused by its size before a byte is read (and the read stays bounded if it grows).
-        if meta.len() > URDF_SIZE_LIMIT as u64 {
-            return Err(fail(format!(
-                "{} MiB, larger than {} MiB: not a robot description (meshes belong in their own \
-                 files)",
-                meta.len() >> 20,
-                URDF_SIZE_LIMIT >> 20
-            )));
-        }
-        let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
-        let mut text = String::new();
-        file.take(URDF_SIZE_LIMIT as u64 + 1)
-            .read_to_string(&mut text)
-            .map_err(|e| fail(e.to_string()))?;
-        check_urdf_text(&text).map_err(fail)?;
-        let robot = urdf_rs::read_from_string(&text).map_err(|e| fail(e.to_string()))?;
+            message: e.to_string(),
+        })?;
         Self::from_robot(&robot, base, tip)
     }
 
@@ -577,6 +554,43 @@ fn unsupported(j: &urdf_rs::Joint, kind: &'static str) -> KinematicsError {
     }
 }
 
+/// Reads a URDF file's text with the checks every URDF read has: a regular file, at most
+/// [`URDF_SIZE_LIMIT`] bytes, nesting at most [`URDF_DEPTH_LIMIT`] deep.
+///
+/// # Errors
+/// [`KinematicsError::UrdfFile`] naming the file and the problem.
+pub fn read_urdf_file(path: impl AsRef<Path>) -> Result<String> {
+    use std::io::Read;
+    let path = path.as_ref();
+    let fail = |message: String| KinematicsError::UrdfFile {
+        path: path.to_path_buf(),
+        message,
+    };
+    // Checked before opening: opening a named pipe blocks until something writes to it.
+    let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(fail(
+            "not a regular file (a directory, pipe or device)".into(),
+        ));
+    }
+    // Refused by its size before a byte is read (and the read stays bounded if it grows).
+    if meta.len() > URDF_SIZE_LIMIT as u64 {
+        return Err(fail(format!(
+            "{} MiB, larger than {} MiB: not a robot description (meshes belong in their own \
+             files)",
+            meta.len() >> 20,
+            URDF_SIZE_LIMIT >> 20
+        )));
+    }
+    let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+    let mut text = String::new();
+    file.take(URDF_SIZE_LIMIT as u64 + 1)
+        .read_to_string(&mut text)
+        .map_err(|e| fail(e.to_string()))?;
+    check_urdf_text(&text).map_err(fail)?;
+    Ok(text)
+}
+
 /// Largest URDF read (16 MiB; robot descriptions without meshes are a few hundred KiB).
 pub const URDF_SIZE_LIMIT: usize = 16 << 20;
 
@@ -586,7 +600,7 @@ pub const URDF_DEPTH_LIMIT: usize = 256;
 /// Checks a URDF's text before the XML parser sees it: at most [`URDF_SIZE_LIMIT`] bytes, and
 /// elements nested at most [`URDF_DEPTH_LIMIT`] deep (a linear scan, so hostile nesting
 /// cannot exhaust the parser's stack).
-fn check_urdf_text(text: &str) -> std::result::Result<(), String> {
+pub(crate) fn check_urdf_text(text: &str) -> std::result::Result<(), String> {
     if text.len() > URDF_SIZE_LIMIT {
         return Err(format!(
             "larger than {} MiB: not a robot description (meshes belong in their own files)",

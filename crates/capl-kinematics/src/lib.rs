@@ -29,11 +29,15 @@
 mod chain;
 mod data;
 pub mod error;
+mod tree;
 mod trig;
 mod wrench;
 
-pub use chain::{Joint, JointKind, JointLimits, SerialChain, URDF_DEPTH_LIMIT, URDF_SIZE_LIMIT};
+pub use chain::{
+    Joint, JointKind, JointLimits, SerialChain, URDF_DEPTH_LIMIT, URDF_SIZE_LIMIT, read_urdf_file,
+};
 pub use data::{ChainData, Matrix6xN, Matrix9xN};
 pub use error::{KinematicsError, Result};
 pub use nalgebra;
+pub use tree::{LinkTransform, LinkTree, TreeBinding};
 pub use wrench::Wrench;

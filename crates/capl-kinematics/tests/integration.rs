@@ -5,3 +5,4 @@
 mod fuzz;
 mod hostile_urdf;
 mod kinematics;
+mod tree;

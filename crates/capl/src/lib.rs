@@ -31,5 +31,6 @@ pub mod error;
 pub mod pipeline;
 #[cfg(feature = "plot")]
 pub mod plot;
+pub mod scene;
 
 pub use error::{PipelineError, Result};

@@ -1,7 +1,7 @@
 //! `cargo xtask gen-datasets`: the shipped datasets and recordings, regenerated.
 use std::path::{Path, PathBuf};
 
-use capl::dataset::{Dataset, RecordingTopics, write_dataset, write_ros2_recording};
+use capl::dataset::{Dataset, RecordingTopics, write_ros2_recording};
 use capl::pipeline::robots;
 
 use capl::sim::{
@@ -26,7 +26,7 @@ pub(crate) fn gen_datasets(root: &Path) -> Res<Vec<PathBuf>> {
     let mut written = Vec::new();
     let mut put = |name: &str, ds: &Dataset| -> Res<()> {
         let path = demos.join(name);
-        write_dataset(&path, ds).map_err(err("writing a dataset"))?;
+        super::write_with_scene(&path, ds)?;
         written.push(path);
         Ok(())
     };

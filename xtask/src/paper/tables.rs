@@ -4,9 +4,10 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use capl::control::PrimaryTask;
-use capl::dataset::{Dataset, write_dataset};
+use capl::dataset::{Dataset, write_dataset_with_scene};
 use capl::kinematics::SerialChain;
 use capl::pipeline::{self, ClosedLoop, robots};
+use capl::scene::{RobotScene, learnt_normal};
 
 use crate::wiping;
 use capl::plot::{run_charts, write_chart, write_grid};
@@ -343,8 +344,16 @@ pub(super) fn human_experiment(
                     "capl {}: closed loop on {panel_desc}",
                     env!("CARGO_PKG_VERSION")
                 ));
-                write_dataset(data_dir.join("lwr4_curved_panel_run.mcap"), &run_ds)
-                    .map_err(err("run MCAP"))?;
+                let drawn = pipeline::panel_below(&chain, &q0).map_err(err("curved panel"))?;
+                let normal = learnt_normal(&model, &chain).map_err(err("learnt normal"))?;
+                let mut scene = RobotScene::for_run(&robot.urdf, &chain, &log, &drawn, normal)
+                    .map_err(err("run scene"))?;
+                write_dataset_with_scene(
+                    data_dir.join("lwr4_curved_panel_run.mcap"),
+                    &run_ds,
+                    &mut scene,
+                )
+                .map_err(err("run MCAP"))?;
                 let f_c = capl::control::ControllerConfig::default().f_c;
                 let [mut fig8, mut fig11f, mut fig11a] =
                     run_charts(&log, f_c, seconds, "on the curved panel");

@@ -4,7 +4,7 @@ use std::fmt::Write;
 
 use capl::dataset::{
     Dataset, DatasetMetadata, Differentiator, GlitchOptions, OutlierPolicy, Ros2Import, TimeSource,
-    VelocityChoice, import_ros2, write_dataset,
+    VelocityChoice, import_ros2, write_dataset_with_scene,
 };
 use capl::kinematics::JointKind;
 use serde_json::{Value, json};
@@ -13,6 +13,7 @@ use crate::args::{ImportArgs, OutliersArg, TimeArg, VelocityArg};
 use crate::error::{CliError, Result, ctx};
 use crate::output::Output;
 use crate::robot;
+use capl::scene::RobotScene;
 
 fn velocity(a: &ImportArgs) -> Result<VelocityChoice> {
     let smooth = match &a.smooth {
@@ -231,7 +232,9 @@ pub(crate) fn run(a: &ImportArgs, out: &Output) -> Result<()> {
         dataset.demonstrations.push(demo);
     }
     out.stage(&format!("writing {}", a.output.display()));
-    write_dataset(&target, &dataset).map_err(ctx("cannot write the dataset"))?;
+    let mut scene = RobotScene::new(&robot.urdf, &robot.chain).map_err(ctx("the scene"))?;
+    write_dataset_with_scene(&target, &dataset, &mut scene)
+        .map_err(ctx("cannot write the dataset"))?;
     let _ = writeln!(
         text,
         "wrote {} ({} demonstration(s), joints {})",

@@ -4,10 +4,11 @@
 use std::fmt::Write;
 
 use capl::control::{Mode, PrimaryTask};
-use capl::dataset::{Dataset, DatasetMetadata, write_dataset};
+use capl::dataset::{Dataset, DatasetMetadata, write_dataset_with_scene};
 use capl::kinematics::SerialChain;
 use capl::pipeline::{self, ClosedLoop};
 use capl::plot::{run_charts, write_panels};
+use capl::scene::{RobotScene, learnt_normal};
 use capl::sim::{Plane, Sphere, Surface};
 use serde_json::json;
 
@@ -106,6 +107,7 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
             chain.joint_names().collect::<Vec<_>>().join(", ")
         )));
     }
+    let surface_drawn = surface(&a.surface, chain, &q0)?;
     let surface = surface(&a.surface, chain, &q0)?;
     let desc = surface.describe();
     let policy = model
@@ -152,12 +154,17 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
             a.model.display()
         ));
         meta.seed = Some(a.seed);
-        write_dataset(
+        let normal = learnt_normal(&model, chain).map_err(ctx("the learnt normal"))?;
+        let mut scene =
+            RobotScene::for_run(&robot.urdf, chain, &log, surface_drawn.as_ref(), normal)
+                .map_err(ctx("the run's scene"))?;
+        write_dataset_with_scene(
             target.as_deref().unwrap_or(path),
             &Dataset {
                 metadata: meta,
                 demonstrations: vec![demo],
             },
+            &mut scene,
         )
         .map_err(ctx("cannot write the run"))?;
     }

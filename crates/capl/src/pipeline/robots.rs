@@ -18,12 +18,18 @@ pub struct Robot {
     pub chain: SerialChain,
     /// Name, URDF file name and hash, links, joints.
     pub info: RobotInfo,
+    /// The URDF text (what a viewer draws the robot from).
+    pub urdf: String,
 }
 
 fn load(urdf: &str, file: &str, base: &str) -> Result<Robot> {
     let chain = SerialChain::from_urdf_str(urdf, base, "wiping_tool_tip")?;
     let info = RobotInfo::from_chain_bytes(&chain, file, urdf.as_bytes());
-    Ok(Robot { chain, info })
+    Ok(Robot {
+        chain,
+        info,
+        urdf: urdf.to_owned(),
+    })
 }
 
 /// The KUKA LBR iiwa 7 R800 with the wiping tool (§6.2).

@@ -1,0 +1,142 @@
+"""What Foxglove's 3D panel reads from capl's MCAP files, checked with a third party's reader
+(the `mcap` and `mcap-ros2-support` packages): every channel decodes, `/tf` and `/tf_static`
+compose to capl's forward kinematics at every joint-state message, the markers are there and
+the wiped loop drawn is the one the run reports."""
+
+import json
+from collections import defaultdict
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+import capl
+from conftest import DEMOS, RECORDINGS, ROBOTS, run_cli
+
+
+def decoded(path):
+    """`{topic: [(log_time, message)]}` of every message, decoded by mcap-ros2-support."""
+    out = defaultdict(list)
+    factory = DecoderFactory()
+    decoders = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            if channel.message_encoding == "json":
+                msg = json.loads(message.data)
+            else:
+                if channel.id not in decoders:
+                    decoders[channel.id] = factory.decoder_for(channel.message_encoding, schema)
+                msg = decoders[channel.id](message.data)
+            out[channel.topic].append((message.log_time, msg))
+    return out
+
+
+def matrix(t):
+    """4x4 of a geometry_msgs/Transform."""
+    x, y, z, w = t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    m = np.eye(4)
+    m[:3, :3] = r
+    m[:3, 3] = [t.translation.x, t.translation.y, t.translation.z]
+    return m
+
+
+def check_scene(path, chain, joint_topic="/capl/demo_000/joint_states"):
+    """Checks a single-demonstration file: returns the decoded messages."""
+    msgs = decoded(path)
+    for topic in ["/robot_description", "/tf_static", "/tf", "/markers", joint_topic]:
+        assert msgs[topic], f"{path}: no {topic}"
+    assert "<robot" in msgs["/robot_description"][0][1].data
+    parent = {
+        x.child_frame_id: (x.header.frame_id, matrix(x.transform))
+        for x in msgs["/tf_static"][0][1].transforms
+    }
+    joints = msgs[joint_topic]
+    assert len(msgs["/tf"]) == len(joints), "one /tf message per joint-state message"
+    worst = 0.0
+    for (t_tf, tf), (t_js, js) in zip(msgs["/tf"], joints):
+        assert t_tf == t_js
+        for x in tf.transforms:
+            stamp = x.header.stamp.sec * 10**9 + x.header.stamp.nanosec
+            assert stamp == t_js, "transforms stamped as the joint state they belong to"
+            parent[x.child_frame_id] = (x.header.frame_id, matrix(x.transform))
+        pose = np.eye(4)
+        link = chain.tip_link
+        while link != chain.base_link:
+            p, m = parent[link]
+            pose = m @ pose
+            link = p
+        order = [list(js.name).index(n) for n in chain.joint_names]
+        fk = chain.fk(np.asarray(js.position)[order])
+        worst = max(worst, np.abs(pose[:3, 3] - fk[:3, 3]).max(), np.abs(pose[:3, :3] - fk[:3, :3]).max())
+    assert worst < 1e-9, f"{path}: /tf is {worst} from FK"
+    return msgs
+
+
+@pytest.mark.parametrize("surface", ["panel", "sphere:0.45,0.0,-0.22,0.65"])
+def test_a_simulated_run_carries_the_robot_its_frames_and_markers(capl_bin, lwr4, tmp_path, surface):
+    model = tmp_path / "model.json"
+    run_cli(capl_bin, "learn", DEMOS / "lwr4_wiping_turning.mcap", "-o", model)
+    run = tmp_path / "run.mcap"
+    report = json.loads(
+        run_cli(capl_bin, "simulate", model, "--surface", surface, "--duration", "6", "--json", "-o", run)
+    )
+    msgs = check_scene(run, lwr4)
+    scene = {m.ns: m for m in msgs["/markers"][0][1].markers}
+    assert {"tool path", "surface", "wiped loop"} <= set(scene)
+    assert len(scene["surface"].points) % 3 == 0 and len(scene["surface"].points) > 0
+    loop = np.array([[p.x, p.y, p.z] for p in scene["wiped loop"].points])
+    centre = np.asarray(report["loop_centre"])
+    radii = np.linalg.norm(loop - centre, axis=1)
+    assert np.allclose(radii, report["loop_radius_m"], rtol=1e-9, atol=1e-12), "the report's loop"
+    tool = msgs["/markers/tool"]
+    assert len(tool) == len(msgs["/tf"])
+    kinds = {m.ns: m for m in tool[-1][1].markers}
+    assert kinds["measured force"].header.frame_id == "wiping_tool_ft_sensor"
+    status = msgs["/capl/status"]
+    assert len(status) == len(msgs["/tf"])
+    assert {s["mode"] for _, s in status} <= {"Approach", "Wipe", "Retreat", "Stopped", "Fault"}
+    assert status[-1][1]["mode"] == report["final_mode"]
+    normal = kinds["learnt normal"]
+    a, b = (np.array([p.x, p.y, p.z]) for p in normal.points)
+    assert abs(np.linalg.norm(b - a) - 0.15) < 1e-9
+
+
+def test_an_imported_recording_carries_the_robot_and_its_frames(capl_bin, lwr4, tmp_path):
+    out = tmp_path / "imported.mcap"
+    run_cli(
+        capl_bin,
+        "import",
+        RECORDINGS / "lwr4_wiping_session.mcap",
+        "--urdf",
+        ROBOTS / "kuka_lwr4plus.urdf",
+        "--base",
+        "lwr_link_0",
+        "--tip",
+        "wiping_tool_tip",
+        "-o",
+        out,
+    )
+    msgs = check_scene(out, lwr4)
+    assert any(m.ns == "tool path" for m in msgs["/markers"][0][1].markers)
+
+
+def test_shipped_datasets_draw_each_demonstration_under_its_own_prefix():
+    msgs = decoded(DEMOS / "lwr4_wiping_3_tables.mcap")
+    statics = msgs["/tf_static"][0][1].transforms
+    roots = {x.child_frame_id for x in statics if x.header.frame_id == "world"}
+    assert roots == {f"demo_{i:03}/lwr_link_0" for i in range(3)}
+    per_demo = defaultdict(int)
+    for _, tf in msgs["/tf"]:
+        per_demo[tf.transforms[0].child_frame_id.split("/")[0]] += 1
+    for i in range(3):
+        assert per_demo[f"demo_{i:03}"] == len(msgs[f"/capl/demo_{i:03}/joint_states"])
+    surfaces = [m for m in msgs["/markers"][0][1].markers if m.ns.startswith("demo_000/surface")]
+    assert surfaces, "the annotated table"
