@@ -182,7 +182,7 @@ pub(crate) fn charts(runs: &[TableRun]) -> Vec<Chart> {
         .map(|r| {
             Chart::new(
                 format!(
-                    "{}: r {:.1} / {:.1} cm",
+                    "{}: radius {:.1} cm run, {:.1} cm demonstrated",
                     r.name,
                     100.0 * r.run.map_or(f64::NAN, |f| f.radius),
                     100.0 * r.demo.radius

@@ -108,7 +108,10 @@ impl Chart {
         self
     }
 
-    fn ranges(&self) -> ((f64, f64), (f64, f64)) {
+    /// The axis ranges: the data padded by 5 %; with [`equal_axes`](Self::equal_axes), widened
+    /// so that a metre is as many pixels along x as along y in a plotting area of
+    /// `pixels = (width, height)`.
+    fn ranges(&self, pixels: (f64, f64)) -> ((f64, f64), (f64, f64)) {
         let (mut x0, mut x1, mut y0, mut y1) = (
             f64::INFINITY,
             f64::NEG_INFINITY,
@@ -134,14 +137,61 @@ impl Chart {
         };
         let (mut xr, mut yr) = (pad(x0, x1), pad(y0, y1));
         if self.equal_axes {
-            let (wx, wy) = (xr.1 - xr.0, yr.1 - yr.0);
-            let w = wx.max(wy);
+            let (pw, ph) = (pixels.0.max(1.0), pixels.1.max(1.0));
+            let per_pixel = ((xr.1 - xr.0) / pw).max((yr.1 - yr.0) / ph);
             let (cx, cy) = ((xr.0 + xr.1) / 2.0, (yr.0 + yr.1) / 2.0);
-            xr = (cx - w / 2.0, cx + w / 2.0);
-            yr = (cy - w / 2.0, cy + w / 2.0);
+            let (hx, hy) = (per_pixel * pw / 2.0, per_pixel * ph / 2.0);
+            xr = (cx - hx, cx + hx);
+            yr = (cy - hy, cy + hy);
         }
         (xr, yr)
     }
+}
+
+/// Margin around a chart's plotting area, and its label areas (pixels).
+const MARGIN: u32 = 12;
+const X_LABEL_AREA: u32 = 42;
+const Y_LABEL_AREA: u32 = 70;
+/// Title font sizes tried, largest first, and the line spacing.
+const TITLE_SIZES: [u32; 5] = [20, 18, 16, 14, 12];
+const TITLE_GAP: u32 = 4;
+const LEGEND_FONT: u32 = 13;
+
+/// `title` in lines that fit `width` pixels: the largest font that fits on one line, else on
+/// two, else the smallest font on as many lines as needed (words longer than a line stay whole).
+fn fit_title<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    width: u32,
+) -> (Vec<String>, u32) {
+    let wide = |text: &str, size: u32| {
+        root.estimate_text_size(text, &TextStyle::from(("sans-serif", size).into_font()))
+            .map_or(text.len() as u32 * size * 6 / 10, |(w, _)| w)
+    };
+    let wrap = |size: u32| {
+        let mut lines: Vec<String> = Vec::new();
+        for word in title.split_whitespace() {
+            match lines.last_mut() {
+                Some(line) if wide(&format!("{line} {word}"), size) <= width => {
+                    line.push(' ');
+                    line.push_str(word);
+                }
+                _ => lines.push(word.to_owned()),
+            }
+        }
+        lines
+    };
+    // One line down to 14 px, then two lines down to the smallest size.
+    for (max_lines, sizes) in [(1, &TITLE_SIZES[..4]), (2, &TITLE_SIZES[..])] {
+        for &size in sizes {
+            let lines = wrap(size);
+            if lines.len() <= max_lines {
+                return (lines, size);
+            }
+        }
+    }
+    let size = TITLE_SIZES[TITLE_SIZES.len() - 1];
+    (wrap(size), size)
 }
 
 const PALETTE: [RGBColor; 8] = [
@@ -161,12 +211,56 @@ fn draw_chart<DB: DrawingBackend>(
 ) -> std::result::Result<(), String> {
     let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
     root.fill(&WHITE).map_err(e)?;
-    let ((x0, x1), (y0, y1)) = c.ranges();
-    let mut chart = ChartBuilder::on(root)
-        .caption(&c.title, ("sans-serif", 20))
-        .margin(12)
-        .x_label_area_size(42)
-        .y_label_area_size(70)
+    let (width, _) = root.dim_in_pixel();
+
+    // The title, fitted to the width, above everything else.
+    let (lines, size) = fit_title(root, &c.title, width.saturating_sub(2 * MARGIN));
+    let title_style = TextStyle::from(("sans-serif", size).into_font()).pos(
+        plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Center,
+            plotters::style::text_anchor::VPos::Top,
+        ),
+    );
+    for (k, line) in lines.iter().enumerate() {
+        let y = (MARGIN / 2 + k as u32 * (size + TITLE_GAP)) as i32;
+        root.draw(&Text::new(
+            line.as_str(),
+            ((width / 2) as i32, y),
+            title_style.clone(),
+        ))
+        .map_err(e)?;
+    }
+    let title_h = MARGIN / 2 + lines.len() as u32 * (size + TITLE_GAP);
+    let (_, body) = root.split_vertically(title_h);
+
+    // The legend in a strip of its own on the right, outside the data.
+    let named: Vec<(usize, &Series)> = c
+        .series
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| !s.name.is_empty())
+        .collect();
+    let legend_font = TextStyle::from(("sans-serif", LEGEND_FONT).into_font());
+    let legend_w = named
+        .iter()
+        .map(|(_, s)| {
+            body.estimate_text_size(&s.name, &legend_font)
+                .map_or(s.name.len() as u32 * 8, |(w, _)| w)
+        })
+        .max()
+        .map_or(0, |w| (w + 44).min(width / 3));
+    let (plot, legend) = body.split_horizontally(width.saturating_sub(legend_w));
+
+    let (pw, ph) = plot.dim_in_pixel();
+    let pixels = (
+        f64::from(pw.saturating_sub(2 * MARGIN + Y_LABEL_AREA)),
+        f64::from(ph.saturating_sub(2 * MARGIN + X_LABEL_AREA)),
+    );
+    let ((x0, x1), (y0, y1)) = c.ranges(pixels);
+    let mut chart = ChartBuilder::on(&plot)
+        .margin(MARGIN)
+        .x_label_area_size(X_LABEL_AREA)
+        .y_label_area_size(Y_LABEL_AREA)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(e)?;
     chart
@@ -188,11 +282,7 @@ fn draw_chart<DB: DrawingBackend>(
             Style::Line => {
                 chart
                     .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-                    .map_err(e)?
-                    .label(s.name.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
-                    });
+                    .map_err(e)?;
             }
             Style::Dots | Style::Thin => {
                 let r = if s.style == Style::Dots { 2 } else { 1 };
@@ -201,19 +291,35 @@ fn draw_chart<DB: DrawingBackend>(
                         pts.into_iter()
                             .map(move |p| Circle::new(p, r, color.filled())),
                     )
-                    .map_err(e)?
-                    .label(s.name.as_str())
-                    .legend(move |(x, y)| Circle::new((x + 9, y), 3, color.filled()));
+                    .map_err(e)?;
             }
         }
     }
-    if c.series.iter().any(|s| !s.name.is_empty()) {
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
+    for (row, (i, s)) in named.iter().enumerate() {
+        let color = PALETTE[i % PALETTE.len()];
+        let y = (MARGIN + 10 + row as u32 * (LEGEND_FONT + 9)) as i32;
+        match s.style {
+            Style::Line => legend
+                .draw(&PathElement::new(
+                    vec![(6, y), (24, y)],
+                    color.stroke_width(2),
+                ))
+                .map_err(e)?,
+            Style::Dots | Style::Thin => legend
+                .draw(&Circle::new((15, y), 3, color.filled()))
+                .map_err(e)?,
+        }
+        legend
+            .draw(&Text::new(
+                s.name.as_str(),
+                (30, y),
+                legend_font
+                    .clone()
+                    .pos(plotters::style::text_anchor::Pos::new(
+                        plotters::style::text_anchor::HPos::Left,
+                        plotters::style::text_anchor::VPos::Center,
+                    )),
+            ))
             .map_err(e)?;
     }
     root.present().map_err(e)?;
@@ -559,6 +665,81 @@ mod tests {
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .filter(|n| n.contains("partial"))
             .collect()
+    }
+
+    #[test]
+    fn titles_fit_their_panel_and_keep_every_word() {
+        ensure_font();
+        let mut buf = vec![0u8; 450 * 400 * 3];
+        let root = BitMapBackend::with_buffer(&mut buf, (450, 400)).into_drawing_area();
+        let words = [
+            "misalignment",
+            "of",
+            "the",
+            "tool",
+            "axis",
+            "and",
+            "the",
+            "surface",
+            "normal",
+            "on",
+            "curved",
+            "panel",
+            "at",
+            "[0.414,",
+            "-0.004,",
+            "0.424]",
+            "radii",
+            "0.35",
+            "/",
+            "0.60",
+        ];
+        for n in [1, 4, 9, 20] {
+            let title = words[..n].join(" ");
+            let (lines, size) = fit_title(&root, &title, 400);
+            assert_eq!(lines.join(" "), title, "no word lost");
+            assert!(TITLE_SIZES.contains(&size));
+            for line in &lines {
+                let (w, _) = root
+                    .estimate_text_size(line, &TextStyle::from(("sans-serif", size).into_font()))
+                    .unwrap();
+                assert!(w <= 400, "'{line}' is {w} px at {size} px");
+            }
+            if n == 1 {
+                assert_eq!((lines.len(), size), (1, TITLE_SIZES[0]));
+            }
+        }
+    }
+
+    #[test]
+    fn equal_axes_give_both_axes_one_scale_in_any_panel_shape() {
+        let circle: Vec<(f64, f64)> = (0..=64)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / 64.0;
+                (0.45 + 0.04 * a.cos(), -0.01 + 0.04 * a.sin())
+            })
+            .collect();
+        let chart = Chart::new("c", "x", "y")
+            .equal()
+            .with(Series::line("c", circle));
+        for pixels in [(800.0, 380.0), (300.0, 600.0), (500.0, 500.0)] {
+            let ((x0, x1), (y0, y1)) = chart.ranges(pixels);
+            let (sx, sy) = ((x1 - x0) / pixels.0, (y1 - y0) / pixels.1);
+            assert!(
+                (sx / sy - 1.0).abs() < 1e-12,
+                "{pixels:?}: {sx} vs {sy} m per pixel"
+            );
+            assert!(
+                x0 <= 0.41 && x1 >= 0.49 && y0 <= -0.05 && y1 >= 0.03,
+                "the data inside"
+            );
+        }
+        let free = Chart::new("c", "x", "y").with(Series::line("c", vec![(0.0, 0.0), (1.0, 10.0)]));
+        let ((x0, x1), (y0, y1)) = free.ranges((800.0, 380.0));
+        assert!(
+            (y1 - y0) / (x1 - x0) > 9.0,
+            "other charts keep their own scales"
+        );
     }
 
     #[test]
