@@ -1,6 +1,7 @@
 <?xml version="1.0"?>
 <!--
-  KUKA LBR iiwa 7 R800, kinematic model for capl (links without meshes or inertia).
+  KUKA LBR iiwa 7 R800, kinematic model for capl (links without meshes or inertia; each link drawn as a
+  cylinder from its frame to the next joint, the sensor and the sponge as wider ones, for viewers).
 
   Written for capl from KUKA's published kinematic parameters (LBR iiwa 7 R800 specification):
   standard DH with all a = 0, d = (0.34, 0, 0.40, 0, 0.40, 0, 0.126) m,
@@ -18,16 +19,78 @@
   Chains: base -> *_link_ee (flange), -> wiping_tool_ft_sensor, -> wiping_tool_tip (contact).
 -->
 <robot name="kuka_iiwa7_r800">
-  <link name="iiwa_link_0"/>
-  <link name="iiwa_link_1"/>
-  <link name="iiwa_link_2"/>
-  <link name="iiwa_link_3"/>
-  <link name="iiwa_link_4"/>
-  <link name="iiwa_link_5"/>
-  <link name="iiwa_link_6"/>
-  <link name="iiwa_link_7"/>
-  <link name="iiwa_link_ee"/>
-  <link name="wiping_tool_ft_sensor"/>
+  <material name="link"><color rgba="0.95 0.55 0.1 1"/></material>
+  <material name="tool"><color rgba="0.3 0.3 0.35 1"/></material>
+  <link name="iiwa_link_0">
+    <visual>
+      <origin xyz="0 0 0.075" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.15"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="iiwa_link_1">
+    <visual>
+      <origin xyz="0 0 0.095" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.19"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="iiwa_link_2">
+    <visual>
+      <origin xyz="0 0.105 0" rpy="0 1.5708 1.5708"/>
+      <geometry><cylinder radius="0.06" length="0.21"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="iiwa_link_3">
+    <visual>
+      <origin xyz="0 0 0.095" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.19"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="iiwa_link_4">
+    <visual>
+      <origin xyz="0 0.105 0" rpy="0 1.5708 1.5708"/>
+      <geometry><cylinder radius="0.06" length="0.21"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="iiwa_link_5">
+    <visual>
+      <origin xyz="0 0.03035 0.095" rpy="0 0.309225 1.5708"/>
+      <geometry><cylinder radius="0.06" length="0.19946"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="iiwa_link_6">
+    <visual>
+      <origin xyz="0 0.0405 0.03035" rpy="0 0.92769 1.5708"/>
+      <geometry><cylinder radius="0.06" length="0.10122"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="iiwa_link_7">
+    <visual>
+      <origin xyz="0 0 0.0225" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.045"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="iiwa_link_ee">
+    <visual>
+      <origin xyz="0 0 0.0175" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.054" length="0.035"/></geometry>
+      <material name="tool"/>
+    </visual>
+  </link>
+  <link name="wiping_tool_ft_sensor">
+    <visual>
+      <origin xyz="0 0 0.03" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.072" length="0.06"/></geometry>
+      <material name="tool"/>
+    </visual>
+  </link>
   <link name="wiping_tool_tip"/>
   <joint name="iiwa_joint_1" type="revolute">
     <parent link="iiwa_link_0"/>

@@ -1,6 +1,7 @@
 <?xml version="1.0"?>
 <!--
-  KUKA LWR 4+, kinematic model for capl (links without meshes or inertia).
+  KUKA LWR 4+, kinematic model for capl (links without meshes or inertia; each link drawn as a
+  cylinder from its frame to the next joint, the sensor and the sponge as wider ones, for viewers).
 
   Written for capl from the published LWR 4+ segment lengths: base to joint 2 0.3105 m
   (0.11 + 0.2005), joint 2 to joint 4 0.40 m (0.20 + 0.20), joint 4 to joint 6 0.39 m
@@ -19,16 +20,72 @@
   Chains: base -> *_link_ee (flange), -> wiping_tool_ft_sensor, -> wiping_tool_tip (contact).
 -->
 <robot name="kuka_lwr4plus">
-  <link name="lwr_link_0"/>
-  <link name="lwr_link_1"/>
-  <link name="lwr_link_2"/>
-  <link name="lwr_link_3"/>
-  <link name="lwr_link_4"/>
-  <link name="lwr_link_5"/>
+  <material name="link"><color rgba="0.95 0.55 0.1 1"/></material>
+  <material name="tool"><color rgba="0.3 0.3 0.35 1"/></material>
+  <link name="lwr_link_0">
+    <visual>
+      <origin xyz="0 0 0.055" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.11"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="lwr_link_1">
+    <visual>
+      <origin xyz="0 0 0.10025" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.2005"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="lwr_link_2">
+    <visual>
+      <origin xyz="0 0 0.1" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.2"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="lwr_link_3">
+    <visual>
+      <origin xyz="0 0 0.1" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.2"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="lwr_link_4">
+    <visual>
+      <origin xyz="0 0 0.1" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.2"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="lwr_link_5">
+    <visual>
+      <origin xyz="0 0 0.095" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.19"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
   <link name="lwr_link_6"/>
-  <link name="lwr_link_7"/>
-  <link name="lwr_link_ee"/>
-  <link name="wiping_tool_ft_sensor"/>
+  <link name="lwr_link_7">
+    <visual>
+      <origin xyz="0 0 0.039" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.078"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="lwr_link_ee">
+    <visual>
+      <origin xyz="0 0 0.0175" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.054" length="0.035"/></geometry>
+      <material name="tool"/>
+    </visual>
+  </link>
+  <link name="wiping_tool_ft_sensor">
+    <visual>
+      <origin xyz="0 0 0.03" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.072" length="0.06"/></geometry>
+      <material name="tool"/>
+    </visual>
+  </link>
   <link name="wiping_tool_tip"/>
   <joint name="lwr_joint_1" type="revolute">
     <parent link="lwr_link_0"/>

@@ -3,17 +3,68 @@
   A 6-DoF arm with the kinematics of a Universal Robots UR5 (the joint origins of the
   ROS-Industrial ur_description: d1 = 0.089159, a2 = 0.425, a3 = 0.39225, d4 = 0.10915,
   d5 = 0.09465, d6 = 0.0823 m), written for capl's tests of chains other than the KUKAs: links
-  without meshes or inertia, and a 0.1 m wiping tool on the flange (tool z out of the flange).
+  without meshes or inertia (each link drawn as a cylinder to the next joint, for viewers), and
+  a 0.1 m wiping tool on the flange (tool z out of the flange).
 -->
 <robot name="ur5_like">
-  <link name="base_link"/>
-  <link name="shoulder_link"/>
-  <link name="upper_arm_link"/>
-  <link name="forearm_link"/>
-  <link name="wrist_1_link"/>
-  <link name="wrist_2_link"/>
-  <link name="wrist_3_link"/>
-  <link name="tool0"/>
+  <material name="link"><color rgba="0.95 0.55 0.1 1"/></material>
+  <material name="tool"><color rgba="0.3 0.3 0.35 1"/></material>
+  <link name="base_link">
+    <visual>
+      <origin xyz="0 0 0.0445795" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.05" length="0.089159"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="shoulder_link">
+    <visual>
+      <origin xyz="0 0.067925 0" rpy="0 1.5708 1.5708"/>
+      <geometry><cylinder radius="0.05" length="0.13585"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="upper_arm_link">
+    <visual>
+      <origin xyz="0 -0.05985 0.2125" rpy="0 0.274535 -1.5708"/>
+      <geometry><cylinder radius="0.05" length="0.441535"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="forearm_link">
+    <visual>
+      <origin xyz="0 0 0.196125" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.05" length="0.39225"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="wrist_1_link">
+    <visual>
+      <origin xyz="0 0.0465 0" rpy="0 1.5708 1.5708"/>
+      <geometry><cylinder radius="0.05" length="0.093"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="wrist_2_link">
+    <visual>
+      <origin xyz="0 0 0.047325" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.05" length="0.09465"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="wrist_3_link">
+    <visual>
+      <origin xyz="0 0.04115 0" rpy="0 1.5708 1.5708"/>
+      <geometry><cylinder radius="0.05" length="0.0823"/></geometry>
+      <material name="link"/>
+    </visual>
+  </link>
+  <link name="tool0">
+    <visual>
+      <origin xyz="0 0 0.05" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.1"/></geometry>
+      <material name="tool"/>
+    </visual>
+  </link>
   <link name="wiping_tool_tip"/>
   <joint name="shoulder_pan_joint" type="revolute">
     <parent link="base_link"/><child link="shoulder_link"/>

@@ -307,7 +307,9 @@ pub(crate) fn read_dataset(py: Python<'_>, path: PathBuf) -> PyRes<Dataset> {
 }
 
 /// Writes `demonstrations` as a capl dataset file (atomically). With `chain` the dataset
-/// records its robot, URDF file and hash, so `capl learn` can check them.
+/// records its robot, URDF file and hash, so `capl learn` can check them, and carries what
+/// Foxglove's 3D panel draws: the URDF, every link's transform at every sample, the tool's
+/// path.
 #[pyfunction]
 #[pyo3(signature = (path, demonstrations, chain=None, robot=None))]
 pub(crate) fn write_dataset(
@@ -334,7 +336,15 @@ pub(crate) fn write_dataset(
             .map(|d| d.get().inner.clone())
             .collect(),
     };
-    py.detach(|| dataset::write_dataset(&path, &ds)).or_raise()
+    py.detach(|| match chain {
+        Some(c) => {
+            let mut scene = capl::scene::RobotScene::for_dataset(&c.urdf, &c.chain, &ds)?;
+            dataset::write_dataset_with_scene(&path, &ds, &mut scene)?;
+            Ok::<_, capl::PipelineError>(())
+        }
+        None => Ok(dataset::write_dataset(&path, &ds)?),
+    })
+    .or_raise()
 }
 
 /// `time` of the ROS 2 readers: `"header"` or `"log"`.

@@ -19,6 +19,8 @@ use crate::error::{OrRaise, PyRes, input};
 pub(crate) struct Chain {
     pub(crate) chain: SerialChain,
     pub(crate) robot: RobotInfo,
+    /// The URDF text, for the robot description datasets carry.
+    pub(crate) urdf: String,
 }
 
 /// Configurations as rows: `(n,)` is one, `(T, n)` a batch.
@@ -83,7 +85,8 @@ impl Chain {
         py.detach(|| {
             let chain = SerialChain::from_urdf_file(&path, base, tip).or_raise()?;
             let robot = RobotInfo::from_chain(&chain, &path).or_raise()?;
-            Ok(Self { chain, robot })
+            let urdf = capl::kinematics::read_urdf_file(&path).or_raise()?;
+            Ok(Self { chain, robot, urdf })
         })
     }
 
@@ -104,6 +107,7 @@ impl Chain {
         Ok(Self {
             chain: r.chain,
             robot: r.info,
+            urdf: r.urdf,
         })
     }
 

@@ -12,7 +12,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 import capl
-from conftest import DEMOS, RECORDINGS, ROBOTS, run_cli
+from conftest import DEMOS, RECORDINGS, ROBOTS, ROOT, run_cli
 
 
 def decoded(path):
@@ -140,3 +140,54 @@ def test_shipped_datasets_draw_each_demonstration_under_its_own_prefix():
         assert per_demo[f"demo_{i:03}"] == len(msgs[f"/capl/demo_{i:03}/joint_states"])
     surfaces = [m for m in msgs["/markers"][0][1].markers if m.ns.startswith("demo_000/surface")]
     assert surfaces, "the annotated table"
+
+
+def field(msg, path):
+    """`msg.a.b` (attributes of decoded ROS messages, keys of JSON objects)."""
+    for part in path:
+        msg = msg[part] if isinstance(msg, dict) else getattr(msg, part)
+    return msg
+
+
+def test_the_shipped_layout_shows_what_a_run_holds(capl_bin, tmp_path):
+    layout = json.loads((ROOT / "docs" / "foxglove" / "capl.json").read_text())
+    panels = set(layout["configById"])
+    assert {p.split("!")[0] for p in panels} == {"3D", "Plot", "StateTransitions"}
+
+    def leaves(node):
+        if isinstance(node, str):
+            return {node}
+        return leaves(node["first"]) | leaves(node["second"])
+
+    assert leaves(layout["layout"]) == panels, "every panel is placed once"
+    model = tmp_path / "model.json"
+    run_cli(capl_bin, "learn", DEMOS / "lwr4_wiping_3_tables.mcap", "-o", model)
+    run = tmp_path / "run.mcap"
+    run_cli(capl_bin, "simulate", model, "--surface", "panel", "--duration", "3", "-o", run)
+    msgs = decoded(run)
+    three_d = layout["configById"]["3D!capl"]
+    assert set(three_d["topics"]) <= set(msgs)
+    frames = {x.child_frame_id for _, m in msgs["/tf_static"] for x in m.transforms}
+    frames |= {x.header.frame_id for _, m in msgs["/tf"] for x in m.transforms}
+    assert three_d["followTf"] in frames
+    for panel, config in layout["configById"].items():
+        for p in config.get("paths", []):
+            topic, *path = p["value"].split(".")
+            assert msgs.get(topic), f"{panel}: {topic} is not in a run"
+            value = field(msgs[topic][-1][1], path)
+            assert isinstance(value, (int, float, str)), f"{panel}: {p['value']} is {value!r}"
+
+
+@pytest.mark.parametrize("name", ["lwr4", "ur5_like", "tracker"])
+def test_a_dataset_written_from_python_with_its_chain_carries_the_scene(name, tmp_path):
+    from conftest import load_chain, random_configurations
+
+    chain = load_chain(name)
+    rng = np.random.default_rng(len(name))
+    q = random_configurations(chain, rng, 40)
+    t = np.arange(40) * 0.02
+    demo = capl.Demonstration("random", list(chain.joint_names), t, q, np.zeros_like(q))
+    path = tmp_path / "ds.mcap"
+    capl.write_dataset(str(path), [demo], chain=chain)
+    msgs = check_scene(path, chain)
+    assert len(msgs["/markers"][0][1].markers[0].points) == 40

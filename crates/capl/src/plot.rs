@@ -263,8 +263,11 @@ fn draw_chart<DB: DrawingBackend>(
         .y_label_area_size(Y_LABEL_AREA)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(e)?;
+    // As many ticks as fit without their labels running into each other.
     chart
         .configure_mesh()
+        .x_labels(((pixels.0 / 75.0) as usize).max(2))
+        .y_labels(((pixels.1 / 30.0) as usize).max(2))
         .x_desc(c.x_label.as_str())
         .y_desc(c.y_label.as_str())
         .label_style(("sans-serif", 13))
