@@ -462,6 +462,13 @@ pub(crate) struct SimulateArgs {
     /// Write the tool path, force and misalignment as a figure (PNG and SVG).
     #[arg(long, value_name = "FILE")]
     pub(crate) plot: Option<PathBuf>,
+    /// Serve the run to Foxglove over its WebSocket protocol (loopback by default): it starts
+    /// when a client subscribes and plays at its own pace, with every message the file holds.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = capl_live::DEFAULT_ADDR)]
+    pub(crate) live: Option<String>,
+    /// With --live: stop waiting for a client after this many seconds (default: wait).
+    #[arg(long, value_name = "S", requires = "live")]
+    pub(crate) live_wait: Option<f64>,
 }
 
 /// `capl kinematics`.

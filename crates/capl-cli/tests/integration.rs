@@ -3,5 +3,6 @@
 
 mod cli;
 mod hostile;
+mod live;
 mod tracker;
 mod tutorial;

@@ -27,10 +27,11 @@ fn steps(md: &str) -> Vec<Step> {
                 command: cmd.to_owned(),
                 expect: Vec::new(),
             });
-        } else if let Some(step) = out.last_mut() {
-            if line.trim() != "..." && !line.trim().is_empty() {
-                step.expect.push(line.to_owned());
-            }
+        } else if let Some(step) = out.last_mut()
+            && line.trim() != "..."
+            && !line.trim().is_empty()
+        {
+            step.expect.push(line.to_owned());
         }
     }
     out

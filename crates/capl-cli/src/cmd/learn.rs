@@ -460,18 +460,17 @@ pub(crate) fn run(a: &LearnArgs, out: &Output) -> Result<()> {
     let _ = writeln!(s, "wrote {}", a.output.display());
     out.text(&s);
     // A given s above what a surface fixes of this tool constrains motions the surface allows.
-    if let (Some(given), true) = (cfg.constraints, cfg.task != TaskKind::Constant) {
-        if let Some(fixed) = fixed {
-            if given > fixed {
-                out.warn(&format!(
-                    "--constraints {given}: a surface fixes {fixed} of this chain's tool motions \
-                     (height{}); the other {} constraint(s) absorb motion the demonstrations \
-                     made on the surface",
-                    if fixed > 1 { " and tilts" } else { "" },
-                    given - fixed
-                ));
-            }
-        }
+    if let (Some(given), true) = (cfg.constraints, cfg.task != TaskKind::Constant)
+        && let Some(fixed) = fixed
+        && given > fixed
+    {
+        out.warn(&format!(
+            "--constraints {given}: a surface fixes {fixed} of this chain's tool motions \
+             (height{}); the other {} constraint(s) absorb motion the demonstrations \
+             made on the surface",
+            if fixed > 1 { " and tilts" } else { "" },
+            given - fixed
+        ));
     }
     for w in &learned.warnings {
         out.warn(w);

@@ -140,7 +140,14 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
     let contact = !log.approach_s.is_nan();
     let wiped = log.wiped_loop();
 
-    if let Some(path) = &a.output {
+    // A live run is served from its file: a temporary one without --output.
+    let live_file = match (&a.output, &a.live) {
+        (None, Some(_)) => {
+            Some(std::env::temp_dir().join(format!("capl-live-{}.mcap", std::process::id())))
+        }
+        _ => None,
+    };
+    if let Some(path) = a.output.as_ref().or(live_file.as_ref()) {
         out.stage(&format!("writing {}", path.display()));
         let demo = log
             .to_demonstration(&format!("run on {desc}"), chain)
@@ -250,6 +257,13 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
         );
     }
     out.text(&s);
+    if let (Some(addr), Some(file)) = (&a.live, a.output.as_ref().or(live_file.as_ref())) {
+        let served = serve_live(addr, a.live_wait, file, out);
+        if let Some(tmp) = &live_file {
+            let _ = std::fs::remove_file(tmp);
+        }
+        served?;
+    }
     let mut warnings = Vec::new();
     // A loop is judged only when the run was long enough to measure one after the settling.
     let judged = contact && a.duration - log.approach_s > pipeline::LOOP_SETTLE_S + 1.0;
@@ -338,6 +352,41 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
             }
         )))
     }
+}
+
+/// Serves `file` on `addr` until every message was sent, telling the user where.
+fn serve_live(addr: &str, wait: Option<f64>, file: &std::path::Path, out: &Output) -> Result<()> {
+    let wait = match wait {
+        Some(w) if w.is_finite() && w > 0.0 => Some(std::time::Duration::from_secs_f64(w)),
+        Some(w) => {
+            return Err(CliError::input(format!(
+                "--live-wait {w}: give a positive number of seconds"
+            )));
+        }
+        None => None,
+    };
+    let opts = capl_live::LiveOptions {
+        addr: addr.to_owned(),
+        wait,
+        ..capl_live::LiveOptions::default()
+    };
+    out.clear_progress();
+    // On stderr in text and JSON modes alike: where to connect, then what was sent.
+    let report = capl_live::serve(file, &opts, |at| {
+        eprintln!(
+            "{}",
+            format_args!(
+                "serving the run on ws://{at}: in Foxglove, Open connection → Foxglove WebSocket → \
+             ws://{at}; it plays once a client subscribes"
+            )
+        );
+    })
+    .map_err(|e| CliError::input(format!("--live: {e}")))?;
+    eprintln!(
+        "served {} messages on {} channels in {:.1} s",
+        report.messages, report.channels, report.seconds
+    );
+    Ok(())
 }
 
 /// A number, or `null` when it is infinite (JSON has no infinity).
