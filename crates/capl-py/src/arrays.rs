@@ -60,10 +60,10 @@ impl<'py> Arg<'py> {
 
     /// The entries in C order: borrowed when the array is C-contiguous, else copied.
     pub(crate) fn c_order(&self) -> Cow<'_, [f64]> {
-        if self.arr.is_c_contiguous() {
-            if let Ok(s) = self.arr.as_slice() {
-                return Cow::Borrowed(s);
-            }
+        if self.arr.is_c_contiguous()
+            && let Ok(s) = self.arr.as_slice()
+        {
+            return Cow::Borrowed(s);
         }
         Cow::Owned(self.arr.as_array().iter().copied().collect())
     }
@@ -86,14 +86,14 @@ impl<'py> Arg<'py> {
     pub(crate) fn samples(&self, cols: Option<usize>) -> PyRes<Samples<'_>> {
         self.expect_ndim(&[2], "a (T, n) array: one sample per row")?;
         let (t, n) = (self.shape()[0], self.shape()[1]);
-        if let Some(c) = cols {
-            if c != n {
-                return Err(input(format!(
-                    "{}: expected {c} columns (one per joint or state entry), got shape {:?}",
-                    self.name,
-                    self.shape()
-                )));
-            }
+        if let Some(c) = cols
+            && c != n
+        {
+            return Err(input(format!(
+                "{}: expected {c} columns (one per joint or state entry), got shape {:?}",
+                self.name,
+                self.shape()
+            )));
         }
         self.check_finite()?;
         let storage = match self.arr.as_slice() {

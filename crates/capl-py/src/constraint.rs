@@ -163,12 +163,12 @@ impl ConstraintModel {
                     _ => return Err(input("x: expected (d,) or (T, d)")),
                 };
                 let want = with_model!(f, m => m.regressor().state_dim());
-                if let Some(w) = want {
-                    if w != d {
-                        return Err(input(format!(
-                            "x: the regressors take states of length {w}, got shape {shape:?}"
-                        )));
-                    }
+                if let Some(w) = want
+                    && w != d
+                {
+                    return Err(input(format!(
+                        "x: the regressors take states of length {w}, got shape {shape:?}"
+                    )));
                 }
                 Ok((arg.c_order().into_owned(), t, d, single, None))
             }

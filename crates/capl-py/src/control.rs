@@ -412,9 +412,11 @@ impl World {
 /// ('position', the default; 'velocity'; 'ideal') and `robot` (a dict: `kp`, `kv`,
 /// `time_constant`, `latency`, `max_acceleration`, `tool_mass`, …, as `capl simulate
 /// --robot-set`) describe the simulated arm; keyword arguments set the controller's
-/// parameters (`f_c=10`, `k_torque=2`, …), its gains otherwise chosen for that arm.
+/// parameters (`f_c=10`, `k_torque=2`, …), its gains otherwise chosen for that arm. With
+/// `output` the run is written there as `capl simulate -o` writes it (joint states, commands,
+/// wrench, and what Foxglove's 3D panel draws), for Foxglove or `serve_live`.
 #[pyfunction]
-#[pyo3(signature = (model, chain, surface, q0=None, seconds=10.0, seed=1, servo=None, robot=None, **settings))]
+#[pyo3(signature = (model, chain, surface, q0=None, seconds=10.0, seed=1, servo=None, robot=None, output=None, **settings))]
 #[allow(clippy::too_many_arguments)] // Python's keyword arguments, one each
 pub(crate) fn simulate<'py>(
     py: Python<'py>,
@@ -426,6 +428,7 @@ pub(crate) fn simulate<'py>(
     seed: u64,
     servo: Option<&str>,
     robot: Option<&Bound<'py, PyDict>>,
+    output: Option<std::path::PathBuf>,
     settings: Option<&Bound<'py, PyDict>>,
 ) -> PyRes<Bound<'py, PyDict>> {
     let controller = pairs(settings)?;
@@ -448,10 +451,29 @@ pub(crate) fn simulate<'py>(
     cl.seed = seed;
     cl.configure(servo, &robot, &controller).or_raise()?;
     let used = cl.controller;
+    let drawn = surface.build()?;
     let log = py
         .detach(|| -> Result<pipeline::RunLog, capl::PipelineError> {
             let policy = model.m.policy(&chain.chain)?;
-            pipeline::execute(&chain.chain, policy, cl)
+            let log = pipeline::execute(&chain.chain, policy, cl)?;
+            if let Some(path) = &output {
+                let robot = pipeline::robots::Robot {
+                    chain: chain.chain.clone(),
+                    info: chain.robot.clone(),
+                    urdf: chain.urdf.clone(),
+                };
+                let generator = format!("capl-py {}: simulate", env!("CARGO_PKG_VERSION"));
+                capl::scene::write_run(
+                    path,
+                    &robot,
+                    &model.m,
+                    &log,
+                    drawn.as_ref(),
+                    &generator,
+                    seed,
+                )?;
+            }
+            Ok(log)
         })
         .or_raise()?;
     let k = log.t.len();
@@ -511,5 +533,63 @@ pub(crate) fn simulate<'py>(
         }
         None => d.set_item("loop", py.None())?,
     }
+    Ok(d)
+}
+
+/// Serves the MCAP file `path` (a run written with `simulate(output=...)` or `capl simulate -o`,
+/// or any capl dataset) to Foxglove over its WebSocket protocol on `addr`: every channel with
+/// its schema, nothing until a client subscribes (up to `wait` seconds; `None` waits), then each
+/// message at its log time (`speed` 2 plays twice as fast, 0 all at once). `on_ready(addr)` is
+/// called with the address once the server listens (port 0 picks a free one). Returns
+/// `{"addr", "channels", "messages", "seconds"}`; the GIL is released while it serves.
+#[pyfunction]
+#[pyo3(signature = (path, addr=capl_live::DEFAULT_ADDR.to_owned(), wait=None, speed=1.0, on_ready=None))]
+pub(crate) fn serve_live<'py>(
+    py: Python<'py>,
+    path: std::path::PathBuf,
+    addr: String,
+    wait: Option<f64>,
+    speed: f64,
+    on_ready: Option<Py<PyAny>>,
+) -> PyRes<Bound<'py, PyDict>> {
+    let wait = match wait {
+        Some(w) if w.is_finite() && w > 0.0 => Some(std::time::Duration::from_secs_f64(w)),
+        Some(w) => {
+            return Err(input(format!(
+                "wait: {w} must be a positive number of seconds"
+            )));
+        }
+        None => None,
+    };
+    if !speed.is_finite() {
+        return Err(input(format!("speed: {speed} must be finite")));
+    }
+    let opts = capl_live::LiveOptions {
+        addr,
+        wait,
+        speed,
+        ..capl_live::LiveOptions::default()
+    };
+    let mut callback_error = None;
+    let report = py.detach(|| {
+        capl_live::serve(&path, &opts, |at| {
+            if let Some(f) = &on_ready {
+                Python::attach(|py| {
+                    if let Err(e) = f.call1(py, (at.to_string(),)) {
+                        callback_error = Some(e);
+                    }
+                });
+            }
+        })
+    });
+    if let Some(e) = callback_error {
+        return Err(e);
+    }
+    let report = report.map_err(|e| input(e.to_string()))?;
+    let d = PyDict::new(py);
+    d.set_item("addr", report.addr.to_string())?;
+    d.set_item("channels", report.channels)?;
+    d.set_item("messages", report.messages)?;
+    d.set_item("seconds", report.seconds)?;
     Ok(d)
 }

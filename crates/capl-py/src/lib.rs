@@ -43,5 +43,6 @@ fn _capl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<control::Surface>()?;
     m.add_class::<control::World>()?;
     m.add_function(wrap_pyfunction!(control::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(control::serve_live, m)?)?;
     Ok(())
 }

@@ -191,3 +191,107 @@ def test_a_dataset_written_from_python_with_its_chain_carries_the_scene(name, tm
     capl.write_dataset(str(path), [demo], chain=chain)
     msgs = check_scene(path, chain)
     assert len(msgs["/markers"][0][1].markers[0].points) == 40
+
+
+def _ws_subscribe_all(addr, want, timeout=60.0):
+    """A minimal client of the Foxglove WebSocket protocol (RFC 6455 by hand): subscribes to
+    every advertised channel and returns `[(topic, log_time, payload)]` until `want` arrived."""
+    import base64
+    import os
+    import socket
+    import struct
+    import time
+
+    host, port = addr.rsplit(":", 1)
+    s = socket.create_connection((host, int(port)), timeout=timeout)
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall(
+        (
+            f"GET / HTTP/1.1\r\nHost: {addr}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+            "Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
+        ).encode()
+    )
+    buf = b""
+    while b"\r\n\r\n" not in buf:
+        buf += s.recv(4096)
+    head, buf = buf.split(b"\r\n\r\n", 1)
+    assert b" 101 " in head.split(b"\r\n")[0], head
+
+    def read(n):
+        nonlocal buf
+        while len(buf) < n:
+            chunk = s.recv(65536)
+            if not chunk:
+                raise EOFError
+            buf += chunk
+        out, buf = buf[:n], buf[n:]
+        return out
+
+    def frame():
+        b0, b1 = read(2)
+        n = b1 & 0x7F
+        if n == 126:
+            n = struct.unpack(">H", read(2))[0]
+        elif n == 127:
+            n = struct.unpack(">Q", read(8))[0]
+        return b0 & 0x0F, read(n)
+
+    def send_text(text):
+        data = text.encode()
+        mask = os.urandom(4)
+        header = bytes([0x81]) + (
+            bytes([0x80 | len(data)]) if len(data) < 126 else bytes([0x80 | 126]) + struct.pack(">H", len(data))
+        )
+        s.sendall(header + mask + bytes(b ^ mask[i % 4] for i, b in enumerate(data)))
+
+    topics, got, deadline = {}, [], time.time() + timeout
+    while len(got) < want and time.time() < deadline:
+        try:
+            op, data = frame()
+        except EOFError:
+            break
+        if op == 1:
+            msg = json.loads(data)
+            if msg.get("op") == "advertise":
+                subs = []
+                for c in msg["channels"]:
+                    topics[c["id"]] = c["topic"]
+                    subs.append({"id": c["id"], "channelId": c["id"]})
+                send_text(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        elif op == 2 and data[0] == 1:
+            sub, log_time = struct.unpack("<IQ", data[1:13])
+            got.append((topics[sub], log_time, data[13:]))
+        elif op == 8:
+            break
+    s.close()
+    return got
+
+
+def test_a_run_simulated_in_python_is_served_live_message_for_message(lwr4, tmp_path):
+    import queue
+    import threading
+
+    model = capl.learn(lwr4, capl.read_dataset(str(DEMOS / "lwr4_wiping_3_tables.mcap")))
+    panel = capl.Surface.sphere([0.45, 0.0, -0.22], 0.65)
+    run = tmp_path / "run.mcap"
+    report = capl.simulate(model, lwr4, panel, seconds=3.0, output=str(run))
+    msgs = check_scene(run, lwr4)
+    want = []
+    with open(run, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=True):
+            want.append((channel.topic, message.log_time, bytes(message.data)))
+    ready, result = queue.Queue(), {}
+
+    def serve():
+        result["report"] = capl.serve_live(str(run), addr="127.0.0.1:0", wait=30.0, on_ready=ready.put)
+
+    t = threading.Thread(target=serve)
+    t.start()
+    got = _ws_subscribe_all(ready.get(timeout=30), len(want))
+    t.join(timeout=60)
+    assert result["report"]["messages"] == len(want)
+    assert sorted(got, key=lambda m: m[1]) == sorted(want, key=lambda m: m[1])
+    assert len(msgs["/capl/status"]) == len(report["t"])
+    with pytest.raises(Exception, match="no Foxglove client"):
+        capl.serve_live(str(run), addr="127.0.0.1:0", wait=0.3)

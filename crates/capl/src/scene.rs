@@ -589,3 +589,38 @@ impl RobotScene {
         Ok(scene)
     }
 }
+
+/// Writes a closed-loop run of `model` on `surface` to `path` (atomically) as a capl dataset
+/// of one demonstration with its scene ([`RobotScene::for_run`]): what `capl simulate -o`
+/// and Python's `simulate(output=...)` write. `generator` says what made it.
+///
+/// # Errors
+/// Dataset, kinematic or model errors, naming the file.
+pub fn write_run(
+    path: &std::path::Path,
+    robot: &crate::pipeline::robots::Robot,
+    model: &LearnedPolicy,
+    log: &RunLog,
+    surface: &dyn Surface,
+    generator: &str,
+    seed: u64,
+) -> Result<()> {
+    let chain = &robot.chain;
+    let demo = log.to_demonstration(&format!("run on {}", surface.describe()), chain)?;
+    let mut meta = capl_dataset::DatasetMetadata::new(chain.robot_name());
+    meta.urdf_file = Some(robot.info.urdf_file.clone());
+    meta.urdf_sha256 = Some(robot.info.urdf_sha256.clone());
+    meta.generator = Some(generator.to_owned());
+    meta.seed = Some(seed);
+    let normal = learnt_normal(model, chain)?;
+    let mut scene = RobotScene::for_run(&robot.urdf, chain, log, surface, normal)?;
+    capl_dataset::write_dataset_with_scene(
+        path,
+        &Dataset {
+            metadata: meta,
+            demonstrations: vec![demo],
+        },
+        &mut scene,
+    )?;
+    Ok(())
+}

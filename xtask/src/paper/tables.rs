@@ -4,10 +4,10 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use capl::control::PrimaryTask;
-use capl::dataset::{Dataset, write_dataset_with_scene};
+use capl::dataset::Dataset;
 use capl::kinematics::SerialChain;
 use capl::pipeline::{self, ClosedLoop, robots};
-use capl::scene::{RobotScene, learnt_normal};
+use capl::scene::write_run;
 
 use crate::wiping;
 use capl::plot::{run_charts, write_chart, write_grid};
@@ -333,25 +333,18 @@ pub(super) fn human_experiment(
                 cl.seed = opts.seed;
                 let log = pipeline::execute(&chain, loaded.clone(), cl)
                     .map_err(err("curved panel run"))?;
-                let run_demo = log
-                    .to_demonstration("curved panel run", &chain)
-                    .map_err(err("run"))?;
-                let mut run_ds = Dataset {
-                    metadata: ds.metadata.clone(),
-                    demonstrations: vec![run_demo],
-                };
-                run_ds.metadata.generator = Some(format!(
-                    "capl {}: closed loop on {panel_desc}",
-                    env!("CARGO_PKG_VERSION")
-                ));
                 let drawn = pipeline::panel_below(&chain, &q0).map_err(err("curved panel"))?;
-                let normal = learnt_normal(&model, &chain).map_err(err("learnt normal"))?;
-                let mut scene = RobotScene::for_run(&robot.urdf, &chain, &log, &drawn, normal)
-                    .map_err(err("run scene"))?;
-                write_dataset_with_scene(
-                    data_dir.join("lwr4_curved_panel_run.mcap"),
-                    &run_ds,
-                    &mut scene,
+                write_run(
+                    &data_dir.join("lwr4_curved_panel_run.mcap"),
+                    &robot,
+                    &model,
+                    &log,
+                    &drawn,
+                    &format!(
+                        "capl {}: closed loop on {panel_desc}",
+                        env!("CARGO_PKG_VERSION")
+                    ),
+                    opts.seed,
                 )
                 .map_err(err("run MCAP"))?;
                 let f_c = capl::control::ControllerConfig::default().f_c;

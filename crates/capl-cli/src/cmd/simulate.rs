@@ -4,11 +4,10 @@
 use std::fmt::Write;
 
 use capl::control::{Mode, PrimaryTask};
-use capl::dataset::{Dataset, DatasetMetadata, write_dataset_with_scene};
 use capl::kinematics::SerialChain;
 use capl::pipeline::{self, ClosedLoop};
 use capl::plot::{run_charts, write_panels};
-use capl::scene::{RobotScene, learnt_normal};
+use capl::scene::write_run;
 use capl::sim::{Plane, Sphere, Surface};
 use serde_json::json;
 
@@ -149,29 +148,24 @@ pub(crate) fn run(a: &SimulateArgs, out: &Output) -> Result<()> {
     };
     if let Some(path) = a.output.as_ref().or(live_file.as_ref()) {
         out.stage(&format!("writing {}", path.display()));
-        let demo = log
-            .to_demonstration(&format!("run on {desc}"), chain)
-            .map_err(ctx("the run's recording"))?;
-        let mut meta = DatasetMetadata::new(chain.robot_name());
-        meta.urdf_file = Some(robot.info.urdf_file.clone());
-        meta.urdf_sha256 = Some(robot.info.urdf_sha256.clone());
-        meta.generator = Some(format!(
+        let generator = format!(
             "capl simulate {}: {} on {desc}",
             env!("CARGO_PKG_VERSION"),
             a.model.display()
-        ));
-        meta.seed = Some(a.seed);
-        let normal = learnt_normal(&model, chain).map_err(ctx("the learnt normal"))?;
-        let mut scene =
-            RobotScene::for_run(&robot.urdf, chain, &log, surface_drawn.as_ref(), normal)
-                .map_err(ctx("the run's scene"))?;
-        write_dataset_with_scene(
-            target.as_deref().unwrap_or(path),
-            &Dataset {
-                metadata: meta,
-                demonstrations: vec![demo],
-            },
-            &mut scene,
+        );
+        let written = if a.output.is_some() {
+            target.as_deref().unwrap_or(path)
+        } else {
+            path
+        };
+        write_run(
+            written,
+            &robot,
+            &model,
+            &log,
+            surface_drawn.as_ref(),
+            &generator,
+            a.seed,
         )
         .map_err(ctx("cannot write the run"))?;
     }

@@ -38,6 +38,7 @@ from ._capl import (
     nppe,
     nupe,
     read_dataset,
+    serve_live,
     simulate,
     write_dataset,
 )
@@ -72,6 +73,7 @@ __all__ = [
     "nppe",
     "nupe",
     "read_dataset",
+    "serve_live",
     "simulate",
     "write_dataset",
 ]

@@ -357,5 +357,14 @@ def simulate(
     seed: int = 1,
     servo: Optional[str] = None,
     robot: Optional[dict[str, float]] = None,
+    output: Optional[Path] = None,
     **settings: float,
 ) -> dict[str, Any]: ...
+def serve_live(
+    path: Path,
+    addr: str = "127.0.0.1:8765",
+    wait: Optional[float] = None,
+    speed: float = 1.0,
+    on_ready: Optional[Callable[[str], None]] = None,
+) -> dict[str, Any]:
+    """Serves an MCAP file to Foxglove over its WebSocket protocol, each message at its time."""
