@@ -36,9 +36,8 @@ fn file_messages(path: &Path) -> Vec<(String, u64, Vec<u8>)> {
     v
 }
 
-#[test]
-fn a_live_run_reaches_a_client_message_for_message() {
-    let dir = scratch("live");
+/// A model learnt from the shipped tables, in `dir`.
+fn learnt_model(dir: &Path) -> std::path::PathBuf {
     let model = dir.join("model.json");
     let status = Command::new(env!("CARGO_BIN_EXE_capl"))
         .args(["learn", &data("demos/lwr4_wiping_3_tables.mcap"), "-o"])
@@ -48,6 +47,13 @@ fn a_live_run_reaches_a_client_message_for_message() {
         .status()
         .unwrap();
     assert!(status.success());
+    model
+}
+
+#[test]
+fn a_live_run_reaches_a_client_message_for_message() {
+    let dir = scratch("live");
+    let model = learnt_model(&dir);
     let run = dir.join("run.mcap");
     let mut child = Command::new(env!("CARGO_BIN_EXE_capl"))
         .arg("simulate")
@@ -111,16 +117,7 @@ fn a_live_run_reaches_a_client_message_for_message() {
 #[test]
 fn a_live_run_without_a_client_gives_up_when_told() {
     let dir = scratch("live-none");
-    let model = dir.join("model.json");
-    assert!(
-        Command::new(env!("CARGO_BIN_EXE_capl"))
-            .args(["learn", &data("demos/lwr4_wiping_3_tables.mcap"), "-o"])
-            .arg(&model)
-            .output()
-            .unwrap()
-            .status
-            .success()
-    );
+    let model = learnt_model(&dir);
     let out = Command::new(env!("CARGO_BIN_EXE_capl"))
         .arg("simulate")
         .arg(&model)

@@ -50,6 +50,7 @@ macro_rules! with_task_regressor {
 
 mod evaluate;
 mod execute;
+pub(crate) use execute::plane_basis;
 mod learn;
 pub mod robots;
 mod samples;

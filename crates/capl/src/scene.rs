@@ -21,6 +21,7 @@ use capl_policy::LearnedPolicy;
 use capl_sim::{Plane, Surface};
 
 use crate::error::Result;
+use crate::pipeline::plane_basis;
 use crate::pipeline::{LoopFit, RunLog};
 
 /// The frame of a chain's tool when it is not a URDF link (a tool transform set after the
@@ -151,13 +152,7 @@ pub fn line_strip(frame: &str, ns: &str, points: &[[f64; 3]], color: ColorRgba) 
 /// The circle of `fit` as a closed polyline of 181 points, in `frame`.
 pub fn loop_marker(frame: &str, fit: &LoopFit) -> Marker {
     let n = Vector3::from(fit.normal);
-    let seed = if n.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let e1 = (seed - n * n.dot(&seed)).normalize();
-    let e2 = n.cross(&e1);
+    let (e1, e2) = plane_basis(&n);
     let c = Vector3::from(fit.centre);
     let points: Vec<[f64; 3]> = (0..=180)
         .map(|k| {
@@ -182,13 +177,7 @@ pub fn surface_marker(
     const N: usize = 24;
     let sp = surface.closest(&Vector3::from(centre));
     let n = sp.normal;
-    let seed = if n.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let e1 = (seed - n * n.dot(&seed)).normalize();
-    let e2 = n.cross(&e1);
+    let (e1, e2) = plane_basis(&n);
     let grid: Vec<Vector3<f64>> = (0..=N)
         .flat_map(|i| (0..=N).map(move |j| (i, j)))
         .map(|(i, j)| {

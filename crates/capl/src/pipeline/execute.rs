@@ -423,6 +423,19 @@ pub struct LoopFit {
     pub radius_variation: f64,
 }
 
+/// Two unit vectors completing the unit `n` to a right-handed orthonormal frame
+/// `(e1, e2, n)`: in-plane coordinates of a plane with normal `n` (the same for the same `n`).
+pub(crate) fn plane_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let seed = if n.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let e1 = (seed - n * n.dot(&seed)).normalize();
+    let e2 = n.cross(&e1);
+    (e1, e2)
+}
+
 /// Fits [`LoopFit`] to `points`, in the plane with normal `normal` through their centroid,
 /// or, with `None`, in their best-fitting plane (smallest principal axis). `None` for fewer
 /// than 3 points, non-finite points or collinear ones.
@@ -446,13 +459,7 @@ pub fn fit_loop(points: &[[f64; 3]], normal: Option<[f64; 3]>) -> Option<LoopFit
             eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned()
         }
     };
-    let seed = if n.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let e1 = (seed - n * n.dot(&seed)).normalize();
-    let e2 = n.cross(&e1);
+    let (e1, e2) = plane_basis(&n);
     let plane: Vec<[f64; 2]> = points
         .iter()
         .map(|p| {
