@@ -27,8 +27,7 @@ fn clean_up_on_signals() {
     if let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) {
         std::thread::spawn(move || {
             if let Some(sig) = signals.forever().next() {
-                capl::io::remove_temporary_files();
-                std::process::exit(128 + sig);
+                capl::io::exit_removing_temporary_files(128 + sig);
             }
         });
     }

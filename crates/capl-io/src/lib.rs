@@ -105,10 +105,24 @@ impl AtomicFile {
                 .unwrap_or(0o666);
             builder.permissions(std::fs::Permissions::from_mode(mode));
         }
+        // Created and registered under the registry's lock, so that a signal handler's
+        // cleanup either sees the file or runs before it exists (and then refuses it).
+        let mut registry = IN_FLIGHT.lock().unwrap_or_else(|p| p.into_inner());
+        if EXITING.load(std::sync::atomic::Ordering::SeqCst) {
+            return Err(fail(
+                "creating a temporary file beside it",
+                std::io::Error::new(
+                    std::io::ErrorKind::Interrupted,
+                    "the program is exiting on a signal",
+                ),
+            ));
+        }
         let tmp = builder
             .tempfile_in(&dir)
             .map_err(|e| fail("creating a temporary file beside it", e))?;
-        let in_flight = InFlight::register(tmp.path());
+        registry.push(tmp.path().to_owned());
+        drop(registry);
+        let in_flight = InFlight(tmp.path().to_owned());
         Ok(Self {
             tmp,
             target,
@@ -212,14 +226,8 @@ static IN_FLIGHT: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::ne
 #[derive(Debug)]
 struct InFlight(PathBuf);
 
-impl InFlight {
-    fn register(path: &Path) -> Self {
-        if let Ok(mut v) = IN_FLIGHT.lock() {
-            v.push(path.to_owned());
-        }
-        Self(path.to_owned())
-    }
-}
+/// Set by [`exit_removing_temporary_files`]: no temporary file is created after it.
+static EXITING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
 impl Drop for InFlight {
     fn drop(&mut self) {
@@ -233,12 +241,27 @@ impl Drop for InFlight {
 /// a program's SIGINT/SIGTERM handler calls before exiting, so an interrupted write leaves
 /// nothing behind. Safe to call from any thread.
 pub fn remove_temporary_files() {
-    // `try_lock`: a handler must not wait on a writer it interrupted mid-registration.
-    if let Ok(v) = IN_FLIGHT.try_lock() {
+    // A blocking lock: the handlers this is for run on a thread of their own (signal-hook's
+    // iterator), never inside the interrupted code, and registration holds it only to create
+    // one file.
+    let v = IN_FLIGHT.lock().unwrap_or_else(|p| p.into_inner());
+    for p in v.iter() {
+        let _ = std::fs::remove_file(p);
+    }
+}
+
+/// What a program's SIGINT/SIGTERM handler (on a thread of its own) calls: removes the
+/// temporary files of the writes in progress, makes every later [`AtomicFile::create`] fail
+/// (so a write starting while the process exits leaves nothing either), and exits with `code`.
+pub fn exit_removing_temporary_files(code: i32) -> ! {
+    {
+        let v = IN_FLIGHT.lock().unwrap_or_else(|p| p.into_inner());
+        EXITING.store(true, std::sync::atomic::Ordering::SeqCst);
         for p in v.iter() {
             let _ = std::fs::remove_file(p);
         }
     }
+    std::process::exit(code)
 }
 
 /// Removes temporary files of earlier writes to `path` whose process is gone. Linux only
