@@ -47,6 +47,7 @@ mod import;
 mod inspect;
 pub mod ros2;
 pub mod scene;
+mod scene_out;
 mod stream;
 
 pub use blocks::{
