@@ -1,7 +1,8 @@
 //! The "may depend on" column of docs/ARCHITECTURE.md's crate table is the workspace's
 //! dependency graph: checked against `cargo metadata` both ways (every dependency is allowed by
-//! the map, and every dependency the map names exists), so the map cannot drift; and the
-//! packages built on their own resolve their dependencies as the test build does.
+//! the map, and every dependency the map names exists), so the map cannot drift; the
+//! packages built on their own resolve their dependencies as the test build does; and the
+//! crates only the compiler runs are the ones the dev profile leaves unoptimised.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
@@ -191,5 +192,115 @@ fn packages_built_alone_share_the_test_builds_dependencies() {
         "add these features to crates/capl-workspace-hack/Cargo.toml (or, for a workspace \
          crate, to the package's dependency on it):\n{}",
         problems.join("\n")
+    );
+}
+
+/// Names of the packages the workspace reaches only through proc macros and build scripts
+/// (some version of them; every platform's, as `cargo metadata` resolves them all).
+fn build_time_only() -> BTreeSet<String> {
+    let out = cargo(&["metadata", "--format-version", "1", "--offline"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let proc_macro: BTreeSet<&str> = v["packages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|p| {
+            p["targets"].as_array().unwrap().iter().any(|t| {
+                t["kind"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .any(|k| k == "proc-macro")
+            })
+        })
+        .map(|p| p["id"].as_str().unwrap())
+        .collect();
+    let nodes: BTreeMap<&str, &serde_json::Value> = v["resolve"]["nodes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| (n["id"].as_str().unwrap(), n))
+        .collect();
+    // What the built programs link: the members and their normal and dev dependencies,
+    // not entering a proc macro or a build dependency.
+    let mut linked = BTreeSet::new();
+    let mut stack: Vec<&str> = v["workspace_members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m.as_str().unwrap())
+        .collect();
+    while let Some(id) = stack.pop() {
+        if !linked.insert(id) {
+            continue;
+        }
+        for d in nodes[id]["deps"].as_array().unwrap() {
+            let linked_kind = d["dep_kinds"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|k| k["kind"].is_null() || k["kind"] == "dev");
+            let pkg = d["pkg"].as_str().unwrap();
+            if linked_kind && !proc_macro.contains(pkg) {
+                stack.push(pkg);
+            }
+        }
+    }
+    let name = |id: &str| {
+        v["packages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["id"] == id)
+            .unwrap()["name"]
+            .as_str()
+            .unwrap()
+            .to_owned()
+    };
+    nodes
+        .keys()
+        .filter(|id| !linked.contains(*id))
+        .map(|id| name(id))
+        .collect()
+}
+
+/// The packages the workspace's `[profile.dev.package]` table builds at opt-level 0.
+fn unoptimised() -> BTreeSet<String> {
+    let text = std::fs::read_to_string(root().join("Cargo.toml")).unwrap();
+    let table = text
+        .split("\n[profile.dev.package]\n")
+        .nth(1)
+        .expect("Cargo.toml has a [profile.dev.package] table");
+    table
+        .lines()
+        .take_while(|l| !l.starts_with('['))
+        .filter(|l| l.replace(' ', "").ends_with("={opt-level=0}"))
+        .map(|l| {
+            l.split('=')
+                .next()
+                .unwrap()
+                .trim()
+                .trim_matches('"')
+                .to_owned()
+        })
+        .collect()
+}
+
+/// Proc macros, build scripts and what only they use compile at opt-level 0 in dev and test
+/// builds (every other dependency at 3): a failure names the lines to add or remove.
+#[test]
+fn only_build_time_crates_compile_unoptimised() {
+    let wanted = build_time_only();
+    let listed = unoptimised();
+    assert!(
+        wanted.contains("syn") && wanted.len() > 10,
+        "the build-time packages were not found: {wanted:?}"
+    );
+    let missing: Vec<_> = wanted.difference(&listed).collect();
+    let extra: Vec<_> = listed.difference(&wanted).collect();
+    assert!(
+        missing.is_empty() && extra.is_empty(),
+        "Cargo.toml's [profile.dev.package]: add `name = {{ opt-level = 0 }}` for {missing:?} \
+         (only proc macros or build scripts use them), remove {extra:?} (programs link them)"
     );
 }
