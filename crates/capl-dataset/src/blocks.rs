@@ -173,19 +173,34 @@ where
         first_stamp: None,
         last_stamp: None,
         repeats: 0,
-        acc: identity(),
-        fold_error: std::marker::PhantomData,
     };
-    let folds = Folds {
-        identity: &identity,
-        fold: &fold,
-        merge: &merge,
+    let mut acc = identity();
+    let mut failed = None;
+    let mut batch = |blocks: &[JointBlock<'_>]| {
+        let parts: Vec<std::result::Result<A, E>> = blocks
+            .par_iter()
+            .map(|block| {
+                let mut a = identity();
+                fold(&mut a, block)?;
+                Ok(a)
+            })
+            .collect();
+        for p in parts {
+            match p {
+                Ok(a) => merge(&mut acc, a),
+                Err(e) => {
+                    failed = Some(e);
+                    return false;
+                }
+            }
+        }
+        true
     };
-    let read = st.read(&folds);
+    let read = st.read(&mut batch);
     let streamed = match read {
         Ok(streamed) => streamed,
         Err(Failure::Dataset(e)) => return Err(e.into()),
-        Err(Failure::Fold(e)) => return Err(e),
+        Err(Failure::Fold) => return Err(failed.unwrap_or_else(|| stopped().into())),
     };
     if let (Some((saved, calculated)), true) = (
         streamed.data_crc_mismatch,
@@ -202,7 +217,7 @@ where
     }
     st.report.truncation = streamed.truncation;
     st.check_complete()?;
-    Ok((st.acc, st.report))
+    Ok((acc, st.report))
 }
 
 /// A recording read into memory by the streaming reader (every block concatenated): what
@@ -243,20 +258,19 @@ pub fn read_joint_states(path: &Path, opts: &Ros2Import) -> Result<(Demonstratio
     Ok((demo, report))
 }
 
-/// The caller's functions.
-struct Folds<'f, I, F, M> {
-    identity: &'f I,
-    fold: &'f F,
-    merge: &'f M,
-}
+/// The caller's fold of a run of consecutive blocks (in parallel, each into a fresh
+/// accumulator) and their merge, in order, into its running result; `false` when the caller's
+/// fold failed (the caller keeps its error). Behind a trait object, the reading engine is
+/// compiled once, here, rather than once for every fold of every caller.
+type FoldBatch<'f> = dyn FnMut(&[JointBlock<'_>]) -> bool + 'f;
 
-/// Why the read stopped: the data, or the caller's fold.
-enum Failure<E> {
+/// Why the read stopped: the data, or the caller's fold (whose error the caller kept).
+enum Failure {
     Dataset(DatasetError),
-    Fold(E),
+    Fold,
 }
 
-impl<E> From<DatasetError> for Failure<E> {
+impl From<DatasetError> for Failure {
     fn from(e: DatasetError) -> Self {
         Self::Dataset(e)
     }
@@ -651,7 +665,7 @@ fn next_result<T>(rx: &std::sync::mpsc::Receiver<T>) -> Option<T> {
 }
 
 /// The streaming read's state between chunks.
-struct State<'a, A, E> {
+struct State<'a> {
     path: &'a Path,
     opts: &'a Ros2Import,
     names: Vec<String>,
@@ -672,8 +686,6 @@ struct State<'a, A, E> {
     first_stamp: Option<u64>,
     last_stamp: Option<u64>,
     repeats: usize,
-    acc: A,
-    fold_error: std::marker::PhantomData<E>,
 }
 
 /// A stage's placeholder error once the stage after it has stopped (that stage's own error
@@ -686,7 +698,7 @@ fn stopped() -> DatasetError {
     }
 }
 
-impl<A: Send, E: Send> State<'_, A, E> {
+impl State<'_> {
     fn what(&self) -> String {
         format!("{}: {}", self.path.display(), self.opts.joint_topic)
     }
@@ -728,15 +740,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
     /// decode of a batch of chunks, and, meanwhile, the sequencing of the batch before it
     /// (in file order: checks, glitch filtering, the fold), both on the current rayon pool.
     /// When this stops, the channel closes and the walk stops too.
-    fn read<I, F, M>(
-        &mut self,
-        folds: &Folds<'_, I, F, M>,
-    ) -> std::result::Result<Streamed, Failure<E>>
-    where
-        I: Fn() -> A + Sync,
-        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
-        M: Fn(&mut A, A),
-    {
+    fn read(&mut self, fold: &mut FoldBatch<'_>) -> std::result::Result<Streamed, Failure> {
         let names = self.names.clone();
         let cx = ChunkContext {
             path: self.path,
@@ -815,7 +819,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
                 })?;
                 Ok::<_, DatasetError>((streamed, passed, passed_messages))
             });
-            let sequenced = self.pipeline(&cx, &walked_rx, folds);
+            let sequenced = self.pipeline(&cx, &walked_rx, fold);
             // Closed before the walk is joined: a walk still sending then stops.
             drop(walked_rx);
             let walked = walker
@@ -827,8 +831,8 @@ impl<A: Send, E: Send> State<'_, A, E> {
         let (streamed, passed, passed_messages) = walked?;
         self.report.chunks_passed += passed;
         self.report.other_messages += passed_messages;
-        self.flush_loose(folds)?;
-        self.filter(true, folds)?;
+        self.flush_loose(fold)?;
+        self.filter(true, fold)?;
         Ok(streamed)
     }
 
@@ -836,17 +840,12 @@ impl<A: Send, E: Send> State<'_, A, E> {
     /// each decoded by a task of its own on the current rayon pool, up to
     /// [`BATCHES_AHEAD`] of them ahead of the sequencing (one, until the first batch's
     /// channel definitions are known); batches and records are sequenced in file order.
-    fn pipeline<I, F, M>(
+    fn pipeline(
         &mut self,
         cx: &ChunkContext<'_>,
         walked: &std::sync::mpsc::Receiver<Walked>,
-        folds: &Folds<'_, I, F, M>,
-    ) -> std::result::Result<(), Failure<E>>
-    where
-        I: Fn() -> A + Sync,
-        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
-        M: Fn(&mut A, A),
-    {
+        fold: &mut FoldBatch<'_>,
+    ) -> std::result::Result<(), Failure> {
         type Decodes = std::thread::Result<Batch>;
         let (done_tx, done_rx) = std::sync::mpsc::channel::<(usize, Decodes)>();
         rayon::in_place_scope(|s| {
@@ -899,7 +898,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
                     Some(Some(rec)) => {
                         self.loose(&rec)?;
                         if self.loose.len() >= BLOCK_SAMPLES {
-                            self.flush_loose(folds)?;
+                            self.flush_loose(fold)?;
                         }
                     }
                     Some(None) => {
@@ -922,7 +921,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
                             }
                         }
                         sequenced += 1;
-                        self.sequence(batch, cx, folds)?;
+                        self.sequence(batch, cx, fold)?;
                     }
                 }
             }
@@ -961,37 +960,24 @@ impl<A: Send, E: Send> State<'_, A, E> {
     }
 
     /// Appends the loose samples decoded so far.
-    fn flush_loose<I, F, M>(
-        &mut self,
-        folds: &Folds<'_, I, F, M>,
-    ) -> std::result::Result<(), Failure<E>>
-    where
-        I: Fn() -> A + Sync,
-        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
-        M: Fn(&mut A, A),
-    {
+    fn flush_loose(&mut self, fold: &mut FoldBatch<'_>) -> std::result::Result<(), Failure> {
         if self.loose.len() == 0 {
             return Ok(());
         }
         let raw = std::mem::take(&mut self.loose);
-        self.push_raw(&raw, folds)
+        self.push_raw(&raw, fold)
     }
 
     /// Takes a batch's decodes in file order: a chunk whose parallel decode lacked a channel
     /// definition or failed is decoded again here, in order (so that an error names the
     /// right message), then its samples are appended.
-    fn sequence<I, F, M>(
+    fn sequence(
         &mut self,
         mut batch: Batch,
         cx: &ChunkContext<'_>,
-        folds: &Folds<'_, I, F, M>,
-    ) -> std::result::Result<(), Failure<E>>
-    where
-        I: Fn() -> A + Sync,
-        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
-        M: Fn(&mut A, A),
-    {
-        self.flush_loose(folds)?;
+        fold: &mut FoldBatch<'_>,
+    ) -> std::result::Result<(), Failure> {
+        self.flush_loose(fold)?;
         // Chunks that met a channel their decode did not know yet (defined earlier in the
         // file than the decode saw): decoded again in parallel, each with the definitions
         // before it.
@@ -1074,7 +1060,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
             self.report.chunks += 1;
             self.report.other_messages += d.other;
             self.report.stamp_fallbacks += d.fallbacks;
-            self.push_raw(&d.raw, folds)?;
+            self.push_raw(&d.raw, fold)?;
             cx.recycled.put_raw(d.raw);
             cx.recycled.put_body(c.data);
         }
@@ -1083,16 +1069,11 @@ impl<A: Send, E: Send> State<'_, A, E> {
 
     /// Appends decoded samples (order and stuck-clock checked across chunks), filtering
     /// every full stretch.
-    fn push_raw<I, F, M>(
+    fn push_raw(
         &mut self,
         raw: &Raw,
-        folds: &Folds<'_, I, F, M>,
-    ) -> std::result::Result<(), Failure<E>>
-    where
-        I: Fn() -> A + Sync,
-        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
-        M: Fn(&mut A, A),
-    {
+        fold: &mut FoldBatch<'_>,
+    ) -> std::result::Result<(), Failure> {
         let base = self.report.joint_messages;
         for (k, &t) in raw.stamps.iter().enumerate() {
             if let Some(last) = self.last_stamp {
@@ -1137,7 +1118,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
         self.report.joint_messages += raw.len();
         self.buf.append(raw);
         if self.buf.len() >= self.left + STRETCH_SAMPLES + self.reach {
-            self.filter(false, folds)?;
+            self.filter(false, fold)?;
         }
         Ok(())
     }
@@ -1145,16 +1126,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
     /// Glitch detection on the unfiltered part of `buf` (all of it at the end of the file,
     /// else all but the last `reach` samples, kept as its right-hand context), then the kept
     /// samples to the fold.
-    fn filter<I, F, M>(
-        &mut self,
-        eof: bool,
-        folds: &Folds<'_, I, F, M>,
-    ) -> std::result::Result<(), Failure<E>>
-    where
-        I: Fn() -> A + Sync,
-        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
-        M: Fn(&mut A, A),
-    {
+    fn filter(&mut self, eof: bool, fold: &mut FoldBatch<'_>) -> std::result::Result<(), Failure> {
         let (n, reach, l) = (self.n, self.reach, self.left);
         let total = self.buf.len();
         let core = if eof {
@@ -1168,7 +1140,7 @@ impl<A: Send, E: Send> State<'_, A, E> {
         let b = &self.buf;
         let g = &self.opts.glitches;
         if g.policy == OutlierPolicy::Off {
-            return self.fold_kept(l, core, None, folds);
+            return self.fold_kept(l, core, None, fold);
         }
         let scales = GlitchScales::of(&b.stamps, &b.q, n);
         let t0 = self.first_stamp.unwrap_or(0);
@@ -1224,23 +1196,18 @@ impl<A: Send, E: Send> State<'_, A, E> {
             self.note_glitch(r)?;
         }
         self.report.glitches.dropped += core - kept;
-        self.fold_kept(l, core, Some(keep.as_slice()), folds)
+        self.fold_kept(l, core, Some(keep.as_slice()), fold)
     }
 
     /// The samples `l..l + core` of `buf` that `keep` keeps (all without it) in blocks to the
     /// fold, then all but the last `reach` of the buffer dropped.
-    fn fold_kept<I, F, M>(
+    fn fold_kept(
         &mut self,
         l: usize,
         core: usize,
         keep: Option<&[bool]>,
-        folds: &Folds<'_, I, F, M>,
-    ) -> std::result::Result<(), Failure<E>>
-    where
-        I: Fn() -> A + Sync,
-        F: Fn(&mut A, &JointBlock<'_>) -> std::result::Result<(), E> + Sync,
-        M: Fn(&mut A, A),
-    {
+        fold: &mut FoldBatch<'_>,
+    ) -> std::result::Result<(), Failure> {
         let (n, reach) = (self.n, self.reach);
         // Compacted when some were dropped, else straight from the buffer.
         let b = &self.buf;
@@ -1275,26 +1242,22 @@ impl<A: Send, E: Send> State<'_, A, E> {
             )
         };
         let first = self.report.samples;
-        let starts: Vec<usize> = (0..stamps.len()).step_by(BLOCK_SAMPLES).collect();
-        let parts: Vec<std::result::Result<A, E>> = starts
-            .par_iter()
-            .map(|&a| {
+        let blocks: Vec<JointBlock<'_>> = (0..stamps.len())
+            .step_by(BLOCK_SAMPLES)
+            .map(|a| {
                 let e = (a + BLOCK_SAMPLES).min(stamps.len());
-                let block = JointBlock {
+                JointBlock {
                     first: first + a,
                     chunk: chunk[a],
                     n,
                     stamps: &stamps[a..e],
                     q: &q[a * n..e * n],
                     u: &v[a * n..e * n],
-                };
-                let mut acc = (folds.identity)();
-                (folds.fold)(&mut acc, &block)?;
-                Ok(acc)
+                }
             })
             .collect();
-        for p in parts {
-            (folds.merge)(&mut self.acc, p.map_err(Failure::Fold)?);
+        if !fold(&blocks) {
+            return Err(Failure::Fold);
         }
         if let (Some(&a), Some(&z)) = (stamps.first(), stamps.last()) {
             let span = self.report.span_ns.get_or_insert((a, z));

@@ -95,9 +95,9 @@ pub(crate) struct RawChunk<'a> {
 pub(crate) fn for_each_record(
     path: &Path,
     skip_damaged_chunks: bool,
-    f: impl FnMut(Item<'_>) -> Result<()>,
+    mut f: impl FnMut(Item<'_>) -> Result<()>,
 ) -> Result<Streamed> {
-    walk(path, skip_damaged_chunks, false, f)
+    walk(path, skip_damaged_chunks, false, &mut f)
 }
 
 /// As [`for_each_record`], but chunks are handed over whole ([`Item::Chunk`]), for the caller
@@ -107,16 +107,18 @@ pub(crate) fn for_each_record(
 /// damaged chunk explains it.
 pub(crate) fn for_each_item(
     path: &Path,
-    f: impl FnMut(Item<'_>) -> Result<()>,
+    mut f: impl FnMut(Item<'_>) -> Result<()>,
 ) -> Result<Streamed> {
-    walk(path, false, true, f)
+    walk(path, false, true, &mut f)
 }
 
+/// The walk behind both, compiled once (the callback behind a trait object: one indirect call
+/// per record).
 fn walk(
     path: &Path,
     skip_damaged_chunks: bool,
     emit_chunks: bool,
-    mut f: impl FnMut(Item<'_>) -> Result<()>,
+    f: &mut dyn FnMut(Item<'_>) -> Result<()>,
 ) -> Result<Streamed> {
     let io = |source| DatasetError::Io {
         path: path.to_owned(),
@@ -243,7 +245,7 @@ fn walk(
                         }))?;
                         continue;
                     }
-                    match chunks.read(&header, &data, &mut records, &mut f) {
+                    match chunks.read(&header, &data, &mut records, &mut *f) {
                         Ok(()) => {}
                         Err(ChunkError::Callback(e)) => return Err(e),
                         Err(e) if skip_damaged_chunks => {
@@ -438,7 +440,7 @@ impl ChunkReader {
         header: &mcap::records::ChunkHeader,
         data: &[u8],
         records: &mut usize,
-        f: &mut impl FnMut(Item<'_>) -> Result<()>,
+        f: &mut dyn FnMut(Item<'_>) -> Result<()>,
     ) -> std::result::Result<(), ChunkError> {
         let direct = SCRATCH.with(|scratch| {
             let Ok(mut scratch) = scratch.try_borrow_mut() else {
@@ -491,7 +493,7 @@ impl ChunkReader {
         header: &mcap::records::ChunkHeader,
         data: &[u8],
         records: &mut usize,
-        f: &mut impl FnMut(Item<'_>) -> Result<()>,
+        f: &mut dyn FnMut(Item<'_>) -> Result<()>,
     ) -> std::result::Result<(), ChunkError> {
         let limit = self.limit;
         let reader = self.linear.get_or_insert_with(|| {
@@ -591,7 +593,7 @@ fn deliver(
     header: &mcap::records::ChunkHeader,
     bytes: &[u8],
     records: &mut usize,
-    f: &mut impl FnMut(Item<'_>) -> Result<()>,
+    f: &mut dyn FnMut(Item<'_>) -> Result<()>,
 ) -> std::result::Result<(), Delivery> {
     if header.uncompressed_crc != 0 && crc32fast::hash(bytes) != header.uncompressed_crc {
         return Err(Delivery::NotDirect);
