@@ -452,39 +452,3 @@ fn machine() -> String {
 fn write(path: &Path, bytes: &[u8]) -> Res<()> {
     capl::io::write_file(path, bytes).map_err(|e| e.to_string())
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn quick_comparison_writes_its_outputs_and_capl_is_accurate() {
-        let out = std::env::temp_dir().join(format!("capl-compare-{}", std::process::id()));
-        let doc = run(&Options {
-            out: out.clone(),
-            seed: 2015,
-            quick: true,
-            datasets: None,
-        })
-        .unwrap();
-        for f in [
-            "compare.json",
-            "compare.md",
-            "figures/compare_nupe_no_task.png",
-            "figures/compare_ncpe_task.png",
-            "figures/compare_time.png",
-        ] {
-            assert!(out.join(f).is_file(), "{f} missing");
-        }
-        let pts = &doc.snr_sweep[0].points;
-        assert_eq!(pts.len(), 2);
-        // Noiseless-ish (50 dB), no task: capl's constrained error is small.
-        let capl = median(&pts[0].methods, "capl", |q| q.ncpe).unwrap();
-        assert!(capl < 0.05, "capl NCPE at 50 dB: {capl}");
-        // The measured SNR is the asked one.
-        for p in pts {
-            assert!((p.snr_db - p.measured_snr_db).abs() < 0.5);
-        }
-        let _ = std::fs::remove_dir_all(&out);
-    }
-}

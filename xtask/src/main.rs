@@ -55,7 +55,11 @@ enum Task {
         datasets: Option<u64>,
     },
     /// Write the small demonstration datasets kept in datasets/demos/ (deterministic).
-    GenDatasets,
+    GenDatasets {
+        /// Output directory (the committed ones: `datasets`).
+        #[arg(long, default_value = "datasets")]
+        out: PathBuf,
+    },
     /// Run the benchmarks (all crates, or one) and write their output, prefixed with a
     /// description of this machine, to target/bench-report.txt; all crates also run
     /// bench-stream's hour at 1 kHz.
@@ -146,7 +150,7 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Task::GenDatasets => match paper::gen_datasets(&workspace_root().join("datasets")) {
+        Task::GenDatasets { out } => match paper::gen_datasets(&workspace_root().join(out)) {
             Ok(files) => {
                 for f in files {
                     println!("wrote {}", f.display());
