@@ -107,14 +107,33 @@ fn table_constraint(
     (a, e)
 }
 
-/// `u = A⁺ b + (I - A⁺A) π` (eq 2).
+/// `u = A⁺ b + (I - A⁺A) π` (eq 2), the projector applied as `π - A⁺(A π)`.
 fn constrained_action(a: &DMatrix<f64>, b: &DVector<f64>, pi: &DVector<f64>) -> DVector<f64> {
-    let a_pinv = a
-        .clone()
-        .pseudo_inverse(1e-12)
-        .unwrap_or_else(|_| DMatrix::zeros(a.ncols(), a.nrows()));
-    let n = DMatrix::identity(a.ncols(), a.ncols()) - &a_pinv * a;
-    &a_pinv * b + n * pi
+    let a_pinv = pinv(a, 1e-12);
+    &a_pinv * b + pi - &a_pinv * (a * pi)
+}
+
+/// `M⁺` with the singular values at or below `tol` taken as zero (nalgebra's SVD
+/// pseudo-inverse). A wide `M` of full row rank and condition number below 100, the
+/// demonstrators' usual case, takes the shortcut `M⁺ = Mᵀ (M Mᵀ)⁻¹` through the Cholesky
+/// factor of the small Gram matrix: the same matrix to about `κ² ε` (1e-12), without the SVD's
+/// iterations. Every other `M` goes through the SVD.
+fn pinv(m: &DMatrix<f64>, tol: f64) -> DMatrix<f64> {
+    let (r, c) = m.shape();
+    if r <= c {
+        let g = m * m.transpose();
+        if let Some(chol) = g.clone().cholesky() {
+            let g_inv = chol.inverse();
+            // κ(G) ≤ ‖G‖_F ‖G⁻¹‖_F and σ_min(M)² = 1 / ‖G⁻¹‖_2 ≥ 1 / ‖G⁻¹‖_F.
+            let inv_norm = g_inv.norm();
+            if g.norm() * inv_norm < 1e4 && inv_norm * tol * tol < 1e-2 {
+                return m.transpose() * g_inv;
+            }
+        }
+    }
+    m.clone()
+        .pseudo_inverse(tol)
+        .unwrap_or_else(|_| DMatrix::zeros(c, r))
 }
 
 /// Task-priority action: the constraint `A u = b` first, then the tool point's velocity in the
@@ -151,31 +170,28 @@ fn prioritised_action_turning(
         (0..3).map(|k| e[i][k] * j[(k, c)]).sum::<f64>()
     });
     let vt = DVector::from_vec(vec![e[0].dot(v), e[1].dot(v)]);
-    let pinv = |m: DMatrix<f64>| {
-        let (r, c) = m.shape();
-        m.pseudo_inverse(1e-10)
-            .unwrap_or_else(|_| DMatrix::zeros(c, r))
-    };
-    let a_pinv = pinv(a.clone());
-    let eye = DMatrix::<f64>::identity(dof, dof);
-    let n1 = &eye - &a_pinv * a;
-    let m = &jt * &n1;
-    let m_pinv = pinv(m.clone());
+    // The projectors are applied, never formed: `N_1 w = w - A⁺(A w)`, `N_2 w = N_1 (w -
+    // M⁺(M w))`, and a row `r` times them as `r - (r A⁺) A` and `r - (r M⁺) M`.
+    let a_pinv = pinv(a, 1e-10);
+    let n1 = |w: &DVector<f64>| w - &a_pinv * (a * w);
+    let m = &jt - (&jt * &a_pinv) * a;
+    let m_pinv = pinv(&m, 1e-10);
+    let n2 = |w: &DVector<f64>| n1(&(w - &m_pinv * (&m * w)));
     let u1 = &a_pinv * b;
     let u2 = &m_pinv * (vt - &jt * &u1);
-    let n2 = &n1 * (&eye - &m_pinv * &m);
     let Some((k, omega)) = turn else {
-        return u1 + u2 + n2 * z;
+        return u1 + u2 + n2(z);
     };
     let jk = DMatrix::from_fn(1, dof, |_, c| {
         (0..3).map(|i| k[i] * j[(i + 3, c)]).sum::<f64>()
     });
-    let m3 = &jk * &n2;
-    let m3_pinv = pinv(m3.clone());
+    let r1 = &jk - (&jk * &a_pinv) * a;
+    let m3 = &r1 - (&r1 * &m_pinv) * &m;
+    let m3_pinv = pinv(&m3, 1e-10);
     let u12 = u1 + u2;
-    let u3 = &n2 * (&m3_pinv * (DVector::from_element(1, omega) - &jk * &u12));
-    let n3 = &n2 * (&eye - &m3_pinv * &m3);
-    u12 + u3 + n3 * z
+    let u3 = n2(&(&m3_pinv * (DVector::from_element(1, omega) - &jk * &u12)));
+    let n3z = n2(&(z - &m3_pinv * (&m3 * z)));
+    u12 + u3 + n3z
 }
 
 /// The tool's positional Jacobian pseudo-inverse applied to a Cartesian velocity.
@@ -183,9 +199,7 @@ fn position_ik(d: &ChainData, v: &Vector3<f64>) -> DVector<f64> {
     let j = d.jacobian();
     let dof = j.ncols();
     let jp = DMatrix::from_fn(3, dof, |i, c| j[(i, c)]);
-    jp.pseudo_inverse(1e-10)
-        .map(|p| p * DVector::from_column_slice(v.as_slice()))
-        .unwrap_or_else(|_| DVector::zeros(dof))
+    pinv(&jp, 1e-10) * DVector::from_column_slice(v.as_slice())
 }
 
 /// The circle-tracking velocity of the authors' simulated data (see `robot-facts`): with
@@ -957,4 +971,52 @@ pub fn unsegmented_stream(dataset: &Dataset, rest: f64, travel: f64, seed: u64) 
         metadata,
         demonstrations: vec![stream],
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The shortcut of [`pinv`] gives the SVD's pseudo-inverse: on well-conditioned
+        /// matrices to round-off, and on nearly or exactly rank-deficient ones (a row close to
+        /// a combination of the others) by leaving them to the SVD.
+        #[test]
+        fn pinv_is_the_svd_pseudo_inverse(
+            rows in 1usize..=3,
+            extra in 0usize..=5,
+            entries in proptest::collection::vec(-1.0f64..1.0, 24),
+            mix in proptest::collection::vec(-1.0f64..1.0, 3),
+            gap in prop_oneof![Just(0.0), Just(1e-12), Just(1e-8), Just(1e-4), Just(1e-2), Just(1.0)],
+        ) {
+            let cols = rows + extra;
+            let mut m = DMatrix::from_fn(rows, cols, |i, j| entries[i * 8 + j]);
+            if rows > 1 {
+                // The last row: a combination of the others plus `gap` times its own.
+                for j in 0..cols {
+                    let comb: f64 = (0..rows - 1).map(|i| mix[i] * m[(i, j)]).sum();
+                    m[(rows - 1, j)] = comb + gap * m[(rows - 1, j)];
+                }
+            }
+            let want = m.clone().pseudo_inverse(1e-10).unwrap();
+            let got = pinv(&m, 1e-10);
+            let err = (&got - &want).norm();
+            prop_assert!(err <= 1e-9 * want.norm().max(1.0), "error {err:e} for {m}");
+        }
+    }
+
+    /// A zero or non-finite matrix gets the SVD's answer: zeros, or the fallback zeros.
+    #[test]
+    fn pinv_of_degenerate_matrices() {
+        let zero = DMatrix::<f64>::zeros(1, 7);
+        assert_eq!(pinv(&zero, 1e-10), DMatrix::zeros(7, 1));
+        let mut nan = DMatrix::<f64>::from_element(2, 7, 0.5);
+        nan[(0, 3)] = f64::NAN;
+        assert!(
+            pinv(&nan, 1e-10)
+                .iter()
+                .all(|v| !v.is_finite() || *v == 0.0)
+        );
+    }
 }
