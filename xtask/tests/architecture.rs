@@ -304,3 +304,55 @@ fn only_build_time_crates_compile_unoptimised() {
          (only proc macros or build scripts use them), remove {extra:?} (programs link them)"
     );
 }
+
+/// A workspace target built without its test harness (`test = false`) holds no test: a
+/// `#[test]` or `proptest!` in its sources would compile and silently never run.
+#[test]
+fn targets_without_a_test_build_hold_no_tests() {
+    let out = cargo(&[
+        "metadata",
+        "--format-version",
+        "1",
+        "--no-deps",
+        "--offline",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let mut untested = 0;
+    let mut offenders = Vec::new();
+    for p in v["packages"].as_array().unwrap() {
+        for t in p["targets"].as_array().unwrap() {
+            let kinds = t["kind"].as_array().unwrap();
+            let lib_or_bin = kinds
+                .iter()
+                .any(|k| k != "test" && k != "bench" && k != "example");
+            if !lib_or_bin || t["test"].as_bool() != Some(false) {
+                continue;
+            }
+            untested += 1;
+            let src = PathBuf::from(t["src_path"].as_str().unwrap());
+            let mut stack = vec![src.parent().unwrap().to_path_buf()];
+            while let Some(dir) = stack.pop() {
+                for e in std::fs::read_dir(&dir).unwrap() {
+                    let path = e.unwrap().path();
+                    if path.is_dir() {
+                        stack.push(path);
+                    } else if path.extension().is_some_and(|x| x == "rs") {
+                        let text = std::fs::read_to_string(&path).unwrap();
+                        if text.contains("#[test]") || text.contains("proptest!") {
+                            offenders.push(path.display().to_string());
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        untested > 0,
+        "no target without a test build found: the check reads nothing"
+    );
+    assert!(
+        offenders.is_empty(),
+        "tests in targets built with `test = false` never run: {offenders:?} (move them to \
+         the package's tests/ or drop `test = false`)"
+    );
+}
