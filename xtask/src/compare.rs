@@ -6,9 +6,9 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use capl::plot::{Chart, Series, write_chart};
 use capl_baselines::{CompareConfig, Method, MethodScore, compare_methods};
 use capl_baselines::{Protocol2d, Trajectory2d, add_noise};
+use capl_plot::{Chart, Series, write_chart};
 use rayon::prelude::*;
 use serde::Serialize;
 

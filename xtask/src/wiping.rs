@@ -7,9 +7,9 @@ use capl::dataset::Dataset;
 use capl::kinematics::SerialChain;
 use capl::kinematics::nalgebra::Vector3;
 use capl::pipeline::{self, ClosedLoop, DemoMats, KappaChoice, LoopFit, PlanarPolicyConfig};
-use capl::plot::{Chart, Series};
 use capl::policy::{LoadedPolicy, PlanarTaskPolicy};
 use capl::sim::{HumanDemos71, Plane};
+use capl_plot::{Chart, Series};
 use rayon::prelude::*;
 
 use crate::paper::{Res, err};

@@ -173,11 +173,6 @@ fn packages_built_alone_share_the_test_builds_dependencies() {
     for package in ["xtask", "capl-py"] {
         for (dep, feats) in features(&["-p", package, "-e", "normal,build"]) {
             let all = &workspace[&dep];
-            // The Python module leaves the figures out (no plotters in it): capl alone is
-            // compiled again for it.
-            if package == "capl-py" && dep.starts_with("capl v") {
-                continue;
-            }
             if *all != feats {
                 problems.push(format!(
                     "{package}: {dep} without {:?} (extra {:?})",

@@ -2,8 +2,8 @@
 //! aware learning of policies by demonstration", IJRR 2018), in one dependency.
 //!
 //! The workspace's crates, re-exported under short names, and the [`pipeline`] of steps that
-//! `cargo xtask reproduce-paper` and the `capl` CLI share, with `plot` for figures (the default
-//! feature `plot`; `default-features = false` leaves out plotters and the bundled font).
+//! `cargo xtask reproduce-paper`, the `capl` CLI and the Python package share. Figures are
+//! the capl-plot crate's.
 //!
 //! | module | crate | job |
 //! |---|---|---|
@@ -29,8 +29,6 @@ pub use capl_sim as sim;
 
 pub mod error;
 pub mod pipeline;
-#[cfg(feature = "plot")]
-pub mod plot;
 pub mod scene;
 
 pub use error::{PipelineError, Result};

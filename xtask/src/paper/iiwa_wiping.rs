@@ -4,8 +4,8 @@ use std::path::Path;
 
 use capl::pipeline::{self, KappaChoice, PlanarPolicyConfig, robots};
 
-use capl::plot::{Chart, Series, write_chart};
 use capl::sim::Iiwa62;
+use capl_plot::{Chart, Series, write_chart};
 
 use super::results::*;
 use super::{Options, Res, Stage, err, through_mcap};

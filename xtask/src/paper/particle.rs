@@ -9,11 +9,11 @@ use capl::constraint::{
 use capl::linalg::faer::Mat;
 use capl::pipeline::DemoMats;
 
-use capl::plot::{Chart, Series, write_chart};
 use capl::policy::{
     FitOptions, LinearFeatures, LinearPolicy, LocallyWeightedFeatures, Policy, ProjectedSamples,
 };
 use capl::sim::particle;
+use capl_plot::{Chart, Series, write_chart};
 
 use super::results::*;
 use super::{Options, Res, Stage, err, through_mcap};

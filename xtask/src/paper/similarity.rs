@@ -6,8 +6,8 @@ use std::path::Path;
 use capl::constraint::{EstimationOptions, PlanarSurface, boundary_score, similarity_matrix};
 use capl::pipeline::{self, DemoMats};
 
-use capl::plot::{Chart, Heatmap, Series, write_chart, write_heatmap};
 use capl::sim::{HumanDemos71, unsegmented_stream};
+use capl_plot::{Chart, Heatmap, Series, write_chart, write_heatmap};
 use rayon::prelude::*;
 
 use super::results::*;

@@ -10,8 +10,8 @@ use capl::pipeline::{self, ClosedLoop, robots};
 use capl::scene::write_run;
 
 use crate::wiping;
-use capl::plot::{run_charts, write_chart, write_grid};
 use capl::sim::{HumanDemos71, RadiusDrift};
+use capl_plot::{run_charts, write_chart, write_grid};
 
 use std::collections::BTreeMap;
 

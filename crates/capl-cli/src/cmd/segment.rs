@@ -5,7 +5,7 @@ use std::fmt::Write;
 use capl::constraint::WindowLabel;
 use capl::dataset::{Dataset, write_dataset};
 use capl::pipeline;
-use capl::plot::{Heatmap, write_heatmap};
+use capl_plot::{Heatmap, write_heatmap};
 use serde_json::{Value, json};
 
 use crate::args::SegmentArgs;

@@ -6,9 +6,9 @@ use std::fmt::Write;
 use capl::control::{Mode, PrimaryTask};
 use capl::kinematics::SerialChain;
 use capl::pipeline::{self, ClosedLoop};
-use capl::plot::{run_charts, write_panels};
 use capl::scene::write_run;
 use capl::sim::{Plane, Sphere, Surface};
+use capl_plot::{run_charts, write_panels};
 use serde_json::json;
 
 use crate::args::SimulateArgs;

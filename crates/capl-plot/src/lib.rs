@@ -1,5 +1,6 @@
-//! Figures as PNG and SVG with plotters and a bundled font (DejaVu Sans, `assets/`), so no
-//! system fonts are needed.
+//! Figures of capl's results as PNG and SVG: charts, panels, grids and heatmaps, drawn with
+//! plotters and a bundled font (DejaVu Sans, `assets/`), so no system fonts are needed. The
+//! CLI and xtask draw with it; the library and the Python package do not depend on it.
 
 use std::path::Path;
 use std::sync::Once;
@@ -8,7 +9,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
-use crate::error::{PipelineError, Result};
+use capl::{PipelineError, Result};
 
 static FONT: Once = Once::new();
 
@@ -341,7 +342,7 @@ pub fn write_chart(stem: &Path, chart: &Chart) -> Result<()> {
 /// panel"): the tool path after the first contact (top view), the normal force against the
 /// desired `f_c` over `seconds`, and the angle between the tool axis and the surface normal.
 pub fn run_charts(
-    log: &crate::pipeline::RunLog,
+    log: &capl::pipeline::RunLog,
     f_c: f64,
     seconds: f64,
     context: &str,
@@ -422,7 +423,7 @@ pub fn write_grid(stem: &Path, charts: &[Chart], cols: usize) -> Result<()> {
     })
 }
 
-/// Writes the figure `path` atomically ([`capl_io::AtomicFile`]): `draw` renders into the
+/// Writes the figure `path` atomically ([`capl::io::AtomicFile`]): `draw` renders into the
 /// temporary file beside it (same extension, which selects the image format), renamed over
 /// `path` only when complete, so a crash or a drawing error leaves any previous figure intact.
 fn atomic_figure(
@@ -433,7 +434,7 @@ fn atomic_figure(
         path: path.display().to_string(),
         message: m,
     };
-    let out = capl_io::AtomicFile::create(path).map_err(|e| fail(e.to_string()))?;
+    let out = capl::io::AtomicFile::create(path).map_err(|e| fail(e.to_string()))?;
     draw(out.temp_path()).map_err(fail)?;
     out.commit().map_err(|e| fail(e.to_string()))
 }
